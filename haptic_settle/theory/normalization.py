@@ -1,0 +1,155 @@
+"""Normalization rules of Table I and the realistic parameter ranges of eqs. (2)-(3).
+
+Table I maps the seven physical parameters to five dimensionless ones::
+
+    d     = t_d / T          delay factor
+    alpha = K T^2 / m        virtual stiffness
+    beta  = B T / m          virtual damping
+    gamma = k T^2 / m        physical stiffness
+    delta = b T / m          physical damping
+
+The same formulas hold for translational joints (m in kg, K and k in N/m, B and b in
+Ns/m) and rotational joints (m is the inertia I in kg m^2, K and k in Nm/rad, B and b
+in Nms/rad), because the normalized parameters are dimensionless.  The scaled
+position of Fig. 2 is ``chi = x m / T^2`` (unit of the force: N, or Nm for a joint).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    'B_OVER_M_MAX', 'DELTA_MAX', 'GAMMA_MAX', 'K_OVER_M_MAX', 'MIN_SAMPLING_RATE',
+    'NormalizedParameters', 'PhysicalParameters', 'chi_to_position', 'denormalize',
+    'normalize', 'position_to_chi', 'validate_threshold',
+]
+
+#: Eq. (2): realistic upper bound of k/m for devices and human arms (s^-2).
+K_OVER_M_MAX = 1000.0
+#: Eq. (2): realistic upper bound of b/m (s^-1).
+B_OVER_M_MAX = 20.0
+#: Widely accepted lower limit of the sampling rate of a haptic device (Hz), Sect. III.
+MIN_SAMPLING_RATE = 1000.0
+#: Eq. (3): realistic upper bound of gamma = k T^2 / m (eq. (2) at 1 kHz).
+GAMMA_MAX = K_OVER_M_MAX / MIN_SAMPLING_RATE ** 2
+#: Eq. (3): realistic upper bound of delta = b T / m (eq. (2) at 1 kHz).
+DELTA_MAX = B_OVER_M_MAX / MIN_SAMPLING_RATE
+
+
+@dataclass(frozen=True)
+class NormalizedParameters:
+    """Dimensionless parameters of Table I (all >= 0)."""
+
+    alpha: float
+    beta: float
+    gamma: float
+    delta: float
+    delay: float
+
+    def to_dict(self) -> dict:
+        """Return the parameters as a JSON-ready dict."""
+        return {'alpha': self.alpha, 'beta': self.beta, 'gamma': self.gamma,
+                'delta': self.delta, 'delay': self.delay}
+
+
+@dataclass(frozen=True)
+class PhysicalParameters:
+    """Physical parameters of Table I (SI units, translational or rotational)."""
+
+    mass: float
+    period: float
+    stiffness: float
+    damping: float
+    physical_stiffness: float
+    physical_damping: float
+    delay_s: float
+
+    def to_dict(self) -> dict:
+        """Return the parameters as a JSON-ready dict."""
+        return {'mass': self.mass, 'period': self.period, 'stiffness': self.stiffness,
+                'damping': self.damping, 'physical_stiffness': self.physical_stiffness,
+                'physical_damping': self.physical_damping, 'delay_s': self.delay_s}
+
+
+def _check(name: str, value: float, *, positive: bool = False) -> float:
+    """Return ``value`` as float after checking it is finite and >= 0 (> 0 if positive)."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a number, got {value!r}') from None
+    if not np.isfinite(value):
+        raise ValueError(f'{name} must be finite, got {value!r}')
+    if positive and value <= 0.0:
+        raise ValueError(f'{name} must be > 0, got {value!r}')
+    if value < 0.0:
+        raise ValueError(f'{name} must be >= 0, got {value!r}')
+    return value
+
+
+def validate_threshold(threshold: float) -> float:
+    """Return the settling threshold ``p`` (fraction, e.g. 0.02) after checking 0 < p < 1."""
+    value = _check('threshold', threshold, positive=True)
+    if value >= 1.0:
+        raise ValueError(f'threshold must be a fraction in (0, 1), got {threshold!r}')
+    return value
+
+
+def normalize(mass: float, period: float, stiffness: float = 0.0, damping: float = 0.0,
+              physical_stiffness: float = 0.0, physical_damping: float = 0.0,
+              delay_s: float = 0.0) -> NormalizedParameters:
+    """Convert physical to normalized parameters (Table I).
+
+    Parameters
+    ----------
+    mass : float
+        Effective mass m (kg) or inertia I (kg m^2), eq. (1); > 0.
+    period : float
+        Sampling period T (s); > 0.
+    stiffness, damping : float
+        Virtual wall K (N/m or Nm/rad) and B (Ns/m or Nms/rad).
+    physical_stiffness, physical_damping : float
+        Physical k and b of device and arm, eq. (1).
+    delay_s : float
+        Total closed-loop delay t_d (s).
+    """
+    mass = _check('mass', mass, positive=True)
+    period = _check('period', period, positive=True)
+    return NormalizedParameters(
+        alpha=_check('stiffness', stiffness) * period ** 2 / mass,
+        beta=_check('damping', damping) * period / mass,
+        gamma=_check('physical_stiffness', physical_stiffness) * period ** 2 / mass,
+        delta=_check('physical_damping', physical_damping) * period / mass,
+        delay=_check('delay_s', delay_s) / period,
+    )
+
+
+def denormalize(alpha: float, beta: float, mass: float, period: float, gamma: float = 0.0,
+                delta: float = 0.0, delay: float = 0.0) -> PhysicalParameters:
+    """Convert normalized to physical parameters (Table I inverted; eq. (5) for K, B).
+
+    ``K = alpha m / T^2``, ``B = beta m / T``, ``k = gamma m / T^2``, ``b = delta m / T``,
+    ``t_d = d T``; units as in :func:`normalize`.
+    """
+    mass = _check('mass', mass, positive=True)
+    period = _check('period', period, positive=True)
+    return PhysicalParameters(
+        mass=mass, period=period,
+        stiffness=_check('alpha', alpha) * mass / period ** 2,
+        damping=_check('beta', beta) * mass / period,
+        physical_stiffness=_check('gamma', gamma) * mass / period ** 2,
+        physical_damping=_check('delta', delta) * mass / period,
+        delay_s=_check('delay', delay) * period,
+    )
+
+
+def position_to_chi(position: ArrayLike, mass: float, period: float) -> NDArray[np.float64]:
+    """Scaled position of Fig. 2: ``chi = x m / T^2`` (position in m or rad)."""
+    return np.asarray(position, dtype=float) * _check('mass', mass, positive=True) / _check(
+        'period', period, positive=True) ** 2
+
+
+def chi_to_position(chi: ArrayLike, mass: float, period: float) -> NDArray[np.float64]:
+    """Inverse of :func:`position_to_chi`: ``x = chi T^2 / m``."""
+    return np.asarray(chi, dtype=float) * _check('period', period, positive=True) ** 2 / _check(
+        'mass', mass, positive=True)
