@@ -1,0 +1,110 @@
+"""The virtual wall: the paper's discrete-time spring-damper (a discrete PD controller).
+
+On every (delayed) joint state ``theta_k`` the wall answers with the torque
+(paper Sect. II, Fig. 2: ``F_k = -(alpha chi_k + beta (chi_k - chi_{k-1}))`` in
+physical units, plus the excitation torque of the experiment)::
+
+    tau_k = -K (theta_k - setpoint) - B (theta_k - theta_{k-1}) / T + excitation
+
+``K`` in Nm/rad, ``B`` in Nms/rad, ``T`` the sampling period in s, torques in Nm.  The
+result is saturated to ``+-torque_limit``.  The first sample has no predecessor; its
+damper term is zero (the joint is taken to be at rest).  Pure Python, no rclpy.
+"""
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class WallLimits:
+    """Bounds the wall's parameters must respect (set at start, fixed at run time)."""
+
+    stiffness_limit: float = 1.0e5
+    """Largest accepted stiffness K in Nm/rad."""
+    damping_limit: float = 1.0e3
+    """Largest accepted damping B in Nms/rad."""
+    torque_limit: float = 1.0e3
+    """The commanded torque is saturated to +- this, in Nm."""
+
+
+def check_wall_parameter(name: str, value, limits: WallLimits):
+    """Return why ``value`` is refused for wall parameter ``name``, or ``None`` if accepted.
+
+    ``stiffness`` must lie in ``[0, stiffness_limit]``, ``damping`` in ``[0, damping_limit]``,
+    ``period`` must be positive, ``setpoint`` and ``excitation`` finite.  Every value must be
+    a real number (``bool`` is not), and never NaN or infinite.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f'{name} must be a number, got {type(value).__name__} {value!r}'
+    if not math.isfinite(value):
+        return f'{name} must be finite, got {value}'
+    bounds = {
+        'stiffness': (0.0, limits.stiffness_limit, 'stiffness_limit'),
+        'damping': (0.0, limits.damping_limit, 'damping_limit'),
+    }
+    if name in bounds:
+        low, high, limit_name = bounds[name]
+        if value < low:
+            return f'{name} must be >= 0, got {value}'
+        if value > high:
+            return f'{name} {value} exceeds {limit_name} {high}'
+    if name == 'period' and value <= 0.0:
+        return f'period must be > 0 s, got {value}'
+    return None
+
+
+def check_wall_limits(limits: WallLimits):
+    """Return why the limits are unusable (each must be finite and > 0), or ``None``."""
+    for name in ('stiffness_limit', 'damping_limit', 'torque_limit'):
+        value = getattr(limits, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+            return f'{name} must be a finite number > 0, got {value!r}'
+    return None
+
+
+class VirtualWall:
+    """Spring-damper law with validated, run-time changeable gains.
+
+    :param stiffness: K in Nm/rad.
+    :param damping: B in Nms/rad.
+    :param setpoint: wall equilibrium in rad.
+    :param period: sampling period T in s (the damper's difference quotient).
+    :param limits: :class:`WallLimits`.
+    :raises ValueError: with the reason, if any value is refused.
+    """
+
+    def __init__(self, stiffness: float, damping: float, setpoint: float = 0.0,
+                 period: float = 1e-3, limits: WallLimits = WallLimits()):
+        reason = check_wall_limits(limits)
+        if reason:
+            raise ValueError(reason)
+        self.limits = limits
+        self.stiffness = self.damping = self.setpoint = 0.0
+        self.period = 1.0
+        self.excitation = 0.0
+        self.update(stiffness=stiffness, damping=damping, setpoint=setpoint, period=period)
+        self._previous = None
+
+    def update(self, **values) -> None:
+        """Set several parameters at once, all or nothing.
+
+        :raises ValueError: naming the first refused value; then nothing changes.
+        """
+        for name, value in values.items():
+            if name not in ('stiffness', 'damping', 'setpoint', 'period', 'excitation'):
+                raise ValueError(f'unknown wall parameter {name!r}')
+            reason = check_wall_parameter(name, value, self.limits)
+            if reason:
+                raise ValueError(reason)
+        for name, value in values.items():
+            setattr(self, name, float(value))
+        self._gain_damper = self.damping / self.period
+
+    def torque(self, theta: float) -> float:
+        """Return the wall torque in Nm for the joint angle ``theta`` (rad) of the next tick."""
+        previous = self._previous
+        self._previous = theta
+        velocity_term = 0.0 if previous is None else self._gain_damper * (theta - previous)
+        tau = -self.stiffness * (theta - self.setpoint) - velocity_term + self.excitation
+        limit = self.limits.torque_limit
+        return limit if tau > limit else -limit if tau < -limit else tau

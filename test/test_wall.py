@@ -1,0 +1,53 @@
+"""Tests of haptic_settle.wall: the spring-damper law and its parameter checks."""
+
+import math
+
+import pytest
+
+from haptic_settle.wall import VirtualWall, WallLimits, check_wall_parameter
+
+
+def test_spring_damper_law():
+    wall = VirtualWall(stiffness=100.0, damping=2.0, setpoint=0.1, period=1e-3)
+    assert wall.torque(0.3) == pytest.approx(-100.0 * 0.2)  # first sample: no damper term
+    tau = wall.torque(0.31)
+    assert tau == pytest.approx(-100.0 * 0.21 - 2.0 * 0.01 / 1e-3)
+    wall.update(excitation=15.0)
+    assert wall.torque(0.31) == pytest.approx(-100.0 * 0.21 + 15.0)
+
+
+def test_torque_is_saturated():
+    wall = VirtualWall(1000.0, 0.0, limits=WallLimits(torque_limit=50.0))
+    assert wall.torque(1.0) == -50.0
+    assert wall.torque(-1.0) == 50.0
+
+
+@pytest.mark.parametrize('name, value, words', [
+    ('stiffness', math.nan, 'finite'),
+    ('stiffness', -1.0, '>= 0'),
+    ('damping', -0.5, '>= 0'),
+    ('stiffness', 2.0e5, 'exceeds stiffness_limit'),
+    ('damping', 1.0e4, 'exceeds damping_limit'),
+    ('setpoint', math.inf, 'finite'),
+    ('period', 0.0, '> 0'),
+    ('stiffness', '100', 'must be a number'),
+    ('damping', True, 'must be a number'),
+])
+def test_refusals_have_reasons_and_keep_old_values(name, value, words):
+    limits = WallLimits()
+    assert words in check_wall_parameter(name, value, limits)
+    wall = VirtualWall(100.0, 2.0, 0.0, 1e-3, limits)
+    with pytest.raises(ValueError, match=words):
+        wall.update(**{'stiffness': 50.0, name: value})
+    assert (wall.stiffness, wall.damping, wall.setpoint, wall.period) == (100.0, 2.0, 0.0, 1e-3)
+
+
+def test_accepts_limits_and_integers():
+    limits = WallLimits(stiffness_limit=500.0, damping_limit=5.0)
+    assert check_wall_parameter('stiffness', 500.0, limits) is None
+    assert check_wall_parameter('damping', 0, limits) is None
+
+
+def test_bad_limits_refused():
+    with pytest.raises(ValueError, match='torque_limit'):
+        VirtualWall(1.0, 0.0, limits=WallLimits(torque_limit=-1.0))
