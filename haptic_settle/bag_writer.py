@@ -1,0 +1,317 @@
+"""Crash-safe rosbag2 MCAP bags of the step-excitation experiment (CONTRACT: bag format).
+
+The experiment records raw CDR messages (rclpy ``raw=True`` subscriptions) into one
+rosbag2 directory, storage ``mcap``, not split, written by ``rosbags`` (typestore
+``ROS2_JAZZY``), so ``rosbags``, ``ros2 bag`` and PlotJuggler open it.
+
+Crash safety.  ``rosbags``' own MCAP writer keeps the chunk index, the statistics and
+the footer in memory and writes them on ``close()``; a process that is killed before
+leaves a file that no reader opens (``File end magic is invalid``).  Here the MCAP
+storage writes its summary and footer at every :meth:`BagWriter.checkpoint` (the
+experiment checkpoints after each finished trial) and ``metadata.yaml`` is refreshed
+at the same time, so the bag on disk is a complete, indexed bag of every finished trial
+at all times.  Between checkpoints new records only live in memory.  A checkpoint
+extends the file by one block written over the old summary: the block's first byte (an
+MCAP opcode) is written as 0 first and set last, so a kill in the middle of the copy
+leaves a file whose records end cleanly at that zero byte; :func:`recover` rebuilds a
+readable bag from such a file (or from any MCAP cut short), and
+:meth:`BagWriter.resume` does so before it appends.
+
+Resuming rewrites the bag: every readable message of the old bag is copied into a new
+MCAP file that then atomically replaces the old one, and recording continues in it.
+"""
+
+import json
+import os
+import shutil
+from collections.abc import Iterator, Mapping
+from io import BytesIO
+from pathlib import Path
+
+from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError
+from rosbags.rosbag2.enums import StoragePlugin
+from rosbags.rosbag2.storage_mcap import McapReader, McapWriter
+from rosbags.typesys import Stores, get_typestore
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+FLOAT64 = 'std_msgs/msg/Float64'
+STRING = 'std_msgs/msg/String'
+
+#: The bag topics of CONTRACT (name -> message type), required and optional ones.
+TOPICS = {
+    '/joint_states': JOINT_STATE,
+    '/joint_command': JOINT_STATE,
+    '/excitation': FLOAT64,
+    '/trials': STRING,
+    '/delayed_joint_states': JOINT_STATE,
+    '/driver_status': STRING,
+}
+TRIALS_TOPIC = '/trials'
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+#: MCAP opcodes that end the data section (footer, data end).
+_END_OPCODES = {0x00, 0x02, 0x0F}
+
+
+class BagError(ValueError):
+    """A bag cannot be written or read; the message names the bag and the problem."""
+
+
+class _FileTail:
+    """The bytes that will extend an MCAP file at ``offset``, kept in memory.
+
+    It is the ``bio`` that ``rosbags``' :class:`McapWriter` writes its chunks and its
+    summary to: ``tell()`` is the position in the file, ``close()`` writes the block.
+    """
+
+    def __init__(self, fd: int, offset: int):
+        self.fd = fd
+        self.offset = offset
+        self.block = BytesIO()
+
+    def write(self, data) -> int:
+        return self.block.write(data)
+
+    def tell(self) -> int:
+        return self.offset + self.block.tell()
+
+    def close(self) -> None:
+        """Write the block over the old summary: opcode 0 first, the rest, the opcode."""
+        block = self.block.getbuffer()
+        if not block:
+            return
+        os.pwrite(self.fd, b'\x00', self.offset)
+        done = 1
+        while done < len(block):
+            done += os.pwrite(self.fd, block[done:], self.offset + done)
+        os.pwrite(self.fd, block[:1], self.offset)
+        os.ftruncate(self.fd, self.offset + len(block))
+        block.release()
+
+
+class _CheckpointMcapWriter(McapWriter):
+    """``rosbags``' MCAP storage writer whose ``close()`` is a checkpoint.
+
+    ``close()`` writes the pending chunk, the summary and the footer, and the writer
+    goes on: the next checkpoint writes over that summary.  :meth:`release` ends it.
+    """
+
+    def __init__(self, path: Path, compression):
+        super().__init__(path, compression)
+        self.bio.flush()
+        self.fd = os.dup(self.bio.fileno())
+        data_end = self.bio.tell()
+        self.bio.close()
+        self.bio = _FileTail(self.fd, data_end)
+
+    def close(self, version: int, metadata: str) -> None:
+        if self.chunk.bio.tell():
+            self.close_chunk()
+        data_end = self.bio.tell()
+        super().close(version, metadata)
+        self.bio = _FileTail(self.fd, data_end)
+
+    def release(self) -> None:
+        """Close the file (after a checkpoint)."""
+        os.close(self.fd)
+
+    abort = release
+
+
+class _CheckpointWriter(Writer):
+    """``rosbags``' rosbag2 writer that can write its summary and metadata any time."""
+
+    STORAGE_PLUGINS = {StoragePlugin.MCAP: _CheckpointMcapWriter}
+
+    def checkpoint(self) -> None:
+        """Write summary, footer and ``metadata.yaml`` for what was written so far."""
+        storage = self.storage
+        self.close()
+        self.storage = storage
+
+
+class BagWriter:
+    """Write raw CDR messages to a crash-safe rosbag2 MCAP bag; use as a context manager.
+
+    Args:
+        path: The bag directory; it must not exist (see :meth:`resume`).
+        topics: Topic name -> message type (e.g. ``'sensor_msgs/msg/JointState'``).
+
+    Raises:
+        BagError: The directory exists or cannot be created.
+
+    """
+
+    def __init__(self, path, topics: Mapping[str, str] = TOPICS):
+        self.path = Path(path)
+        self._writer = _CheckpointWriter(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        try:
+            self._writer.open()
+        except (WriterError, OSError) as error:
+            raise BagError(f'cannot create bag {self.path}: {error}') from None
+        self.connections = {
+            topic: self._writer.add_connection(topic, msgtype, typestore=TYPESTORE)
+            for topic, msgtype in topics.items()
+        }
+        self._writer.checkpoint()
+
+    @classmethod
+    def resume(cls, path, topics: Mapping[str, str] = TOPICS) -> 'BagWriter':
+        """Reopen the bag at ``path`` to append to it, recovering it if it was cut short.
+
+        Every readable message is copied into a new MCAP file, which then replaces the
+        old one atomically; a kill at any moment leaves either bag readable.
+
+        Raises:
+            BagError: ``path`` is not a bag this writer can read or recover.
+
+        """
+        path = Path(path)
+        mcap = _mcap_path(path)
+        scratch = path / '.resume'
+        if scratch.exists():
+            shutil.rmtree(scratch)
+        scratch.mkdir()
+        fresh = cls(scratch / mcap.stem, topics)
+        for topic, timestamp, data in _readable_messages(path):
+            if topic in fresh.connections:
+                fresh.write(topic, timestamp, data)
+        fresh.checkpoint()
+        storage = fresh._writer.storage
+        os.replace(storage.path, mcap)
+        storage.path = mcap
+        fresh._writer.metapath = path / 'metadata.yaml'
+        fresh.path = path
+        fresh.checkpoint()
+        shutil.rmtree(scratch)
+        return fresh
+
+    def write(self, topic: str, timestamp: int, data) -> None:
+        """Record one serialized (CDR) message of ``topic`` at log time ``timestamp`` (ns)."""
+        self._writer.write(self.connections[topic], timestamp, data)
+
+    def write_json(self, topic: str, timestamp: int, record: Mapping) -> None:
+        """Record ``record`` as a JSON ``std_msgs/String`` (the ``/trials`` events)."""
+        message = TYPESTORE.types[STRING](data=json.dumps(record, allow_nan=False))
+        self.write(topic, timestamp, TYPESTORE.serialize_cdr(message, STRING))
+
+    def checkpoint(self) -> None:
+        """Make everything written so far durable: summary, footer and metadata.yaml."""
+        self._writer.checkpoint()
+
+    def close(self) -> None:
+        """Checkpoint and close the bag."""
+        if self._writer.storage is None:
+            return
+        self.checkpoint()
+        self._writer.storage.release()
+        self._writer.storage = None
+
+    def __enter__(self) -> 'BagWriter':
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+
+def _mcap_path(path: Path) -> Path:
+    """Return the one MCAP file of the bag directory ``path``."""
+    if not path.is_dir():
+        raise BagError(f'{path}: no such bag directory')
+    files = sorted(path.glob('*.mcap'))
+    if len(files) != 1:
+        raise BagError(f'{path}: expected one .mcap file in the bag, found {len(files)}')
+    return files[0]
+
+
+def _readable_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
+    """Yield (topic, log time, data) of every message of the bag that can be read."""
+    reader = Reader(path)
+    try:
+        reader.open()
+    except (ReaderError, KeyError, ValueError):
+        yield from _salvage(_mcap_path(path))
+        return
+    try:
+        for connection, timestamp, data in reader.messages():
+            yield connection.topic, timestamp, data
+    finally:
+        reader.close()
+
+
+def _data_end(bio, start: int, size: int) -> int:
+    """Return the end of the last complete record of the data section from ``start``."""
+    position = start
+    while position + 9 <= size:
+        bio.seek(position)
+        opcode = bio.read(1)[0]
+        length = int.from_bytes(bio.read(8), 'little')
+        if opcode in _END_OPCODES or position + 9 + length > size:
+            break
+        position += 9 + length
+    return position
+
+
+def _salvage(mcap: Path) -> Iterator[tuple[str, int, bytes]]:
+    """Yield the messages of the complete records of an MCAP file cut short.
+
+    The records are scanned with ``rosbags``' own record parser (``meta_scan`` and
+    ``messages_scan`` of :class:`McapReader`), stopped at the last complete record.
+    """
+    with mcap.open('rb') as bio:
+        size = os.fstat(bio.fileno()).st_size
+        if bio.read(9) != MCAP_MAGIC + b'\x01':
+            raise BagError(f'{mcap}: not an MCAP file (bad magic or header)')
+        header_end = 17 + int.from_bytes(bio.read(8), 'little')
+        if header_end > size:
+            raise BagError(f'{mcap}: the MCAP header is cut short')
+        reader = McapReader(mcap)
+        reader.bio = bio
+        reader.data_start = header_end
+        reader.data_end = _data_end(bio, header_end, size)
+        try:
+            reader.meta_scan()
+            for connection, timestamp, data in reader.messages_scan(reader.connections):
+                yield connection.topic, timestamp, data
+        except ReaderError as error:
+            raise BagError(f'{mcap}: corrupt record: {error}') from None
+
+
+def recover(path) -> int:
+    """Rebuild a readable bag at ``path`` from what an interrupted writer left.
+
+    Returns:
+        The number of messages in the recovered bag.
+
+    Raises:
+        BagError: Nothing readable (not an MCAP bag).
+
+    """
+    with BagWriter.resume(path) as writer:
+        return sum(writer._writer.counts.values())
+
+
+def read_trials(path) -> tuple[dict | None, list[dict]]:
+    """Return the ``config`` event and the finished-trial records of ``/trials``, in order.
+
+    Raises:
+        BagError: The bag cannot be read (try :func:`recover`).
+
+    """
+    config = None
+    trials = []
+    try:
+        with Reader(Path(path)) as reader:
+            connections = [c for c in reader.connections if c.topic == TRIALS_TOPIC]
+            for _, _, data in reader.messages(connections=connections):
+                record = json.loads(TYPESTORE.deserialize_cdr(data, STRING).data)
+                if record.get('event') == 'config':
+                    config = record
+                else:
+                    trials.append(record)
+    except (ReaderError, OSError, ValueError) as error:
+        raise BagError(f'cannot read bag {path}: {error}') from None
+    trials.sort(key=lambda trial: trial['trial'])
+    return config, trials
