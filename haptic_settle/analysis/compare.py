@@ -1,0 +1,166 @@
+"""Experiment against theory, per total delay (paper Sect. VI.C-E, Figs. 8, 9, 10).
+
+For each added delay the trials give the experimental stability boundary (largest
+stable ``K`` for each ``B``, Fig. 8) and the experimental optimum (smallest ``C*`` of
+a stable trial, Fig. 9).  The theory is evaluated for the estimated plant
+(``alpha = K T^2 / I``, ``beta = B T / I``, ``delta = b T / I``, ``gamma = 0``, Table I)
+at the measured total delay ``d``:
+
+- ``theory_grid_Cstar_opt``: the best discrete cost over the pairs actually tested
+  (``theory.costmap.settling_costs(..., discrete=True)``);
+- ``theory_Cstar_opt``: the best discrete cost over all gains
+  (``theory.optimum.discrete_optimum``); ``theory_Cstar_opt_undamped`` the same for
+  ``delta = 0``, the paper's assumption (15 at ``d = 2``, 40 at ``d = 7``);
+- ``theory_C_opt`` / ``theory_C_opt_undamped``: the continuous optimal cost
+  (``theory.optimum.optimum``), and ``rule_of_thumb`` = ``C0 (d + 1)`` (eq. 6).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from haptic_settle.analysis.estimate import PlantEstimate
+from haptic_settle.analysis.measure import TrialMeasurement
+from haptic_settle.theory import costmap, optimum, rule
+
+__all__ = ['DelayComparison', 'compare_delays', 'theory_costs']
+
+
+@dataclass
+class DelayComparison:
+    """One total delay: its trials, the experimental results and the theory's.
+
+    Field names are the keys of ``results.json`` (``Cstar`` for ``C*``).
+    """
+
+    added_delay_ticks: int
+    total_delay_ticks: int
+    trials: int
+    stable_trials: int
+    Cstar_opt: float | None
+    K_opt: float | None
+    B_opt: float | None
+    theory_grid_Cstar_opt: float | None  # noqa: N815 (results.json key)
+    theory_grid_K_opt: float | None  # noqa: N815 (results.json key)
+    theory_grid_B_opt: float | None  # noqa: N815 (results.json key)
+    theory_Cstar_opt: float  # noqa: N815 (results.json key)
+    theory_K_opt: float | None  # noqa: N815 (results.json key)
+    theory_B_opt: float | None  # noqa: N815 (results.json key)
+    theory_Cstar_opt_undamped: float  # noqa: N815 (results.json key)
+    theory_C_opt: float  # noqa: N815 (results.json key)
+    theory_C_opt_undamped: float  # noqa: N815 (results.json key)
+    rule_of_thumb: float
+    matching_trials: int
+    boundary: list[dict] = field(default_factory=list)
+    measurements: list[TrialMeasurement] = field(default_factory=list, repr=False)
+    theory_trial_costs: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+
+    def as_dict(self) -> dict:
+        """JSON-ready entry of ``results.json``'s ``delays`` list."""
+        return {k: _plain(v) for k, v in self.__dict__.items()
+                if k not in ('measurements', 'theory_trial_costs')}
+
+
+def _plain(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, (np.floating, np.integer)):
+        return _plain(value.item())
+    if isinstance(value, list):
+        return [_plain(x) for x in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def normalized(plant: PlantEstimate, stiffness, damping):
+    """``(alpha, beta)`` of gains ``K`` (Nm/rad), ``B`` (Nms/rad) for the plant (Table I)."""
+    period, inertia = plant.period, plant.inertia
+    return (np.asarray(stiffness, float) * period ** 2 / inertia,
+            np.asarray(damping, float) * period / inertia)
+
+
+def theory_costs(plant: PlantEstimate, delay: float, threshold: float, stiffness, damping):
+    """Discrete costs ``C*`` the theory predicts for gains ``(K, B)`` on the estimated plant."""
+    alpha, beta = normalized(plant, stiffness, damping)
+    return np.asarray(costmap.settling_costs(alpha, beta, delay, threshold=threshold,
+                                             gamma=0.0, delta=plant.delta, discrete=True),
+                      dtype=float)
+
+
+def _boundary(stable_by_b: dict, unstable_by_b: dict) -> list[dict]:
+    """Largest stable ``K`` and smallest unstable ``K`` above it, for each tested ``B``."""
+    rows = []
+    for damping in sorted(set(stable_by_b) | set(unstable_by_b)):
+        stable = max(stable_by_b.get(damping, []), default=None)
+        above = [k for k in unstable_by_b.get(damping, []) if stable is None or k > stable]
+        rows.append({'B': damping, 'K_max_stable': stable,
+                     'K_min_unstable': min(above, default=None)})
+    return rows
+
+
+def _best(costs: np.ndarray, stiffness: np.ndarray, damping: np.ndarray):
+    """Smallest finite cost with its gains (ties: smallest ``K``, then ``B``)."""
+    finite = np.isfinite(costs)
+    if not finite.any():
+        return None, None, None
+    order = np.lexsort((damping[finite], stiffness[finite], costs[finite]))
+    i = np.flatnonzero(finite)[order[0]]
+    return float(costs[i]), float(stiffness[i]), float(damping[i])
+
+
+def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
+                  threshold: float) -> DelayComparison:
+    """Compare the trials of one added delay with the theory for the estimated plant."""
+    added = measurements[0].added_delay_ticks
+    measured = [m.delay_ticks for m in measurements if m.delay_ticks is not None]
+    if measured:
+        total = max(set(measured), key=measured.count)
+    else:
+        total = (plant.delay_ticks or 0) + added
+    stiffness = np.array([m.stiffness for m in measurements])
+    damping = np.array([m.damping for m in measurements])
+    stable = np.array([m.stable for m in measurements])
+    cstar = np.array([m.cstar if m.stable else math.inf for m in measurements])
+    stable_by_b, unstable_by_b = defaultdict(list), defaultdict(list)
+    for m, ok in zip(measurements, stable, strict=True):
+        (stable_by_b if ok else unstable_by_b)[m.damping].append(m.stiffness)
+    best = _best(cstar, stiffness, damping)
+    if plant.inertia and plant.inertia > 0:
+        predicted = theory_costs(plant, total, threshold, stiffness, damping)
+        grid = _best(predicted, stiffness, damping)
+        matching = int(np.count_nonzero(stable & (predicted == cstar)))
+        discrete = optimum.discrete_optimum(total, threshold, 0.0, plant.delta)
+        theory_k = discrete.alpha * plant.inertia / plant.period ** 2
+        theory_b = discrete.beta * plant.inertia / plant.period
+        theory_cost = float(discrete.discrete_cost)
+    else:
+        predicted = np.full(len(measurements), math.nan)
+        grid, matching = (None, None, None), 0
+        theory_k = theory_b = None
+        theory_cost = math.nan
+    undamped = optimum.discrete_optimum(total, threshold, 0.0, 0.0)
+    return DelayComparison(
+        added_delay_ticks=added, total_delay_ticks=int(total), trials=len(measurements),
+        stable_trials=int(stable.sum()), Cstar_opt=best[0], K_opt=best[1], B_opt=best[2],
+        theory_grid_Cstar_opt=grid[0], theory_grid_K_opt=grid[1], theory_grid_B_opt=grid[2],
+        theory_Cstar_opt=theory_cost, theory_K_opt=theory_k, theory_B_opt=theory_b,
+        theory_Cstar_opt_undamped=float(undamped.discrete_cost),
+        theory_C_opt=float(optimum.optimum(total, threshold, 0.0, plant.delta).cost),
+        theory_C_opt_undamped=float(optimum.optimum(total, threshold, 0.0, 0.0).cost),
+        rule_of_thumb=float(rule.rule_cost(total, threshold)), matching_trials=matching,
+        boundary=_boundary(stable_by_b, unstable_by_b), measurements=measurements,
+        theory_trial_costs=predicted)
+
+
+def compare_delays(measurements: list[TrialMeasurement], plant: PlantEstimate,
+                   threshold: float) -> list[DelayComparison]:
+    """One :class:`DelayComparison` per added delay, in increasing order of delay."""
+    groups: dict[int, list[TrialMeasurement]] = defaultdict(list)
+    for m in measurements:
+        groups[m.added_delay_ticks].append(m)
+    return [compare_delay(groups[added], plant, threshold) for added in sorted(groups)]

@@ -1,0 +1,104 @@
+"""The plant as seen from the controller, estimated from all trials (paper Sect. VI.B).
+
+- Delay: every trial measures its total loop delay ``d`` twice (stamps, step onset,
+  see :mod:`~haptic_settle.analysis.measure`); the intrinsic delay is the most
+  frequent ``d - added_delay_ticks``.
+- Inertia and physical damping: the least-squares solution of the momentum balance
+  pooled over the windows of all settled trials (sum of their normal equations); the
+  spread is that of the per-trial solutions.
+- Physical stiffness: assumed zero, as in the paper (no human operator).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from haptic_settle.analysis.measure import TrialMeasurement
+
+__all__ = ['PlantEstimate', 'Spread', 'estimate_plant']
+
+
+@dataclass(frozen=True)
+class Spread:
+    """An estimate with the spread of the per-trial values it summarizes."""
+
+    value: float | None
+    std: float | None
+    min: float | None
+    max: float | None
+    count: int
+
+    @classmethod
+    def of(cls, values: Iterable[float], value: float | None = None) -> Spread:
+        """Summarize ``values``; ``value`` overrides the central value (default: median)."""
+        array = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
+        if not array.size:
+            return cls(value, None, None, None, 0)
+        center = float(np.median(array)) if value is None else value
+        return cls(center, float(array.std()), float(array.min()), float(array.max()),
+                   int(array.size))
+
+
+@dataclass(frozen=True)
+class PlantEstimate:
+    """Estimated plant: ``delay_ticks`` (intrinsic), ``inertia`` (kg m^2), ``damping`` (Nms/rad).
+
+    ``delay_stamps`` / ``delay_onset`` are the per-trial intrinsic delays from the two
+    methods, ``inertia_spread`` / ``damping_spread`` the per-trial momentum fits.
+    """
+
+    period: float
+    delay_ticks: int | None
+    delay_stamps: Spread
+    delay_onset: Spread
+    inertia: float | None
+    inertia_spread: Spread
+    damping: float | None
+    damping_spread: Spread
+    stiffness: float = 0.0
+
+    @property
+    def delta(self) -> float:
+        """Normalized physical damping ``delta = b T / m`` (Table I); 0 when unknown."""
+        if not self.inertia or self.damping is None:
+            return 0.0
+        return max(self.damping, 0.0) * self.period / self.inertia
+
+    def as_dict(self) -> dict:
+        """JSON-ready dictionary (``results.json``'s ``plant``)."""
+        result = asdict(self)
+        result['delta'] = self.delta
+        return result
+
+
+def _mode(values: list[int]) -> int | None:
+    if not values:
+        return None
+    counts = Counter(values).most_common()
+    return min(v for v, c in counts if c == counts[0][1])
+
+
+def estimate_plant(measurements: list[TrialMeasurement], period: float) -> PlantEstimate:
+    """Pool the trials' measurements into one plant estimate (see the module docstring)."""
+    stamps = [m.delay_stamps - m.added_delay_ticks for m in measurements
+              if m.delay_stamps is not None]
+    onset = [m.delay_onset - m.added_delay_ticks for m in measurements
+             if m.delay_onset is not None]
+    delay = _mode(stamps) if stamps else _mode(onset)
+    gram = sum((m.gram for m in measurements), np.zeros((2, 2)))
+    rhs = sum((m.rhs for m in measurements), np.zeros(2))
+    inertia = damping = None
+    if np.linalg.matrix_rank(gram) == 2:
+        inertia, damping = (float(x) for x in np.linalg.solve(gram, rhs))
+    return PlantEstimate(
+        period=period, delay_ticks=delay,
+        delay_stamps=Spread.of(stamps, None if delay is None or not stamps else float(delay)),
+        delay_onset=Spread.of(onset, _mode(onset) if onset else None),
+        inertia=inertia, inertia_spread=Spread.of([m.inertia for m in measurements], inertia),
+        damping=damping,
+        damping_spread=Spread.of([m.physical_damping for m in measurements], damping))

@@ -1,0 +1,187 @@
+"""Per-trial measurements: the discrete settling cost and the plant as the controller sees it.
+
+For one :class:`~haptic_settle.analysis.trials.TrialData` (Sect. VI.B, VI.D):
+
+- ``C*`` of the sampled response (``theory.settling.discrete_settling_cost``): samples
+  from the onset ``n0``, initial ``theta_{n0}``, final ``setpoint + tau0 / K``;
+- the excitation command ``s_e``: the last command before the onset that jumps by
+  ``tau0`` (CONTRACT: the first command carrying the new excitation);
+- the loop delay from the stamps: the lag ``L`` for which the applied torque
+  ``joint_states.effort[j]`` equals the command stamped ``j - L``;
+- the loop delay from the step onset: the first tick whose acceleration (second
+  difference of the position) changes after ``s_e`` is ``n0 + 1``, so ``d = n0 - s_e``;
+- the momentum balance of the response (``k = 0``, as in the paper): over each window
+  ``[a, b]`` of the hybrid system ``I (v_b - v_a) = T sum_{a <= j < b} u_j - b (theta_b -
+  theta_a)`` holds exactly (the integral of the held torque is ``T`` times the sum), a
+  linear equation in the inertia ``I`` and the physical damping ``b``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from haptic_settle.analysis.trials import TrialData
+from haptic_settle.theory.settling import discrete_settling_cost
+
+__all__ = ['MOMENTUM_WINDOW', 'TrialMeasurement', 'measure_trial']
+
+#: Ticks per window of the momentum balance (Sect. VI.B, conservation of momentum).
+MOMENTUM_WINDOW = 10
+#: Largest loop delay searched, in ticks (the pre-onset part of a trial is longer).
+MAX_DELAY_TICKS = 48
+#: A command jump of at least this share of ``tau0`` marks the excitation.
+_JUMP_SHARE = 0.5
+#: The acceleration has "changed" when it moved by this share of its first step.
+_ONSET_SHARE = 0.05
+
+
+@dataclass(frozen=True)
+class TrialMeasurement:
+    """What one trial says: its cost, and its share of the plant estimate.
+
+    ``cstar`` is inf when the record ends outside the band and NaN without data;
+    delays are in ticks (``None`` when not measurable); ``gram`` (2 x 2) and ``rhs``
+    (2) are the normal equations of the momentum balance for ``[I, b]``.
+    """
+
+    trial: int
+    stiffness: float
+    damping: float
+    added_delay_ticks: int
+    verdict: str
+    threshold: float
+    cstar: float
+    cstar_recorded: float | None
+    excitation_tick: int | None
+    delay_stamps: int | None
+    delay_onset: int | None
+    inertia: float | None
+    physical_damping: float | None
+    gram: NDArray[np.float64]
+    rhs: NDArray[np.float64]
+    missing: int
+
+    @property
+    def stable(self) -> bool:
+        """Settled according to the experiment and to the samples."""
+        return self.verdict == 'settled' and math.isfinite(self.cstar)
+
+    @property
+    def delay_ticks(self) -> int | None:
+        """Total loop delay of the trial: from the stamps, else from the onset."""
+        return self.delay_stamps if self.delay_stamps is not None else self.delay_onset
+
+
+def _number(value, default=math.nan) -> float:
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) \
+        else default
+
+
+def settling_cost(data: TrialData, threshold: float) -> float:
+    """``C*`` of the trial's sampled response; ``final = setpoint + tau0 / K`` (CONTRACT)."""
+    event = data.event
+    stiffness, tau0 = _number(event.get('K')), _number(event.get('tau0'))
+    setpoint = _number(event.get('setpoint'), 0.0)
+    response = data.response
+    if not response.size or math.isnan(response[0]):
+        return math.nan
+    if not stiffness > 0.0 or math.isnan(tau0):
+        return math.inf
+    present = response[~np.isnan(response)]
+    return float(discrete_settling_cost(present, response[0], setpoint + tau0 / stiffness,
+                                        threshold))
+
+
+def excitation_index(command: NDArray[np.float64], tau0: float, onset: int) -> int | None:
+    """Index of the command that first carries the excitation: the last ``tau0`` jump <= onset."""
+    if not tau0:
+        return None
+    jumps = np.diff(command[:onset + 1]) * math.copysign(1.0, tau0)
+    found = np.flatnonzero(jumps >= _JUMP_SHARE * abs(tau0))
+    return int(found[-1]) + 1 if found.size else None
+
+
+def delay_from_stamps(effort: NDArray[np.float64], command: NDArray[np.float64], start: int
+                      ) -> int | None:
+    """Lag ``L`` minimizing ``mean |effort[j] - command[j - L]|`` over ``j >= start``."""
+    n = effort.size
+    best, best_error = None, math.inf
+    for lag in range(min(MAX_DELAY_TICKS, n - start - 1) + 1):
+        first = max(start, lag)
+        difference = np.abs(effort[first:] - command[first - lag:n - lag])
+        difference = difference[~np.isnan(difference)]
+        if difference.size:
+            error = float(difference.mean())
+            if error < best_error:
+                best, best_error = lag, error
+    return best
+
+
+def delay_from_onset(position: NDArray[np.float64], excitation: int) -> int | None:
+    """``n0 - s_e``, ``n0 + 1`` being the first tick whose acceleration changes after ``s_e``."""
+    acceleration = np.full(position.size, np.nan)
+    acceleration[2:] = np.diff(position, 2)  # acceleration[k] uses theta_{k-2..k}
+    before = acceleration[max(2, excitation - 16):excitation + 1]
+    before = before[~np.isnan(before)]
+    if not before.size:
+        return None
+    after = acceleration[excitation + 1:excitation + MAX_DELAY_TICKS + 3] - np.median(before)
+    noise = float(np.max(np.abs(before - np.median(before))))
+    scale = float(np.nanmax(np.abs(after))) if np.any(~np.isnan(after)) else 0.0
+    if not scale > 3.0 * noise:
+        return None
+    changed = np.flatnonzero(np.abs(after) > max(_ONSET_SHARE * scale, 3.0 * noise))
+    return int(changed[0]) if changed.size else None  # (excitation + 1 + i) - 1 - excitation
+
+
+def momentum_equations(data: TrialData, window: int = MOMENTUM_WINDOW
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Rows ``[v_b - v_a, theta_b - theta_a]`` and right sides ``T sum u`` of the response."""
+    start = data.onset
+    bounds = np.arange(start, data.position.size, window)
+    if bounds.size < 2:
+        return np.zeros((0, 2)), np.zeros(0)
+    a, b = bounds[:-1], bounds[1:]
+    cumulative = np.concatenate(([0.0], np.cumsum(data.effort)))
+    impulse = data.period * (cumulative[b] - cumulative[a])
+    rows = np.column_stack((data.velocity[b] - data.velocity[a],
+                            data.position[b] - data.position[a]))
+    good = np.isfinite(impulse) & np.all(np.isfinite(rows), axis=1)
+    return rows[good], impulse[good]
+
+
+def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasurement:
+    """Measure one trial; ``threshold`` defaults to the trial's own (else 2 %)."""
+    event = data.event
+    if threshold is None:
+        threshold = _number(event.get('threshold'), 0.02)
+    verdict = str(event.get('verdict', 'unknown'))
+    cstar = settling_cost(data, threshold)
+    excitation = excitation_index(data.command, _number(event.get('tau0'), 0.0), data.onset)
+    delay_stamps = delay_onset = None
+    if excitation is not None:
+        delay_stamps = delay_from_stamps(data.effort, data.command, excitation)
+        delay_onset = delay_from_onset(data.position, excitation)
+    gram, rhs = np.zeros((2, 2)), np.zeros(2)
+    inertia = physical_damping = None
+    if verdict == 'settled' and math.isfinite(cstar):
+        rows, impulse = momentum_equations(data)
+        if rows.shape[0] >= 2:
+            gram, rhs = rows.T @ rows, rows.T @ impulse
+            solution, _, rank, _ = np.linalg.lstsq(rows, impulse, rcond=None)
+            if rank == 2:
+                inertia, physical_damping = float(solution[0]), float(solution[1])
+    recorded = event.get('Cstar')
+    return TrialMeasurement(
+        trial=int(_number(event.get('trial'), -1)), stiffness=_number(event.get('K')),
+        damping=_number(event.get('B')),
+        added_delay_ticks=int(_number(event.get('added_delay_ticks'), 0)), verdict=verdict,
+        threshold=threshold, cstar=cstar,
+        cstar_recorded=float(recorded) if isinstance(recorded, (int, float)) else None,
+        excitation_tick=None if excitation is None else data.first_tick + excitation,
+        delay_stamps=delay_stamps, delay_onset=delay_onset, inertia=inertia,
+        physical_damping=physical_damping, gram=gram, rhs=rhs, missing=data.missing)
