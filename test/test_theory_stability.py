@@ -5,6 +5,7 @@ import pytest
 from scipy.signal import cont2discrete
 
 from haptic_settle.theory.plant import zoh
+from haptic_settle.theory.response import closed_loop_matrices
 from haptic_settle.theory.stability import (
     closed_loop_poles,
     d_decomposition,
@@ -74,6 +75,17 @@ def test_poles_are_eigenvalues_of_closed_loop_state_matrix(delay, gamma, delta):
         distance = np.abs(poles[:, None] - reference[None, :])
         assert distance.min(axis=1).max() < 1e-7
         assert distance.min(axis=0).max() < 1e-7
+
+
+@pytest.mark.parametrize('delay', [0.0, 0.5, 2.0, 3.75])
+def test_poles_are_eigenvalues_of_the_response_models_matrix(delay):
+    alpha, beta = np.meshgrid([0.01, 0.1, 0.5], [0.05, 0.4, 1.5])
+    matrices, _ = closed_loop_matrices(alpha, beta, delay, 0.001, 0.02)
+    reference = np.linalg.eigvals(matrices)
+    poles = closed_loop_poles(alpha, beta, delay, 0.001, 0.02)
+    distance = np.abs(poles[..., :, None] - reference[..., None, :])
+    assert distance.min(axis=-1).max() < 1e-7
+    assert distance.min(axis=-2).max() < 1e-7
 
 
 def test_polynomial_is_linear_in_the_gains():

@@ -40,7 +40,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import companion
 from scipy.optimize import brentq, minimize_scalar
 
-from haptic_settle.theory.plant import zoh
+from .plant import zoh
+from .response import split_delay
 
 __all__ = [
     'LoopPolynomials', 'StabilityRegion', 'closed_loop_poles', 'd_decomposition',
@@ -118,19 +119,10 @@ class StabilityRegion:
     bounding_box: tuple[float, float, float, float]
 
 
-def _check_delay(delay: float) -> float:
-    delay = float(delay)
-    if not np.isfinite(delay) or delay < 0.0:
-        raise ValueError(f'delay factor d must be finite and >= 0, got {delay!r}')
-    return delay
-
-
 def _delayed_plant(delay: float, gamma: float, delta: float
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Return ``num``, ``den`` of :func:`delayed_plant` and ``Phi(1)``."""
-    delay = _check_delay(delay)
-    whole = int(np.floor(delay))
-    fraction = delay - whole
+    whole, fraction = split_delay(delay)
     phi_late, gamma_late = zoh(1.0, delta, gamma, 1.0 - fraction)
     phi_early, gamma_early = zoh(1.0, delta, gamma, fraction)
     phi = phi_late @ phi_early
@@ -156,7 +148,9 @@ def delayed_plant(delay: float, gamma: float = 0.0, delta: float = 0.0
     Parameters
     ----------
     delay : float
-        Delay factor ``d = t_d / T`` (sampling periods); >= 0, any real value.
+        Delay factor ``d = t_d / T`` (sampling periods); >= 0, any real value (a
+        fractional part within 1e-12 of 0 or 1 counts as integer, as in
+        :func:`.response.split_delay`).
     gamma, delta : float
         Normalized physical stiffness and damping (Table I); >= 0.
 
