@@ -81,15 +81,14 @@ def main(argv=None):
     rclpy.init(args=ros_args)
     for name in args.ignore:
         signal.signal(getattr(signal, name), signal.SIG_IGN)
-    node = Talker(args.crash_after, args.exit_after)
-    print(f'harness_node pid {os.getpid()} up', flush=True)
     try:
+        node = Talker(args.crash_after, args.exit_after)
+        print(f'harness_node pid {os.getpid()} up', flush=True)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         if args.traceback_on_shutdown:
             raise
     finally:
-        node.destroy_node()
         rclpy.try_shutdown()
     return 0
 

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 import rclpy
-from rcl_interfaces.srv import GetParameters, SetParameters
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -239,8 +239,9 @@ class RosGraph:
     # -- processes --------------------------------------------------------------------------
 
     def start(self, executable, *args, node=..., namespace='/', params=None, params_file=None,
-              remap=None, ros_args=(), env=None, cwd=None, expect_exit=False, timeout=30.0):
-        """Start a node process, by default waiting until its node is discovered.
+              remap=None, ros_args=(), env=None, cwd=None, expect_exit=False, spinning=True,
+              timeout=30.0):
+        """Start a node process, by default waiting until its node is discovered and spins.
 
         The command is ``executable *args --ros-args [-p k:=v] [--params-file f]
         [-r from:=to] *ros_args``.
@@ -257,7 +258,9 @@ class RosGraph:
         :param env: extra environment variables for this process.
         :param cwd: working directory (default: the graph's tmp directory).
         :param expect_exit: the process may end by itself (otherwise that is a failure).
-        :param timeout: seconds to wait for discovery.
+        :param spinning: after discovery, also wait until the node answers on its parameter
+            service, i.e. it is fully constructed and spinning (see :meth:`wait_for_spinning`).
+        :param timeout: seconds to wait for each of discovery and the answer.
         :returns: the :class:`NodeProcess`.
         """
         argv = [executable_path(executable), *map(str, args), '--ros-args']
@@ -282,6 +285,8 @@ class RosGraph:
         self.processes.append(process)
         if node is not None:
             self.wait_for_node(node, namespace, timeout)
+            if spinning:
+                self.wait_for_spinning(node, namespace, timeout)
         return process
 
     def stop(self, process, sigint_timeout=None):
@@ -347,6 +352,15 @@ class RosGraph:
         """Wait until node ``namespace/name`` is discovered."""
         self.spin_until(lambda: (name, namespace) in self.probe.get_node_names_and_namespaces(),
                         timeout, f'node {namespace.rstrip("/")}/{name}')
+
+    def wait_for_spinning(self, name, namespace='/', timeout=30.0):
+        """Wait until node ``namespace/name`` answers a ``list_parameters`` request.
+
+        A node is discovered as soon as its constructor creates it; it answers only once
+        the constructor has finished and an executor spins it.
+        """
+        node = f'{namespace.rstrip("/")}/{name}'
+        self.call(ListParameters, f'{node}/list_parameters', ListParameters.Request(), timeout)
 
     def wait_for_publishers(self, topic, count=1, timeout=30.0):
         """Wait until ``topic`` has ``count`` publishers; return their TopicEndpointInfo list."""
