@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import companion
 from scipy.optimize import brentq, minimize_scalar
 
-from .plant import zoh
+from .plant import free_response
 from .response import split_delay
 
 __all__ = [
@@ -123,8 +123,10 @@ def _delayed_plant(delay: float, gamma: float, delta: float
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Return ``num``, ``den`` of :func:`delayed_plant` and ``Phi(1)``."""
     whole, fraction = split_delay(delay)
-    phi_late, gamma_late = zoh(1.0, delta, gamma, 1.0 - fraction)
-    phi_early, gamma_early = zoh(1.0, delta, gamma, fraction)
+    # Closed-form ZOH of the two sub-steps (no expm), [early f, late 1 - f].
+    hold = free_response(gamma, delta, [fraction, 1.0 - fraction])
+    phis = np.array([[hold.p11, hold.p12], [hold.p21, hold.p22]]).transpose(2, 0, 1)
+    (phi_early, phi_late), (gamma_early, gamma_late) = phis, np.column_stack([hold.g1, hold.g2])
     phi = phi_late @ phi_early
     if fraction > 0.0:
         # Input polynomial vector Gamma(1 - f) z + Phi(1 - f) Gamma(f), per state.
