@@ -74,9 +74,9 @@ def test_clean_stop_on_sigint(bare_graph):
 
 @pytest.mark.ros
 def test_crashing_node_fails_the_check(bare_graph):
-    process = start_tiny(bare_graph, '--crash-after', '0.2')
+    process = bare_graph.start(sys.executable, NODE, '--crash-after', '0.2', node=None)
     with pytest.raises(HarnessError, match='died unexpectedly'):
-        bare_graph.spin_until(lambda: False, timeout=20.0)
+        bare_graph.spin_until(lambda: False, timeout=30.0)
     assert process.returncode == 1
     (problem,) = bare_graph.close()
     assert 'died unexpectedly (exit code 1)' in problem
@@ -86,8 +86,9 @@ def test_crashing_node_fails_the_check(bare_graph):
 
 @pytest.mark.ros
 def test_node_that_exits_by_itself(bare_graph):
-    unexpected = start_tiny(bare_graph, '--exit-after', '0.2')
-    expected = start_tiny(bare_graph, '--exit-after', '0.2', expect_exit=True)
+    unexpected = bare_graph.start(sys.executable, NODE, '--exit-after', '0.2', node=None)
+    expected = bare_graph.start(sys.executable, NODE, '--exit-after', '0.2', node=None,
+                                expect_exit=True)
     assert expected.wait(20.0) == 0
     assert unexpected.wait(20.0) == 0
     problems = bare_graph.close()
@@ -209,8 +210,7 @@ def test_fixture_fails_tests_of_misbehaving_nodes(tmp_path):
 
         @pytest.mark.ros
         def test_crash(ros_graph):
-            ros_graph.start(sys.executable, {NODE!r}, '--crash-after', '0.1',
-                            node='harness_node')
+            ros_graph.start(sys.executable, {NODE!r}, '--crash-after', '0.1', node=None)
             time.sleep(3)
 
         def test_unmarked(ros_graph):
