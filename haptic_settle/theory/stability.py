@@ -279,16 +279,17 @@ def d_decomposition(omega: ArrayLike, delay: float, gamma: float = 0.0, delta: f
     return _curve(loop_polynomials(delay, gamma, delta), omega)
 
 
-def _curve_start(polynomials: LoopPolynomials) -> tuple[float, float]:
-    """Limit of the D-decomposition curve at ``omega -> 0``: a point on ``z = 1``'s line.
+def _start_beta(polynomials: LoopPolynomials) -> float:
+    """``beta`` at the start (``omega -> 0``) of the D-decomposition curve.
 
-    With ``R(z) = -a(z) / num(z)`` (real on the real axis), ``alpha -> R(1)`` and
-    ``beta -> R'(1) - R(1)``; ``R(1) = -gamma`` since the static gain is ``1 / gamma``.
+    With ``R(z) = -a(z) / num(z)`` (real on the real axis) the curve tends to
+    ``alpha = R(1)``, ``beta = R'(1) - R(1)``; ``R(1) = -gamma`` (static gain
+    ``1 / gamma``), so it starts on the line of ``z = 1``.
     """
     a, num = polynomials.a_at(np.array(1.0 + 0j)).real, np.polyval(polynomials.num, 1.0)
     slope = (np.polyval(np.polyder(polynomials.a), 1.0) * num
              - a * np.polyval(np.polyder(polynomials.num), 1.0)) / num ** 2
-    return float(-a / num), float(a / num - slope)
+    return float(a / num - slope)
 
 
 def _refined_maximum(values_at: Callable[[float], float], omega: NDArray[np.float64],
@@ -338,27 +339,27 @@ def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
     if n_points < 8:
         raise ValueError(f'n_points must be >= 8, got {n_points!r}')
     polynomials = loop_polynomials(delay, gamma, delta)
+    alpha_min = 0.0 - float(gamma)  # the alpha_min of z = 1 (0.0, not -0.0, for gamma = 0)
     omega = np.linspace(0.0, np.pi, _SEARCH_POINTS + 1)[1:-1]
     alpha, beta = _curve(polynomials, omega)
-    returns = np.flatnonzero((alpha[:-1] > -gamma) & (alpha[1:] <= -gamma))
+    returns = np.flatnonzero((alpha[:-1] > alpha_min) & (alpha[1:] <= alpha_min))
     if len(returns) == 0:
         raise ValueError(f'no bounded stable region for d={delay}, gamma={gamma}, '
                          f'delta={delta}')
     last = returns[0]
-    omega_c = brentq(lambda w: _curve(polynomials, w)[0] + gamma, omega[last],
+    omega_c = brentq(lambda w: _curve(polynomials, w)[0] - alpha_min, omega[last],
                      omega[last + 1], xtol=1e-15)
-    start_alpha, start_beta = _curve_start(polynomials)
+    start_beta = _start_beta(polynomials)
     end_beta = float(_curve(polynomials, omega_c)[1])
 
     dense = np.concatenate([[0.0], omega[: last + 1], [omega_c]])
-    dense_alpha = np.concatenate([[start_alpha], alpha[: last + 1], [-gamma]])
+    dense_alpha = np.concatenate([[alpha_min], alpha[: last + 1], [alpha_min]])
     dense_beta = np.concatenate([[start_beta], beta[: last + 1], [end_beta]])
     num_at_minus_one = np.polyval(polynomials.num, -1.0)
     if num_at_minus_one != 0.0:
-        # Pole at z = -1: the line alpha + 2 beta = level.
+        # Pole at z = -1: the alpha_min alpha + 2 beta = level.
         level = np.polyval(polynomials.a, -1.0) / num_at_minus_one
-        side = np.sign(np.append(dense_alpha + 2.0 * dense_beta - level,
-                                 start_alpha + 2.0 * start_beta - level))
+        side = np.sign(dense_alpha + 2.0 * dense_beta - level)
         if np.any(side != side[0]):
             raise ValueError(f'the z = -1 boundary cuts the stable region for d={delay}, '
                              f'gamma={gamma}, delta={delta}; not supported')
@@ -378,10 +379,10 @@ def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
     inner = np.interp(np.linspace(0.0, arc[-1], n_points - 1)[1:-1], arc, dense)
     curve_alpha, curve_beta = _curve(polynomials, inner)
     boundary = np.column_stack([
-        np.concatenate([[start_alpha], curve_alpha, [-gamma, start_alpha]]),
+        np.concatenate([[alpha_min], curve_alpha, [alpha_min, alpha_min]]),
         np.concatenate([[start_beta], curve_beta, [end_beta, start_beta]]),
     ])
     return StabilityRegion(delay=float(delay), gamma=float(gamma), delta=float(delta),
                            boundary=boundary, alpha_max=alpha_max,
                            beta_at_alpha_max=beta_at(omega_star),
-                           bounding_box=(-float(gamma), alpha_max, beta_min, beta_max))
+                           bounding_box=(alpha_min, alpha_max, beta_min, beta_max))
