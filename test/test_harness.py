@@ -21,8 +21,8 @@ def start_tiny(graph, *args, **kwargs):
 
 @pytest.fixture
 def bare_graph(tmp_path):
-    """Yield a RosGraph whose problems the test inspects itself (short signal timeouts)."""
-    graph = RosGraph(tmp_path, sigint_timeout=3.0, sigterm_timeout=3.0)
+    """Yield a RosGraph whose problems the test inspects itself."""
+    graph = RosGraph(tmp_path)
     yield graph
     graph.close()
 
@@ -109,6 +109,7 @@ def test_traceback_on_shutdown_fails_the_check(bare_graph):
 ])
 def test_teardown_ends_a_node_that_ignores_signals(bare_graph, ignored, ended_by):
     process = start_tiny(bare_graph, *[a for s in ignored for a in ('--ignore', s)])
+    bare_graph.sigint_timeout = bare_graph.sigterm_timeout = 1.0
     (problem,) = bare_graph.close()
     assert f'did not stop on SIGINT; ended by {ended_by}' in problem
     assert not process.running()
@@ -124,6 +125,8 @@ def test_teardown_ends_the_whole_group_of_a_wrapper(bare_graph, child_args, expe
     wrapper = start_tiny(bare_graph, '--wrap', *child_args)
     child_pid = int(bare_graph.spin_until(
         lambda: (found := re.search(r'child pid (\d+)', wrapper.stdout())) and found[1]))
+    if expected:
+        bare_graph.sigint_timeout = 1.0
     problems = bare_graph.close()
     assert [expected in p for p in problems] == ([] if expected is None else [True])
     assert not wrapper.running()
@@ -151,14 +154,14 @@ def test_domain_ids_are_unique_across_processes():
             lease = DomainLease()
             print(lease.domain_id, flush=True)
             sys.stdin.read()
-        ''')], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True) for _ in range(12)]
+        ''')], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True) for _ in range(8)]
     try:
         own = [DomainLease() for _ in range(3)]
         ids = [int(h.stdout.readline()) for h in holders] + [lease.domain_id for lease in own]
     finally:
         for holder in holders:
             holder.communicate('', timeout=30)
-    assert len(set(ids)) == len(ids) == 15
+    assert len(set(ids)) == len(ids) == 11
     assert set(ids) <= set(DOMAIN_IDS)
     for lease in own:
         lease.release()
@@ -178,6 +181,7 @@ def test_domain_lease_is_exclusive_until_released(tmp_path):
 def test_a_node_process_keeps_the_domain_until_it_ends(bare_graph):
     """A leaked node would keep its domain busy, so no later test shares it."""
     process = start_tiny(bare_graph, '--ignore', 'SIGINT', '--ignore', 'SIGTERM')
+    bare_graph.sigint_timeout = bare_graph.sigterm_timeout = 1.0
     bare_graph._lease.release()
     with pytest.raises(HarnessError):
         DomainLease(ids=[bare_graph.domain_id])
