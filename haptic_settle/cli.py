@@ -11,6 +11,7 @@ import importlib
 import sys
 
 COMMAND_MODULES = (
+    'haptic_settle.theory_cli',
 )
 
 

@@ -1,0 +1,4 @@
+"""Figures in the style of the paper, drawn with matplotlib's object API (Agg, no pyplot).
+
+:mod:`theory`: Figs. 3, 4, 5, 6, 7a and 7b from :mod:`haptic_settle.theory`.
+"""
