@@ -27,7 +27,7 @@ from haptic_settle.analysis.estimate import PlantEstimate
 from haptic_settle.analysis.measure import TrialMeasurement
 from haptic_settle.theory import costmap, optimum, rule
 
-__all__ = ['DelayComparison', 'compare_delays', 'theory_costs']
+__all__ = ['DelayComparison', 'compare_delays', 'jsonable', 'theory_costs']
 
 
 @dataclass
@@ -61,19 +61,20 @@ class DelayComparison:
 
     def as_dict(self) -> dict:
         """JSON-ready entry of ``results.json``'s ``delays`` list."""
-        return {k: _plain(v) for k, v in self.__dict__.items()
-                if k not in ('measurements', 'theory_trial_costs')}
+        return jsonable({k: v for k, v in self.__dict__.items()
+                         if k not in ('measurements', 'theory_trial_costs')})
 
 
-def _plain(value):
+def jsonable(value):
+    """``value`` with numpy scalars made plain and inf/NaN replaced by ``None`` (JSON null)."""
+    if isinstance(value, (np.floating, np.integer)):
+        value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
         return None
-    if isinstance(value, (np.floating, np.integer)):
-        return _plain(value.item())
-    if isinstance(value, list):
-        return [_plain(x) for x in value]
+    if isinstance(value, (list, tuple)):
+        return [jsonable(x) for x in value]
     if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
+        return {k: jsonable(v) for k, v in value.items()}
     return value
 
 

@@ -82,7 +82,10 @@ def _number(value, default=math.nan) -> float:
 
 
 def settling_cost(data: TrialData, threshold: float) -> float:
-    """``C*`` of the trial's sampled response; ``final = setpoint + tau0 / K`` (CONTRACT)."""
+    """``C*`` of the trial's sampled response; ``final = setpoint + tau0 / K`` (CONTRACT).
+
+    NaN without samples at the onset, inf without a usable ``K`` (> 0) or ``tau0``.
+    """
     event = data.event
     stiffness, tau0 = _number(event.get('K')), _number(event.get('tau0'))
     setpoint = _number(event.get('setpoint'), 0.0)
@@ -91,8 +94,10 @@ def settling_cost(data: TrialData, threshold: float) -> float:
         return math.nan
     if not stiffness > 0.0 or math.isnan(tau0):
         return math.inf
-    present = response[~np.isnan(response)]
-    return float(discrete_settling_cost(present, response[0], setpoint + tau0 / stiffness,
+    # Samples missing at the end are dropped; a missing one inside counts as outside
+    # the band (never a cost lower than the samples prove).
+    recorded = response[:int(np.flatnonzero(~np.isnan(response))[-1]) + 1]
+    return float(discrete_settling_cost(recorded, response[0], setpoint + tau0 / stiffness,
                                         threshold))
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 from bisect import bisect_left
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,13 +75,16 @@ class TrialData:
 class TrialCutter:
     """Streaming segmentation; implements :class:`haptic_settle.analysis.bagio.MessageSink`.
 
-    Feed it with :meth:`state`, :meth:`command` and :meth:`event`; collect finished
-    trials with :meth:`pop_ready` and, at the end of the stream, :meth:`finish`.
+    Feed it with :meth:`state`, :meth:`command` and :meth:`event`; finished trials go
+    to ``on_trial`` as soon as their samples are complete, or, without it, are
+    collected with :meth:`pop_ready`; at the end of the stream call :meth:`finish`.
     """
 
     def __init__(self, period: float | None = None, pre_ticks: int = PRE_TICKS,
-                 max_buffer: int = MAX_BUFFER) -> None:
+                 max_buffer: int = MAX_BUFFER,
+                 on_trial: Callable[[TrialData], None] | None = None) -> None:
         self.period = period
+        self.on_trial = on_trial
         self.config: dict = {}
         self.pre_ticks = pre_ticks
         self.max_buffer = max_buffer
@@ -97,6 +101,7 @@ class TrialCutter:
         self._due = math.inf  # smallest end_ns among the pending trials
         self._ready: list[TrialData] = []
         self._last_command = -math.inf
+        self._last_end: int | None = None
 
     # --- MessageSink ---------------------------------------------------------------
     def state(self, stamp_ns: int, position: float, velocity: float, effort: float) -> None:
@@ -167,14 +172,19 @@ class TrialCutter:
         keep = []
         for event in self._pending:
             if int(event['end_ns']) <= horizon and period:
-                self._ready.append(self._cut(event, period))
+                data = self._cut(event, period)
+                self._last_end = int(event['end_ns'])
+                if self.on_trial is None:
+                    self._ready.append(data)
+                else:
+                    self.on_trial(data)
             else:
                 keep.append(event)
         self._pending = keep
         self._due = min((int(e['end_ns']) for e in keep), default=math.inf)
-        if period and self._ready:
+        if period and self._last_end is not None:
             oldest = min([int(e.get('onset_ns', e['start_ns'])) for e in keep]
-                         + [int(self._ready[-1].event['end_ns'])])
+                         + [self._last_end])
             self._forget_before(oldest - round(self.pre_ticks * period * 1e9))
 
     def _estimated_period(self) -> float | None:

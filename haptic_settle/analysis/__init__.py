@@ -1,0 +1,34 @@
+"""Offline and online analysis of the step-excitation experiment (paper Sect. VI).
+
+Python API (no rclpy):
+
+- :func:`analyze_bag` ``(path, out_dir=None, threshold=None, *, figures=True,
+  topics=None, joint=None, progress=None) -> dict`` -- analyze one bag (MCAP or
+  sqlite3, as written by the experiment or by ``ros2 bag record``); with ``out_dir``
+  it writes ``results.json``, ``report.md`` and the PNG figures (Figs. 8, 9, 10).
+  The returned dict is the content of ``results.json``: ``plant`` (``delay_ticks``,
+  ``inertia``, ``damping``, ``delta`` and their spreads), ``delays`` (one entry per
+  total delay: ``total_delay_ticks``, ``trials``, ``stable_trials``, ``Cstar_opt``,
+  ``K_opt``, ``B_opt``, ``theory_grid_Cstar_opt``, ``theory_Cstar_opt``, ...),
+  ``trials`` (one entry per trial), ``problems`` (what was wrong with the bag, one
+  sentence each) and ``figures`` (name -> PNG file in ``out_dir``).  Raises
+  :class:`BagError` (a ``ValueError``) when nothing could be analyzed.
+
+Modules: :mod:`.bagio` (streaming reader, crash recovery), :mod:`.trials`
+(segmentation), :mod:`.measure` (per-trial C*, delays, momentum balance),
+:mod:`.estimate` (plant), :mod:`.compare` (experiment against theory per delay),
+:mod:`.figures`, :mod:`.report`, :mod:`.pipeline`, :mod:`.cli` (``haptic-settle
+analyze``), :mod:`.synthetic` (bags as the mock loop writes them, for tests).
+"""
+
+from haptic_settle.analysis.bagio import BagError
+
+__all__ = ['BagError', 'analyze_bag']
+
+
+def __getattr__(name: str):
+    """Import :func:`analyze_bag` on first use (the reader alone needs no theory stack)."""
+    if name == 'analyze_bag':
+        from haptic_settle.analysis.pipeline import analyze_bag
+        return analyze_bag
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')

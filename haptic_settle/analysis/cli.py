@@ -1,0 +1,82 @@
+"""``haptic-settle analyze BAG [--out DIR] [--threshold P] [--json]``.
+
+Prints the estimated plant and one line per total delay (or the whole results as
+JSON with ``--json``); with ``--out`` writes ``report.md``, ``results.json`` and the
+figures there.  Problems found in the bag go to stderr as one line; the exit code is
+non-zero only when nothing could be analyzed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from haptic_settle.analysis.pipeline import analyze_bag
+
+__all__ = ['register']
+
+
+def _threshold(text: str) -> float:
+    value = float(text)
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f'must be in (0, 1), got {text}')
+    return value
+
+
+def register(subparsers) -> None:
+    """Add the ``analyze`` sub-command."""
+    parser = subparsers.add_parser(
+        'analyze', help='analyze an experiment bag against the theory (Figs. 8, 9, 10)',
+        description='Estimate the plant (delay, inertia, damping) from an experiment bag, '
+                    'find the experimental stability boundary and optimal settling cost per '
+                    'delay, and compare them with the theory.')
+    parser.add_argument('bag', help='rosbag2 bag directory (MCAP or sqlite3) or storage file')
+    parser.add_argument('--out', metavar='DIR',
+                        help='write report.md, results.json and the figures to DIR')
+    parser.add_argument('--threshold', metavar='P', type=_threshold,
+                        help="settling band, fraction of the step (default: the bag's, else "
+                             '0.02)')
+    parser.add_argument('--json', action='store_true', help='print results.json to stdout')
+    parser.set_defaults(func=run)
+
+
+def _value(value, digits: int = 4) -> str:
+    return '-' if value is None else f'{value:.{digits}g}'
+
+
+def _print_summary(results: dict) -> None:
+    plant = results['plant']
+    print(f'{results["trials_analyzed"]} trials from {results["bag"]} '
+          f'(band {results["threshold"]:.0%})')
+    spread = plant['inertia_spread']['std']
+    print(f'plant: intrinsic delay {_value(plant["delay_ticks"])} ticks, inertia '
+          f'{_value(plant["inertia"], 5)} kg m^2 (std {_value(spread, 2)}), '
+          f'damping {_value(plant["damping"], 3)} Nms/rad, delta {_value(plant["delta"], 3)}')
+    header = (f'{"d":>3} {"trials":>6} {"stable":>6} {"C*_opt":>6} {"K_opt":>8} {"B_opt":>6} '
+              f'{"grid":>5} {"theory":>6} {"rule":>6}')
+    print(header)
+    for d in results['delays']:
+        print(f'{d["total_delay_ticks"]:>3} {d["trials"]:>6} {d["stable_trials"]:>6} '
+              f'{_value(d["Cstar_opt"]):>6} {_value(d["K_opt"]):>8} {_value(d["B_opt"]):>6} '
+              f'{_value(d["theory_grid_Cstar_opt"]):>5} {_value(d["theory_Cstar_opt"]):>6} '
+              f'{_value(d["rule_of_thumb"], 3):>6}')
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the analysis; return 0 (a :class:`ValueError` reaches the CLI's one-line error)."""
+    def progress(line: str) -> None:
+        print(f'haptic-settle analyze: {line}', file=sys.stderr, flush=True)
+
+    results = analyze_bag(args.bag, args.out, args.threshold, progress=progress)
+    if results['problems']:
+        print(f'haptic-settle analyze: warning: {args.bag}: ' + '; '.join(results['problems']),
+              file=sys.stderr)
+    if args.json:
+        json.dump(results, sys.stdout, indent=1)
+        print()
+    else:
+        _print_summary(results)
+        if args.out:
+            print(f'report: {args.out}/report.md, results: {args.out}/results.json')
+    return 0

@@ -1,0 +1,208 @@
+"""Figures 8, 9 and 10 of the paper from an analyzed bag (matplotlib, Agg backend, PNG).
+
+- Fig. 8: stability boundaries in the (K, B) plane per total delay, theory for the
+  estimated plant (left) and experiment (right: largest stable K for each tested B).
+- Fig. 9 (one per delay): discrete cost maps ``C*`` with contour lines every 10
+  samples and the optimum marked (blue plus), theory (left, 251 x 251 grid over the
+  bounding box of the stable region, footnote 1) and experiment (right: each trial a
+  dot); below, the front view (smallest cost for each K).
+- Fig. 10: optimal costs over the total delay: experiment (blue plus), theoretical
+  discrete optima (green stars), continuous optimum for ``delta = 0`` (solid) and for
+  the estimated damping (dashed), and the linear rule ``C0 (d + 1)`` (eq. 6, dotted).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use('Agg')
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.tri import Triangulation  # noqa: E402
+
+from haptic_settle.analysis.compare import DelayComparison  # noqa: E402
+from haptic_settle.analysis.estimate import PlantEstimate  # noqa: E402
+from haptic_settle.theory import costmap, optimum, rule, stability  # noqa: E402
+
+__all__ = ['CONTOUR_STEP', 'figure_8', 'figure_9', 'figure_10', 'write_figures']
+
+#: Cost difference between two contour lines, in samples (Fig. 9).
+CONTOUR_STEP = 10
+#: Grid points per axis of the theoretical cost map (paper footnote 1).
+GRID = 251
+
+
+def _gains(plant: PlantEstimate, alpha, beta):
+    """``(K, B)`` of normalized gains for the estimated plant (eq. 5)."""
+    return (np.asarray(alpha) * plant.inertia / plant.period ** 2,
+            np.asarray(beta) * plant.inertia / plant.period)
+
+
+def _colors(count: int):
+    return plt.cm.viridis(np.linspace(0.0, 0.9, max(count, 1)))
+
+
+def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Path) -> Path:
+    """Stability boundaries, theory (left) and experiment (right), per total delay."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.6), sharex=True, sharey=True)
+    for color, comparison in zip(_colors(len(comparisons)), comparisons, strict=True):
+        label = f'd = {comparison.total_delay_ticks}'
+        if plant.inertia:
+            region = stability.stability_region(comparison.total_delay_ticks, 0.0, plant.delta)
+            stiffness, damping = _gains(plant, region.boundary[:, 0], region.boundary[:, 1])
+            left.plot(stiffness, damping, color=color, label=label)
+        rows = [r for r in comparison.boundary if r['K_max_stable'] is not None]
+        if rows:
+            right.plot([r['K_max_stable'] for r in rows], [r['B'] for r in rows], '.-',
+                       color=color, label=label)
+    left.set_title(f'theory (I = {plant.inertia or math.nan:.4g} kg m², '
+                   f'b = {plant.damping or 0.0:.3g} Nms/rad, k = 0)')
+    right.set_title('experiment (largest stable K per B)')
+    for axes in (left, right):
+        axes.set_xlabel('K (Nm/rad)')
+        axes.grid(alpha=0.3)
+        axes.set_xlim(left=0.0)
+        axes.set_ylim(bottom=0.0)
+        axes.legend(fontsize=8, loc='upper right')
+    left.set_ylabel('B (Nms/rad)')
+    fig.suptitle('Fig. 8: stability boundaries for the total delays tested')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _levels(costs: np.ndarray) -> np.ndarray:
+    finite = costs[np.isfinite(costs)]
+    top = float(finite.max()) if finite.size else CONTOUR_STEP
+    return np.arange(CONTOUR_STEP, top + CONTOUR_STEP, CONTOUR_STEP)
+
+
+def _theory_map(plant: PlantEstimate, delay: float, threshold: float):
+    """``(K, B, C*)`` on the GRID x GRID map over the stable region's bounding box."""
+    region = stability.stability_region(delay, 0.0, plant.delta)
+    alpha_min, alpha_max, beta_min, beta_max = region.bounding_box
+    alpha, beta = np.meshgrid(np.linspace(max(alpha_min, 0.0), alpha_max, GRID),
+                              np.linspace(max(beta_min, 0.0), beta_max, GRID))
+    costs = np.asarray(costmap.settling_costs(alpha, beta, delay, threshold=threshold,
+                                              gamma=0.0, delta=plant.delta, discrete=True),
+                       dtype=float)
+    stiffness, damping = _gains(plant, alpha, beta)
+    return stiffness, damping, costs
+
+
+def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float,
+             path: Path) -> Path:
+    """Theoretical and experimental cost maps at one total delay, with front views."""
+    delay = comparison.total_delay_ticks
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6.8), sharex='col',
+                             gridspec_kw={'height_ratios': [3, 1.3]})
+    (theory_map, experiment_map), (theory_front, experiment_front) = axes
+    k_limit = 0.0
+    if plant.inertia:
+        stiffness, damping, costs = _theory_map(plant, delay, threshold)
+        shown = np.where(np.isfinite(costs), costs, np.nan)
+        lines = theory_map.contour(stiffness, damping, shown, levels=_levels(costs),
+                                   cmap='viridis', linewidths=0.8)
+        theory_map.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
+        best = optimum.discrete_optimum(delay, threshold, 0.0, plant.delta)
+        k_best, b_best = _gains(plant, best.alpha, best.beta)
+        theory_map.plot(k_best, b_best, 'b+', markersize=14, mew=2,
+                        label=f'optimum C* = {best.discrete_cost:g}')
+        front = np.nanmin(np.where(np.isfinite(costs), costs, np.nan), axis=0)
+        theory_front.plot(stiffness[0], front, color='tab:green')
+        theory_front.plot(k_best, best.discrete_cost, 'b+', markersize=12, mew=2)
+        k_limit = float(stiffness.max())
+    measurements = comparison.measurements
+    stable = [m for m in measurements if m.stable]
+    unstable = [m for m in measurements if not m.stable]
+    if unstable:
+        experiment_map.plot([m.stiffness for m in unstable], [m.damping for m in unstable],
+                            'x', color='0.6', markersize=3, label='unstable / not settled')
+    if stable:
+        k = np.array([m.stiffness for m in stable])
+        b = np.array([m.damping for m in stable])
+        c = np.array([m.cstar for m in stable])
+        experiment_map.plot(k, b, '.', color='tab:green', markersize=4, label='settled trial')
+        if len(stable) >= 3 and np.ptp(k) > 0 and np.ptp(b) > 0:
+            lines = experiment_map.tricontour(Triangulation(k, b), c, levels=_levels(c),
+                                              cmap='viridis', linewidths=0.8)
+            experiment_map.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
+        experiment_map.plot(comparison.K_opt, comparison.B_opt, 'b+', markersize=14, mew=2,
+                            label=f'optimum C* = {comparison.Cstar_opt:g}')
+        for value in np.unique(k):
+            experiment_front.plot(value, c[k == value].min(), '.', color='tab:green')
+        experiment_front.plot(comparison.K_opt, comparison.Cstar_opt, 'b+', markersize=12,
+                              mew=2)
+        k_limit = max(k_limit, float(max(m.stiffness for m in measurements)))
+    theory_map.set_title(f'theory, d = {delay} (I = {plant.inertia or math.nan:.4g} kg m², '
+                         f'delta = {plant.delta:.3g})')
+    experiment_map.set_title(f'experiment, d = {delay} ({comparison.trials} trials, '
+                             f'{comparison.stable_trials} settled)')
+    for top, bottom in ((theory_map, theory_front), (experiment_map, experiment_front)):
+        top.set_ylabel('B (Nms/rad)')
+        top.set_xlim(0.0, k_limit * 1.02 or 1.0)
+        top.set_ylim(bottom=0.0)
+        top.legend(fontsize=8, loc='upper right')
+        top.grid(alpha=0.3)
+        bottom.set_xlabel('K (Nm/rad)')
+        bottom.set_ylabel('min C* (samples)')
+        bottom.grid(alpha=0.3)
+        bottom.set_ylim(0.0, 6.0 * max(comparison.Cstar_opt or 0.0,
+                                       comparison.theory_Cstar_opt or 0.0, 10.0))
+    fig.suptitle(f'Fig. 9: {threshold:.0%} discrete settling cost C*, contour lines every '
+                 f'{CONTOUR_STEP} samples')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshold: float,
+              path: Path) -> Path:
+    """Optimal costs over the total delay: experiment against theory and the linear rule."""
+    top = max([8] + [c.total_delay_ticks for c in comparisons])
+    delays = np.arange(0, top + 1)
+    fig, axes = plt.subplots(figsize=(7.5, 5))
+    undamped = [optimum.optimum(float(d), threshold, 0.0, 0.0).cost for d in delays]
+    axes.plot(delays, undamped, '-', color='tab:green', label='theory C_opt, δ = 0')
+    if plant.delta > 1e-6:
+        damped = [optimum.optimum(float(d), threshold, 0.0, plant.delta).cost for d in delays]
+        axes.plot(delays, damped, '--', color='tab:green',
+                  label=f'theory C_opt, δ = {plant.delta:.3g} (estimated)')
+    stars = [optimum.discrete_optimum(float(d), threshold, 0.0, 0.0).discrete_cost
+             for d in delays]
+    axes.plot(delays, stars, '*', color='tab:green', markersize=9, label='theory C*_opt, δ = 0')
+    axes.plot(delays, [rule.rule_cost(float(d), threshold) for d in delays], ':',
+              color='0.4', label='rule of thumb C0 (d + 1)')
+    found = [c for c in comparisons if c.Cstar_opt is not None]
+    axes.plot([c.total_delay_ticks for c in found], [c.Cstar_opt for c in found], 'b+',
+              markersize=13, mew=2, label='experiment C*_opt')
+    axes.set_xlabel('total delay d = t_d / T (sampling periods)')
+    axes.set_ylabel(f'optimal {threshold:.0%} settling cost (sampling periods)')
+    axes.set_xlim(-0.3, top + 0.3)
+    axes.set_ylim(bottom=0.0)
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize=8, loc='upper left')
+    axes.set_title('Fig. 10: optimal costs over the delay, experiment and theory')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_figures(plant: PlantEstimate, comparisons: list[DelayComparison], threshold: float,
+                  out_dir: Path) -> dict[str, str]:
+    """Write all figures into ``out_dir``; return ``{name: file name}``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {'fig8': figure_8(plant, comparisons, out_dir / 'fig8_stability.png')}
+    for comparison in comparisons:
+        name = f'fig9_d{comparison.total_delay_ticks}'
+        paths[name] = figure_9(plant, comparison, threshold, out_dir / f'{name}_costmap.png')
+    paths['fig10'] = figure_10(plant, comparisons, threshold, out_dir / 'fig10_optimal_costs.png')
+    return {name: path.name for name, path in paths.items()}
+

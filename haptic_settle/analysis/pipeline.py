@@ -1,0 +1,156 @@
+"""The offline analysis of one bag: :func:`analyze_bag` (used by the CLI, the node, the demo).
+
+One streaming pass over the bag (:mod:`~haptic_settle.analysis.bagio`) feeds the
+segmentation (:mod:`~haptic_settle.analysis.trials`); each trial is measured
+(:mod:`~haptic_settle.analysis.measure`) as soon as its samples are complete and
+its samples are dropped, so memory does not grow with the bag.  Then the plant is
+estimated (:mod:`~haptic_settle.analysis.estimate`), each delay is compared with the
+theory (:mod:`~haptic_settle.analysis.compare`), and figures, ``report.md`` and
+``results.json`` are written (:mod:`~haptic_settle.analysis.figures`,
+:mod:`~haptic_settle.analysis.report`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+
+from haptic_settle.analysis.bagio import BagError, stream_bag
+from haptic_settle.analysis.compare import compare_delays, jsonable
+from haptic_settle.analysis.estimate import estimate_plant
+from haptic_settle.analysis.measure import TrialMeasurement, measure_trial
+from haptic_settle.analysis.trials import TrialCutter, TrialData
+
+__all__ = ['DEFAULT_THRESHOLD', 'analyze_bag']
+
+#: Settling band when neither the caller nor the bag gives one (2 %, Sect. IV).
+DEFAULT_THRESHOLD = 0.02
+
+
+def _trial_dict(m: TrialMeasurement, theory_cost: float) -> dict:
+    return {'trial': m.trial, 'K': m.stiffness, 'B': m.damping,
+            'added_delay_ticks': m.added_delay_ticks, 'delay_ticks': m.delay_ticks,
+            'delay_stamps': m.delay_stamps, 'delay_onset': m.delay_onset,
+            'verdict': m.verdict, 'stable': m.stable, 'Cstar': m.cstar,
+            'Cstar_recorded': m.cstar_recorded, 'theory_Cstar': theory_cost,
+            'inertia': m.inertia, 'damping': m.physical_damping, 'missing': m.missing}
+
+
+class _Progress:
+    """Turns message counts into a progress callback line every ``every`` seconds."""
+
+    def __init__(self, report: Callable[[str], None], trials: Callable[[], int],
+                 every: float = 2.0) -> None:
+        self.report = report
+        self.trials = trials
+        self.every = every
+        self.start = time.monotonic()
+        self.last = self.start
+
+    def __call__(self, done: int, expected: int) -> None:
+        now = time.monotonic()
+        if now - self.last < self.every:
+            return
+        self.last = now
+        share = done / expected if expected else 0.0
+        left = (now - self.start) * (1.0 - share) / share if share > 0 else math.nan
+        self.report(f'read {done} of {expected} messages ({share:.0%}), '
+                    f'{self.trials()} trials, about {left:.0f} s left')
+
+
+def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
+                threshold: float | None = None, *, figures: bool = True,
+                topics: dict[str, str] | None = None, joint: str | None = None,
+                progress: Callable[[str], None] | None = None) -> dict:
+    """Analyze an experiment bag; return the results (the content of ``results.json``).
+
+    Parameters
+    ----------
+    path : str or Path
+        rosbag2 bag (directory, MCAP or sqlite3) or a storage file.
+    out_dir : str or Path, optional
+        Where ``results.json``, ``report.md`` and the PNG figures go; nothing is
+        written without it.
+    threshold : float, optional
+        Settling band in (0, 1); default: the bag's (trial events), else 2 %.
+    figures : bool
+        Draw Figs. 8, 9, 10 (only with ``out_dir``).
+    topics, joint
+        Other topic names / the joint to use (see :func:`~haptic_settle.analysis.
+        bagio.stream_bag`).
+    progress : callable, optional
+        Receives a progress line (messages read, trials, time left) every 2 s.
+
+    Returns
+    -------
+    dict
+        ``plant`` (``delay_ticks``, ``inertia``, ``damping``, their spreads, ...),
+        ``delays`` (one entry per total delay: ``total_delay_ticks``, ``trials``,
+        ``stable_trials``, ``Cstar_opt``, ``K_opt``, ``B_opt``,
+        ``theory_grid_Cstar_opt``, ``theory_Cstar_opt``, ...), ``trials`` (one entry
+        per trial), ``problems`` (one sentence per problem found in the bag), counts.
+
+    Raises
+    ------
+    BagError
+        Nothing could be analyzed (no bag, unreadable, no topics, no complete trial).
+    """
+    if threshold is not None and not 0.0 < threshold < 1.0:
+        raise ValueError(f'threshold must be in (0, 1), got {threshold}')
+    path = Path(path)
+    measurements: list[TrialMeasurement] = []
+    incomplete: list[int] = []
+
+    def on_trial(data: TrialData) -> None:
+        if data.missing:
+            incomplete.append(int(data.event.get('trial', -1)))
+        else:
+            measurements.append(measure_trial(data, threshold))
+
+    cutter = TrialCutter(on_trial=on_trial)
+    reporter = _Progress(progress, lambda: len(measurements)) if progress else None
+    stream = stream_bag(path, cutter, topics=topics, joint=joint, progress=reporter)
+    cutter.finish()
+    problems = list(stream.problems)
+    if incomplete:
+        problems.append(f'{len(incomplete)} trials with missing samples left out '
+                        f'(trials {incomplete[:5]}{"..." if len(incomplete) > 5 else ""})')
+    if cutter.bad_events:
+        problems.append(f'{cutter.bad_events} unreadable trial events skipped')
+    if cutter.dropped_samples:
+        problems.append(f'{cutter.dropped_samples} samples outside any trial window dropped')
+    if not measurements:
+        what = '; '.join(problems) or 'no trial events'
+        raise BagError(f'{path}: no complete trial to analyze ({what})')
+    if problems:
+        problems.append(f'analyzed the {len(measurements)} complete trials')
+    if threshold is None:
+        threshold = Counter(m.threshold for m in measurements).most_common(1)[0][0]
+    period = cutter.period or float(cutter.config.get('period') or 1e-3)
+    plant = estimate_plant(measurements, period)
+    comparisons = compare_delays(measurements, plant, threshold)
+    trials = []
+    for comparison in comparisons:
+        for m, cost in zip(comparison.measurements, comparison.theory_trial_costs, strict=True):
+            trials.append(_trial_dict(m, float(cost)))
+    results = jsonable({
+        'bag': str(path), 'storage': stream.storage, 'topics': stream.topics,
+        'messages': stream.messages, 'problems': problems, 'threshold': threshold,
+        'config': cutter.config, 'trials_analyzed': len(measurements),
+        'trials_incomplete': len(incomplete),
+        'plant': plant.as_dict(), 'delays': [c.as_dict() for c in comparisons],
+        'trials': sorted(trials, key=lambda t: t['trial']), 'figures': {},
+    })
+    if out_dir is not None:
+        from haptic_settle.analysis.report import write_outputs  # matplotlib only when drawing
+        write_outputs(results, plant, comparisons, threshold, Path(out_dir), figures=figures)
+    return results
+
+
+def load_results(out_dir: str | Path) -> dict:
+    """Read back ``results.json`` from an output directory."""
+    return json.loads((Path(out_dir) / 'results.json').read_text())

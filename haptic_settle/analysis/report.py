@@ -1,0 +1,96 @@
+"""``report.md`` (figures and tables) and ``results.json`` (every number) of an analysis."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from haptic_settle.analysis.compare import DelayComparison
+from haptic_settle.analysis.estimate import PlantEstimate
+from haptic_settle.analysis.figures import write_figures
+
+__all__ = ['render_report', 'write_outputs']
+
+
+def _fmt(value, digits: int = 4) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return '–'
+    if isinstance(value, float) and value.is_integer() and abs(value) < 1e6:
+        return str(int(value))
+    if isinstance(value, float):
+        return f'{value:.{digits}g}'
+    return str(value)
+
+
+def _spread(spread: dict, unit: str) -> str:
+    if not spread or not spread.get('count'):
+        return 'not measured'
+    return (f'std {_fmt(spread["std"], 3)} {unit}, range {_fmt(spread["min"])} .. '
+            f'{_fmt(spread["max"])}, {spread["count"]} trials')
+
+
+def render_report(results: dict) -> str:
+    """Return the Markdown report of ``results`` (as returned by ``analyze_bag``)."""
+    plant = results['plant']
+    lines = [f'# Analysis of `{results["bag"]}`', '',
+             f'{results["trials_analyzed"]} trials analyzed from {results["messages"]} messages '
+             f'({results["storage"]}); settling band {results["threshold"]:.0%}.', '']
+    if results['problems']:
+        lines += ['**Problems found in the bag:**', '']
+        lines += [f'- {p}' for p in results['problems']] + ['']
+    lines += ['## Plant as seen from the controller (Sect. VI.B)', '',
+              '| quantity | estimate | spread over trials |', '|---|---|---|',
+              f'| intrinsic delay from the stamps (ticks) | {_fmt(plant["delay_ticks"])} | '
+              f'{_spread(plant["delay_stamps"], "ticks")} |',
+              f'| intrinsic delay from the step onset (ticks) | '
+              f'{_fmt(plant["delay_onset"]["value"])} | '
+              f'{_spread(plant["delay_onset"], "ticks")} |',
+              f'| inertia I (kg m²), momentum balance | {_fmt(plant["inertia"], 5)} | '
+              f'{_spread(plant["inertia_spread"], "kg m²")} |',
+              f'| physical damping b (Nms/rad) | {_fmt(plant["damping"], 3)} | '
+              f'{_spread(plant["damping_spread"], "Nms/rad")} |',
+              f'| normalized damping δ = bT/I | {_fmt(plant["delta"], 3)} | |',
+              f'| sampling period T (s) | {_fmt(plant["period"])} | |', '',
+              '## Optimal costs per total delay (Sect. VI.D-E)', '',
+              'Costs are discrete settling costs C* in sampling periods. "theory, tested pairs" '
+              'is the theory\'s best over the (K, B) pairs the experiment tried; "theory" is its '
+              'best over all gains, for the estimated plant and for δ = 0 (the paper\'s '
+              'assumption); the rule of thumb is C0 (d + 1) (eq. 6).', '',
+              '| total delay d | added | trials | stable | experiment C*_opt (K, B) | '
+              'theory, tested pairs | theory C*_opt (K, B) | theory δ = 0 | continuous C_opt | '
+              'rule of thumb | trials matching theory |',
+              '|---|---|---|---|---|---|---|---|---|---|---|']
+    for d in results['delays']:
+        lines.append(
+            f'| {d["total_delay_ticks"]} | {d["added_delay_ticks"]} | {d["trials"]} | '
+            f'{d["stable_trials"]} | {_fmt(d["Cstar_opt"])} ({_fmt(d["K_opt"])}, '
+            f'{_fmt(d["B_opt"])}) | {_fmt(d["theory_grid_Cstar_opt"])} | '
+            f'{_fmt(d["theory_Cstar_opt"])} ({_fmt(d["theory_K_opt"])}, '
+            f'{_fmt(d["theory_B_opt"])}) | {_fmt(d["theory_Cstar_opt_undamped"])} | '
+            f'{_fmt(d["theory_C_opt"])} | {_fmt(d["rule_of_thumb"])} | '
+            f'{d["matching_trials"]} of {d["stable_trials"]} |')
+    figures = results.get('figures') or {}
+    if figures:
+        lines += ['', '## Figures', '']
+        captions = {'fig8': 'Fig. 8: stability boundaries, theory (left), experiment (right)',
+                    'fig10': 'Fig. 10: optimal costs over the total delay'}
+        for name, file in figures.items():
+            caption = captions.get(name, f'Fig. 9: cost maps at {name.split("_")[1]} '
+                                         '(theory left, experiment right)')
+            lines += [f'### {caption}', '', f'![{caption}]({file})', '']
+    return '\n'.join(lines) + '\n'
+
+
+def write_outputs(results: dict, plant: PlantEstimate, comparisons: list[DelayComparison],
+                  threshold: float, out_dir: Path, figures: bool = True) -> None:
+    """Write the figures (optional), ``report.md`` and ``results.json`` into ``out_dir``.
+
+    Fills ``results['figures']`` (name -> file) and ``results['report']`` in place.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if figures and plant.inertia:
+        results['figures'] = write_figures(plant, comparisons, threshold, out_dir)
+    results['report'] = 'report.md'
+    (out_dir / 'report.md').write_text(render_report(results))
+    (out_dir / 'results.json').write_text(json.dumps(results, indent=1, allow_nan=False))

@@ -1,0 +1,180 @@
+"""Reading bags for the analysis: storages, layouts, damaged bags (haptic_settle.analysis.bagio).
+
+The bags are synthetic (haptic_settle.analysis.synthetic: the mock's exact ZOH physics
+and the wall law, CONTRACT's stamps, topics and trial events).
+"""
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from haptic_settle.analysis.bagio import BagError, stream_bag
+from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
+from haptic_settle.analysis.trials import TrialCutter
+
+PLANT = MockPlant(inertia=0.19, damping=0.0, intrinsic_delay_ticks=2)
+# 30 trials, about 3.5 MB: a few MCAP chunks of 1 MiB, so a cut leaves complete chunks.
+GRID = Protocol(mode='grid', stiffnesses=(1000.0, 2000.0, 3000.0, 4000.0, 5000.0),
+                dampings=(10.0, 20.0, 30.0), added_delays_ticks=(0, 1), max_ticks=400,
+                hold_ticks=60)
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory):
+    """Write the protocol as an experiment-style MCAP bag and a record-style sqlite3 bag."""
+    root = tmp_path_factory.mktemp('bags')
+    count = write_bag(root / 'experiment', PLANT, GRID)
+    assert write_bag(root / 'record', PLANT, GRID, storage='sqlite3', style='record') == count
+    return root, count
+
+
+def read_trials(path):
+    cutter = TrialCutter()
+    report = stream_bag(path, cutter)
+    return report, cutter.pop_ready() + cutter.finish()
+
+
+def copy_bag(bags, name):
+    root, _ = bags
+    target = root / name
+    shutil.rmtree(target, ignore_errors=True)
+    shutil.copytree(root / 'experiment', target)
+    return target, target / 'experiment.mcap'
+
+
+def assert_same_trials(got, expected):
+    assert [t.event['trial'] for t in got] == [t.event['trial'] for t in expected]
+    for a, b in zip(got, expected, strict=True):
+        assert a.first_tick == b.first_tick and a.onset == b.onset
+        for name in ('position', 'velocity', 'effort', 'command'):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_experiment_bag_gives_every_trial_complete(bags):
+    root, count = bags
+    report, trials = read_trials(root / 'experiment')
+    assert report.problems == [] and report.storage == 'mcap'
+    assert report.messages == report.expected_messages
+    assert len(trials) == count
+    assert all(t.missing == 0 for t in trials)
+    # Trial windows hold the onset n0 = s_e + d: the applied torque steps by tau0 there.
+    for t in trials:
+        assert t.effort[t.onset] - t.effort[t.onset - 1] == pytest.approx(15.0)
+        assert t.response[0] == pytest.approx(-15.0 / t.event['K'])
+
+
+def test_record_style_sqlite3_bag_gives_the_same_trials(bags):
+    root, _ = bags
+    _, expected = read_trials(root / 'experiment')
+    report, trials = read_trials(root / 'record')
+    assert report.storage == 'sqlite3' and report.problems == []
+    assert_same_trials(trials, expected)
+
+
+def test_storage_file_alone_reads_the_same(bags):
+    root, _ = bags
+    _, expected = read_trials(root / 'experiment')
+    _, trials = read_trials(root / 'experiment' / 'experiment.mcap')
+    assert_same_trials(trials, expected)
+
+
+def test_missing_metadata_reads_the_storage_file(bags):
+    _, expected = read_trials(bags[0] / 'experiment')
+    bag, _ = copy_bag(bags, 'no_metadata')
+    (bag / 'metadata.yaml').unlink()
+    report, trials = read_trials(bag)
+    assert len(report.problems) == 1 and 'no metadata.yaml' in report.problems[0]
+    assert_same_trials(trials, expected)
+
+
+def test_corrupt_metadata_reads_the_storage_file(bags):
+    _, expected = read_trials(bags[0] / 'experiment')
+    bag, _ = copy_bag(bags, 'bad_metadata')
+    (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information: [unclosed\n')
+    report, trials = read_trials(bag)
+    assert len(report.problems) == 1 and 'read experiment.mcap directly' in report.problems[0]
+    assert_same_trials(trials, expected)
+
+
+def test_truncated_mcap_recovers_the_complete_trials(bags):
+    _, expected = read_trials(bags[0] / 'experiment')
+    bag, mcap = copy_bag(bags, 'truncated')
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[:len(data) * 3 // 4])
+    report, trials = read_trials(bag)
+    assert any('truncated' in p for p in report.problems)
+    assert 0 < len(trials) < len(expected)
+    assert_same_trials(trials, expected[:len(trials)])
+
+
+def test_interrupted_checkpoint_zero_opcode_is_read_up_to_it(bags):
+    """The experiment's writer marks an unfinished summary block with a zero opcode."""
+    _, expected = read_trials(bags[0] / 'experiment')
+    bag, mcap = copy_bag(bags, 'zero_opcode')
+    data = mcap.read_bytes()
+    data_end = data.rindex(b'\x0f\x04\x00\x00\x00\x00\x00\x00\x00')  # DataEnd record
+    mcap.write_bytes(data[:data_end] + b'\x00' + os.urandom(300))
+    report, trials = read_trials(bag)
+    assert any('truncated' in p for p in report.problems)
+    assert_same_trials(trials, expected)
+
+
+def test_corrupt_bytes_stop_reading_with_what_was_read(bags):
+    _, expected = read_trials(bags[0] / 'experiment')
+    bag, mcap = copy_bag(bags, 'corrupt')
+    data = bytearray(mcap.read_bytes())
+    where = len(data) * 4 // 5  # inside the last chunk (1 MiB each): the first ones are whole
+    data[where:where + 4000] = b'\xff' * 4000
+    mcap.write_bytes(bytes(data))
+    report, trials = read_trials(bag)
+    assert report.problems
+    assert all('\n' not in p for p in report.problems)
+    assert 0 < len(trials) < len(expected)
+    assert_same_trials(trials, expected[:len(trials)])
+
+
+@pytest.mark.parametrize('damage, words', [
+    ('missing', 'no such bag'),
+    ('garbage', 'not an MCAP file'),
+    ('empty_dir', 'not a bag'),
+    ('no_trials', 'no trials topic'),
+])
+def test_unusable_bags_raise_one_clear_line(bags, tmp_path, damage, words):
+    if damage == 'missing':
+        path = tmp_path / 'nowhere'
+    elif damage == 'garbage':
+        path, mcap = copy_bag(bags, 'garbage')
+        mcap.write_bytes(b'this is not an mcap file' * 100)
+    elif damage == 'empty_dir':
+        path = tmp_path / 'empty'
+        path.mkdir()
+    else:
+        path = tmp_path / 'no_trials'
+        write_bag(path, PLANT, Protocol(mode='grid', stiffnesses=(2000.0,), dampings=(10.0,),
+                                        max_ticks=50), storage='sqlite3')
+        _drop_trials_topic(path)
+    with pytest.raises(BagError) as error:
+        read_trials(path)
+    message = str(error.value)
+    assert words in message and '\n' not in message and str(path.name) in message
+
+
+def _drop_trials_topic(path):
+    """Rewrite a sqlite3 bag without its /trials topic (a bag lacking a needed topic)."""
+    import apsw
+    from ruamel.yaml import YAML
+
+    database = apsw.Connection(str(next(path.glob('*.db3'))))
+    (topic_id,) = database.execute("SELECT id FROM topics WHERE name = '/trials'").fetchone()
+    database.execute('DELETE FROM messages WHERE topic_id = ?', (topic_id,))
+    database.execute('DELETE FROM topics WHERE id = ?', (topic_id,))
+    database.close()
+    yaml = YAML(typ='safe')
+    metadata = yaml.load((path / 'metadata.yaml').read_text())
+    info = metadata['rosbag2_bagfile_information']
+    info['topics_with_message_count'] = [
+        t for t in info['topics_with_message_count'] if t['topic_metadata']['name'] != '/trials']
+    with (path / 'metadata.yaml').open('w') as stream:
+        yaml.dump(metadata, stream)
