@@ -151,8 +151,8 @@ def momentum_equations(data: TrialData, window: int = MOMENTUM_WINDOW
     if bounds.size < 2:
         return np.zeros((0, 2)), np.zeros(0)
     a, b = bounds[:-1], bounds[1:]
-    cumulative = np.concatenate(([0.0], np.cumsum(data.effort)))
-    impulse = data.period * (cumulative[b] - cumulative[a])
+    # Sum of the held torques over [a, b) per window; a missing sample spoils its window only.
+    impulse = data.period * np.add.reduceat(data.effort[start:b[-1]], a - start)
     rows = np.column_stack((data.velocity[b] - data.velocity[a],
                             data.position[b] - data.position[a]))
     good = np.isfinite(impulse) & np.all(np.isfinite(rows), axis=1)

@@ -30,7 +30,7 @@ import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from haptic_settle.mock_joint import MockJoint, SafetyLimits
+from haptic_settle.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.theory.settling import discrete_settling_cost
 from haptic_settle.wall import VirtualWall
 
@@ -46,6 +46,8 @@ class MockPlant:
     period: float = 1e-3
     intrinsic_delay_ticks: int = 2
     position_limit: float = math.inf
+    position_noise: float = 0.0
+    """Standard deviation of the measured position's noise, rad (mock realism)."""
 
 
 @dataclass(frozen=True)
@@ -140,7 +142,8 @@ class _Loop:
         delay = plant.intrinsic_delay_ticks + added
         setpoint = -protocol.tau0 / stiffness
         joint = MockJoint(plant.inertia, plant.damping, 0.0, plant.period, setpoint,
-                          SafetyLimits(position_limit=plant.position_limit))
+                          SafetyLimits(position_limit=plant.position_limit),
+                          Realism(position_noise=plant.position_noise, seed=self.trial))
         wall = VirtualWall(stiffness, damping, setpoint, plant.period)
         fifo = deque([0.0] * delay)
         excitation_tick = self.tick + protocol.rest_ticks

@@ -161,6 +161,11 @@ class TrialCutter:
         return self.pop_ready()
 
     @property
+    def buffered(self) -> int:
+        """Samples held in the buffer now (``joint_states`` plus ``joint_command``)."""
+        return len(self._stamps) + len(self._command_stamps)
+
+    @property
     def pending(self) -> int:
         """Trial events still waiting for their samples."""
         return len(self._pending)
