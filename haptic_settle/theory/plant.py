@@ -11,11 +11,14 @@ the plant is ``chi'' + delta chi' + gamma chi = F`` and its ZOH over one period 
 ``zoh(1, delta, gamma, 1)``.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
-__all__ = ['continuous_matrices', 'zoh', 'zoh_normalized']
+__all__ = ['FreeResponse', 'continuous_matrices', 'free_response', 'velocity_zero', 'zoh',
+           'zoh_normalized']
 
 
 def continuous_matrices(mass: float, damping: float, stiffness: float
@@ -111,3 +114,88 @@ def zoh_normalized(gamma: float, delta: float, tau: ArrayLike
     augmented[:2, 2] = b
     exponential = expm(tau[..., None, None] * augmented)
     return exponential[..., :2, :2], exponential[..., :2, 2]
+
+
+class FreeResponse(NamedTuple):
+    """Entries of ``Phi(s)`` and ``Gamma(s)`` of the normalized plant at hold lengths ``s``.
+
+    Position and velocity after a hold of length ``s`` from ``(chi, v)`` under a
+    constant force ``F`` are ``p11 chi + p12 v + g1 F`` and ``p21 chi + p22 v + g2 F``.
+    """
+
+    p11: NDArray[np.float64]
+    p12: NDArray[np.float64]
+    g1: NDArray[np.float64]
+    p21: NDArray[np.float64]
+    p22: NDArray[np.float64]
+    g2: NDArray[np.float64]
+
+
+def _modes(gamma: float, delta: float) -> tuple[float, complex]:
+    """Return ``(mu, q)``: the plant's poles are ``mu +- q`` (``q`` real or imaginary)."""
+    if not (np.isfinite(gamma) and np.isfinite(delta)) or gamma < 0.0 or delta < 0.0:
+        raise ValueError(f'gamma and delta must be finite and >= 0, got {gamma!r}, {delta!r}')
+    mu = -0.5 * delta
+    return mu, np.sqrt(complex(mu * mu - gamma))
+
+
+def free_response(gamma: float, delta: float, s: ArrayLike) -> FreeResponse:
+    """Analytic solution of ``chi'' + delta chi' + gamma chi = F`` under a held force.
+
+    Closed form of the matrix exponential (the same numbers as :func:`zoh_normalized`,
+    vectorized over arbitrary times without ``expm``): with poles ``mu +- q``,
+    ``Phi(s) = e^{mu s} [cosh(q s) I + sinh(q s)/q (A - mu I)]`` and
+    ``Gamma = [int_0^s p12, p12]``.  Valid for every ``gamma, delta >= 0``.
+
+    Parameters
+    ----------
+    gamma, delta : float
+        Normalized physical stiffness and damping (Table I).
+    s : array_like
+        Times since the start of the hold, in sampling periods.
+    """
+    s = np.asarray(s, dtype=float)
+    mu, q = _modes(gamma, delta)
+    decay = np.exp(mu * s)
+    if q == 0.0:
+        cosh, sinhq = np.ones_like(s), s
+    else:
+        cosh = np.cosh(q * s).real
+        sinhq = (np.sinh(q * s) / q).real
+    p11 = decay * (cosh - mu * sinhq)
+    p12 = decay * sinhq
+    p21 = -gamma * p12
+    p22 = decay * (cosh + mu * sinhq)
+    if gamma > 0.0:
+        g1 = (1.0 - p22 - delta * p12) / gamma
+    elif delta > 0.0:
+        g1 = (delta * s + np.expm1(-delta * s)) / delta ** 2
+    else:
+        g1 = 0.5 * s * s
+    return FreeResponse(p11, p12, g1, p21, p22, p12)
+
+
+def velocity_zero(gamma: float, delta: float, velocity: ArrayLike, acceleration: ArrayLike
+                  ) -> NDArray[np.float64]:
+    """First time ``s > 0`` at which the velocity vanishes under a held force (inf if never).
+
+    Under a constant force the velocity solves ``v'' + delta v' + gamma v = 0``; from
+    ``v(0) = velocity`` and ``v'(0) = acceleration`` its first positive zero (an
+    extremum of the position) has a closed form.  Between two zeros of a non-trivial
+    solution lie ``pi / omega`` sampling periods, so a hold of at most one period
+    contains at most one extremum when ``gamma < pi^2``.
+    """
+    v0 = np.asarray(velocity, dtype=float)
+    a0 = np.asarray(acceleration, dtype=float)
+    mu, q = _modes(gamma, delta)
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        kappa = (a0 - mu * v0) / -v0  # the zero solves q coth(q s) = kappa
+        if q == 0.0:
+            s = 1.0 / kappa
+        elif q.imag != 0.0:
+            omega = q.imag
+            s = np.arctan2(omega, kappa) / omega
+        else:
+            ratio = q.real / kappa
+            s = np.where((ratio > 0.0) & (ratio < 1.0), np.arctanh(ratio), np.nan) / q.real
+    return np.where(np.isfinite(s) & (s > 0.0), s, np.inf)

@@ -1,0 +1,247 @@
+"""Exact step response of the hybrid control loop of Fig. 2 (paper Sect. II).
+
+Normalized model (Table I, time in sampling periods ``t/T``)::
+
+    chi'' + delta chi' + gamma chi = 1 + u(t),      chi(0) = chi'(0) = 0,
+    u_j = -(alpha chi_j + beta (chi_j - chi_{j-1}))  (virtual wall, sample j),
+
+where the wall force ``u_j`` computed from sample ``j`` is held (ZOH) and acts on the
+plant from ``j + d`` to ``j + 1 + d``.  With ``d = n + f`` (``n`` integer,
+``0 <= f < 1``) the plant period ``[k, k + 1)`` sees ``u_{k-n}`` if ``f = 0``, and
+otherwise ``u_{k-n-1}`` on ``[k, k + f)`` and ``u_{k-n}`` on ``[k + f, k + 1)``.
+Each such sub-interval is integrated exactly with the plant's analytic solution
+(:mod:`.plant`), so samples and intersample values are exact (no time stepping).
+
+Relation to the paper's z-substitution: for rational ``d = p/q`` the paper runs the
+system at ``q`` times the sampling rate, where the delay is ``p`` whole fast periods
+and the wall output is held for ``q`` fast periods.  That fast-rate model is exact
+for the hybrid system, and sampled every ``q`` fast periods it is this model: the
+two ZOH sub-steps of lengths ``f`` and ``1 - f`` are the fast periods grouped by the
+force acting on them.  Both give the same samples and the same poles (up to the
+``z -> z^q`` change of variable); this module needs no common denominator ``q``.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .plant import free_response, zoh_normalized
+
+__all__ = [
+    'LoopSimulator', 'SubInterval', 'closed_loop_matrices', 'discrete_step_response',
+    'hold_schedule', 'split_delay', 'steady_state', 'step_response',
+]
+
+#: A fractional delay part closer than this to 0 or 1 counts as an integer delay.
+_FRACTION_TOLERANCE = 1e-12
+
+
+def split_delay(delay: float) -> tuple[int, float]:
+    """Split the delay factor ``d = t_d / T`` (Table I) into ``(n, f)``, ``d = n + f``."""
+    try:
+        delay = float(delay)
+    except (TypeError, ValueError):
+        raise ValueError(f'delay must be a number, got {delay!r}') from None
+    if not np.isfinite(delay) or delay < 0.0:
+        raise ValueError(f'delay factor d must be finite and >= 0, got {delay!r}')
+    n = int(np.floor(delay))
+    f = delay - n
+    if f < _FRACTION_TOLERANCE:
+        return n, 0.0
+    if f > 1.0 - _FRACTION_TOLERANCE:
+        return n + 1, 0.0
+    return n, f
+
+
+@dataclass(frozen=True)
+class SubInterval:
+    """Part ``[k + offset, k + offset + length)`` of plant period ``k`` with one force.
+
+    The force acting there is ``1 + u_{k - lag}`` (unit step plus held wall force).
+    """
+
+    offset: float
+    length: float
+    lag: int
+
+
+def hold_schedule(delay: float) -> tuple[SubInterval, ...]:
+    """Return the sub-intervals of one plant period for delay factor ``d`` (Sect. II)."""
+    n, f = split_delay(delay)
+    if f == 0.0:
+        return (SubInterval(0.0, 1.0, n),)
+    return (SubInterval(0.0, f, n + 1), SubInterval(f, 1.0 - f, n))
+
+
+def steady_state(alpha: ArrayLike, gamma: float = 0.0) -> NDArray[np.float64]:
+    """Return the final value of the step response, ``chi_inf = 1 / (alpha + gamma)``."""
+    with np.errstate(divide='ignore'):
+        return 1.0 / (np.asarray(alpha, dtype=float) + gamma)
+
+
+def _check_gains(alpha: ArrayLike, beta: ArrayLike
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Broadcast the gains and refuse NaN or infinite values (any sign is allowed)."""
+    alpha, beta = np.broadcast_arrays(np.asarray(alpha, dtype=float),
+                                      np.asarray(beta, dtype=float))
+    if np.any(~np.isfinite(alpha)) or np.any(~np.isfinite(beta)):
+        raise ValueError('alpha and beta must be finite')
+    return alpha, beta
+
+
+def closed_loop_matrices(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.0,
+                         delta: float = 0.0
+                         ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the sampled closed loop ``z_{k+1} = A z_k + b`` of Fig. 2 (unit step).
+
+    State ``z_k = [chi_k, chi'_k, chi_{k-1}, u_{k-1}, ..., u_{k-M}]`` (delay line of
+    held wall forces, ``M`` = the largest lag of :func:`hold_schedule`), dimension
+    ``n + 3`` for integer ``d = n`` and ``n + 4`` otherwise; minimal, so the
+    eigenvalues of ``A`` are the closed-loop poles.  ``z_0 = 0``.
+
+    Returns
+    -------
+    A : ndarray, shape broadcast(alpha, beta).shape + (dim, dim)
+    b : ndarray, shape broadcast(alpha, beta).shape + (dim,)
+    """
+    alpha, beta = _check_gains(alpha, beta)
+    schedule = hold_schedule(delay)
+    memory = max(part.lag for part in schedule)
+    dim = 3 + memory
+    phi, _ = zoh_normalized(gamma, delta, 1.0)
+    a = np.zeros(alpha.shape + (dim, dim))
+    b = np.zeros(alpha.shape + (dim,))
+    wall = np.zeros(alpha.shape + (dim,))  # u_k as a row acting on z_k
+    wall[..., 0] = -(alpha + beta)
+    wall[..., 2] = beta
+    a[..., :2, :2] = phi
+    for part in schedule:
+        # Effect of the force held over this part on the state at the period's end.
+        phi_rest, _ = zoh_normalized(gamma, delta, 1.0 - part.offset - part.length)
+        _, gam_part = zoh_normalized(gamma, delta, part.length)
+        kick = phi_rest @ gam_part
+        row = wall if part.lag == 0 else np.eye(dim)[2 + part.lag]
+        a[..., :2, :] += kick[:, None] * row[..., None, :]
+        b[..., :2] += kick
+    a[..., 2, 0] = 1.0
+    if memory:
+        a[..., 3, :] = wall
+        for j in range(4, dim):
+            a[..., j, j - 1] = 1.0
+    return a, b
+
+
+class LoopSimulator:
+    """Batched sample-by-sample recursion of Fig. 2 for many gain pairs at once.
+
+    Equivalent to iterating :func:`closed_loop_matrices`, but in O(1) work per point
+    and period whatever the delay (the delay line is a ring buffer).  All points
+    advance in lock step; :meth:`keep` drops points (active set).
+
+    Parameters
+    ----------
+    alpha, beta : array_like, 1-D of equal length
+        Normalized virtual stiffness and damping (Table I).
+    delay, gamma, delta : float
+        Delay factor ``d`` and the normalized physical stiffness and damping.
+    """
+
+    def __init__(self, alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.0,
+                 delta: float = 0.0):
+        alpha, beta = _check_gains(alpha, beta)
+        self.alpha = alpha.ravel().copy()
+        self.beta = beta.ravel().copy()
+        self.gamma = float(gamma)
+        self.delta = float(delta)
+        self.schedule = hold_schedule(delay)
+        self.memory = max(part.lag for part in self.schedule)
+        self._maps = [zoh_normalized(gamma, delta, part.length) for part in self.schedule]
+        size = self.alpha.size
+        self.chi = np.zeros(size)
+        self.velocity = np.zeros(size)
+        self.chi_previous = np.zeros(size)
+        self._forces = np.zeros((size, max(self.memory, 1)))
+        self._count = 0  # periods stepped by this simulator (ring-buffer position)
+
+    def keep(self, mask: NDArray[np.bool_]) -> None:
+        """Keep only the points where ``mask`` is true."""
+        for name in ('alpha', 'beta', 'chi', 'velocity', 'chi_previous', '_forces'):
+            setattr(self, name, getattr(self, name)[mask])
+
+    def load_state(self, z: NDArray[np.float64]) -> None:
+        """Set all points to state vectors ``z`` (rows, layout of closed_loop_matrices)."""
+        self.chi, self.velocity, self.chi_previous = z[:, 0].copy(), z[:, 1].copy(), \
+            z[:, 2].copy()
+        for j in range(1, self.memory + 1):
+            self._forces[:, (self._count - j) % self.memory] = z[:, 2 + j]
+
+    def wall_force(self) -> NDArray[np.float64]:
+        """Wall force ``u_k`` of eq. (F_k) computed from the current sample."""
+        return -(self.alpha * self.chi + self.beta * (self.chi - self.chi_previous))
+
+    def step(self) -> list[tuple[NDArray[np.float64], NDArray[np.float64],
+                                 NDArray[np.float64]]]:
+        """Advance one period; return ``(chi, chi', force)`` at the start of each part."""
+        u_now = self.wall_force()
+        parts = []
+        chi, velocity = self.chi, self.velocity
+        for part, (phi, gam) in zip(self.schedule, self._maps, strict=True):
+            if part.lag == 0:
+                force = 1.0 + u_now
+            else:
+                force = 1.0 + self._forces[:, (self._count - part.lag) % self.memory]
+            parts.append((chi, velocity, force))
+            chi, velocity = (phi[0, 0] * chi + phi[0, 1] * velocity + gam[0] * force,
+                             phi[1, 0] * chi + phi[1, 1] * velocity + gam[1] * force)
+        if self.memory:
+            self._forces[:, self._count % self.memory] = u_now
+        self._count += 1
+        self.chi_previous, self.chi, self.velocity = self.chi, chi, velocity
+        return parts
+
+
+def discrete_step_response(alpha: ArrayLike, beta: ArrayLike, delay: float, n: int,
+                           gamma: float = 0.0, delta: float = 0.0) -> NDArray[np.float64]:
+    """Return the unit step response at the samples ``chi_k``, ``k = 0..n-1``.
+
+    Exact (ZOH equivalent, Sect. III step 1).  Broadcasts over ``alpha`` and ``beta``:
+    the result has shape ``broadcast(alpha, beta).shape + (n,)``.
+    """
+    alpha, beta = _check_gains(alpha, beta)
+    if n < 0:
+        raise ValueError(f'n must be >= 0, got {n!r}')
+    simulator = LoopSimulator(alpha.ravel(), beta.ravel(), delay, gamma, delta)
+    samples = np.empty((alpha.size, n))
+    for k in range(n):
+        samples[:, k] = simulator.chi
+        simulator.step()
+    return samples.reshape(alpha.shape + (n,))
+
+
+def step_response(alpha: float, beta: float, delay: float, t: ArrayLike, gamma: float = 0.0,
+                  delta: float = 0.0) -> NDArray[np.float64]:
+    """Continuous unit step response ``chi(t)`` at arbitrary times ``t >= 0`` (periods).
+
+    Exact between the samples: the plant's analytic solution under the held force
+    (:func:`.plant.free_response`) on every sub-interval of :func:`hold_schedule`.
+    """
+    t = np.asarray(t, dtype=float)
+    if np.any(~np.isfinite(t)) or np.any(t < 0.0):
+        raise ValueError('times must be finite and >= 0')
+    simulator = LoopSimulator([alpha], [beta], delay, gamma, delta)
+    periods = int(np.floor(t.max())) + 1 if t.size else 0
+    starts = []
+    for _ in range(periods):
+        starts.append([(c[0], v[0], f[0]) for c, v, f in simulator.step()])
+    starts = np.asarray(starts).reshape(periods, len(simulator.schedule), 3)
+    k = np.floor(t).astype(int)
+    s = t - k
+    chi = np.empty_like(t)
+    for j, part in enumerate(simulator.schedule):
+        inside = (s >= part.offset) & (s < part.offset + part.length)
+        tau = s[inside] - part.offset
+        c0, v0, force = starts[k[inside], j].T
+        basis = free_response(gamma, delta, tau)
+        chi[inside] = basis.p11 * c0 + basis.p12 * v0 + basis.g1 * force
+    return chi

@@ -1,0 +1,348 @@
+"""Settling costs of the step response: continuous ``C`` (eq. (4)) and discrete ``C*``.
+
+The response settles when it enters the band ``|chi - chi_inf| <= p chi_inf`` (``p``
+the threshold, ``chi_inf - chi_0 = chi_inf`` the initial deflection) and never
+leaves it again.  ``C = T_settle / T`` is the last time the continuous response is
+outside the band (exact: root of the intersample solution in the last sub-interval
+where the band is left); ``C*`` is the number of the first sample after which all
+samples are in the band (Sect. IV.A).
+
+Exactness of the horizon: the deviation ``z_k - z_inf`` of the closed loop is
+``sum_i c_i lambda_i^k`` over its poles, and on period ``k`` the intersample deviation
+is bounded by ``|dchi_k| + L |dchi'_k| + L^2/2 |dF_k|`` for each hold of length
+``L <= 1`` (energy argument: ``|Phi11| <= 1``, ``|Phi12(s)| <= s``,
+``|Gamma1(s)| <= s^2 / 2`` for ``gamma, delta >= 0``).  Summing the modal envelopes
+gives a decreasing bound ``B(k) = sum_i M_i |lambda_i|^k``; after the first ``k`` with
+``B(k) <= band`` nothing can leave the band, so the search for the last exit stops
+there, wherever that is.  The first periods are scanned with the exact sample
+recursion; windows in front of a late horizon are evaluated from the same modal
+expansion (vectorized over periods), so a slowly decaying response costs no loop.
+Unstable loops (spectral radius >= 1) cost ``inf``.
+"""
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import elementwise
+
+from .normalization import validate_threshold
+from .plant import free_response, velocity_zero
+from .response import LoopSimulator, closed_loop_matrices, hold_schedule, steady_state
+from .stability import is_stable
+
+__all__ = ['discrete_settling_cost', 'settling_cost']
+
+#: Periods scanned forward from the step onset before windows jump towards the horizon.
+_PREFIX = 48
+#: Length of the first backward window in front of a late horizon (doubles each time).
+_WINDOW = 32
+#: Complex numbers per block of a modal window evaluation (memory bound).
+_BLOCK = 2 ** 22
+#: Points per chunk in the modal analysis (bounds memory at large delays).
+_CHUNK = 4096
+#: Grid of intersample times for the tight modal bound of late-settling points.
+_GRID = 65
+#: Relative safety margin of the horizon bound against rounding.
+_MARGIN = 1e-9
+
+
+def discrete_settling_cost(samples: ArrayLike, initial: float, final: float,
+                           threshold: float) -> float:
+    """Discrete settling cost ``C*`` of a recorded or computed sampled response.
+
+    Smallest ``k`` such that ``|x_j - final| <= threshold |final - initial|`` for all
+    ``j >= k`` (``j < len(samples)``); ``inf`` if the last sample is outside the band
+    (or not a number): never settled within the record.
+
+    Parameters
+    ----------
+    samples : array_like, 1-D
+        Positions ``x_0, x_1, ...`` (any unit), ``samples[0]`` at the step onset.
+    initial, final : float
+        Position before the step and the final value.
+    threshold : float
+        Band as a fraction of the deflection, in (0, 1) (0.02 for 2 %).
+    """
+    samples = np.asarray(samples, dtype=float)
+    if samples.ndim != 1 or samples.size == 0:
+        raise ValueError('samples must be a non-empty 1-D array')
+    if not (np.isfinite(initial) and np.isfinite(final)):
+        raise ValueError(f'initial and final must be finite, got {initial!r}, {final!r}')
+    band = validate_threshold(threshold) * abs(final - initial)
+    outside = ~(np.abs(samples - final) <= band)
+    if outside[-1]:
+        return float('inf')
+    hits = np.flatnonzero(outside)
+    return float(hits[-1] + 1) if hits.size else 0.0
+
+
+def settling_cost(alpha: float, beta: float, delay: float, threshold: float = 0.02,
+                  gamma: float = 0.0, delta: float = 0.0, discrete: bool = False) -> float:
+    """Exact settling cost of one gain pair (``C`` of eq. (4), or ``C*`` if ``discrete``)."""
+    return float(settling_costs_flat(np.array([alpha], dtype=float),
+                                     np.array([beta], dtype=float), delay, threshold,
+                                     gamma, delta, discrete)[0])
+
+
+def _deviation(parts, chi_inf, gamma):
+    """Deviations ``(dchi, dchi', dF)`` from the steady state at the start of each part."""
+    return [(chi - chi_inf, velocity, force - gamma * chi_inf) for chi, velocity, force in parts]
+
+
+def _intersample(gamma, delta, e0, dv, dforce, s):
+    """Deviation ``chi(s) - chi_inf`` a time ``s`` into a hold (analytic solution)."""
+    basis = free_response(gamma, delta, s)
+    return basis.p11 * e0 + basis.p12 * dv + basis.g1 * dforce
+
+
+def _leaves_band(gamma, delta, e0, dv, dforce, length, band, discrete):
+    """Whether ``|chi - chi_inf| > band`` somewhere on ``[0, length)`` of a hold."""
+    outside = np.abs(e0) > band
+    if discrete:
+        return outside
+    peak = velocity_zero(gamma, delta, dv, dforce - delta * dv - gamma * e0)
+    interior = peak < length
+    if np.any(interior):
+        at_peak = _intersample(gamma, delta, e0, dv, dforce, np.where(interior, peak, 0.0))
+        outside = outside | (interior & (np.abs(at_peak) > band))
+    return outside
+
+
+class _LastExit:
+    """Per point: the last hold seen leaving the band (period, part, start deviations)."""
+
+    def __init__(self, size: int):
+        self.period = np.full(size, -1, dtype=np.int64)
+        self.part = np.zeros(size, dtype=np.int64)
+        self.start = np.zeros((size, 3))
+
+    def update(self, index, period, part, start, mask):
+        """Store the hold for the points ``index[mask]`` (``start``: rows of deviations)."""
+        self.period[index[mask]] = period[mask]
+        self.part[index[mask]] = part if np.ndim(part) == 0 else part[mask]
+        self.start[index[mask]] = start[mask]
+
+
+def _scan(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, index, count, record):
+    """Scan periods ``0 .. count_i - 1`` from rest with the exact sample recursion."""
+    simulator = LoopSimulator(alpha[index], beta[index], delay, gamma, delta)
+    band, chi_inf = band[index], chi_inf[index]
+    step = 0
+    while True:
+        alive = count > step
+        if not alive.all():
+            simulator.keep(alive)
+            index, count, band, chi_inf = index[alive], count[alive], band[alive], \
+                chi_inf[alive]
+        if not index.size:
+            return
+        parts = _deviation(simulator.step(), chi_inf, gamma)
+        periods = np.full(index.size, step)
+        for j, (part, (e0, dv, dforce)) in enumerate(zip(simulator.schedule, parts,
+                                                         strict=True)):
+            if discrete and j:
+                break
+            outside = _leaves_band(gamma, delta, e0, dv, dforce, part.length, band, discrete)
+            record.update(index, periods, j, np.stack([e0, dv, dforce], axis=1), outside)
+        step += 1
+
+
+class _Modes:
+    """Modal expansion ``q_k = sum_i c_iq lambda_i^k`` of the deviations of a chunk.
+
+    ``q`` runs over ``(dchi, dchi', dF)`` at the start of each part of a period
+    (only ``dchi`` if discrete); ``horizon`` is the proven last period (exclusive)
+    in which the band can be left.  Attributes cover the stable points ``stable``.
+    """
+
+    def __init__(self, alpha, beta, delay, gamma, delta, band, discrete):
+        a, _ = closed_loop_matrices(alpha, beta, delay, gamma, delta)
+        poles = np.linalg.eigvals(a)
+        self.stable = np.flatnonzero(np.abs(poles).max(axis=1) < 1.0)
+        self.poles = poles[self.stable]
+        dim = a.shape[-1]
+        alpha, beta = alpha[self.stable], beta[self.stable]
+        chi_inf = steady_state(alpha, gamma)
+        simulator = LoopSimulator(alpha, beta, delay, gamma, delta)
+        lengths = [part.length for part in simulator.schedule]
+        weights = np.array([1.0] if discrete else
+                           [w for length in lengths for w in (1.0, length, 0.5 * length ** 2)])
+        values = np.empty((alpha.size, dim, weights.size))
+        for k in range(dim):
+            parts = _deviation(simulator.step(), chi_inf, gamma)
+            values[:, k] = np.stack([q for part in parts for q in part],
+                                    axis=1)[:, :weights.size]
+        vandermonde = self.poles[:, None, :] ** np.arange(dim)[None, :, None]
+        try:
+            self.coefficients = np.linalg.solve(vandermonde, values.astype(complex))
+        except np.linalg.LinAlgError:  # repeated pole: least squares, bound stays finite
+            self.coefficients = np.stack([np.linalg.lstsq(v, y.astype(complex), rcond=None)[0]
+                                          for v, y in zip(vandermonde, values, strict=True)])
+        limit = band[self.stable] * (1.0 - _MARGIN)
+        amplitude = np.abs(self.coefficients) @ weights
+        self.horizon = self._horizon(amplitude, limit)
+        late = self.horizon > _PREFIX
+        if not discrete and late.any():  # worth a tighter bound
+            amplitude[late] = self._peak_amplitude(gamma, delta, simulator.schedule, late)
+            self.horizon[late] = self._horizon(amplitude[late], limit[late], late)
+
+    def _peak_amplitude(self, gamma, delta, schedule, rows):
+        """Per mode ``max_s |c_chi p11(s) + c_v p12(s) + c_F g1(s)|`` over every hold.
+
+        Evaluated on a grid of ``_GRID`` times plus the rigorous margin ``h/2 max|g'|``
+        with ``|g'(s)| <= gamma s |c_chi| + |c_v| + s |c_F|`` (energy bounds).
+        """
+        peak = np.zeros((int(np.count_nonzero(rows)), self.poles.shape[1]))
+        for j, part in enumerate(schedule):
+            c = self.coefficients[rows][..., 3 * j:3 * j + 3]
+            s = np.linspace(0.0, part.length, _GRID)
+            basis = free_response(gamma, delta, s)
+            values = (c[..., 0, None] * basis.p11 + c[..., 1, None] * basis.p12
+                      + c[..., 2, None] * basis.g1)
+            slope = gamma * part.length * np.abs(c[..., 0]) + np.abs(c[..., 1]) \
+                + part.length * np.abs(c[..., 2])
+            margin = 0.5 * (s[1] - s[0]) * slope
+            peak = np.maximum(peak, np.abs(values).max(axis=-1) + margin)
+        return peak
+
+    def _horizon(self, amplitude, limit, rows=slice(None)):
+        """Smallest ``k`` with ``sum_i M_i |lambda_i|^k <= limit`` (bisection, monotone)."""
+        dim = amplitude.shape[1]
+        amplitude = np.where(np.isfinite(amplitude), amplitude, np.inf)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            log_radius = np.maximum(np.log(np.abs(self.poles[rows])), -700.0)
+            each = np.log(dim * amplitude / limit[:, None]) / -log_radius
+        high = np.nanmax(np.where(amplitude > 0, each, 0.0), axis=1, initial=0.0)
+        high = np.ceil(np.clip(high, 0, 2 ** 62)).astype(np.int64)
+        low = np.full_like(high, -1)  # invariant: bound(high) <= limit < bound(low)
+        while np.any(high - low > 1):
+            middle = (low + high) // 2
+            bound = np.sum(amplitude * np.exp(middle[:, None] * log_radius), axis=1)
+            ok = bound <= limit
+            high = np.where(ok, middle, high)
+            low = np.where(ok, low, middle)
+        return high
+
+    def scan(self, gamma, delta, schedule, band, discrete, index, first, count, record):
+        """Scan periods ``first_i .. first_i + count_i - 1`` of stable points ``index``.
+
+        ``index`` numbers the stable points; ``record`` is indexed like the chunk.
+        """
+        width = int(count.max())
+        rows = max(1, _BLOCK // (width * self.poles.shape[1]))
+        nparts = 1 if discrete else len(schedule)
+        for block in np.array_split(np.arange(index.size), max(1, -(-index.size // rows))):
+            local = index[block]
+            offset = np.arange(width)
+            periods = first[block, None] + offset
+            valid = offset < count[block, None]
+            poles = self.poles[local, None, :]
+            powers = np.cumprod(np.broadcast_to(poles, (block.size, width, poles.shape[2])),
+                                axis=1) * (poles ** (first[block, None, None] - 1))
+            values = np.einsum('pwi,piq->pwq', powers, self.coefficients[local]).real
+            latest = np.full(periods.shape, -1)
+            for j in range(nparts):
+                e0, dv, dforce = (values[..., 0], None, None) if discrete else \
+                    (values[..., 3 * j], values[..., 3 * j + 1], values[..., 3 * j + 2])
+                outside = _leaves_band(gamma, delta, e0, dv, dforce, schedule[j].length,
+                                       band[self.stable[local], None], discrete) & valid
+                latest = np.where(outside, periods * nparts + j, latest)
+            best = latest.max(axis=1)
+            hit = best >= 0
+            column = np.argmax(latest, axis=1)
+            part = np.where(hit, best % nparts, 0)
+            rows_ = np.arange(block.size)
+            if discrete:
+                start = np.zeros((block.size, 3))
+                start[:, 0] = values[rows_, column, 0]
+            else:
+                start = np.stack([values[rows_, column, 3 * part + q] for q in range(3)],
+                                 axis=1)
+            record.update(self.stable[local], best // nparts, part, start, hit)
+
+
+def _exit_time(gamma, delta, band, record, schedule, discrete):
+    """Exact cost from the last hold leaving the band (root of the intersample solution)."""
+    if discrete:
+        return record.period + 1.0
+    offsets = np.array([part.offset for part in schedule])[record.part]
+    lengths = np.array([part.length for part in schedule])[record.part]
+    e0, dv, dforce = record.start.T
+    peak = velocity_zero(gamma, delta, dv, dforce - delta * dv - gamma * e0)
+    peak = np.where(peak < lengths, peak, 0.0)
+    at_peak = _intersample(gamma, delta, e0, dv, dforce, peak)
+    # e is monotone on [0, peak] and [peak, length]: the exit is the band crossing on
+    # [peak, length] if the peak is outside, else on [0, peak] (or [0, length]).
+    late = np.abs(at_peak) > band
+    low = np.where(late, peak, 0.0)
+    high = np.where(late | (peak == 0.0), lengths, peak)
+    level = np.where(late, np.sign(at_peak), np.sign(e0)) * band
+
+    def excess(s, e0, dv, dforce, level):
+        return (_intersample(gamma, delta, e0, dv, dforce, s) - level) * np.sign(level)
+
+    result = elementwise.find_root(excess, (low, high), args=(e0, dv, dforce, level))
+    # A failed bracket means the hold ends on the band edge (rounding): exit at its end.
+    root = np.where(result.success, result.x, high)
+    return record.period + offsets + root
+
+
+def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], delay: float,
+                        threshold: float, gamma: float = 0.0, delta: float = 0.0,
+                        discrete: bool = False, cap: float = np.inf) -> NDArray[np.float64]:
+    """Exact costs ``C`` (or ``C*``) of 1-D arrays of gain pairs; the engine of this module.
+
+    With a finite ``cap`` the points whose response is seen outside the band at or
+    after ``cap`` are not analysed further: their entry is a lower bound ``>= cap``
+    (the optimum search uses this to skip hopeless points).  All other entries are
+    exact, ``inf`` where unstable or without a finite final value.
+    """
+    p = validate_threshold(threshold)
+    schedule = hold_schedule(delay)
+    alpha = np.asarray(alpha, dtype=float).ravel()
+    beta = np.asarray(beta, dtype=float).ravel()
+    costs = np.full(alpha.size, np.inf)
+    chi_inf = steady_state(alpha, gamma)
+    band = p * chi_inf
+    todo = np.flatnonzero((alpha + gamma > 0.0) & is_stable(alpha, beta, delay, gamma, delta))
+    with np.errstate(over='ignore', invalid='ignore'):
+        if np.isfinite(cap) and todo.size:
+            seen = _LastExit(alpha.size)
+            _scan(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, todo,
+                  np.full(todo.size, int(np.ceil(cap)) + 1), seen)
+            bound = seen.period[todo] + (1.0 if discrete else 0.0)  # C > k after exit in k
+            hopeless = bound >= cap
+            costs[todo[hopeless]] = bound[hopeless]
+            todo = todo[~hopeless]
+        for chunk in np.array_split(todo, max(1, -(-todo.size // _CHUNK))):
+            if chunk.size:
+                costs[chunk] = _exact(alpha[chunk], beta[chunk], delay, gamma, delta,
+                                      band[chunk], chi_inf[chunk], discrete, schedule)
+    return costs
+
+
+def _exact(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, schedule):
+    """Exact costs of a chunk of points (see :func:`settling_costs_flat`)."""
+    costs = np.full(alpha.size, np.inf)
+    modes = _Modes(alpha, beta, delay, gamma, delta, band, discrete)
+    record = _LastExit(alpha.size)
+    _scan(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, modes.stable,
+          np.minimum(modes.horizon, _PREFIX), record)
+    # Late windows: from the horizon backwards until an exit is found or the prefix reached.
+    late = np.flatnonzero(modes.horizon > _PREFIX)
+    end = modes.horizon[late]
+    window = _WINDOW
+    while late.size:
+        first = np.maximum(end - window, _PREFIX)
+        window *= 2  # a loose bound costs O(log) windows
+        before = record.period[modes.stable[late]].copy()
+        modes.scan(gamma, delta, schedule, band, discrete, late, first, end - first, record)
+        searching = (record.period[modes.stable[late]] == before) & (first > _PREFIX)
+        late, end = late[searching], first[searching]
+    stable = modes.stable
+    costs[stable] = 0.0
+    found = stable[record.period[stable] >= 0]
+    exits = _LastExit(found.size)
+    exits.period, exits.part, exits.start = (record.period[found], record.part[found],
+                                             record.start[found])
+    costs[found] = _exit_time(gamma, delta, band[found], exits, schedule, discrete)
+    return costs
