@@ -29,8 +29,9 @@ from numpy.typing import ArrayLike, NDArray
 from .plant import free_response, zoh_normalized
 
 __all__ = [
-    'LoopSimulator', 'SubInterval', 'closed_loop_matrices', 'discrete_step_response',
-    'hold_schedule', 'split_delay', 'steady_state', 'step_response',
+    'LoopSimulator', 'Segments', 'SubInterval', 'closed_loop_matrices',
+    'discrete_step_response', 'hold_schedule', 'hold_segments', 'split_delay', 'steady_state',
+    'step_response',
 ]
 
 #: A fractional delay part closer than this to 0 or 1 counts as an integer delay.
@@ -219,29 +220,46 @@ def discrete_step_response(alpha: ArrayLike, beta: ArrayLike, delay: float, n: i
     return samples.reshape(alpha.shape + (n,))
 
 
+@dataclass(frozen=True)
+class Segments:
+    """The holds of one step response, in time order.
+
+    On ``[start, start + length)`` the force ``force`` (unit step plus wall force) is
+    constant; ``chi`` and ``velocity`` are the plant state at ``start``.
+    """
+
+    start: NDArray[np.float64]
+    length: NDArray[np.float64]
+    chi: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    force: NDArray[np.float64]
+
+
+def hold_segments(alpha: float, beta: float, delay: float, periods: int, gamma: float = 0.0,
+                  delta: float = 0.0) -> Segments:
+    """Return the holds of the first ``periods`` sampling periods, in time order."""
+    simulator = LoopSimulator([alpha], [beta], delay, gamma, delta)
+    starts = np.array([[(c[0], v[0], f[0]) for c, v, f in simulator.step()]
+                       for _ in range(periods)]).reshape(periods * len(simulator.schedule), 3)
+    offsets = np.array([part.offset for part in simulator.schedule])
+    lengths = np.array([part.length for part in simulator.schedule])
+    start = (np.arange(periods)[:, None] + offsets).ravel()
+    return Segments(start, np.tile(lengths, periods), *starts.T)
+
+
 def step_response(alpha: float, beta: float, delay: float, t: ArrayLike, gamma: float = 0.0,
                   delta: float = 0.0) -> NDArray[np.float64]:
-    """Continuous unit step response ``chi(t)`` at arbitrary times ``t >= 0`` (periods).
+    """Return the continuous unit step response ``chi(t)`` at times ``t >= 0`` (periods).
 
     Exact between the samples: the plant's analytic solution under the held force
-    (:func:`.plant.free_response`) on every sub-interval of :func:`hold_schedule`.
+    (:func:`.plant.free_response`) on every hold of :func:`hold_segments`.
     """
     t = np.asarray(t, dtype=float)
     if np.any(~np.isfinite(t)) or np.any(t < 0.0):
         raise ValueError('times must be finite and >= 0')
-    simulator = LoopSimulator([alpha], [beta], delay, gamma, delta)
     periods = int(np.floor(t.max())) + 1 if t.size else 0
-    starts = []
-    for _ in range(periods):
-        starts.append([(c[0], v[0], f[0]) for c, v, f in simulator.step()])
-    starts = np.asarray(starts).reshape(periods, len(simulator.schedule), 3)
-    k = np.floor(t).astype(int)
-    s = t - k
-    chi = np.empty_like(t)
-    for j, part in enumerate(simulator.schedule):
-        inside = (s >= part.offset) & (s < part.offset + part.length)
-        tau = s[inside] - part.offset
-        c0, v0, force = starts[k[inside], j].T
-        basis = free_response(gamma, delta, tau)
-        chi[inside] = basis.p11 * c0 + basis.p12 * v0 + basis.g1 * force
-    return chi
+    segments = hold_segments(alpha, beta, delay, periods, gamma, delta)
+    index = np.searchsorted(segments.start, t, side='right') - 1
+    basis = free_response(gamma, delta, t - segments.start[index])
+    return (basis.p11 * segments.chi[index] + basis.p12 * segments.velocity[index]
+            + basis.g1 * segments.force[index])

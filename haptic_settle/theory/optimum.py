@@ -1,0 +1,213 @@
+"""Optimal gains for the settling-time criterion (Sect. IV.B, Table II, Fig. 6).
+
+The continuous cost ``C`` is discontinuous: at the optimum the response enters the
+band and then touches both band edges (Fig. 6: the upper edge at its global
+maximum, the lower edge at the following local minimum), and a slightly different
+gain pair lets one of those extrema out, which costs a whole oscillation more.
+Hence the search is:
+
+1. the paper's 251 x 251 grid over the stable region's bounding box (footnote 1),
+   with the hopeless points pruned by a cost bound from a coarse sub-grid;
+2. from the best grid points, the touching configuration: the two extrema after
+   the band entry that come closest to the edges are put on the edges
+   (``scipy.optimize.least_squares`` on the two touching equations), shrunk by a
+   relative ``1e-9`` so that the solution lies on the feasible side;
+3. the exact cost of every solution is evaluated again (:mod:`.settling`) and the
+   best verified point wins.
+
+The discrete cost ``C*`` is integer valued and piecewise constant; its optimum is
+searched on the grid and refined on finer grids around the best cells.
+"""
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .costmap import RESOLUTION
+from .normalization import validate_threshold
+from .plant import free_response, velocity_zero
+from .response import hold_segments, split_delay, steady_state
+from .settling import settling_costs_flat
+from .stability import stability_region
+
+__all__ = ['DiscreteOptimum', 'Optimum', 'continuous_optimum', 'discrete_optimum', 'optimum']
+
+#: Coarse sub-grid (every 5th point of the 251 grid) that bounds the optimal cost.
+_COARSE = 51
+#: Best grid points from which the touching configuration is solved.
+_SEEDS = 6
+#: Relative shrink of the band edges for the touching equations (feasible side).
+_INSIDE = 1e-9
+#: Refinement rounds and points per axis of the discrete search around the best cells.
+_DISCRETE_ROUNDS = 3
+_DISCRETE_LOCAL = 21
+
+
+@dataclass(frozen=True)
+class Optimum:
+    """Optimal point of the continuous cost (Table II row) and the discrete optimum."""
+
+    alpha: float
+    beta: float
+    cost: float
+    discrete_cost: float
+    chi_inf: float
+
+    def to_dict(self) -> dict:
+        """Return the fields as a JSON-ready dict."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class DiscreteOptimum:
+    """Gains with the least discrete cost ``C*`` (Sect. VI.E, Fig. 10 stars)."""
+
+    alpha: float
+    beta: float
+    discrete_cost: float
+
+    def to_dict(self) -> dict:
+        """Return the fields as a JSON-ready dict."""
+        return asdict(self)
+
+
+def _grid(delay, threshold, gamma, delta, discrete):
+    """Return the grid axes and costs, exact below the coarse sub-grid's best cost."""
+    box = stability_region(delay, gamma, delta).bounding_box
+    alpha = np.linspace(box[0], box[1], RESOLUTION)
+    beta = np.linspace(box[2], box[3], RESOLUTION)
+    step = (RESOLUTION - 1) // (_COARSE - 1)
+    a, b = np.meshgrid(alpha[::step], beta[::step])
+    coarse = settling_costs_flat(a.ravel(), b.ravel(), delay, threshold, gamma, delta,
+                                 discrete)
+    cap = np.min(coarse) * (1.0 + 1e-12) + (0.5 if discrete else 0.0)
+    a, b = np.meshgrid(alpha, beta)
+    costs = settling_costs_flat(a.ravel(), b.ravel(), delay, threshold, gamma, delta,
+                                discrete, cap=cap if np.isfinite(cap) else np.inf)
+    return a.ravel(), b.ravel(), costs, (alpha[1] - alpha[0], beta[1] - beta[0])
+
+
+def _extrema(alpha, beta, delay, band, gamma, delta, periods):
+    """Return times and normalized deviations ``(chi - chi_inf) / band`` of all extrema."""
+    segments = hold_segments(alpha, beta, delay, periods, gamma, delta)
+    chi_inf = steady_state(alpha, gamma)
+    e0 = segments.chi - chi_inf
+    dforce = segments.force - gamma * chi_inf
+    peak = velocity_zero(gamma, delta, segments.velocity,
+                         dforce - delta * segments.velocity - gamma * e0)
+    inside = peak < segments.length
+    s = peak[inside]
+    basis = free_response(gamma, delta, s)
+    value = basis.p11 * e0[inside] + basis.p12 * segments.velocity[inside] \
+        + basis.g1 * dforce[inside]
+    return segments.start[inside] + s, value / band
+
+
+def _touching(alpha, beta, cost, delay, threshold, gamma, delta):
+    """Solve for the gains at which the two most extreme post-entry extrema touch the band.
+
+    Returns the refined ``(alpha, beta)``, or None if the configuration is not found.
+    """
+    periods = int(np.ceil(2.0 * cost)) + 8
+
+    def extrema(x):
+        band = threshold * steady_state(x[0], gamma)
+        return _extrema(x[0], x[1], delay, band, gamma, delta, periods)
+
+    times, values = extrema((alpha, beta))
+    after = np.flatnonzero(times > cost)
+    if after.size < 2:
+        return None
+    top, bottom = after[np.argmax(values[after])], after[np.argmin(values[after])]
+    if values[top] <= 0.0 or values[bottom] >= 0.0:
+        return None
+    count = times.size
+
+    def residual(x):
+        _, v = extrema(x)
+        if v.size != count:  # an extremum appeared or vanished: off the configuration
+            return np.array([1.0, 1.0])
+        return np.array([v[top] - (1.0 - _INSIDE), v[bottom] + (1.0 - _INSIDE)])
+
+    solution = least_squares(residual, [alpha, beta], x_scale=[alpha, beta], xtol=1e-15,
+                             ftol=1e-15, gtol=1e-15, diff_step=1e-8)
+    if np.max(np.abs(solution.fun)) > 1e-9:
+        return None
+    return solution.x
+
+
+def continuous_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
+                       delta: float = 0.0) -> tuple[float, float, float]:
+    """Return ``(alpha, beta, C)`` of the least continuous cost, refined beyond the grid."""
+    validate_threshold(threshold)
+    split_delay(delay)
+    a, b, costs, _ = _grid(delay, threshold, gamma, delta, discrete=False)
+    order = np.argsort(costs)[:_SEEDS]
+    order = order[np.isfinite(costs[order])]
+    if not order.size:
+        raise ValueError(f'no settling gains found for delay {delay!r}')
+    candidates = [(a[order[0]], b[order[0]])]
+    for i in order:
+        refined = _touching(a[i], b[i], costs[i], delay, threshold, gamma, delta)
+        if refined is not None:
+            candidates.append(tuple(refined))
+    points = np.array(candidates)
+    verified = settling_costs_flat(points[:, 0], points[:, 1], delay, threshold, gamma, delta)
+    best = int(np.argmin(verified))
+    return float(points[best, 0]), float(points[best, 1]), float(verified[best])
+
+
+def discrete_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
+                     delta: float = 0.0) -> DiscreteOptimum:
+    """Return the gains with the least discrete cost ``C*`` (grid + local refinement).
+
+    ``C*`` is piecewise constant: after the grid, finer grids of
+    ``_DISCRETE_LOCAL``^2 points over the cells around every grid point that reaches
+    the least value are searched, ``_DISCRETE_ROUNDS`` times.
+    """
+    validate_threshold(threshold)
+    split_delay(delay)
+    a, b, costs, (da, db) = _grid(delay, threshold, gamma, delta, discrete=True)
+    best = np.min(costs)
+    if not np.isfinite(best):
+        raise ValueError(f'no settling gains found for delay {delay!r}')
+    for _ in range(_DISCRETE_ROUNDS):
+        winners = np.flatnonzero(costs == best)[:_SEEDS]
+        offsets = np.linspace(-1.0, 1.0, _DISCRETE_LOCAL)
+        local_a = (a[winners, None, None] + da * offsets[None, None, :]).ravel()
+        local_b = (b[winners, None, None] + db * offsets[None, :, None]).ravel()
+        local = settling_costs_flat(local_a, local_b, delay, threshold, gamma, delta,
+                                    discrete=True, cap=best + 0.5)
+        a, b, costs = np.append(a[winners], local_a), np.append(b[winners], local_b), \
+            np.append(costs[winners], local)
+        best = np.min(costs)
+        da, db = da / (_DISCRETE_LOCAL - 1), db / (_DISCRETE_LOCAL - 1)
+    i = int(np.argmin(costs))
+    return DiscreteOptimum(float(a[i]), float(b[i]), float(costs[i]))
+
+
+def optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
+            delta: float = 0.0) -> Optimum:
+    """Optimal point of the settling-time criterion (Table II, Fig. 6).
+
+    Parameters
+    ----------
+    delay : float
+        Delay factor ``d = t_d / T``.
+    threshold : float
+        Band as a fraction of the step (0.01, 0.02, 0.05 in Table II).
+    gamma, delta : float
+        Normalized physical stiffness and damping (Table I).
+
+    Returns
+    -------
+    Optimum
+        ``alpha``, ``beta`` and ``cost`` (continuous ``C``, eq. (4)) of the refined
+        optimum, ``discrete_cost`` (the least ``C*``, :func:`discrete_optimum`) and
+        ``chi_inf = 1 / (alpha + gamma)``.
+    """
+    alpha, beta, cost = continuous_optimum(delay, threshold, gamma, delta)
+    discrete = discrete_optimum(delay, threshold, gamma, delta)
+    return Optimum(alpha, beta, cost, discrete.discrete_cost,
+                   float(steady_state(alpha, gamma)))
