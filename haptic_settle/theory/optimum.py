@@ -73,7 +73,7 @@ class DiscreteOptimum:
 
 
 def _grid(delay, threshold, gamma, delta, discrete):
-    """Return the grid axes and costs, exact below the coarse sub-grid's best cost."""
+    """Return the grid points and their exact costs (inf at and above the coarse best)."""
     box = stability_region(delay, gamma, delta).bounding_box
     alpha = np.linspace(box[0], box[1], RESOLUTION)
     beta = np.linspace(box[2], box[3], RESOLUTION)
@@ -81,10 +81,11 @@ def _grid(delay, threshold, gamma, delta, discrete):
     a, b = np.meshgrid(alpha[::step], beta[::step])
     coarse = settling_costs_flat(a.ravel(), b.ravel(), delay, threshold, gamma, delta,
                                  discrete)
-    cap = np.min(coarse) * (1.0 + 1e-12) + (0.5 if discrete else 0.0)
+    cap = np.min(coarse) * (1.0 + 1e-12) + (0.5 if discrete else 1e-12)
     a, b = np.meshgrid(alpha, beta)
     costs = settling_costs_flat(a.ravel(), b.ravel(), delay, threshold, gamma, delta,
                                 discrete, cap=cap if np.isfinite(cap) else np.inf)
+    costs[costs >= cap] = np.inf  # lower bounds of pruned points
     return a.ravel(), b.ravel(), costs, (alpha[1] - alpha[0], beta[1] - beta[0])
 
 
@@ -109,7 +110,7 @@ def _touching(alpha, beta, cost, delay, threshold, gamma, delta):
 
     Returns the refined ``(alpha, beta)``, or None if the configuration is not found.
     """
-    periods = int(np.ceil(2.0 * cost)) + 8
+    periods = 3 * int(np.ceil(cost)) + 8  # the post-entry extrema, Fig. 6
 
     def extrema(x):
         band = threshold * steady_state(x[0], gamma)
