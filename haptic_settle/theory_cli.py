@@ -13,12 +13,19 @@ import math
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
 
+from haptic_settle.plots.theory import save_figures
+from haptic_settle.theory.design import design
 from haptic_settle.theory.normalization import validate_threshold
+from haptic_settle.theory.optimum import optimum
+from haptic_settle.theory.rule import REFERENCE_DELAY, linear_rule, optimal_cost
 from haptic_settle.theory.stability import stability_region
 
 __all__ = ['Progress', 'register']
 
+#: Delay factors of the ``rule`` table (Fig. 7).
+RULE_DELAYS = tuple(range(9))
 THRESHOLD_HELP = 'settling band as a fraction of the deflection: 0.02 or 2%% (default 2%%)'
 
 
@@ -101,7 +108,8 @@ def _table(rows: Iterable[Sequence], header: Sequence[str] | None = None) -> str
         first, *rest = row
         lines.append('  '.join([first.ljust(widths[0])]
                                + [cell.rjust(width) for cell, width in zip(rest, widths[1:],
-                                                                           strict=True)]))
+                                                                           strict=True)]
+                               ).rstrip())
     if header is not None:
         lines.insert(1, '  '.join('-' * width for width in widths))
     return '\n'.join(lines)
@@ -147,6 +155,66 @@ def _stability(args: argparse.Namespace) -> int:
     return _emit(args, payload, text)
 
 
+def _optimum(args: argparse.Namespace) -> int:
+    delay = _number(args.delay, '--delay', minimum=0.0)
+    threshold = _threshold(args.threshold)
+    gamma, delta = _physical(args)
+    best = optimum(delay, threshold, gamma, delta)
+    payload = {'delay': delay, 'threshold': threshold, 'gamma': gamma, 'delta': delta,
+               'alpha': best.alpha, 'beta': best.beta, 'cost': best.cost,
+               'discrete_cost': best.discrete_cost, 'chi_inf': best.chi_inf}
+    labels = {'alpha': 'alpha_opt', 'beta': 'beta_opt', 'cost': 'C_opt (continuous)',
+              'discrete_cost': 'C*_opt (discrete optimum)', 'chi_inf': 'chi_inf'}
+    return _emit(args, payload, lambda: _table((labels.get(key, key), value)
+                                               for key, value in payload.items()))
+
+
+def _rule(args: argparse.Namespace) -> int:
+    threshold = _threshold(args.threshold)
+    progress = Progress('rule')
+    delays = (REFERENCE_DELAY, *RULE_DELAYS)
+    for step, delay in enumerate(delays, 1):
+        optimal_cost(float(delay), threshold)  # cached: linear_rule reuses it
+        progress(step, len(delays), f'optimum at d = {delay}')
+    fit = linear_rule(threshold, RULE_DELAYS)
+    payload = {'threshold': threshold, 'C0': fit.C0, 'delays': list(fit.delays),
+               'costs': list(fit.costs), 'rho': list(fit.rho)}
+
+    def text() -> str:
+        rows = [(f'{d:g}', cost, fit.C0 * (d + 1), f'{100 * rho:.2f} %')
+                for d, cost, rho in zip(fit.delays, fit.costs, fit.rho, strict=True)]
+        return (f'C0 = C~(0) = {fit.C0:.4f} (eq. (6), from d = 32)\n\n'
+                + _table(rows, header=('d', 'C_opt', 'C~(d)', 'rho')))
+
+    return _emit(args, payload, text)
+
+
+def _design(args: argparse.Namespace) -> int:
+    mass = _number(args.mass, '--mass', positive=True)
+    rate = _number(args.rate, '--rate', positive=True)
+    if args.delay_ms is not None:
+        delay = {'delay_s': _number(args.delay_ms, '--delay-ms', minimum=0.0) / 1000.0}
+    else:
+        delay = {'delay_samples': _number(args.delay_samples, '--delay-samples', minimum=0.0)}
+    result = design(mass, rate, damping=_number(args.damping, '--damping', minimum=0.0),
+                    stiffness=_number(args.stiffness, '--stiffness', minimum=0.0),
+                    threshold=_threshold(args.threshold), **delay)
+    payload = result.to_dict()
+    units = {'mass': 'kg or kg m^2', 'rate_hz': 'Hz', 'delay_s': 's',
+             'delay_samples': 'periods', 'damping': 'Ns/m or Nms/rad',
+             'stiffness': 'N/m or Nm/rad', 'K_opt': 'N/m or Nm/rad', 'K_max': 'N/m or Nm/rad',
+             'B_opt': 'Ns/m or Nms/rad', 'settling_time_s': 's',
+             'settling_samples': 'periods (C)', 'discrete_settling_samples': 'periods (C*)'}
+    return _emit(args, payload, lambda: _table((key, value, units.get(key, ''))
+                                               for key, value in payload.items()))
+
+
+def _figures(args: argparse.Namespace) -> int:
+    for path in save_figures(Path(args.out), progress=Progress('figures')):
+        print(path)
+    return 0
+
+
 def _add_common(parser: argparse.ArgumentParser, *, physical: bool = True) -> None:
     if physical:
         parser.add_argument('--gamma', default='0', metavar='G',
@@ -156,13 +224,58 @@ def _add_common(parser: argparse.ArgumentParser, *, physical: bool = True) -> No
     parser.add_argument('--json', action='store_true', help='print one JSON object')
 
 
+def _add_delay(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--delay', required=True, metavar='D',
+                        help='delay factor d = t_d / T in sampling periods (rational ok)')
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the theory sub-commands to the ``haptic-settle`` parser."""
+    parser = subparsers.add_parser(
+        'optimum', help='optimal (alpha, beta) for the settling time (Table II, Fig. 6)',
+        description='Gains of minimal continuous settling cost C = T_settle / T (eq. (4)), '
+                    'refined beyond the grid, and the best discrete cost C*.')
+    _add_delay(parser)
+    parser.add_argument('--threshold', required=True, metavar='P', help=THRESHOLD_HELP)
+    _add_common(parser)
+    parser.set_defaults(func=_optimum)
+
     parser = subparsers.add_parser(
         'stability', help='stable region of (alpha, beta) (Figs. 3 and 4)',
         description='Stability boundary of the virtual wall by D-decomposition: '
                     'alpha_max, the damping there, the bounding box and the boundary curve.')
-    parser.add_argument('--delay', required=True, metavar='D',
-                        help='delay factor d = t_d / T in sampling periods (rational ok)')
+    _add_delay(parser)
     _add_common(parser)
     parser.set_defaults(func=_stability)
+
+    parser = subparsers.add_parser(
+        'rule', help='linear rule of thumb C_opt(d) ~ C0 (d + 1) (eqs. (6)-(7), Fig. 7)',
+        description='Optimal costs for d = 0..8, the slope C0 from d = 32 and the relative '
+                    'error rho of the linear approximation (gamma = delta = 0).')
+    parser.add_argument('--threshold', required=True, metavar='P', help=THRESHOLD_HELP)
+    _add_common(parser, physical=False)
+    parser.set_defaults(func=_rule)
+
+    parser = subparsers.add_parser(
+        'design', help='optimal wall gains K, B for a device (eq. (5))',
+        description='Optimal virtual stiffness and damping, the predicted settling time and '
+                    'the maximum stable stiffness for a mass, sampling rate and delay.')
+    parser.add_argument('--mass', required=True, metavar='M',
+                        help='mass m (kg) or inertia (kg m^2) of device plus arm, eq. (1)')
+    parser.add_argument('--rate', required=True, metavar='HZ', help='sampling rate 1/T (Hz)')
+    delay = parser.add_mutually_exclusive_group(required=True)
+    delay.add_argument('--delay-ms', metavar='MS', help='total loop delay t_d (ms)')
+    delay.add_argument('--delay-samples', metavar='D', help='delay factor d (sampling periods)')
+    parser.add_argument('--damping', default='0', metavar='b',
+                        help='physical damping b (Ns/m or Nms/rad; default 0)')
+    parser.add_argument('--stiffness', default='0', metavar='k',
+                        help='physical stiffness k (N/m or Nm/rad; default 0)')
+    parser.add_argument('--threshold', default='0.02', metavar='P', help=THRESHOLD_HELP)
+    _add_common(parser, physical=False)
+    parser.set_defaults(func=_design)
+
+    parser = subparsers.add_parser(
+        'figures', help='write Figs. 3, 4, 5, 6, 7a, 7b as PNG files',
+        description='Compute and draw the theoretical figures of the paper into a directory.')
+    parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    parser.set_defaults(func=_figures)

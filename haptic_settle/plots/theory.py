@@ -5,18 +5,36 @@ and returns a :class:`matplotlib.figure.Figure` (object API, Agg canvas, no pypl
 state); :func:`save_figures` writes them all as PNGs.
 """
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from haptic_settle.theory.costmap import cost_map
 from haptic_settle.theory.normalization import DELTA_MAX, GAMMA_MAX
+from haptic_settle.theory.optimum import optimum
+from haptic_settle.theory.response import discrete_step_response, step_response
+from haptic_settle.theory.rule import REFERENCE_DELAY, Rule, linear_rule, optimal_cost
 from haptic_settle.theory.stability import stability_region
 
-__all__ = ['figure_alpha_max', 'figure_stability_boundaries']
+__all__ = [
+    'ProgressCallback', 'RuleCurves', 'figure_alpha_max', 'figure_cost_map',
+    'figure_optimal_costs', 'figure_optimal_response', 'figure_relative_error',
+    'figure_stability_boundaries', 'rule_curves', 'save_figures',
+]
 
 #: Delay factors of Fig. 3.
 FIG3_DELAYS = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+#: Thresholds of Fig. 7 and their colors and markers in the paper.
+FIG7_THRESHOLDS = (0.01, 0.02, 0.05)
+#: Delay factors of Fig. 7.
+FIG7_DELAYS = tuple(range(9))
+FIG7_STYLES = (('tab:blue', 'o'), ('tab:green', '*'), ('tab:red', '+'))
+
+#: ``progress(step, total, what)``: called after each finished step of a long run.
+ProgressCallback = Callable[[int, int, str], None]
 
 
 def figure_stability_boundaries(delays: Sequence[float] = FIG3_DELAYS) -> Figure:
@@ -78,3 +96,215 @@ def figure_alpha_max(max_delay: int = 8) -> Figure:
     axes.grid(alpha=0.3, which='both')
     axes.legend(loc='upper right')
     return figure
+
+
+def figure_cost_map(delay: float = 0.0, threshold: float = 0.02) -> Figure:
+    """Fig. 5: contour lines (every 5) of the continuous cost ``C`` and the optimal curves.
+
+    Upper plot: the cost map on the paper's 251 x 251 grid over the stable region's
+    bounding box (``gamma = delta = 0``), the stability boundary, the best ``beta`` for
+    each ``alpha`` (solid), the best ``alpha`` for each ``beta`` (dashed) and the refined
+    optimum (blue plus).  Lower plot: the front view, the minimal cost for each ``alpha``.
+    """
+    costs = cost_map(delay, threshold)
+    curves = costs.optimal_curves()
+    best = optimum(delay, threshold)
+    region = stability_region(delay)
+    finite = costs.costs[np.isfinite(costs.costs)]
+    levels = np.arange(5.0, min(finite.max(), 60.0), 5.0)
+    figure = Figure(figsize=(6.4, 7.2), layout='constrained')
+    top, front = figure.subplots(2, 1, sharex=True, height_ratios=(2, 1))
+    lines = top.contour(costs.alpha, costs.beta, np.where(np.isfinite(costs.costs),
+                                                          costs.costs, np.nan),
+                        levels=levels, cmap='viridis', linewidths=0.7)
+    top.clabel(lines, levels[::2], fontsize=7, fmt='%g')
+    top.plot(*region.boundary.T, color='tab:red', linewidth=1.0, label='stability boundary')
+    top.plot(curves.alpha, curves.beta_of_alpha, color='black', linewidth=1.2,
+             label=r'best $\beta$ for each $\alpha$')
+    top.plot(curves.alpha_of_beta, curves.beta, color='black', linestyle='--', linewidth=1.0,
+             label=r'best $\alpha$ for each $\beta$')
+    top.plot(best.alpha, best.beta, '+', color='tab:blue', markersize=14, markeredgewidth=2,
+             label=f'optimum C = {best.cost:.3f}')
+    top.set_ylabel(r'virtual damping $\beta$')
+    top.set_title(f'Cost map of the {threshold:.0%} settling time, d = {delay:g}, '
+                  r'$\gamma = \delta = 0$ (Fig. 5)')
+    top.legend(loc='upper right', fontsize=8)
+    top.grid(alpha=0.3)
+    front.plot(curves.alpha, curves.cost_of_alpha, color='black', linewidth=1.0)
+    front.plot(best.alpha, best.cost, '+', color='tab:blue', markersize=14,
+               markeredgewidth=2)
+    front.set_ylim(0.0, min(4 * best.cost, np.nanmax(curves.cost_of_alpha)))
+    front.set_xlabel(r'virtual stiffness $\alpha$')
+    front.set_ylabel(r'cost $C = T_{settle} / T$')
+    front.set_title(r'front view: minimal cost for each $\alpha$', fontsize=9)
+    front.grid(alpha=0.3)
+    return figure
+
+
+def _touching_points(t: np.ndarray, chi: np.ndarray) -> tuple[int, int]:
+    """Return the indices of the global maximum and the first local minimum after it."""
+    peak = int(np.argmax(chi))
+    rising = np.flatnonzero(np.diff(chi[peak:]) > 0.0)
+    return peak, peak + int(rising[0]) if len(rising) else len(t) - 1
+
+
+def figure_optimal_response(delay: float = 0.0, threshold: float = 0.02,
+                            duration: float = 14.0) -> Figure:
+    """Fig. 6: the step response at the optimum with the threshold band.
+
+    Solid: the continuous response ``chi(t)`` (exact between samples); dashed: the
+    sampled position ``chi*`` (held); green: the band ``chi_inf (1 +- p)``; the inset is
+    the close-up around ``chi_inf`` with the points where the response touches the band
+    edges after entering it (circle: global maximum, star: the following minimum).
+    """
+    best = optimum(delay, threshold)
+    t = np.linspace(0.0, duration, 5601)
+    chi = step_response(best.alpha, best.beta, delay, t)
+    samples = discrete_step_response(best.alpha, best.beta, delay, int(duration) + 1)
+    band = (best.chi_inf * (1 - threshold), best.chi_inf * (1 + threshold))
+    peak, dip = _touching_points(t, chi)
+    figure = Figure(figsize=(6.4, 4.8), layout='constrained')
+    axes = figure.add_subplot()
+    close_up = axes.inset_axes((0.42, 0.08, 0.55, 0.5))
+    for target in (axes, close_up):
+        target.axhspan(*band, color='tab:green', alpha=0.25, linewidth=0)
+        target.plot(t, chi, color='tab:blue', linewidth=1.2)
+        target.plot(np.arange(len(samples)), samples, color='tab:blue', linestyle='--',
+                    linewidth=0.8, drawstyle='steps-post')
+        target.axvline(best.cost, color='gray', linestyle=':', linewidth=0.9)
+        target.axhline(best.chi_inf, color='gray', linewidth=0.5)
+    close_up.plot(t[peak], chi[peak], 'o', markerfacecolor='none', color='black')
+    close_up.plot(t[dip], chi[dip], '*', color='black', markersize=9)
+    close_up.set_xlim(best.cost - 1.0, duration)
+    close_up.set_ylim(best.chi_inf * (1 - 2 * threshold), best.chi_inf * (1 + 2 * threshold))
+    close_up.tick_params(labelsize=7)
+    axes.set_xlim(0.0, duration)
+    axes.set_ylim(bottom=0.0)
+    axes.set_xlabel('time $t / T$')
+    axes.set_ylabel(r'scaled position $\chi$')
+    axes.set_title(rf'Optimal step response, d = {delay:g}, $\alpha$ = {best.alpha:.5f}, '
+                   rf'$\beta$ = {best.beta:.5f}, $C$ = {best.cost:.3f} (Fig. 6)', fontsize=9)
+    axes.annotate(rf'$\chi_\infty$ = {best.chi_inf:.3f}', (duration, best.chi_inf),
+                  xytext=(-60, 8), textcoords='offset points', fontsize=8)
+    return figure
+
+
+@dataclass(frozen=True)
+class RuleCurves:
+    """Data of Figs. 7a and 7b: the rule per threshold and the costs with physical terms.
+
+    ``physical_costs[i][j]`` is ``C_opt(rules[i].delays[j])`` for ``gamma``, ``delta``.
+    """
+
+    rules: tuple[Rule, ...]
+    gamma: float
+    delta: float
+    physical_costs: tuple[tuple[float, ...], ...]
+
+
+def _rule_cases(thresholds: Sequence[float], delays: Sequence[int], gamma: float,
+                delta: float) -> list[tuple[float, int, float, float]]:
+    """Return the ``(threshold, d, gamma, delta)`` optima that Fig. 7 needs."""
+    return [(p, d, g, x) for p in thresholds
+            for d, g, x in [(REFERENCE_DELAY, 0.0, 0.0)] + [(d, 0.0, 0.0) for d in delays]
+            + [(d, gamma, delta) for d in delays]]
+
+
+def rule_curves(thresholds: Sequence[float] = FIG7_THRESHOLDS,
+                delays: Sequence[int] = FIG7_DELAYS, gamma: float = GAMMA_MAX,
+                delta: float = DELTA_MAX, progress: ProgressCallback | None = None) -> RuleCurves:
+    """Compute the optimal costs of Fig. 7 (one refined optimum per threshold and delay).
+
+    ``progress(step, total, what)`` is called after each optimum (the slow part).
+    """
+    cases = _rule_cases(thresholds, delays, gamma, delta)
+    for step, (p, d, g, x) in enumerate(cases, 1):
+        optimal_cost(float(d), p, g, x)  # cached: linear_rule below reuses it
+        if progress is not None:
+            extra = f', gamma = {g:g}, delta = {x:g}' if g or x else ''
+            progress(step, len(cases), f'optimum for {p:.0%}, d = {d}{extra}')
+    return RuleCurves(
+        rules=tuple(linear_rule(p, tuple(delays)) for p in thresholds), gamma=gamma,
+        delta=delta, physical_costs=tuple(tuple(optimal_cost(float(d), p, gamma, delta)
+                                                for d in delays) for p in thresholds))
+
+
+def figure_optimal_costs(curves: RuleCurves) -> Figure:
+    """Fig. 7a: ``C_opt(d)`` (solid), eq. (6) ``C0 (d + 1)`` (dashed), physical terms (small).
+
+    Blue circles 1 %, green stars 2 %, red pluses 5 % (as in the paper); the small
+    markers below each curve are the optimal costs with ``gamma`` and ``delta`` at the
+    limits of eq. (3).
+    """
+    figure = Figure(figsize=(6.4, 4.8), layout='constrained')
+    axes = figure.add_subplot()
+    for rule, physical, (color, marker) in zip(curves.rules, curves.physical_costs,
+                                               FIG7_STYLES, strict=False):
+        delays = np.array(rule.delays, dtype=float)
+        axes.plot(delays, rule.costs, color=color, marker=marker, linewidth=1.2,
+                  label=f'{rule.threshold:.0%}: $C_{{opt}}$, $C_0$ = {rule.C0:.3f}')
+        axes.plot(np.append(-1.0, delays), rule.C0 * (np.append(-1.0, delays) + 1),
+                  color=color, linestyle='--', linewidth=0.8)
+        axes.plot(delays, physical, color=color, marker=marker, markersize=3, linestyle='none')
+    axes.plot([], [], color='gray', marker='.', markersize=3, linestyle='none',
+              label=rf'$\gamma$ = {curves.gamma:g}, $\delta$ = {curves.delta:g}')
+    axes.plot([], [], color='gray', linestyle='--', linewidth=0.8,
+              label=r'eq. (6): $\tilde C(d) = \tilde C(0)\,(d + 1)$')
+    axes.set_xlim(-1.0, max(curves.rules[0].delays) + 0.5)
+    axes.set_ylim(bottom=0.0)
+    axes.set_xlabel('delay factor $d$')
+    axes.set_ylabel(r'optimal cost $C_{opt} = T_{settle,opt} / T$')
+    axes.set_title('Optimal costs over delay (Fig. 7a)')
+    axes.grid(alpha=0.3)
+    axes.legend(loc='upper left', fontsize=8)
+    return figure
+
+
+def figure_relative_error(curves: RuleCurves) -> Figure:
+    """Fig. 7b: the relative error ``rho(d)`` of eq. (7), ``gamma = delta = 0``, in percent."""
+    figure = Figure(figsize=(6.4, 3.6), layout='constrained')
+    axes = figure.add_subplot()
+    for rule, (color, marker) in zip(curves.rules, FIG7_STYLES, strict=False):
+        axes.plot(rule.delays, 100.0 * np.array(rule.rho), color=color, marker=marker,
+                  linewidth=1.2, label=f'{rule.threshold:.0%}')
+    axes.set_xlabel('delay factor $d$')
+    axes.set_ylabel(r'relative error $\rho$ (%)')
+    axes.set_title(r'Relative error of the linear approximation, eq. (7) (Fig. 7b)')
+    axes.set_ylim(bottom=0.0)
+    axes.grid(alpha=0.3)
+    axes.legend(loc='upper right', fontsize=8)
+    return figure
+
+
+def save_figures(directory: Path, progress: ProgressCallback | None = None) -> list[Path]:
+    """Write all theoretical figures as PNGs into ``directory``; return their paths.
+
+    ``progress(step, total, what)`` is called after each figure and each optimum of
+    Fig. 7 (about 60 refined optima; the run takes a minute or more).
+    """
+    directory.mkdir(parents=True, exist_ok=True)
+    drawn = {'fig3_stability_boundaries': figure_stability_boundaries,
+             'fig4_alpha_max': figure_alpha_max, 'fig5_cost_map': figure_cost_map,
+             'fig6_optimal_response': figure_optimal_response}
+    total = len(drawn) + len(_rule_cases(FIG7_THRESHOLDS, FIG7_DELAYS, GAMMA_MAX,
+                                         DELTA_MAX)) + 2
+    paths = []
+
+    def save(name: str, figure: Figure, step: int) -> None:
+        path = directory / f'{name}.png'
+        figure.savefig(path, dpi=150)
+        paths.append(path)
+        if progress is not None:
+            progress(step, total, path.name)
+
+    for step, (name, draw) in enumerate(drawn.items(), 1):
+        save(name, draw(), step)
+
+    def optimum_done(step: int, _: int, what: str) -> None:
+        if progress is not None:
+            progress(len(drawn) + step, total, what)
+
+    curves = rule_curves(progress=optimum_done)
+    save('fig7a_optimal_costs', figure_optimal_costs(curves), total - 1)
+    save('fig7b_relative_error', figure_relative_error(curves), total)
+    return paths
