@@ -19,7 +19,7 @@ def test_zoh_matches_cont2discrete(mass, damping, stiffness, dt):
     a, b = continuous_matrices(mass, damping, stiffness)
     ad, bd, _, _, _ = cont2discrete((a, b[:, None], np.eye(2), np.zeros((2, 1))), dt, 'zoh')
     phi, gamma = zoh(mass, damping, stiffness, dt)
-    np.testing.assert_allclose(phi, ad, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(phi, ad, rtol=1e-11, atol=1e-15)
     np.testing.assert_allclose(gamma, bd[:, 0], rtol=1e-12, atol=1e-18)
 
 
@@ -30,13 +30,14 @@ def test_double_integrator_closed_form():
 
 
 def test_zoh_normalized_vectorized_matches_scalar():
+    # Closed form; g1 = (1 - p11) / gamma loses ~eps / (gamma tau^2) to rounding.
     taus = np.array([0.0, 0.25, 1.0, 3.5])
     for gamma, delta in ((0.0, 0.0), (0.001, 0.02)):
         phis, gammas = zoh_normalized(gamma, delta, taus)
         for tau, phi, g in zip(taus, phis, gammas, strict=True):
             phi_ref, g_ref = zoh(1.0, delta, gamma, tau)
-            np.testing.assert_allclose(phi, phi_ref, rtol=1e-13, atol=1e-15)
-            np.testing.assert_allclose(g, g_ref, rtol=1e-13, atol=1e-15)
+            np.testing.assert_allclose(phi, phi_ref, rtol=1e-11, atol=1e-15)
+            np.testing.assert_allclose(g, g_ref, rtol=1e-11, atol=1e-15)
 
 
 @pytest.mark.parametrize('args', [

@@ -83,8 +83,8 @@ def zoh_normalized(gamma: float, delta: float, tau: ArrayLike
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """ZOH of the normalized plant ``chi'' + delta chi' + gamma chi = F`` (Fig. 2).
 
-    Vectorized over hold lengths: the intersample solution of the step response
-    evaluates the plant's analytic solution at arbitrary times with this.
+    The same matrices as ``zoh(1, delta, gamma, tau)``, vectorized over hold lengths
+    and computed from the closed form :func:`free_response`.
 
     Parameters
     ----------
@@ -101,19 +101,10 @@ def zoh_normalized(gamma: float, delta: float, tau: ArrayLike
     tau = np.asarray(tau, dtype=float)
     if np.any(~np.isfinite(tau)) or np.any(tau < 0.0):
         raise ValueError('hold lengths must be finite and >= 0')
-    if gamma == 0.0 and delta == 0.0:
-        # Double integrator, closed form: Phi = [[1, t], [0, 1]], Gamma = [t^2/2, t].
-        phi = np.zeros(tau.shape + (2, 2))
-        phi[..., 0, 0] = 1.0
-        phi[..., 0, 1] = tau
-        phi[..., 1, 1] = 1.0
-        return phi, np.stack([0.5 * tau * tau, tau], axis=-1)
-    a, b = continuous_matrices(1.0, delta, gamma)
-    augmented = np.zeros((3, 3))
-    augmented[:2, :2] = a
-    augmented[:2, 2] = b
-    exponential = expm(tau[..., None, None] * augmented)
-    return exponential[..., :2, :2], exponential[..., :2, 2]
+    basis = free_response(gamma, delta, tau)
+    phi = np.stack([np.stack([basis.p11, basis.p12], axis=-1),
+                    np.stack([basis.p21, basis.p22], axis=-1)], axis=-2)
+    return phi, np.stack([basis.g1, basis.g2], axis=-1)
 
 
 class FreeResponse(NamedTuple):
@@ -142,8 +133,8 @@ def _modes(gamma: float, delta: float) -> tuple[float, complex]:
 def free_response(gamma: float, delta: float, s: ArrayLike) -> FreeResponse:
     """Analytic solution of ``chi'' + delta chi' + gamma chi = F`` under a held force.
 
-    Closed form of the matrix exponential (the same numbers as :func:`zoh_normalized`,
-    vectorized over arbitrary times without ``expm``): with poles ``mu +- q``,
+    Closed form of the matrix exponential (the same numbers as :func:`zoh`, vectorized
+    over arbitrary times without ``expm``): with poles ``mu +- q``,
     ``Phi(s) = e^{mu s} [cosh(q s) I + sinh(q s)/q (A - mu I)]`` and
     ``Gamma = [int_0^s p12, p12]``.  Valid for every ``gamma, delta >= 0``.
 
@@ -167,7 +158,7 @@ def free_response(gamma: float, delta: float, s: ArrayLike) -> FreeResponse:
     p21 = -gamma * p12
     p22 = decay * (cosh + mu * sinhq)
     if gamma > 0.0:
-        g1 = (1.0 - p22 - delta * p12) / gamma
+        g1 = (1.0 - p11) / gamma  # relative rounding ~ eps / (gamma s^2): 1e-13 at eq. (3)
     elif delta > 0.0:
         g1 = (delta * s + np.expm1(-delta * s)) / delta ** 2
     else:
