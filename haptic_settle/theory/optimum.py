@@ -33,8 +33,8 @@ from .stability import stability_region
 
 __all__ = ['DiscreteOptimum', 'Optimum', 'continuous_optimum', 'discrete_optimum', 'optimum']
 
-#: Coarse sub-grid (every 5th point of the 251 grid) that bounds the optimal cost.
-_COARSE = 51
+#: Nested sub-grids of the 251 grid (every 25th, 5th point) that bound the optimal cost.
+_COARSE = (11, 51)
 #: Best grid points from which the touching configuration is solved.
 _SEEDS = 6
 #: Relative shrink of the band edges for the touching equations (feasible side).
@@ -77,15 +77,15 @@ def _grid(delay, threshold, gamma, delta, discrete):
     box = stability_region(delay, gamma, delta).bounding_box
     alpha = np.linspace(box[0], box[1], RESOLUTION)
     beta = np.linspace(box[2], box[3], RESOLUTION)
-    step = (RESOLUTION - 1) // (_COARSE - 1)
-    a, b = np.meshgrid(alpha[::step], beta[::step])
-    coarse = settling_costs_flat(a.ravel(), b.ravel(), delay, threshold, gamma, delta,
-                                 discrete)
-    cap = np.min(coarse) * (1.0 + 1e-12) + (0.5 if discrete else 1e-12)
-    a, b = np.meshgrid(alpha, beta)
-    costs = settling_costs_flat(a.ravel(), b.ravel(), delay, threshold, gamma, delta,
-                                discrete, cap=cap if np.isfinite(cap) else np.inf)
-    costs[costs >= cap] = np.inf  # lower bounds of pruned points
+    cap = np.inf
+    for size in (*_COARSE, RESOLUTION):  # nested grids: each bounds the next one's best
+        step = (RESOLUTION - 1) // (size - 1)
+        a, b = np.meshgrid(alpha[::step], beta[::step])
+        costs = settling_costs_flat(a.ravel(), b.ravel(), delay, threshold, gamma, delta,
+                                    discrete, cap=cap)
+        costs[costs >= cap] = np.inf  # lower bounds of pruned points
+        if np.isfinite(costs).any():
+            cap = np.min(costs) * (1.0 + 1e-12) + (0.5 if discrete else 1e-12)
     return a.ravel(), b.ravel(), costs, (alpha[1] - alpha[0], beta[1] - beta[0])
 
 

@@ -237,14 +237,33 @@ class Segments:
 
 def hold_segments(alpha: float, beta: float, delay: float, periods: int, gamma: float = 0.0,
                   delta: float = 0.0) -> Segments:
-    """Return the holds of the first ``periods`` sampling periods, in time order."""
-    simulator = LoopSimulator([alpha], [beta], delay, gamma, delta)
-    starts = np.array([[(c[0], v[0], f[0]) for c, v, f in simulator.step()]
-                       for _ in range(periods)]).reshape(periods * len(simulator.schedule), 3)
-    offsets = np.array([part.offset for part in simulator.schedule])
-    lengths = np.array([part.length for part in simulator.schedule])
+    """Return the holds of the first ``periods`` sampling periods, in time order.
+
+    Iterates :func:`closed_loop_matrices` (one matrix-vector product per period) and
+    maps the states to the start of every hold with the sub-step ZOH.
+    """
+    a, b = closed_loop_matrices(alpha, beta, delay, gamma, delta)
+    states = np.empty((periods, b.size))
+    z = np.zeros(b.size)
+    for k in range(periods):
+        states[k] = z
+        z = a @ z + b
+    schedule = hold_schedule(delay)
+    chi, velocity, force = [], [], []
+    x = states[:, :2].T
+    wall = -(alpha + beta) * states[:, 0] + beta * states[:, 2]
+    for part in schedule:
+        held = 1.0 + (wall if part.lag == 0 else states[:, 2 + part.lag])
+        chi.append(x[0])
+        velocity.append(x[1])
+        force.append(held)
+        phi, gam = zoh_normalized(gamma, delta, part.length)
+        x = phi @ x + gam[:, None] * held
+    offsets = np.array([part.offset for part in schedule])
+    lengths = np.array([part.length for part in schedule])
     start = (np.arange(periods)[:, None] + offsets).ravel()
-    return Segments(start, np.tile(lengths, periods), *starts.T)
+    return Segments(start, np.tile(lengths, periods), *(np.stack(q, axis=1).ravel()
+                                                        for q in (chi, velocity, force)))
 
 
 def step_response(alpha: float, beta: float, delay: float, t: ArrayLike, gamma: float = 0.0,

@@ -108,18 +108,26 @@ def _leaves_band(gamma, delta, e0, dv, dforce, length, band, discrete):
 
 
 class _LastExit:
-    """Per point: the last hold seen leaving the band (period, part, start deviations)."""
+    """Per point: the last hold seen leaving the band (period, part, start deviations).
 
-    def __init__(self, size: int):
+    With ``starts=False`` only the period is kept (enough for a lower bound).
+    """
+
+    def __init__(self, size: int, starts: bool = True):
         self.period = np.full(size, -1, dtype=np.int64)
         self.part = np.zeros(size, dtype=np.int64)
-        self.start = np.zeros((size, 3))
+        self.start = np.zeros((size, 3)) if starts else None
 
     def update(self, index, period, part, start, mask):
-        """Store the hold for the points ``index[mask]`` (``start``: rows of deviations)."""
-        self.period[index[mask]] = period[mask]
-        self.part[index[mask]] = part if np.ndim(part) == 0 else part[mask]
-        self.start[index[mask]] = start[mask]
+        """Store the hold for the points ``index[mask]`` (``start``: deviation arrays)."""
+        if not mask.any():
+            return
+        chosen = index[mask]
+        self.period[chosen] = period[mask]
+        self.part[chosen] = part if np.ndim(part) == 0 else part[mask]
+        if self.start is not None:
+            for q, values in enumerate(start):
+                self.start[chosen, q] = values[mask]
 
 
 def _scan(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, index, count, record):
@@ -142,7 +150,7 @@ def _scan(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, index, coun
             if discrete and j:
                 break
             outside = _leaves_band(gamma, delta, e0, dv, dforce, part.length, band, discrete)
-            record.update(index, periods, j, np.stack([e0, dv, dforce], axis=1), outside)
+            record.update(index, periods, j, (e0, dv, dforce), outside)
         step += 1
 
 
@@ -252,11 +260,9 @@ class _Modes:
             part = np.where(hit, best % nparts, 0)
             rows_ = np.arange(block.size)
             if discrete:
-                start = np.zeros((block.size, 3))
-                start[:, 0] = values[rows_, column, 0]
+                start = (values[rows_, column, 0],) * 3
             else:
-                start = np.stack([values[rows_, column, 3 * part + q] for q in range(3)],
-                                 axis=1)
+                start = [values[rows_, column, 3 * part + q] for q in range(3)]
             record.update(self.stable[local], best // nparts, part, start, hit)
 
 
@@ -303,16 +309,17 @@ def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], d
     costs = np.full(alpha.size, np.inf)
     chi_inf = steady_state(alpha, gamma)
     band = p * chi_inf
-    todo = np.flatnonzero((alpha + gamma > 0.0) & is_stable(alpha, beta, delay, gamma, delta))
+    todo = np.flatnonzero(alpha + gamma > 0.0)
     with np.errstate(over='ignore', invalid='ignore'):
         if np.isfinite(cap) and todo.size:
-            seen = _LastExit(alpha.size)
+            seen = _LastExit(alpha.size, starts=False)
             _scan(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, todo,
                   np.full(todo.size, int(np.ceil(cap)) + 1), seen)
             bound = seen.period[todo] + (1.0 if discrete else 0.0)  # C > k after exit in k
             hopeless = bound >= cap
             costs[todo[hopeless]] = bound[hopeless]
             todo = todo[~hopeless]
+        todo = todo[is_stable(alpha[todo], beta[todo], delay, gamma, delta)]
         for chunk in np.array_split(todo, max(1, -(-todo.size // _CHUNK))):
             if chunk.size:
                 costs[chunk] = _exact(alpha[chunk], beta[chunk], delay, gamma, delta,
