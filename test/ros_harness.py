@@ -19,6 +19,7 @@ printed a Python traceback.  The ``ros_graph`` fixture (conftest.py) fails the t
 any of them.
 """
 
+import ctypes
 import fcntl
 import os
 import random
@@ -38,6 +39,7 @@ from rclpy.signals import SignalHandlerOptions
 DOMAIN_IDS = range(100, 231)
 DOMAIN_LOCK_DIR = Path('/tmp/haptic_settle_domains')
 TRACEBACK = 'Traceback (most recent call last)'
+PR_SET_PDEATHSIG = 1  # <sys/prctl.h>
 
 
 class HarnessError(AssertionError):
@@ -89,7 +91,16 @@ def format_parameter(value):
     return repr(value)
 
 
-def _live_group_members(pgid):
+def _die_with_parent():
+    """Ask the kernel to SIGKILL this (child) process when the test process dies.
+
+    Runs in the child before exec; a test process killed hard must not leave a node
+    running on the shared machine.
+    """
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+def live_group_members(pgid):
     """Return the pids of the non-zombie processes in process group ``pgid`` (Linux /proc)."""
     members = []
     for entry in Path('/proc').iterdir():
@@ -131,7 +142,7 @@ class NodeProcess:
 
     def running(self):
         """Return True while the leader or any other process of its group is alive."""
-        return self.popen.poll() is None or bool(_live_group_members(self.pid))
+        return self.popen.poll() is None or bool(live_group_members(self.pid))
 
     def stdout(self):
         """Return everything the process wrote to stdout so far."""
@@ -280,7 +291,7 @@ class RosGraph:
             popen = subprocess.Popen(
                 argv, stdin=subprocess.DEVNULL, stdout=stdout, stderr=stderr,
                 env={**self.env, **(env or {})}, cwd=cwd or self.tmp_dir,
-                start_new_session=True, pass_fds=(self._lease.fd,))
+                start_new_session=True, pass_fds=(self._lease.fd,), preexec_fn=_die_with_parent)
         process = NodeProcess(label, argv, popen, stdout_path, stderr_path, expect_exit)
         self.processes.append(process)
         if node is not None:

@@ -4,11 +4,19 @@ import re
 import subprocess
 import sys
 import textwrap
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-from ros_harness import DOMAIN_IDS, DomainLease, HarnessError, RosGraph, format_parameter
+from ros_harness import (
+    DOMAIN_IDS,
+    DomainLease,
+    HarnessError,
+    RosGraph,
+    format_parameter,
+    live_group_members,
+)
 from std_msgs.msg import String
 
 TEST_DIR = Path(__file__).parent
@@ -130,8 +138,7 @@ def test_teardown_ends_the_whole_group_of_a_wrapper(bare_graph, child_args, expe
     problems = bare_graph.close()
     assert [expected in p for p in problems] == ([] if expected is None else [True])
     assert not wrapper.running()
-    assert not Path(f'/proc/{child_pid}').exists() or \
-        Path(f'/proc/{child_pid}/stat').read_text().split(')')[1].split()[0] == 'Z'
+    assert child_pid not in live_group_members(wrapper.pid)
 
 
 @pytest.mark.ros
@@ -188,6 +195,26 @@ def test_a_node_process_keeps_the_domain_until_it_ends(bare_graph):
     bare_graph.close()
     assert not process.running()
     DomainLease(ids=[bare_graph.domain_id]).release()
+
+
+@pytest.mark.ros
+def test_nodes_die_with_a_test_process_that_is_killed(tmp_path):
+    script = textwrap.dedent(f'''
+        import os, sys
+        sys.path.insert(0, {str(TEST_DIR)!r})
+        from ros_harness import RosGraph
+        graph = RosGraph({str(tmp_path)!r})
+        process = graph.start(sys.executable, {NODE!r}, node='harness_node')
+        print(process.pid, flush=True)
+        os._exit(0)  # no teardown at all
+    ''')
+    result = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
+                            timeout=120)
+    pid = int(result.stdout)
+    deadline = time.monotonic() + 10.0
+    while live_group_members(pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert live_group_members(pid) == []
 
 
 def test_format_parameter():
