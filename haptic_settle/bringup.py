@@ -1,0 +1,276 @@
+"""Start the haptic loop (joint_driver, delay_injection, virtual_wall) without ``launch``.
+
+Command line::
+
+    haptic-settle bringup --config config/mock.yaml [--layout processes|single]
+                          [--executor events|single] [--set NODE.PARAM=VALUE ...]
+
+``processes`` starts each node as its own process; ``single`` runs all three on one
+executor in this process (as composition would).  Ctrl-C (or SIGTERM) ends every node
+cleanly; a node that dies ends the bring-up with its exit code.
+
+Python API (used by the experiment demo and tests)::
+
+    from haptic_settle.bringup import Loop, loop_commands, loop_parameters, write_params_file
+
+    parameters = loop_parameters('config/mock.yaml',
+                                 {'delay_injection': {'delay_ticks': 3}})
+    # {'joint_driver': {...}, 'virtual_wall': {...}, 'delay_injection': {...}}
+    with Loop(parameters, layout='processes', env={'ROS_DOMAIN_ID': '42'},
+              log_dir='/tmp/loop') as loop:
+        ...                      # talk to the nodes over ROS; loop.poll() -> {} while alive
+    # leaving the block stops every process (SIGINT, then SIGTERM, then SIGKILL)
+
+- :func:`loop_parameters` (config path, or None for the packaged ``mock.yaml``; nested
+  overrides ``{node: {param: value}}``) returns the parameters of the three loop nodes;
+  other sections of the file (``experiment:``, ``analysis:``) are ignored.
+- :func:`write_params_file` writes them as a ``ros__parameters`` YAML file.
+- :func:`loop_commands` returns ``[(node_name, argv), ...]``: the command lines of the
+  loop processes for a parameters file, e.g. for ``ros_harness.RosGraph.start(argv[0],
+  *argv[1:], node=node_name)``; ``single`` gives one process (node ``joint_driver``).
+- :class:`Loop` starts those processes (each in its own process group, output to
+  ``log_dir/<node>.log`` or inherited), ``stop()`` ends them and returns their exit
+  codes, ``poll()`` returns the exit codes of those that already ended.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+LOOP_NODES = ('joint_driver', 'delay_injection', 'virtual_wall')
+NODE_MODULES = {name: f'haptic_settle.nodes.{name}' for name in LOOP_NODES}
+LAYOUTS = ('processes', 'single')
+PACKAGE_CONFIG = Path(__file__).resolve().parent.parent / 'config'
+
+
+def resolve_config(config) -> Path:
+    """Return the path of a config file: as given, or by name in the package's config dir.
+
+    ``None`` means ``mock.yaml``.  :raises FileNotFoundError: if there is no such file.
+    """
+    if config and Path(config).is_file():
+        return Path(config)
+    name = Path(config or 'mock.yaml').name
+    if not name.endswith('.yaml'):
+        name += '.yaml'
+    candidates = [PACKAGE_CONFIG / name]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(Path(get_package_share_directory('haptic_settle')) / 'config' / name)
+    except (ImportError, LookupError, OSError, ValueError):
+        pass  # not installed through ament (e.g. a plain pip install)
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    raise FileNotFoundError(f'config file {config!r} not found')
+
+
+def loop_parameters(config=None, overrides=None) -> dict:
+    """Return ``{node: {param: value}}`` of the loop nodes from ``config`` plus ``overrides``.
+
+    :raises ValueError: if the file is not a mapping of ``node: {ros__parameters: ...}``
+        or an override names an unknown node.
+    """
+    path = resolve_config(config)
+    try:
+        document = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as error:
+        raise ValueError(f'{path}: not valid YAML ({error})') from None
+    if not isinstance(document, dict):
+        raise ValueError(f'{path}: expected a mapping of node names')
+    parameters = {}
+    for node in LOOP_NODES:
+        section = document.get(node) or {}
+        values = section.get('ros__parameters', {}) if isinstance(section, dict) else None
+        if not isinstance(values, dict):
+            raise ValueError(f'{path}: section {node!r} needs a ros__parameters mapping')
+        parameters[node] = dict(values)
+    for node, values in (overrides or {}).items():
+        if node not in parameters:
+            raise ValueError(f'unknown loop node {node!r} (one of {", ".join(LOOP_NODES)})')
+        parameters[node].update(values)
+    return parameters
+
+
+def write_params_file(parameters: dict, path) -> Path:
+    """Write ``{node: {param: value}}`` as a ROS 2 parameters file; return its path."""
+    path = Path(path)
+    document = {node: {'ros__parameters': values} for node, values in parameters.items()}
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    return path
+
+
+def loop_commands(params_file, layout='processes', executor=None) -> list:
+    """Return ``[(node_name, argv)]`` of the processes of ``layout`` for ``params_file``."""
+    if layout not in LAYOUTS:
+        raise ValueError(f'layout must be one of {LAYOUTS}, got {layout!r}')
+    options = ['--executor', executor] if executor else []
+    ros_args = ['--ros-args', '--params-file', str(params_file)]
+    if layout == 'single':
+        return [('joint_driver', [sys.executable, '-m', __name__, *options, *ros_args])]
+    return [(name, [sys.executable, '-m', NODE_MODULES[name], *options, *ros_args])
+            for name in LOOP_NODES]
+
+
+class Loop:
+    """The loop node processes (see the module docstring); a context manager.
+
+    :param parameters: ``{node: {param: value}}`` (see :func:`loop_parameters`).
+    :param layout: ``'processes'`` or ``'single'``.
+    :param executor: ``'events'``, ``'single'`` or None (default executor).
+    :param env: extra environment (e.g. ``ROS_DOMAIN_ID``) on top of ``os.environ``.
+    :param log_dir: where ``<node>.log`` files go (also the parameters file); None: a
+        temporary directory for the parameters file, output inherited.
+    """
+
+    def __init__(self, parameters, layout='processes', executor=None, env=None, log_dir=None):
+        """Prepare the command lines (nothing starts before :meth:`start`)."""
+        self._tmp = None
+        if log_dir is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix='haptic_loop_')
+            directory = Path(self._tmp.name)
+        else:
+            directory = Path(log_dir)
+            directory.mkdir(parents=True, exist_ok=True)
+        self.log_dir = None if log_dir is None else directory
+        self.params_file = write_params_file(parameters, directory / 'loop_params.yaml')
+        self.commands = loop_commands(self.params_file, layout, executor)
+        self.env = {**os.environ, **(env or {})}
+        self.processes = {}
+
+    def start(self):
+        """Start every process; return self."""
+        for name, argv in self.commands:
+            output = None
+            if self.log_dir is not None:
+                output = open(self.log_dir / f'{name}.log', 'wb')  # noqa: SIM115
+            try:
+                self.processes[name] = subprocess.Popen(
+                    argv, env=self.env, stdin=subprocess.DEVNULL, stdout=output,
+                    stderr=subprocess.STDOUT if output else None, start_new_session=True)
+            finally:
+                if output is not None:
+                    output.close()
+        return self
+
+    def poll(self) -> dict:
+        """Return ``{node: exit_code}`` of the processes that have ended."""
+        return {name: p.returncode for name, p in self.processes.items()
+                if p.poll() is not None}
+
+    def stop(self, sigint_timeout=10.0, sigterm_timeout=5.0) -> dict:
+        """End every process (SIGINT, then SIGTERM, then SIGKILL); return their exit codes."""
+        for sig, timeout in ((signal.SIGINT, sigint_timeout), (signal.SIGTERM, sigterm_timeout),
+                             (signal.SIGKILL, 5.0)):
+            running = [p for p in self.processes.values() if p.poll() is None]
+            if not running:
+                break
+            for process in running:
+                try:
+                    os.killpg(process.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + timeout
+            while any(p.poll() is None for p in running) and time.monotonic() < deadline:
+                time.sleep(0.05)
+        codes = {name: p.wait() for name, p in self.processes.items()}
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+        return codes
+
+    def __enter__(self):
+        """Start the loop."""
+        return self.start()
+
+    def __exit__(self, *exc_info):
+        """Stop the loop."""
+        self.stop()
+
+
+def run_single(args=None) -> int:
+    """Run the three loop nodes in this process on one executor; return the exit code.
+
+    ``args``: a node command line (``[prog, '--executor', E, '--ros-args', ...]``).
+    """
+    from haptic_settle.nodes.common import run_nodes
+    from haptic_settle.nodes.delay_injection import DelayInjection
+    from haptic_settle.nodes.joint_driver import JointDriver
+    from haptic_settle.nodes.virtual_wall import VirtualWall
+
+    return run_nodes([JointDriver, DelayInjection, VirtualWall], args, prog='bringup')
+
+
+def parse_overrides(settings) -> dict:
+    """Turn ``['virtual_wall.stiffness=500.0', ...]`` into ``{node: {param: value}}``."""
+    overrides = {}
+    for setting in settings or ():
+        target, sep, text = setting.partition('=')
+        node, dot, param = target.partition('.')
+        if not (sep and dot and node and param):
+            raise ValueError(f'--set expects NODE.PARAM=VALUE, got {setting!r}')
+        overrides.setdefault(node, {})[param] = yaml.safe_load(text)
+    return overrides
+
+
+def _bringup(args) -> int:
+    parameters = loop_parameters(args.config, parse_overrides(args.set))
+    with tempfile.TemporaryDirectory(prefix='haptic_bringup_') as directory:
+        params_file = write_params_file(parameters, Path(directory) / 'loop_params.yaml')
+        if args.layout == 'single':
+            _, argv = loop_commands(params_file, 'single', args.executor)[0]
+            return run_single(['bringup', *argv[3:]])
+        loop = Loop(parameters, 'processes', args.executor, log_dir=None)
+        # SIGTERM ends the bring-up like Ctrl-C does.
+        previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+        try:
+            loop.start()
+            print(f'bringup: {", ".join(loop.processes)} running; Ctrl-C to stop',
+                  file=sys.stderr)
+            while not (ended := loop.poll()):
+                time.sleep(0.2)
+            name, code = next(iter(ended.items()))
+            print(f'bringup: {name} ended with exit code {code}; stopping the others',
+                  file=sys.stderr)
+            loop.stop()
+            return code or 1
+        except KeyboardInterrupt:
+            codes = loop.stop()
+            failed = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+            if failed:
+                print(f'bringup: unclean stop: {failed}', file=sys.stderr)
+            return 1 if failed else 0
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def register(subparsers) -> None:
+    """Add the ``bringup`` sub-command."""
+    from haptic_settle.nodes.common import executor_names
+
+    parser = subparsers.add_parser('bringup', help='start the haptic loop nodes',
+                                   description=__doc__.split('\n\n')[0])
+    parser.add_argument('--config', default=None,
+                        help='parameters YAML (default: the packaged config/mock.yaml)')
+    parser.add_argument('--layout', choices=LAYOUTS, default='processes',
+                        help='one process per node, or all in one process')
+    parser.add_argument('--executor', choices=executor_names(), default=None,
+                        help='rclpy executor (default: events where available)')
+    parser.add_argument('--set', action='append', metavar='NODE.PARAM=VALUE',
+                        help='override a parameter (repeatable)')
+    parser.set_defaults(func=_bringup)
+
+
+def main(args=None) -> int:
+    """``python -m haptic_settle.bringup [--executor E] --ros-args ...``: the single layout."""
+    return run_single(args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,203 @@
+"""What the loop nodes share: executor choice, QoS profiles, stamps, parameters, main().
+
+Executor: ``rclpy.experimental.EventsExecutor`` where it exists (Jazzy's rclpy 7.1.x),
+else ``SingleThreadedExecutor``; ``--executor events|single`` on a node's command line
+(before ``--ros-args``) forces one (the benchmark compares them).
+
+QoS (measured choice, see bench/loop.py): the 1 kHz loop topics ``joint_states``,
+``delayed_joint_states``, ``joint_command`` and ``/clock`` are *reliable, keep last 1,
+transient local*.  Keep-last-1 never queues stale samples; reliability means a
+lockstep loop cannot stall on a lost sample, and transient-local lets a node that
+joins late (or is restarted) receive the last state and answer it, so no start-up
+order or handshake is needed.  Every subscriber QoS is compatible with these
+publishers (a best-effort, volatile recorder gets best-effort, volatile delivery).
+``driver_status`` is reliable, transient local, depth 100 (CONTRACT).  ``excitation``
+is subscribed best effort, depth 10, which matches any publisher.
+"""
+
+import argparse
+import math
+import signal
+import sys
+
+import rclpy
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+
+try:
+    from rclpy.experimental import EventsExecutor
+except ImportError:  # rclpy before Jazzy
+    EventsExecutor = None
+
+LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""QoS of the 1 kHz loop topics (publishers and subscribers)."""
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""QoS of ``driver_status`` (and ``trials``/``trial_results``, CONTRACT)."""
+EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+"""QoS the wall subscribes ``excitation`` with (compatible with every publisher)."""
+STATS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""QoS of the driver's ``tick_stats`` reports."""
+
+NS_PER_S = 1_000_000_000
+EXECUTORS = ('events', 'single')
+
+
+def executor_names():
+    """Return the executor names usable here, the default first."""
+    return EXECUTORS if EventsExecutor is not None else EXECUTORS[1:]
+
+
+def make_executor(kind=None):
+    """Return an executor: ``'events'`` (EventsExecutor), ``'single'`` or None (best there is).
+
+    :raises ValueError: if the requested executor does not exist in this rclpy.
+    """
+    kind = kind or executor_names()[0]
+    if kind not in executor_names():
+        raise ValueError(f'executor {kind!r} is not available (choose from {executor_names()})')
+    return EventsExecutor() if kind == 'events' else SingleThreadedExecutor()
+
+
+def stamp_ns(stamp) -> int:
+    """Return a ``builtin_interfaces/Time`` as integer nanoseconds."""
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
+
+def set_stamp(stamp, ns: int) -> None:
+    """Write integer nanoseconds into a ``builtin_interfaces/Time`` in place."""
+    stamp.sec, stamp.nanosec = divmod(ns, NS_PER_S)
+
+
+def period_ns(period: float) -> int:
+    """Return a sampling period in s as integer nanoseconds (stamps are exact multiples)."""
+    return round(period * NS_PER_S)
+
+
+_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
+          bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING}
+
+
+def declare(node, name, default, description, low=None, high=None, read_only=False):
+    """Declare a parameter with a descriptor (range, read-only); return its value.
+
+    ``low``/``high`` give a FloatingPointRange (float default) or IntegerRange (int default).
+    :raises rclpy.exceptions.ParameterException: if the override is out of range or of the
+        wrong type (the message names the parameter).
+    """
+    kind = type(default)
+    descriptor = ParameterDescriptor(description=description, read_only=read_only,
+                                     type=_TYPES[kind])
+    if low is not None or high is not None:
+        if kind is float:
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=-math.inf if low is None else float(low),
+                to_value=math.inf if high is None else float(high), step=0.0)]
+        else:
+            descriptor.integer_range = [IntegerRange(
+                from_value=low, to_value=high, step=1)]
+    return node.declare_parameter(name, default, descriptor).value
+
+
+def integers_as_doubles(node):
+    """Let ``ros2 param set node x 100`` set a double parameter (100 -> 100.0).
+
+    Returns a pre-set callback for ``add_pre_set_parameters_callback``.  Other types
+    (strings, bools, ...) still reach rclpy's type check and are refused with a reason.
+    """
+    def convert(parameters):
+        converted = []
+        for parameter in parameters:
+            if (parameter.type_ == Parameter.Type.INTEGER and node.has_parameter(parameter.name)
+                    and node.describe_parameter(parameter.name).type
+                    == ParameterType.PARAMETER_DOUBLE):
+                parameter = Parameter(parameter.name, Parameter.Type.DOUBLE,
+                                      float(parameter.value))
+            converted.append(parameter)
+        return converted
+    return convert
+
+
+def validating_callback(check):
+    """Return an on-set-parameters callback refusing the first value ``check`` objects to.
+
+    ``check(name, value)`` returns a reason (str) or None.  rclpy has already refused
+    wrong types, read-only parameters and values outside the descriptor range; a
+    refusal leaves every parameter of the request at its old value.
+    """
+    def callback(parameters):
+        for parameter in parameters:
+            value = parameter.value
+            if isinstance(value, float) and not math.isfinite(value):
+                return SetParametersResult(successful=False,
+                                           reason=f'{parameter.name} must be finite, got {value}')
+            reason = check(parameter.name, value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+    return callback
+
+
+def run_nodes(node_classes, args=None, prog=None):
+    """Start ``node_classes`` in one process on one executor and spin until told to stop.
+
+    The shared ``main()`` of the loop nodes (``--layout single`` passes all three).
+    SIGINT (Ctrl-C) and SIGTERM only set a flag that the spin loop checks between
+    callbacks, so no callback is cut in half and the node ends cleanly; a refused
+    start-up parameter is one line on stderr.
+
+    :param args: command line (default ``sys.argv``); ``--executor`` before ``--ros-args``.
+    :returns: the process exit code (0, or 2 for a refused parameter or bad option).
+    """
+    args = sys.argv if args is None else list(args)
+    parser = argparse.ArgumentParser(prog=prog, description='haptic_settle loop node(s)')
+    parser.add_argument('--executor', choices=executor_names(), default=None,
+                        help='executor (default: events where available)')
+    options = parser.parse_args(remove_ros_args(args)[1:])
+    stop = []
+    previous = {sig: signal.signal(sig, lambda number, frame: stop.append(number))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    nodes = []
+    executor = None
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        executor = make_executor(options.executor)
+        for node_class in node_classes:
+            if stop:
+                return 0
+            nodes.append(node_class())
+            executor.add_node(nodes[-1])
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as error:
+        print(f'{parser.prog}: error: {error}', file=sys.stderr)
+        return 2
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0

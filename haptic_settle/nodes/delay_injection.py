@@ -1,0 +1,54 @@
+"""Delay injection node: re-publishes each joint state exactly ``delay_ticks`` ticks later.
+
+Subscribes ``joint_states``, publishes ``delayed_joint_states`` (JointState, stamps and
+contents unchanged).  The delay is counted in messages (ticks), never in wall time:
+after receiving state ``j`` it publishes state ``j - delay_ticks``
+(:class:`haptic_settle.delay_line.DelayLine`: pre-filled with the first state, so the
+lockstep loop never stalls; on a larger delay the last output is held, on a smaller one
+the skipped states are dropped).  The loop delay is then
+``d = intrinsic_delay_ticks + delay_ticks``.
+
+Parameters: ``delay_ticks`` (int, ``0..max_delay_ticks``, changeable at run time),
+``max_delay_ticks`` (int, read-only).
+"""
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from haptic_settle.delay_line import DelayLine
+from haptic_settle.nodes.common import LOOP_QOS, declare, run_nodes, validating_callback
+
+
+class DelayInjection(Node):
+    """The delay injection node (see the module docstring)."""
+
+    def __init__(self, node_name='delay_injection', **kwargs):
+        """Declare the parameters and connect the topics."""
+        super().__init__(node_name, **kwargs)
+        maximum = declare(self, 'max_delay_ticks', 100, 'largest delay_ticks accepted', 0,
+                          100000, read_only=True)
+        delay = declare(self, 'delay_ticks', 0, 'added loop delay, ticks', 0, maximum)
+        self.line = DelayLine(delay, maximum)
+        self.add_on_set_parameters_callback(validating_callback(lambda name, value: None))
+        self.add_post_set_parameters_callback(self._parameters_set)
+        self._publisher = self.create_publisher(JointState, 'delayed_joint_states', LOOP_QOS)
+        self.create_subscription(JointState, 'joint_states', self._on_state, LOOP_QOS)
+        self.get_logger().info(f'delay injection: {delay} ticks (max {maximum})')
+
+    def _parameters_set(self, parameters):
+        for parameter in parameters:
+            if parameter.name == 'delay_ticks':
+                self.line.resize(parameter.value)
+                self.get_logger().info(f'delay_ticks = {parameter.value}')
+
+    def _on_state(self, msg):
+        self._publisher.publish(self.line.push(msg))
+
+
+def main(args=None):
+    """Run the delay injection (console script ``delay_injection``)."""
+    return run_nodes([DelayInjection], args, prog='delay_injection')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,98 @@
+"""Virtual wall node: answers every (delayed) joint state with the spring-damper torque.
+
+Subscribes ``delayed_joint_states`` (JointState) and ``excitation`` (std_msgs/Float64,
+Nm); publishes ``joint_command`` (JointState, ``effort[0]`` = torque in Nm, stamp =
+stamp of the state it answers) with
+``tau = -K (theta - setpoint) - B (theta_k - theta_{k-1}) / T + excitation``
+(:mod:`haptic_settle.wall`), saturated to ``+-torque_limit``.
+
+Parameters: ``stiffness`` K (Nm/rad, ``0..stiffness_limit``), ``damping`` B (Nms/rad,
+``0..damping_limit``), ``setpoint`` (rad) -- changeable at run time, also together
+(``set_parameters_atomically``); ``period`` T (s), ``torque_limit`` (Nm),
+``stiffness_limit``, ``damping_limit`` -- read-only.  A NaN, a negative gain, a wrong
+type or a gain above its limit is refused with a reason and the old values stay in
+force.  An integer given for a double parameter is taken as that double.  The
+excitation in force is the last one received (0 at start).
+"""
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from haptic_settle.nodes.common import (
+    EVENT_QOS,
+    LOOP_QOS,
+    declare,
+    integers_as_doubles,
+    run_nodes,
+    validating_callback,
+)
+from haptic_settle.wall import VirtualWall as WallLaw
+from haptic_settle.wall import WallLimits, check_wall_parameter
+
+
+class VirtualWall(Node):
+    """The virtual wall node (see the module docstring)."""
+
+    def __init__(self, node_name='virtual_wall', **kwargs):
+        """Declare the parameters and connect the topics."""
+        super().__init__(node_name, **kwargs)
+        limits = WallLimits(
+            stiffness_limit=declare(self, 'stiffness_limit', 1.0e5,
+                                    'largest accepted stiffness, Nm/rad', 1e-9, 1e12,
+                                    read_only=True),
+            damping_limit=declare(self, 'damping_limit', 1.0e3,
+                                  'largest accepted damping, Nms/rad', 1e-9, 1e9,
+                                  read_only=True),
+            torque_limit=declare(self, 'torque_limit', 100.0,
+                                 'commanded torque saturated to +- this, Nm', 1e-9, 1e9,
+                                 read_only=True))
+        self.wall = WallLaw(
+            stiffness=declare(self, 'stiffness', 0.0, 'virtual stiffness K, Nm/rad', 0.0,
+                              limits.stiffness_limit),
+            damping=declare(self, 'damping', 0.0, 'virtual damping B, Nms/rad', 0.0,
+                            limits.damping_limit),
+            setpoint=declare(self, 'setpoint', 0.0, 'wall equilibrium, rad'),
+            period=declare(self, 'period', 0.001, 'sampling period T, s', 1e-6, 1.0,
+                           read_only=True),
+            limits=limits)
+        self.add_pre_set_parameters_callback(integers_as_doubles(self))
+        self.add_on_set_parameters_callback(validating_callback(
+            lambda name, value: check_wall_parameter(name, value, limits)
+            if name in ('stiffness', 'damping', 'setpoint') else None))
+        self.add_post_set_parameters_callback(self._parameters_set)
+        self._command = JointState(effort=[0.0])
+        self._publisher = self.create_publisher(JointState, 'joint_command', LOOP_QOS)
+        self.create_subscription(JointState, 'delayed_joint_states', self._on_state, LOOP_QOS)
+        self.create_subscription(Float64, 'excitation', self._on_excitation, EVENT_QOS)
+        self.get_logger().info(f'virtual wall: K={self.wall.stiffness} Nm/rad, '
+                               f'B={self.wall.damping} Nms/rad, setpoint {self.wall.setpoint}')
+
+    def _parameters_set(self, parameters):
+        self.wall.update(**{p.name: p.value for p in parameters
+                            if p.name in ('stiffness', 'damping', 'setpoint')})
+        self.get_logger().info(f'K={self.wall.stiffness} Nm/rad, B={self.wall.damping} Nms/rad, '
+                               f'setpoint {self.wall.setpoint} rad')
+
+    def _on_excitation(self, msg):
+        try:
+            self.wall.update(excitation=msg.data)
+        except ValueError as error:
+            self.get_logger().warning(f'excitation ignored: {error}')
+
+    def _on_state(self, msg):
+        command = self._command
+        if not command.name:
+            command.name = list(msg.name)
+        command.header.stamp = msg.header.stamp
+        command.effort[0] = self.wall.torque(msg.position[0])
+        self._publisher.publish(command)
+
+
+def main(args=None):
+    """Run the virtual wall (console script ``virtual_wall``)."""
+    return run_nodes([VirtualWall], args, prog='virtual_wall')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
