@@ -6,11 +6,13 @@ A :class:`RosGraph` owns
   ``/tmp/haptic_settle_domains/<id>.lock``, ids 100..230), localhost discovery only, and a
   temporary ``ROS_LOG_DIR``;
 - the node processes a test starts (:meth:`RosGraph.start`), each in its own process
-  group with stdout/stderr captured to files;
+  group with stdout/stderr captured to files, killed by the kernel should the test
+  process itself die;
 - a probe node in the test process on its own rclpy Context in the same domain, which
   waits for readiness by discovery (:meth:`RosGraph.wait_for_node`,
-  :meth:`RosGraph.wait_for_publishers`) and talks to the nodes (subscriptions,
-  publishers, parameter services).
+  :meth:`RosGraph.wait_for_spinning`, :meth:`RosGraph.wait_for_publishers`) and talks to
+  the nodes (subscriptions, publishers, parameter services), spun by an EventsExecutor
+  through :meth:`RosGraph.spin_until`.
 
 :meth:`RosGraph.close` always ends every process group (SIGINT, then SIGTERM, then
 SIGKILL: ``ros2 run``-style wrappers do not pass SIGTERM on) and returns the problems
@@ -36,6 +38,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.signals import SignalHandlerOptions
 
+NODE_EXECUTABLES = ('joint_driver', 'virtual_wall', 'delay_injection', 'experiment', 'analysis')
 DOMAIN_IDS = range(100, 231)
 DOMAIN_LOCK_DIR = Path('/tmp/haptic_settle_domains')
 TRACEBACK = 'Traceback (most recent call last)'

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from ros_harness import NODE_EXECUTABLES as NODES
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'haptic_settle'
-NODES = ('joint_driver', 'virtual_wall', 'delay_injection', 'experiment', 'analysis')
 NOT_SOURCE = ('.venv', 'build', 'install', 'log', 'demo_out', '.git', '__pycache__',
               '*.egg-info', '.pytest_cache', '.ruff_cache', '.hypothesis')
 SETUP_VARIABLES = ('AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH', 'PYTHONPATH', 'PATH',

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 from catkin_pkg.package import parse_package
+from ros_harness import NODE_EXECUTABLES as NODES
 from setuptools._distutils.core import run_setup
 
 ROOT = Path(__file__).resolve().parent.parent
-NODES = ('joint_driver', 'virtual_wall', 'delay_injection', 'experiment', 'analysis')
 REQUIRED_EXEC_DEPENDS = {'rclpy', 'sensor_msgs', 'std_msgs', 'rcl_interfaces',
                          'python3-numpy', 'python3-scipy', 'rosbags'}
 EMAIL = re.compile(r'^[A-Za-z0-9._%+-]+@[A-Za-z0-9-]+(\.[A-Za-z0-9-]+)*\.[A-Za-z]{2,}$')
