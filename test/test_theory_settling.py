@@ -1,0 +1,122 @@
+"""Settling costs: continuous C (eq. (4)) with exact band exit, discrete C*, horizon."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from haptic_settle.theory.costmap import settling_costs
+from haptic_settle.theory.response import discrete_step_response, step_response
+from haptic_settle.theory.settling import discrete_settling_cost, settling_cost
+from haptic_settle.theory.stability import is_stable, stability_region
+
+
+def brute_force_cost(alpha, beta, delay, threshold, gamma=0.0, delta=0.0):
+    """Last time outside the band on a time grid: 1e-3 everywhere, 1e-6 near the exit."""
+    exact = settling_cost(alpha, beta, delay, threshold, gamma, delta)
+    t = np.union1d(np.arange(0.0, 4 * exact + 50, 1e-3),
+                   np.arange(max(exact - 1.0, 0.0), exact + 1.0, 1e-6))
+    chi = step_response(alpha, beta, delay, t, gamma, delta)
+    chi_inf = 1.0 / (alpha + gamma)
+    outside = np.abs(chi - chi_inf) > threshold * chi_inf
+    return exact, t[np.flatnonzero(outside)[-1]]
+
+
+def test_discrete_cost_of_a_record():
+    x = [0.0, 0.5, 1.2, 0.97, 1.01, 0.99, 1.0]
+    assert discrete_settling_cost(x, 0.0, 1.0, 0.02) == 4.0
+    assert discrete_settling_cost(x, 0.0, 1.0, 0.05) == 3.0
+    assert discrete_settling_cost([1.0, 1.0], 0.0, 1.0, 0.02) == 0.0
+    assert discrete_settling_cost([0.0, 1.0, 0.5], 0.0, 1.0, 0.02) == math.inf
+    assert discrete_settling_cost([0.0, float('nan'), 1.0], 0.0, 1.0, 0.02) == 2.0
+    assert discrete_settling_cost([0.0, 1.0, float('nan')], 0.0, 1.0, 0.02) == math.inf
+    # Band relative to the deflection, any sign and offset.
+    assert discrete_settling_cost([2.0, 1.0, -0.9, -1.01], 2.0, -1.0, 0.02) == 3.0
+
+
+@pytest.mark.parametrize('args', [([], 0.0, 1.0, 0.02), ([[1.0]], 0.0, 1.0, 0.02),
+                                  ([1.0], 0.0, 1.0, 0.0), ([1.0], 0.0, 1.0, 1.0),
+                                  ([1.0], float('nan'), 1.0, 0.02)])
+def test_discrete_cost_refuses_bad_input(args):
+    with pytest.raises(ValueError):
+        discrete_settling_cost(*args)
+
+
+@pytest.mark.parametrize(('alpha', 'beta', 'delay', 'threshold', 'gamma', 'delta'), [
+    (0.17705, 0.56865, 0.0, 0.02, 0.0, 0.0),
+    (0.1771, 0.5686, 0.0, 0.02, 0.0, 0.0),
+    (0.12, 0.45, 0.0, 0.01, 0.0, 0.0),
+    (0.04, 0.3, 1.0, 0.05, 0.0, 0.0),
+    (0.03, 0.25, 1.5, 0.02, 0.001, 0.02),
+    (0.017, 0.19, 2.0, 0.02, 0.0, 0.02),
+])
+def test_continuous_cost_matches_dense_sampling(alpha, beta, delay, threshold, gamma, delta):
+    exact, dense = brute_force_cost(alpha, beta, delay, threshold, gamma, delta)
+    assert dense <= exact <= dense + 1.01e-6
+
+
+def test_rounded_paper_point_pays_a_whole_oscillation():
+    # Sect. IV.B: at (0.1771, 0.5686) a dip leaves the 2 % band, the cost is ~6.5 not 5.139.
+    assert 6.4 < settling_cost(0.1771, 0.5686, 0.0) < 6.6
+
+
+def test_unstable_or_unsettled_is_inf():
+    region = stability_region(0.0)
+    assert settling_cost(region.alpha_max * 1.01, region.beta_at_alpha_max, 0.0) == math.inf
+    assert settling_cost(0.0, 0.5, 0.0) == math.inf
+    assert settling_cost(0.1, 3.0, 0.0, discrete=True) == math.inf
+
+
+def test_long_horizon_near_the_boundary_is_exact():
+    # Slowly decaying oscillation close to the stability boundary: thousands of periods.
+    region = stability_region(0.0)
+    alpha, beta = 0.995 * region.alpha_max, region.beta_at_alpha_max
+    cost = settling_cost(alpha, beta, 0.0, discrete=True)
+    assert 300 < cost < math.inf
+    samples = discrete_step_response(alpha, beta, 0.0, int(3 * cost))
+    assert discrete_settling_cost(samples, 0.0, 1.0 / alpha, 0.02) == cost
+
+
+def test_vectorized_costs_equal_pointwise():
+    alpha = np.array([0.05, 0.1, 0.17705, 0.3, 0.6, 0.9])
+    beta = np.array([0.3, 0.45, 0.56865, 0.9, 1.2, 0.1])
+    for discrete in (False, True):
+        costs = settling_costs(alpha, beta, 0.5, 0.02, discrete=discrete)
+        for a, b, c in zip(alpha, beta, costs, strict=True):
+            assert settling_cost(a, b, 0.5, 0.02, discrete=discrete) == c
+    assert settling_costs(alpha[:, None], beta[None, :], 0.0).shape == (6, 6)
+
+
+@st.composite
+def stable_points(draw):
+    delay = draw(st.sampled_from([0.0, 0.5, 1.0, 2.0]))
+    box = stability_region(delay).bounding_box
+    alpha = draw(st.floats(min_value=0.02 * box[1], max_value=box[1]))
+    beta = draw(st.floats(min_value=0.0, max_value=box[3]))
+    assume(bool(is_stable(alpha, beta, delay)))
+    threshold = draw(st.sampled_from([0.01, 0.02, 0.05]))
+    return alpha, beta, delay, threshold
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(point=stable_points())
+def test_properties_on_random_stable_points(point):
+    alpha, beta, delay, threshold = point
+    cost = settling_cost(alpha, beta, delay, threshold)
+    discrete = settling_cost(alpha, beta, delay, threshold, discrete=True)
+    assume(cost < 3000)
+    # Every sample after the last continuous exit is in the band.
+    assert discrete <= math.ceil(cost)
+    chi_inf = 1.0 / alpha
+    # The response stays in the band after C (dense check over several times C).
+    t = np.linspace(cost, 3 * cost + 20, 4000)
+    chi = step_response(alpha, beta, delay, t)
+    assert np.all(np.abs(chi - chi_inf) <= threshold * chi_inf * (1 + 1e-9))
+    # ...and leaves it just before C.
+    before = step_response(alpha, beta, delay, [max(cost - 1e-6, 0.0)])
+    assert abs(before[0] - chi_inf) >= threshold * chi_inf * (1 - 1e-6)
+    # C* agrees with the recorded-array definition on a long record.
+    samples = discrete_step_response(alpha, beta, delay, int(2 * discrete) + 50)
+    assert discrete_settling_cost(samples, 0.0, chi_inf, threshold) == discrete
