@@ -114,8 +114,11 @@ def test_installed_cli_runs(workspace):
 
 
 @pytest.mark.ros
+@pytest.mark.parametrize('config', [None] + sorted(p.name for p in (ROOT / 'config').glob('*')))
 @pytest.mark.parametrize('node', NODES)
-def test_installed_node_starts_and_stops_cleanly(workspace, ros_graph, node):
-    process = ros_graph.start(workspace.prefix / 'lib' / PACKAGE / node,
+def test_installed_node_starts_and_stops_cleanly(workspace, ros_graph, node, config):
+    """``ros2 run haptic_settle <node> [--ros-args --params-file <installed config>]``."""
+    params_file = config and workspace.prefix / 'share' / PACKAGE / 'config' / config
+    process = ros_graph.start(workspace.prefix / 'lib' / PACKAGE / node, params_file=params_file,
                               env=workspace.setup_env(), node=node)
     assert ros_graph.stop(process) == 0
