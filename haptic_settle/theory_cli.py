@@ -19,7 +19,7 @@ from haptic_settle.plots.theory import save_figures
 from haptic_settle.theory.design import design
 from haptic_settle.theory.normalization import validate_threshold
 from haptic_settle.theory.optimum import optimum
-from haptic_settle.theory.rule import REFERENCE_DELAY, linear_rule, optimal_cost
+from haptic_settle.theory.rule import REFERENCE_DELAY, linear_rule, optimal_cost, slope
 from haptic_settle.theory.stability import stability_region
 
 __all__ = ['Progress', 'register']
@@ -172,10 +172,12 @@ def _optimum(args: argparse.Namespace) -> int:
 def _rule(args: argparse.Namespace) -> int:
     threshold = _threshold(args.threshold)
     progress = Progress('rule')
-    delays = (REFERENCE_DELAY, *RULE_DELAYS)
-    for step, delay in enumerate(delays, 1):
-        optimal_cost(float(delay), threshold)  # cached: linear_rule reuses it
-        progress(step, len(delays), f'optimum at d = {delay}')
+    total = len(RULE_DELAYS) + 1
+    slope(threshold)  # the calls linear_rule makes, cached: it reuses them
+    progress(1, total, f'C0 from the optimum at d = {REFERENCE_DELAY}')
+    for step, delay in enumerate(RULE_DELAYS, 2):
+        optimal_cost(float(delay), threshold)
+        progress(step, total, f'optimum at d = {delay}')
     fit = linear_rule(threshold, RULE_DELAYS)
     payload = {'threshold': threshold, 'C0': fit.C0, 'delays': list(fit.delays),
                'costs': list(fit.costs), 'rho': list(fit.rho)}
@@ -210,7 +212,10 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def _figures(args: argparse.Namespace) -> int:
-    for path in save_figures(Path(args.out), progress=Progress('figures')):
+    max_delay = _number(args.max_delay, '--max-delay', minimum=1.0)
+    if max_delay != int(max_delay):
+        raise ValueError(f'--max-delay must be a whole number, got {args.max_delay!r}')
+    for path in save_figures(Path(args.out), int(max_delay), progress=Progress('figures')):
         print(path)
     return 0
 
@@ -278,4 +283,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         'figures', help='write Figs. 3, 4, 5, 6, 7a, 7b as PNG files',
         description='Compute and draw the theoretical figures of the paper into a directory.')
     parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    parser.add_argument('--max-delay', default='8', metavar='N',
+                        help='largest delay factor of Figs. 4 and 7 (default 8, as in the '
+                             'paper; each step adds six refined optima)')
     parser.set_defaults(func=_figures)

@@ -1,6 +1,7 @@
 """The theory sub-commands of the ``haptic-settle`` console script, run as a subprocess."""
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -57,3 +58,95 @@ def test_invalid_input_is_one_line_and_exit_code_2(args):
     assert result.stdout == ''
     assert len(result.stderr.strip().splitlines()) == 1
     assert 'error' in result.stderr and 'Traceback' not in result.stderr
+
+
+def test_optimum_json_is_table_ii_for_2_percent():
+    payload = run_json('optimum', '--delay', '0', '--threshold', '0.02')
+    assert {'alpha', 'beta', 'cost', 'discrete_cost', 'chi_inf'} <= payload.keys()
+    assert round(payload['alpha'], 4) == 0.1771
+    assert round(payload['beta'], 4) == 0.5686
+    assert round(payload['cost'], 3) == 5.139
+    assert payload['chi_inf'] == pytest.approx(1.0 / payload['alpha'])
+    assert payload['discrete_cost'] == int(payload['discrete_cost']) <= math.ceil(payload['cost'])
+
+
+def test_threshold_as_percentage_means_the_same_fraction():
+    assert run_json('optimum', '--delay', '1', '--threshold', '5%') == run_json(
+        'optimum', '--delay', '1', '--threshold', '0.05')
+
+
+def test_rule_json_and_progress_on_stderr():
+    result = run('rule', '--threshold', '5%', '--json', timeout=300)
+    assert result.returncode == 0, result.stderr
+    payload = json.loads(result.stdout)
+    assert payload['C0'] == pytest.approx(3.772, rel=2e-4)
+    assert len(payload['costs']) == len(payload['rho']) == 9
+    for d, (cost, rho) in enumerate(zip(payload['costs'], payload['rho'], strict=True)):
+        assert rho == pytest.approx((cost - payload['C0'] * (d + 1)) / cost)
+    assert np.all(np.diff(payload['rho']) < 0)  # Fig. 7b: the error shrinks with delay
+    progress = result.stderr.strip().splitlines()
+    assert len(progress) == 10
+    assert progress[-1].startswith('rule: step 10 of 10') and 's left' in progress[0]
+
+
+def test_design_converts_the_optimum_with_eq_5():
+    payload = run_json('design', '--mass', '0.19', '--rate', '1000', '--delay-samples', '2')
+    assert {'K_opt', 'B_opt', 'settling_time_s', 'settling_samples', 'K_max'} <= payload.keys()
+    best = run_json('optimum', '--delay', '2', '--threshold', '0.02')
+    period = 1e-3
+    assert payload['K_opt'] == pytest.approx(best['alpha'] * 0.19 / period ** 2, rel=1e-9)
+    assert payload['B_opt'] == pytest.approx(best['beta'] * 0.19 / period, rel=1e-9)
+    assert payload['settling_samples'] == pytest.approx(best['cost'], rel=1e-9)
+    assert payload['settling_time_s'] == pytest.approx(best['cost'] * period, rel=1e-9)
+    assert payload['K_max'] == pytest.approx(stability_region(2).alpha_max * 0.19 / period ** 2)
+    in_ms = run_json('design', '--mass', '0.19', '--rate', '1000', '--delay-ms', '2')
+    assert in_ms['K_opt'] == pytest.approx(payload['K_opt'], rel=1e-9)
+
+
+def test_tables_without_json_are_aligned():
+    result = run('optimum', '--delay', '0', '--threshold', '0.05')
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert [line.split()[0] for line in lines][:2] == ['delay', 'threshold']
+    assert len({len(line) for line in lines}) == 1  # labels left, numbers right-aligned
+    value = float(next(line for line in lines if line.startswith('C_opt')).split()[-1])
+    assert round(value, 3) == 3.876  # Table II, 5 %
+
+
+@pytest.mark.parametrize('args', [
+    ('optimum', '--delay', '0', '--threshold', '2'),
+    ('optimum', '--delay', '0', '--threshold', '150%'),
+    ('optimum', '--delay', '0', '--threshold', 'two'),
+    ('design', '--mass', '-1', '--rate', '1000', '--delay-samples', '1'),
+    ('design', '--mass', '1', '--rate', '0', '--delay-samples', '1'),
+    ('design', '--mass', '1', '--rate', '1000', '--delay-ms', '-2'),
+])
+def test_invalid_theory_input_is_one_line_and_exit_code_2(args):
+    result = run(*args)
+    assert result.returncode == 2
+    assert result.stdout == ''
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert 'Traceback' not in result.stderr
+
+
+def test_design_needs_exactly_one_delay():
+    for args in ((), ('--delay-ms', '1', '--delay-samples', '1')):
+        result = run('design', '--mass', '1', '--rate', '1000', *args)
+        assert result.returncode == 2
+        assert 'delay' in result.stderr
+
+
+def test_figures_writes_the_six_pngs_with_progress(tmp_path):
+    out = tmp_path / 'figures'
+    result = run('figures', '--out', str(out), '--max-delay', '1', timeout=900)
+    assert result.returncode == 0, result.stderr
+    names = sorted(path.name for path in out.iterdir())
+    assert names == ['fig3_stability_boundaries.png', 'fig4_alpha_max.png',
+                     'fig5_cost_map.png', 'fig6_optimal_response.png',
+                     'fig7a_optimal_costs.png', 'fig7b_relative_error.png']
+    for path in out.iterdir():
+        assert path.read_bytes().startswith(b'\x89PNG') and path.stat().st_size > 20000
+    assert sorted(result.stdout.split()) == sorted(str(out / name) for name in names)
+    progress = result.stderr.strip().splitlines()
+    total = int(progress[0].split(' of ')[1].split()[0])
+    assert len(progress) == total and 'about' in progress[-1]

@@ -4,7 +4,19 @@ import numpy as np
 import pytest
 from matplotlib.collections import PolyCollection
 
-from haptic_settle.plots.theory import figure_alpha_max, figure_stability_boundaries
+from haptic_settle.plots.theory import (
+    RuleCurves,
+    figure_alpha_max,
+    figure_cost_map,
+    figure_optimal_costs,
+    figure_optimal_response,
+    figure_relative_error,
+    figure_stability_boundaries,
+    rule_curves,
+)
+from haptic_settle.theory.costmap import cost_map
+from haptic_settle.theory.optimum import optimum
+from haptic_settle.theory.rule import Rule, optimal_cost
 from haptic_settle.theory.stability import stability_region
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
@@ -45,3 +57,64 @@ def test_fig4_band_is_bounded_by_the_physical_parameter_limits(tmp_path):
     labels = [text.get_text() for text in axes.texts]
     assert labels[1] == '0.1440\u20130.1548'
     render(figure, tmp_path / 'fig4.png')
+
+
+def test_fig5_marks_the_optimum_on_the_optimal_curves(tmp_path):
+    figure = figure_cost_map()
+    top, front = figure.axes
+    best = optimum(0.0, 0.02)
+    curves = cost_map(0.0, 0.02).optimal_curves()
+    marker = next(line for line in top.get_lines() if line.get_marker() == '+')
+    assert marker.get_xydata()[0] == pytest.approx([best.alpha, best.beta])
+    solid, dashed = [line for line in top.get_lines() if line.get_color() == 'black']
+    np.testing.assert_array_equal(solid.get_ydata(), curves.beta_of_alpha)
+    np.testing.assert_array_equal(dashed.get_xdata(), curves.alpha_of_beta)
+    np.testing.assert_array_equal(front.get_lines()[0].get_ydata(), curves.cost_of_alpha)
+    # The refined optimum is at least as good as the best grid point of the front view.
+    assert best.cost <= np.nanmin(curves.cost_of_alpha)
+    levels = top.collections[0].levels
+    assert levels[0] == 5.0 and len(levels) > 5 and np.all(np.diff(levels) == 5.0)
+    render(figure, tmp_path / 'fig5.png')
+
+
+def test_fig6_touching_points_lie_on_the_band_edges(tmp_path):
+    figure = figure_optimal_response()
+    close_up = figure.axes[0].child_axes[0]
+    best = optimum(0.0, 0.02)
+    circle = next(line for line in close_up.get_lines() if line.get_marker() == 'o')
+    star = next(line for line in close_up.get_lines() if line.get_marker() == '*')
+    upper, lower = best.chi_inf * 1.02, best.chi_inf * 0.98
+    assert circle.get_ydata()[0] == pytest.approx(upper, rel=1e-5)
+    assert star.get_ydata()[0] == pytest.approx(lower, rel=1e-5)
+    assert best.cost < circle.get_xdata()[0] < star.get_xdata()[0]
+    render(figure, tmp_path / 'fig6.png')
+
+
+def test_fig7_draws_the_rule_data(tmp_path):
+    rule = Rule(threshold=0.02, C0=4.9, delays=(0, 1, 2), costs=(5.2, 9.9, 14.8),
+                rho=(0.3 / 5.2, 0.1 / 9.9, 0.1 / 14.8))
+    curves = RuleCurves(rules=(rule,), gamma=0.001, delta=0.02,
+                        physical_costs=((5.1, 9.5, 14.0),))
+    costs = figure_optimal_costs(curves).axes[0]
+    solid, dashed, small = costs.get_lines()[:3]
+    np.testing.assert_array_equal(solid.get_ydata(), rule.costs)
+    np.testing.assert_allclose(dashed.get_xydata(), [[-1, 0], [0, 4.9], [1, 9.8], [2, 14.7]])
+    np.testing.assert_array_equal(small.get_ydata(), (5.1, 9.5, 14.0))
+    render(figure_optimal_costs(curves), tmp_path / 'fig7a.png')
+    error = figure_relative_error(curves)
+    np.testing.assert_allclose(error.axes[0].get_lines()[0].get_ydata(),
+                               100 * np.array(rule.rho))
+    render(error, tmp_path / 'fig7b.png')
+
+
+def test_rule_curves_reports_progress_and_physical_terms_lower_the_cost():
+    calls = []
+    optimal_cost.cache_clear()
+    curves = rule_curves(thresholds=(0.05,), delays=(0, 1),
+                         progress=lambda *step: calls.append(step))
+    assert [call[:2] for call in calls] == [(1, 5), (2, 5), (3, 5), (4, 5), (5, 5)]
+    assert optimal_cost.cache_info().misses == 5  # each optimum computed once
+    (rule,), (physical,) = curves.rules, curves.physical_costs
+    assert rule.costs == (optimal_cost(0.0, 0.05), optimal_cost(1.0, 0.05))
+    assert rule.C0 == pytest.approx(3.772, rel=2e-4)
+    assert all(p < c for p, c in zip(physical, rule.costs, strict=True))

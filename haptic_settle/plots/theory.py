@@ -7,6 +7,7 @@ state); :func:`save_figures` writes them all as PNGs.
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from haptic_settle.theory.costmap import cost_map
 from haptic_settle.theory.normalization import DELTA_MAX, GAMMA_MAX
 from haptic_settle.theory.optimum import optimum
 from haptic_settle.theory.response import discrete_step_response, step_response
-from haptic_settle.theory.rule import REFERENCE_DELAY, Rule, linear_rule, optimal_cost
+from haptic_settle.theory.rule import REFERENCE_DELAY, Rule, linear_rule, optimal_cost, slope
 from haptic_settle.theory.stability import stability_region
 
 __all__ = [
@@ -202,12 +203,20 @@ class RuleCurves:
     physical_costs: tuple[tuple[float, ...], ...]
 
 
-def _rule_cases(thresholds: Sequence[float], delays: Sequence[int], gamma: float,
-                delta: float) -> list[tuple[float, int, float, float]]:
-    """Return the ``(threshold, d, gamma, delta)`` optima that Fig. 7 needs."""
-    return [(p, d, g, x) for p in thresholds
-            for d, g, x in [(REFERENCE_DELAY, 0.0, 0.0)] + [(d, 0.0, 0.0) for d in delays]
-            + [(d, gamma, delta) for d in delays]]
+def _rule_steps(thresholds: Sequence[float], delays: Sequence[int], gamma: float,
+                delta: float) -> list[tuple[str, Callable[[], float]]]:
+    """Return the refined optima Fig. 7 needs, as ``(description, computation)`` pairs.
+
+    The computations are the calls :func:`.rule.linear_rule` makes (``slope`` and
+    ``optimal_cost(float(d), threshold)``), so their cached results are reused there.
+    """
+    steps = []
+    for p in thresholds:
+        steps.append((f'{p:.0%}: C0 from d = {REFERENCE_DELAY}', partial(slope, p)))
+        steps += [(f'{p:.0%}: d = {d}', partial(optimal_cost, float(d), p)) for d in delays]
+        steps += [(f'{p:.0%}: d = {d}, gamma = {gamma:g}, delta = {delta:g}',
+                   partial(optimal_cost, float(d), p, gamma, delta)) for d in delays]
+    return steps
 
 
 def rule_curves(thresholds: Sequence[float] = FIG7_THRESHOLDS,
@@ -217,12 +226,11 @@ def rule_curves(thresholds: Sequence[float] = FIG7_THRESHOLDS,
 
     ``progress(step, total, what)`` is called after each optimum (the slow part).
     """
-    cases = _rule_cases(thresholds, delays, gamma, delta)
-    for step, (p, d, g, x) in enumerate(cases, 1):
-        optimal_cost(float(d), p, g, x)  # cached: linear_rule below reuses it
+    steps = _rule_steps(thresholds, delays, gamma, delta)
+    for step, (what, compute) in enumerate(steps, 1):
+        compute()
         if progress is not None:
-            extra = f', gamma = {g:g}, delta = {x:g}' if g or x else ''
-            progress(step, len(cases), f'optimum for {p:.0%}, d = {d}{extra}')
+            progress(step, len(steps), what)
     return RuleCurves(
         rules=tuple(linear_rule(p, tuple(delays)) for p in thresholds), gamma=gamma,
         delta=delta, physical_costs=tuple(tuple(optimal_cost(float(d), p, gamma, delta)
@@ -276,18 +284,23 @@ def figure_relative_error(curves: RuleCurves) -> Figure:
     return figure
 
 
-def save_figures(directory: Path, progress: ProgressCallback | None = None) -> list[Path]:
+def save_figures(directory: Path, max_delay: int = 8,
+                 progress: ProgressCallback | None = None) -> list[Path]:
     """Write all theoretical figures as PNGs into ``directory``; return their paths.
 
-    ``progress(step, total, what)`` is called after each figure and each optimum of
-    Fig. 7 (about 60 refined optima; the run takes a minute or more).
+    Figs. 4 and 7 span ``d = 0..max_delay`` (8 in the paper).  ``progress(step, total,
+    what)`` is called after each figure and each refined optimum of Fig. 7 (57 optima
+    for ``max_delay = 8``: minutes on a busy machine).
     """
+    if max_delay < 1:
+        raise ValueError(f'max_delay must be >= 1, got {max_delay!r}')
+    delays = tuple(range(max_delay + 1))
     directory.mkdir(parents=True, exist_ok=True)
     drawn = {'fig3_stability_boundaries': figure_stability_boundaries,
-             'fig4_alpha_max': figure_alpha_max, 'fig5_cost_map': figure_cost_map,
+             'fig4_alpha_max': lambda: figure_alpha_max(max_delay),
+             'fig5_cost_map': figure_cost_map,
              'fig6_optimal_response': figure_optimal_response}
-    total = len(drawn) + len(_rule_cases(FIG7_THRESHOLDS, FIG7_DELAYS, GAMMA_MAX,
-                                         DELTA_MAX)) + 2
+    total = len(drawn) + len(_rule_steps(FIG7_THRESHOLDS, delays, GAMMA_MAX, DELTA_MAX)) + 2
     paths = []
 
     def save(name: str, figure: Figure, step: int) -> None:
@@ -304,7 +317,7 @@ def save_figures(directory: Path, progress: ProgressCallback | None = None) -> l
         if progress is not None:
             progress(len(drawn) + step, total, what)
 
-    curves = rule_curves(progress=optimum_done)
+    curves = rule_curves(delays=delays, progress=optimum_done)
     save('fig7a_optimal_costs', figure_optimal_costs(curves), total - 1)
     save('fig7b_relative_error', figure_relative_error(curves), total)
     return paths
