@@ -26,8 +26,7 @@ from scipy.optimize import least_squares
 
 from .costmap import RESOLUTION
 from .normalization import validate_threshold
-from .plant import free_response, velocity_zero
-from .response import hold_segments, split_delay, steady_state
+from .response import extrema, split_delay, steady_state
 from .settling import settling_costs_flat
 from .stability import stability_region
 
@@ -89,22 +88,6 @@ def _grid(delay, threshold, gamma, delta, discrete):
     return a.ravel(), b.ravel(), costs, (alpha[1] - alpha[0], beta[1] - beta[0])
 
 
-def _extrema(alpha, beta, delay, band, gamma, delta, periods):
-    """Return times and normalized deviations ``(chi - chi_inf) / band`` of all extrema."""
-    segments = hold_segments(alpha, beta, delay, periods, gamma, delta)
-    chi_inf = steady_state(alpha, gamma)
-    e0 = segments.chi - chi_inf
-    dforce = segments.force - gamma * chi_inf
-    peak = velocity_zero(gamma, delta, segments.velocity,
-                         dforce - delta * segments.velocity - gamma * e0)
-    inside = peak < segments.length
-    s = peak[inside]
-    basis = free_response(gamma, delta, s)
-    value = basis.p11 * e0[inside] + basis.p12 * segments.velocity[inside] \
-        + basis.g1 * dforce[inside]
-    return segments.start[inside] + s, value / band
-
-
 def _touching(alpha, beta, cost, delay, threshold, gamma, delta):
     """Solve for the gains at which the two most extreme post-entry extrema touch the band.
 
@@ -112,11 +95,12 @@ def _touching(alpha, beta, cost, delay, threshold, gamma, delta):
     """
     periods = 3 * int(np.ceil(cost)) + 8  # the post-entry extrema, Fig. 6
 
-    def extrema(x):
-        band = threshold * steady_state(x[0], gamma)
-        return _extrema(x[0], x[1], delay, band, gamma, delta, periods)
+    def deviations(x):
+        chi_inf = steady_state(x[0], gamma)
+        times, chi = extrema(x[0], x[1], delay, periods, gamma, delta)
+        return times, (chi - chi_inf) / (threshold * chi_inf)
 
-    times, values = extrema((alpha, beta))
+    times, values = deviations((alpha, beta))
     after = np.flatnonzero(times > cost)
     if after.size < 2:
         return None
@@ -126,7 +110,7 @@ def _touching(alpha, beta, cost, delay, threshold, gamma, delta):
     count = times.size
 
     def residual(x):
-        _, v = extrema(x)
+        _, v = deviations(x)
         if v.size != count:  # an extremum appeared or vanished: off the configuration
             return np.array([1.0, 1.0])
         return np.array([v[top] - (1.0 - _INSIDE), v[bottom] + (1.0 - _INSIDE)])

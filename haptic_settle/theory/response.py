@@ -26,12 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .plant import free_response, zoh_normalized
+from .plant import free_response, velocity_zero, zoh_normalized
 
 __all__ = [
     'LoopSimulator', 'Segments', 'SubInterval', 'closed_loop_matrices',
-    'discrete_step_response', 'hold_schedule', 'hold_segments', 'split_delay', 'steady_state',
-    'step_response',
+    'discrete_step_response', 'extrema', 'hold_schedule', 'hold_segments', 'split_delay',
+    'steady_state', 'step_response',
 ]
 
 #: A fractional delay part closer than this to 0 or 1 counts as an integer delay.
@@ -282,3 +282,21 @@ def step_response(alpha: float, beta: float, delay: float, t: ArrayLike, gamma: 
     basis = free_response(gamma, delta, t - segments.start[index])
     return (basis.p11 * segments.chi[index] + basis.p12 * segments.velocity[index]
             + basis.g1 * segments.force[index])
+
+
+def extrema(alpha: float, beta: float, delay: float, periods: int, gamma: float = 0.0,
+            delta: float = 0.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return times and values of all local extrema of ``chi(t)`` in the first periods.
+
+    Exact: the zeros of the velocity inside every hold in closed form
+    (:func:`.plant.velocity_zero`), e.g. the band-touching points of Fig. 6.
+    """
+    segments = hold_segments(alpha, beta, delay, periods, gamma, delta)
+    acceleration = segments.force - delta * segments.velocity - gamma * segments.chi
+    peak = velocity_zero(gamma, delta, segments.velocity, acceleration)
+    inside = peak < segments.length
+    s = peak[inside]
+    basis = free_response(gamma, delta, s)
+    chi = (basis.p11 * segments.chi[inside] + basis.p12 * segments.velocity[inside]
+           + basis.g1 * segments.force[inside])
+    return segments.start[inside] + s, chi
