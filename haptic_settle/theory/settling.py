@@ -40,7 +40,7 @@ _BLOCK = 2 ** 22
 #: Points per chunk in the modal analysis (bounds memory at large delays).
 _CHUNK = 4096
 #: Grid of intersample times for the tight modal bound of late-settling points.
-_GRID = 65
+_GRID = 9
 #: Relative safety margin of the horizon bound against rounding.
 _MARGIN = 1e-9
 
@@ -99,6 +99,11 @@ def _leaves_band(gamma, delta, e0, dv, dforce, length, band, discrete):
     outside = np.abs(e0) > band
     if discrete:
         return outside
+    if gamma == 0.0 and delta == 0.0:  # quadratic: vertex at -dv/dF, value e0 - dv^2/(2 dF)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            vertex = -dv / dforce
+            interior = (vertex > 0.0) & (vertex < length)
+            return outside | (interior & (np.abs(e0 + 0.5 * dv * vertex) > band))
     peak = velocity_zero(gamma, delta, dv, dforce - delta * dv - gamma * e0)
     interior = peak < length
     if np.any(interior):
@@ -194,21 +199,26 @@ class _Modes:
             self.horizon[late] = self._horizon(amplitude[late], limit[late], late)
 
     def _peak_amplitude(self, gamma, delta, schedule, rows):
-        """Per mode ``max_s |c_chi p11(s) + c_v p12(s) + c_F g1(s)|`` over every hold.
+        """Per mode ``max_s |g(s)|``, ``g = c_chi p11 + c_v p12 + c_F g1``, over every hold.
 
-        Evaluated on a grid of ``_GRID`` times plus the rigorous margin ``h/2 max|g'|``
-        with ``|g'(s)| <= gamma s |c_chi| + |c_v| + s |c_F|`` (energy bounds).
+        Evaluated on ``_GRID`` times plus the interpolation margin ``h^2/8 max|g''|``,
+        with ``g'' = c_F - delta g' - gamma g`` and the energy bounds
+        ``|g| <= |c_chi| + s |c_v| + s^2/2 |c_F|``, ``|g'| <= gamma s |c_chi| + |c_v| +
+        s |c_F|``.
         """
         peak = np.zeros((int(np.count_nonzero(rows)), self.poles.shape[1]))
         for j, part in enumerate(schedule):
             c = self.coefficients[rows][..., 3 * j:3 * j + 3]
+            size = np.abs(c)
             s = np.linspace(0.0, part.length, _GRID)
             basis = free_response(gamma, delta, s)
             values = (c[..., 0, None] * basis.p11 + c[..., 1, None] * basis.p12
                       + c[..., 2, None] * basis.g1)
-            slope = gamma * part.length * np.abs(c[..., 0]) + np.abs(c[..., 1]) \
-                + part.length * np.abs(c[..., 2])
-            margin = 0.5 * (s[1] - s[0]) * slope
+            length = part.length
+            slope = gamma * length * size[..., 0] + size[..., 1] + length * size[..., 2]
+            value = size[..., 0] + length * size[..., 1] + 0.5 * length ** 2 * size[..., 2]
+            curvature = size[..., 2] + delta * slope + gamma * value
+            margin = (s[1] - s[0]) ** 2 / 8.0 * curvature
             peak = np.maximum(peak, np.abs(values).max(axis=-1) + margin)
         return peak
 
@@ -219,9 +229,12 @@ class _Modes:
         with np.errstate(divide='ignore', invalid='ignore'):
             log_radius = np.maximum(np.log(np.abs(self.poles[rows])), -700.0)
             each = np.log(dim * amplitude / limit[:, None]) / -log_radius
+            alone = np.log(amplitude / limit[:, None]) / -log_radius  # one mode's term
         high = np.nanmax(np.where(amplitude > 0, each, 0.0), axis=1, initial=0.0)
         high = np.ceil(np.clip(high, 0, 2 ** 62)).astype(np.int64)
-        low = np.full_like(high, -1)  # invariant: bound(high) <= limit < bound(low)
+        low = np.nanmax(np.where(amplitude > 0, alone, 0.0), axis=1, initial=0.0)
+        # invariant: bound(high) <= limit < bound(low)
+        low = np.minimum(np.ceil(np.clip(low, 0, 2 ** 62)).astype(np.int64) - 1, high - 1)
         while np.any(high - low > 1):
             middle = (low + high) // 2
             bound = np.sum(amplitude * np.exp(middle[:, None] * log_radius), axis=1)
@@ -246,7 +259,7 @@ class _Modes:
             poles = self.poles[local, None, :]
             powers = np.cumprod(np.broadcast_to(poles, (block.size, width, poles.shape[2])),
                                 axis=1) * (poles ** (first[block, None, None] - 1))
-            values = np.einsum('pwi,piq->pwq', powers, self.coefficients[local]).real
+            values = (powers @ self.coefficients[local]).real
             latest = np.full(periods.shape, -1)
             for j in range(nparts):
                 e0, dv, dforce = (values[..., 0], None, None) if discrete else \
@@ -283,13 +296,32 @@ def _exit_time(gamma, delta, band, record, schedule, discrete):
     high = np.where(late | (peak == 0.0), lengths, peak)
     level = np.where(late, np.sign(at_peak), np.sign(e0)) * band
 
-    def excess(s, e0, dv, dforce, level):
-        return (_intersample(gamma, delta, e0, dv, dforce, s) - level) * np.sign(level)
+    if gamma == 0.0 and delta == 0.0:
+        root = _quadratic_crossing(e0 - level, dv, 0.5 * dforce, low, high)
+    else:
+        def excess(s, e0, dv, dforce, level):
+            return (_intersample(gamma, delta, e0, dv, dforce, s) - level) * np.sign(level)
 
-    result = elementwise.find_root(excess, (low, high), args=(e0, dv, dforce, level))
-    # A failed bracket means the hold ends on the band edge (rounding): exit at its end.
-    root = np.where(result.success, result.x, high)
+        result = elementwise.find_root(excess, (low, high), args=(e0, dv, dforce, level))
+        # A failed bracket means the hold ends on the band edge (rounding): exit at its end.
+        root = np.where(result.success, result.x, high)
     return record.period + offsets + root
+
+
+def _quadratic_crossing(c, b, a, low, high):
+    """Root of ``c + b s + a s^2`` in ``[low, high]`` (one there; gamma = delta = 0).
+
+    Numerically stable pair ``q / a``, ``c / q`` with ``q = -(b + sign(b) sqrt(D)) / 2``;
+    the (latest) root in the bracket is taken, clipped against rounding.
+    """
+    with np.errstate(divide='ignore', invalid='ignore'):
+        q = -0.5 * (b + np.copysign(np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0)), b))
+        roots = np.stack([np.where(a != 0.0, q / a, np.nan),
+                          np.where(q != 0.0, c / q, -c / b)])
+    slack = 1e-9 * (1.0 + high)
+    inside = (roots >= low - slack) & (roots <= high + slack)
+    root = np.max(np.where(inside, roots, -np.inf), axis=0)
+    return np.clip(np.where(np.isfinite(root), root, high), low, high)
 
 
 def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], delay: float,
