@@ -15,7 +15,6 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
-from haptic_settle.plots.theory import save_figures
 from haptic_settle.theory.design import design
 from haptic_settle.theory.normalization import validate_threshold
 from haptic_settle.theory.optimum import optimum
@@ -212,6 +211,7 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def _figures(args: argparse.Namespace) -> int:
+    from haptic_settle.plots.theory import save_figures  # matplotlib: only this command
     max_delay = _number(args.max_delay, '--max-delay', minimum=1.0)
     if max_delay != int(max_delay):
         raise ValueError(f'--max-delay must be a whole number, got {args.max_delay!r}')

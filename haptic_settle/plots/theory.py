@@ -28,6 +28,8 @@ __all__ = [
 
 #: Delay factors of Fig. 3.
 FIG3_DELAYS = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+#: Highest contour level of Fig. 5 (the cost grows without bound at the boundary).
+_FIG5_MAX_LEVEL = 100.0
 #: Thresholds of Fig. 7 and their colors and markers in the paper.
 FIG7_THRESHOLDS = (0.01, 0.02, 0.05)
 #: Delay factors of Fig. 7.
@@ -112,7 +114,7 @@ def figure_cost_map(delay: float = 0.0, threshold: float = 0.02) -> Figure:
     best = optimum(delay, threshold)
     region = stability_region(delay)
     finite = costs.costs[np.isfinite(costs.costs)]
-    levels = np.arange(5.0, min(finite.max(), 60.0), 5.0)
+    levels = np.arange(5.0, min(finite.max(), _FIG5_MAX_LEVEL) + 1.0, 5.0)
     figure = Figure(figsize=(6.4, 7.2), layout='constrained')
     top, front = figure.subplots(2, 1, sharex=True, height_ratios=(2, 1))
     lines = top.contour(costs.alpha, costs.beta, np.where(np.isfinite(costs.costs),
@@ -134,7 +136,7 @@ def figure_cost_map(delay: float = 0.0, threshold: float = 0.02) -> Figure:
     front.plot(curves.alpha, curves.cost_of_alpha, color='black', linewidth=1.0)
     front.plot(best.alpha, best.cost, '+', color='tab:blue', markersize=14,
                markeredgewidth=2)
-    front.set_ylim(0.0, min(4 * best.cost, np.nanmax(curves.cost_of_alpha)))
+    front.set_ylim(0.0, levels[-1])
     front.set_xlabel(r'virtual stiffness $\alpha$')
     front.set_ylabel(r'cost $C = T_{settle} / T$')
     front.set_title(r'front view: minimal cost for each $\alpha$', fontsize=9)
@@ -250,7 +252,7 @@ def figure_optimal_costs(curves: RuleCurves) -> Figure:
                                                FIG7_STYLES, strict=False):
         delays = np.array(rule.delays, dtype=float)
         axes.plot(delays, rule.costs, color=color, marker=marker, linewidth=1.2,
-                  label=f'{rule.threshold:.0%}: $C_{{opt}}$, $C_0$ = {rule.C0:.3f}')
+                  label=f'{rule.threshold:.0%}: $C_{{opt}}$, $C_0$ = {rule.C0:.4f}')
         axes.plot(np.append(-1.0, delays), rule.C0 * (np.append(-1.0, delays) + 1),
                   color=color, linestyle='--', linewidth=0.8)
         axes.plot(delays, physical, color=color, marker=marker, markersize=3, linestyle='none')
