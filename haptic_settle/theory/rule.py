@@ -24,10 +24,15 @@ __all__ = ['REFERENCE_DELAY', 'Rule', 'linear_rule', 'max_delay', 'optimal_cost'
 REFERENCE_DELAY = 32
 
 
-@lru_cache(maxsize=256)
 def optimal_cost(delay: float, threshold: float = 0.02, gamma: float = 0.0,
                  delta: float = 0.0) -> float:
     """Return ``C_opt(d)``, the least continuous cost at delay factor ``d`` (cached)."""
+    return _optimal_cost(float(delay), float(threshold), float(gamma), float(delta))
+
+
+@lru_cache(maxsize=256)
+def _optimal_cost(delay: float, threshold: float, gamma: float, delta: float) -> float:
+    """Cache of :func:`optimal_cost` keyed by the four numbers."""
     return continuous_optimum(delay, threshold, gamma, delta)[2]
 
 
