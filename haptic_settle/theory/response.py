@@ -170,13 +170,6 @@ class LoopSimulator:
         for name in ('alpha', 'beta', 'chi', 'velocity', 'chi_previous', '_forces'):
             setattr(self, name, getattr(self, name)[mask])
 
-    def load_state(self, z: NDArray[np.float64]) -> None:
-        """Set all points to state vectors ``z`` (rows, layout of closed_loop_matrices)."""
-        self.chi, self.velocity, self.chi_previous = z[:, 0].copy(), z[:, 1].copy(), \
-            z[:, 2].copy()
-        for j in range(1, self.memory + 1):
-            self._forces[:, (self._count - j) % self.memory] = z[:, 2 + j]
-
     def wall_force(self) -> NDArray[np.float64]:
         """Wall force ``u_k`` of eq. (F_k) computed from the current sample."""
         return -(self.alpha * self.chi + self.beta * (self.chi - self.chi_previous))

@@ -12,7 +12,9 @@ Exactness of the horizon: the deviation ``z_k - z_inf`` of the closed loop is
 is bounded by ``|dchi_k| + L |dchi'_k| + L^2/2 |dF_k|`` for each hold of length
 ``L <= 1`` (energy argument: ``|Phi11| <= 1``, ``|Phi12(s)| <= s``,
 ``|Gamma1(s)| <= s^2 / 2`` for ``gamma, delta >= 0``).  Summing the modal envelopes
-gives a decreasing bound ``B(k) = sum_i M_i |lambda_i|^k``; after the first ``k`` with
+gives a decreasing bound ``B(k) = sum_i M_i |lambda_i|^k`` (for late-settling points
+``M_i`` is tightened to each mode's own intersample maximum, see
+``_Modes._peak_amplitude``); after the first ``k`` with
 ``B(k) <= band`` nothing can leave the band, so the search for the last exit stops
 there, wherever that is.  The first periods are scanned with the exact sample
 recursion; windows in front of a late horizon are evaluated from the same modal
@@ -29,7 +31,7 @@ from .plant import free_response, velocity_zero
 from .response import LoopSimulator, closed_loop_matrices, hold_schedule, steady_state
 from .stability import is_stable
 
-__all__ = ['discrete_settling_cost', 'settling_cost']
+__all__ = ['discrete_settling_cost', 'settling_cost', 'settling_costs_flat']
 
 #: Periods scanned forward from the step onset before windows jump towards the horizon.
 _PREFIX = 48
