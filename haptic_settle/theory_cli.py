@@ -18,7 +18,7 @@ from pathlib import Path
 from haptic_settle.theory.design import design
 from haptic_settle.theory.normalization import validate_threshold
 from haptic_settle.theory.optimum import optimum
-from haptic_settle.theory.rule import REFERENCE_DELAY, linear_rule, optimal_cost, slope
+from haptic_settle.theory.rule import REFERENCE_DELAY, linear_rule, optimal_cost
 from haptic_settle.theory.stability import stability_region
 
 __all__ = ['Progress', 'register']
@@ -172,10 +172,8 @@ def _rule(args: argparse.Namespace) -> int:
     threshold = _threshold(args.threshold)
     progress = Progress('rule')
     total = len(RULE_DELAYS) + 1
-    slope(threshold)  # the calls linear_rule makes, cached: it reuses them
-    progress(1, total, f'C0 from the optimum at d = {REFERENCE_DELAY}')
-    for step, delay in enumerate(RULE_DELAYS, 2):
-        optimal_cost(float(delay), threshold)
+    for step, delay in enumerate((REFERENCE_DELAY, *RULE_DELAYS), 1):
+        optimal_cost(delay, threshold)  # cached: linear_rule reuses it
         progress(step, total, f'optimum at d = {delay}')
     fit = linear_rule(threshold, RULE_DELAYS)
     payload = {'threshold': threshold, 'C0': fit.C0, 'delays': list(fit.delays),

@@ -14,8 +14,9 @@ from haptic_settle.plots.theory import (
     figure_stability_boundaries,
     rule_curves,
 )
+from haptic_settle.theory import rule as rule_module
 from haptic_settle.theory.costmap import cost_map
-from haptic_settle.theory.optimum import optimum
+from haptic_settle.theory.optimum import continuous_optimum, optimum
 from haptic_settle.theory.rule import Rule, optimal_cost
 from haptic_settle.theory.stability import stability_region
 
@@ -107,13 +108,20 @@ def test_fig7_draws_the_rule_data(tmp_path):
     render(error, tmp_path / 'fig7b.png')
 
 
-def test_rule_curves_reports_progress_and_physical_terms_lower_the_cost():
+def test_rule_curves_reports_progress_and_computes_each_optimum_once(monkeypatch):
+    computed = []
+
+    def counting(*args):
+        computed.append(args)
+        return continuous_optimum(*args)
+
+    rule_module._optimal_cost.cache_clear()
+    monkeypatch.setattr(rule_module, 'continuous_optimum', counting)
     calls = []
-    optimal_cost.cache_clear()
     curves = rule_curves(thresholds=(0.05,), delays=(0, 1),
                          progress=lambda *step: calls.append(step))
     assert [call[:2] for call in calls] == [(1, 5), (2, 5), (3, 5), (4, 5), (5, 5)]
-    assert optimal_cost.cache_info().misses == 5  # each optimum computed once
+    assert len(computed) == len(set(computed)) == 5
     (rule,), (physical,) = curves.rules, curves.physical_costs
     assert rule.costs == (optimal_cost(0.0, 0.05), optimal_cost(1.0, 0.05))
     assert rule.C0 == pytest.approx(3.772, rel=2e-4)

@@ -17,7 +17,7 @@ from haptic_settle.theory.costmap import cost_map
 from haptic_settle.theory.normalization import DELTA_MAX, GAMMA_MAX
 from haptic_settle.theory.optimum import optimum
 from haptic_settle.theory.response import discrete_step_response, step_response
-from haptic_settle.theory.rule import REFERENCE_DELAY, Rule, linear_rule, optimal_cost, slope
+from haptic_settle.theory.rule import REFERENCE_DELAY, Rule, linear_rule, optimal_cost
 from haptic_settle.theory.stability import stability_region
 
 __all__ = [
@@ -209,15 +209,16 @@ def _rule_steps(thresholds: Sequence[float], delays: Sequence[int], gamma: float
                 delta: float) -> list[tuple[str, Callable[[], float]]]:
     """Return the refined optima Fig. 7 needs, as ``(description, computation)`` pairs.
 
-    The computations are the calls :func:`.rule.linear_rule` makes (``slope`` and
-    ``optimal_cost(float(d), threshold)``), so their cached results are reused there.
+    :func:`.rule.optimal_cost` caches its results, so :func:`.rule.linear_rule`
+    reuses them.
     """
     steps = []
     for p in thresholds:
-        steps.append((f'{p:.0%}: C0 from d = {REFERENCE_DELAY}', partial(slope, p)))
-        steps += [(f'{p:.0%}: d = {d}', partial(optimal_cost, float(d), p)) for d in delays]
+        steps.append((f'{p:.0%}: C0 from d = {REFERENCE_DELAY}',
+                      partial(optimal_cost, REFERENCE_DELAY, p)))
+        steps += [(f'{p:.0%}: d = {d}', partial(optimal_cost, d, p)) for d in delays]
         steps += [(f'{p:.0%}: d = {d}, gamma = {gamma:g}, delta = {delta:g}',
-                   partial(optimal_cost, float(d), p, gamma, delta)) for d in delays]
+                   partial(optimal_cost, d, p, gamma, delta)) for d in delays]
     return steps
 
 

@@ -1,0 +1,102 @@
+"""Benchmark of the theory engine against python-control, printing a table (no assertions).
+
+Run: ``.venv/bin/python bench/theory.py``.  Measures, in one run:
+
+- a 251 x 251 continuous 2 % cost map at d = 0 over the stable region's bounding box
+  (paper footnote 1; goal <= 0.3 s),
+- Table II, the refined optima for 1 / 2 / 5 % at d = 0 (goal <= 3 s),
+- the whole linear rule, d = 0..8 and 32 for the three thresholds (goal <= 60 s),
+- the baseline: python-control (``sample_system`` + ``feedback`` + ``step_response`` +
+  ``step_info`` with ``SettlingTimeThreshold``) on a 25 x 25 sub-grid of the same map,
+  its time per grid point against ours (goal >= 1000x), and how far its sample-based
+  settling time is from the exact continuous cost ``C`` (up to one sampling period).
+"""
+
+import time
+
+import control
+import numpy as np
+
+from haptic_settle.theory.costmap import RESOLUTION, settling_costs
+from haptic_settle.theory.optimum import continuous_optimum
+from haptic_settle.theory.rule import linear_rule
+from haptic_settle.theory.stability import stability_region
+
+THRESHOLDS = (0.01, 0.02, 0.05)
+#: Samples simulated by the baseline (the costs on the map stay far below).
+BASELINE_HORIZON = 400
+
+
+def timed(function, *args):
+    start = time.perf_counter()
+    result = function(*args)
+    return result, time.perf_counter() - start
+
+
+def baseline_costs(alpha, beta, threshold):
+    """Sample-based settling time (periods) of python-control for each gain pair, d = 0."""
+    plant = control.sample_system(control.tf([1.0], [1.0, 0.0, 0.0]), 1.0, method='zoh')
+    times = np.arange(BASELINE_HORIZON, dtype=float)
+    costs = np.empty(alpha.shape)
+    for index in np.ndindex(alpha.shape):
+        a, b = alpha[index], beta[index]
+        wall = control.tf([a + b, -b], [1.0, 0.0], 1.0)  # alpha + beta (1 - z^-1)
+        response = control.step_response(control.feedback(plant, wall), T=times)
+        info = control.step_info(response.outputs, T=response.time, yfinal=1.0 / a,
+                                 SettlingTimeThreshold=threshold)
+        costs[index] = info['SettlingTime']
+    return costs
+
+
+def main() -> None:
+    rows = []
+    alpha_min, alpha_max, beta_min, beta_max = stability_region(0.0).bounding_box
+    alpha, beta = np.meshgrid(np.linspace(alpha_min, alpha_max, RESOLUTION),
+                              np.linspace(beta_min, beta_max, RESOLUTION))
+    settling_costs(alpha[:5, :5], beta[:5, :5], 0.0, 0.02)  # warm-up (imports, caches)
+    costs, map_time = timed(settling_costs, alpha, beta, 0.0, 0.02)
+    rows.append((f'{RESOLUTION} x {RESOLUTION} continuous 2 % map, d = 0', f'{map_time:.3f} s',
+                 '<= 0.3 s'))
+
+    table, table_time = timed(lambda: [continuous_optimum(0.0, p) for p in THRESHOLDS])
+    rows.append(('Table II: 3 refined optima, d = 0', f'{table_time:.2f} s', '<= 3 s'))
+    rules, rule_time = timed(lambda: [linear_rule(p) for p in THRESHOLDS])
+    rows.append(('rule: d = 0..8 and 32, 3 thresholds', f'{rule_time:.1f} s', '<= 60 s'))
+
+    # Baseline on a 25 x 25 sub-grid: every 10th point of the map, edges left out.
+    sub = (slice(5, RESOLUTION, 10), slice(5, RESOLUTION, 10))
+    sub_alpha, sub_beta = alpha[sub], beta[sub]
+    exact = costs[sub]
+    stars = settling_costs(sub_alpha, sub_beta, 0.0, 0.02, discrete=True)
+    theirs, baseline_time = timed(baseline_costs, sub_alpha, sub_beta, 0.02)
+    per_point_ours = map_time / costs.size
+    per_point_baseline = baseline_time / theirs.size
+    rows.append((f'baseline python-control, {theirs.shape[0]} x {theirs.shape[1]}',
+                 f'{baseline_time:.1f} s', ''))
+    rows.append(('time per grid point: ours / baseline',
+                 f'{per_point_ours * 1e6:.1f} us / {per_point_baseline * 1e3:.2f} ms', ''))
+    rows.append(('speed-up per grid point', f'{per_point_baseline / per_point_ours:.0f}x',
+                 '>= 1000x'))
+    both = np.isfinite(theirs) & np.isfinite(exact)
+    error = theirs[both] - exact[both]
+    rows.append(('points settled in both', f'{both.sum()} of {theirs.size}', ''))
+    rows.append(('baseline - exact C (periods): min / max',
+                 f'{error.min():+.3f} / {error.max():+.3f}', ''))
+    rows.append(('  |baseline - exact C| <= 1 period', f'{np.sum(np.abs(error) <= 1)} of '
+                 f'{both.sum()}', ''))
+    rows.append(('  mean |baseline - exact C|', f'{np.abs(error).mean():.3f}', ''))
+    rows.append(('baseline == our discrete C*', f'{np.sum(theirs[both] == stars[both])} of '
+                 f'{both.sum()}', ''))
+
+    width = max(len(row[0]) for row in rows)
+    print(f'{"figure":<{width}}  {"measured":>24}  goal')
+    for name, value, goal in rows:
+        print(f'{name:<{width}}  {value:>24}  {goal}')
+    print()
+    print('Table II  threshold  alpha_opt  beta_opt   C_opt   C~(0)')
+    for p, (a, b, c), rule in zip(THRESHOLDS, table, rules, strict=True):
+        print(f'          {p:>9.0%}  {a:9.4f}  {b:8.4f}  {c:6.3f}  {rule.C0:6.4f}')
+
+
+if __name__ == '__main__':
+    main()
