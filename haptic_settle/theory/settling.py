@@ -189,11 +189,14 @@ class _Modes:
         vandermonde = self.poles[:, None, :] ** np.arange(dim)[None, :, None]
         try:
             self.coefficients = np.linalg.solve(vandermonde, values.astype(complex))
-        except np.linalg.LinAlgError:  # repeated pole: least squares, bound stays finite
-            self.coefficients = np.stack([np.linalg.lstsq(v, y.astype(complex), rcond=None)[0]
+        except np.linalg.LinAlgError:  # an exactly repeated pole somewhere in the chunk
+            self.coefficients = np.stack([_solve_or_nan(v, y)
                                           for v, y in zip(vandermonde, values, strict=True)])
         limit = band[self.stable] * (1.0 - _MARGIN)
         amplitude = np.abs(self.coefficients) @ weights
+        #: Points whose modal expansion exists (no exactly repeated pole).
+        self.proven = np.isfinite(amplitude).all(axis=1)
+        amplitude[~self.proven] = 0.0
         self.horizon = self._horizon(amplitude, limit)
         late = self.horizon > _PREFIX
         if not discrete and late.any():  # worth a tighter bound
@@ -227,7 +230,6 @@ class _Modes:
     def _horizon(self, amplitude, limit, rows=slice(None)):
         """Smallest ``k`` with ``sum_i M_i |lambda_i|^k <= limit`` (bisection, monotone)."""
         dim = amplitude.shape[1]
-        amplitude = np.where(np.isfinite(amplitude), amplitude, np.inf)
         with np.errstate(divide='ignore', invalid='ignore'):
             log_radius = np.maximum(np.log(np.abs(self.poles[rows])), -700.0)
             each = np.log(dim * amplitude / limit[:, None]) / -log_radius
@@ -334,7 +336,8 @@ def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], d
     With a finite ``cap`` the points whose response is seen outside the band at or
     after ``cap`` are not analysed further: their entry is a lower bound ``>= cap``
     (the optimum search uses this to skip hopeless points).  All other entries are
-    exact, ``inf`` where unstable or without a finite final value.
+    exact, ``inf`` where unstable or without a finite final value, NaN in the
+    degenerate case of an exactly repeated closed-loop pole (no modal proof).
     """
     p = validate_threshold(threshold)
     schedule = hold_schedule(delay)
@@ -386,4 +389,13 @@ def _exact(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, schedule):
     exits.period, exits.part, exits.start = (record.period[found], record.part[found],
                                              record.start[found])
     costs[found] = _exit_time(gamma, delta, band[found], exits, schedule, discrete)
+    costs[stable[~modes.proven]] = np.nan  # no proof of the horizon: no number
     return costs
+
+
+def _solve_or_nan(matrix, values):
+    """Solve one Vandermonde system; NaN if it is singular (repeated pole)."""
+    try:
+        return np.linalg.solve(matrix, values.astype(complex))
+    except np.linalg.LinAlgError:
+        return np.full(values.shape, np.nan, dtype=complex)
