@@ -82,7 +82,7 @@ def _grid(delay, threshold, gamma, delta, discrete):
         a, b = np.meshgrid(alpha[::step], beta[::step])
         costs = settling_costs_flat(a.ravel(), b.ravel(), delay, threshold, gamma, delta,
                                     discrete, cap=cap)
-        costs[costs >= cap] = np.inf  # lower bounds of pruned points
+        costs[~(costs < cap)] = np.inf  # lower bounds of pruned points, unproven (NaN)
         if np.isfinite(costs).any():
             cap = np.min(costs) * (1.0 + 1e-12) + (0.5 if discrete else 1e-12)
     return a.ravel(), b.ravel(), costs, (alpha[1] - alpha[0], beta[1] - beta[0])
@@ -139,7 +139,7 @@ def continuous_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0
             candidates.append(tuple(refined))
     points = np.array(candidates)
     verified = settling_costs_flat(points[:, 0], points[:, 1], delay, threshold, gamma, delta)
-    best = int(np.argmin(verified))
+    best = int(np.argmin(np.where(np.isnan(verified), np.inf, verified)))
     return float(points[best, 0]), float(points[best, 1]), float(verified[best])
 
 
@@ -164,6 +164,7 @@ def discrete_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
         local_b = (b[winners, None, None] + db * offsets[None, :, None]).ravel()
         local = settling_costs_flat(local_a, local_b, delay, threshold, gamma, delta,
                                     discrete=True, cap=best + 0.5)
+        local[np.isnan(local)] = np.inf
         a, b, costs = np.append(a[winners], local_a), np.append(b[winners], local_b), \
             np.append(costs[winners], local)
         best = np.min(costs)
