@@ -153,8 +153,6 @@ class LoopSimulator:
         alpha, beta = _check_gains(alpha, beta)
         self.alpha = alpha.ravel().copy()
         self.beta = beta.ravel().copy()
-        self.gamma = float(gamma)
-        self.delta = float(delta)
         self.schedule = hold_schedule(delay)
         self.memory = max(part.lag for part in self.schedule)
         self._maps = [zoh_normalized(gamma, delta, part.length) for part in self.schedule]
@@ -171,7 +169,7 @@ class LoopSimulator:
             setattr(self, name, getattr(self, name)[mask])
 
     def wall_force(self) -> NDArray[np.float64]:
-        """Wall force ``u_k`` of eq. (F_k) computed from the current sample."""
+        """Return the wall force ``u_k`` (Fig. 2) computed from the current sample."""
         return -(self.alpha * self.chi + self.beta * (self.chi - self.chi_previous))
 
     def step(self) -> list[tuple[NDArray[np.float64], NDArray[np.float64],
