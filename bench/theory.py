@@ -9,7 +9,12 @@ Run: ``.venv/bin/python bench/theory.py``.  Measures, in one run:
 - the baseline: python-control (``sample_system`` + ``feedback`` + ``step_response`` +
   ``step_info`` with ``SettlingTimeThreshold``) on a 25 x 25 sub-grid of the same map,
   its time per grid point against ours (goal >= 1000x), and how far its sample-based
-  settling time is from the exact continuous cost ``C`` (up to one sampling period).
+  settling time is from the exact continuous cost ``C``: within its horizon it equals
+  our discrete ``C*``, which differs from ``C`` by up to a period where the samples
+  see the last exit, and by more where the response leaves the band between samples.
+
+Times are given as wall and CPU time of this process: on a shared machine the wall
+time includes waiting for a core.
 """
 
 import time
@@ -28,9 +33,14 @@ BASELINE_HORIZON = 400
 
 
 def timed(function, *args):
-    start = time.perf_counter()
+    """Return ``(result, wall seconds, CPU seconds of this process)``."""
+    wall, cpu = time.perf_counter(), time.process_time()
     result = function(*args)
-    return result, time.perf_counter() - start
+    return result, time.perf_counter() - wall, time.process_time() - cpu
+
+
+def seconds(wall: float, cpu: float) -> str:
+    return f'{wall:.3g} s ({cpu:.3g} s CPU)'
 
 
 def baseline_costs(alpha, beta, threshold):
@@ -54,44 +64,50 @@ def main() -> None:
     alpha, beta = np.meshgrid(np.linspace(alpha_min, alpha_max, RESOLUTION),
                               np.linspace(beta_min, beta_max, RESOLUTION))
     settling_costs(alpha[:5, :5], beta[:5, :5], 0.0, 0.02)  # warm-up (imports, caches)
-    costs, map_time = timed(settling_costs, alpha, beta, 0.0, 0.02)
-    rows.append((f'{RESOLUTION} x {RESOLUTION} continuous 2 % map, d = 0', f'{map_time:.3f} s',
-                 '<= 0.3 s'))
-
-    table, table_time = timed(lambda: [continuous_optimum(0.0, p) for p in THRESHOLDS])
-    rows.append(('Table II: 3 refined optima, d = 0', f'{table_time:.2f} s', '<= 3 s'))
-    rules, rule_time = timed(lambda: [linear_rule(p) for p in THRESHOLDS])
-    rows.append(('rule: d = 0..8 and 32, 3 thresholds', f'{rule_time:.1f} s', '<= 60 s'))
+    costs, map_wall, map_cpu = timed(settling_costs, alpha, beta, 0.0, 0.02)
+    rows.append((f'{RESOLUTION} x {RESOLUTION} continuous 2 % map, d = 0',
+                 seconds(map_wall, map_cpu), '<= 0.3 s'))
+    table, *table_time = timed(lambda: [continuous_optimum(0.0, p) for p in THRESHOLDS])
+    rows.append(('Table II: 3 refined optima, d = 0', seconds(*table_time), '<= 3 s'))
+    rules, *rule_time = timed(lambda: [linear_rule(p) for p in THRESHOLDS])
+    rows.append(('rule: d = 0..8 and 32, 3 thresholds', seconds(*rule_time), '<= 60 s'))
 
     # Baseline on a 25 x 25 sub-grid: every 10th point of the map, edges left out.
     sub = (slice(5, RESOLUTION, 10), slice(5, RESOLUTION, 10))
-    sub_alpha, sub_beta = alpha[sub], beta[sub]
     exact = costs[sub]
-    stars = settling_costs(sub_alpha, sub_beta, 0.0, 0.02, discrete=True)
-    theirs, baseline_time = timed(baseline_costs, sub_alpha, sub_beta, 0.02)
-    per_point_ours = map_time / costs.size
-    per_point_baseline = baseline_time / theirs.size
-    rows.append((f'baseline python-control, {theirs.shape[0]} x {theirs.shape[1]}',
-                 f'{baseline_time:.1f} s', ''))
-    rows.append(('time per grid point: ours / baseline',
-                 f'{per_point_ours * 1e6:.1f} us / {per_point_baseline * 1e3:.2f} ms', ''))
-    rows.append(('speed-up per grid point', f'{per_point_baseline / per_point_ours:.0f}x',
-                 '>= 1000x'))
-    both = np.isfinite(theirs) & np.isfinite(exact)
-    error = theirs[both] - exact[both]
-    rows.append(('points settled in both', f'{both.sum()} of {theirs.size}', ''))
-    rows.append(('baseline - exact C (periods): min / max',
-                 f'{error.min():+.3f} / {error.max():+.3f}', ''))
-    rows.append(('  |baseline - exact C| <= 1 period', f'{np.sum(np.abs(error) <= 1)} of '
-                 f'{both.sum()}', ''))
-    rows.append(('  mean |baseline - exact C|', f'{np.abs(error).mean():.3f}', ''))
-    rows.append(('baseline == our discrete C*', f'{np.sum(theirs[both] == stars[both])} of '
-                 f'{both.sum()}', ''))
+    stars = settling_costs(alpha[sub], beta[sub], 0.0, 0.02, discrete=True)
+    theirs, base_wall, base_cpu = timed(baseline_costs, alpha[sub], beta[sub], 0.02)
+    rows.append((f'baseline python-control, {theirs.shape[0]} x {theirs.shape[1]} points',
+                 seconds(base_wall, base_cpu), ''))
+    rows.append(('time per grid point: ours / baseline (CPU)',
+                 f'{map_cpu / costs.size * 1e6:.1f} us / '
+                 f'{base_cpu / theirs.size * 1e3:.2f} ms', ''))
+    for clock, ours, baseline in (('wall', map_wall, base_wall), ('CPU', map_cpu, base_cpu)):
+        rows.append((f'speed-up per grid point ({clock} time)',
+                     f'{(baseline / theirs.size) / (ours / costs.size):.0f}x', '>= 1000x'))
+    settled = np.isfinite(exact) & np.isfinite(theirs)
+    in_horizon = settled & (stars < BASELINE_HORIZON - 1)
+    rows.append(('points settled (ours) / within the baseline horizon',
+                 f'{np.isfinite(exact).sum()} / {in_horizon.sum()} of {exact.size}', ''))
+    rows.append(('baseline == our discrete C* within its horizon',
+                 f'{np.sum(theirs[in_horizon] == stars[in_horizon])} of {in_horizon.sum()}',
+                 ''))
+    truncated = settled & ~in_horizon
+    shortfall = np.max(exact[truncated] - theirs[truncated], initial=0.0)
+    rows.append((f'baseline cut by its {BASELINE_HORIZON}-sample horizon',
+                 f'{truncated.sum()} points, up to {shortfall:.0f} periods short', ''))
+    error = theirs[in_horizon] - exact[in_horizon]
+    rows.append(('baseline - exact C within horizon: min / max',
+                 f'{error.min():+.3f} / {error.max():+.3f} periods', ''))
+    rows.append(('  of which |error| <= 1 period', f'{np.sum(np.abs(error) <= 1)} of '
+                 f'{error.size}', ''))
+    rows.append(('  mean |error|', f'{np.abs(error).mean():.3f} periods', ''))
 
     width = max(len(row[0]) for row in rows)
-    print(f'{"figure":<{width}}  {"measured":>24}  goal')
+    value_width = max(len(row[1]) for row in rows)
+    print(f'{"figure":<{width}}  {"measured":>{value_width}}  goal')
     for name, value, goal in rows:
-        print(f'{name:<{width}}  {value:>24}  {goal}')
+        print(f'{name:<{width}}  {value:>{value_width}}  {goal}')
     print()
     print('Table II  threshold  alpha_opt  beta_opt   C_opt   C~(0)')
     for p, (a, b, c), rule in zip(THRESHOLDS, table, rules, strict=True):
