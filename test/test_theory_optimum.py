@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.optimum import continuous_optimum, discrete_optimum, optimum
 from haptic_settle.theory.response import extrema, steady_state
 from haptic_settle.theory.settling import settling_cost
@@ -72,3 +73,13 @@ def test_bad_input():
         continuous_optimum(0.0, 1.5)
     with pytest.raises(ValueError, match='delay'):
         discrete_optimum(-1.0)
+
+
+@pytest.mark.parametrize(('delay', 'threshold'), [(0.0, 0.02), (0.5, 0.05)])
+def test_no_nearby_gains_settle_faster(delay, threshold):
+    alpha, beta, cost = continuous_optimum(delay, threshold)
+    rng = np.random.default_rng(7)
+    for spread in (0.03, 0.003):
+        a = alpha * (1 + spread * rng.uniform(-1, 1, 4000))
+        b = beta * (1 + spread * rng.uniform(-1, 1, 4000))
+        assert np.min(settling_costs(a, b, delay, threshold)) >= cost - 1e-9

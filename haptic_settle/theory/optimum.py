@@ -36,6 +36,8 @@ __all__ = ['DiscreteOptimum', 'Optimum', 'continuous_optimum', 'discrete_optimum
 _COARSE = (11, 51)
 #: Best grid points from which the touching configuration is solved.
 _SEEDS = 6
+#: Evaluations allowed per touching solve (converging ones need fewer than 15).
+_MAX_EVALUATIONS = 40
 #: Relative shrink of the band edges for the touching equations (feasible side).
 _INSIDE = 1e-9
 #: Refinement rounds and points per axis of the discrete search around the best cells.
@@ -116,7 +118,7 @@ def _touching(alpha, beta, cost, delay, threshold, gamma, delta):
         return np.array([v[top] - (1.0 - _INSIDE), v[bottom] + (1.0 - _INSIDE)])
 
     solution = least_squares(residual, [alpha, beta], x_scale=[alpha, beta], xtol=1e-15,
-                             ftol=1e-15, gtol=1e-15, diff_step=1e-8)
+                             ftol=1e-15, gtol=1e-15, diff_step=1e-8, max_nfev=_MAX_EVALUATIONS)
     if np.max(np.abs(solution.fun)) > 1e-9:
         return None
     return solution.x

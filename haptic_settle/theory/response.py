@@ -22,6 +22,7 @@ force acting on them.  Both give the same samples and the same poles (up to the
 """
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -81,6 +82,15 @@ def steady_state(alpha: ArrayLike, gamma: float = 0.0) -> NDArray[np.float64]:
         return 1.0 / (np.asarray(alpha, dtype=float) + gamma)
 
 
+@lru_cache(maxsize=64)
+def _sub_step(gamma: float, delta: float, length: float
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """ZOH ``(Phi, Gamma)`` of one hold of ``length`` periods (cached, read-only)."""
+    phi, gam = zoh_normalized(gamma, delta, length)
+    phi.flags.writeable = gam.flags.writeable = False
+    return phi, gam
+
+
 def _check_gains(alpha: ArrayLike, beta: ArrayLike
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Broadcast the gains and refuse NaN or infinite values (any sign is allowed)."""
@@ -110,7 +120,7 @@ def closed_loop_matrices(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma:
     schedule = hold_schedule(delay)
     memory = max(part.lag for part in schedule)
     dim = 3 + memory
-    phi, _ = zoh_normalized(gamma, delta, 1.0)
+    phi, _ = _sub_step(gamma, delta, 1.0)
     a = np.zeros(alpha.shape + (dim, dim))
     b = np.zeros(alpha.shape + (dim,))
     wall = np.zeros(alpha.shape + (dim,))  # u_k as a row acting on z_k
@@ -119,8 +129,8 @@ def closed_loop_matrices(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma:
     a[..., :2, :2] = phi
     for part in schedule:
         # Effect of the force held over this part on the state at the period's end.
-        phi_rest, _ = zoh_normalized(gamma, delta, 1.0 - part.offset - part.length)
-        _, gam_part = zoh_normalized(gamma, delta, part.length)
+        phi_rest, _ = _sub_step(gamma, delta, 1.0 - part.offset - part.length)
+        _, gam_part = _sub_step(gamma, delta, part.length)
         kick = phi_rest @ gam_part
         row = wall if part.lag == 0 else np.eye(dim)[2 + part.lag]
         a[..., :2, :] += kick[:, None] * row[..., None, :]
@@ -155,7 +165,7 @@ class LoopSimulator:
         self.beta = beta.ravel().copy()
         self.schedule = hold_schedule(delay)
         self.memory = max(part.lag for part in self.schedule)
-        self._maps = [zoh_normalized(gamma, delta, part.length) for part in self.schedule]
+        self._maps = [_sub_step(gamma, delta, part.length) for part in self.schedule]
         size = self.alpha.size
         self.chi = np.zeros(size)
         self.velocity = np.zeros(size)
@@ -248,7 +258,7 @@ def hold_segments(alpha: float, beta: float, delay: float, periods: int, gamma: 
         chi.append(x[0])
         velocity.append(x[1])
         force.append(held)
-        phi, gam = zoh_normalized(gamma, delta, part.length)
+        phi, gam = _sub_step(gamma, delta, part.length)
         x = phi @ x + gam[:, None] * held
     offsets = np.array([part.offset for part in schedule])
     lengths = np.array([part.length for part in schedule])
