@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from haptic_settle.theory.optimum import continuous_optimum
 from haptic_settle.theory.stability import stability_region
 
 SCRIPT = Path(sys.executable).with_name('haptic-settle')
@@ -92,12 +93,12 @@ def test_rule_json_and_progress_on_stderr():
 def test_design_converts_the_optimum_with_eq_5():
     payload = run_json('design', '--mass', '0.19', '--rate', '1000', '--delay-samples', '2')
     assert {'K_opt', 'B_opt', 'settling_time_s', 'settling_samples', 'K_max'} <= payload.keys()
-    best = run_json('optimum', '--delay', '2', '--threshold', '0.02')
+    alpha, beta, cost = continuous_optimum(2.0, 0.02)
     period = 1e-3
-    assert payload['K_opt'] == pytest.approx(best['alpha'] * 0.19 / period ** 2, rel=1e-9)
-    assert payload['B_opt'] == pytest.approx(best['beta'] * 0.19 / period, rel=1e-9)
-    assert payload['settling_samples'] == pytest.approx(best['cost'], rel=1e-9)
-    assert payload['settling_time_s'] == pytest.approx(best['cost'] * period, rel=1e-9)
+    assert payload['K_opt'] == pytest.approx(alpha * 0.19 / period ** 2, rel=1e-9)
+    assert payload['B_opt'] == pytest.approx(beta * 0.19 / period, rel=1e-9)
+    assert payload['settling_samples'] == pytest.approx(cost, rel=1e-9)
+    assert payload['settling_time_s'] == pytest.approx(cost * period, rel=1e-9)
     assert payload['K_max'] == pytest.approx(stability_region(2).alpha_max * 0.19 / period ** 2)
     in_ms = run_json('design', '--mass', '0.19', '--rate', '1000', '--delay-ms', '2')
     assert in_ms['K_opt'] == pytest.approx(payload['K_opt'], rel=1e-9)

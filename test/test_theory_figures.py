@@ -16,7 +16,7 @@ from haptic_settle.plots.theory import (
 )
 from haptic_settle.theory import rule as rule_module
 from haptic_settle.theory.costmap import cost_map
-from haptic_settle.theory.optimum import continuous_optimum, optimum
+from haptic_settle.theory.optimum import continuous_optimum
 from haptic_settle.theory.rule import Rule, optimal_cost
 from haptic_settle.theory.stability import stability_region
 
@@ -63,16 +63,16 @@ def test_fig4_band_is_bounded_by_the_physical_parameter_limits(tmp_path):
 def test_fig5_marks_the_optimum_on_the_optimal_curves(tmp_path):
     figure = figure_cost_map()
     top, front = figure.axes
-    best = optimum(0.0, 0.02)
+    alpha, beta, cost = continuous_optimum(0.0, 0.02)
     curves = cost_map(0.0, 0.02).optimal_curves()
     marker = next(line for line in top.get_lines() if line.get_marker() == '+')
-    assert marker.get_xydata()[0] == pytest.approx([best.alpha, best.beta])
+    assert marker.get_xydata()[0] == pytest.approx([alpha, beta])
     solid, dashed = [line for line in top.get_lines() if line.get_color() == 'black']
     np.testing.assert_array_equal(solid.get_ydata(), curves.beta_of_alpha)
     np.testing.assert_array_equal(dashed.get_xdata(), curves.alpha_of_beta)
     np.testing.assert_array_equal(front.get_lines()[0].get_ydata(), curves.cost_of_alpha)
     # The refined optimum is at least as good as the best grid point of the front view.
-    assert best.cost <= np.nanmin(curves.cost_of_alpha)
+    assert cost <= np.nanmin(curves.cost_of_alpha)
     levels = top.collections[0].levels
     assert levels[0] == 5.0 and len(levels) > 5 and np.all(np.diff(levels) == 5.0)
     render(figure, tmp_path / 'fig5.png')
@@ -81,13 +81,13 @@ def test_fig5_marks_the_optimum_on_the_optimal_curves(tmp_path):
 def test_fig6_touching_points_lie_on_the_band_edges(tmp_path):
     figure = figure_optimal_response()
     close_up = figure.axes[0].child_axes[0]
-    best = optimum(0.0, 0.02)
+    alpha, _, cost = continuous_optimum(0.0, 0.02)
     circle = next(line for line in close_up.get_lines() if line.get_marker() == 'o')
     star = next(line for line in close_up.get_lines() if line.get_marker() == '*')
-    upper, lower = best.chi_inf * 1.02, best.chi_inf * 0.98
+    upper, lower = 1.02 / alpha, 0.98 / alpha  # chi_inf = 1 / alpha
     assert circle.get_ydata()[0] == pytest.approx(upper, rel=1e-5)
     assert star.get_ydata()[0] == pytest.approx(lower, rel=1e-5)
-    assert best.cost < circle.get_xdata()[0] < star.get_xdata()[0]
+    assert cost < circle.get_xdata()[0] < star.get_xdata()[0]
     render(figure, tmp_path / 'fig6.png')
 
 

@@ -15,8 +15,8 @@ from matplotlib.figure import Figure
 
 from haptic_settle.theory.costmap import cost_map
 from haptic_settle.theory.normalization import DELTA_MAX, GAMMA_MAX
-from haptic_settle.theory.optimum import optimum
-from haptic_settle.theory.response import discrete_step_response, step_response
+from haptic_settle.theory.optimum import continuous_optimum
+from haptic_settle.theory.response import discrete_step_response, steady_state, step_response
 from haptic_settle.theory.rule import REFERENCE_DELAY, Rule, linear_rule, optimal_cost
 from haptic_settle.theory.stability import stability_region
 
@@ -111,7 +111,7 @@ def figure_cost_map(delay: float = 0.0, threshold: float = 0.02) -> Figure:
     """
     costs = cost_map(delay, threshold)
     curves = costs.optimal_curves()
-    best = optimum(delay, threshold)
+    best_alpha, best_beta, best_cost = continuous_optimum(delay, threshold)
     region = stability_region(delay)
     finite = costs.costs[np.isfinite(costs.costs)]
     levels = np.arange(5.0, min(finite.max(), _FIG5_MAX_LEVEL) + 1.0, 5.0)
@@ -126,15 +126,15 @@ def figure_cost_map(delay: float = 0.0, threshold: float = 0.02) -> Figure:
              label=r'best $\beta$ for each $\alpha$')
     top.plot(curves.alpha_of_beta, curves.beta, color='black', linestyle='--', linewidth=1.0,
              label=r'best $\alpha$ for each $\beta$')
-    top.plot(best.alpha, best.beta, '+', color='tab:blue', markersize=14, markeredgewidth=2,
-             label=f'optimum C = {best.cost:.3f}')
+    top.plot(best_alpha, best_beta, '+', color='tab:blue', markersize=14, markeredgewidth=2,
+             label=f'optimum C = {best_cost:.3f}')
     top.set_ylabel(r'virtual damping $\beta$')
     top.set_title(f'Cost map of the {threshold:.0%} settling time, d = {delay:g}, '
                   r'$\gamma = \delta = 0$ (Fig. 5)')
     top.legend(loc='upper right', fontsize=8)
     top.grid(alpha=0.3)
     front.plot(curves.alpha, curves.cost_of_alpha, color='black', linewidth=1.0)
-    front.plot(best.alpha, best.cost, '+', color='tab:blue', markersize=14,
+    front.plot(best_alpha, best_cost, '+', color='tab:blue', markersize=14,
                markeredgewidth=2)
     front.set_ylim(0.0, levels[-1])
     front.set_xlabel(r'virtual stiffness $\alpha$')
@@ -160,11 +160,12 @@ def figure_optimal_response(delay: float = 0.0, threshold: float = 0.02,
     the close-up around ``chi_inf`` with the points where the response touches the band
     edges after entering it (circle: global maximum, star: the following minimum).
     """
-    best = optimum(delay, threshold)
+    alpha, beta, cost = continuous_optimum(delay, threshold)
+    chi_inf = float(steady_state(alpha))
     t = np.linspace(0.0, duration, 5601)
-    chi = step_response(best.alpha, best.beta, delay, t)
-    samples = discrete_step_response(best.alpha, best.beta, delay, int(duration) + 1)
-    band = (best.chi_inf * (1 - threshold), best.chi_inf * (1 + threshold))
+    chi = step_response(alpha, beta, delay, t)
+    samples = discrete_step_response(alpha, beta, delay, int(duration) + 1)
+    band = (chi_inf * (1 - threshold), chi_inf * (1 + threshold))
     peak, dip = _touching_points(t, chi)
     figure = Figure(figsize=(6.4, 4.8), layout='constrained')
     axes = figure.add_subplot()
@@ -174,20 +175,20 @@ def figure_optimal_response(delay: float = 0.0, threshold: float = 0.02,
         target.plot(t, chi, color='tab:blue', linewidth=1.2)
         target.plot(np.arange(len(samples)), samples, color='tab:blue', linestyle='--',
                     linewidth=0.8, drawstyle='steps-post')
-        target.axvline(best.cost, color='gray', linestyle=':', linewidth=0.9)
-        target.axhline(best.chi_inf, color='gray', linewidth=0.5)
+        target.axvline(cost, color='gray', linestyle=':', linewidth=0.9)
+        target.axhline(chi_inf, color='gray', linewidth=0.5)
     close_up.plot(t[peak], chi[peak], 'o', markerfacecolor='none', color='black')
     close_up.plot(t[dip], chi[dip], '*', color='black', markersize=9)
-    close_up.set_xlim(best.cost - 1.0, duration)
-    close_up.set_ylim(best.chi_inf * (1 - 2 * threshold), best.chi_inf * (1 + 2 * threshold))
+    close_up.set_xlim(cost - 1.0, duration)
+    close_up.set_ylim(chi_inf * (1 - 2 * threshold), chi_inf * (1 + 2 * threshold))
     close_up.tick_params(labelsize=7)
     axes.set_xlim(0.0, duration)
     axes.set_ylim(bottom=0.0)
     axes.set_xlabel('time $t / T$')
     axes.set_ylabel(r'scaled position $\chi$')
-    axes.set_title(rf'Optimal step response, d = {delay:g}, $\alpha$ = {best.alpha:.5f}, '
-                   rf'$\beta$ = {best.beta:.5f}, $C$ = {best.cost:.3f} (Fig. 6)', fontsize=9)
-    axes.annotate(rf'$\chi_\infty$ = {best.chi_inf:.3f}', (duration, best.chi_inf),
+    axes.set_title(rf'Optimal step response, d = {delay:g}, $\alpha$ = {alpha:.5f}, '
+                   rf'$\beta$ = {beta:.5f}, $C$ = {cost:.3f} (Fig. 6)', fontsize=9)
+    axes.annotate(rf'$\chi_\infty$ = {chi_inf:.3f}', (duration, chi_inf),
                   xytext=(-60, 8), textcoords='offset points', fontsize=8)
     return figure
 
