@@ -12,6 +12,8 @@ import sys
 
 COMMAND_MODULES = (
     'haptic_settle.theory_cli',
+    'haptic_settle.analysis.cli',
+    'haptic_settle.bringup',
 )
 
 

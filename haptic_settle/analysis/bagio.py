@@ -285,16 +285,16 @@ def _handlers(sink: MessageSink, joint: str | None) -> dict[str, Callable]:
         stamp = msg.header.stamp
         velocity = msg.velocity
         effort = msg.effort
-        sink.state(stamp.sec * 1_000_000_000 + stamp.nanosec, float(msg.position[i]),
-                   float(velocity[i]) if len(velocity) > i else nan,
-                   float(effort[i]) if len(effort) > i else nan)
+        sink.state(stamp.sec * 1_000_000_000 + stamp.nanosec, msg.position[i],
+                   velocity[i] if len(velocity) > i else nan,
+                   effort[i] if len(effort) > i else nan)
 
     def joint_command(msg) -> None:
         stamp = msg.header.stamp
         effort = msg.effort
         if len(effort):
             sink.command(stamp.sec * 1_000_000_000 + stamp.nanosec,
-                         float(effort[index[0] if index else 0]))
+                         effort[index[0] if index else 0])
 
     def trials(msg) -> None:
         sink.event(msg.data)

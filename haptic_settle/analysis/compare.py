@@ -12,7 +12,8 @@ at the measured total delay ``d``:
   (``theory.optimum.discrete_optimum``); ``theory_Cstar_opt_undamped`` the same for
   ``delta = 0``, the paper's assumption (15 at ``d = 2``, 40 at ``d = 7``);
 - ``theory_C_opt`` / ``theory_C_opt_undamped``: the continuous optimal cost
-  (``theory.optimum.optimum``), and ``rule_of_thumb`` = ``C0 (d + 1)`` (eq. 6).
+  (``theory.rule.optimal_cost``), and ``rule_of_thumb`` = ``C0 (d + 1)`` (eq. 6,
+  ``C0 = theory.rule.slope``).
 """
 
 from __future__ import annotations
@@ -151,9 +152,9 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
         theory_grid_Cstar_opt=grid[0], theory_grid_K_opt=grid[1], theory_grid_B_opt=grid[2],
         theory_Cstar_opt=theory_cost, theory_K_opt=theory_k, theory_B_opt=theory_b,
         theory_Cstar_opt_undamped=float(undamped.discrete_cost),
-        theory_C_opt=float(optimum.optimum(total, threshold, 0.0, plant.delta).cost),
-        theory_C_opt_undamped=float(optimum.optimum(total, threshold, 0.0, 0.0).cost),
-        rule_of_thumb=float(rule.rule_cost(total, threshold)), matching_trials=matching,
+        theory_C_opt=rule.optimal_cost(total, threshold, 0.0, plant.delta),
+        theory_C_opt_undamped=rule.optimal_cost(total, threshold),
+        rule_of_thumb=rule.slope(threshold) * (total + 1), matching_trials=matching,
         boundary=_boundary(stable_by_b, unstable_by_b), measurements=measurements,
         theory_trial_costs=predicted)
 

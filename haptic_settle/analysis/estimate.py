@@ -20,7 +20,11 @@ import numpy as np
 
 from haptic_settle.analysis.measure import TrialMeasurement
 
-__all__ = ['PlantEstimate', 'Spread', 'estimate_plant']
+__all__ = ['DELTA_RESOLUTION', 'PlantEstimate', 'Spread', 'estimate_plant']
+
+#: Normalized damping below which the fit's ``delta`` is a numerical zero (rounding of
+#: an undamped plant's data, ~1e-17): taken as 0, far below the realistic range (3).
+DELTA_RESOLUTION = 1e-9
 
 
 @dataclass(frozen=True)
@@ -64,10 +68,14 @@ class PlantEstimate:
 
     @property
     def delta(self) -> float:
-        """Normalized physical damping ``delta = b T / m`` (Table I); 0 when unknown."""
+        """Normalized physical damping ``delta = b T / m`` (Table I) for the theory, >= 0.
+
+        0 when unknown, negative, or below :data:`DELTA_RESOLUTION`.
+        """
         if not self.inertia or self.damping is None:
             return 0.0
-        return max(self.damping, 0.0) * self.period / self.inertia
+        delta = self.damping * self.period / self.inertia
+        return delta if delta >= DELTA_RESOLUTION else 0.0
 
     def as_dict(self) -> dict:
         """JSON-ready dictionary (``results.json``'s ``plant``)."""

@@ -3,8 +3,9 @@
 - Fig. 8: stability boundaries in the (K, B) plane per total delay, theory for the
   estimated plant (left) and experiment (right: largest stable K for each tested B).
 - Fig. 9 (one per delay): discrete cost maps ``C*`` with contour lines every 10
-  samples and the optimum marked (blue plus), theory (left, 251 x 251 grid over the
-  bounding box of the stable region, footnote 1) and experiment (right: each trial a
+  samples and the optimum marked (blue plus), theory (left,
+  ``theory.costmap.cost_map``: 251 x 251 grid over the bounding box of the stable
+  region, footnote 1) and experiment (right: each trial a
   dot); below, the front view (smallest cost for each K).
 - Fig. 10: optimal costs over the total delay: experiment (blue plus), theoretical
   discrete optima (green stars), continuous optimum for ``delta = 0`` (solid) and for
@@ -32,8 +33,8 @@ __all__ = ['CONTOUR_STEP', 'figure_8', 'figure_9', 'figure_10', 'write_figures']
 
 #: Cost difference between two contour lines, in samples (Fig. 9).
 CONTOUR_STEP = 10
-#: Grid points per axis of the theoretical cost map (paper footnote 1).
-GRID = 251
+#: Contour lines drawn at most (the costs near the boundary grow without bound).
+MAX_LINES = 25
 
 
 def _gains(plant: PlantEstimate, alpha, beta):
@@ -55,19 +56,26 @@ def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Pat
             region = stability.stability_region(comparison.total_delay_ticks, 0.0, plant.delta)
             stiffness, damping = _gains(plant, region.boundary[:, 0], region.boundary[:, 1])
             left.plot(stiffness, damping, color=color, label=label)
-        rows = [r for r in comparison.boundary if r['K_max_stable'] is not None]
+        # A B whose largest tested K was stable has no boundary in the data: left out.
+        rows = [r for r in comparison.boundary
+                if r['K_max_stable'] is not None and r['K_min_unstable'] is not None]
         if rows:
             right.plot([r['K_max_stable'] for r in rows], [r['B'] for r in rows], '.-',
                        color=color, label=label)
+    damping = plant.delta * (plant.inertia or 0.0) / plant.period
     left.set_title(f'theory (I = {plant.inertia or math.nan:.4g} kg m², '
-                   f'b = {plant.damping or 0.0:.3g} Nms/rad, k = 0)')
+                   f'b = {damping:.3g} Nms/rad, k = 0)')
     right.set_title('experiment (largest stable K per B)')
+    if not right.lines:
+        right.text(0.5, 0.5, 'no B with an unstable trial above a stable one:\n'
+                   'the boundary was not reached', ha='center', transform=right.transAxes)
     for axes in (left, right):
         axes.set_xlabel('K (Nm/rad)')
         axes.grid(alpha=0.3)
         axes.set_xlim(left=0.0)
         axes.set_ylim(bottom=0.0)
-        axes.legend(fontsize=8, loc='upper right')
+        if axes.lines:
+            axes.legend(fontsize=8, loc='upper right')
     left.set_ylabel('B (Nms/rad)')
     fig.suptitle('Fig. 8: stability boundaries for the total delays tested')
     fig.tight_layout()
@@ -77,22 +85,20 @@ def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Pat
 
 
 def _levels(costs: np.ndarray) -> np.ndarray:
+    """Contour levels every CONTOUR_STEP samples from the best cost, at most MAX_LINES."""
     finite = costs[np.isfinite(costs)]
-    top = float(finite.max()) if finite.size else CONTOUR_STEP
-    return np.arange(CONTOUR_STEP, top + CONTOUR_STEP, CONTOUR_STEP)
+    if not finite.size:
+        return np.array([CONTOUR_STEP])
+    low = CONTOUR_STEP * (np.floor(finite.min() / CONTOUR_STEP) + 1)
+    high = min(float(finite.max()), low + CONTOUR_STEP * (MAX_LINES - 1))
+    return np.arange(low, high + CONTOUR_STEP / 2, CONTOUR_STEP)
 
 
 def _theory_map(plant: PlantEstimate, delay: float, threshold: float):
-    """``(K, B, C*)`` on the GRID x GRID map over the stable region's bounding box."""
-    region = stability.stability_region(delay, 0.0, plant.delta)
-    alpha_min, alpha_max, beta_min, beta_max = region.bounding_box
-    alpha, beta = np.meshgrid(np.linspace(max(alpha_min, 0.0), alpha_max, GRID),
-                              np.linspace(max(beta_min, 0.0), beta_max, GRID))
-    costs = np.asarray(costmap.settling_costs(alpha, beta, delay, threshold=threshold,
-                                              gamma=0.0, delta=plant.delta, discrete=True),
-                       dtype=float)
-    stiffness, damping = _gains(plant, alpha, beta)
-    return stiffness, damping, costs
+    """``(K, B, C*)`` on the discrete cost map over the stable region's bounding box."""
+    grid = costmap.cost_map(delay, threshold, 0.0, plant.delta, discrete=True)
+    stiffness, damping = _gains(plant, *np.meshgrid(grid.alpha, grid.beta))
+    return stiffness, damping, np.asarray(grid.costs, dtype=float)
 
 
 def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float,
@@ -102,7 +108,7 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.8), sharex='col',
                              gridspec_kw={'height_ratios': [3, 1.3]})
     (theory_map, experiment_map), (theory_front, experiment_front) = axes
-    k_limit = 0.0
+    k_limit = b_limit = 0.0
     if plant.inertia:
         stiffness, damping, costs = _theory_map(plant, delay, threshold)
         shown = np.where(np.isfinite(costs), costs, np.nan)
@@ -113,10 +119,11 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
         k_best, b_best = _gains(plant, best.alpha, best.beta)
         theory_map.plot(k_best, b_best, 'b+', markersize=14, mew=2,
                         label=f'optimum C* = {best.discrete_cost:g}')
-        front = np.nanmin(np.where(np.isfinite(costs), costs, np.nan), axis=0)
+        front = np.min(np.where(np.isfinite(costs), costs, np.inf), axis=0)
+        front[~np.isfinite(front)] = np.nan  # columns without a settling pair
         theory_front.plot(stiffness[0], front, color='tab:green')
         theory_front.plot(k_best, best.discrete_cost, 'b+', markersize=12, mew=2)
-        k_limit = float(stiffness.max())
+        k_limit, b_limit = float(stiffness.max()), float(damping.max())
     measurements = comparison.measurements
     stable = [m for m in measurements if m.stable]
     unstable = [m for m in measurements if not m.stable]
@@ -138,7 +145,8 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
             experiment_front.plot(value, c[k == value].min(), '.', color='tab:green')
         experiment_front.plot(comparison.K_opt, comparison.Cstar_opt, 'b+', markersize=12,
                               mew=2)
-        k_limit = max(k_limit, float(max(m.stiffness for m in measurements)))
+    k_limit = max(k_limit, max(m.stiffness for m in measurements))
+    b_limit = max(b_limit, max(m.damping for m in measurements))
     theory_map.set_title(f'theory, d = {delay} (I = {plant.inertia or math.nan:.4g} kg m², '
                          f'delta = {plant.delta:.3g})')
     experiment_map.set_title(f'experiment, d = {delay} ({comparison.trials} trials, '
@@ -146,7 +154,7 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
     for top, bottom in ((theory_map, theory_front), (experiment_map, experiment_front)):
         top.set_ylabel('B (Nms/rad)')
         top.set_xlim(0.0, k_limit * 1.02 or 1.0)
-        top.set_ylim(bottom=0.0)
+        top.set_ylim(0.0, b_limit * 1.05 or 1.0)
         top.legend(fontsize=8, loc='upper right')
         top.grid(alpha=0.3)
         bottom.set_xlabel('K (Nm/rad)')
@@ -168,16 +176,17 @@ def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshol
     top = max([8] + [c.total_delay_ticks for c in comparisons])
     delays = np.arange(0, top + 1)
     fig, axes = plt.subplots(figsize=(7.5, 5))
-    undamped = [optimum.optimum(float(d), threshold, 0.0, 0.0).cost for d in delays]
-    axes.plot(delays, undamped, '-', color='tab:green', label='theory C_opt, δ = 0')
-    if plant.delta > 1e-6:
-        damped = [optimum.optimum(float(d), threshold, 0.0, plant.delta).cost for d in delays]
+    undamped = [rule.optimal_cost(float(d), threshold) for d in delays]
+    axes.plot(delays, undamped, '-', color='tab:green', label='theory C_opt, δ = 0' + (
+        '' if plant.delta else ' (the estimated damping)'))
+    if plant.delta:
+        damped = [rule.optimal_cost(float(d), threshold, 0.0, plant.delta) for d in delays]
         axes.plot(delays, damped, '--', color='tab:green',
                   label=f'theory C_opt, δ = {plant.delta:.3g} (estimated)')
     stars = [optimum.discrete_optimum(float(d), threshold, 0.0, 0.0).discrete_cost
              for d in delays]
     axes.plot(delays, stars, '*', color='tab:green', markersize=9, label='theory C*_opt, δ = 0')
-    axes.plot(delays, [rule.rule_cost(float(d), threshold) for d in delays], ':',
+    axes.plot(delays, rule.slope(threshold) * (delays + 1), ':',
               color='0.4', label='rule of thumb C0 (d + 1)')
     found = [c for c in comparisons if c.Cstar_opt is not None]
     axes.plot([c.total_delay_ticks for c in found], [c.Cstar_opt for c in found], 'b+',

@@ -76,8 +76,8 @@ def render_report(results: dict) -> str:
         captions = {'fig8': 'Fig. 8: stability boundaries, theory (left), experiment (right)',
                     'fig10': 'Fig. 10: optimal costs over the total delay'}
         for name, file in figures.items():
-            caption = captions.get(name, f'Fig. 9: cost maps at {name.split("_")[1]} '
-                                         '(theory left, experiment right)')
+            caption = captions.get(name) or (f'Fig. 9: cost maps at d = {name[len("fig9_d"):]} '
+                                             '(theory left, experiment right)')
             lines += [f'### {caption}', '', f'![{caption}]({file})', '']
     return '\n'.join(lines) + '\n'
 
