@@ -39,8 +39,8 @@ _PREFIX = 48
 _WINDOW = 32
 #: Complex numbers per block of a modal window evaluation (memory bound).
 _BLOCK = 2 ** 22
-#: Points per chunk in the modal analysis (bounds memory at large delays).
-_CHUNK = 4096
+#: Matrix entries per chunk of points in the modal analysis (bounds memory at large d).
+_CHUNK = 2 ** 21
 #: Grid of intersample times for the tight modal bound of late-settling points.
 _GRID = 9
 #: Relative safety margin of the horizon bound against rounding.
@@ -239,12 +239,15 @@ class _Modes:
         low = np.nanmax(np.where(amplitude > 0, alone, 0.0), axis=1, initial=0.0)
         # invariant: bound(high) <= limit < bound(low)
         low = np.minimum(np.ceil(np.clip(low, 0, 2 ** 62)).astype(np.int64) - 1, high - 1)
-        while np.any(high - low > 1):
-            middle = (low + high) // 2
-            bound = np.sum(amplitude * np.exp(middle[:, None] * log_radius), axis=1)
-            ok = bound <= limit
-            high = np.where(ok, middle, high)
-            low = np.where(ok, low, middle)
+        open_ = np.flatnonzero(high - low > 1)
+        while open_.size:
+            middle = (low[open_] + high[open_]) // 2
+            bound = np.sum(amplitude[open_] * np.exp(middle[:, None] * log_radius[open_]),
+                           axis=1)
+            ok = bound <= limit[open_]
+            high[open_[ok]] = middle[ok]
+            low[open_[~ok]] = middle[~ok]
+            open_ = open_[high[open_] - low[open_] > 1]
         return high
 
     def scan(self, gamma, delta, schedule, band, discrete, index, first, count, record):
@@ -357,7 +360,8 @@ def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], d
             costs[todo[hopeless]] = bound[hopeless]
             todo = todo[~hopeless]
         todo = todo[is_stable(alpha[todo], beta[todo], delay, gamma, delta)]
-        for chunk in np.array_split(todo, max(1, -(-todo.size // _CHUNK))):
+        dim = closed_loop_matrices(0.0, 0.0, delay)[1].size
+        for chunk in np.array_split(todo, max(1, -(-todo.size * dim ** 2 // _CHUNK))):
             if chunk.size:
                 costs[chunk] = _exact(alpha[chunk], beta[chunk], delay, gamma, delta,
                                       band[chunk], chi_inf[chunk], discrete, schedule)
