@@ -16,9 +16,9 @@ gives a decreasing bound ``B(k) = sum_i M_i |lambda_i|^k`` (for late-settling po
 ``M_i`` is tightened to each mode's own intersample maximum, see
 ``_Modes._peak_amplitude``); after the first ``k`` with
 ``B(k) <= band`` nothing can leave the band, so the search for the last exit stops
-there, wherever that is.  The first periods are scanned with the exact sample
-recursion; windows in front of a late horizon are evaluated from the same modal
-expansion (vectorized over periods), so a slowly decaying response costs no loop.
+there, wherever that is.  Windows in front of a late horizon are evaluated from the
+same modal expansion (vectorized over periods, so a slowly decaying response costs
+no loop); the first periods are scanned with the exact sample recursion.
 Unstable loops (spectral radius >= 1) cost ``inf``.
 """
 
@@ -373,8 +373,6 @@ def _exact(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, schedule):
     costs = np.full(alpha.size, np.inf)
     modes = _Modes(alpha, beta, delay, gamma, delta, band, discrete)
     record = _LastExit(alpha.size)
-    _scan(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, modes.stable,
-          np.minimum(modes.horizon, _PREFIX), record)
     # Late windows: from the horizon backwards until an exit is found or the prefix reached.
     late = np.flatnonzero(modes.horizon > _PREFIX)
     end = modes.horizon[late]
@@ -382,11 +380,14 @@ def _exact(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, schedule):
     while late.size:
         first = np.maximum(end - window, _PREFIX)
         window *= 2  # a loose bound costs O(log) windows
-        before = record.period[modes.stable[late]].copy()
         modes.scan(gamma, delta, schedule, band, discrete, late, first, end - first, record)
-        searching = (record.period[modes.stable[late]] == before) & (first > _PREFIX)
+        searching = (record.period[modes.stable[late]] < 0) & (first > _PREFIX)
         late, end = late[searching], first[searching]
+    # The prefix with the exact recursion, where no later exit was found.
     stable = modes.stable
+    early = record.period[stable] < 0
+    _scan(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, stable[early],
+          np.minimum(modes.horizon[early], _PREFIX), record)
     costs[stable] = 0.0
     found = stable[record.period[stable] >= 0]
     exits = _LastExit(found.size)
