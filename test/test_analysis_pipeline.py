@@ -8,6 +8,7 @@ tested; with the mock's damping at 3.8 Nms/rad (delta = 0.02) the grid reaches 1
 """
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -127,18 +128,17 @@ def test_cli_missing_bag_is_one_line_and_fails(tmp_path):
 
 
 def test_cli_truncated_bag_warns_and_analyzes_the_complete_trials(lwr_bags, tmp_path):
-    protocol = Protocol(mode='grid', stiffnesses=tuple(np.arange(1000.0, 5001.0, 500.0)),
-                        dampings=(20.0, 30.0, 40.0), max_ticks=800)
-    write_bag(tmp_path / 'bag', LWR, protocol)
-    mcap = tmp_path / 'bag' / 'bag.mcap'
+    bag = tmp_path / 'bag'
+    shutil.copytree(lwr_bags / 'undamped', bag)
+    mcap = bag / 'undamped.mcap'
     data = mcap.read_bytes()
-    mcap.write_bytes(data[:len(data) * 3 // 4])
-    done = run_cli(tmp_path / 'bag', '--json')
+    mcap.write_bytes(data[:len(data) * 3 // 4])  # past the first 1 MiB chunk
+    done = run_cli(bag, '--json')
     assert done.returncode == 0, done.stderr
     (warning,) = [line for line in done.stderr.splitlines() if 'warning' in line]
     results = json.loads(done.stdout)
     assert 'truncated' in warning and f'analyzed the {results["trials_analyzed"]}' in warning
-    assert 0 < results['trials_analyzed'] < 27
+    assert 0 < results['trials_analyzed'] < 50
 
 
 def test_nothing_to_analyze_raises(tmp_path):

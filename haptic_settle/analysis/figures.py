@@ -35,6 +35,8 @@ __all__ = ['CONTOUR_STEP', 'figure_8', 'figure_9', 'figure_10', 'write_figures']
 CONTOUR_STEP = 10
 #: Contour lines drawn at most (the costs near the boundary grow without bound).
 MAX_LINES = 25
+#: Triangles of the trial mesh longer than this many median edges are not contoured.
+MESH_EDGES = 3.0
 
 
 def _gains(plant: PlantEstimate, alpha, beta):
@@ -101,6 +103,21 @@ def _theory_map(plant: PlantEstimate, delay: float, threshold: float):
     return stiffness, damping, np.asarray(grid.costs, dtype=float)
 
 
+def _trial_mesh(stiffness: np.ndarray, damping: np.ndarray) -> Triangulation:
+    """Delaunay mesh of the settled trials, made on axes scaled to equal range.
+
+    K steps (hundreds of Nm/rad) and B steps (1 Nms/rad) differ by orders of magnitude;
+    triangles longer than a few typical edges (bridging untested or unstable gaps) are
+    masked, so that the contour lines stay inside the tested region.
+    """
+    scaled = Triangulation(stiffness / np.ptp(stiffness), damping / np.ptp(damping))
+    corners = np.stack((scaled.x[scaled.triangles], scaled.y[scaled.triangles]), axis=-1)
+    edges = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=-1).max(axis=1)
+    mesh = Triangulation(stiffness, damping, scaled.triangles)
+    mesh.set_mask(edges > MESH_EDGES * np.median(edges))
+    return mesh
+
+
 def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float,
              path: Path) -> Path:
     """Theoretical and experimental cost maps at one total delay, with front views."""
@@ -136,7 +153,7 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
         c = np.array([m.cstar for m in stable])
         experiment_map.plot(k, b, '.', color='tab:green', markersize=4, label='settled trial')
         if len(stable) >= 3 and np.ptp(k) > 0 and np.ptp(b) > 0:
-            lines = experiment_map.tricontour(Triangulation(k, b), c, levels=_levels(c),
+            lines = experiment_map.tricontour(_trial_mesh(k, b), c, levels=_levels(c),
                                               cmap='viridis', linewidths=0.8)
             experiment_map.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
         experiment_map.plot(comparison.K_opt, comparison.B_opt, 'b+', markersize=14, mew=2,
