@@ -7,9 +7,10 @@ gain pair lets one of those extrema out, which costs a whole oscillation more.
 Hence the search is:
 
 1. the paper's 251 x 251 grid over the stable region's bounding box (footnote 1),
-   with the hopeless points pruned by a cost bound from a coarse sub-grid;
-2. from the best grid points, the touching configuration: the two extrema after
-   the band entry that come closest to the edges are put on the edges
+   with the hopeless points pruned by cost bounds from nested coarse sub-grids
+   (``settling_costs_flat(..., cap=...)``);
+2. from the best grid points, the touching configuration: the highest and the
+   lowest extremum after the band entry are put on the upper and lower edge
    (``scipy.optimize.least_squares`` on the two touching equations), shrunk by a
    relative ``1e-9`` so that the solution lies on the feasible side;
 3. the exact cost of every solution is evaluated again (:mod:`.settling`) and the
