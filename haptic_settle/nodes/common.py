@@ -4,15 +4,22 @@ Executor: ``rclpy.experimental.EventsExecutor`` where it exists (Jazzy's rclpy 7
 else ``SingleThreadedExecutor``; ``--executor events|single`` on a node's command line
 (before ``--ros-args``) forces one (the benchmark compares them).
 
-QoS (measured choice, see bench/loop.py): the 1 kHz loop topics ``joint_states``,
-``delayed_joint_states``, ``joint_command`` and ``/clock`` are *reliable, keep last 1,
-transient local*.  Keep-last-1 never queues stale samples; reliability means a
-lockstep loop cannot stall on a lost sample, and transient-local lets a node that
-joins late (or is restarted) receive the last state and answer it, so no start-up
-order or handshake is needed.  Every subscriber QoS is compatible with these
-publishers (a best-effort, volatile recorder gets best-effort, volatile delivery).
+QoS of the 1 kHz loop topics (all reliable; see CONTRACT and bench/loop.py):
+
+- ``joint_states``: published volatile, keep last 1000 (``STATE_QOS``), so a recorder
+  that falls behind for up to a second loses nothing; the delay node reads it keep
+  last 1 (``INPUT_QOS``).  A lockstep driver that waits for an answer re-sends the
+  outstanding state every ``RESEND_S``; the delay node ignores a state whose stamp is
+  not newer than the last one it took, so re-sends are harmless, start-up order does
+  not matter, and a restarted delay node picks the loop up again.
+- ``delayed_joint_states``: transient local, keep last 1 (``LATCHED_QOS``): a wall
+  that joins late (or is restarted) gets the last state and answers it.
+- ``joint_command``: published transient local, keep last 1000 (``COMMAND_QOS``, lossless
+  for recorders); the driver reads it ``LATCHED_QOS``, so the answer to the first state
+  is never lost to discovery.
+
 ``driver_status`` is reliable, transient local, depth 100 (CONTRACT).  ``excitation``
-is subscribed best effort, depth 10, which matches any publisher.
+is subscribed reliable, volatile, depth 10 (the ROS default): publish it reliably.
 """
 
 import argparse
@@ -40,18 +47,32 @@ try:
 except ImportError:  # rclpy before Jazzy
     EventsExecutor = None
 
-LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""QoS of the 1 kHz loop topics (publishers and subscribers)."""
+def _reliable(depth, durability=DurabilityPolicy.VOLATILE):
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+
+STATE_QOS = _reliable(1000)
+"""The driver's ``joint_states`` publisher."""
+INPUT_QOS = _reliable(1)
+"""The delay node's ``joint_states`` subscription."""
+LATCHED_QOS = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
+"""``delayed_joint_states`` (both ends), the driver's ``joint_command`` reader, ``/clock``."""
+COMMAND_QOS = _reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
+"""The wall's ``joint_command`` publisher."""
+RESEND_S = 0.05
+"""A lockstep driver re-sends the state it waits an answer for this often (s)."""
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """QoS of ``driver_status`` (and ``trials``/``trial_results``, CONTRACT)."""
 EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
-"""QoS the wall subscribes ``excitation`` with (compatible with every publisher)."""
+"""QoS the wall subscribes ``excitation`` with: the ROS default (reliable, depth 10).
+
+A best-effort subscription could miss a step published right after discovery; publish
+``excitation`` reliably (e.g. ``create_publisher(Float64, 'excitation', 10)``)."""
 STATS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)

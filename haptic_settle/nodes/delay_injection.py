@@ -9,14 +9,22 @@ the skipped states are dropped).  The loop delay is then
 ``d = intrinsic_delay_ticks + delay_ticks``.
 
 Parameters: ``delay_ticks`` (int, ``0..max_delay_ticks``, changeable at run time),
-``max_delay_ticks`` (int, read-only).
+``max_delay_ticks`` (int, read-only).  A state whose stamp is not newer than the last
+one taken is a re-send (see :mod:`haptic_settle.nodes.common`) and is ignored.
 """
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from haptic_settle.delay_line import DelayLine
-from haptic_settle.nodes.common import LOOP_QOS, declare, run_nodes, validating_callback
+from haptic_settle.nodes.common import (
+    INPUT_QOS,
+    LATCHED_QOS,
+    declare,
+    run_nodes,
+    stamp_ns,
+    validating_callback,
+)
 
 
 class DelayInjection(Node):
@@ -31,8 +39,10 @@ class DelayInjection(Node):
         self.line = DelayLine(delay, maximum)
         self.add_on_set_parameters_callback(validating_callback(lambda name, value: None))
         self.add_post_set_parameters_callback(self._parameters_set)
-        self._publisher = self.create_publisher(JointState, 'delayed_joint_states', LOOP_QOS)
-        self.create_subscription(JointState, 'joint_states', self._on_state, LOOP_QOS)
+        self._publisher = self.create_publisher(JointState, 'delayed_joint_states',
+                                                LATCHED_QOS)
+        self.create_subscription(JointState, 'joint_states', self._on_state, INPUT_QOS)
+        self._last_stamp = None
         self.get_logger().info(f'delay injection: {delay} ticks (max {maximum})')
 
     def _parameters_set(self, parameters):
@@ -42,6 +52,10 @@ class DelayInjection(Node):
                 self.get_logger().info(f'delay_ticks = {parameter.value}')
 
     def _on_state(self, msg):
+        stamp = stamp_ns(msg.header.stamp)
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            return  # a re-send of a state already taken (lockstep driver waiting)
+        self._last_stamp = stamp
         self._publisher.publish(self.line.push(msg))
 
 

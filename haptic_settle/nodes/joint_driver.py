@@ -13,9 +13,10 @@ Clocks (parameter ``clock``, read-only):
 
 - ``lockstep``: publish state ``j`` (and ``/clock`` = ``j * period``, sim time from 0),
   wait for exactly one new command, step, repeat -- as fast as the loop answers,
-  bit-for-bit reproducible.  With ``intrinsic_delay_ticks = 0`` the torque over
-  ``[j, j+1)`` is the answer to state ``j`` itself, unknown when that state goes out:
-  its ``effort`` is NaN then.
+  bit-for-bit reproducible.  While waiting it re-sends state ``j`` every 50 ms (the
+  delay node ignores re-sends), so start-up order and node restarts do not matter.
+  With ``intrinsic_delay_ticks = 0`` the torque over ``[j, j+1)`` is the answer to
+  state ``j`` itself, unknown when that state goes out: its ``effort`` is NaN then.
 - ``realtime``: a 1/period wall-clock timer applies the newest command each tick
   (``t0`` = start time).  The transport takes one tick (the answer to state ``j`` can
   be applied at ``j + 1`` at the earliest), so the FIFO holds
@@ -33,8 +34,10 @@ JSON ``{"event": "brake", "braked": true, "why": ..., "tick": j, ...}``; also
 - setting the parameter ``brake_reset`` to true (it flips back to false).
 
 A reset releases the brake, puts the joint at rest at ``initial_position``, clears the
-intrinsic FIFO (zero torque) and re-arms the command timeout.  In lockstep the loop
-keeps its one-command-per-state rhythm while braked, so it resumes seamlessly.
+intrinsic FIFO and re-arms the command timeout; commands answering states from before
+the reset are not applied (zero torque), so the wall takes over without a kick from
+stale states (the first clean command arrives ``d + 1`` ticks after the reset).  In
+lockstep the loop keeps its one-command-per-state rhythm while braked.
 
 Tick statistics (``tick_stats``, std_msgs/String JSON, and the log, every
 ``stats_interval`` s): ticks, achieved rate, measured loop delay ``d`` (ticks, from the
@@ -59,8 +62,10 @@ from std_srvs.srv import Trigger
 
 from haptic_settle.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.nodes.common import (
-    LOOP_QOS,
+    LATCHED_QOS,
     NS_PER_S,
+    RESEND_S,
+    STATE_QOS,
     STATS_QOS,
     STATUS_QOS,
     declare,
@@ -189,25 +194,27 @@ class JointDriver(Node):
         self._fifo = deque()
         self._clear_fifo()
         self.tick = 0
+        self._reset_tick = -1
         self.stats = TickStatistics()
         self._armed = False
         self._reported_braked = False
 
         self._state = JointState(name=[self.joint_name], position=[initial], velocity=[0.0],
                                  effort=[0.0])
-        self._state_pub = self.create_publisher(JointState, 'joint_states', LOOP_QOS)
+        self._state_pub = self.create_publisher(JointState, 'joint_states', STATE_QOS)
         self._status_pub = self.create_publisher(String, 'driver_status', STATUS_QOS)
         self._stats_pub = self.create_publisher(String, 'tick_stats', STATS_QOS)
         self.create_service(Trigger, '~/reset_brake', self._reset_service)
         self.create_timer(self.stats_interval, self._report_stats)
         if self.clock_mode == 'lockstep':
             self._clock_msg = Clock()
-            self._clock_pub = self.create_publisher(Clock, '/clock', LOOP_QOS)
+            self._clock_pub = self.create_publisher(Clock, '/clock', LATCHED_QOS)
             self._t0_ns = 0
             self._waiting_since = None
+            self._resent_at = None
             self.create_subscription(JointState, 'joint_command', self._on_command_lockstep,
-                                     LOOP_QOS)
-            self.create_timer(min(max(self.command_timeout / 4, 1e-3), 0.05), self._watchdog)
+                                     LATCHED_QOS)
+            self.create_timer(min(max(self.command_timeout / 4, 1e-3), RESEND_S), self._watchdog)
         else:
             self._t0_ns = time.time_ns()
             self._published_ns = [0] * 4096
@@ -215,7 +222,7 @@ class JointDriver(Node):
             self._newest_arrival = None
             self._previous_stamp_tick = None
             self.create_subscription(JointState, 'joint_command', self._on_command_realtime,
-                                     LOOP_QOS)
+                                     LATCHED_QOS)
             self.create_timer(self.period, self._tick_realtime)
         self._publish_status('start')
         self.get_logger().info(
@@ -231,9 +238,16 @@ class JointDriver(Node):
         self._fifo.extend([(0.0, None)] * self._fifo_length)
 
     def _apply(self, torque, stamp_tick):
-        """Return the torque applied over [tick, tick + 1) for a command; record its delay."""
-        if stamp_tick is not None:
-            self.stats.delay(self.tick - stamp_tick)
+        """Return the torque applied over [tick, tick + 1) for a command; record its delay.
+
+        Commands answering states up to the first one after the last reset (their damper
+        term spans the reset's jump) are not applied: zero torque.
+        """
+        if stamp_tick is None:
+            return self.joint.check_torque(0.0)
+        self.stats.delay(self.tick - stamp_tick)
+        if stamp_tick <= self._reset_tick:
+            torque = 0.0
         return self.joint.check_torque(torque)
 
     def _stamp_tick(self, stamp):
@@ -267,6 +281,8 @@ class JointDriver(Node):
         why = self.joint.why
         self.joint.reset()
         self._clear_fifo()
+        # The first state after the reset: tick + 1 in lockstep (state `tick` is out already).
+        self._reset_tick = self.tick + (self.clock_mode == 'lockstep')
         self._reported_braked = False
         if self.clock_mode == 'lockstep' and self._waiting_since is not None:
             self._waiting_since = time.monotonic()
@@ -324,11 +340,13 @@ class JointDriver(Node):
         self._waiting_since = time.monotonic()
 
     def _on_command_lockstep(self, msg):
-        if self._waiting_since is None:
-            return  # not waiting: an extra command (it answers no outstanding state)
+        stamp_tick = self._stamp_tick(msg.header.stamp)
+        if self._waiting_since is None or stamp_tick > self.tick:
+            return  # answers no outstanding state (an extra, or one from another run)
         self._waiting_since = None
+        self._resent_at = None
         self._armed = True
-        self._fifo.append((msg.effort[0], self._stamp_tick(msg.header.stamp)))
+        self._fifo.append((msg.effort[0], stamp_tick))
         if not self._fifo_length:
             self._torque = self._apply(*self._fifo.popleft())
         self.joint.step(self._torque)
@@ -339,8 +357,13 @@ class JointDriver(Node):
 
     def _watchdog(self):
         since = self._waiting_since
-        if (self._armed and since is not None and not self.joint.braked
-                and time.monotonic() - since > self.command_timeout):
+        if since is None:
+            return
+        now = time.monotonic()
+        if now - (self._resent_at or since) > RESEND_S:
+            self._state_pub.publish(self._state)  # harmless: the delay node drops re-sends
+            self._resent_at = now
+        if (self._armed and not self.joint.braked and now - since > self.command_timeout):
             self.joint.brake(f'no command within command_timeout {self.command_timeout:g} s '
                              f'(lockstep, waiting for the answer to tick {self.tick})')
             self._check_braked()

@@ -20,8 +20,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from haptic_settle.nodes.common import (
+    COMMAND_QOS,
     EVENT_QOS,
-    LOOP_QOS,
+    LATCHED_QOS,
     declare,
     integers_as_doubles,
     run_nodes,
@@ -62,8 +63,9 @@ class VirtualWall(Node):
             if name in ('stiffness', 'damping', 'setpoint') else None))
         self.add_post_set_parameters_callback(self._parameters_set)
         self._command = JointState(effort=[0.0])
-        self._publisher = self.create_publisher(JointState, 'joint_command', LOOP_QOS)
-        self.create_subscription(JointState, 'delayed_joint_states', self._on_state, LOOP_QOS)
+        self._publisher = self.create_publisher(JointState, 'joint_command', COMMAND_QOS)
+        self.create_subscription(JointState, 'delayed_joint_states', self._on_state,
+                                 LATCHED_QOS)
         self.create_subscription(Float64, 'excitation', self._on_excitation, EVENT_QOS)
         self.get_logger().info(f'virtual wall: K={self.wall.stiffness} Nm/rad, '
                                f'B={self.wall.damping} Nms/rad, setpoint {self.wall.setpoint}')

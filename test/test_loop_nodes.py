@@ -1,0 +1,268 @@
+"""The closed loop over real DDS: joint_driver, delay_injection, virtual_wall as processes.
+
+Lockstep runs are compared sample by sample with the theory engine's discrete step
+response; the rest checks braking, resets, run-time delay changes, refused parameters
+and the realtime clock's statistics.
+"""
+
+import json
+import math
+import sys
+
+import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+from std_srvs.srv import Trigger
+
+from haptic_settle.bringup import loop_parameters, write_params_file
+from haptic_settle.nodes.common import NS_PER_S, STATS_QOS, STATUS_QOS, stamp_ns
+from haptic_settle.theory.response import discrete_step_response
+from haptic_settle.theory.stability import is_stable
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
+
+INERTIA = 0.19
+PERIOD = 1e-3
+TAU0 = 15.0
+RECORD_QOS = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+
+def start_loop(graph, tmp_path, layout='processes', **overrides):
+    """Start the loop with config/mock.yaml plus ``{node: {param: value}}`` overrides."""
+    parameters = loop_parameters('mock', overrides)
+    params_file = write_params_file(parameters, tmp_path / 'loop.yaml')
+    if layout == 'single':
+        graph.start(sys.executable, '-m', 'haptic_settle.bringup', params_file=params_file,
+                    node='joint_driver')
+        names = ('joint_driver', 'delay_injection', 'virtual_wall')
+    else:
+        names = [graph.start(name, params_file=params_file) and name
+                 for name in ('joint_driver', 'delay_injection', 'virtual_wall')]
+    for name in names:
+        graph.wait_for_spinning(name)
+    return parameters
+
+
+def tick_of(msg):
+    return round(stamp_ns(msg.header.stamp) / (PERIOD * NS_PER_S))
+
+
+class Recorder:
+    """Every JointState of a topic by tick (the last one of a tick wins), kept cheaply."""
+
+    def __init__(self, graph, topic):
+        self.by_tick = {}
+        self.last = -1
+        self.first_nonzero_effort = None
+        self.last_jump = None  # tick of the last effort change by more than 1 Nm
+        self._effort = 0.0
+        graph.probe.create_subscription(JointState, topic, self._take, RECORD_QOS)
+
+    def _take(self, msg):
+        tick = tick_of(msg)
+        self.by_tick[tick] = msg
+        self.last = max(self.last, tick)
+        effort = msg.effort[0]
+        if self.first_nonzero_effort is None and effort != 0.0:
+            self.first_nonzero_effort = tick
+        if abs(effort - self._effort) > 1.0:
+            self.last_jump = tick
+        self._effort = effort
+
+    def latest(self):
+        return self.by_tick[self.last]
+
+
+def excite(graph, torque=TAU0):
+    """Publish an excitation torque (one publisher per graph, matched before the first)."""
+    if not hasattr(graph, 'excitation'):
+        graph.excitation = graph.publisher('excitation', Float64, 10)
+        graph.spin_until(lambda: graph.excitation.get_subscription_count() > 0, 20, 'the wall')
+    graph.excitation.publish(Float64(data=torque))
+
+
+def statuses(messages):
+    return [json.loads(m.data) for m in messages]
+
+
+def wait_ticks(graph, recorder, ticks, timeout=25):
+    target = recorder.last + ticks
+    graph.spin_until(lambda: recorder.last >= target, timeout, f'{ticks} more ticks')
+
+
+@pytest.mark.parametrize('stiffness, damping, intrinsic, added, layout', [
+    (20000.0, 50.0, 0, 0, 'processes'),   # d = 0
+    (2000.0, 20.0, 2, 0, 'processes'),    # d = 2: the LWR's own delay
+    (1000.0, 12.0, 2, 3, 'processes'),    # d = 5: intrinsic 2 + injected 3
+    (2000.0, 20.0, 1, 1, 'single'),       # d = 2, all three nodes in one process
+])
+def test_lockstep_response_equals_theory(ros_graph, tmp_path, stiffness, damping, intrinsic,
+                                         added, layout):
+    d = intrinsic + added
+    alpha, beta = stiffness * PERIOD ** 2 / INERTIA, damping * PERIOD / INERTIA
+    assert is_stable(alpha, beta, d)
+    states = Recorder(ros_graph, 'joint_states')
+    commands = Recorder(ros_graph, 'joint_command')
+    start_loop(ros_graph, tmp_path, layout,
+               joint_driver={'intrinsic_delay_ticks': intrinsic},
+               delay_injection={'delay_ticks': added},
+               virtual_wall={'stiffness': stiffness, 'damping': damping})
+    wait_ticks(ros_graph, states, 100)
+    excite(ros_graph)
+    n = 400
+    ros_graph.spin_until(lambda: commands.first_nonzero_effort is not None, 20, 'the onset')
+    n0 = commands.first_nonzero_effort + d  # CONTRACT: n0 = s_e + d
+    ros_graph.spin_until(lambda: states.last >= n0 + n, 25, 'the step response')
+    theta = states.by_tick
+    missing = [k for k in range(n0 - d - 1, n0 + n) if k not in theta]
+    assert not missing, f'the recording lost ticks {missing[:5]}...'
+    assert all(theta[k].position[0] == 0.0 for k in range(n0 - d - 1, n0 + 1))  # at rest
+    measured = np.array([theta[k].position[0] for k in range(n0, n0 + n)])
+    expected = discrete_step_response(alpha, beta, d, n) * TAU0 * PERIOD ** 2 / INERTIA
+    scale = np.max(np.abs(expected))
+    np.testing.assert_allclose(measured, expected, rtol=1e-9, atol=1e-9 * scale)
+
+
+def test_unstable_pair_brakes_with_reason_and_reset_recovers(ros_graph, tmp_path):
+    alpha = 30000.0 * PERIOD ** 2 / INERTIA
+    assert not is_stable(alpha, 0.0, 2)
+    status = ros_graph.subscribe('driver_status', String, STATUS_QOS)
+    states = Recorder(ros_graph, 'joint_states')
+    start_loop(ros_graph, tmp_path, joint_driver={'intrinsic_delay_ticks': 2},
+               virtual_wall={'stiffness': 30000.0, 'damping': 0.0, 'torque_limit': 1.0e4})
+    wait_ticks(ros_graph, states, 50)
+    excite(ros_graph)
+    ros_graph.spin_until(lambda: any(s['event'] == 'brake' for s in statuses(status)), 25,
+                         'the brake')
+    brake = next(s for s in statuses(status) if s['event'] == 'brake')
+    assert brake['braked'] and 'exceeds' in brake['why'] and '_limit' in brake['why']
+    wait_ticks(ros_graph, states, 60)  # braked: the loop goes on, the joint holds still
+    held = [states.by_tick[k] for k in range(states.last - 50, states.last + 1)]
+    assert all(m.position[0] == held[0].position[0] and m.velocity[0] == 0.0 for m in held)
+    assert all(m.effort[0] == 0.0 for m in held)
+
+    results = ros_graph.set_parameters('virtual_wall', {'stiffness': 2000.0, 'damping': 20.0})
+    assert all(r.successful for r in results)
+    excite(ros_graph, 0.0)
+    results = ros_graph.set_parameters('joint_driver', {'brake_reset': True})
+    assert results[0].successful
+    ros_graph.spin_until(lambda: any(s['event'] == 'reset' for s in statuses(status)), 10,
+                         'the reset')
+    assert ros_graph.get_parameters('joint_driver', ['brake_reset']) == {'brake_reset': False}
+    wait_ticks(ros_graph, states, 400)
+    assert not statuses(status)[-1]['braked'], [(s['event'], s['why']) for s in statuses(status)]
+    assert abs(states.latest().position[0]) < 1e-6  # back at rest at the wall (setpoint 0)
+
+
+def test_loop_delay_from_stamps_follows_delay_ticks(ros_graph, tmp_path):
+    states = Recorder(ros_graph, 'joint_states')
+    commands = Recorder(ros_graph, 'joint_command')
+    stats = ros_graph.subscribe('tick_stats', String, STATS_QOS)
+    start_loop(ros_graph, tmp_path,
+               joint_driver={'intrinsic_delay_ticks': 2, 'stats_interval': 0.2},
+               delay_injection={'delay_ticks': 1})
+    for added, torque in ((1, TAU0), (4, -TAU0), (0, TAU0)):
+        if added != 1:
+            assert ros_graph.set_parameters('delay_injection',
+                                            {'delay_ticks': added})[0].successful
+        wait_ticks(ros_graph, states, 50)  # past the transition
+        mark = commands.last
+        excite(ros_graph, torque)
+        ros_graph.spin_until(lambda mark=mark: (commands.last_jump or -1) > mark, 20,
+                             'the excitation')
+        wait_ticks(ros_graph, states, 250)
+        d = 2 + added
+        theta, answer = states.by_tick, commands.by_tick
+        window = range(states.last - 150, states.last - 10)
+        ticks = [j for j in window if j in theta and j - d in answer]
+        assert len(ticks) > 100
+        # effort at tick j is the torque applied over [j, j+1): the command stamped j - d
+        assert all(theta[j].effort[0] == answer[j - d].effort[0] for j in ticks)
+        assert len({theta[j].effort[0] for j in ticks}) > 50  # a transient, not a constant
+        count = len(stats)
+        ros_graph.spin_until(lambda count=count: len(stats) > count + 1, 10, 'a tick report')
+        assert json.loads(stats[-1].data)['loop_delay_ticks'] == d
+
+
+def test_refused_parameters_keep_old_values(ros_graph, tmp_path):
+    start_loop(ros_graph, tmp_path, virtual_wall={'stiffness': 500.0, 'damping': 5.0})
+    refusals = [
+        ('virtual_wall', {'stiffness': math.nan}, 'out of range'),
+        ('virtual_wall', {'damping': -1.0}, 'out of range'),
+        ('virtual_wall', {'stiffness': 'stiff'}, 'Wrong parameter type'),
+        ('virtual_wall', {'stiffness': 2.0e5}, 'out of range'),
+        ('virtual_wall', {'setpoint': math.inf}, 'finite'),
+        ('virtual_wall', {'period': 0.002}, 'read-only'),
+        ('delay_injection', {'delay_ticks': 21}, 'out of range'),
+        ('delay_injection', {'delay_ticks': -1}, 'out of range'),
+        ('joint_driver', {'inertia': 1.0}, 'read-only'),
+        ('joint_driver', {'velocity_limit': math.nan}, 'out of range'),
+        ('joint_driver', {'command_timeout': -1.0}, 'out of range'),
+    ]
+    for node, values, words in refusals:
+        result = ros_graph.set_parameters(node, values)[0]
+        assert not result.successful, (node, values)
+        assert words in result.reason, (node, values, result.reason)
+    assert ros_graph.get_parameters('virtual_wall', ['stiffness', 'damping', 'setpoint']) == {
+        'stiffness': 500.0, 'damping': 5.0, 'setpoint': 0.0}
+    assert ros_graph.get_parameters('delay_injection', ['delay_ticks']) == {'delay_ticks': 0}
+    assert ros_graph.get_parameters('joint_driver', ['inertia', 'velocity_limit']) == {
+        'inertia': 0.19, 'velocity_limit': 10.0}
+    # an integer for a double is taken as the double; a valid change goes through
+    assert ros_graph.set_parameters('virtual_wall', {'stiffness': 700})[0].successful
+    assert ros_graph.get_parameters('virtual_wall', ['stiffness']) == {'stiffness': 700.0}
+
+
+def test_killing_the_wall_brakes_on_command_timeout(ros_graph, tmp_path):
+    status = ros_graph.subscribe('driver_status', String, STATUS_QOS)
+    states = Recorder(ros_graph, 'joint_states')
+    parameters = loop_parameters('mock', {'joint_driver': {'command_timeout': 0.3}})
+    params_file = write_params_file(parameters, tmp_path / 'loop.yaml')
+    for name in ('joint_driver', 'delay_injection'):
+        ros_graph.start(name, params_file=params_file)
+    wall = ros_graph.start('virtual_wall', params_file=params_file)
+    wait_ticks(ros_graph, states, 100)
+    ros_graph.stop(wall)
+    ros_graph.spin_until(lambda: any(s['event'] == 'brake' for s in statuses(status)), 10,
+                         'the brake')
+    brake = next(s for s in statuses(status) if s['event'] == 'brake')
+    assert 'command_timeout 0.3 s' in brake['why']
+
+    response = ros_graph.call(Trigger, 'joint_driver/reset_brake', Trigger.Request())
+    assert response.success and 'brake released' in response.message
+    # still no wall: the re-armed timeout brakes again; a new wall resumes the loop
+    ros_graph.spin_until(lambda: sum(s['event'] == 'brake' for s in statuses(status)) == 2,
+                         10, 'the second brake')
+    ros_graph.start('virtual_wall', params_file=params_file)
+    ros_graph.wait_for_spinning('virtual_wall')
+    wait_ticks(ros_graph, states, 100)  # the new wall answers: the loop runs on, braked
+    response = ros_graph.call(Trigger, 'joint_driver/reset_brake', Trigger.Request())
+    assert response.success
+    ros_graph.spin_until(lambda: sum(s['event'] == 'reset' for s in statuses(status)) == 2,
+                         10, 'the second reset')
+    wait_ticks(ros_graph, states, 100)
+    assert not statuses(status)[-1]['braked'], [(s['event'], s['why']) for s in statuses(status)]
+
+
+def test_realtime_runs_and_reports_tick_statistics(ros_graph, tmp_path):
+    stats = ros_graph.subscribe('tick_stats', String, STATS_QOS)
+    states = Recorder(ros_graph, 'joint_states')
+    start_loop(ros_graph, tmp_path, joint_driver={
+        'clock': 'realtime', 'intrinsic_delay_ticks': 2, 'stats_interval': 0.5,
+        'command_timeout': 5.0})
+    ros_graph.spin_until(lambda: any('latency_ms' in json.loads(m.data) for m in stats[1:]),
+                         20, 'a realtime tick report')
+    report = json.loads(stats[-1].data)
+    assert report['clock'] == 'realtime' and report['ticks'] > 0 and report['rate_hz'] > 0
+    assert 0.0 <= report['within_one_tick'] <= 1.0
+    assert report['late_ticks'] >= 0 and report['commands'] > 0
+    latency = report['latency_ms']
+    assert 0.0 < latency['p50'] <= latency['p99'] <= latency['max']
+    # realtime stamps are start time + j * period: one period per tick
+    recent = sorted(states.by_tick.items())[-20:]
+    stamps = np.array([stamp_ns(m.header.stamp) for _, m in recent])
+    ticks = np.array([tick for tick, _ in recent])
+    assert np.all(np.diff(stamps) == np.diff(ticks) * round(PERIOD * NS_PER_S))
