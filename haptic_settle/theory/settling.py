@@ -43,6 +43,10 @@ _BLOCK = 2 ** 22
 _CHUNK = 2 ** 21
 #: Grid of intersample times for the tight modal bound of late-settling points.
 _GRID = 9
+#: Extra periods on which the fitted modal expansion is checked against the recursion,
+#: and the relative error allowed there.
+_CHECKS = 2
+_CHECK_TOLERANCE = 1e-9
 #: Relative safety margin of the horizon bound against rounding.
 _MARGIN = 1e-9
 
@@ -181,21 +185,26 @@ class _Modes:
         lengths = [part.length for part in simulator.schedule]
         weights = np.array([1.0] if discrete else
                            [w for length in lengths for w in (1.0, length, 0.5 * length ** 2)])
-        values = np.empty((alpha.size, dim, weights.size))
-        for k in range(dim):
+        values = np.empty((alpha.size, dim + _CHECKS, weights.size))
+        for k in range(dim + _CHECKS):
             parts = _deviation(simulator.step(), chi_inf, gamma)
             values[:, k] = np.stack([q for part in parts for q in part],
                                     axis=1)[:, :weights.size]
-        vandermonde = self.poles[:, None, :] ** np.arange(dim)[None, :, None]
+        powers = self.poles[:, None, :] ** np.arange(dim + _CHECKS)[None, :, None]
+        fitted = values[:, :dim].astype(complex)
         try:
-            self.coefficients = np.linalg.solve(vandermonde, values.astype(complex))
+            self.coefficients = np.linalg.solve(powers[:, :dim], fitted)
         except np.linalg.LinAlgError:  # an exactly repeated pole somewhere in the chunk
-            self.coefficients = np.stack([_solve_or_nan(v, y)
-                                          for v, y in zip(vandermonde, values, strict=True)])
+            self.coefficients = np.stack([_solve_or_nan(v, y) for v, y in
+                                          zip(powers[:, :dim], fitted, strict=True)])
         limit = band[self.stable] * (1.0 - _MARGIN)
         amplitude = np.abs(self.coefficients) @ weights
-        #: Points whose modal expansion exists (no exactly repeated pole).
-        self.proven = np.isfinite(amplitude).all(axis=1)
+        # The expansion must predict the recursion's next values (it does to ~1e-13).
+        error = np.abs((powers[:, dim:] @ self.coefficients).real - values[:, dim:])
+        scale = np.abs(values).max(axis=(1, 2))
+        #: Points whose modal expansion is confirmed (none is an exactly repeated pole).
+        self.proven = np.isfinite(amplitude).all(axis=1) & (error.max(axis=(1, 2))
+                                                            <= _CHECK_TOLERANCE * scale)
         amplitude[~self.proven] = 0.0
         self.horizon = self._horizon(amplitude, limit)
         late = self.horizon > _PREFIX
@@ -340,7 +349,8 @@ def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], d
     after ``cap`` are not analysed further: their entry is a lower bound ``>= cap``
     (the optimum search uses this to skip hopeless points).  All other entries are
     exact, ``inf`` where unstable or without a finite final value, NaN in the
-    degenerate case of an exactly repeated closed-loop pole (no modal proof).
+    degenerate case of an (almost) exactly repeated closed-loop pole, where the modal
+    expansion does not reproduce the recursion (no proof of the horizon).
     """
     p = validate_threshold(threshold)
     schedule = hold_schedule(delay)
