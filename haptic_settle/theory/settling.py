@@ -190,7 +190,9 @@ class _Modes:
             parts = _deviation(simulator.step(), chi_inf, gamma)
             values[:, k] = np.stack([q for part in parts for q in part],
                                     axis=1)[:, :weights.size]
-        powers = self.poles[:, None, :] ** np.arange(dim + _CHECKS)[None, :, None]
+        powers = np.ones((self.poles.shape[0], dim + _CHECKS, dim), dtype=complex)
+        np.cumprod(np.broadcast_to(self.poles[:, None, :], powers[:, 1:].shape), axis=1,
+                   out=powers[:, 1:])
         fitted = values[:, :dim].astype(complex)
         try:
             self.coefficients = np.linalg.solve(powers[:, :dim], fitted)
