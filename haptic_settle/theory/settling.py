@@ -22,16 +22,26 @@ no loop); the first periods are scanned with the exact sample recursion.
 Unstable loops (spectral radius >= 1) cost ``inf``.
 """
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import elementwise
 
 from .normalization import validate_threshold
 from .plant import free_response, velocity_zero
-from .response import LoopSimulator, closed_loop_matrices, hold_schedule, steady_state
+from .response import (
+    LoopSimulator,
+    SubInterval,
+    closed_loop_matrices,
+    hold_schedule,
+    steady_state,
+)
 from .stability import is_stable
 
 __all__ = ['discrete_settling_cost', 'settling_cost', 'settling_costs_flat']
+
+Array = NDArray[np.float64]
 
 #: Periods scanned forward from the step onset before windows jump towards the horizon.
 _PREFIX = 48
@@ -89,18 +99,22 @@ def settling_cost(alpha: float, beta: float, delay: float, threshold: float = 0.
                                      gamma, delta, discrete)[0])
 
 
-def _deviation(parts, chi_inf, gamma):
+def _deviation(parts: list[tuple[Array, Array, Array]], chi_inf: Array, gamma: float
+               ) -> list[tuple[Array, Array, Array]]:
     """Deviations ``(dchi, dchi', dF)`` from the steady state at the start of each part."""
     return [(chi - chi_inf, velocity, force - gamma * chi_inf) for chi, velocity, force in parts]
 
 
-def _intersample(gamma, delta, e0, dv, dforce, s):
+def _intersample(gamma: float, delta: float, e0: Array, dv: Array, dforce: Array,
+                 s: Array) -> Array:
     """Deviation ``chi(s) - chi_inf`` a time ``s`` into a hold (analytic solution)."""
     basis = free_response(gamma, delta, s)
     return basis.p11 * e0 + basis.p12 * dv + basis.g1 * dforce
 
 
-def _leaves_band(gamma, delta, e0, dv, dforce, length, band, discrete):
+def _leaves_band(gamma: float, delta: float, e0: Array, dv: Array | None,
+                 dforce: Array | None, length: float, band: Array, discrete: bool
+                 ) -> NDArray[np.bool_]:
     """Whether ``|chi - chi_inf| > band`` somewhere on ``[0, length)`` of a hold."""
     outside = np.abs(e0) > band
     if discrete:
@@ -129,7 +143,8 @@ class _LastExit:
         self.part = np.zeros(size, dtype=np.int64)
         self.start = np.zeros((size, 3)) if starts else None
 
-    def update(self, index, period, part, start, mask):
+    def update(self, index: NDArray[np.int64], period: NDArray[np.int64], part: int | NDArray,
+               start: Sequence[Array], mask: NDArray[np.bool_]) -> None:
         """Store the hold for the points ``index[mask]`` (``start``: deviation arrays)."""
         if not mask.any():
             return
@@ -141,7 +156,9 @@ class _LastExit:
                 self.start[chosen, q] = values[mask]
 
 
-def _scan(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, index, count, record):
+def _scan(alpha: Array, beta: Array, delay: float, gamma: float, delta: float, band: Array,
+          chi_inf: Array, discrete: bool, index: NDArray[np.int64], count: NDArray[np.int64],
+          record: '_LastExit') -> None:
     """Scan periods ``0 .. count_i - 1`` from rest with the exact sample recursion."""
     simulator = LoopSimulator(alpha[index], beta[index], delay, gamma, delta)
     band, chi_inf = band[index], chi_inf[index]
@@ -173,7 +190,8 @@ class _Modes:
     in which the band can be left.  Attributes cover the stable points ``stable``.
     """
 
-    def __init__(self, alpha, beta, delay, gamma, delta, band, discrete):
+    def __init__(self, alpha: Array, beta: Array, delay: float, gamma: float, delta: float,
+                 band: Array, discrete: bool):
         a, _ = closed_loop_matrices(alpha, beta, delay, gamma, delta)
         poles = np.linalg.eigvals(a)
         self.stable = np.flatnonzero(np.abs(poles).max(axis=1) < 1.0)
@@ -214,7 +232,8 @@ class _Modes:
             amplitude[late] = self._peak_amplitude(gamma, delta, simulator.schedule, late)
             self.horizon[late] = self._horizon(amplitude[late], limit[late], late)
 
-    def _peak_amplitude(self, gamma, delta, schedule, rows):
+    def _peak_amplitude(self, gamma: float, delta: float, schedule: Sequence[SubInterval],
+                        rows: NDArray[np.bool_]) -> Array:
         """Per mode ``max_s |g(s)|``, ``g = c_chi p11 + c_v p12 + c_F g1``, over every hold.
 
         Evaluated on ``_GRID`` times plus the interpolation margin ``h^2/8 max|g''|``,
@@ -238,7 +257,8 @@ class _Modes:
             peak = np.maximum(peak, np.abs(values).max(axis=-1) + margin)
         return peak
 
-    def _horizon(self, amplitude, limit, rows=slice(None)):
+    def _horizon(self, amplitude: Array, limit: Array,
+                 rows: NDArray[np.bool_] | slice = slice(None)) -> NDArray[np.int64]:
         """Smallest ``k`` with ``sum_i M_i |lambda_i|^k <= limit`` (bisection, monotone)."""
         dim = amplitude.shape[1]
         with np.errstate(divide='ignore', invalid='ignore'):
@@ -261,7 +281,9 @@ class _Modes:
             open_ = open_[high[open_] - low[open_] > 1]
         return high
 
-    def scan(self, gamma, delta, schedule, band, discrete, index, first, count, record):
+    def scan(self, gamma: float, delta: float, schedule: Sequence[SubInterval], band: Array,
+             discrete: bool, index: NDArray[np.int64], first: NDArray[np.int64],
+             count: NDArray[np.int64], record: _LastExit) -> None:
         """Scan periods ``first_i .. first_i + count_i - 1`` of stable points ``index``.
 
         ``index`` numbers the stable points; ``record`` is indexed like the chunk.
@@ -297,7 +319,8 @@ class _Modes:
             record.update(self.stable[local], best // nparts, part, start, hit)
 
 
-def _exit_time(gamma, delta, band, record, schedule, discrete):
+def _exit_time(gamma: float, delta: float, band: Array, record: _LastExit,
+               schedule: Sequence[SubInterval], discrete: bool) -> Array:
     """Exact cost from the last hold leaving the band (root of the intersample solution)."""
     if discrete:
         return record.period + 1.0
@@ -326,7 +349,7 @@ def _exit_time(gamma, delta, band, record, schedule, discrete):
     return record.period + offsets + root
 
 
-def _quadratic_crossing(c, b, a, low, high):
+def _quadratic_crossing(c: Array, b: Array, a: Array, low: Array, high: Array) -> Array:
     """Root of ``c + b s + a s^2`` in ``[low, high]`` (one there; gamma = delta = 0).
 
     Numerically stable pair ``q / a``, ``c / q`` with ``q = -(b + sign(b) sqrt(D)) / 2``;
@@ -380,7 +403,8 @@ def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], d
     return costs
 
 
-def _exact(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, schedule):
+def _exact(alpha: Array, beta: Array, delay: float, gamma: float, delta: float, band: Array,
+           chi_inf: Array, discrete: bool, schedule: Sequence[SubInterval]) -> Array:
     """Exact costs of a chunk of points (see :func:`settling_costs_flat`)."""
     costs = np.full(alpha.size, np.inf)
     modes = _Modes(alpha, beta, delay, gamma, delta, band, discrete)
@@ -410,7 +434,7 @@ def _exact(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, schedule):
     return costs
 
 
-def _solve_or_nan(matrix, values):
+def _solve_or_nan(matrix: NDArray[np.complex128], values: Array) -> NDArray[np.complex128]:
     """Solve one Vandermonde system; NaN if it is singular (repeated pole)."""
     try:
         return np.linalg.solve(matrix, values.astype(complex))
