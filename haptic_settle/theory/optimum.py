@@ -23,6 +23,7 @@ searched on the grid and refined on finer grids around the best cells.
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from .costmap import RESOLUTION
@@ -74,7 +75,9 @@ class DiscreteOptimum:
         return asdict(self)
 
 
-def _grid(delay, threshold, gamma, delta, discrete):
+def _grid(delay: float, threshold: float, gamma: float, delta: float, discrete: bool
+          ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                     tuple[float, float]]:
     """Return the grid points and their exact costs (inf at and above the coarse best)."""
     box = stability_region(delay, gamma, delta).bounding_box
     alpha = np.linspace(box[0], box[1], RESOLUTION)
@@ -91,7 +94,8 @@ def _grid(delay, threshold, gamma, delta, discrete):
     return a.ravel(), b.ravel(), costs, (alpha[1] - alpha[0], beta[1] - beta[0])
 
 
-def _touching(alpha, beta, cost, delay, threshold, gamma, delta):
+def _touching(alpha: float, beta: float, cost: float, delay: float, threshold: float,
+              gamma: float, delta: float) -> NDArray[np.float64] | None:
     """Solve for the gains at which the two most extreme post-entry extrema touch the band.
 
     Returns the refined ``(alpha, beta)``, or None if the configuration is not found.
