@@ -91,32 +91,36 @@ def test_vectorized_costs_equal_pointwise():
 
 @st.composite
 def stable_points(draw):
-    delay = draw(st.sampled_from([0.0, 0.5, 1.0, 2.0]))
-    box = stability_region(delay).bounding_box
+    delay = draw(st.sampled_from([0.0, 0.5, 1.0, 2.0, 2.75]))
+    gamma, delta = draw(st.sampled_from([(0.0, 0.0), (0.001, 0.0), (0.0, 0.02),
+                                         (0.001, 0.02)]))
+    box = stability_region(delay, gamma, delta).bounding_box
     alpha = draw(st.floats(min_value=0.02 * box[1], max_value=box[1]))
     beta = draw(st.floats(min_value=0.0, max_value=box[3]))
-    assume(bool(is_stable(alpha, beta, delay)))
+    assume(bool(is_stable(alpha, beta, delay, gamma, delta)))
     threshold = draw(st.sampled_from([0.01, 0.02, 0.05]))
-    return alpha, beta, delay, threshold
+    return alpha, beta, delay, threshold, gamma, delta
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(point=stable_points())
 def test_properties_on_random_stable_points(point):
-    alpha, beta, delay, threshold = point
-    cost = settling_cost(alpha, beta, delay, threshold)
-    discrete = settling_cost(alpha, beta, delay, threshold, discrete=True)
+    alpha, beta, delay, threshold, gamma, delta = point
+    cost = settling_cost(alpha, beta, delay, threshold, gamma, delta)
+    discrete = settling_cost(alpha, beta, delay, threshold, gamma, delta, discrete=True)
     assume(cost < 3000)
     # Every sample after the last continuous exit is in the band.
     assert discrete <= math.ceil(cost)
-    chi_inf = 1.0 / alpha
-    # The response stays in the band after C (dense check over several times C).
+    chi_inf = 1.0 / (alpha + gamma)
+    band = threshold * chi_inf
+    # The response stays in the band after C (dense check over several times C)...
     t = np.linspace(cost, 3 * cost + 20, 4000)
-    chi = step_response(alpha, beta, delay, t)
-    assert np.all(np.abs(chi - chi_inf) <= threshold * chi_inf * (1 + 1e-9))
-    # ...and leaves it just before C.
-    before = step_response(alpha, beta, delay, [max(cost - 1e-6, 0.0)])
-    assert abs(before[0] - chi_inf) >= threshold * chi_inf * (1 - 1e-6)
+    chi = step_response(alpha, beta, delay, t, gamma, delta)
+    assert np.all(np.abs(chi - chi_inf) <= band * (1 + 1e-9))
+    # ...and is on its edge at C, coming from outside.
+    edge = step_response(alpha, beta, delay, [cost, max(cost - 1e-6, 0.0)], gamma, delta)
+    assert abs(abs(edge[0] - chi_inf) - band) <= 1e-9 * chi_inf
+    assert abs(edge[1] - chi_inf) >= band * (1 - 1e-6)
     # C* agrees with the recorded-array definition on a long record.
-    samples = discrete_step_response(alpha, beta, delay, int(2 * discrete) + 50)
+    samples = discrete_step_response(alpha, beta, delay, int(2 * discrete) + 50, gamma, delta)
     assert discrete_settling_cost(samples, 0.0, chi_inf, threshold) == discrete
