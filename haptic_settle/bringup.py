@@ -4,6 +4,7 @@ Command line::
 
     haptic-settle bringup --config config/mock.yaml [--layout processes|single]
                           [--executor events|single] [--set NODE.PARAM=VALUE ...]
+                          [--ros-args ...]
 
 ``processes`` starts each node as its own process; ``single`` runs all three on one
 executor in this process (as composition would).  Ctrl-C (or SIGTERM) ends every node
@@ -33,6 +34,8 @@ Python API (used by the experiment demo and tests)::
   codes, ``poll()`` returns the exit codes of those that already ended.
 """
 
+import argparse
+import ctypes
 import os
 import signal
 import subprocess
@@ -47,6 +50,7 @@ LOOP_NODES = ('joint_driver', 'delay_injection', 'virtual_wall')
 NODE_MODULES = {name: f'haptic_settle.nodes.{name}' for name in LOOP_NODES}
 LAYOUTS = ('processes', 'single')
 PACKAGE_CONFIG = Path(__file__).resolve().parent.parent / 'config'
+PR_SET_PDEATHSIG = 1  # <sys/prctl.h>
 
 
 def resolve_config(config) -> Path:
@@ -106,16 +110,27 @@ def write_params_file(parameters: dict, path) -> Path:
     return path
 
 
-def loop_commands(params_file, layout='processes', executor=None) -> list:
-    """Return ``[(node_name, argv)]`` of the processes of ``layout`` for ``params_file``."""
+def loop_commands(params_file, layout='processes', executor=None, ros_args=()) -> list:
+    """Return ``[(node_name, argv)]`` of the processes of ``layout`` for ``params_file``.
+
+    ``ros_args``: further ROS arguments for every node (e.g. ``['-r', '__ns:=/left']``).
+    """
     if layout not in LAYOUTS:
         raise ValueError(f'layout must be one of {LAYOUTS}, got {layout!r}')
     options = ['--executor', executor] if executor else []
-    ros_args = ['--ros-args', '--params-file', str(params_file)]
+    ros_args = ['--ros-args', '--params-file', str(params_file), *ros_args]
     if layout == 'single':
         return [('joint_driver', [sys.executable, '-m', __name__, *options, *ros_args])]
     return [(name, [sys.executable, '-m', NODE_MODULES[name], *options, *ros_args])
             for name in LOOP_NODES]
+
+
+def _die_with_parent():
+    """Have the kernel end this (child) process if the bring-up itself dies (Linux)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass  # not Linux: Ctrl-C still ends every child through stop()
 
 
 class Loop:
@@ -127,9 +142,11 @@ class Loop:
     :param env: extra environment (e.g. ``ROS_DOMAIN_ID``) on top of ``os.environ``.
     :param log_dir: where ``<node>.log`` files go (also the parameters file); None: a
         temporary directory for the parameters file, output inherited.
+    :param ros_args: further ROS arguments for every node (remappings, namespace).
     """
 
-    def __init__(self, parameters, layout='processes', executor=None, env=None, log_dir=None):
+    def __init__(self, parameters, layout='processes', executor=None, env=None, log_dir=None,
+                 ros_args=()):
         """Prepare the command lines (nothing starts before :meth:`start`)."""
         self._tmp = None
         if log_dir is None:
@@ -140,7 +157,7 @@ class Loop:
             directory.mkdir(parents=True, exist_ok=True)
         self.log_dir = None if log_dir is None else directory
         self.params_file = write_params_file(parameters, directory / 'loop_params.yaml')
-        self.commands = loop_commands(self.params_file, layout, executor)
+        self.commands = loop_commands(self.params_file, layout, executor, ros_args)
         self.env = {**os.environ, **(env or {})}
         self.processes = {}
 
@@ -153,7 +170,8 @@ class Loop:
             try:
                 self.processes[name] = subprocess.Popen(
                     argv, env=self.env, stdin=subprocess.DEVNULL, stdout=output,
-                    stderr=subprocess.STDOUT if output else None, start_new_session=True)
+                    stderr=subprocess.STDOUT if output else None, start_new_session=True,
+                    preexec_fn=_die_with_parent)
             finally:
                 if output is not None:
                     output.close()
@@ -221,12 +239,13 @@ def parse_overrides(settings) -> dict:
 
 def _bringup(args) -> int:
     parameters = loop_parameters(args.config, parse_overrides(args.set))
+    ros_args = [a for a in args.ros_args if a not in ('--ros-args', '--')]
     with tempfile.TemporaryDirectory(prefix='haptic_bringup_') as directory:
         params_file = write_params_file(parameters, Path(directory) / 'loop_params.yaml')
         if args.layout == 'single':
-            _, argv = loop_commands(params_file, 'single', args.executor)[0]
+            _, argv = loop_commands(params_file, 'single', args.executor, ros_args)[0]
             return run_single(['bringup', *argv[3:]])
-        loop = Loop(parameters, 'processes', args.executor, log_dir=None)
+        loop = Loop(parameters, 'processes', args.executor, log_dir=None, ros_args=ros_args)
         # SIGTERM ends the bring-up like Ctrl-C does.
         previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
         try:
@@ -264,6 +283,9 @@ def register(subparsers) -> None:
                         help='rclpy executor (default: events where available)')
     parser.add_argument('--set', action='append', metavar='NODE.PARAM=VALUE',
                         help='override a parameter (repeatable)')
+    parser.add_argument('--ros-args', dest='ros_args', nargs=argparse.REMAINDER, default=[],
+                        metavar='ARG', help='ROS arguments for every node, last on the '
+                        'command line (e.g. --ros-args -r __ns:=/left)')
     parser.set_defaults(func=_bringup)
 
 

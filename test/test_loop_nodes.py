@@ -8,6 +8,7 @@ and the realtime clock's statistics.
 import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,16 +17,20 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
-from haptic_settle.bringup import loop_parameters, write_params_file
+from haptic_settle.bringup import (
+    loop_commands,
+    loop_parameters,
+    parse_overrides,
+    write_params_file,
+)
 from haptic_settle.nodes.common import NS_PER_S, STATS_QOS, STATUS_QOS, stamp_ns
 from haptic_settle.theory.response import discrete_step_response
 from haptic_settle.theory.stability import is_stable
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
-
 INERTIA = 0.19
 PERIOD = 1e-3
 TAU0 = 15.0
+LAUNCH_DIR = Path(__file__).resolve().parent.parent / 'launch'
 RECORD_QOS = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 
@@ -55,6 +60,7 @@ class Recorder:
 
     def __init__(self, graph, topic):
         self.by_tick = {}
+        self.first = None
         self.last = -1
         self.first_nonzero_effort = None
         self.last_jump = None  # tick of the last effort change by more than 1 Nm
@@ -63,6 +69,8 @@ class Recorder:
 
     def _take(self, msg):
         tick = tick_of(msg)
+        if self.first is None:
+            self.first = tick
         self.by_tick[tick] = msg
         self.last = max(self.last, tick)
         effort = msg.effort[0]
@@ -88,11 +96,19 @@ def statuses(messages):
     return [json.loads(m.data) for m in messages]
 
 
+def wait_recording(graph, *recorders, ticks=100):
+    """Wait until every recorder has been receiving for ``ticks`` ticks (it is matched)."""
+    graph.spin_until(lambda: all(r.first is not None and r.last - r.first >= ticks
+                                 for r in recorders), 25, 'the recording')
+
+
 def wait_ticks(graph, recorder, ticks, timeout=25):
     target = recorder.last + ticks
     graph.spin_until(lambda: recorder.last >= target, timeout, f'{ticks} more ticks')
 
 
+@pytest.mark.ros
+@pytest.mark.timeout(60)
 @pytest.mark.parametrize('stiffness, damping, intrinsic, added, layout', [
     (20000.0, 50.0, 0, 0, 'processes'),   # d = 0
     (2000.0, 20.0, 2, 0, 'processes'),    # d = 2: the LWR's own delay
@@ -110,7 +126,7 @@ def test_lockstep_response_equals_theory(ros_graph, tmp_path, stiffness, damping
                joint_driver={'intrinsic_delay_ticks': intrinsic},
                delay_injection={'delay_ticks': added},
                virtual_wall={'stiffness': stiffness, 'damping': damping})
-    wait_ticks(ros_graph, states, 100)
+    wait_recording(ros_graph, states, commands)
     excite(ros_graph)
     n = 400
     ros_graph.spin_until(lambda: commands.first_nonzero_effort is not None, 20, 'the onset')
@@ -126,6 +142,8 @@ def test_lockstep_response_equals_theory(ros_graph, tmp_path, stiffness, damping
     np.testing.assert_allclose(measured, expected, rtol=1e-9, atol=1e-9 * scale)
 
 
+@pytest.mark.ros
+@pytest.mark.timeout(60)
 def test_unstable_pair_brakes_with_reason_and_reset_recovers(ros_graph, tmp_path):
     alpha = 30000.0 * PERIOD ** 2 / INERTIA
     assert not is_stable(alpha, 0.0, 2)
@@ -157,6 +175,8 @@ def test_unstable_pair_brakes_with_reason_and_reset_recovers(ros_graph, tmp_path
     assert abs(states.latest().position[0]) < 1e-6  # back at rest at the wall (setpoint 0)
 
 
+@pytest.mark.ros
+@pytest.mark.timeout(60)
 def test_loop_delay_from_stamps_follows_delay_ticks(ros_graph, tmp_path):
     states = Recorder(ros_graph, 'joint_states')
     commands = Recorder(ros_graph, 'joint_command')
@@ -164,6 +184,7 @@ def test_loop_delay_from_stamps_follows_delay_ticks(ros_graph, tmp_path):
     start_loop(ros_graph, tmp_path,
                joint_driver={'intrinsic_delay_ticks': 2, 'stats_interval': 0.2},
                delay_injection={'delay_ticks': 1})
+    wait_recording(ros_graph, states, commands)
     for added, torque in ((1, TAU0), (4, -TAU0), (0, TAU0)):
         if added != 1:
             assert ros_graph.set_parameters('delay_injection',
@@ -187,6 +208,8 @@ def test_loop_delay_from_stamps_follows_delay_ticks(ros_graph, tmp_path):
         assert json.loads(stats[-1].data)['loop_delay_ticks'] == d
 
 
+@pytest.mark.ros
+@pytest.mark.timeout(60)
 def test_refused_parameters_keep_old_values(ros_graph, tmp_path):
     start_loop(ros_graph, tmp_path, virtual_wall={'stiffness': 500.0, 'damping': 5.0})
     refusals = [
@@ -216,6 +239,8 @@ def test_refused_parameters_keep_old_values(ros_graph, tmp_path):
     assert ros_graph.get_parameters('virtual_wall', ['stiffness']) == {'stiffness': 700.0}
 
 
+@pytest.mark.ros
+@pytest.mark.timeout(60)
 def test_killing_the_wall_brakes_on_command_timeout(ros_graph, tmp_path):
     status = ros_graph.subscribe('driver_status', String, STATUS_QOS)
     states = Recorder(ros_graph, 'joint_states')
@@ -247,6 +272,8 @@ def test_killing_the_wall_brakes_on_command_timeout(ros_graph, tmp_path):
     assert not statuses(status)[-1]['braked'], [(s['event'], s['why']) for s in statuses(status)]
 
 
+@pytest.mark.ros
+@pytest.mark.timeout(60)
 def test_realtime_runs_and_reports_tick_statistics(ros_graph, tmp_path):
     stats = ros_graph.subscribe('tick_stats', String, STATS_QOS)
     states = Recorder(ros_graph, 'joint_states')
@@ -266,3 +293,59 @@ def test_realtime_runs_and_reports_tick_statistics(ros_graph, tmp_path):
     stamps = np.array([stamp_ns(m.header.stamp) for _, m in recent])
     ticks = np.array([tick for tick, _ in recent])
     assert np.all(np.diff(stamps) == np.diff(ticks) * round(PERIOD * NS_PER_S))
+
+
+def test_loop_parameters_merge_overrides_and_ignore_other_sections(tmp_path):
+    config = tmp_path / 'setup.yaml'
+    config.write_text('joint_driver:\n  ros__parameters:\n    inertia: 0.5\n'
+                      'experiment:\n  ros__parameters:\n    tau0: 15.0\n')
+    parameters = loop_parameters(config, {'virtual_wall': {'stiffness': 10.0}})
+    assert parameters == {'joint_driver': {'inertia': 0.5}, 'delay_injection': {},
+                          'virtual_wall': {'stiffness': 10.0}}
+    written = write_params_file(parameters, tmp_path / 'out.yaml')
+    assert loop_parameters(written) == parameters
+    assert loop_parameters('lwr_joint5')['joint_driver']['intrinsic_delay_ticks'] == 2
+    assert loop_parameters(None)['joint_driver']['clock'] == 'lockstep'  # mock.yaml
+
+
+@pytest.mark.parametrize('config, overrides, words', [
+    ('no_such_setup.yaml', None, 'not found'),
+    ('mock', {'joint_drivr': {'x': 1}}, 'unknown loop node'),
+])
+def test_bad_configs_are_refused(config, overrides, words):
+    with pytest.raises((ValueError, FileNotFoundError), match=words):
+        loop_parameters(config, overrides)
+
+
+def test_overrides_and_commands():
+    assert parse_overrides(['virtual_wall.stiffness=500.0', 'joint_driver.clock=realtime']) == {
+        'virtual_wall': {'stiffness': 500.0}, 'joint_driver': {'clock': 'realtime'}}
+    with pytest.raises(ValueError, match='NODE.PARAM=VALUE'):
+        parse_overrides(['stiffness=5'])
+    processes = loop_commands('/p.yaml', 'processes', 'single')
+    assert [name for name, _ in processes] == ['joint_driver', 'delay_injection',
+                                               'virtual_wall']
+    assert all(argv[-3:] == ['--ros-args', '--params-file', '/p.yaml'] and 'single' in argv
+               for _, argv in processes)
+    (name, argv), = loop_commands('/p.yaml', 'single')
+    assert name == 'joint_driver' and argv[1:3] == ['-m', 'haptic_settle.bringup']
+    with pytest.raises(ValueError, match='layout'):
+        loop_commands('/p.yaml', 'threads')
+
+
+@pytest.mark.parametrize('path', sorted(LAUNCH_DIR.glob('*.launch.py')), ids=lambda p: p.name)
+def test_launch_files_compile(path):
+    compile(path.read_text(), str(path), 'exec')
+    assert 'def generate_launch_description' in path.read_text()
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_bringup_command_stops_every_node_on_ctrl_c(ros_graph):
+    bringup = ros_graph.start('haptic-settle', 'bringup', '--config', 'mock',
+                              '--set', 'virtual_wall.stiffness=800.0', node='joint_driver')
+    for name in ('joint_driver', 'delay_injection', 'virtual_wall'):
+        ros_graph.wait_for_spinning(name)
+    assert ros_graph.get_parameters('virtual_wall', ['stiffness']) == {'stiffness': 800.0}
+    assert ros_graph.stop(bringup) == 0  # the harness also checks no node outlived it
+    assert 'Traceback' not in bringup.output()

@@ -13,6 +13,8 @@ Parameters: ``delay_ticks`` (int, ``0..max_delay_ticks``, changeable at run time
 one taken is a re-send (see :mod:`haptic_settle.nodes.common`) and is ignored.
 """
 
+import struct
+
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -20,11 +22,14 @@ from haptic_settle.delay_line import DelayLine
 from haptic_settle.nodes.common import (
     INPUT_QOS,
     LATCHED_QOS,
+    NS_PER_S,
     declare,
     run_nodes,
-    stamp_ns,
     validating_callback,
 )
+
+STAMP = struct.Struct('<iI')
+STAMP_BE = struct.Struct('>iI')
 
 
 class DelayInjection(Node):
@@ -41,7 +46,8 @@ class DelayInjection(Node):
         self.add_post_set_parameters_callback(self._parameters_set)
         self._publisher = self.create_publisher(JointState, 'delayed_joint_states',
                                                 LATCHED_QOS)
-        self.create_subscription(JointState, 'joint_states', self._on_state, INPUT_QOS)
+        self.create_subscription(JointState, 'joint_states', self._on_state, INPUT_QOS,
+                                 raw=True)
         self._last_stamp = None
         self.get_logger().info(f'delay injection: {delay} ticks (max {maximum})')
 
@@ -51,12 +57,16 @@ class DelayInjection(Node):
                 self.line.resize(parameter.value)
                 self.get_logger().info(f'delay_ticks = {parameter.value}')
 
-    def _on_state(self, msg):
-        stamp = stamp_ns(msg.header.stamp)
+    def _on_state(self, raw):
+        # Serialized pass-through (raw=True): the states are re-published byte for byte,
+        # never deserialized; only the stamp is read (the first field after the CDR
+        # encapsulation header: int32 sec, uint32 nanosec).
+        sec, nanosec = STAMP.unpack_from(raw, 4) if raw[1] & 1 else STAMP_BE.unpack_from(raw, 4)
+        stamp = sec * NS_PER_S + nanosec
         if self._last_stamp is not None and stamp <= self._last_stamp:
             return  # a re-send of a state already taken (lockstep driver waiting)
         self._last_stamp = stamp
-        self._publisher.publish(self.line.push(msg))
+        self._publisher.publish(self.line.push(raw))
 
 
 def main(args=None):
