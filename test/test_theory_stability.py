@@ -120,10 +120,12 @@ def test_is_stable_broadcasts_and_rejects_the_z_equals_1_line():
     assert is_stable(-0.0009, 0.3, 1.0, gamma=0.001)
 
 
-@pytest.mark.parametrize('delay', DELAYS + [16.0, 32.0])
-@pytest.mark.parametrize(('gamma', 'delta'), PHYSICAL)
-def test_boundary_is_the_edge_of_the_stable_region(delay, gamma, delta):
-    region = stability_region(delay, gamma, delta)
+def assert_edge_of_stable_region(region):
+    """Boundary points have a pole on the unit circle; inside stable, outside unstable.
+
+    Returns the corners (where the boundary turns by more than 0.3 rad per point).
+    """
+    delay, gamma, delta = region.delay, region.gamma, region.delta
     boundary = region.boundary
     np.testing.assert_array_equal(boundary[0], boundary[-1])
     # Every boundary point has its largest pole exactly on the unit circle.
@@ -139,7 +141,10 @@ def test_boundary_is_the_edge_of_the_stable_region(delay, gamma, delta):
     inward /= np.hypot(inward[:, 0], inward[:, 1])[:, None]
     alpha_min, alpha_max, beta_min, beta_max = region.bounding_box
     step = 1e-4 * min(alpha_max - alpha_min, beta_max - beta_min)
-    corners = np.array([points[0], points[-1]])
+    incoming = points - np.roll(points, 1, axis=0)
+    outgoing = np.roll(points, -1, axis=0) - points
+    turn = np.angle((outgoing @ [1, 1j]) / (incoming @ [1, 1j]))
+    corners = points[np.abs(turn) > 0.3]
     away = np.hypot(*(points[:, None, :] - corners[None]).transpose(2, 0, 1)).min(axis=1)
     keep = away > 50 * step
     assert keep.sum() > 0.9 * len(points)
@@ -147,6 +152,26 @@ def test_boundary_is_the_edge_of_the_stable_region(delay, gamma, delta):
     outside = points[keep] - step * inward[keep]
     assert is_stable(inside[:, 0], inside[:, 1], delay, gamma, delta).all()
     assert not is_stable(outside[:, 0], outside[:, 1], delay, gamma, delta).any()
+    return corners
+
+
+@pytest.mark.parametrize('delay', DELAYS + [16.0, 32.0])
+@pytest.mark.parametrize(('gamma', 'delta'), PHYSICAL)
+def test_boundary_is_the_edge_of_the_stable_region(delay, gamma, delta):
+    corners = assert_edge_of_stable_region(stability_region(delay, gamma, delta))
+    assert len(corners) == 2  # where the curve meets the line of z = 1
+    np.testing.assert_allclose(corners[:, 0], -gamma, atol=1e-15)
+
+
+@pytest.mark.parametrize(('delay', 'gamma', 'delta'), [
+    (31.0, 0.0027, 0.076),  # the curve crosses itself next to the line of z = 1
+    (17.0, 0.15, 0.14),  # the origin is inside: the plant alone is stable
+    (9.0, 0.165, 0.04),
+    (19.7, 0.01, 0.065),
+    (2.5, 1.0, 2.0),  # sampling slower than the plant's own dynamics
+])
+def test_boundary_outside_the_realistic_ranges(delay, gamma, delta):
+    assert_edge_of_stable_region(stability_region(delay, gamma, delta))
 
 
 @pytest.mark.parametrize('delay', DELAYS)

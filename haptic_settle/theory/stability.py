@@ -27,9 +27,10 @@ characteristic polynomial
 is linear in ``alpha`` and ``beta``.  That makes the stability boundary computable by
 D-decomposition: on ``z = exp(j w)`` the equation ``P = 0`` is a real 2 x 2 linear
 system for ``(alpha(w), beta(w))``, and the real roots ``z = 1`` and ``z = -1`` give
-straight lines.  The boundary of the stable region that contains small positive gains
-(Fig. 3) is the curve from ``w = 0`` (where it starts on the line of ``z = 1``,
-``alpha = -gamma``) to its first return to one of the lines, closed along that line.
+straight lines (``alpha = -gamma`` and ``alpha + 2 beta = a(-1) / num(-1)``).  The
+pieces of these curves along which all other poles are stable bound the stable
+regions; joined at their corners they give the boundary of the region around small
+positive gains (Fig. 3) as a curve, not a pixel mask.
 """
 
 from collections.abc import Callable
@@ -51,6 +52,10 @@ __all__ = [
 #: Frequencies (rad per sampling period) sampled on (0, pi) to locate the boundary's
 #: pieces before they are refined by root finding.
 _SEARCH_POINTS = 4096
+#: Rounds and points per round of the multisection that refines a corner of the boundary
+#: (the bracket shrinks by 31^7: far below 1e-12 of a search step).
+_SECTION_ROUNDS = 7
+_SECTION_POINTS = 32
 
 
 @dataclass(frozen=True)
@@ -279,17 +284,179 @@ def d_decomposition(omega: ArrayLike, delay: float, gamma: float = 0.0, delta: f
     return _curve(loop_polynomials(delay, gamma, delta), omega)
 
 
-def _start_beta(polynomials: LoopPolynomials) -> float:
-    """``beta`` at the start (``omega -> 0``) of the D-decomposition curve.
+def _limit(polynomials: LoopPolynomials, z0: float) -> tuple[float, float]:
+    """End point of the D-decomposition curve at ``omega -> 0`` (``z0 = 1``) or ``pi`` (-1).
 
-    With ``R(z) = -a(z) / num(z)`` (real on the real axis) the curve tends to
-    ``alpha = R(1)``, ``beta = R'(1) - R(1)``; ``R(1) = -gamma`` (static gain
-    ``1 / gamma``), so it starts on the line of ``z = 1``.
+    With ``R(z) = -a(z) / num(z)`` (real on the real axis) and ``s = alpha + beta``:
+    ``s -> R'(z0)``, ``beta -> z0 R'(z0) - R(z0)``.  At ``z0 = 1``, ``R(1) = -gamma``
+    (static gain ``1 / gamma``): the curve starts on the line of ``z = 1``; at
+    ``z0 = -1`` it ends on the line of ``z = -1``.
     """
-    a, num = polynomials.a_at(np.array(1.0 + 0j)).real, np.polyval(polynomials.num, 1.0)
-    slope = (np.polyval(np.polyder(polynomials.a), 1.0) * num
-             - a * np.polyval(np.polyder(polynomials.num), 1.0)) / num ** 2
-    return float(a / num - slope)
+    a, num = polynomials.a_at(np.array(z0 + 0j)).real, np.polyval(polynomials.num, z0)
+    slope = (a * np.polyval(np.polyder(polynomials.num), z0)
+             - np.polyval(np.polyder(polynomials.a), z0) * num) / num ** 2
+    ratio = -a / num
+    beta = z0 * slope - ratio
+    return float(slope - beta), float(beta)
+
+
+def _deflate(coefficients: NDArray[np.float64], divisor: NDArray[np.float64]
+             ) -> NDArray[np.float64]:
+    """Quotient of polynomials (last axis) by monic divisors (last axis), batched.
+
+    Synthetic division ``q_i = c_i - sum_j d_j q_{i-j}``; the remainder is dropped (it
+    vanishes up to rounding where this is used: the divisor's roots are roots of ``c``).
+    """
+    order = divisor.shape[-1] - 1
+    quotient = np.zeros(np.broadcast_shapes(coefficients.shape[:-1], divisor.shape[:-1])
+                        + (coefficients.shape[-1] - order,))
+    for i in range(quotient.shape[-1]):
+        quotient[..., i] = coefficients[..., i] - sum(
+            divisor[..., j] * quotient[..., i - j] for j in range(1, min(i, order) + 1))
+    return quotient
+
+
+def _borders_stability(polynomials: LoopPolynomials, alpha: ArrayLike, beta: ArrayLike,
+                       divisor: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Whether all poles but the divisor's roots (on the unit circle) lie strictly inside.
+
+    A point of the D-decomposition curve or of a real-root line is on the boundary of a
+    stable region exactly when this holds (a pole pair or a real pole is on the circle,
+    all the others are stable).
+    """
+    return _schur_cohn(_deflate(polynomials.coefficients(alpha, beta), divisor))
+
+
+def _on_curve_boundary(polynomials: LoopPolynomials, omega: NDArray[np.float64]
+                       ) -> NDArray[np.bool_]:
+    """:func:`_borders_stability` for the curve points ``(alpha(omega), beta(omega))``."""
+    alpha, beta = _curve(polynomials, omega)
+    pair = np.stack([np.ones_like(omega), -2.0 * np.cos(omega), np.ones_like(omega)], axis=-1)
+    return _borders_stability(polynomials, alpha, beta, pair)
+
+
+def _transition(flags_at: Callable[[NDArray[np.float64]], NDArray[np.bool_]], low: float,
+                high: float) -> float:
+    """Locate where ``flags_at`` changes between ``low`` and ``high`` (multisection)."""
+    for _ in range(_SECTION_ROUNDS):
+        grid = np.linspace(low, high, _SECTION_POINTS)
+        flags = flags_at(grid)
+        change = int(np.argmax(flags != flags[0]))
+        low, high = grid[change - 1], grid[change]
+    return 0.5 * (low + high)
+
+
+@dataclass(frozen=True)
+class _Piece:
+    """A piece of the boundary: points, and their frequencies if on the curve."""
+
+    points: NDArray[np.float64]
+    omega: NDArray[np.float64] | None = None
+
+    def reversed(self) -> '_Piece':
+        """Return the piece traversed the other way (a copy)."""
+        return _Piece(self.points[::-1].copy(),
+                      None if self.omega is None else self.omega[::-1].copy())
+
+
+def _curve_pieces(polynomials: LoopPolynomials, omega: NDArray[np.float64],
+                  alpha: NDArray[np.float64], beta: NDArray[np.float64]) -> list[_Piece]:
+    """Maximal arcs of the curve on the boundary, ends refined to the corners."""
+    flags = _on_curve_boundary(polynomials, omega)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], flags.astype(int), [0]])))
+    pieces = []
+    for first, stop in zip(edges[::2], edges[1::2], strict=True):
+        ends = []
+        for inner, outer, z0 in ((first, first - 1, 1.0), (stop - 1, stop, -1.0)):
+            if 0 <= outer < len(omega):
+                w = _transition(lambda w: _on_curve_boundary(polynomials, w), omega[outer],
+                                omega[inner])
+                ends.append((w, *_curve(polynomials, np.array(w))))
+            elif np.polyval(polynomials.num, z0) == 0.0:
+                raise ValueError('unbounded stable region')
+            else:
+                ends.append((float(np.arccos(z0)), *_limit(polynomials, z0)))
+        (w0, a0, b0), (w1, a1, b1) = ends
+        pieces.append(_Piece(
+            np.column_stack([np.r_[a0, alpha[first:stop], a1], np.r_[b0, beta[first:stop], b1]]),
+            np.r_[w0, omega[first:stop], w1]))
+    return pieces
+
+
+def _line_pieces(polynomials: LoopPolynomials, root: float, line: Callable,
+                 breaks: list[float]) -> list[_Piece]:
+    """Segments of a real-root line (``line(t) -> (alpha, beta)``) on the boundary.
+
+    ``breaks`` are the parameters where the curve (or the other line) meets the line;
+    between two of them the line is on the boundary or not as a whole.
+    """
+    breaks = np.unique(breaks)
+    if len(breaks) == 0:
+        return []
+    span = 1.0 + np.abs(breaks).max()
+    probes = np.concatenate([[breaks[0] - span], 0.5 * (breaks[1:] + breaks[:-1]),
+                             [breaks[-1] + span]])
+    flags = _borders_stability(polynomials, *line(probes), np.array([1.0, -root]))
+    if flags[0] or flags[-1]:
+        raise ValueError('unbounded stable region')
+    return [_Piece(np.column_stack(line(np.array([low, high]))))
+            for low, high, flag in zip(breaks[:-1], breaks[1:], flags[1:-1], strict=True)
+            if flag]
+
+
+def _crossings(distance: NDArray[np.float64], distance_at: Callable[[float], float],
+               omega: NDArray[np.float64]) -> list[float]:
+    """Frequencies where the curve crosses a line (roots of its signed distance)."""
+    roots = []
+    changes = (((distance[:-1] > 0.0) & (distance[1:] <= 0.0))
+               | ((distance[:-1] < 0.0) & (distance[1:] >= 0.0)))
+    for i in np.flatnonzero(changes):
+        low, high = omega[i], omega[i + 1]
+        at_low, at_high = distance_at(low), distance_at(high)
+        if at_low * at_high < 0.0:
+            w = brentq(distance_at, low, high, xtol=1e-15)
+        else:  # a root on (or rounded onto) a search point
+            w = low if abs(at_low) < abs(at_high) else high
+        if abs(distance_at(w)) < 1e-9 * (1.0 + abs(distance[i]) + abs(distance[i + 1])):
+            roots.append(w)  # a sign change through a pole of the curve is no crossing
+    return roots
+
+
+def _join(before: _Piece, after: _Piece) -> None:
+    """Make two pieces share their corner: a line's exact end wins over the curve's."""
+    if before.omega is None:
+        after.points[0] = before.points[-1]
+    elif after.omega is None:
+        before.points[-1] = after.points[0]
+    else:
+        before.points[-1] = after.points[0] = 0.5 * (before.points[-1] + after.points[0])
+
+
+def _chain(pieces: list[_Piece], tolerance: float) -> list[list[_Piece]]:
+    """Join pieces whose ends meet into closed loops."""
+    unused = list(pieces)
+    loops = []
+    while unused:
+        loop = [unused.pop(0)]
+        while np.hypot(*(loop[-1].points[-1] - loop[0].points[0])) > tolerance:
+            gaps = [(np.hypot(*(loop[-1].points[-1] - piece.points[end])), k, end)
+                    for k, piece in enumerate(unused) for end in (0, -1)]
+            if not gaps or min(gaps)[0] > tolerance:
+                raise ValueError('the stability boundary does not close')
+            _, k, end = min(gaps)
+            piece = unused.pop(k)
+            loop.append(piece if end == 0 else piece.reversed())
+            _join(loop[-2], loop[-1])
+        _join(loop[-1], loop[0])
+        loops.append(loop)
+    return loops
+
+
+def _winding(points: NDArray[np.float64]) -> float:
+    """Winding number of a closed polygon around the origin (fractional on a corner)."""
+    z = points[:, 0] + 1j * points[:, 1]
+    z = z[z != 0.0]
+    return float(np.abs(np.sum(np.angle(np.roll(z, -1) / z))) / (2.0 * np.pi))
 
 
 def _refined_maximum(values_at: Callable[[float], float], omega: NDArray[np.float64],
@@ -298,21 +465,36 @@ def _refined_maximum(values_at: Callable[[float], float], omega: NDArray[np.floa
     index = int(np.argmax(values))
     if index in (0, len(omega) - 1):
         return float(omega[index]), float(values[index])
-    result = minimize_scalar(lambda w: -values_at(w), method='bounded',
-                             bounds=(omega[index - 1], omega[index + 1]),
+    low, high = sorted((omega[index - 1], omega[index + 1]))
+    result = minimize_scalar(lambda w: -values_at(w), method='bounded', bounds=(low, high),
                              options={'xatol': 1e-13})
     return float(result.x), float(-result.fun)
+
+
+def _resampled(polynomials: LoopPolynomials, piece: _Piece, count: int) -> NDArray[np.float64]:
+    """``count`` points of a piece, about equally spaced in arc length, ends kept."""
+    if piece.omega is None or count <= 2:
+        return piece.points[[0, -1]]
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(piece.points, axis=0).T))])
+    inner = np.interp(np.linspace(0.0, arc[-1], count)[1:-1], arc, piece.omega)
+    return np.vstack([piece.points[:1], np.column_stack(_curve(polynomials, inner)),
+                      piece.points[-1:]])
 
 
 def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
                      n_points: int = 512) -> StabilityRegion:
     """Boundary curve, ``alpha_max`` and bounding box of the stable region (Figs. 3 and 4).
 
-    D-decomposition (module docstring): the curve ``(alpha(w), beta(w))`` leaves the
-    line ``alpha = -gamma`` (pole at ``z = 1``) at ``w -> 0`` into ``alpha > -gamma``
-    and bounds the stable region until its first return to that line at ``w_c``; the
-    region is closed along the line.  ``w_c``, the rightmost point and the extremes of
-    ``beta`` are refined by root finding and bounded minimization.
+    D-decomposition (module docstring).  The candidates are the curve
+    ``(alpha(w), beta(w))``, ``0 < w < pi`` (a pole pair at ``exp(+-j w)``), the line
+    ``alpha = -gamma`` (pole at ``z = 1``) and the line ``alpha + 2 beta = a(-1) /
+    num(-1)`` (pole at ``z = -1``, absent where ``num(-1) = 0``).  A candidate point
+    bounds a stable region exactly where all its other poles are stable (Schur-Cohn on
+    the deflated polynomial); those pieces, with their ends refined to the corners
+    (multisection on the curve, root finding on the lines), are joined into closed
+    loops, and the loop around the origin, i.e. around small positive gains, is the
+    region.  The rightmost point and the extremes of ``beta`` are refined by bounded
+    minimization along the curve.
 
     Parameters
     ----------
@@ -321,8 +503,8 @@ def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
     gamma, delta : float
         Normalized physical stiffness and damping (Table I); >= 0.
     n_points : int
-        Number of points on :attr:`StabilityRegion.boundary` (>= 8), spaced about
-        equally in arc length.
+        About the number of points on :attr:`StabilityRegion.boundary` (>= 8),
+        spaced about equally in arc length along the curve.
 
     Returns
     -------
@@ -331,58 +513,84 @@ def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
     Raises
     ------
     ValueError
-        For impossible parameters, or if the line of ``z = -1``
-        (``alpha + 2 beta = a(-1) / num(-1)``) cuts the region so constructed, a shape
-        this construction does not cover (it does not occur for the realistic ranges
-        of eq. (3)).
+        For impossible parameters, or if no bounded stable region is found.
     """
     if n_points < 8:
         raise ValueError(f'n_points must be >= 8, got {n_points!r}')
     polynomials = loop_polynomials(delay, gamma, delta)
-    alpha_min = 0.0 - float(gamma)  # the alpha_min of z = 1 (0.0, not -0.0, for gamma = 0)
+    line = 0.0 - float(gamma)  # the line of z = 1 (0.0, not -0.0, for gamma = 0)
     omega = np.linspace(0.0, np.pi, _SEARCH_POINTS + 1)[1:-1]
     alpha, beta = _curve(polynomials, omega)
-    returns = np.flatnonzero((alpha[:-1] > alpha_min) & (alpha[1:] <= alpha_min))
-    if len(returns) == 0:
+
+    def curve_at(w: float) -> tuple[float, float]:
+        return tuple(float(v) for v in _curve(polynomials, np.array(w)))
+
+    one_crossings = _crossings(alpha - line, lambda w: curve_at(w)[0] - line, omega)
+    one_breaks = [_limit(polynomials, 1.0)[1]] + [curve_at(w)[1] for w in one_crossings]
+    num_at_minus_one = np.polyval(polynomials.num, -1.0)
+    pieces = []
+    crossings = list(one_crossings)
+    if num_at_minus_one != 0.0:
+        level = np.polyval(polynomials.a, -1.0) / num_at_minus_one  # alpha + 2 beta on z = -1
+
+        def minus_distance(w: float) -> float:
+            curve_alpha, curve_beta = curve_at(w)
+            return curve_alpha + 2.0 * curve_beta - level
+
+        minus_crossings = _crossings(alpha + 2.0 * beta - level, minus_distance, omega)
+        crossings += minus_crossings
+        one_breaks.append(0.5 * (level - line))
+        pieces += _line_pieces(polynomials, -1.0, lambda t: (t, 0.5 * (level - t)),
+                               [line, _limit(polynomials, -1.0)[0]]
+                               + [curve_at(w)[0] for w in minus_crossings])
+    pieces += _line_pieces(polynomials, 1.0, lambda t: (np.full_like(t, line), t),
+                           one_breaks)
+    # Arcs of the curve that end on a line can be shorter than a search step: sample
+    # both sides of every crossing too.
+    step = omega[1] - omega[0]
+    near = np.concatenate([np.asarray(crossings) + offset * step for offset in (-1e-6, 1e-6)])
+    omega = np.union1d(omega, near[(near > 0.0) & (near < np.pi)])
+    alpha, beta = _curve(polynomials, omega)
+    pieces += _curve_pieces(polynomials, omega, alpha, beta)
+    if not pieces:
         raise ValueError(f'no bounded stable region for d={delay}, gamma={gamma}, '
                          f'delta={delta}')
-    last = returns[0]
-    omega_c = brentq(lambda w: _curve(polynomials, w)[0] - alpha_min, omega[last],
-                     omega[last + 1], xtol=1e-15)
-    start_beta = _start_beta(polynomials)
-    end_beta = float(_curve(polynomials, omega_c)[1])
+    extent = np.vstack([piece.points for piece in pieces])
+    tolerance = 1e-7 * (1.0 + np.ptp(extent, axis=0).max())
+    loops = _chain(pieces, tolerance)
+    region = max(loops, key=lambda loop: _winding(np.vstack([p.points for p in loop])))
 
-    dense = np.concatenate([[0.0], omega[: last + 1], [omega_c]])
-    dense_alpha = np.concatenate([[alpha_min], alpha[: last + 1], [alpha_min]])
-    dense_beta = np.concatenate([[start_beta], beta[: last + 1], [end_beta]])
-    num_at_minus_one = np.polyval(polynomials.num, -1.0)
-    if num_at_minus_one != 0.0:
-        # Pole at z = -1: the alpha_min alpha + 2 beta = level.
-        level = np.polyval(polynomials.a, -1.0) / num_at_minus_one
-        side = np.sign(dense_alpha + 2.0 * dense_beta - level)
-        if np.any(side != side[0]):
-            raise ValueError(f'the z = -1 boundary cuts the stable region for d={delay}, '
-                             f'gamma={gamma}, delta={delta}; not supported')
+    def extreme(values_at: Callable[[float], float], column: int, sign: float
+                ) -> tuple[float, float]:
+        """Return ``(sign * extreme value, omega or nan)`` over the region's pieces."""
+        best = (-np.inf, np.nan)
+        for piece in region:
+            values = sign * piece.points[:, column]
+            if piece.omega is None:
+                best = max(best, (float(values.max()), np.nan))
+            else:
+                w, value = _refined_maximum(lambda w: sign * values_at(w), piece.omega,
+                                            values)
+                best = max(best, (value, w))
+        return best
 
-    def alpha_at(w: float) -> float:
-        return float(_curve(polynomials, w)[0])
+    alpha_max, omega_star = extreme(lambda w: curve_at(w)[0], 0, 1.0)
+    alpha_min = -extreme(lambda w: curve_at(w)[0], 0, -1.0)[0] + 0.0
+    beta_max = extreme(lambda w: curve_at(w)[1], 1, 1.0)[0]
+    beta_min = -extreme(lambda w: curve_at(w)[1], 1, -1.0)[0]
+    if np.isnan(omega_star):  # the rightmost point is a corner on a line
+        points = np.vstack([p.points for p in region])
+        beta_at_alpha_max = float(points[np.argmax(points[:, 0]), 1])
+    else:
+        beta_at_alpha_max = curve_at(omega_star)[1]
 
-    def beta_at(w: float) -> float:
-        return float(_curve(polynomials, w)[1])
-
-    omega_star, alpha_max = _refined_maximum(alpha_at, dense, dense_alpha)
-    beta_max = _refined_maximum(beta_at, dense, dense_beta)[1]
-    beta_min = -_refined_maximum(lambda w: -beta_at(w), dense, -dense_beta)[1]
-
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(dense_alpha),
-                                                    np.diff(dense_beta)))])
-    inner = np.interp(np.linspace(0.0, arc[-1], n_points - 1)[1:-1], arc, dense)
-    curve_alpha, curve_beta = _curve(polynomials, inner)
-    boundary = np.column_stack([
-        np.concatenate([[alpha_min], curve_alpha, [alpha_min, alpha_min]]),
-        np.concatenate([[start_beta], curve_beta, [end_beta, start_beta]]),
-    ])
+    lengths = [np.hypot(*np.diff(p.points, axis=0).T).sum() if p.omega is not None else 0.0
+               for p in region]
+    boundary = np.vstack([
+        _resampled(polynomials, piece, max(2, round(n_points * length / sum(lengths))))[:-1]
+        for piece, length in zip(region, lengths, strict=True)])
+    boundary = np.vstack([boundary, boundary[:1]])
     return StabilityRegion(delay=float(delay), gamma=float(gamma), delta=float(delta),
                            boundary=boundary, alpha_max=alpha_max,
-                           beta_at_alpha_max=beta_at(omega_star),
+                           beta_at_alpha_max=beta_at_alpha_max,
                            bounding_box=(alpha_min, alpha_max, beta_min, beta_max))
