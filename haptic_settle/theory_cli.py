@@ -14,6 +14,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
+from typing import TextIO
 
 from haptic_settle.theory.design import design
 from haptic_settle.theory.normalization import validate_threshold
@@ -25,7 +26,7 @@ __all__ = ['Progress', 'register']
 
 #: Delay factors of the ``rule`` table (Fig. 7).
 RULE_DELAYS = tuple(range(9))
-THRESHOLD_HELP = 'settling band as a fraction of the deflection: 0.02 or 2%% (default 2%%)'
+THRESHOLD_HELP = 'settling band as a fraction of the deflection: 0.02 or 2%%'
 
 
 class Progress:
@@ -36,9 +37,9 @@ class Progress:
     average.
     """
 
-    def __init__(self, task: str, stream=sys.stderr):
+    def __init__(self, task: str, stream: TextIO | None = None):
         self.task = task
-        self.stream = stream
+        self.stream = sys.stderr if stream is None else stream
         self.start = time.monotonic()
 
     def __call__(self, step: int, total: int, what: str) -> None:
@@ -273,7 +274,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help='physical damping b (Ns/m or Nms/rad; default 0)')
     parser.add_argument('--stiffness', default='0', metavar='k',
                         help='physical stiffness k (N/m or Nm/rad; default 0)')
-    parser.add_argument('--threshold', default='0.02', metavar='P', help=THRESHOLD_HELP)
+    parser.add_argument('--threshold', default='0.02', metavar='P',
+                        help=THRESHOLD_HELP + ' (default 2%%)')
     _add_common(parser, physical=False)
     parser.set_defaults(func=_design)
 
