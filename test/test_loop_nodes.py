@@ -341,8 +341,9 @@ def test_launch_files_compile(path):
 
 @pytest.mark.ros
 @pytest.mark.timeout(60)
-def test_bringup_command_stops_every_node_on_ctrl_c(ros_graph):
-    bringup = ros_graph.start('haptic-settle', 'bringup', '--config', 'mock',
+@pytest.mark.parametrize('layout', ['processes', 'single'])
+def test_bringup_command_stops_every_node_on_ctrl_c(ros_graph, layout):
+    bringup = ros_graph.start('haptic-settle', 'bringup', '--config', 'mock', '--layout', layout,
                               '--set', 'virtual_wall.stiffness=800.0', node='joint_driver')
     for name in ('joint_driver', 'delay_injection', 'virtual_wall'):
         ros_graph.wait_for_spinning(name)
