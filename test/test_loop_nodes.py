@@ -24,6 +24,7 @@ from haptic_settle.bringup import (
     write_params_file,
 )
 from haptic_settle.nodes.common import NS_PER_S, STATS_QOS, STATUS_QOS, stamp_ns
+from haptic_settle.nodes.joint_driver import TickStatistics
 from haptic_settle.theory.response import discrete_step_response
 from haptic_settle.theory.stability import is_stable
 
@@ -350,3 +351,20 @@ def test_bringup_command_stops_every_node_on_ctrl_c(ros_graph, layout):
     assert ros_graph.get_parameters('virtual_wall', ['stiffness']) == {'stiffness': 800.0}
     assert ros_graph.stop(bringup) == 0  # the harness also checks no node outlived it
     assert 'Traceback' not in bringup.output()
+
+
+def test_tick_statistics_report():
+    stats = TickStatistics(max_latency_s=0.1)
+    for latency_us in range(1, 101):  # 10 us .. 1 ms
+        stats.latency(latency_us * 10_000)
+    stats.latency(5 * NS_PER_S)  # beyond the histogram: counted in the last bin
+    for delay in (3, 3, 3, 4):
+        stats.delay(delay)
+    stats.ticks = stats.answered_ticks = 200
+    stats.in_sequence_ticks = 199
+    report = stats.report()
+    assert report['commands'] == 101 and report['loop_delay_ticks'] == 4
+    assert report['loop_delay_histogram'] == {3: 3, 4: 1}
+    assert report['latency_ms']['p50'] == pytest.approx(0.51, abs=0.011)
+    assert report['latency_ms']['max'] >= 100.0
+    assert report['within_one_tick'] == 0.995 and report['late_ticks'] == 1
