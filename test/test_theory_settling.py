@@ -124,3 +124,17 @@ def test_properties_on_random_stable_points(point):
     # C* agrees with the recorded-array definition on a long record.
     samples = discrete_step_response(alpha, beta, delay, int(2 * discrete) + 50, gamma, delta)
     assert discrete_settling_cost(samples, 0.0, chi_inf, threshold) == discrete
+
+
+def test_closed_form_poles_at_d0_match_lapack():
+    from haptic_settle.theory.response import closed_loop_matrices
+    from haptic_settle.theory.settling import _cubic_poles
+
+    box = stability_region(0.0).bounding_box
+    # alpha > 0: at alpha = beta = 0 the double pole at 1 is defective (no final value).
+    alpha, beta = np.meshgrid(np.linspace(box[1] / 40, box[1], 40), np.linspace(0.0, box[3], 41))
+    a, _ = closed_loop_matrices(alpha.ravel(), beta.ravel(), 0.0)
+    closed = _cubic_poles(a)
+    lapack = np.linalg.eigvals(a)
+    distance = np.abs(closed[:, :, None] - lapack[:, None, :]).min(axis=2)
+    assert np.all(distance <= 1e-9 * (1 + np.abs(closed)))

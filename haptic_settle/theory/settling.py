@@ -16,9 +16,10 @@ gives a decreasing bound ``B(k) = sum_i M_i |lambda_i|^k`` (for late-settling po
 ``M_i`` is tightened to each mode's own intersample maximum, see
 ``_Modes._peak_amplitude``); after the first ``k`` with
 ``B(k) <= band`` nothing can leave the band, so the search for the last exit stops
-there, wherever that is.  Windows in front of a late horizon are evaluated from the
-same modal expansion (vectorized over periods, so a slowly decaying response costs
-no loop); the first periods are scanned with the exact sample recursion.
+there, wherever that is.  The periods are scanned backwards from the horizon in
+windows evaluated from the same modal expansion (vectorized over periods, so a
+slowly decaying response costs no loop); the expansion is fitted to the exact sample
+recursion on the first periods and confirmed on the next ones.
 Unstable loops (spectral radius >= 1) cost ``inf``.
 """
 
@@ -43,10 +44,12 @@ __all__ = ['discrete_settling_cost', 'settling_cost', 'settling_costs_flat']
 
 Array = NDArray[np.float64]
 
-#: Periods scanned forward from the step onset before windows jump towards the horizon.
-_PREFIX = 48
-#: Length of the first backward window in front of a late horizon (doubles each time).
-_WINDOW = 32
+#: Horizon (periods) beyond which each mode's own intersample maximum is computed.
+_TIGHTEN = 48
+#: Length of the first backward window in front of the horizon (doubles each time,
+#: up to the maximum); the last exit is within 16 periods of it for 98 % of a map.
+_WINDOW = 16
+_MAX_WINDOW = 2 ** 16
 #: Complex numbers per block of a modal window evaluation (memory bound).
 _BLOCK = 2 ** 22
 #: Matrix entries per chunk of points in the modal analysis (bounds memory at large d).
@@ -193,10 +196,9 @@ class _Modes:
     def __init__(self, alpha: Array, beta: Array, delay: float, gamma: float, delta: float,
                  band: Array, discrete: bool):
         a, _ = closed_loop_matrices(alpha, beta, delay, gamma, delta)
-        poles = np.linalg.eigvals(a)
-        self.stable = np.flatnonzero(np.abs(poles).max(axis=1) < 1.0)
-        self.poles = poles[self.stable]
         dim = a.shape[-1]
+        poles = _cubic_poles(a) if dim == 3 else np.linalg.eigvals(a)
+        self.stable = np.flatnonzero(np.abs(poles).max(axis=1) < 1.0)
         alpha, beta = alpha[self.stable], beta[self.stable]
         chi_inf = steady_state(alpha, gamma)
         simulator = LoopSimulator(alpha, beta, delay, gamma, delta)
@@ -208,26 +210,18 @@ class _Modes:
             parts = _deviation(simulator.step(), chi_inf, gamma)
             values[:, k] = np.stack([q for part in parts for q in part],
                                     axis=1)[:, :weights.size]
-        powers = np.ones((self.poles.shape[0], dim + _CHECKS, dim), dtype=complex)
-        np.cumprod(np.broadcast_to(self.poles[:, None, :], powers[:, 1:].shape), axis=1,
-                   out=powers[:, 1:])
-        fitted = values[:, :dim].astype(complex)
-        try:
-            self.coefficients = np.linalg.solve(powers[:, :dim], fitted)
-        except np.linalg.LinAlgError:  # an exactly repeated pole somewhere in the chunk
-            self.coefficients = np.stack([_solve_or_nan(v, y) for v, y in
-                                          zip(powers[:, :dim], fitted, strict=True)])
+        self.poles = poles[self.stable]
+        self.coefficients, self.proven = _fit(self.poles, values, dim)
+        if dim == 3 and not self.proven.all():  # closed form not accurate: LAPACK there
+            retry = np.flatnonzero(~self.proven)
+            self.poles[retry] = np.linalg.eigvals(a[self.stable[retry]])
+            self.coefficients[retry], self.proven[retry] = _fit(self.poles[retry],
+                                                                values[retry], 0)
         limit = band[self.stable] * (1.0 - _MARGIN)
         amplitude = np.abs(self.coefficients) @ weights
-        # The expansion must predict the recursion's next values (it does to ~1e-13).
-        error = np.abs((powers[:, dim:] @ self.coefficients).real - values[:, dim:])
-        scale = np.abs(values).max(axis=(1, 2))
-        #: Points whose modal expansion is confirmed (none is an exactly repeated pole).
-        self.proven = np.isfinite(amplitude).all(axis=1) & (error.max(axis=(1, 2))
-                                                            <= _CHECK_TOLERANCE * scale)
         amplitude[~self.proven] = 0.0
         self.horizon = self._horizon(amplitude, limit)
-        late = self.horizon > _PREFIX
+        late = self.horizon > _TIGHTEN
         if not discrete and late.any():  # worth a tighter bound
             amplitude[late] = self._peak_amplitude(gamma, delta, simulator.schedule, late)
             self.horizon[late] = self._horizon(amplitude[late], limit[late], late)
@@ -409,21 +403,17 @@ def _exact(alpha: Array, beta: Array, delay: float, gamma: float, delta: float, 
     costs = np.full(alpha.size, np.inf)
     modes = _Modes(alpha, beta, delay, gamma, delta, band, discrete)
     record = _LastExit(alpha.size)
-    # Late windows: from the horizon backwards until an exit is found or the prefix reached.
-    late = np.flatnonzero(modes.horizon > _PREFIX)
-    end = modes.horizon[late]
+    # Windows from the horizon backwards until an exit is found (period 0 is outside).
+    todo = np.arange(modes.stable.size)
+    end = modes.horizon.copy()
     window = _WINDOW
-    while late.size:
-        first = np.maximum(end - window, _PREFIX)
-        window *= 2  # a loose bound costs O(log) windows
-        modes.scan(gamma, delta, schedule, band, discrete, late, first, end - first, record)
-        searching = (record.period[modes.stable[late]] < 0) & (first > _PREFIX)
-        late, end = late[searching], first[searching]
-    # The prefix with the exact recursion, where no later exit was found.
+    while todo.size:
+        first = np.maximum(end - window, 0)
+        window = min(2 * window, _MAX_WINDOW)  # a loose bound costs O(log) windows
+        modes.scan(gamma, delta, schedule, band, discrete, todo, first, end - first, record)
+        searching = (record.period[modes.stable[todo]] < 0) & (first > 0)
+        todo, end = todo[searching], first[searching]
     stable = modes.stable
-    early = record.period[stable] < 0
-    _scan(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, stable[early],
-          np.minimum(modes.horizon[early], _PREFIX), record)
     costs[stable] = 0.0
     found = stable[record.period[stable] >= 0]
     exits = _LastExit(found.size)
@@ -432,6 +422,73 @@ def _exact(alpha: Array, beta: Array, delay: float, gamma: float, delta: float, 
     costs[found] = _exit_time(gamma, delta, band[found], exits, schedule, discrete)
     costs[stable[~modes.proven]] = np.nan  # no proof of the horizon: no number
     return costs
+
+
+def _cubic_poles(a: Array) -> NDArray[np.complex128]:
+    """Eigenvalues of 3 x 3 matrices (d = 0) in closed form, polished by Newton steps.
+
+    Cardano on the characteristic polynomial, ~30x faster than batched LAPACK for
+    small matrices; :func:`_fit` checks the result and falls back to ``eigvals``.
+    """
+    c2 = -np.trace(a, axis1=-2, axis2=-1)
+    c1 = (a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] * a[:, 1, 0] + a[:, 0, 0] * a[:, 2, 2]
+          - a[:, 0, 2] * a[:, 2, 0] + a[:, 1, 1] * a[:, 2, 2] - a[:, 1, 2] * a[:, 2, 1])
+    c0 = -(a[:, 0, 0] * (a[:, 1, 1] * a[:, 2, 2] - a[:, 1, 2] * a[:, 2, 1])
+           - a[:, 0, 1] * (a[:, 1, 0] * a[:, 2, 2] - a[:, 1, 2] * a[:, 2, 0])
+           + a[:, 0, 2] * (a[:, 1, 0] * a[:, 2, 1] - a[:, 1, 1] * a[:, 2, 0]))
+    shift = c2 / 3.0  # z = t - shift:  t^3 + p t + q = 0
+    p = c1 - c2 * shift
+    q = 2.0 * shift ** 3 - shift * c1 + c0
+    root = np.sqrt((0.5 * q) ** 2 + (p / 3.0) ** 3 + 0j)
+    w = np.where(np.abs(-0.5 * q + root) >= np.abs(-0.5 * q - root), -0.5 * q + root,
+                 -0.5 * q - root)
+    u = w ** (1.0 / 3.0)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        v = np.where(u != 0.0, -p / (3.0 * u), 0.0)
+    turn = np.exp(2j * np.pi / 3.0)
+    z = np.stack([u + v, turn * u + v / turn, u / turn + turn * v], axis=1) - shift[:, None]
+    with np.errstate(divide='ignore', invalid='ignore'):
+        for _ in range(2):
+            value = ((z + c2[:, None]) * z + c1[:, None]) * z + c0[:, None]
+            slope = (3.0 * z + 2.0 * c2[:, None]) * z + c1[:, None]
+            z = np.where(slope != 0.0, z - value / slope, z)
+    return z
+
+
+def _fit(poles: NDArray[np.complex128], values: Array, dim: int
+         ) -> tuple[NDArray[np.complex128], NDArray[np.bool_]]:
+    """Modal coefficients of the simulated ``values`` (points, periods, quantities).
+
+    Fitted on the first ``size`` periods (closed-form Lagrange inverse of the
+    Vandermonde matrix if ``dim == 3``, else a batched solve) and confirmed on the
+    remaining ``_CHECKS`` ones: returns the coefficients and where they are confirmed.
+    """
+    size = poles.shape[1]
+    powers = np.ones((poles.shape[0], size + _CHECKS, size), dtype=complex)
+    np.cumprod(np.broadcast_to(poles[:, None, :], powers[:, 1:].shape), axis=1,
+               out=powers[:, 1:])
+    fitted = values[:, :size]
+    if dim == 3:  # c_i = (l_j l_m y0 - (l_j + l_m) y1 + y2) / ((l_i - l_j)(l_i - l_m))
+        l0, l1, l2 = poles[:, 0, None], poles[:, 1, None], poles[:, 2, None]
+        y0, y1, y2 = fitted[:, 0], fitted[:, 1], fitted[:, 2]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            coefficients = np.stack([
+                (l1 * l2 * y0 - (l1 + l2) * y1 + y2) / ((l0 - l1) * (l0 - l2)),
+                (l0 * l2 * y0 - (l0 + l2) * y1 + y2) / ((l1 - l0) * (l1 - l2)),
+                (l0 * l1 * y0 - (l0 + l1) * y1 + y2) / ((l2 - l0) * (l2 - l1))], axis=1)
+    else:
+        try:
+            coefficients = np.linalg.solve(powers[:, :size], fitted.astype(complex))
+        except np.linalg.LinAlgError:  # an exactly repeated pole somewhere in the chunk
+            coefficients = np.stack([_solve_or_nan(v, y) for v, y in
+                                     zip(powers[:, :size], fitted, strict=True)])
+    # The expansion must reproduce the recursion (it does to ~1e-13) on every period.
+    error = np.abs((powers @ coefficients).real - values)
+    scale = np.abs(values).max(axis=(1, 2))
+    with np.errstate(invalid='ignore'):
+        proven = np.isfinite(coefficients).all(axis=(1, 2)) & (
+            error.max(axis=(1, 2)) <= _CHECK_TOLERANCE * scale)
+    return coefficients, proven
 
 
 def _solve_or_nan(matrix: NDArray[np.complex128], values: Array) -> NDArray[np.complex128]:
