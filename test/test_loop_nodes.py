@@ -8,6 +8,7 @@ and the realtime clock's statistics.
 import json
 import math
 import sys
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -23,10 +24,14 @@ from haptic_settle.bringup import (
     parse_overrides,
     write_params_file,
 )
+from haptic_settle.delay_line import DelayLine
+from haptic_settle.mock_joint import MockJoint
 from haptic_settle.nodes.common import NS_PER_S, STATS_QOS, STATUS_QOS, stamp_ns
 from haptic_settle.nodes.joint_driver import TickStatistics
 from haptic_settle.theory.response import discrete_step_response
 from haptic_settle.theory.stability import is_stable
+from haptic_settle.wall import VirtualWall as WallLaw
+from haptic_settle.wall import WallLimits
 
 INERTIA = 0.19
 PERIOD = 1e-3
@@ -141,6 +146,29 @@ def test_lockstep_response_equals_theory(ros_graph, tmp_path, stiffness, damping
     expected = discrete_step_response(alpha, beta, d, n) * TAU0 * PERIOD ** 2 / INERTIA
     scale = np.max(np.abs(expected))
     np.testing.assert_allclose(measured, expected, rtol=1e-9, atol=1e-9 * scale)
+    # bit for bit: the same as the loop's logic run without ROS
+    replay = replay_loop(stiffness, damping, intrinsic, added, commands.first_nonzero_effort,
+                         n0 + n)
+    assert measured.tolist() == replay[n0:]
+
+
+def replay_loop(stiffness, damping, intrinsic, added, excited_stamp, ticks):
+    """Positions theta_0.. of the lockstep loop computed by its pure modules (no ROS)."""
+    mock = loop_parameters('mock')
+    joint = MockJoint(INERTIA, period=PERIOD)
+    limits = WallLimits(**{k: mock['virtual_wall'][k]
+                           for k in ('stiffness_limit', 'damping_limit', 'torque_limit')})
+    wall = WallLaw(stiffness, damping, 0.0, PERIOD, limits)
+    line = DelayLine(added, added)
+    fifo = deque([0.0] * intrinsic)
+    positions = []
+    for tick in range(ticks):
+        positions.append(joint.position)
+        stamp, theta = line.push((tick, joint.position))
+        wall.excitation = TAU0 if stamp >= excited_stamp else 0.0
+        fifo.append(wall.torque(theta))
+        joint.step(joint.check_torque(fifo.popleft()))
+    return positions
 
 
 @pytest.mark.ros
