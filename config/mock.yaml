@@ -28,3 +28,7 @@ delay_injection:
   ros__parameters:
     delay_ticks: 0
     max_delay_ticks: 20
+analysis:
+  ros__parameters:
+    threshold: 0.02             # 2 % settling band (Sect. IV); 0 = each trial's own
+    joint: joint5               # joint picked out of joint_states ("" = the first)

@@ -42,6 +42,10 @@ SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                         reliability=ReliabilityPolicy.RELIABLE)
 #: Seconds without new samples after which pending trials are cut with what there is.
 IDLE_FLUSH = 1.0
+#: Executor of the online node.  rclpy 7.1.6's EventsExecutor, spun with ``spin()``,
+#: delivered none of this node's messages in our tests (``spin_once`` did), so the
+#: analysis, which needs no 1 kHz latency, uses the SingleThreadedExecutor.
+EXECUTOR = 'single'
 
 
 class Analysis(Node):
@@ -149,7 +153,7 @@ def main(args=None) -> int:
         if node.bag:
             code = node.run_offline()
         else:
-            executor = make_executor()
+            executor = make_executor(EXECUTOR)
             executor.add_node(node)
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,0 +1,102 @@
+"""The ``analysis`` node as a real process: online per-trial results, and a bag offline."""
+
+import json
+
+import pytest
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from ros_harness import RosGraph
+from rosbags.highlevel import AnyReader
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
+
+PLANT = MockPlant(inertia=0.19, damping=0.0, intrinsic_delay_ticks=2)
+GRID = Protocol(mode='grid', stiffnesses=(3000.0, 3400.0, 12500.0), dampings=(37.0,),
+                max_ticks=300, hold_ticks=60)
+RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
+                      reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp('node') / 'bag'
+    write_bag(path, PLANT, GRID)
+    return path
+
+
+def bag_messages(path):
+    """Yield (topic, rclpy message) of the bag in log-time order."""
+    with AnyReader([path]) as reader:
+        for connection, _, rawdata in reader.messages():
+            msg = reader.deserialize(rawdata, connection.msgtype)
+            if connection.topic == '/trials':
+                yield connection.topic, String(data=msg.data)
+            elif connection.topic in ('/joint_states', '/joint_command'):
+                out = JointState(name=list(msg.name), position=msg.position.tolist(),
+                                 velocity=msg.velocity.tolist(), effort=msg.effort.tolist())
+                out.header.stamp.sec = msg.header.stamp.sec
+                out.header.stamp.nanosec = msg.header.stamp.nanosec
+                yield connection.topic, out
+
+
+@pytest.mark.ros
+def test_online_results_one_per_trial(ros_graph, bag):
+    node = ros_graph.start('analysis', params={'threshold': 0.02})
+    results = ros_graph.subscribe('trial_results', String, LATCHED)
+    publishers = {'/joint_states': ros_graph.publisher('joint_states', JointState, RELIABLE),
+                  '/joint_command': ros_graph.publisher('joint_command', JointState, RELIABLE),
+                  '/trials': ros_graph.publisher('trials', String, LATCHED)}
+    for topic in ('joint_states', 'joint_command', 'trials'):
+        ros_graph.wait_for_subscribers(topic)
+    events = []
+    for count, (topic, msg) in enumerate(bag_messages(bag)):
+        publishers[topic].publish(msg)
+        if topic == '/trials':
+            events.append(json.loads(msg.data))
+        if not count % 200:
+            ros_graph.spin_for(0.01)
+    trials = [e for e in events if 'trial' in e]
+    ros_graph.spin_until(lambda: len(results) >= len(trials), timeout=30.0,
+                         what=f'{len(trials)} trial results')
+    got = {r['trial']: r for r in map(lambda m: json.loads(m.data), results)}
+    assert sorted(got) == [e['trial'] for e in trials]
+    for event in trials:
+        result = got[event['trial']]
+        assert result['delay_ticks'] == 2 and result['missing'] == 0
+        assert result['Cstar'] == event['Cstar'] and result['verdict'] == event['verdict']
+    assert any(r['stable'] for r in got.values()) and not all(r['stable'] for r in got.values())
+    ros_graph.stop(node)
+    lines = [line for line in node.output().splitlines()
+             if 'trial ' in line and ('C* = ' in line or 'not settled' in line)]
+    assert len(lines) == len(trials)
+
+
+@pytest.mark.ros
+def test_offline_bag_parameter_analyzes_and_exits(ros_graph, bag, tmp_path):
+    out = tmp_path / 'out'
+    process = ros_graph.start('analysis', node=None, expect_exit=True,
+                              params={'bag': str(bag), 'out_dir': str(out)})
+    assert process.wait(240) == 0, process.tail()
+    results = json.loads((out / 'results.json').read_text())
+    assert results['plant']['delay_ticks'] == 2 and results['trials_analyzed'] == 3
+    assert 'C*_opt = 17' in process.output()
+
+
+@pytest.mark.ros
+def test_offline_missing_bag_fails_with_one_line(tmp_path):
+    graph = RosGraph(tmp_path)  # not the fixture: this exit code 2 is the expected outcome
+    try:
+        process = graph.start('analysis', node=None, expect_exit=True,
+                              params={'bag': str(tmp_path / 'nowhere')})
+        assert process.wait(60) == 2
+        output = process.output()
+    finally:
+        problems = graph.close()
+    assert [p.splitlines()[0] for p in problems] == ['0_analysis exited with code 2']
+    assert 'Traceback' not in output
+    errors = [line for line in output.splitlines() if 'ERROR' in line]
+    assert len(errors) == 1 and 'no such bag' in errors[0]
