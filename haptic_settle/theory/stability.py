@@ -481,6 +481,54 @@ def _resampled(polynomials: LoopPolynomials, piece: _Piece, count: int) -> NDArr
                       piece.points[-1:]])
 
 
+def _curve_point(polynomials: LoopPolynomials, omega: float) -> tuple[float, float]:
+    """``(alpha, beta)`` of the D-decomposition curve at one frequency, as floats."""
+    alpha, beta = _curve(polynomials, np.array(omega))
+    return float(alpha), float(beta)
+
+
+def _boundary_loops(polynomials: LoopPolynomials, gamma: float) -> list[list[_Piece]]:
+    """Boundary pieces of all stable regions, joined into closed loops."""
+    line = 0.0 - float(gamma)  # the line of z = 1 (0.0, not -0.0, for gamma = 0)
+    omega = np.linspace(0.0, np.pi, _SEARCH_POINTS + 1)[1:-1]
+    alpha, beta = _curve(polynomials, omega)
+
+    one_crossings = _crossings(alpha - line,
+                               lambda w: _curve_point(polynomials, w)[0] - line, omega)
+    one_breaks = [_limit(polynomials, 1.0)[1]] + [_curve_point(polynomials, w)[1]
+                                                  for w in one_crossings]
+    num_at_minus_one = np.polyval(polynomials.num, -1.0)
+    pieces = []
+    crossings = list(one_crossings)
+    if num_at_minus_one != 0.0:
+        level = np.polyval(polynomials.a, -1.0) / num_at_minus_one  # alpha + 2 beta on z = -1
+
+        def minus_distance(w: float) -> float:
+            curve_alpha, curve_beta = _curve_point(polynomials, w)
+            return curve_alpha + 2.0 * curve_beta - level
+
+        minus_crossings = _crossings(alpha + 2.0 * beta - level, minus_distance, omega)
+        crossings += minus_crossings
+        one_breaks.append(0.5 * (level - line))
+        pieces += _line_pieces(polynomials, -1.0, lambda t: (t, 0.5 * (level - t)),
+                               [line, _limit(polynomials, -1.0)[0]]
+                               + [_curve_point(polynomials, w)[0] for w in minus_crossings])
+    pieces += _line_pieces(polynomials, 1.0, lambda t: (np.full_like(t, line), t),
+                           one_breaks)
+    # Arcs of the curve that end on a line can be shorter than a search step: sample
+    # both sides of every crossing too.
+    step = omega[1] - omega[0]
+    near = np.concatenate([np.asarray(crossings) + offset * step for offset in (-1e-6, 1e-6)])
+    omega = np.union1d(omega, near[(near > 0.0) & (near < np.pi)])
+    alpha, beta = _curve(polynomials, omega)
+    pieces += _curve_pieces(polynomials, omega, alpha, beta)
+    if not pieces:
+        raise ValueError('no bounded stable region')
+    extent = np.vstack([piece.points for piece in pieces])
+    tolerance = 1e-7 * (1.0 + np.ptp(extent, axis=0).max())
+    return _chain(pieces, tolerance)
+
+
 def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
                      n_points: int = 512) -> StabilityRegion:
     """Boundary curve, ``alpha_max`` and bounding box of the stable region (Figs. 3 and 4).
@@ -518,46 +566,10 @@ def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
     if n_points < 8:
         raise ValueError(f'n_points must be >= 8, got {n_points!r}')
     polynomials = loop_polynomials(delay, gamma, delta)
-    line = 0.0 - float(gamma)  # the line of z = 1 (0.0, not -0.0, for gamma = 0)
-    omega = np.linspace(0.0, np.pi, _SEARCH_POINTS + 1)[1:-1]
-    alpha, beta = _curve(polynomials, omega)
-
-    def curve_at(w: float) -> tuple[float, float]:
-        return tuple(float(v) for v in _curve(polynomials, np.array(w)))
-
-    one_crossings = _crossings(alpha - line, lambda w: curve_at(w)[0] - line, omega)
-    one_breaks = [_limit(polynomials, 1.0)[1]] + [curve_at(w)[1] for w in one_crossings]
-    num_at_minus_one = np.polyval(polynomials.num, -1.0)
-    pieces = []
-    crossings = list(one_crossings)
-    if num_at_minus_one != 0.0:
-        level = np.polyval(polynomials.a, -1.0) / num_at_minus_one  # alpha + 2 beta on z = -1
-
-        def minus_distance(w: float) -> float:
-            curve_alpha, curve_beta = curve_at(w)
-            return curve_alpha + 2.0 * curve_beta - level
-
-        minus_crossings = _crossings(alpha + 2.0 * beta - level, minus_distance, omega)
-        crossings += minus_crossings
-        one_breaks.append(0.5 * (level - line))
-        pieces += _line_pieces(polynomials, -1.0, lambda t: (t, 0.5 * (level - t)),
-                               [line, _limit(polynomials, -1.0)[0]]
-                               + [curve_at(w)[0] for w in minus_crossings])
-    pieces += _line_pieces(polynomials, 1.0, lambda t: (np.full_like(t, line), t),
-                           one_breaks)
-    # Arcs of the curve that end on a line can be shorter than a search step: sample
-    # both sides of every crossing too.
-    step = omega[1] - omega[0]
-    near = np.concatenate([np.asarray(crossings) + offset * step for offset in (-1e-6, 1e-6)])
-    omega = np.union1d(omega, near[(near > 0.0) & (near < np.pi)])
-    alpha, beta = _curve(polynomials, omega)
-    pieces += _curve_pieces(polynomials, omega, alpha, beta)
-    if not pieces:
-        raise ValueError(f'no bounded stable region for d={delay}, gamma={gamma}, '
-                         f'delta={delta}')
-    extent = np.vstack([piece.points for piece in pieces])
-    tolerance = 1e-7 * (1.0 + np.ptp(extent, axis=0).max())
-    loops = _chain(pieces, tolerance)
+    try:
+        loops = _boundary_loops(polynomials, gamma)
+    except ValueError as error:
+        raise ValueError(f'{error} (d={delay:g}, gamma={gamma:g}, delta={delta:g})') from None
     region = max(loops, key=lambda loop: _winding(np.vstack([p.points for p in loop])))
 
     def extreme(values_at: Callable[[float], float], column: int, sign: float
@@ -574,20 +586,21 @@ def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
                 best = max(best, (value, w))
         return best
 
-    alpha_max, omega_star = extreme(lambda w: curve_at(w)[0], 0, 1.0)
-    alpha_min = -extreme(lambda w: curve_at(w)[0], 0, -1.0)[0] + 0.0
-    beta_max = extreme(lambda w: curve_at(w)[1], 1, 1.0)[0]
-    beta_min = -extreme(lambda w: curve_at(w)[1], 1, -1.0)[0]
+    alpha_max, omega_star = extreme(lambda w: _curve_point(polynomials, w)[0], 0, 1.0)
+    alpha_min = -extreme(lambda w: _curve_point(polynomials, w)[0], 0, -1.0)[0] + 0.0
+    beta_max = extreme(lambda w: _curve_point(polynomials, w)[1], 1, 1.0)[0]
+    beta_min = -extreme(lambda w: _curve_point(polynomials, w)[1], 1, -1.0)[0]
     if np.isnan(omega_star):  # the rightmost point is a corner on a line
         points = np.vstack([p.points for p in region])
         beta_at_alpha_max = float(points[np.argmax(points[:, 0]), 1])
     else:
-        beta_at_alpha_max = curve_at(omega_star)[1]
+        beta_at_alpha_max = _curve_point(polynomials, omega_star)[1]
 
     lengths = [np.hypot(*np.diff(p.points, axis=0).T).sum() if p.omega is not None else 0.0
-               for p in region]
+               for p in region]  # points go to the curve pieces; a line needs its two ends
+    total = sum(lengths) or 1.0
     boundary = np.vstack([
-        _resampled(polynomials, piece, max(2, round(n_points * length / sum(lengths))))[:-1]
+        _resampled(polynomials, piece, max(2, round(n_points * length / total)))[:-1]
         for piece, length in zip(region, lengths, strict=True)])
     boundary = np.vstack([boundary, boundary[:1]])
     return StabilityRegion(delay=float(delay), gamma=float(gamma), delta=float(delta),
