@@ -126,6 +126,15 @@ def test_events_before_their_samples_wait_for_them():
 def test_bad_events_are_counted_not_fatal():
     cutter = TrialCutter(period=1e-3)
     cutter.event('not json')
-    cutter.event('{"trial": 1}')
+    cutter.event('{"trial": 1, "start_ns": "soon", "end_ns": 5}')
     cutter.event('[1, 2]')
     assert cutter.bad_events == 3 and cutter.pending == 0
+
+
+def test_trials_without_a_response_are_kept_apart():
+    """A refused trial (CONTRACT: start_ns/end_ns null) has no samples to analyze."""
+    cutter = TrialCutter(period=1e-3)
+    cutter.event('{"trial": 4, "K": 1.0, "B": 2.0, "start_ns": null, "end_ns": null, '
+                 '"verdict": "refused"}')
+    assert cutter.bad_events == 0 and cutter.pending == 0
+    assert [e['trial'] for e in cutter.without_response] == [4]

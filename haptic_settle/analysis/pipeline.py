@@ -19,6 +19,8 @@ from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from haptic_settle.analysis.bagio import BagError, stream_bag
 from haptic_settle.analysis.compare import compare_delays, jsonable
 from haptic_settle.analysis.estimate import estimate_plant
@@ -106,7 +108,8 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
     incomplete: list[int] = []
 
     def on_trial(data: TrialData) -> None:
-        if data.missing:
+        # The recording ended inside the trial (truncated bag): its response is cut short.
+        if np.isnan(data.position[-1]):
             incomplete.append(int(data.event.get('trial', -1)))
         else:
             measurements.append(measure_trial(data, threshold))
@@ -117,8 +120,11 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
     cutter.finish()
     problems = list(stream.problems)
     if incomplete:
-        problems.append(f'{len(incomplete)} trials with missing samples left out '
+        problems.append(f'{len(incomplete)} trials whose samples end before the trial left out '
                         f'(trials {incomplete[:5]}{"..." if len(incomplete) > 5 else ""})')
+    if gaps := [m for m in measurements if m.missing]:
+        problems.append(f'{len(gaps)} trials miss {sum(m.missing for m in gaps)} samples of '
+                        'their response; a missing sample counts as outside the band')
     if cutter.bad_events:
         problems.append(f'{cutter.bad_events} unreadable trial events skipped')
     if cutter.dropped_samples:
@@ -142,6 +148,9 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
         'messages': stream.messages, 'problems': problems, 'threshold': threshold,
         'config': cutter.config, 'trials_analyzed': len(measurements),
         'trials_incomplete': len(incomplete),
+        'trials_without_response': [
+            {k: e.get(k) for k in ('trial', 'K', 'B', 'added_delay_ticks', 'verdict', 'reason')}
+            for e in cutter.without_response],
         'plant': plant.as_dict(), 'delays': [c.as_dict() for c in comparisons],
         'trials': sorted(trials, key=lambda t: t['trial']), 'figures': {},
     })

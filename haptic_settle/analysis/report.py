@@ -35,7 +35,9 @@ def render_report(results: dict) -> str:
     plant = results['plant']
     lines = [f'# Analysis of `{results["bag"]}`', '',
              f'{results["trials_analyzed"]} trials analyzed from {results["messages"]} messages '
-             f'({results["storage"]}); settling band {results["threshold"]:.0%}.', '']
+             f'({results["storage"]}); settling band {results["threshold"]:.0%}; '
+             f'{len(results["trials_without_response"])} more trials without a recorded '
+             'response (refused, or no onset).', '']
     if results['problems']:
         lines += ['**Problems found in the bag:**', '']
         lines += [f'- {p}' for p in results['problems']] + ['']

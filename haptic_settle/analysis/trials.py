@@ -90,6 +90,7 @@ class TrialCutter:
         self.max_buffer = max_buffer
         self.dropped_samples = 0
         self.bad_events = 0
+        self.without_response: list[dict] = []
         self._t0: int | None = None
         self._stamps: list[int] = []
         self._position: list[float] = []
@@ -134,6 +135,9 @@ class TrialCutter:
             self.config = event
             if self.period is None and _positive(event.get('period')):
                 self.period = float(event['period'])
+            return
+        if 'trial' in event and event.get('start_ns') is None and event.get('end_ns') is None:
+            self.without_response.append(event)  # refused, or no onset: nothing recorded
             return
         try:
             end_ns = int(event['end_ns'])
