@@ -206,6 +206,8 @@ def run_nodes(node_classes, args=None, prog=None):
                 return 0
             nodes.append(node_class())
             executor.add_node(nodes[-1])
+        # spin_once in a loop: EventsExecutor.spin() (rclpy 7.1.6) returns neither on a
+        # context shutdown nor on executor.shutdown(), and holds the GIL while idle.
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
