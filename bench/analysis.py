@@ -6,69 +6,101 @@ until unstable, then refined in steps of 40), either given as BAG or written onc
 haptic_settle.analysis.synthetic into the cache directory.  A second bag with the
 first quarter of the damping list tells whether memory grows with the bag's length.
 
-Runs, all in this process, one after the other:
+Each run is a fresh Python process (same interpreter, same imports), measured for wall
+time and peak resident memory (``resource.getrusage``):
 
 - bare: AnyReader over the topics the analysis reads, every message deserialized;
 - analysis: ``analyze_bag`` without outputs (stream, segment, measure, estimate,
-  compare with the theory);
-- analysis + outputs: the same with figures, report.md and results.json;
-- peak memory (tracemalloc) of bare and analysis, on the quarter and on the full bag.
+  compare with the theory), and its streaming part alone (everything but the theory);
+- analysis + outputs: the same with figures, report.md and results.json.
 
-Goal: analysis at >= 80 % of the bare rate, and a peak memory that does not grow
+Goal: the analysis at >= 80 % of the bare rate, and a peak memory that does not grow
 with the bag.  Usage: ``python bench/analysis.py [BAG] [--cache DIR]``.
 """
 
 import argparse
+import json
+import resource
+import subprocess
+import sys
 import tempfile
 import time
-import tracemalloc
 from pathlib import Path
 
-from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
-
-from haptic_settle.analysis import analyze_bag
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
-
 TOPICS = ('/joint_states', '/joint_command', '/trials')
-LWR = MockPlant(inertia=0.19, damping=0.0, period=1e-3, intrinsic_delay_ticks=2)
 
 
 def protocol_bag(cache: Path, dampings: range, name: str) -> Path:
     """Return the cached bag of the protocol over ``dampings``; write it if missing."""
+    from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
+
     path = cache / name
     if not (path / 'metadata.yaml').exists():
         print(f'writing {path} (B = {dampings.start}..{dampings.stop - 1}) ...', flush=True)
         start = time.perf_counter()
-        trials = write_bag(path, LWR, Protocol(dampings=tuple(map(float, dampings))))
+        plant = MockPlant(inertia=0.19, damping=0.0, period=1e-3, intrinsic_delay_ticks=2)
+        trials = write_bag(path, plant, Protocol(dampings=tuple(map(float, dampings))))
         print(f'  {trials} trials in {time.perf_counter() - start:.0f} s', flush=True)
     return path
 
 
-def bare(path: Path) -> int:
-    """Read and deserialize every message of the analysis' topics; return the count."""
+def bare(path: Path) -> dict:
+    """Read and deserialize every message of the analysis' topics."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
     count = 0
     with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         connections = [c for c in reader.connections if c.topic in TOPICS]
         for connection, _, rawdata in reader.messages(connections=connections):
             reader.deserialize(rawdata, connection.msgtype)
             count += 1
-    return count
+    return {'messages': count}
 
 
-def timed(function, *args, **kwargs):
+def streaming(path: Path) -> dict:
+    """Run the analysis' streaming part: read, segment and measure every trial."""
+    from haptic_settle.analysis.bagio import stream_bag
+    from haptic_settle.analysis.measure import measure_trial
+    from haptic_settle.analysis.trials import TrialCutter
+
+    measurements = []
+    cutter = TrialCutter(on_trial=lambda data: measurements.append(measure_trial(data)))
+    report = stream_bag(path, cutter)
+    cutter.finish()
+    return {'messages': report.messages, 'trials': len(measurements)}
+
+
+def analysis(path: Path, outputs: bool = False) -> dict:
+    """Run the whole ``analyze_bag``, with or without figures and report."""
+    from haptic_settle.analysis import analyze_bag
+
+    with tempfile.TemporaryDirectory() as out:
+        results = analyze_bag(path, out if outputs else None)
+    d2 = results['delays'][0]
+    return {'messages': results['messages'], 'trials': results['trials_analyzed'],
+            'd': d2['total_delay_ticks'], 'stable': d2['stable_trials'],
+            'Cstar_opt': d2['Cstar_opt'], 'grid': d2['theory_grid_Cstar_opt'],
+            'theory': d2['theory_Cstar_opt']}
+
+
+RUNS = {'bare': bare, 'streaming': streaming, 'analysis': analysis,
+        'outputs': lambda path: analysis(path, outputs=True)}
+
+
+def child(kind: str, path: Path) -> None:
+    """Run one measurement in this process and print it as JSON."""
     start = time.perf_counter()
-    result = function(*args, **kwargs)
-    return result, time.perf_counter() - start
+    result = RUNS[kind](path)
+    result['seconds'] = time.perf_counter() - start
+    result['peak_mib'] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps(result))
 
 
-def peak_mib(function, *args, **kwargs) -> float:
-    tracemalloc.start()
-    try:
-        function(*args, **kwargs)
-        return tracemalloc.get_traced_memory()[1] / 2 ** 20
-    finally:
-        tracemalloc.stop()
+def measure(kind: str, path: Path) -> dict:
+    done = subprocess.run([sys.executable, __file__, '--run', kind, str(path)],
+                          capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.splitlines()[-1])
 
 
 def main() -> None:
@@ -76,38 +108,41 @@ def main() -> None:
     parser.add_argument('bag', nargs='?', help='bag of the full d = 2 protocol')
     parser.add_argument('--cache', help='where synthetic bags are kept between runs',
                         default=str(Path(tempfile.gettempdir()) / 'haptic_settle_bench'))
+    parser.add_argument('--run', nargs=2, metavar=('KIND', 'BAG'), help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.run:
+        child(args.run[0], Path(args.run[1]))
+        return
     cache = Path(args.cache)
     full = Path(args.bag) if args.bag else protocol_bag(cache, range(0, 41), 'd2_protocol')
     quarter = protocol_bag(cache, range(0, 11), 'd2_protocol_quarter')
     size = sum(f.stat().st_size for f in full.iterdir()) / 2 ** 20
-
-    messages, t_bare = timed(bare, full)
-    results, t_analysis = timed(analyze_bag, full)
-    with tempfile.TemporaryDirectory() as out:
-        _, t_outputs = timed(analyze_bag, full, out)
-    assert results['messages'] == messages, (results['messages'], messages)
-    memory = {(name, label): peak_mib(function, path)
-              for label, path in (('quarter', quarter), ('full', full))
-              for name, function in (('bare', bare), ('analysis', analyze_bag))}
-    quarter_messages = bare(quarter)
-
-    d2 = results['delays'][0]
+    rows = {}
+    for kind in ('bare', 'streaming', 'analysis', 'outputs'):
+        print(f'running {kind} on the full bag ...', flush=True)
+        rows[kind] = measure(kind, full)
+    small = {kind: measure(kind, quarter) for kind in ('bare', 'analysis')}
+    messages = rows['bare']['messages']
+    assert all(row['messages'] == messages for row in rows.values()), rows
+    info = rows['analysis']
     print(f'\nbag {full}: {size:.0f} MiB, {messages} messages on {", ".join(TOPICS)}, '
-          f'{results["trials_analyzed"]} trials (d = {d2["total_delay_ticks"]}: '
-          f'{d2["stable_trials"]} stable, C*_opt = {d2["Cstar_opt"]}, '
-          f'theory on these pairs {d2["theory_grid_Cstar_opt"]})')
-    print(f'quarter bag {quarter}: {quarter_messages} messages\n')
-    print(f'{"run":<22} {"seconds":>8} {"messages/s":>11} {"vs bare":>8}')
-    for label, seconds in (('bare read+deserialize', t_bare), ('analysis', t_analysis),
-                           ('analysis + outputs', t_outputs)):
-        print(f'{label:<22} {seconds:8.2f} {messages / seconds:11.0f} {t_bare / seconds:8.0%}')
-    print(f'\n{"peak memory (MiB)":<22} {"quarter":>8} {"full":>8} {"growth":>8}')
-    for name in ('bare', 'analysis'):
-        small, large = memory[(name, 'quarter')], memory[(name, 'full')]
-        print(f'{name:<22} {small:8.1f} {large:8.1f} {large / small:8.2f}x')
-    print(f'(bag length ratio full / quarter: {messages / quarter_messages:.1f}x; '
-          'goal: analysis >= 80 % of the bare rate, memory growth ~1x)')
+          f'{info["trials"]} trials (d = {info["d"]}: {info["stable"]} stable, C*_opt = '
+          f'{info["Cstar_opt"]}, theory on these pairs {info["grid"]}, best {info["theory"]})')
+    print(f'\n{"run (fresh process)":<30} {"seconds":>8} {"messages/s":>11} {"vs bare":>8} '
+          f'{"peak MiB":>9}')
+    labels = {'bare': 'bare read + deserialize', 'streaming': 'analysis, streaming part',
+              'analysis': 'analysis (with theory)', 'outputs': 'analysis + figures/report'}
+    bare_seconds = rows['bare']['seconds']
+    for kind, row in rows.items():
+        print(f'{labels[kind]:<30} {row["seconds"]:8.2f} {messages / row["seconds"]:11.0f} '
+              f'{bare_seconds / row["seconds"]:8.0%} {row["peak_mib"]:9.1f}')
+    ratio = messages / small['bare']['messages']
+    print(f'\npeak memory, quarter bag ({small["bare"]["messages"]} messages) -> full bag '
+          f'({ratio:.1f}x longer):')
+    for kind in ('bare', 'analysis'):
+        print(f'  {labels[kind]:<28} {small[kind]["peak_mib"]:7.1f} -> '
+              f'{rows[kind]["peak_mib"]:7.1f} MiB')
+    print('goal: analysis >= 80 % of the bare rate; memory not growing with the bag')
 
 
 if __name__ == '__main__':
