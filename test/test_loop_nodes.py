@@ -7,6 +7,7 @@ and the realtime clock's statistics.
 
 import json
 import math
+import struct
 import sys
 from collections import deque
 from pathlib import Path
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
@@ -57,29 +59,47 @@ def start_loop(graph, tmp_path, layout='processes', **overrides):
     return parameters
 
 
-def tick_of(msg):
-    return round(stamp_ns(msg.header.stamp) / (PERIOD * NS_PER_S))
+STAMP = struct.Struct('<iI')
+EFFORT = struct.Struct('<d')
+
+
+class Messages(dict):
+    """Serialized JointStates by tick, deserialized (once) when looked up."""
+
+    def __getitem__(self, tick):
+        value = super().__getitem__(tick)
+        if isinstance(value, bytes):
+            value = deserialize_message(value, JointState)
+            self[tick] = value
+        return value
 
 
 class Recorder:
-    """Every JointState of a topic by tick (the last one of a tick wins), kept cheaply."""
+    """Every JointState of a topic by tick (the last one of a tick wins), kept cheaply.
+
+    The subscription is raw (no deserialization while recording, so the probe keeps up
+    with a lockstep loop faster than real time); the stamp and ``effort[0]`` (the last
+    field, one element) are read from the little-endian CDR bytes.
+    """
 
     def __init__(self, graph, topic):
-        self.by_tick = {}
+        self.by_tick = Messages()
         self.first = None
         self.last = -1
         self.first_nonzero_effort = None
         self.last_jump = None  # tick of the last effort change by more than 1 Nm
         self._effort = 0.0
-        graph.probe.create_subscription(JointState, topic, self._take, RECORD_QOS)
+        graph.probe.create_subscription(JointState, topic, self._take, RECORD_QOS, raw=True)
 
-    def _take(self, msg):
-        tick = tick_of(msg)
+    def _take(self, raw):
+        assert raw[1] == 1, 'expected little-endian CDR'
+        sec, nanosec = STAMP.unpack_from(raw, 4)
+        tick = round((sec * NS_PER_S + nanosec) / (PERIOD * NS_PER_S))
         if self.first is None:
             self.first = tick
-        self.by_tick[tick] = msg
+        self.by_tick[tick] = raw
         self.last = max(self.last, tick)
-        effort = msg.effort[0]
+        effort, = EFFORT.unpack_from(raw, len(raw) - 8)
         if self.first_nonzero_effort is None and effort != 0.0:
             self.first_nonzero_effort = tick
         if abs(effort - self._effort) > 1.0:
@@ -318,9 +338,8 @@ def test_realtime_runs_and_reports_tick_statistics(ros_graph, tmp_path):
     latency = report['latency_ms']
     assert 0.0 < latency['p50'] <= latency['p99'] <= latency['max']
     # realtime stamps are start time + j * period: one period per tick
-    recent = sorted(states.by_tick.items())[-20:]
-    stamps = np.array([stamp_ns(m.header.stamp) for _, m in recent])
-    ticks = np.array([tick for tick, _ in recent])
+    ticks = np.array(sorted(states.by_tick)[-20:])
+    stamps = np.array([stamp_ns(states.by_tick[tick].header.stamp) for tick in ticks])
     assert np.all(np.diff(stamps) == np.diff(ticks) * round(PERIOD * NS_PER_S))
 
 
