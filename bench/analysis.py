@@ -27,13 +27,19 @@ import tempfile
 import time
 from pathlib import Path
 
+from rosbags.highlevel import AnyReader
+
+from haptic_settle.analysis import analyze_bag
+from haptic_settle.analysis.bagio import stream_bag
+from haptic_settle.analysis.measure import measure_trial
+from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
+from haptic_settle.analysis.trials import TrialCutter
+
 TOPICS = ('/joint_states', '/joint_command', '/trials')
 
 
 def protocol_bag(cache: Path, dampings: range, name: str) -> Path:
     """Return the cached bag of the protocol over ``dampings``; write it if missing."""
-    from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
-
     path = cache / name
     if not (path / 'metadata.yaml').exists():
         print(f'writing {path} (B = {dampings.start}..{dampings.stop - 1}) ...', flush=True)
@@ -46,11 +52,8 @@ def protocol_bag(cache: Path, dampings: range, name: str) -> Path:
 
 def bare(path: Path) -> dict:
     """Read and deserialize every message of the analysis' topics."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
     count = 0
-    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+    with AnyReader([path]) as reader:  # the bag carries its message definitions
         connections = [c for c in reader.connections if c.topic in TOPICS]
         for connection, _, rawdata in reader.messages(connections=connections):
             reader.deserialize(rawdata, connection.msgtype)
@@ -60,10 +63,6 @@ def bare(path: Path) -> dict:
 
 def streaming(path: Path) -> dict:
     """Run the analysis' streaming part: read, segment and measure every trial."""
-    from haptic_settle.analysis.bagio import stream_bag
-    from haptic_settle.analysis.measure import measure_trial
-    from haptic_settle.analysis.trials import TrialCutter
-
     measurements = []
     cutter = TrialCutter(on_trial=lambda data: measurements.append(measure_trial(data)))
     report = stream_bag(path, cutter)
@@ -73,8 +72,6 @@ def streaming(path: Path) -> dict:
 
 def analysis(path: Path, outputs: bool = False) -> dict:
     """Run the whole ``analyze_bag``, with or without figures and report."""
-    from haptic_settle.analysis import analyze_bag
-
     with tempfile.TemporaryDirectory() as out:
         results = analyze_bag(path, out if outputs else None)
     d2 = results['delays'][0]
@@ -89,7 +86,9 @@ RUNS = {'bare': bare, 'streaming': streaming, 'analysis': analysis,
 
 
 def child(kind: str, path: Path) -> None:
-    """Run one measurement in this process and print it as JSON."""
+    """Run one measurement in this process and print it as JSON (imports done before)."""
+    import haptic_settle.analysis.pipeline  # noqa: F401  (its imports are not measured)
+
     start = time.perf_counter()
     result = RUNS[kind](path)
     result['seconds'] = time.perf_counter() - start

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
-from rosbags.highlevel import AnyReader
+from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.typesys import Stores, get_typestore
 
 if TYPE_CHECKING:
@@ -194,6 +194,19 @@ def _scan_view(mcap: Path) -> _McapView:
     return view
 
 
+def _any_reader(source: Path) -> AnyReader:
+    """Open AnyReader; the Jazzy typestore (slow to build) only for bags without types."""
+    reader = AnyReader([source])
+    try:
+        reader.open()
+    except AnyReaderError as error:
+        if 'no type definitions' not in str(error):
+            raise
+        reader = AnyReader([source], default_typestore=get_typestore(Stores.ROS2_JAZZY))
+        reader.open()
+    return reader
+
+
 def _open_reader(path: Path, report: StreamReport, stack: ExitStack) -> tuple[AnyReader, bool]:
     """Open AnyReader on the bag; return it and whether it reads a record scan (no index).
 
@@ -222,14 +235,14 @@ def _open_reader(path: Path, report: StreamReport, stack: ExitStack) -> tuple[An
         if storage.suffix == '.mcap':
             candidates.append((_scan_view(storage), True, f'read the complete records of '
                                                           f'{storage.name} without its index'))
-    typestore = get_typestore(Stores.ROS2_JAZZY)
     errors = []
     for source, scan, note in candidates:
         try:
-            reader = stack.enter_context(AnyReader([source], default_typestore=typestore))
+            reader = _any_reader(source)
         except Exception as error:  # rosbags raises many types for damaged files
             errors.append(_one_line(error))
             continue
+        stack.callback(reader.close)
         if errors:
             report.problems.append(f'bag not readable as it is ({errors[0]}): {note}')
         return reader, scan

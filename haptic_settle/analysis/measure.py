@@ -112,12 +112,15 @@ def excitation_index(command: NDArray[np.float64], tau0: float, onset: int) -> i
 
 def delay_from_stamps(effort: NDArray[np.float64], command: NDArray[np.float64], start: int
                       ) -> int | None:
-    """Lag ``L`` minimizing ``mean |effort[j] - command[j - L]|`` over ``j >= start``."""
-    n = effort.size
+    """Lag ``L`` minimizing ``mean |effort[j] - command[j - L]|`` from the excitation on.
+
+    ``start`` is the excitation command ``s_e``; the window ``[s_e, s_e + 2 L_max]``
+    holds the applied step for every lag searched, which is what tells them apart.
+    """
+    stop = min(effort.size, start + 2 * MAX_DELAY_TICKS + 2)
     best, best_error = None, math.inf
-    for lag in range(min(MAX_DELAY_TICKS, n - start - 1) + 1):
-        first = max(start, lag)
-        difference = np.abs(effort[first:] - command[first - lag:n - lag])
+    for lag in range(min(MAX_DELAY_TICKS, start) + 1):
+        difference = np.abs(effort[start:stop] - command[start - lag:stop - lag])
         difference = difference[~np.isnan(difference)]
         if difference.size:
             error = float(difference.mean())
