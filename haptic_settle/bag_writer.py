@@ -29,7 +29,7 @@ from io import BytesIO
 from pathlib import Path
 
 from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError
-from rosbags.rosbag2.enums import StoragePlugin
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2.storage_mcap import McapReader, McapWriter
 from rosbags.typesys import Stores, get_typestore
 
@@ -138,15 +138,19 @@ class BagWriter:
     Args:
         path: The bag directory; it must not exist (see :meth:`resume`).
         topics: Topic name -> message type (e.g. ``'sensor_msgs/msg/JointState'``).
+        compress: Compress the MCAP chunks with zstd (MCAP storage compression, which
+            ``ros2 bag`` reads; joint states shrink about tenfold).
 
     Raises:
         BagError: The directory exists or cannot be created.
 
     """
 
-    def __init__(self, path, topics: Mapping[str, str] = TOPICS):
+    def __init__(self, path, topics: Mapping[str, str] = TOPICS, compress: bool = True):
         self.path = Path(path)
         self._writer = _CheckpointWriter(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compress:
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         try:
             self._writer.open()
         except (WriterError, OSError) as error:
@@ -158,7 +162,8 @@ class BagWriter:
         self._writer.checkpoint()
 
     @classmethod
-    def resume(cls, path, topics: Mapping[str, str] = TOPICS) -> 'BagWriter':
+    def resume(cls, path, topics: Mapping[str, str] = TOPICS,
+               compress: bool = True) -> 'BagWriter':
         """Reopen the bag at ``path`` to append to it, recovering it if it was cut short.
 
         Every readable message is copied into a new MCAP file, which then replaces the
@@ -174,7 +179,7 @@ class BagWriter:
         if scratch.exists():
             shutil.rmtree(scratch)
         scratch.mkdir()
-        fresh = cls(scratch / mcap.stem, topics)
+        fresh = cls(scratch / mcap.stem, topics, compress)
         for topic, timestamp, data in _readable_messages(path):
             if topic in fresh.connections:
                 fresh.write(topic, timestamp, data)
