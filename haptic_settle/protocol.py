@@ -224,7 +224,7 @@ class StaircaseSchedule(Schedule):
             mean = self._finished_column_trials / self._columns_done
         else:
             mean = self._column_trials + self.refine_steps
-        current = max(mean - self._column_trials, 1.0)
+        current = max(mean - (self._column_trials - 1), 1.0)  # the pending trial is counted
         return self._count + round(current + mean * (columns - self._columns_done - 1))
 
 
@@ -438,9 +438,16 @@ class Runner:
     def _begin_next(self) -> list:
         spec = self.schedule.next_trial()
         if spec is None:
+            # Done: leave the joint parked (at 0) and the driver's brake released.
             self.trial = None
             self.finished = True
-            return []
+            stiffness, damping = self.park_gains(self.total_delay(self.delay_ticks or 0))
+            actions = [SetParameters(WALL, {'stiffness': float(stiffness),
+                                            'damping': float(damping), 'setpoint': 0.0})]
+            if self.braked:
+                actions.append(SetParameters(DRIVER, {'brake_reset': True}))
+                self.braked = False
+            return actions
         setpoint = -self.settings.tau0 / spec.K
         self.trial = _Trial(spec, setpoint)
         actions = []

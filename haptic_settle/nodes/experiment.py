@@ -334,7 +334,11 @@ class Experiment(Node):
                 self._excite(action.torque)
             elif isinstance(action, Finished):
                 self._finished(action.result)
-        if self.runner.finished and not self.finished.done():
+        self._maybe_done()
+
+    def _maybe_done(self):
+        """Close the bag once the schedule is done and the last parameter calls answered."""
+        if self.runner.finished and not self._calls and not self.finished.done():
             self.bag.close()
             done = self.runner.schedule.done
             summary = progress_line(done, done, time.monotonic() - self._t_start,
