@@ -73,6 +73,7 @@ def main(argv=None):
     parser.add_argument('--exit-after', type=float, help='exit with code 0 after SECONDS')
     parser.add_argument('--ignore', action='append', default=[], choices=['SIGINT', 'SIGTERM'])
     parser.add_argument('--traceback-on-shutdown', action='store_true')
+    parser.add_argument('--exit-code', type=int, default=0, help='exit code after SIGINT')
     parser.add_argument('--wrap', action='store_true', help='run a child copy, ros2 run style')
     args, ros_args = parser.parse_known_args(argv)
     if args.wrap:
@@ -90,7 +91,7 @@ def main(argv=None):
             raise
     finally:
         rclpy.try_shutdown()
-    return 0
+    return args.exit_code
 
 
 if __name__ == '__main__':

@@ -16,8 +16,9 @@ A :class:`RosGraph` owns
 
 :meth:`RosGraph.close` always ends every process group (SIGINT, then SIGTERM, then
 SIGKILL: ``ros2 run``-style wrappers do not pass SIGTERM on) and returns the problems
-found: a node that died before it was told to stop, did not stop cleanly on SIGINT, or
-printed a Python traceback.  The ``ros_graph`` fixture (conftest.py) fails the test on
+found: a node that died before it was told to stop, did not stop cleanly on SIGINT (exit
+code 0, or 130 for interrupted work, see :data:`CLEAN_EXIT_CODES`), or printed a Python
+traceback.  The ``ros_graph`` fixture (conftest.py) fails the test on
 any of them.
 """
 
@@ -42,6 +43,9 @@ NODE_EXECUTABLES = ('joint_driver', 'virtual_wall', 'delay_injection', 'experime
 DOMAIN_IDS = range(100, 231)
 DOMAIN_LOCK_DIR = Path('/tmp/haptic_settle_domains')
 TRACEBACK = 'Traceback (most recent call last)'
+# Exit codes of a clean stop on SIGINT: done, or interrupted (128 + SIGINT, as a shell reports
+# Ctrl-C; the experiment node uses it for an experiment cut short with its bag intact).
+CLEAN_EXIT_CODES = (0, 128 + signal.SIGINT)
 PR_SET_PDEATHSIG = 1  # <sys/prctl.h>
 
 
@@ -184,11 +188,12 @@ class NodeProcess:
         """Describe what went wrong with this process (empty if nothing did)."""
         found = []
         code = self.popen.poll()
+        clean = CLEAN_EXIT_CODES if self.stop_signal == signal.SIGINT else (0,)
         if self.died():
             found.append(f'{self.label} died unexpectedly (exit code {code})')
         elif self.stop_signal not in (None, signal.SIGINT):
             found.append(f'{self.label} did not stop on SIGINT; ended by {self.stop_signal.name}')
-        elif code not in (None, 0):
+        elif code is not None and code not in clean:
             found.append(f'{self.label} exited with code {code}')
         if self.strays_signal is not None:
             found.append(f'processes of the group of {self.label} outlived it; ended by '

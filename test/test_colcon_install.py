@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from ros_harness import CLEAN_EXIT_CODES
 from ros_harness import NODE_EXECUTABLES as NODES
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -121,4 +122,4 @@ def test_installed_node_starts_and_stops_cleanly(workspace, ros_graph, node, con
     params_file = config and workspace.prefix / 'share' / PACKAGE / 'config' / config
     process = ros_graph.start(workspace.prefix / 'lib' / PACKAGE / node, params_file=params_file,
                               env=workspace.setup_env(), node=node)
-    assert ros_graph.stop(process) == 0
+    assert ros_graph.stop(process) in CLEAN_EXIT_CODES

@@ -81,6 +81,14 @@ def test_clean_stop_on_sigint(bare_graph):
 
 
 @pytest.mark.ros
+@pytest.mark.parametrize(('code', 'problem'), [(130, None), (3, 'exited with code 3')])
+def test_exit_code_after_sigint(bare_graph, code, problem):
+    """130 (interrupted, 128 + SIGINT) is a clean stop too; other non-zero codes are not."""
+    start_tiny(bare_graph, '--exit-code', str(code))
+    assert [problem in p for p in bare_graph.close()] == ([] if problem is None else [True])
+
+
+@pytest.mark.ros
 def test_crashing_node_fails_the_check(bare_graph):
     process = bare_graph.start(sys.executable, NODE, '--crash-after', '0.2', node=None)
     with pytest.raises(HarnessError, match='died unexpectedly'):
