@@ -148,10 +148,11 @@ class BagWriter:
 
     def __init__(self, path, topics: Mapping[str, str] = TOPICS, compress: bool = True):
         self.path = Path(path)
-        self._writer = _CheckpointWriter(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        if compress:
-            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         try:
+            self._writer = _CheckpointWriter(self.path, version=9,
+                                             storage_plugin=StoragePlugin.MCAP)
+            if compress:
+                self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
             self._writer.open()
         except (WriterError, OSError) as error:
             raise BagError(f'cannot create bag {self.path}: {error}') from None
@@ -180,10 +181,15 @@ class BagWriter:
             shutil.rmtree(scratch)
         scratch.mkdir()
         fresh = cls(scratch / mcap.stem, topics, compress)
-        for topic, timestamp, data in _readable_messages(path):
-            if topic in fresh.connections:
-                fresh.write(topic, timestamp, data)
-        fresh.checkpoint()
+        try:
+            for topic, timestamp, data in _readable_messages(path):
+                if topic in fresh.connections:
+                    fresh.write(topic, timestamp, data)
+            fresh.checkpoint()
+        except BaseException:
+            fresh.close()
+            shutil.rmtree(scratch)
+            raise
         storage = fresh._writer.storage
         os.replace(storage.path, mcap)
         storage.path = mcap
@@ -233,10 +239,10 @@ def _mcap_path(path: Path) -> Path:
 
 def _readable_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
     """Yield (topic, log time, data) of every message of the bag that can be read."""
-    reader = Reader(path)
     try:
+        reader = Reader(path)
         reader.open()
-    except (ReaderError, KeyError, ValueError):
+    except (ReaderError, FileNotFoundError, KeyError, ValueError):
         yield from _salvage(_mcap_path(path))
         return
     try:

@@ -1,0 +1,205 @@
+"""The crash-safe MCAP bag.
+
+Readable by rosbags after every checkpoint, after SIGKILL and after a cut (once
+recovered), and resumable without losing a message.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader, ReaderError
+
+from haptic_settle import bag_writer
+from haptic_settle.bag_writer import (
+    JOINT_STATE,
+    TYPESTORE,
+    BagError,
+    BagWriter,
+    read_trials,
+    recover,
+)
+
+JointState = TYPESTORE.types[JOINT_STATE]
+Time = TYPESTORE.types['builtin_interfaces/msg/Time']
+Header = TYPESTORE.types['std_msgs/msg/Header']
+TICKS = 400
+
+
+def state(tick: int) -> bytes:
+    message = JointState(header=Header(stamp=Time(sec=tick // 1000,
+                                                  nanosec=tick % 1000 * 1_000_000),
+                                       frame_id=''),
+                         name=['joint5'], position=np.array([tick * 1e-3]),
+                         velocity=np.array([0.0]), effort=np.array([1.0]))
+    return bytes(TYPESTORE.serialize_cdr(message, JOINT_STATE))
+
+
+def write_trial(bag: BagWriter, trial: int) -> None:
+    """One trial's worth of messages and its /trials record, then a checkpoint."""
+    first = trial * TICKS
+    for tick in range(first, first + TICKS):
+        bag.write('/joint_states', tick * 1_000_000, state(tick))
+        bag.write('/joint_command', tick * 1_000_000, state(tick))
+    bag.write_json('/trials', (first + TICKS) * 1_000_000,
+                   {'trial': trial, 'start_ns': first * 1_000_000,
+                    'end_ns': (first + TICKS - 1) * 1_000_000, 'verdict': 'settled'})
+    bag.checkpoint()
+
+
+def messages(path):
+    with Reader(path) as reader:
+        return [(c.topic, t, bytes(d)) for c, t, d in reader.messages()]
+
+
+def assert_trials_intact(path, trials):
+    """Every listed trial is in /trials and all its samples are in the bag."""
+    _, records = read_trials(path)
+    assert [r['trial'] for r in records] == list(trials)
+    stamps = {t for topic, t, _ in messages(path) if topic == '/joint_states'}
+    for record in records:
+        window = range(record['start_ns'], record['end_ns'] + 1, 1_000_000)
+        assert set(window) <= stamps
+
+
+def test_round_trip_one_mcap_file_with_every_message(tmp_path):
+    path = tmp_path / 'bag'
+    with BagWriter(path) as bag:
+        bag.write_json('/trials', 0, {'event': 'config', 'tau0': 15.0})
+        for trial in range(3):
+            write_trial(bag, trial)
+    assert sorted(p.name for p in path.iterdir()) == ['bag.mcap', 'metadata.yaml']
+    with Reader(path) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts['/joint_states'] == counts['/joint_command'] == 3 * TICKS
+    assert counts['/trials'] == 4
+    read = [m for m in messages(path) if m[0] == '/joint_states']
+    assert read[5] == ('/joint_states', 5_000_000, state(5))
+    config, records = read_trials(path)
+    assert config == {'event': 'config', 'tau0': 15.0}
+    assert [r['trial'] for r in records] == [0, 1, 2]
+    text = (path / 'metadata.yaml').read_text()
+    assert 'storage_identifier: mcap' in text and 'relative_file_paths:\n  - bag.mcap' in text
+
+
+def test_every_checkpoint_leaves_a_readable_bag_while_writing_goes_on(tmp_path):
+    path = tmp_path / 'bag'
+    bag = BagWriter(path)
+    assert messages(path) == []                       # readable from the start
+    write_trial(bag, 0)
+    assert_trials_intact(path, [0])
+    bag.write('/joint_states', 10**12, state(10**6))  # not yet checkpointed: not on disk
+    assert_trials_intact(path, [0])
+    write_trial(bag, 1)
+    assert_trials_intact(path, [0, 1])
+    bag.close()
+    assert len([m for m in messages(path) if m[0] == '/joint_states']) == 2 * TICKS + 1
+
+
+WRITER = """
+import sys, time
+sys.path.insert(0, {test_dir!r})
+from test_bag_writer import BagWriter, write_trial
+bag = BagWriter(sys.argv[1])
+trial = 0
+while True:
+    write_trial(bag, trial)
+    print(trial, flush=True)
+    trial += 1
+"""
+
+
+@pytest.mark.parametrize('kill_after', [0.7, 1.3])
+def test_sigkill_leaves_a_readable_bag_with_every_finished_trial(tmp_path, kill_after):
+    path = tmp_path / 'bag'
+    code = WRITER.format(test_dir=str(Path(__file__).parent))
+    process = subprocess.Popen([sys.executable, '-c', code, str(path)],
+                               stdout=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not path.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(kill_after)
+    process.send_signal(signal.SIGKILL)
+    printed = process.communicate()[0].split()
+    assert process.returncode == -signal.SIGKILL
+    _, records = read_trials(path)                    # rosbags reads it as it is
+    finished = [int(t) for t in printed]
+    assert len(records) >= len(finished) >= 1
+    assert_trials_intact(path, range(len(records)))
+
+
+def test_a_cut_bag_is_refused_clearly_and_recovered(tmp_path):
+    path = tmp_path / 'bag'
+    with BagWriter(path) as bag:
+        for trial in range(4):
+            write_trial(bag, trial)
+    mcap = path / 'bag.mcap'
+    size = mcap.stat().st_size
+    os.truncate(mcap, int(size * 0.6))
+    with pytest.raises(BagError, match='cannot read bag'):
+        read_trials(path)
+    count = recover(path)
+    _, records = read_trials(path)
+    assert 1 <= len(records) < 4
+    assert_trials_intact(path, range(len(records)))
+    assert count == len(messages(path))
+    assert not (path / '.resume').exists()
+
+
+def test_a_checkpoint_cut_mid_write_is_recovered(tmp_path, monkeypatch):
+    path = tmp_path / 'bag'
+    bag = BagWriter(path)
+    write_trial(bag, 0)
+    write_trial(bag, 1)
+    real_pwrite = os.pwrite
+    calls = []
+
+    def dying_pwrite(fd, data, offset):
+        calls.append(len(data))
+        if len(calls) == 2:                           # the block after the zeroed opcode
+            real_pwrite(fd, bytes(data[:len(data) // 2]), offset)
+            raise KeyboardInterrupt('killed in the middle of the checkpoint')
+        return real_pwrite(fd, data, offset)
+
+    monkeypatch.setattr(bag_writer.os, 'pwrite', dying_pwrite)
+    with pytest.raises(KeyboardInterrupt):
+        write_trial(bag, 2)
+    monkeypatch.undo()
+    with pytest.raises((ReaderError, BagError)):
+        read_trials(path)
+    recover(path)
+    assert_trials_intact(path, [0, 1])
+
+
+def test_resume_appends_after_the_old_messages(tmp_path):
+    path = tmp_path / 'bag'
+    with BagWriter(path) as bag:
+        bag.write_json('/trials', 0, {'event': 'config'})
+        write_trial(bag, 0)
+    before = messages(path)
+    with BagWriter.resume(path) as bag:
+        write_trial(bag, 1)
+    after = messages(path)
+    assert after[:len(before)] == before
+    assert_trials_intact(path, [0, 1])
+    assert sorted(p.name for p in path.iterdir()) == ['bag.mcap', 'metadata.yaml']
+    assert json.loads(json.dumps(read_trials(path)[0])) == {'event': 'config'}
+
+
+def test_bad_paths_give_one_line_errors(tmp_path):
+    (tmp_path / 'exists').mkdir()
+    with pytest.raises(BagError, match='exists already'):
+        BagWriter(tmp_path / 'exists')
+    with pytest.raises(BagError, match='no such bag directory'):
+        BagWriter.resume(tmp_path / 'missing')
+    junk = tmp_path / 'junk'
+    junk.mkdir()
+    (junk / 'junk.mcap').write_bytes(b'not an mcap file at all')
+    with pytest.raises(BagError, match='not an MCAP file'):
+        recover(junk)
