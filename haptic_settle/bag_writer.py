@@ -24,6 +24,7 @@ MCAP file that then atomically replaces the old one, and recording continues in 
 import json
 import os
 import shutil
+import time
 from collections.abc import Iterator, Mapping
 from io import BytesIO
 from pathlib import Path
@@ -49,6 +50,8 @@ TOPICS = {
     '/driver_status': STRING,
 }
 TRIALS_TOPIC = '/trials'
+#: Seconds between refreshes of ``metadata.yaml`` at checkpoints.
+METADATA_INTERVAL = 2.0
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 #: MCAP opcodes that end the data section (footer, data end).
@@ -112,6 +115,7 @@ class _CheckpointMcapWriter(McapWriter):
         data_end = self.bio.tell()
         super().close(version, metadata)
         self.bio = _FileTail(self.fd, data_end)
+        self.version, self.metadata = version, metadata
 
     def release(self) -> None:
         """Close the file (after a checkpoint)."""
@@ -161,6 +165,7 @@ class BagWriter:
             for topic, msgtype in topics.items()
         }
         self._writer.checkpoint()
+        self._metadata_written = time.monotonic()
 
     @classmethod
     def resume(cls, path, topics: Mapping[str, str] = TOPICS,
@@ -185,7 +190,7 @@ class BagWriter:
             for topic, timestamp, data in _readable_messages(path):
                 if topic in fresh.connections:
                     fresh.write(topic, timestamp, data)
-            fresh.checkpoint()
+            fresh._writer.checkpoint()
         except BaseException:
             fresh.close()
             shutil.rmtree(scratch)
@@ -195,7 +200,7 @@ class BagWriter:
         storage.path = mcap
         fresh._writer.metapath = path / 'metadata.yaml'
         fresh.path = path
-        fresh.checkpoint()
+        fresh._writer.checkpoint()
         shutil.rmtree(scratch)
         return fresh
 
@@ -209,14 +214,25 @@ class BagWriter:
         self.write(topic, timestamp, TYPESTORE.serialize_cdr(message, STRING))
 
     def checkpoint(self) -> None:
-        """Make everything written so far durable: summary, footer and metadata.yaml."""
-        self._writer.checkpoint()
+        """Make everything written so far durable: MCAP summary and footer, metadata.yaml.
+
+        ``metadata.yaml`` (two YAML dumps, the slow part) is refreshed at most every
+        :data:`METADATA_INTERVAL` seconds; between refreshes only its message counts lag
+        (readers take the messages from the MCAP file, whose summary is always current).
+        """
+        now = time.monotonic()
+        storage = self._writer.storage
+        if now - self._metadata_written < METADATA_INTERVAL:
+            storage.close(storage.version, storage.metadata)
+        else:
+            self._writer.checkpoint()
+            self._metadata_written = now
 
     def close(self) -> None:
-        """Checkpoint and close the bag."""
+        """Checkpoint (with ``metadata.yaml``) and close the bag."""
         if self._writer.storage is None:
             return
-        self.checkpoint()
+        self._writer.checkpoint()
         self._writer.storage.release()
         self._writer.storage = None
 

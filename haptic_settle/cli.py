@@ -14,6 +14,7 @@ COMMAND_MODULES = (
     'haptic_settle.theory_cli',
     'haptic_settle.analysis.cli',
     'haptic_settle.bringup',
+    'haptic_settle.demo',
 )
 
 

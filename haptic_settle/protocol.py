@@ -510,7 +510,9 @@ class Runner:
             trial.onset_ns = stamp_ns + d * self._period_ns
             trial.last_ns = trial.onset_ns - self._period_ns
             actions = []
-            for recent_ns, position, _ in self._recent:
+            for recent_ns, position, _ in list(self._recent):
+                if self.trial is not trial:
+                    break                     # the buffered samples already ended it
                 if recent_ns >= trial.onset_ns:
                     actions += self._record(recent_ns, position)
             return actions

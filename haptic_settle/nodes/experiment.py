@@ -63,7 +63,7 @@ from haptic_settle.protocol import (
     progress_line,
 )
 
-RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 """QoS of the recording subscriptions: reliable with a deep queue (nothing is dropped
@@ -234,7 +234,7 @@ class Experiment(Node):
             'wall_node': declare(self, 'wall_node', 'virtual_wall', 'wall node name'),
             'delay_node': declare(self, 'delay_node', 'delay_injection', 'delay node name'),
             'driver_node': declare(self, 'driver_node', 'joint_driver', 'driver node name'),
-            'service_timeout': declare(self, 'service_timeout', 5.0,
+            'service_timeout': declare(self, 'service_timeout', 30.0,
                                        'answer to a parameter change within, s', 0.01, 3600.0),
             'exit_when_done': declare(self, 'exit_when_done', True,
                                       'end the node after the last trial'),
@@ -319,8 +319,8 @@ class Experiment(Node):
         now = time.monotonic()
         for action, (future, since) in list(self._calls.items()):
             if now - since > self.config['service_timeout']:
+                self._calls.pop(action, None)
                 future.cancel()
-                del self._calls[action]
                 self._execute(self.runner.on_parameters(
                     action, False, f'no answer within {self.config["service_timeout"]} s'))
 

@@ -1,0 +1,146 @@
+"""``haptic-settle demo``: the whole job on the built-in mock, start to finish.
+
+::
+
+    haptic-settle demo [--out DIR] [--full] [--domain-id N]
+
+1. starts the mock loop (``config/mock.yaml``: the LWR joint 5 of Sect. VI, I = 0.19 kg
+   m^2, T = 1 ms, intrinsic delay 2 ms, lockstep clock) as one process;
+2. runs the experiment node in this process (Sect. VI.A protocol, K steps of 200 Nm/rad
+   refined by 20 %), recording to ``DIR/bag``, with a progress bar;
+3. analyzes the bag (:func:`haptic_settle.analysis.analyze_bag`) into ``DIR/analysis``
+   and prints where the figures and the report are.
+
+Default: dampings 15, 25, 35 Nms/rad at added delays 0 and 2 ticks (a few minutes);
+``--full``: the paper's protocol, dampings 0..40 at added delays 0..6.  ``make demo``
+runs it.  The loop talks on ROS_DOMAIN_ID ``--domain-id`` (default: the environment's,
+else 77), localhost only.
+"""
+
+import math
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from haptic_settle.bringup import Loop, loop_parameters
+
+REDUCED = {'added_delays_ticks': [0, 2], 'damping_list': [15.0, 25.0, 35.0]}
+FULL = {'added_delays_ticks': list(range(7)), 'damping_list': [float(b) for b in range(41)]}
+DEFAULT_DOMAIN = 77
+
+
+def progress_bar(done: int, total: int, elapsed_s: float, width: int = 30) -> str:
+    """Return a one-line text progress bar: trials done of the (estimated) total, times."""
+    total = max(total, done, 1)
+    filled = round(width * done / total)
+    left = elapsed_s / done * (total - done) if done else math.nan
+    left_text = '?' if math.isnan(left) else f'{left:.0f} s'
+    return (f'[{"#" * filled}{"." * (width - filled)}] trial {done} of ~{total}, '
+            f'{elapsed_s:.0f} s elapsed, ~{left_text} left')
+
+
+def run_experiment(overrides: dict, bag: Path, env: dict, progress=None) -> dict:
+    """Run the experiment node in this process until its schedule is done.
+
+    ``overrides`` are experiment parameters (on top of the node's defaults);
+    ``progress(done, total)`` is called a few times a second.  Returns the verdict counts.
+
+    Raises:
+        KeyboardInterrupt: Ctrl-C (the bag is closed with every finished trial).
+
+    """
+    import rclpy
+    from rclpy.logging import LoggingSeverity, set_logger_level
+    from rclpy.parameter import Parameter
+
+    from haptic_settle.nodes.common import make_executor
+    from haptic_settle.nodes.experiment import Experiment
+
+    os.environ.update(env)
+    rclpy.init(args=['haptic-settle-demo'])
+    node = executor = None
+    try:
+        executor = make_executor()
+        parameters = {**overrides, 'bag': str(bag)}
+        node = Experiment(parameter_overrides=[Parameter(name, value=value)
+                                               for name, value in parameters.items()])
+        set_logger_level(node.get_logger().name, LoggingSeverity.WARN)
+        executor.add_node(node)
+        while not node.finished.done():
+            if not rclpy.ok():
+                raise KeyboardInterrupt
+            executor.spin_until_future_complete(node.finished, timeout_sec=0.25)
+            if progress is not None:
+                schedule = node.runner.schedule
+                progress(schedule.done, schedule.estimated_total())
+        return dict(node.runner.counts)
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown()
+
+
+def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys.stderr) -> dict:
+    """Run loop, experiment and analysis; return the analysis results (``results.json``)."""
+    from haptic_settle.analysis import analyze_bag
+
+    out = Path(out)
+    bag = out / 'bag'
+    analysis = out / 'analysis'
+    for previous in (bag, analysis):
+        if previous.exists():
+            print(f'demo: replacing the previous {previous}', file=stream)
+            shutil.rmtree(previous)
+    out.mkdir(parents=True, exist_ok=True)
+    if domain_id is None:
+        domain_id = int(os.environ.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN))
+    env = {'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+           'ROS_LOG_DIR': str(out / 'ros_log')}
+    overrides = FULL if full else REDUCED
+    print(f'demo: mock LWR joint 5 (lockstep), dampings {overrides["damping_list"][0]:g}..'
+          f'{overrides["damping_list"][-1]:g} Nms/rad, added delays '
+          f'{overrides["added_delays_ticks"]} ticks; bag {bag}', file=stream)
+    started = time.monotonic()
+
+    def show(done, total):
+        stream.write('\r' + progress_bar(done, total, time.monotonic() - started))
+        stream.flush()
+
+    with Loop(loop_parameters('mock.yaml'), layout='single', env=env,
+              log_dir=out / 'loop_log') as loop:
+        counts = run_experiment(overrides, bag, env, show)
+        ended = loop.poll()
+    stream.write('\n')
+    if ended:
+        raise OSError(f'the loop ended early (exit codes {ended}); see {out / "loop_log"}')
+    print(f'demo: {sum(counts.values())} trials ('
+          + ', '.join(f'{n} {v}' for v, n in counts.items() if n)
+          + f') in {time.monotonic() - started:.0f} s; analyzing', file=stream)
+    results = analyze_bag(bag, analysis)
+    for name, path in sorted(results.get('figures', {}).items()):
+        print(f'demo: figure {name}: {path}', file=stream)
+    print(f'demo: report {analysis / "report.md"}, numbers {analysis / "results.json"}',
+          file=stream)
+    return results
+
+
+def _run(args) -> int:
+    demo(Path(args.out), args.full, args.domain_id)
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add the ``demo`` sub-command."""
+    parser = subparsers.add_parser('demo', help='run the experiment on the mock and analyze it',
+                                   description=__doc__.split('\n\n')[0])
+    parser.add_argument('--out', default='demo_out', help='output directory (default demo_out)')
+    parser.add_argument('--full', action='store_true',
+                        help="the paper's whole protocol (dampings 0..40, added delays 0..6)")
+    parser.add_argument('--domain-id', type=int, default=None,
+                        help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else {DEFAULT_DOMAIN})')
+    parser.set_defaults(func=_run)
