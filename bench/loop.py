@@ -26,11 +26,12 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
-from haptic_settle.bringup import Loop, loop_parameters
+from haptic_settle.bringup import LAYOUTS, Loop, loop_parameters
 from haptic_settle.nodes.common import STATS_QOS, executor_names
 
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 WARM_UP_S = 3.0
+CLOCKS = ('lockstep', 'realtime')
 
 
 def cpu_seconds(pid):
@@ -125,10 +126,16 @@ def main():
                                                                              42)))
     parser.add_argument('--config', default='mock')
     parser.add_argument('--log-dir', type=Path, default=Path('/tmp/haptic_bench_loop'))
+    parser.add_argument('--clocks', nargs='+', choices=CLOCKS, default=CLOCKS,
+                        help='clocks to measure (default: both)')
+    parser.add_argument('--layouts', nargs='+', choices=LAYOUTS, default=LAYOUTS,
+                        help='layouts to measure (default: both)')
+    parser.add_argument('--executors', nargs='+', choices=executor_names(),
+                        default=executor_names(), help='executors (default: all here)')
     args = parser.parse_args()
     args.log_dir.mkdir(parents=True, exist_ok=True)
-    runs = [(clock, layout, executor) for clock in ('lockstep', 'realtime')
-            for layout in ('processes', 'single') for executor in executor_names()]
+    runs = [(clock, layout, executor) for clock in args.clocks
+            for layout in args.layouts for executor in args.executors]
     results = {}
     started = time.monotonic()
     for number, run in enumerate(runs, 1):
@@ -137,18 +144,30 @@ def main():
         print(f'run {number} of {len(runs)}: {" ".join(run)}'
               + (f' (about {left:.0f} s left)' if left else ''), flush=True)
         results[run] = measure(args, *run)
+    if 'lockstep' in args.clocks:
+        print_lockstep(args, results)
+    if 'realtime' in args.clocks:
+        print_realtime(args, results)
+
+
+def print_lockstep(args, results):
+    """Print the lockstep table."""
     print('\nlockstep (config/mock.yaml, d = 2): ticks per second')
-    for layout in ('processes', 'single'):
+    for layout in args.layouts:
         cells = []
-        for executor in executor_names():
+        for executor in args.executors:
             figures = results[('lockstep', layout, executor)]
             cells.append(f'{executor}: ' + (f"{figures['rate']:7.0f}" if 'rate' in figures
                                             else figures['error']))
         print(f'  {layout:9s}  ' + '   '.join(cells))
+
+
+def print_realtime(args, results):
+    """Print the realtime table."""
     print(f'\nrealtime 1 kHz, {args.duration:g} s per configuration')
     print('  layout     executor  rate/Hz  within 1 tick  latency p50/p99/max ms  CPU % per node')
-    for layout in ('processes', 'single'):
-        for executor in executor_names():
+    for layout in args.layouts:
+        for executor in args.executors:
             figures = results[('realtime', layout, executor)]
             if 'error' in figures:
                 print(f'  {layout:9s}  {executor:8s}  {figures["error"]}')

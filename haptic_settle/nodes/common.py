@@ -40,6 +40,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
 try:
@@ -79,6 +80,8 @@ STATS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 """QoS of the driver's ``tick_stats`` reports."""
 
 NS_PER_S = 1_000_000_000
+STOP_CHECK_S = 0.1
+"""How often a node process checks for SIGINT/SIGTERM (s)."""
 EXECUTORS = ('events', 'single')
 
 
@@ -181,9 +184,15 @@ def run_nodes(node_classes, args=None, prog=None):
     """Start ``node_classes`` in one process on one executor and spin until told to stop.
 
     The shared ``main()`` of the loop nodes (``--layout single`` passes all three).
-    SIGINT (Ctrl-C) and SIGTERM only set a flag that the spin loop checks between
-    callbacks, so no callback is cut in half and the node ends cleanly; a refused
-    start-up parameter is one line on stderr.
+    SIGINT (Ctrl-C) and SIGTERM only set a flag; a timer checks it every ``STOP_CHECK_S``
+    and completes the future the executor spins on, so no callback is cut in half and
+    the node ends cleanly; a refused start-up parameter is one line on stderr.
+
+    Spin strategy: ``spin_until_future_complete`` runs callback after callback inside
+    the executor (one call per ``STOP_CHECK_S`` instead of one ``spin_once`` per
+    callback: ~1.3x the lockstep ticks/s, bench/loop.py).  A busy EventsExecutor
+    (rclpy 7.1.6) does not return at its timeout, nor does ``spin()`` on a context
+    shutdown, hence the future.
 
     :param args: command line (default ``sys.argv``); ``--executor`` before ``--ros-args``.
     :returns: the process exit code (0, or 2 for a refused parameter or bad option).
@@ -205,11 +214,16 @@ def run_nodes(node_classes, args=None, prog=None):
             if stop:
                 return 0
             nodes.append(node_class())
-            executor.add_node(nodes[-1])
-        # spin_once in a loop: EventsExecutor.spin() (rclpy 7.1.6) returns neither on a
-        # context shutdown nor on executor.shutdown(), and holds the GIL while idle.
-        while not stop and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        stopped = Future()
+
+        def check_stop():
+            if stop and not stopped.done():
+                stopped.set_result(stop[0])
+        nodes[0].create_timer(STOP_CHECK_S, check_stop)
+        for node in nodes:
+            executor.add_node(node)
+        while not stopped.done() and not stop and rclpy.ok():
+            executor.spin_until_future_complete(stopped, timeout_sec=STOP_CHECK_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as error:
