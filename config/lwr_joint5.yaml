@@ -33,3 +33,30 @@ analysis:
   ros__parameters:
     threshold: 0.02             # 2 % settling band (Sect. IV); 0 = each trial's own
     joint: joint5               # joint picked out of joint_states ("" = the first)
+# The step-excitation experiment on the robot (Sect. VI.A): dampings 0..40 Nms/rad,
+# K steps of 200 Nm/rad refined by 20 %, 15 Nm steps, added delays 0..6 ms.
+experiment:
+  ros__parameters:
+    mode: protocol
+    added_delays_ticks: [0, 1, 2, 3, 4, 5, 6]
+    damping_list: [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0,
+                   14.0, 15.0, 16.0, 17.0, 18.0, 19.0, 20.0, 21.0, 22.0, 23.0, 24.0, 25.0,
+                   26.0, 27.0, 28.0, 29.0, 30.0, 31.0, 32.0, 33.0, 34.0, 35.0, 36.0, 37.0,
+                   38.0, 39.0, 40.0]
+    K_coarse_step: 200.0
+    K_max: 20000.0              # = the wall's stiffness_limit
+    tau0: 15.0
+    threshold: 0.02
+    hold_ticks: 50
+    hold_fraction: 0.25
+    trial_ticks: 2000
+    divergence: 1.5
+    rest_tolerance: 1.0e-3      # sensor noise and friction: rest to 0.1 % of the step
+    period: 0.001
+    intrinsic_delay_ticks: 2
+    inertia: 0.19
+    # The robot's stable region is 1/3..1/2 of the model's (Sect. VI.C): park with
+    # gains well inside it rather than the model's fastest-decay gains.
+    park_stiffness: 1000.0
+    park_damping: 10.0
+    bag: lwr_joint5_bag

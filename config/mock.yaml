@@ -32,3 +32,27 @@ analysis:
   ros__parameters:
     threshold: 0.02             # 2 % settling band (Sect. IV); 0 = each trial's own
     joint: joint5               # joint picked out of joint_states ("" = the first)
+# The step-excitation experiment (haptic_settle.nodes.experiment), Sect. VI.A protocol.
+experiment:
+  ros__parameters:
+    mode: protocol
+    added_delays_ticks: [0]     # paper: 0..6
+    damping_list: [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0,
+                   14.0, 15.0, 16.0, 17.0, 18.0, 19.0, 20.0, 21.0, 22.0, 23.0, 24.0, 25.0,
+                   26.0, 27.0, 28.0, 29.0, 30.0, 31.0, 32.0, 33.0, 34.0, 35.0, 36.0, 37.0,
+                   38.0, 39.0, 40.0]
+    K_coarse_step: 200.0        # Nm/rad, refined by 20 %
+    K_max: 100000.0             # = the wall's stiffness_limit
+    tau0: 15.0                  # Nm
+    threshold: 0.02
+    hold_ticks: 50
+    hold_fraction: 0.25
+    trial_ticks: 3000
+    divergence: 1.5
+    rest_tolerance: 1.0e-6      # exact mock: rest to 1e-6 of the step
+    period: 0.001
+    intrinsic_delay_ticks: 2
+    inertia: 0.19               # model for the parking gains
+    plant_damping: 0.0
+    plant_stiffness: 0.0
+    bag: lwr_mock_bag
