@@ -106,8 +106,15 @@ def write_params_file(parameters: dict, path) -> Path:
     """Write ``{node: {param: value}}`` as a ROS 2 parameters file; return its path."""
     path = Path(path)
     document = {node: {'ros__parameters': values} for node, values in parameters.items()}
-    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    path.write_text(yaml.dump(document, Dumper=_NoAliasDumper, sort_keys=False))
     return path
+
+
+class _NoAliasDumper(yaml.SafeDumper):
+    """Writes a value used twice (e.g. one joint list) twice: rcl refuses YAML aliases."""
+
+    def ignore_aliases(self, data):
+        return True
 
 
 def loop_commands(params_file, layout='processes', executor=None, ros_args=()) -> list:

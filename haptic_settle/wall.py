@@ -108,3 +108,79 @@ class VirtualWall:
         tau = -self.stiffness * (theta - self.setpoint) - velocity_term + self.excitation
         limit = self.limits.torque_limit
         return limit if tau > limit else -limit if tau < -limit else tau
+
+
+COMMAND_INTERFACES = ('joint_state', 'float64_multi_array')
+"""How the wall publishes its command: a ``sensor_msgs/JointState`` (``effort[0]``, stamped
+with the state it answers) or a ``std_msgs/Float64MultiArray`` for a ros2_control
+``forward_command_controller`` with the effort interface (one value per controller joint)."""
+
+
+def check_command_layout(interface: str, joint_name: str, command_joints, hold_efforts):
+    """Return why the wall's command settings are unusable, or ``None``.
+
+    ``float64_multi_array`` needs ``command_joints`` (the controller's joints, in its
+    order, no repeats) containing ``joint_name`` (unless that is ``''``: the first joint
+    of the states, checked when they arrive), and ``hold_efforts`` empty (zeros) or one
+    finite value per command joint.
+    """
+    if interface not in COMMAND_INTERFACES:
+        return f'command_interface must be one of {COMMAND_INTERFACES}, got {interface!r}'
+    if interface == 'joint_state':
+        return None
+    if not command_joints:
+        return "command_interface 'float64_multi_array' needs command_joints (the joints " \
+               "of the effort controller, in its order)"
+    if len(set(command_joints)) != len(command_joints):
+        return f'command_joints has repeated names: {list(command_joints)}'
+    if joint_name and joint_name not in command_joints:
+        return f'joint_name {joint_name!r} is not in command_joints {list(command_joints)}'
+    if hold_efforts and len(hold_efforts) != len(command_joints):
+        return (f'hold_efforts needs one value per command joint ({len(command_joints)}), '
+                f'got {len(hold_efforts)}')
+    if not all(math.isfinite(value) for value in hold_efforts):
+        return f'hold_efforts must be finite, got {list(hold_efforts)}'
+    return None
+
+
+class JointPicker:
+    """Finds the wall's joint in multi-joint states (as ``joint_state_broadcaster`` sends).
+
+    :param joint_name: the joint to pick; ``''`` picks the first (or only) one.
+    :param command_joints: for a Float64MultiArray command, the controller's joints in
+        order (the picked joint's slot is its index there); ``None`` for JointState.
+
+    :meth:`pick` is called with every state's ``name`` list; the lookup is cached while
+    the list stays the same.
+    """
+
+    def __init__(self, joint_name: str = '', command_joints=None):
+        self.joint_name = joint_name
+        self.command_joints = None if command_joints is None else list(command_joints)
+        self.names = None
+        self.index = self.slot = None
+        self.why = None
+
+    def pick(self, names) -> bool:
+        """Resolve ``index`` (in ``names``) and ``slot`` (in the command); False: refused.
+
+        A refusal leaves the reason in ``why``; it is re-evaluated only when ``names``
+        changes (``names`` is then a new list: compare it by identity to log once).
+        """
+        if names == self.names:
+            return self.index is not None
+        self.names = list(names)
+        self.index = self.slot = None
+        name = self.joint_name or (names[0] if names else None)
+        if name is None or name not in names:
+            self.why = (f'joint_name {self.joint_name!r} is not in the joint states '
+                        f'{list(names)}: no command published')
+            return False
+        if self.command_joints is not None and name not in self.command_joints:
+            self.why = (f'joint {name!r} is not in command_joints {self.command_joints}: '
+                        f'no command published')
+            return False
+        self.why = None
+        self.index = list(names).index(name)
+        self.slot = None if self.command_joints is None else self.command_joints.index(name)
+        return True

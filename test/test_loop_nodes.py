@@ -17,7 +17,7 @@ import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, String
+from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from haptic_settle.bringup import (
@@ -82,7 +82,8 @@ class Recorder:
     field, one element) are read from the little-endian CDR bytes.
     """
 
-    def __init__(self, graph, topic):
+    def __init__(self, graph, topic, joints=1, index=0):
+        self._effort_at = -8 * (joints - index)  # effort[index] of `joints` (the last field)
         self.by_tick = Messages()
         self.first = None
         self.last = -1
@@ -99,7 +100,7 @@ class Recorder:
             self.first = tick
         self.by_tick[tick] = raw
         self.last = max(self.last, tick)
-        effort, = EFFORT.unpack_from(raw, len(raw) - 8)
+        effort, = EFFORT.unpack_from(raw, len(raw) + self._effort_at)
         if self.first_nonzero_effort is None and effort != 0.0:
             self.first_nonzero_effort = tick
         if abs(effort - self._effort) > 1.0:
@@ -189,6 +190,74 @@ def replay_loop(stiffness, damping, intrinsic, added, excited_stamp, ticks):
         fifo.append(wall.torque(theta))
         joint.step(joint.check_torque(fifo.popleft()))
     return positions
+
+
+ROBOT_JOINTS = ['shoulder', 'joint5', 'wrist']
+COMMANDS_TOPIC = '/effort_controller/commands'
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_ros2_control_style_loop_reproduces_the_single_joint_response(ros_graph, tmp_path):
+    """Multi-joint states, Float64MultiArray commands on a controller topic: same response."""
+    stiffness, damping, intrinsic, added = 2000.0, 20.0, 1, 1
+    d = intrinsic + added
+    states = Recorder(ros_graph, 'joint_states', joints=3, index=1)
+    commands = ros_graph.subscribe(COMMANDS_TOPIC, Float64MultiArray, RECORD_QOS)
+    parameters = loop_parameters('mock', {
+        'joint_driver': {'intrinsic_delay_ticks': intrinsic, 'joint_names': ROBOT_JOINTS,
+                         'active_joint': 'joint5', 'command_interface': 'float64_multi_array'},
+        'delay_injection': {'delay_ticks': added},
+        'virtual_wall': {'stiffness': stiffness, 'damping': damping, 'joint_name': 'joint5',
+                         'command_interface': 'float64_multi_array',
+                         'command_joints': ROBOT_JOINTS, 'hold_efforts': [1.5, 0.0, -2.0]}})
+    params_file = write_params_file(parameters, tmp_path / 'loop.yaml')
+    remap = {'joint_command': COMMANDS_TOPIC}
+    for name in ('joint_driver', 'delay_injection', 'virtual_wall'):
+        ros_graph.start(name, params_file=params_file, remap=remap)
+    wait_recording(ros_graph, states)
+    excite(ros_graph)
+    n = 400
+    ros_graph.spin_until(lambda: states.first_nonzero_effort is not None, 20, 'the onset')
+    n0 = states.first_nonzero_effort  # the first tick the excitation acts at the plant
+    ros_graph.spin_until(lambda: states.last >= n0 + n, 25, 'the step response')
+    theta = states.by_tick
+    assert all(k in theta for k in range(n0 - d - 1, n0 + n)), 'the recording lost ticks'
+    assert theta[n0].name == ROBOT_JOINTS
+    others = [theta[k] for k in range(n0, n0 + n, 50)]
+    assert all(m.position[0] == m.position[2] == 0.0 == m.effort[0] == m.effort[2]
+               for m in others)  # the other joints are held still
+    measured = [theta[k].position[1] for k in range(n0, n0 + n)]
+    alpha, beta = stiffness * PERIOD ** 2 / INERTIA, damping * PERIOD / INERTIA
+    expected = discrete_step_response(alpha, beta, d, n) * TAU0 * PERIOD ** 2 / INERTIA
+    np.testing.assert_allclose(measured, expected, rtol=1e-9,
+                               atol=1e-9 * np.max(np.abs(expected)))
+    # exactly the single-joint loop (which test_lockstep_response_equals_theory shows is
+    # bit for bit this replay)
+    np.testing.assert_allclose(measured, replay_loop(stiffness, damping, intrinsic, added,
+                                                     n0 - d, n0 + n)[n0:], rtol=0, atol=1e-12)
+    sample = commands[-1].data
+    assert len(sample) == 3 and sample[0] == 1.5 and sample[2] == -2.0  # held efforts
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_wall_refuses_a_joint_name_missing_from_the_states(ros_graph, tmp_path):
+    commands = ros_graph.subscribe('joint_command', JointState, RECORD_QOS)
+    states = Recorder(ros_graph, 'joint_states', joints=3)
+    parameters = loop_parameters('mock', {
+        'joint_driver': {'joint_names': ROBOT_JOINTS},
+        'virtual_wall': {'joint_name': 'elbow'}})
+    params_file = write_params_file(parameters, tmp_path / 'loop.yaml')
+    for name in ('joint_driver', 'delay_injection'):
+        ros_graph.start(name, params_file=params_file)
+    wall = ros_graph.start('virtual_wall', params_file=params_file)
+    ros_graph.spin_until(lambda: "joint_name 'elbow' is not in the joint states" in
+                         wall.output(), 20, 'the refusal')
+    ros_graph.spin_for(1.0)
+    assert not commands, 'the wall published a command for a joint it does not have'
+    assert states.last == 0  # the lockstep driver still waits for the answer to state 0
+    assert wall.output().count('is not in the joint states') == 1  # said once, not per tick
 
 
 @pytest.mark.ros

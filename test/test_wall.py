@@ -4,7 +4,13 @@ import math
 
 import pytest
 
-from haptic_settle.wall import VirtualWall, WallLimits, check_wall_parameter
+from haptic_settle.wall import (
+    JointPicker,
+    VirtualWall,
+    WallLimits,
+    check_command_layout,
+    check_wall_parameter,
+)
 
 
 def test_spring_damper_law():
@@ -51,3 +57,43 @@ def test_accepts_limits_and_integers():
 def test_bad_limits_refused():
     with pytest.raises(ValueError, match='torque_limit'):
         VirtualWall(1.0, 0.0, limits=WallLimits(torque_limit=-1.0))
+
+
+def test_joint_picker_finds_the_joint_by_name_and_its_command_slot():
+    picker = JointPicker('joint5', ['joint5', 'shoulder'])
+    assert picker.pick(['shoulder', 'joint5', 'wrist'])
+    assert (picker.index, picker.slot) == (1, 0)
+    names = picker.names
+    assert picker.pick(['shoulder', 'joint5', 'wrist']) and picker.names is names  # cached
+    first = JointPicker()
+    assert first.pick(['a', 'b']) and (first.index, first.slot) == (0, None)
+
+
+@pytest.mark.parametrize('joint_name, command_joints, names, words', [
+    ('elbow', None, ['shoulder', 'joint5'], "joint_name 'elbow' is not in the joint states"),
+    ('', ['joint5'], ['shoulder', 'joint5'], "joint 'shoulder' is not in command_joints"),
+    ('', None, [], 'is not in the joint states'),
+])
+def test_joint_picker_refuses_with_a_reason(joint_name, command_joints, names, words):
+    picker = JointPicker(joint_name, command_joints)
+    assert not picker.pick(names)
+    assert words in picker.why and 'no command published' in picker.why
+    assert picker.index is None
+
+
+@pytest.mark.parametrize('interface, joint_name, command_joints, hold, words', [
+    ('effort', 'j', [], [], 'command_interface must be one of'),
+    ('float64_multi_array', 'j', [], [], 'needs command_joints'),
+    ('float64_multi_array', 'j', ['a', 'a', 'j'], [], 'repeated'),
+    ('float64_multi_array', 'j', ['a', 'b'], [], "joint_name 'j' is not in command_joints"),
+    ('float64_multi_array', 'j', ['a', 'j'], [1.0], 'one value per command joint'),
+    ('float64_multi_array', 'j', ['a', 'j'], [math.nan, 0.0], 'finite'),
+])
+def test_command_layout_refusals(interface, joint_name, command_joints, hold, words):
+    assert words in check_command_layout(interface, joint_name, command_joints, hold)
+
+
+def test_command_layout_accepted():
+    assert check_command_layout('joint_state', '', [], []) is None
+    assert check_command_layout('float64_multi_array', 'j', ['a', 'j'], [2.0, 0.0]) is None
+    assert check_command_layout('float64_multi_array', '', ['a', 'j'], []) is None

@@ -141,6 +141,16 @@ def declare(node, name, default, description, low=None, high=None, read_only=Fal
     return node.declare_parameter(name, default, descriptor).value
 
 
+def declare_list(node, name, kind, description) -> list:
+    """Declare a read-only array parameter of ``kind`` (e.g. ``Parameter.Type.STRING_ARRAY``).
+
+    Returns its value, ``[]`` when not set (rclpy cannot type an empty default).
+    """
+    descriptor = ParameterDescriptor(description=description, read_only=True,
+                                     type=kind.value)
+    return list(node.declare_parameter(name, kind, descriptor).value or [])
+
+
 def integers_as_doubles(node):
     """Let ``ros2 param set node x 100`` set a double parameter (100 -> 100.0).
 

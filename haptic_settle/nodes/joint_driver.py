@@ -39,6 +39,24 @@ the reset are not applied (zero torque), so the wall takes over without a kick f
 stale states (the first clean command arrives ``d + 1`` ticks after the reset).  In
 lockstep the loop keeps its one-command-per-state rhythm while braked.
 
+ros2_control-like mode (issue 7; read-only parameters, defaults = one joint):
+
+- ``joint_names`` (default ``[joint_name]``): the joints ``joint_states`` lists (as
+  ``joint_state_broadcaster`` publishes them); ``active_joint`` (default ``''``: the
+  first) is the simulated one, every other joint is held still at 0 rad, 0 Nm.
+- ``command_interface``: ``joint_state`` (default; the command's effort is taken by
+  the active joint's name, or ``effort[0]`` of an unnamed one) or
+  ``float64_multi_array``: ``joint_command`` is a ``std_msgs/Float64MultiArray`` with
+  one effort per ``joint_names`` entry (a ``forward_command_controller`` of those
+  joints), the active joint's value is applied, the others are ignored (held still);
+  another length brakes with the reason.  Lockstep only (the realtime statistics need
+  stamps).  Such a command has no stamp: the driver *counts* answers -- the one command
+  that arrives while it waits is the answer to the outstanding state (the wall sends
+  one command per state).  The physics and so the response are the same as with
+  stamped commands; what is lost is what needs the stamp: the measured loop delay
+  (``loop_delay_ticks`` is null) and the reset filter (after a reset, answers to
+  pre-reset states still inside the delay line are applied).
+
 Tick statistics (``tick_stats``, std_msgs/String JSON, and the log, every
 ``stats_interval`` s): ticks, achieved rate, measured loop delay ``d`` (ticks, from the
 stamps), and in realtime the share of ticks that had a fresh, in-sequence command
@@ -57,7 +75,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from haptic_settle.mock_joint import MockJoint, Realism, SafetyLimits
@@ -69,6 +87,7 @@ from haptic_settle.nodes.common import (
     STATS_QOS,
     STATUS_QOS,
     declare,
+    declare_list,
     integers_as_doubles,
     period_ns,
     run_nodes,
@@ -78,6 +97,7 @@ from haptic_settle.nodes.common import (
 )
 
 CLOCKS = ('lockstep', 'realtime')
+COMMAND_INTERFACES = ('joint_state', 'float64_multi_array')
 LATENCY_BIN_NS = 10_000
 """Resolution of the latency histogram (10 us)."""
 
@@ -178,6 +198,27 @@ class JointDriver(Node):
         self.stats_interval = declare(self, 'stats_interval', 1.0,
                                       'tick statistics report interval, s', 0.01, 3600.0,
                                       read_only=True)
+        joint_names = declare_list(self, 'joint_names', Parameter.Type.STRING_ARRAY,
+                                   'joints in joint_states (default: [joint_name])')
+        self.joint_names = joint_names or [self.joint_name]
+        active = declare(self, 'active_joint', '',
+                         "the simulated joint of joint_names ('': the first)", read_only=True)
+        self.active_joint = active or self.joint_names[0]
+        self.command_interface = declare(self, 'command_interface', 'joint_state',
+                                         'joint_state | float64_multi_array', read_only=True)
+        if len(set(self.joint_names)) != len(self.joint_names):
+            raise ValueError(f'joint_names has repeated names: {self.joint_names}')
+        if self.active_joint not in self.joint_names:
+            raise ValueError(f'active_joint {self.active_joint!r} is not in joint_names '
+                             f'{self.joint_names}')
+        self._active = self.joint_names.index(self.active_joint)
+        if self.command_interface not in COMMAND_INTERFACES:
+            raise ValueError(f'command_interface must be one of {COMMAND_INTERFACES}, '
+                             f'got {self.command_interface!r}')
+        self._counted = self.command_interface == 'float64_multi_array'
+        if self._counted and self.clock_mode != 'lockstep':
+            raise ValueError("command_interface 'float64_multi_array' needs clock lockstep "
+                             '(the realtime statistics need stamped commands)')
         if self.clock_mode not in CLOCKS:
             raise ValueError(f'clock must be one of {CLOCKS}, got {self.clock_mode!r}')
         if self.clock_mode == 'realtime' and self.intrinsic < 1:
@@ -199,8 +240,12 @@ class JointDriver(Node):
         self._armed = False
         self._reported_braked = False
 
-        self._state = JointState(name=[self.joint_name], position=[initial], velocity=[0.0],
-                                 effort=[0.0])
+        count = len(self.joint_names)
+        self._state = JointState(name=list(self.joint_names), position=[0.0] * count,
+                                 velocity=[0.0] * count, effort=[0.0] * count)
+        self._state.position[self._active] = initial
+        self._command_names = None
+        self._command_index = 0
         self._state_pub = self.create_publisher(JointState, 'joint_states', STATE_QOS)
         self._status_pub = self.create_publisher(String, 'driver_status', STATUS_QOS)
         self._stats_pub = self.create_publisher(String, 'tick_stats', STATS_QOS)
@@ -212,8 +257,12 @@ class JointDriver(Node):
             self._t0_ns = 0
             self._waiting_since = None
             self._resent_at = None
-            self.create_subscription(JointState, 'joint_command', self._on_command_lockstep,
-                                     LATCHED_QOS)
+            if self._counted:
+                self.create_subscription(Float64MultiArray, 'joint_command',
+                                         self._on_array_lockstep, LATCHED_QOS)
+            else:
+                self.create_subscription(JointState, 'joint_command',
+                                         self._on_command_lockstep, LATCHED_QOS)
             self.create_timer(min(max(self.command_timeout / 4, 1e-3), RESEND_S), self._watchdog)
         else:
             self._t0_ns = time.time_ns()
@@ -245,7 +294,8 @@ class JointDriver(Node):
         """
         if stamp_tick is None:
             return self.joint.check_torque(0.0)
-        self.stats.delay(self.tick - stamp_tick)
+        if not self._counted:
+            self.stats.delay(self.tick - stamp_tick)
         if stamp_tick <= self._reset_tick:
             torque = 0.0
         return self.joint.check_torque(torque)
@@ -255,10 +305,19 @@ class JointDriver(Node):
 
     def _fill_state(self, effort):
         state = self._state
+        active = self._active
         set_stamp(state.header.stamp, self._t0_ns + self.tick * self._period_ns)
-        state.position[0] = self.joint.measured_position()
-        state.velocity[0] = self.joint.velocity
-        state.effort[0] = effort
+        state.position[active] = self.joint.measured_position()
+        state.velocity[active] = self.joint.velocity
+        state.effort[active] = effort
+
+    def _command_effort(self, msg):
+        """Return the active joint's effort of a JointState command (by name, else [0])."""
+        if msg.name != self._command_names:
+            self._command_names = list(msg.name)
+            self._command_index = (msg.name.index(self.active_joint)
+                                   if self.active_joint in msg.name else 0)
+        return msg.effort[self._command_index]
 
     def _check_braked(self):
         if self.joint.braked and not self._reported_braked:
@@ -343,10 +402,26 @@ class JointDriver(Node):
         stamp_tick = self._stamp_tick(msg.header.stamp)
         if self._waiting_since is None or stamp_tick > self.tick:
             return  # answers no outstanding state (an extra, or one from another run)
+        self._step_lockstep(self._command_effort(msg), stamp_tick)
+
+    def _on_array_lockstep(self, msg):
+        if self._waiting_since is None:
+            return  # answers no outstanding state (an extra)
+        if len(msg.data) != len(self.joint_names):
+            self.joint.brake(f'command has {len(msg.data)} efforts, expected one per '
+                             f'joint_names entry ({len(self.joint_names)})')
+            torque = 0.0
+        else:
+            torque = msg.data[self._active]
+        # Counted, not stamped: this is the answer to the outstanding state `tick`.
+        self._step_lockstep(torque, self.tick)
+
+    def _step_lockstep(self, torque, stamp_tick):
+        """Take the answer to the outstanding state, step the joint, publish the next state."""
         self._waiting_since = None
         self._resent_at = None
         self._armed = True
-        self._fifo.append((msg.effort[0], stamp_tick))
+        self._fifo.append((torque, stamp_tick))
         if not self._fifo_length:
             self._torque = self._apply(*self._fifo.popleft())
         self.joint.step(self._torque)
@@ -373,7 +448,7 @@ class JointDriver(Node):
     def _on_command_realtime(self, msg):
         now = time.time_ns()
         stamp_tick = self._stamp_tick(msg.header.stamp)
-        self._newest = (msg.effort[0], stamp_tick)
+        self._newest = (self._command_effort(msg), stamp_tick)
         self._newest_arrival = now
         if 0 <= self.tick - stamp_tick < len(self._published_ns):
             self.stats.latency(now - self._published_ns[stamp_tick % len(self._published_ns)])

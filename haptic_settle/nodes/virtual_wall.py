@@ -13,23 +13,46 @@ Parameters: ``stiffness`` K (Nm/rad, ``0..stiffness_limit``), ``damping`` B (Nms
 type or a gain above its limit is refused with a reason and the old values stay in
 force.  An integer given for a double parameter is taken as that double.  The
 excitation in force is the last one received (0 at start).
+
+ros2_control interop (issue 7; all read-only, defaults = the single-joint loop):
+
+- ``joint_name`` (default ``''``: the first/only joint): the joint picked by name out of
+  a multi-joint JointState (as ``joint_state_broadcaster`` publishes).  A name missing
+  from the states is refused with one error line (repeated only when the name list
+  changes) and no command is published: a driver waiting for it brakes on its
+  ``command_timeout``.
+- ``command_interface``: ``joint_state`` (default: JointState with ``name=[joint]``,
+  ``effort=[tau]``, stamped) or ``float64_multi_array``: ``std_msgs/Float64MultiArray``
+  for a ``forward_command_controller`` with the effort interface, ``data`` = one effort
+  per ``command_joints`` entry (the controller's joints in its order), the wall's joint
+  getting ``tau`` and every other joint its ``hold_efforts`` value (default 0 Nm).
+  Such a command has no header: a lockstep driver takes it as the answer to the state
+  it is waiting for (the wall sends one command per state it receives).  Remap
+  ``joint_command`` to the controller's topic (e.g. ``/effort_controller/commands``).
 """
 
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, Float64MultiArray
 
 from haptic_settle.nodes.common import (
     COMMAND_QOS,
     EVENT_QOS,
     LATCHED_QOS,
     declare,
+    declare_list,
     integers_as_doubles,
     run_nodes,
     validating_callback,
 )
+from haptic_settle.wall import (
+    JointPicker,
+    WallLimits,
+    check_command_layout,
+    check_wall_parameter,
+)
 from haptic_settle.wall import VirtualWall as WallLaw
-from haptic_settle.wall import WallLimits, check_wall_parameter
 
 
 class VirtualWall(Node):
@@ -62,8 +85,30 @@ class VirtualWall(Node):
             lambda name, value: check_wall_parameter(name, value, limits)
             if name in ('stiffness', 'damping', 'setpoint') else None))
         self.add_post_set_parameters_callback(self._parameters_set)
-        self._command = JointState(effort=[0.0])
-        self._publisher = self.create_publisher(JointState, 'joint_command', COMMAND_QOS)
+        joint_name = declare(self, 'joint_name', '',
+                             "joint picked from the states by name ('': the first)",
+                             read_only=True)
+        interface = declare(self, 'command_interface', 'joint_state',
+                            'joint_state | float64_multi_array', read_only=True)
+        command_joints = declare_list(self, 'command_joints', Parameter.Type.STRING_ARRAY,
+                                      "float64_multi_array: the controller's joints, in order")
+        hold_efforts = declare_list(self, 'hold_efforts', Parameter.Type.DOUBLE_ARRAY,
+                                    'float64_multi_array: efforts of the other joints, Nm '
+                                    '(one per command joint; default 0)')
+        reason = check_command_layout(interface, joint_name, command_joints, hold_efforts)
+        if reason:
+            raise ValueError(reason)
+        self._array = interface == 'float64_multi_array'
+        self._picker = JointPicker(joint_name, command_joints if self._array else None)
+        self._refused_names = self._named_for = None
+        if self._array:
+            self._command = Float64MultiArray(
+                data=[float(v) for v in hold_efforts] or [0.0] * len(command_joints))
+            command_type = Float64MultiArray
+        else:
+            self._command = JointState(effort=[0.0])
+            command_type = JointState
+        self._publisher = self.create_publisher(command_type, 'joint_command', COMMAND_QOS)
         self.create_subscription(JointState, 'delayed_joint_states', self._on_state,
                                  LATCHED_QOS)
         self.create_subscription(Float64, 'excitation', self._on_excitation, EVENT_QOS)
@@ -83,11 +128,22 @@ class VirtualWall(Node):
             self.get_logger().warning(f'excitation ignored: {error}')
 
     def _on_state(self, msg):
+        picker = self._picker
+        if not picker.pick(msg.name):
+            if self._refused_names is not picker.names:
+                self._refused_names = picker.names
+                self.get_logger().error(picker.why)
+            return
         command = self._command
-        if not command.name:
-            command.name = list(msg.name)
-        command.header.stamp = msg.header.stamp
-        command.effort[0] = self.wall.torque(msg.position[0])
+        torque = self.wall.torque(msg.position[picker.index])
+        if self._array:
+            command.data[picker.slot] = torque
+        else:
+            if self._named_for is not picker.names:  # the name list changed
+                self._named_for = picker.names
+                command.name = [picker.names[picker.index]]
+            command.header.stamp = msg.header.stamp
+            command.effort[0] = torque
         self._publisher.publish(command)
 
 
