@@ -134,7 +134,7 @@ def test_closed_form_poles_at_d0_match_lapack():
     # alpha > 0: at alpha = beta = 0 the double pole at 1 is defective (no final value).
     alpha, beta = np.meshgrid(np.linspace(box[1] / 40, box[1], 40), np.linspace(0.0, box[3], 41))
     a, _ = closed_loop_matrices(alpha.ravel(), beta.ravel(), 0.0)
-    closed = _cubic_poles(a)
+    closed = _cubic_poles(a).T  # (point, pole)
     lapack = np.linalg.eigvals(a)
     distance = np.abs(closed[:, :, None] - lapack[:, None, :]).min(axis=2)
     assert np.all(distance <= 1e-9 * (1 + np.abs(closed)))

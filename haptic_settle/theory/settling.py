@@ -17,9 +17,12 @@ gives a decreasing bound ``B(k) = sum_i M_i |lambda_i|^k`` (for late-settling po
 ``_Modes._peak_amplitude``); after the first ``k`` with
 ``B(k) <= band`` nothing can leave the band, so the search for the last exit stops
 there, wherever that is.  The periods are scanned backwards from the horizon in
-windows evaluated from the same modal expansion (vectorized over periods, so a
-slowly decaying response costs no loop); the expansion is fitted to the exact sample
-recursion on the first periods and confirmed on the next ones.
+windows: the modal expansion gives the first ``dim`` periods of every segment of a
+window, the recurrence of the characteristic polynomial (the loop's own recursion)
+the rest, vectorized over points and segments, so a slowly decaying response costs
+no long loop; the expansion is fitted to the exact sample recursion on the first
+periods and confirmed on the next ones.  Arrays keep the points along their last
+axis, so that every numpy operation runs over the points.
 Unstable loops (spectral radius >= 1) cost ``inf``.
 """
 
@@ -38,7 +41,7 @@ from .response import (
     hold_schedule,
     steady_state,
 )
-from .stability import is_stable
+from .stability import is_stable, loop_polynomials
 
 __all__ = ['discrete_settling_cost', 'settling_cost', 'settling_costs_flat']
 
@@ -48,8 +51,10 @@ Array = NDArray[np.float64]
 _TIGHTEN = 48
 #: Length of the first backward window in front of the horizon (doubles each time,
 #: up to the maximum); the last exit is within 16 periods of it for 98 % of a map.
-_WINDOW = 16
+_WINDOW = 8
 _MAX_WINDOW = 2 ** 16
+#: Periods of a window evaluated from one modal seed by the loop's recurrence.
+_SEGMENT = 16
 #: Complex numbers per block of a modal window evaluation (memory bound).
 _BLOCK = 2 ** 22
 #: Matrix entries per chunk of points in the modal analysis (bounds memory at large d).
@@ -124,9 +129,16 @@ def _leaves_band(gamma: float, delta: float, e0: Array, dv: Array | None,
         return outside
     if gamma == 0.0 and delta == 0.0:  # quadratic: vertex at -dv/dF, value e0 - dv^2/(2 dF)
         with np.errstate(divide='ignore', invalid='ignore'):
-            vertex = -dv / dforce
-            interior = (vertex > 0.0) & (vertex < length)
-            return outside | (interior & (np.abs(e0 + 0.5 * dv * vertex) > band))
+            vertex = np.divide(dv, dforce)
+            np.negative(vertex, out=vertex)
+            interior = vertex > 0.0
+            interior &= vertex < length
+            vertex *= 0.5 * dv  # the value at the vertex, e0 + dv vertex / 2, in place
+            vertex += e0
+            np.abs(vertex, out=vertex)
+            interior &= vertex > band
+            outside |= interior
+            return outside
     peak = velocity_zero(gamma, delta, dv, dforce - delta * dv - gamma * e0)
     interior = peak < length
     if np.any(interior):
@@ -190,90 +202,85 @@ class _Modes:
 
     ``q`` runs over ``(dchi, dchi', dF)`` at the start of each part of a period
     (only ``dchi`` if discrete); ``horizon`` is the proven last period (exclusive)
-    in which the band can be left.  Attributes cover the stable points ``stable``.
+    in which the band can be left.  Attributes cover the stable points ``stable``,
+    along the last axis of every array (``poles``: mode, point; ``coefficients``:
+    mode, quantity, point), so that the operations run over the points.
     """
 
     def __init__(self, alpha: Array, beta: Array, delay: float, gamma: float, delta: float,
                  band: Array, discrete: bool):
         a, _ = closed_loop_matrices(alpha, beta, delay, gamma, delta)
         dim = a.shape[-1]
-        poles = _cubic_poles(a) if dim == 3 else np.linalg.eigvals(a)
-        self.stable = np.flatnonzero(np.abs(poles).max(axis=1) < 1.0)
+        poles = _cubic_poles(a) if dim == 3 else np.linalg.eigvals(a).T
+        self.stable = np.flatnonzero(np.abs(poles).max(axis=0) < 1.0)
         alpha, beta = alpha[self.stable], beta[self.stable]
         chi_inf = steady_state(alpha, gamma)
         simulator = LoopSimulator(alpha, beta, delay, gamma, delta)
         lengths = [part.length for part in simulator.schedule]
-        weights = np.array([1.0] if discrete else
-                           [w for length in lengths for w in (1.0, length, 0.5 * length ** 2)])
-        values = np.empty((alpha.size, dim + _CHECKS, weights.size))
+        weights = [1.0] if discrete else [w for length in lengths
+                                          for w in (1.0, length, 0.5 * length ** 2)]
+        values = np.empty((dim + _CHECKS, len(weights), alpha.size))
         for k in range(dim + _CHECKS):
             parts = _deviation(simulator.step(), chi_inf, gamma)
-            values[:, k] = np.stack([q for part in parts for q in part],
-                                    axis=1)[:, :weights.size]
-        self.poles = poles[self.stable]
+            for q, quantity in enumerate([x for part in parts for x in part][:len(weights)]):
+                values[k, q] = quantity
+        self.poles = np.ascontiguousarray(poles[:, self.stable])
         self.coefficients, self.proven = _fit(self.poles, values, dim)
         if dim == 3 and not self.proven.all():  # closed form not accurate: LAPACK there
             retry = np.flatnonzero(~self.proven)
-            self.poles[retry] = np.linalg.eigvals(a[self.stable[retry]])
-            self.coefficients[retry], self.proven[retry] = _fit(self.poles[retry],
-                                                                values[retry], 0)
+            self.poles[:, retry] = np.linalg.eigvals(a[self.stable[retry]]).T
+            self.coefficients[..., retry], self.proven[retry] = _fit(
+                self.poles[:, retry], values[..., retry], 0)
+        # P(z) = z^dim + p_1 z^(dim - 1) + ... + p_dim: -p_m, m = 1..dim, per point.
+        self.recurrence = -loop_polynomials(delay, gamma, delta).coefficients(alpha, beta).T[1:]
+        with np.errstate(divide='ignore'):  # a pole at 0: lambda^0 = 1, lambda^k ~ 0
+            log_radius = np.maximum(np.log(np.abs(self.poles)), -700.0)
+        self.log_poles = log_radius + 1j * np.angle(self.poles)
         limit = band[self.stable] * (1.0 - _MARGIN)
-        amplitude = np.abs(self.coefficients) @ weights
-        amplitude[~self.proven] = 0.0
-        self.horizon = self._horizon(amplitude, limit)
-        late = self.horizon > _TIGHTEN
-        if not discrete and late.any():  # worth a tighter bound
-            amplitude[late] = self._peak_amplitude(gamma, delta, simulator.schedule, late)
-            self.horizon[late] = self._horizon(amplitude[late], limit[late], late)
+        size = np.abs(self.coefficients)
+        amplitude = weights[0] * size[:, 0]
+        for q in range(1, len(weights)):
+            amplitude += weights[q] * size[:, q]
+        amplitude[:, ~self.proven] = 0.0
+        self.horizon = _horizon(amplitude, limit, log_radius)
+        late = np.flatnonzero(self.horizon > _TIGHTEN)
+        if not discrete and late.size:  # worth a tighter bound
+            self.horizon[late] = _horizon(
+                self._peak_amplitude(gamma, delta, simulator.schedule, late), limit[late],
+                log_radius[:, late])
 
     def _peak_amplitude(self, gamma: float, delta: float, schedule: Sequence[SubInterval],
-                        rows: NDArray[np.bool_]) -> Array:
+                        rows: NDArray[np.int64]) -> Array:
         """Per mode ``max_s |g(s)|``, ``g = c_chi p11 + c_v p12 + c_F g1``, over every hold.
 
         Evaluated on ``_GRID`` times plus the interpolation margin ``h^2/8 max|g''|``,
         with ``g'' = c_F - delta g' - gamma g`` and the energy bounds
         ``|g| <= |c_chi| + s |c_v| + s^2/2 |c_F|``, ``|g'| <= gamma s |c_chi| + |c_v| +
-        s |c_F|``.
+        s |c_F|``.  Returns shape ``(mode, row)``.
         """
-        peak = np.zeros((int(np.count_nonzero(rows)), self.poles.shape[1]))
+        coefficients = np.take(self.coefficients, rows, axis=2)
+        size = np.abs(coefficients)
+        peak = np.zeros((coefficients.shape[0], rows.size))
         for j, part in enumerate(schedule):
-            c = self.coefficients[rows][..., 3 * j:3 * j + 3]
-            size = np.abs(c)
+            # (Re c, Im c) interleaved along the points: one real product with the basis
+            pairs = np.ascontiguousarray(coefficients[:, 3 * j:3 * j + 3]).view(np.float64)
             s = np.linspace(0.0, part.length, _GRID)
             basis = free_response(gamma, delta, s)
-            values = (c[..., 0, None] * basis.p11 + c[..., 1, None] * basis.p12
-                      + c[..., 2, None] * basis.g1)
+            # einsum, not matmul: a multithreaded BLAS call costs more than it saves here
+            g = np.einsum('sq,iqm->sim', np.stack([basis.p11, basis.p12, basis.g1], axis=1),
+                          pairs)
+            g *= g
+            square = g[..., 0::2]
+            square += g[..., 1::2]
+            magnitude = np.sqrt(square.max(axis=0))
+            c = size[:, 3 * j:3 * j + 3]
             length = part.length
-            slope = gamma * length * size[..., 0] + size[..., 1] + length * size[..., 2]
-            value = size[..., 0] + length * size[..., 1] + 0.5 * length ** 2 * size[..., 2]
-            curvature = size[..., 2] + delta * slope + gamma * value
-            margin = (s[1] - s[0]) ** 2 / 8.0 * curvature
-            peak = np.maximum(peak, np.abs(values).max(axis=-1) + margin)
+            slope = gamma * length * c[:, 0] + c[:, 1] + length * c[:, 2]
+            value = c[:, 0] + length * c[:, 1] + 0.5 * length ** 2 * c[:, 2]
+            curvature = c[:, 2] + delta * slope + gamma * value
+            magnitude += (s[1] - s[0]) ** 2 / 8.0 * curvature
+            np.maximum(peak, magnitude, out=peak)
         return peak
-
-    def _horizon(self, amplitude: Array, limit: Array,
-                 rows: NDArray[np.bool_] | slice = slice(None)) -> NDArray[np.int64]:
-        """Smallest ``k`` with ``sum_i M_i |lambda_i|^k <= limit`` (bisection, monotone)."""
-        dim = amplitude.shape[1]
-        with np.errstate(divide='ignore', invalid='ignore'):
-            log_radius = np.maximum(np.log(np.abs(self.poles[rows])), -700.0)
-            each = np.log(dim * amplitude / limit[:, None]) / -log_radius
-            alone = np.log(amplitude / limit[:, None]) / -log_radius  # one mode's term
-        high = np.nanmax(np.where(amplitude > 0, each, 0.0), axis=1, initial=0.0)
-        high = np.ceil(np.clip(high, 0, 2 ** 62)).astype(np.int64)
-        low = np.nanmax(np.where(amplitude > 0, alone, 0.0), axis=1, initial=0.0)
-        # invariant: bound(high) <= limit < bound(low)
-        low = np.minimum(np.ceil(np.clip(low, 0, 2 ** 62)).astype(np.int64) - 1, high - 1)
-        open_ = np.flatnonzero(high - low > 1)
-        while open_.size:
-            middle = (low[open_] + high[open_]) // 2
-            bound = np.sum(amplitude[open_] * np.exp(middle[:, None] * log_radius[open_]),
-                           axis=1)
-            ok = bound <= limit[open_]
-            high[open_[ok]] = middle[ok]
-            low[open_[~ok]] = middle[~ok]
-            open_ = open_[high[open_] - low[open_] > 1]
-        return high
 
     def scan(self, gamma: float, delta: float, schedule: Sequence[SubInterval], band: Array,
              discrete: bool, index: NDArray[np.int64], first: NDArray[np.int64],
@@ -283,34 +290,111 @@ class _Modes:
         ``index`` numbers the stable points; ``record`` is indexed like the chunk.
         """
         width = int(count.max())
-        rows = max(1, _BLOCK // (width * self.poles.shape[1]))
         nparts = 1 if discrete else len(schedule)
+        length = min(width, _SEGMENT)
+        segments = -(-width // length)
+        rows = max(1, _BLOCK // (segments * length * self.poles.shape[0]))
+        offsets = np.arange(segments * length).reshape(segments, length, 1, 1)
         for block in np.array_split(np.arange(index.size), max(1, -(-index.size // rows))):
             local = index[block]
-            offset = np.arange(width)
-            periods = first[block, None] + offset
-            valid = offset < count[block, None]
-            poles = self.poles[local, None, :]
-            powers = np.cumprod(np.broadcast_to(poles, (block.size, width, poles.shape[2])),
-                                axis=1) * (poles ** (first[block, None, None] - 1))
-            values = (powers @ self.coefficients[local]).real
-            latest = np.full(periods.shape, -1)
+            values = self._window(local, first[block], segments, length)
+            outside = np.empty((segments, length, nparts, block.size), dtype=bool)
+            band_ = band[self.stable[local]]
             for j in range(nparts):
-                e0, dv, dforce = (values[..., 0], None, None) if discrete else \
-                    (values[..., 3 * j], values[..., 3 * j + 1], values[..., 3 * j + 2])
-                outside = _leaves_band(gamma, delta, e0, dv, dforce, schedule[j].length,
-                                       band[self.stable[local], None], discrete) & valid
-                latest = np.where(outside, periods * nparts + j, latest)
-            best = latest.max(axis=1)
-            hit = best >= 0
-            column = np.argmax(latest, axis=1)
-            part = np.where(hit, best % nparts, 0)
-            rows_ = np.arange(block.size)
+                e0, dv, dforce = (values[:, 0], None, None) if discrete else \
+                    (values[:, 3 * j], values[:, 3 * j + 1], values[:, 3 * j + 2])
+                outside[:, :, j] = _leaves_band(gamma, delta, e0, dv, dforce,
+                                                schedule[j].length, band_,
+                                                discrete).swapaxes(0, 1)
+            if np.any(count[block] < segments * length):
+                outside &= offsets < count[block]
+            # The latest hold outside the band: last true entry in (period, part) order.
+            flat = outside.reshape(-1, block.size)
+            latest = flat.shape[0] - 1 - np.argmax(flat[::-1], axis=0)
+            columns = np.arange(block.size)
+            hit = flat[latest, columns]
+            period, part = np.divmod(latest, nparts)
+            segment, offset = np.divmod(period, length)
             if discrete:
-                start = (values[rows_, column, 0],) * 3
+                start = (values[offset, 0, segment, columns],) * 3
             else:
-                start = [values[rows_, column, 3 * part + q] for q in range(3)]
-            record.update(self.stable[local], best // nparts, part, start, hit)
+                start = [values[offset, 3 * part + q, segment, columns] for q in range(3)]
+            record.update(self.stable[local], first[block] + period, part, start, hit)
+
+    def _window(self, local: NDArray[np.int64], first: NDArray[np.int64], segments: int,
+                length: int) -> Array:
+        """Deviations ``q_k`` at ``k = first + s length + j``, shape ``(length, q, s, point)``.
+
+        The expansion gives the first ``dim`` periods of each of the ``segments``; the
+        rest follows from the recurrence of the characteristic polynomial,
+        ``q_k = -(p_1 q_{k-1} + ... + p_dim q_{k-dim})``, the loop's own recursion in
+        ``dim`` products per quantity and period.  Points along the last axis.
+        """
+        log_poles = np.take(self.log_poles, local, axis=1)  # (mode, point)
+        dim, n = log_poles.shape
+        periods = first + length * np.arange(segments)[:, None]  # (segment, point)
+        # c_iq lambda_i^k at the segment starts, (mode, q, segment, point)
+        terms = np.take(self.coefficients, local, axis=2)[:, :, None] * np.exp(
+            periods * log_poles[:, None])[:, None]
+        poles = np.take(self.poles, local, axis=1)[:, None, None]
+        values = np.empty((length, terms.shape[1], segments, n))
+        seeds = min(dim, length)
+        for j in range(seeds):
+            if j:
+                terms *= poles
+            np.sum(terms.real, axis=0, out=values[j])
+        recurrence = np.take(self.recurrence, local, axis=1)
+        for j in range(seeds, length):
+            now = values[j]
+            np.multiply(values[j - 1], recurrence[0], out=now)
+            for m in range(1, dim):
+                now += values[j - 1 - m] * recurrence[m]
+        return values
+
+
+def _horizon(amplitude: Array, limit: Array, log_radius: Array) -> NDArray[np.int64]:
+    """Smallest ``k`` with ``sum_i M_i |lambda_i|^k <= limit`` (bisection, monotone).
+
+    ``amplitude`` (``M_i``) and ``log_radius`` (``log |lambda_i|``) have shape
+    ``(mode, point)``.
+    """
+    dim = amplitude.shape[0]
+    with np.errstate(divide='ignore', invalid='ignore'):
+        log_radius = np.maximum(log_radius, -700.0)
+        ratio = amplitude / limit
+        rate = -log_radius
+        each = np.log(dim * ratio) / rate
+        alone = np.log(ratio) / rate  # one mode's term alone
+    positive = amplitude > 0.0
+    # fmax ignores NaN: the largest of the modes' exponents, 0 if none
+    high = np.fmax.reduce(np.where(positive, each, 0.0), axis=0, initial=0.0)
+    high = np.ceil(np.clip(high, 0, 2 ** 62)).astype(np.int64)
+    low = np.fmax.reduce(np.where(positive, alone, 0.0), axis=0, initial=0.0)
+    # invariant: bound(high) <= limit < bound(low)
+    low = np.minimum(np.ceil(np.clip(low, 0, 2 ** 62)).astype(np.int64) - 1, high - 1)
+    # Bisection over the open points (dropped once a quarter of them has closed; a
+    # closed point stays closed, middle = low, until then).
+    open_ = np.flatnonzero(high - low > 1)
+    amplitude, log_radius = (np.take(q, open_, axis=1) for q in (amplitude, log_radius))
+    limit, lows, highs = limit[open_], low[open_], high[open_]
+    while open_.size:
+        middle = (lows + highs) // 2
+        terms = np.multiply(middle.astype(np.float64), log_radius)
+        np.exp(terms, out=terms)
+        terms *= amplitude
+        bound = terms[0]
+        for term in terms[1:]:  # the same order as a sum over the modes
+            bound += term
+        ok = bound <= limit
+        np.copyto(highs, middle, where=ok)
+        np.copyto(lows, middle, where=~ok)
+        closed = highs - lows <= 1
+        if 4 * np.count_nonzero(closed) >= open_.size:
+            high[open_[closed]] = highs[closed]
+            keep = np.flatnonzero(~closed)
+            open_, lows, highs, limit = (q[keep] for q in (open_, lows, highs, limit))
+            amplitude, log_radius = (np.take(q, keep, axis=1) for q in (amplitude, log_radius))
+    return high
 
 
 def _exit_time(gamma: float, delta: float, band: Array, record: _LastExit,
@@ -404,8 +488,8 @@ def _exact(alpha: Array, beta: Array, delay: float, gamma: float, delta: float, 
     modes = _Modes(alpha, beta, delay, gamma, delta, band, discrete)
     record = _LastExit(alpha.size)
     # Windows from the horizon backwards until an exit is found (period 0 is outside).
-    todo = np.arange(modes.stable.size)
-    end = modes.horizon.copy()
+    todo = np.flatnonzero(modes.proven)
+    end = modes.horizon[todo]
     window = _WINDOW
     while todo.size:
         first = np.maximum(end - window, 0)
@@ -425,7 +509,7 @@ def _exact(alpha: Array, beta: Array, delay: float, gamma: float, delta: float, 
 
 
 def _cubic_poles(a: Array) -> NDArray[np.complex128]:
-    """Eigenvalues of 3 x 3 matrices (d = 0) in closed form, polished by Newton steps.
+    """Eigenvalues ``(3, point)`` of 3 x 3 matrices (d = 0) in closed form, polished by Newton.
 
     Cardano on the characteristic polynomial, ~30x faster than batched LAPACK for
     small matrices; :func:`_fit` checks the result and falls back to ``eigvals``.
@@ -438,62 +522,89 @@ def _cubic_poles(a: Array) -> NDArray[np.complex128]:
            + a[:, 0, 2] * (a[:, 1, 0] * a[:, 2, 1] - a[:, 1, 1] * a[:, 2, 0]))
     shift = c2 / 3.0  # z = t - shift:  t^3 + p t + q = 0
     p = c1 - c2 * shift
-    q = 2.0 * shift ** 3 - shift * c1 + c0
-    root = np.sqrt((0.5 * q) ** 2 + (p / 3.0) ** 3 + 0j)
-    w = np.where(np.abs(-0.5 * q + root) >= np.abs(-0.5 * q - root), -0.5 * q + root,
-                 -0.5 * q - root)
-    u = w ** (1.0 / 3.0)
+    q = (2.0 * shift * shift * shift - shift * c1) + c0
+    half = -0.5 * q
+    third = p / 3.0
+    discriminant = half * half + third * third * third
+    # w = -q/2 +- sqrt(discriminant), the sign that avoids cancellation
+    w = np.empty(half.shape, dtype=complex)
+    w.real = half
+    w.imag = np.sqrt(np.maximum(-discriminant, 0.0))
+    w.real += np.copysign(np.sqrt(np.maximum(discriminant, 0.0)), half)
+    u = np.cbrt(np.abs(w)) * np.exp(1j * (np.angle(w) / 3.0))  # principal cube root
     with np.errstate(divide='ignore', invalid='ignore'):
         v = np.where(u != 0.0, -p / (3.0 * u), 0.0)
     turn = np.exp(2j * np.pi / 3.0)
-    z = np.stack([u + v, turn * u + v / turn, u / turn + turn * v], axis=1) - shift[:, None]
-    with np.errstate(divide='ignore', invalid='ignore'):
-        for _ in range(2):
-            value = ((z + c2[:, None]) * z + c1[:, None]) * z + c0[:, None]
-            slope = (3.0 * z + 2.0 * c2[:, None]) * z + c1[:, None]
-            z = np.where(slope != 0.0, z - value / slope, z)
+    z = np.stack([u + v, turn * u + v / turn, u / turn + turn * v])
+    z -= shift
+    step = np.empty_like(z)
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        for _ in range(2):  # Newton: z -= P(z) / P'(z) where P'(z) != 0
+            value = z + c2
+            value *= z
+            value += c1
+            value *= z
+            value += c0
+            slope = 3.0 * z
+            slope += 2.0 * c2
+            slope *= z
+            slope += c1
+            step[...] = 0.0
+            np.divide(value, slope, out=step, where=slope != 0.0)
+            z -= step
     return z
 
 
 def _fit(poles: NDArray[np.complex128], values: Array, dim: int
          ) -> tuple[NDArray[np.complex128], NDArray[np.bool_]]:
-    """Modal coefficients of the simulated ``values`` (points, periods, quantities).
+    """Modal coefficients ``(mode, quantity, point)`` of the simulated ``values``.
 
+    ``poles`` has shape ``(mode, point)``, ``values`` ``(period, quantity, point)``.
     Fitted on the first ``size`` periods (closed-form Lagrange inverse of the
     Vandermonde matrix if ``dim == 3``, else a batched solve) and confirmed on the
     remaining ``_CHECKS`` ones: returns the coefficients and where they are confirmed.
     """
-    size = poles.shape[1]
-    powers = np.ones((poles.shape[0], size + _CHECKS, size), dtype=complex)
-    np.cumprod(np.broadcast_to(poles[:, None, :], powers[:, 1:].shape), axis=1,
-               out=powers[:, 1:])
-    fitted = values[:, :size]
+    size = poles.shape[0]
+    fitted = values[:size]
     if dim == 3:  # c_i = (l_j l_m y0 - (l_j + l_m) y1 + y2) / ((l_i - l_j)(l_i - l_m))
-        l0, l1, l2 = poles[:, 0, None], poles[:, 1, None], poles[:, 2, None]
-        y0, y1, y2 = fitted[:, 0], fitted[:, 1], fitted[:, 2]
+        l0, l1, l2 = poles
+        y0, y1, y2 = fitted
         with np.errstate(divide='ignore', invalid='ignore'):
             coefficients = np.stack([
                 (l1 * l2 * y0 - (l1 + l2) * y1 + y2) / ((l0 - l1) * (l0 - l2)),
                 (l0 * l2 * y0 - (l0 + l2) * y1 + y2) / ((l1 - l0) * (l1 - l2)),
-                (l0 * l1 * y0 - (l0 + l1) * y1 + y2) / ((l2 - l0) * (l2 - l1))], axis=1)
+                (l0 * l1 * y0 - (l0 + l1) * y1 + y2) / ((l2 - l0) * (l2 - l1))])
     else:
+        vandermonde = np.ones((poles.shape[1], size, size), dtype=complex)
+        np.cumprod(np.broadcast_to(poles.T[:, None, :], vandermonde[:, 1:].shape), axis=1,
+                   out=vandermonde[:, 1:])
+        rhs = fitted.transpose(2, 0, 1).astype(complex)
         try:
-            coefficients = np.linalg.solve(powers[:, :size], fitted.astype(complex))
+            solved = np.linalg.solve(vandermonde, rhs)
         except np.linalg.LinAlgError:  # an exactly repeated pole somewhere in the chunk
-            coefficients = np.stack([_solve_or_nan(v, y) for v, y in
-                                     zip(powers[:, :size], fitted, strict=True)])
-    # The expansion must reproduce the recursion (it does to ~1e-13) on every period.
-    error = np.abs((powers @ coefficients).real - values)
-    scale = np.abs(values).max(axis=(1, 2))
+            solved = np.stack([_solve_or_nan(v, y) for v, y in
+                               zip(vandermonde, rhs, strict=True)])
+        coefficients = np.ascontiguousarray(solved.transpose(1, 2, 0))
+    # The expansion must reproduce the recursion (it does to ~1e-13) on every period;
+    # a coefficient that is not finite makes its error NaN or inf, never proven.
+    terms = coefficients.copy()
+    error = np.zeros(poles.shape[1])
+    scale = np.zeros(poles.shape[1])
     with np.errstate(invalid='ignore'):
-        proven = np.isfinite(coefficients).all(axis=(1, 2)) & (
-            error.max(axis=(1, 2)) <= _CHECK_TOLERANCE * scale)
+        for k, exact in enumerate(values):
+            if k:
+                terms *= poles[:, None]
+            for deviation, modal in zip(exact, terms.real.sum(axis=0), strict=True):
+                np.maximum(error, np.abs(modal - deviation), out=error)
+                np.maximum(scale, np.abs(deviation), out=scale)
+        proven = error <= _CHECK_TOLERANCE * scale
     return coefficients, proven
 
 
-def _solve_or_nan(matrix: NDArray[np.complex128], values: Array) -> NDArray[np.complex128]:
+def _solve_or_nan(matrix: NDArray[np.complex128], values: NDArray[np.complex128]
+                  ) -> NDArray[np.complex128]:
     """Solve one Vandermonde system; NaN if it is singular (repeated pole)."""
     try:
-        return np.linalg.solve(matrix, values.astype(complex))
+        return np.linalg.solve(matrix, values)
     except np.linalg.LinAlgError:
         return np.full(values.shape, np.nan, dtype=complex)
