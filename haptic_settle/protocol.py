@@ -455,6 +455,7 @@ class Runner:
             actions.append(SetParameters(DELAY, {'delay_ticks': spec.added_delay_ticks}))
             self.delay_ticks = spec.added_delay_ticks
         stiffness, damping = self.park_gains(self.total_delay(spec.added_delay_ticks))
+        self._park = (stiffness, damping)
         actions.append(SetParameters(WALL, {'stiffness': float(stiffness),
                                             'damping': float(damping),
                                             'setpoint': setpoint}))
@@ -553,6 +554,11 @@ class Runner:
             rest.popleft()
         if len(rest) < needed or max(rest) - min(rest) > tolerance:
             return resend
+        if abs(position - trial.setpoint) > 0.5 * settings.tau0 / self._park[0]:
+            # At rest, but away from the setpoint by about tau0/K_park: the excitation is
+            # still on (the message removing it was lost); send it again, wait.
+            rest.clear()
+            return [Excite(0.0)]
         trial.phase = _ARM
         trial.pending = [SetParameters(WALL, {'stiffness': trial.spec.K, 'damping': trial.spec.B})]
         return list(trial.pending)

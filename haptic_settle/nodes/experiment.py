@@ -305,7 +305,8 @@ class Experiment(Node):
     def _housekeeping(self):
         """Start once the services answer; time out unanswered parameter calls."""
         if self._started is not True:
-            ready = all(client.service_is_ready() for client in self._parameter_clients.values())
+            ready = (all(client.service_is_ready() for client in self._parameter_clients.values())
+                     and self._excitation_pub.get_subscription_count() > 0)
             if ready and self._last_stamp > self._resume_after_ns:
                 self._started = True
                 self._t_start = time.monotonic()

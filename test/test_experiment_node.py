@@ -1,0 +1,149 @@
+"""The experiment node against the real loop processes (lockstep mock, small sweeps).
+
+Every trial must be in the bag with its verdict and the theory engine's C*; the
+boundary found must be the theory's to the resolution of the K steps; a SIGKILL must
+leave a readable bag that ``resume:=true`` completes without repeating a trial; a
+refused gain is a ``refused`` trial and the experiment goes on.
+"""
+
+import os
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from haptic_settle.bag_writer import read_trials
+from haptic_settle.bringup import loop_parameters, write_params_file
+from haptic_settle.protocol import StaircaseSchedule
+from haptic_settle.theory.costmap import settling_costs
+from haptic_settle.theory.stability import is_stable
+
+INERTIA = 0.19
+PERIOD = 1e-3
+INTRINSIC = 2
+
+
+def start_loop(graph, tmp_path, **overrides):
+    """Start the three loop processes of config/mock.yaml plus overrides."""
+    params_file = write_params_file(loop_parameters('mock', overrides), tmp_path / 'loop.yaml')
+    for name in ('joint_driver', 'delay_injection', 'virtual_wall'):
+        graph.start(name, params_file=params_file)
+
+
+def start_experiment(graph, bag, **params):
+    # node=None: not waiting for discovery, a short run may be over before that.
+    return graph.start(sys.executable, '-m', 'haptic_settle.nodes.experiment',
+                       node=None, expect_exit=True,
+                       params={'bag': str(bag), 'trial_ticks': 20000, **params})
+
+
+def theory(trial):
+    alpha = trial['K'] * PERIOD ** 2 / INERTIA
+    beta = trial['B'] * PERIOD / INERTIA
+    d = INTRINSIC + trial['added_delay_ticks']
+    return bool(is_stable(alpha, beta, d)), float(settling_costs(alpha, beta, d, discrete=True))
+
+
+def assert_trials_match_theory(trials):
+    for trial in trials:
+        stable, cost = theory(trial)
+        assert trial['missing_samples'] == 0, trial
+        if trial['verdict'] == 'refused':
+            continue
+        if trial['verdict'] == 'settled':
+            assert stable and trial['Cstar'] == cost, trial
+        else:
+            # unstable, or too slow for the trial window (20000 samples, hold included)
+            assert trial['verdict'] == 'unstable' and trial['Cstar'] is None, trial
+            assert not stable or ('not settled' in trial['reason'] and cost > 15000), trial
+
+
+@pytest.mark.ros
+def test_protocol_run_every_trial_in_the_bag_costs_and_boundary_of_the_theory(ros_graph,
+                                                                              tmp_path):
+    start_loop(ros_graph, tmp_path)
+    bag = tmp_path / 'bag'
+    experiment = start_experiment(ros_graph, bag, damping_list=[25.0], K_coarse_step=2000.0,
+                                  added_delays_ticks=[0, 1])
+    assert experiment.wait(240) == 0, experiment.tail()
+    config, trials = read_trials(bag)
+    assert config['event'] == 'config' and config['damping_list'] == [25.0]
+    expected = StaircaseSchedule([0, 1], [25.0], 2000.0)
+    for trial in trials:
+        spec = expected.next_trial()
+        assert (trial['trial'], trial['K'], trial['added_delay_ticks']) == (
+            spec.trial, spec.K, spec.added_delay_ticks)
+        assert trial['mode'] == 'protocol' and trial['intrinsic_delay_ticks'] == INTRINSIC
+        expected.record(trial['verdict'])
+    assert expected.next_trial() is None                  # every trial is there, in order
+    assert_trials_match_theory(trials)
+    for added in (0, 1):
+        column = [t for t in trials if t['added_delay_ticks'] == added]
+        last_stable = max(t['K'] for t in column if t['verdict'] == 'settled')
+        stiffness = np.linspace(last_stable, last_stable + 800.0, 801)
+        stable = is_stable(stiffness * PERIOD ** 2 / INERTIA, 25.0 * PERIOD / INERTIA,
+                           INTRINSIC + added)
+        assert last_stable <= stiffness[stable].max() < last_stable + 400.0   # one fine step
+    assert 'experiment done' in experiment.stderr()
+
+
+def wait_for_trials(bag, count, process, timeout=240.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert process.popen.poll() is None, process.tail()
+        try:
+            if len(read_trials(bag)[1]) >= count:
+                return
+        except ValueError:
+            pass                                          # not created yet
+        time.sleep(0.2)
+    raise AssertionError(f'fewer than {count} trials after {timeout} s\n{process.tail()}')
+
+
+@pytest.mark.ros
+def test_sigkill_leaves_a_readable_bag_and_resume_finishes_without_repeating(ros_graph,
+                                                                             tmp_path):
+    start_loop(ros_graph, tmp_path)
+    bag = tmp_path / 'bag'
+    params = {'damping_list': [10.0, 20.0, 30.0, 37.0], 'K_coarse_step': 1000.0}
+    first = start_experiment(ros_graph, bag, **params)
+    wait_for_trials(bag, 3, first)
+    os.killpg(first.pid, signal.SIGKILL)
+    first.popen.wait(10)
+    ros_graph.processes.remove(first)                     # killed on purpose
+    _, kept = read_trials(bag)                            # readable as it is
+    assert len(kept) >= 3
+    assert [t['trial'] for t in kept] == list(range(len(kept)))
+    second = start_experiment(ros_graph, bag, resume=True, **params)
+    assert second.wait(240) == 0, second.tail()
+    assert f'going on with trial {len(kept)}' in second.stderr()
+    _, trials = read_trials(bag)
+    assert trials[:len(kept)] == kept
+    assert [t['trial'] for t in trials] == list(range(len(trials)))   # none twice
+    expected = StaircaseSchedule([0], params['damping_list'], 1000.0)
+    for trial in trials:
+        spec = expected.next_trial()
+        assert (trial['K'], trial['B']) == (spec.K, spec.B)
+        expected.record(trial['verdict'])
+    assert expected.next_trial() is None
+    assert_trials_match_theory(trials)
+
+
+@pytest.mark.ros
+def test_a_refused_gain_is_reported_and_the_experiment_goes_on(ros_graph, tmp_path):
+    start_loop(ros_graph, tmp_path, virtual_wall={'stiffness_limit': 5000.0})
+    bag = tmp_path / 'bag'
+    experiment = start_experiment(ros_graph, bag, damping_list=[20.0, 30.0],
+                                  K_coarse_step=2000.0)
+    assert experiment.wait(240) == 0, experiment.tail()
+    _, trials = read_trials(bag)
+    refused = [t for t in trials if t['verdict'] == 'refused']
+    assert [(t['K'], t['B']) for t in refused] == [(6000.0, 20.0), (5200.0, 20.0),
+                                                   (6000.0, 30.0), (5200.0, 30.0)]
+    assert all(t['reason'].startswith('virtual_wall refused') and 'stiffness' in t['reason']
+               and t['Cstar'] is None for t in refused)
+    assert [t['B'] for t in trials].count(30.0) >= 3          # the next column ran
+    assert_trials_match_theory(trials)
+    assert 'refused' in experiment.stderr()
