@@ -138,3 +138,71 @@ def test_closed_form_poles_at_d0_match_lapack():
     lapack = np.linalg.eigvals(a)
     distance = np.abs(closed[:, :, None] - lapack[:, None, :]).min(axis=2)
     assert np.all(distance <= 1e-9 * (1 + np.abs(closed)))
+
+
+def triple_pole_gains():
+    """Gains at which the d = 0 loop has a triple pole ``r``: P(z) = (z - r)^3.
+
+    With gamma = delta = 0, ``P(z) = z^3 + ((alpha + beta)/2 - 2) z^2 + (1 + alpha/2) z
+    - beta/2``; matching ``(z - r)^3`` gives ``(r + 1)^3 = 4``, ``alpha = 6 r^2 - 2``,
+    ``beta = 2 r^3``.
+    """
+    r = 4.0 ** (1.0 / 3.0) - 1.0
+    return 6.0 * r * r - 2.0, 2.0 * r ** 3, r
+
+
+def test_triple_pole_is_a_repeated_pole():
+    from haptic_settle.theory.stability import closed_loop_poles
+
+    alpha, beta, r = triple_pole_gains()
+    poles = closed_loop_poles(alpha, beta, 0.0)
+    assert np.all(np.abs(poles - r) < 1e-4)  # rounding splits a triple root by eps^(1/3)
+
+
+@pytest.mark.parametrize('threshold', [0.01, 0.02, 0.05])
+def test_repeated_pole_cost_is_exact(threshold):
+    # The modal expansion cannot be fitted there (it gave NaN); the Newton form can.
+    alpha, beta, _ = triple_pole_gains()
+    exact, dense = brute_force_cost(alpha, beta, 0.0, threshold)
+    assert math.isfinite(exact)
+    assert dense <= exact <= dense + 1.01e-6
+    discrete = settling_cost(alpha, beta, 0.0, threshold, discrete=True)
+    samples = discrete_step_response(alpha, beta, 0.0, int(4 * exact) + 50)
+    assert discrete_settling_cost(samples, 0.0, 1.0 / alpha, threshold) == discrete
+    # ...and agrees with the modal expansion just off the repeated pole.
+    near = settling_costs(alpha * (1 + 1e-7), beta, 0.0, threshold)
+    assert abs(near - exact) < 1e-3
+
+
+def test_unproven_points_are_nan(monkeypatch):
+    from haptic_settle.theory import settling
+
+    # Neither the modal nor the Newton form reproduces the recursion: no number.
+    monkeypatch.setattr(settling, '_CHECK_TOLERANCE', -1.0)
+    costs = settling_costs([0.17705, 0.1, 2.0], [0.56865, 0.45, 0.5], 0.0)
+    assert np.isnan(costs[:2]).all() and costs[2] == math.inf
+
+
+@pytest.mark.parametrize('discrete', [False, True])
+def test_closed_form_poles_fall_back_to_lapack(monkeypatch, discrete):
+    from haptic_settle.theory import settling
+
+    box = stability_region(0.0).bounding_box
+    alpha, beta = np.meshgrid(np.linspace(box[1] / 30, box[1], 30), np.linspace(0, box[3], 31))
+    expected = settling_costs(alpha, beta, 0.0, discrete=discrete)
+    calls = []
+    eigvals = np.linalg.eigvals
+
+    def counted(a):
+        calls.append(len(a))
+        return eigvals(a)
+
+    # Closed-form poles 1 % off: the fit check fails everywhere, LAPACK takes over.
+    monkeypatch.setattr(settling, '_cubic_poles', lambda a: eigvals(a).T * 0.99)
+    monkeypatch.setattr(settling.np.linalg, 'eigvals', counted)
+    costs = settling_costs(alpha, beta, 0.0, discrete=discrete)
+    assert int(np.isfinite(expected).sum()) in calls  # every stable point retried
+    assert np.array_equal(np.isinf(costs), np.isinf(expected))
+    assert not np.isnan(costs).any()
+    finite = np.isfinite(expected)
+    np.testing.assert_allclose(costs[finite], expected[finite], rtol=1e-9)

@@ -23,7 +23,9 @@ the rest, vectorized over points and segments, so a slowly decaying response cos
 no long loop; the expansion is fitted to the exact sample recursion on the first
 periods and confirmed on the next ones.  Arrays keep the points along their last
 axis, so that every numpy operation runs over the points.
-Unstable loops (spectral radius >= 1) cost ``inf``.
+Where the modal expansion cannot be fitted (an (almost) repeated pole), the Newton
+form of the expansion bounds the horizon instead and the periods before it are
+scanned with the exact recursion.  Unstable loops (spectral radius >= 1) cost ``inf``.
 """
 
 from collections.abc import Sequence
@@ -31,6 +33,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import elementwise
+from scipy.special import gammaln
 
 from .normalization import validate_threshold
 from .plant import free_response, velocity_zero
@@ -65,6 +68,9 @@ _GRID = 9
 #: and the relative error allowed there.
 _CHECKS = 2
 _CHECK_TOLERANCE = 1e-9
+#: Longest horizon (periods) scanned with the exact recursion at a repeated pole (the
+#: Newton-form bound is loose; beyond this the cost is NaN rather than a long loop).
+_DIRECT_LIMIT = 2 ** 16
 #: Relative safety margin of the horizon bound against rounding.
 _MARGIN = 1e-9
 
@@ -248,6 +254,15 @@ class _Modes:
             self.horizon[late] = _horizon(
                 self._peak_amplitude(gamma, delta, simulator.schedule, late), limit[late],
                 log_radius[:, late])
+        # (Almost) repeated poles: the Newton form proves a horizon, scanned directly.
+        self.direct = np.zeros(self.stable.size, dtype=bool)
+        unproven = np.flatnonzero(~self.proven)
+        if unproven.size:
+            horizon, proven = _confluent_horizon(self.poles[:, unproven], values[..., unproven],
+                                                 weights, limit[unproven])
+            proven &= horizon <= _DIRECT_LIMIT
+            self.horizon[unproven[proven]] = horizon[proven]
+            self.direct[unproven[proven]] = True
 
     def _peak_amplitude(self, gamma: float, delta: float, schedule: Sequence[SubInterval],
                         rows: NDArray[np.int64]) -> Array:
@@ -397,6 +412,63 @@ def _horizon(amplitude: Array, limit: Array, log_radius: Array) -> NDArray[np.in
     return high
 
 
+def _confluent_horizon(poles: NDArray[np.complex128], values: Array, weights: list[float],
+                       limit: Array) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Horizon from the Newton (divided-difference) form, exact for repeated poles too.
+
+    ``q_k = sum_j d_j f_k[lambda_0..lambda_j]`` with ``f_k(z) = z^k``: the divided
+    differences are the complete homogeneous polynomials ``h_{k-j}(lambda_0..lambda_j)``
+    (triangular in ``k``, so the ``d_j`` follow by forward substitution without
+    dividing by pole differences), and by Hermite-Genocchi ``|f_k[..]| <= C(k, j)
+    rho^(k-j)``, ``rho = max |lambda_i|``: the ``k^j |lambda|^(k-j)`` terms of a Jordan
+    block.  The bound ``B(k) = sum_j M_j C(k, j) rho^(k-j)`` decreases from
+    ``k0 = (dim - 1) / (1 - rho)``; the horizon is the first ``k >= k0`` with
+    ``B(k) <= limit``.  Shapes as in :func:`_fit`; returns the horizons and where the
+    form reproduces the recursion on the check periods.
+    """
+    dim, n = poles.shape
+    newton = np.zeros((values.shape[0], dim, n), dtype=complex)  # f_k[lambda_0..lambda_j]
+    newton[0, 0] = 1.0
+    for k in range(1, values.shape[0]):
+        newton[k] = poles * newton[k - 1]
+        newton[k, 1:] += newton[k - 1, :-1]
+    d = np.zeros((dim,) + values.shape[1:], dtype=complex)
+    for k in range(dim):
+        d[k] = values[k] - (newton[k, :k, None] * d[:k]).sum(axis=0)
+    modelled = np.einsum('kjn,jqn->kqn', newton, d).real
+    with np.errstate(invalid='ignore'):
+        proven = (np.abs(modelled - values).max(axis=(0, 1))
+                  <= _CHECK_TOLERANCE * np.abs(values).max(axis=(0, 1)))
+    size = np.abs(d)
+    amplitude = sum(w * size[:, q] for q, w in enumerate(weights))
+    with np.errstate(divide='ignore'):
+        log_amplitude = np.log(amplitude)
+        log_rho = np.log(np.abs(poles).max(axis=0))
+    j = np.arange(dim)[:, None]
+
+    def log_bound(k):
+        terms = (log_amplitude + gammaln(k + 1.0) - gammaln(j + 1.0) - gammaln(k - j + 1.0)
+                 + (k - j) * log_rho)
+        return np.log(np.exp(terms).sum(axis=0))
+
+    low = np.ceil((dim - 1) / -np.expm1(log_rho))  # B non-increasing from here
+    high = low.copy()
+    log_limit = np.log(limit)
+    above = log_bound(high) > log_limit
+    while above.any():  # doubling: B(low) > limit >= B(high) where it was above
+        low = np.where(above, high, low)
+        high = np.where(above, 2.0 * high + 1.0, high)
+        above = log_bound(high) > log_limit
+    open_ = high - low > 1
+    while open_.any():
+        middle = np.floor(0.5 * (low + high))
+        ok = log_bound(middle) <= log_limit
+        high = np.where(open_ & ok, middle, high)
+        low = np.where(open_ & ~ok, middle, low)
+        open_ = high - low > 1
+    return high.astype(np.int64), proven & np.isfinite(high)
+
+
 def _exit_time(gamma: float, delta: float, band: Array, record: _LastExit,
                schedule: Sequence[SubInterval], discrete: bool) -> Array:
     """Exact cost from the last hold leaving the band (root of the intersample solution)."""
@@ -451,9 +523,11 @@ def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], d
     With a finite ``cap`` the points whose response is seen outside the band at or
     after ``cap`` are not analysed further: their entry is a lower bound ``>= cap``
     (the optimum search uses this to skip hopeless points).  All other entries are
-    exact, ``inf`` where unstable or without a finite final value, NaN in the
-    degenerate case of an (almost) exactly repeated closed-loop pole, where the modal
-    expansion does not reproduce the recursion (no proof of the horizon).
+    exact, ``inf`` where unstable or without a finite final value.  At an (almost)
+    repeated closed-loop pole, where the modal expansion does not reproduce the
+    recursion, the Newton form bounds the horizon (:func:`_confluent_horizon`) and the
+    periods before it are scanned with the exact recursion; NaN only where neither
+    form reproduces the recursion (no proof of the horizon).
     """
     p = validate_threshold(threshold)
     schedule = hold_schedule(delay)
@@ -497,6 +571,10 @@ def _exact(alpha: Array, beta: Array, delay: float, gamma: float, delta: float, 
         modes.scan(gamma, delta, schedule, band, discrete, todo, first, end - first, record)
         searching = (record.period[modes.stable[todo]] < 0) & (first > 0)
         todo, end = todo[searching], first[searching]
+    direct = np.flatnonzero(modes.direct)  # repeated poles: the exact recursion
+    if direct.size:
+        _scan(alpha, beta, delay, gamma, delta, band, chi_inf, discrete, modes.stable[direct],
+              modes.horizon[direct], record)
     stable = modes.stable
     costs[stable] = 0.0
     found = stable[record.period[stable] >= 0]
@@ -504,7 +582,7 @@ def _exact(alpha: Array, beta: Array, delay: float, gamma: float, delta: float, 
     exits.period, exits.part, exits.start = (record.period[found], record.part[found],
                                              record.start[found])
     costs[found] = _exit_time(gamma, delta, band[found], exits, schedule, discrete)
-    costs[stable[~modes.proven]] = np.nan  # no proof of the horizon: no number
+    costs[stable[~(modes.proven | modes.direct)]] = np.nan  # no proof of the horizon
     return costs
 
 
