@@ -2,7 +2,8 @@
 
 ::
 
-    haptic-settle demo [--out DIR] [--full] [--domain-id N]
+    haptic-settle demo [--out DIR] [--full] [--dampings B,B,..] [--delays D,D,..]
+                       [--K-step K] [--domain-id N]
 
 1. starts the mock loop (``config/mock.yaml``: the LWR joint 5 of Sect. VI, I = 0.19 kg
    m^2, T = 1 ms, intrinsic delay 2 ms, lockstep clock) as one process;
@@ -12,7 +13,8 @@
    and prints where the figures and the report are.
 
 Default: dampings 15, 25, 35 Nms/rad at added delays 0 and 2 ticks (a few minutes);
-``--full``: the paper's protocol, dampings 0..40 at added delays 0..6.  ``make demo``
+``--full``: the paper's protocol, dampings 0..40 at added delays 0..6; ``--dampings``,
+``--delays`` and ``--K-step`` choose others.  ``make demo``
 runs it.  The loop talks on ROS_DOMAIN_ID ``--domain-id`` (default: the environment's,
 else 77), localhost only.
 """
@@ -85,8 +87,12 @@ def run_experiment(overrides: dict, bag: Path, env: dict, progress=None) -> dict
         rclpy.try_shutdown()
 
 
-def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys.stderr) -> dict:
-    """Run loop, experiment and analysis; return the analysis results (``results.json``)."""
+def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys.stderr,
+         **overrides) -> dict:
+    """Run loop, experiment and analysis; return the analysis results (``results.json``).
+
+    ``overrides``: experiment parameters on top of the reduced (or ``full``) protocol.
+    """
     from haptic_settle.analysis import analyze_bag
 
     out = Path(out)
@@ -101,7 +107,7 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         domain_id = int(os.environ.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN))
     env = {'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_LOG_DIR': str(out / 'ros_log')}
-    overrides = FULL if full else REDUCED
+    overrides = {**(FULL if full else REDUCED), **overrides}
     print(f'demo: mock LWR joint 5 (lockstep), dampings {overrides["damping_list"][0]:g}..'
           f'{overrides["damping_list"][-1]:g} Nms/rad, added delays '
           f'{overrides["added_delays_ticks"]} ticks; bag {bag}', file=stream)
@@ -129,8 +135,22 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
     return results
 
 
+def _numbers(text: str, kind=float) -> list:
+    try:
+        return [kind(x) for x in text.split(',') if x.strip()]
+    except ValueError:
+        raise ValueError(f'expected comma-separated numbers, got {text!r}') from None
+
+
 def _run(args) -> int:
-    demo(Path(args.out), args.full, args.domain_id)
+    overrides = {}
+    if args.dampings:
+        overrides['damping_list'] = _numbers(args.dampings)
+    if args.delays:
+        overrides['added_delays_ticks'] = _numbers(args.delays, int)
+    if args.K_step:
+        overrides['K_coarse_step'] = float(args.K_step)
+    demo(Path(args.out), args.full, args.domain_id, **overrides)
     return 0
 
 
@@ -141,6 +161,9 @@ def register(subparsers) -> None:
     parser.add_argument('--out', default='demo_out', help='output directory (default demo_out)')
     parser.add_argument('--full', action='store_true',
                         help="the paper's whole protocol (dampings 0..40, added delays 0..6)")
+    parser.add_argument('--dampings', help='dampings B, Nms/rad, e.g. 15,25,35')
+    parser.add_argument('--delays', help='added delays, ticks, e.g. 0,2')
+    parser.add_argument('--K-step', type=float, help='coarse stiffness step, Nm/rad (200)')
     parser.add_argument('--domain-id', type=int, default=None,
                         help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else {DEFAULT_DOMAIN})')
     parser.set_defaults(func=_run)
