@@ -388,6 +388,7 @@ class _Trial:
     rest: deque = field(default_factory=deque)
     waited: int = 0
     onset_ns: int | None = None
+    excited_ns: int = 0
     samples: list = field(default_factory=list)
     missing: int = 0
     in_band: int = 0
@@ -426,6 +427,7 @@ class Runner:
         self.counts = dict.fromkeys(VERDICTS, 0)
         self._period_ns = round(settings.period * 1e9)
         self._recent = deque(maxlen=256)
+        self._latest_ns = 0
 
     def total_delay(self, added: int) -> int:
         """Return the loop delay ``d`` in ticks for an added delay (intrinsic unknown: 0)."""
@@ -484,6 +486,10 @@ class Runner:
         if trial.phase == _ARM:
             trial.phase = _STEP
             trial.waited = 0
+            # Commands older than this cannot carry the step (the wall answers delayed
+            # states); the commands topic may lag the states topic under load.
+            delay = trial.spec.added_delay_ticks * self._period_ns
+            trial.excited_ns = self._latest_ns - delay
             return [Excite(self.settings.tau0)]
         return []
 
@@ -506,7 +512,7 @@ class Runner:
         trial = self.trial
         if trial is None or trial.phase != _STEP or trial.onset_ns is not None:
             return []
-        if abs(effort) >= 0.5 * self.settings.tau0:
+        if stamp_ns >= trial.excited_ns and abs(effort) >= 0.5 * self.settings.tau0:
             d = self.total_delay(trial.spec.added_delay_ticks)
             trial.onset_ns = stamp_ns + d * self._period_ns
             trial.last_ns = trial.onset_ns - self._period_ns
@@ -522,6 +528,7 @@ class Runner:
     def on_state(self, stamp_ns: int, position: float, velocity: float) -> list:
         """Take one joint state (stamp in ns, position rad, velocity rad/s)."""
         self._recent.append((stamp_ns, position, velocity))
+        self._latest_ns = stamp_ns
         trial = self.trial
         if trial is None or trial.pending:
             return []
