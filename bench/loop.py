@@ -3,7 +3,8 @@
 For each executor (EventsExecutor, SingleThreadedExecutor) and each layout (three
 processes, one process) it starts the loop with config/mock.yaml and prints
 
-- lockstep: ticks per second (goal: >= 3000 one-process, i.e. 3x real time);
+- lockstep: ticks per second (goal: >= 3000 one-process, i.e. 3x real time) and the
+  CPU time per tick of all loop processes (the figure to compare on a loaded machine);
 - realtime at 1 kHz: achieved rate, share of ticks whose command arrived within one
   tick (goal: >= 99 %), loop latency p50/p99/max (state published -> its command
   received, includes no injected delay here), and CPU per node process.
@@ -157,8 +158,13 @@ def print_lockstep(args, results):
         cells = []
         for executor in args.executors:
             figures = results[('lockstep', layout, executor)]
-            cells.append(f'{executor}: ' + (f"{figures['rate']:7.0f}" if 'rate' in figures
-                                            else figures['error']))
+            if 'rate' not in figures:
+                cells.append(f'{executor}: {figures["error"]}')
+                continue
+            # CPU time per tick (all loop processes): less sensitive to other load than
+            # the rate, which also counts the time the loop waits for a core.
+            cpu_us = sum(figures['cpu_percent'].values()) / 100 / figures['rate'] * 1e6
+            cells.append(f"{executor}: {figures['rate']:7.0f} ticks/s, {cpu_us:5.0f} us CPU/tick")
         print(f'  {layout:9s}  ' + '   '.join(cells))
 
 
