@@ -228,42 +228,46 @@ def _add_common(parser: argparse.ArgumentParser, *, physical: bool = True) -> No
     parser.add_argument('--json', action='store_true', help='print one JSON object')
 
 
-def _add_delay(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--delay', required=True, metavar='D',
-                        help='delay factor d = t_d / T in sampling periods (rational ok)')
+def _command(subparsers: argparse._SubParsersAction, name: str,
+             func: Callable[[argparse.Namespace], int], summary: str,
+             description: str, *, delay: bool = False) -> argparse.ArgumentParser:
+    """Add sub-command ``name`` running ``func`` (with ``--delay D`` if ``delay``)."""
+    parser = subparsers.add_parser(name, help=summary, description=description)
+    if delay:
+        parser.add_argument('--delay', required=True, metavar='D',
+                            help='delay factor d = t_d / T in sampling periods (rational ok)')
+    parser.set_defaults(func=func)
+    return parser
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the theory sub-commands to the ``haptic-settle`` parser."""
-    parser = subparsers.add_parser(
-        'optimum', help='optimal (alpha, beta) for the settling time (Table II, Fig. 6)',
-        description='Gains of minimal continuous settling cost C = T_settle / T (eq. (4)), '
-                    'refined beyond the grid, and the best discrete cost C*.')
-    _add_delay(parser)
+    parser = _command(
+        subparsers, 'optimum', _optimum,
+        'optimal (alpha, beta) for the settling time (Table II, Fig. 6)',
+        'Gains of minimal continuous settling cost C = T_settle / T (eq. (4)), refined '
+        'beyond the grid, and the best discrete cost C*.', delay=True)
     parser.add_argument('--threshold', required=True, metavar='P', help=THRESHOLD_HELP)
     _add_common(parser)
-    parser.set_defaults(func=_optimum)
 
-    parser = subparsers.add_parser(
-        'stability', help='stable region of (alpha, beta) (Figs. 3 and 4)',
-        description='Stability boundary of the virtual wall by D-decomposition: '
-                    'alpha_max, the damping there, the bounding box and the boundary curve.')
-    _add_delay(parser)
+    parser = _command(
+        subparsers, 'stability', _stability, 'stable region of (alpha, beta) (Figs. 3 and 4)',
+        'Stability boundary of the virtual wall by D-decomposition: alpha_max, the damping '
+        'there, the bounding box and the boundary curve.', delay=True)
     _add_common(parser)
-    parser.set_defaults(func=_stability)
 
-    parser = subparsers.add_parser(
-        'rule', help='linear rule of thumb C_opt(d) ~ C0 (d + 1) (eqs. (6)-(7), Fig. 7)',
-        description='Optimal costs for d = 0..8, the slope C0 from d = 32 and the relative '
-                    'error rho of the linear approximation (gamma = delta = 0).')
+    parser = _command(
+        subparsers, 'rule', _rule,
+        'linear rule of thumb C_opt(d) ~ C0 (d + 1) (eqs. (6)-(7), Fig. 7)',
+        'Optimal costs for d = 0..8, the slope C0 from d = 32 and the relative error rho '
+        'of the linear approximation (gamma = delta = 0).')
     parser.add_argument('--threshold', required=True, metavar='P', help=THRESHOLD_HELP)
     _add_common(parser, physical=False)
-    parser.set_defaults(func=_rule)
 
-    parser = subparsers.add_parser(
-        'design', help='optimal wall gains K, B for a device (eq. (5))',
-        description='Optimal virtual stiffness and damping, the predicted settling time and '
-                    'the maximum stable stiffness for a mass, sampling rate and delay.')
+    parser = _command(
+        subparsers, 'design', _design, 'optimal wall gains K, B for a device (eq. (5))',
+        'Optimal virtual stiffness and damping, the predicted settling time and the maximum '
+        'stable stiffness for a mass, sampling rate and delay.')
     parser.add_argument('--mass', required=True, metavar='M',
                         help='mass m (kg) or inertia (kg m^2) of device plus arm, eq. (1)')
     parser.add_argument('--rate', required=True, metavar='HZ', help='sampling rate 1/T (Hz)')
@@ -277,13 +281,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--threshold', default='0.02', metavar='P',
                         help=THRESHOLD_HELP + ' (default 2%%)')
     _add_common(parser, physical=False)
-    parser.set_defaults(func=_design)
 
-    parser = subparsers.add_parser(
-        'figures', help='write Figs. 3, 4, 5, 6, 7a, 7b as PNG files',
-        description='Compute and draw the theoretical figures of the paper into a directory.')
+    parser = _command(
+        subparsers, 'figures', _figures, 'write Figs. 3, 4, 5, 6, 7a, 7b as PNG files',
+        'Compute and draw the theoretical figures of the paper into a directory.')
     parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
     parser.add_argument('--max-delay', default='8', metavar='N',
                         help='largest delay factor of Figs. 4 and 7 (default 8, as in the '
                              'paper; each step adds six refined optima)')
-    parser.set_defaults(func=_figures)

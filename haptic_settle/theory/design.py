@@ -7,9 +7,9 @@ normalize (Table I), find the optimum of the settling-time criterion
 (kg, N/m, Ns/m) or rotational (kg m^2, Nm/rad, Nms/rad) units alike.
 """
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
-from .normalization import denormalize, normalize, validate_threshold
+from .normalization import Record, denormalize, normalize, validate_threshold
 from .optimum import continuous_optimum
 from .settling import settling_cost
 from .stability import stability_region
@@ -18,7 +18,7 @@ __all__ = ['Design', 'design']
 
 
 @dataclass(frozen=True)
-class Design:
+class Design(Record):
     """Result of :func:`design` (SI units; costs in sampling periods)."""
 
     mass: float
@@ -37,10 +37,6 @@ class Design:
     discrete_settling_samples: float
     K_max: float  # noqa: N815
     alpha_max: float
-
-    def to_dict(self) -> dict:
-        """Return the design as a JSON-ready dict."""
-        return asdict(self)
 
 
 def design(mass: float, rate_hz: float, delay_s: float | None = None,

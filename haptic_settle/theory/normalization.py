@@ -14,14 +14,14 @@ in Nms/rad), because the normalized parameters are dimensionless.  The scaled
 position of Fig. 2 is ``chi = x m / T^2`` (unit of the force: N, or Nm for a joint).
 """
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     'B_OVER_M_MAX', 'DELTA_MAX', 'GAMMA_MAX', 'K_OVER_M_MAX', 'MIN_SAMPLING_RATE',
-    'NormalizedParameters', 'PhysicalParameters', 'chi_to_position', 'denormalize',
+    'NormalizedParameters', 'PhysicalParameters', 'Record', 'chi_to_position', 'denormalize',
     'normalize', 'position_to_chi', 'validate_threshold',
 ]
 
@@ -37,8 +37,16 @@ GAMMA_MAX = K_OVER_M_MAX / MIN_SAMPLING_RATE ** 2
 DELTA_MAX = B_OVER_M_MAX / MIN_SAMPLING_RATE
 
 
+class Record:
+    """Mixin of the theory's result dataclasses: their fields as a JSON-ready dict."""
+
+    def to_dict(self) -> dict:
+        """Return the fields as a JSON-ready dict."""
+        return asdict(self)
+
+
 @dataclass(frozen=True)
-class NormalizedParameters:
+class NormalizedParameters(Record):
     """Dimensionless parameters of Table I (all >= 0)."""
 
     alpha: float
@@ -47,14 +55,9 @@ class NormalizedParameters:
     delta: float
     delay: float
 
-    def to_dict(self) -> dict:
-        """Return the parameters as a JSON-ready dict."""
-        return {'alpha': self.alpha, 'beta': self.beta, 'gamma': self.gamma,
-                'delta': self.delta, 'delay': self.delay}
-
 
 @dataclass(frozen=True)
-class PhysicalParameters:
+class PhysicalParameters(Record):
     """Physical parameters of Table I (SI units, translational or rotational)."""
 
     mass: float
@@ -64,12 +67,6 @@ class PhysicalParameters:
     physical_stiffness: float
     physical_damping: float
     delay_s: float
-
-    def to_dict(self) -> dict:
-        """Return the parameters as a JSON-ready dict."""
-        return {'mass': self.mass, 'period': self.period, 'stiffness': self.stiffness,
-                'damping': self.damping, 'physical_stiffness': self.physical_stiffness,
-                'physical_damping': self.physical_damping, 'delay_s': self.delay_s}
 
 
 def _check(name: str, value: float, *, positive: bool = False) -> float:

@@ -20,14 +20,14 @@ The discrete cost ``C*`` is integer valued and piecewise constant; its optimum i
 searched on the grid and refined on finer grids around the best cells.
 """
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from .costmap import RESOLUTION
-from .normalization import validate_threshold
+from .normalization import Record, validate_threshold
 from .response import extrema, split_delay, steady_state
 from .settling import settling_costs_flat
 from .stability import stability_region
@@ -48,7 +48,7 @@ _DISCRETE_LOCAL = 21
 
 
 @dataclass(frozen=True)
-class Optimum:
+class Optimum(Record):
     """Optimal point of the continuous cost (Table II row) and the discrete optimum."""
 
     alpha: float
@@ -57,22 +57,14 @@ class Optimum:
     discrete_cost: float
     chi_inf: float
 
-    def to_dict(self) -> dict:
-        """Return the fields as a JSON-ready dict."""
-        return asdict(self)
-
 
 @dataclass(frozen=True)
-class DiscreteOptimum:
+class DiscreteOptimum(Record):
     """Gains with the least discrete cost ``C*`` (Sect. VI.E, Fig. 10 stars)."""
 
     alpha: float
     beta: float
     discrete_cost: float
-
-    def to_dict(self) -> dict:
-        """Return the fields as a JSON-ready dict."""
-        return asdict(self)
 
 
 def _grid(delay: float, threshold: float, gamma: float, delta: float, discrete: bool

@@ -231,14 +231,7 @@ def is_stable(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.
     ``P(1) = num(1) (alpha + gamma)`` (static gain ``1 / gamma``), is applied exactly,
     the rest by the Schur-Cohn-Jury recursion on the coefficients of ``P``.  Agrees with
     ``abs(closed_loop_poles(...)).max(-1) < 1`` except on the curved part of the
-    boundary itself, where rounding decides.
-
-    Parameters
-    ----------
-    alpha, beta : array_like
-        Normalized virtual stiffness and damping (Table I); broadcast together.
-    delay, gamma, delta : float
-        Delay factor ``d`` and normalized physical stiffness and damping.
+    boundary itself, where rounding decides.  Parameters as in :func:`closed_loop_poles`.
 
     Returns
     -------
