@@ -200,9 +200,10 @@ def run_nodes(node_classes, args=None, prog=None):
 
     Spin strategy: ``spin_until_future_complete`` runs callback after callback inside
     the executor (one call per ``STOP_CHECK_S`` instead of one ``spin_once`` per
-    callback: ~1.3x the lockstep ticks/s, bench/loop.py).  A busy EventsExecutor
-    (rclpy 7.1.6) does not return at its timeout, nor does ``spin()`` on a context
-    shutdown, hence the future.
+    callback: ~1.15x the one-process lockstep ticks/s in an interleaved A/B on a loaded
+    machine).  A busy EventsExecutor (rclpy 7.1.6) does not return at its timeout, and
+    ``spin()`` returns neither on ``rclpy.try_shutdown()`` from a callback nor on
+    SIGINT, hence the future.
 
     :param args: command line (default ``sys.argv``); ``--executor`` before ``--ros-args``.
     :returns: the process exit code (0, or 2 for a refused parameter or bad option).
