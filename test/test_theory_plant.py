@@ -2,9 +2,11 @@
 
 import numpy as np
 import pytest
+from scipy.linalg import expm
 from scipy.signal import cont2discrete
 
-from haptic_settle.theory.plant import continuous_matrices, zoh, zoh_normalized
+from haptic_settle.theory.costmap import settling_costs
+from haptic_settle.theory.plant import continuous_matrices, free_response, zoh, zoh_normalized
 
 
 @pytest.mark.parametrize(('mass', 'damping', 'stiffness', 'dt'), [
@@ -48,3 +50,23 @@ def test_zoh_normalized_vectorized_matches_scalar():
 def test_zoh_refuses_impossible_input(args):
     with pytest.raises(ValueError):
         zoh(*args)
+
+
+@pytest.mark.parametrize('gamma', [0.0, 1e-17, 1e-9, 1e-4, 0.001, 0.1, 1.0, 3.0])
+@pytest.mark.parametrize('delta', [0.0, 1e-17, 1e-9, 0.02, 0.5, 2.0, 5.0])
+def test_held_force_position_has_no_cancellation(gamma, delta):
+    # g1 = position under a unit held force from rest: [expm(M s)]_{0,2} of the augmented plant.
+    s = np.array([1e-3, 0.1, 0.5, 1.0, 2.0, 10.0])
+    augmented = np.array([[0.0, 1.0, 0.0], [-gamma, -delta, 1.0], [0.0, 0.0, 0.0]])
+    expected = [expm(augmented * si)[0, 2] for si in s]
+    np.testing.assert_allclose(free_response(gamma, delta, s).g1, expected, rtol=1e-12)
+
+
+@pytest.mark.parametrize('tiny', [1e-17, 1e-13])
+def test_tiny_physical_terms_cost_what_zero_costs(tiny):
+    # An estimated damping of 1e-17 is zero to rounding: so must be its settling cost.
+    args = (0.0201, 0.205, 2, 0.02)
+    for kwargs in ({'delta': tiny}, {'gamma': tiny}, {'gamma': tiny, 'delta': tiny}):
+        for discrete in (False, True):
+            np.testing.assert_allclose(settling_costs(*args, discrete=discrete, **kwargs),
+                                       settling_costs(*args, discrete=discrete), rtol=1e-9)

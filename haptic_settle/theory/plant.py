@@ -157,13 +157,49 @@ def free_response(gamma: float, delta: float, s: ArrayLike) -> FreeResponse:
     p12 = decay * sinhq
     p21 = -gamma * p12
     p22 = decay * (cosh + mu * sinhq)
-    if gamma > 0.0:
-        g1 = (1.0 - p11) / gamma  # relative rounding ~ eps / (gamma s^2): 1e-13 at eq. (3)
-    elif delta > 0.0:
-        g1 = (delta * s + np.expm1(-delta * s)) / delta ** 2
+    return FreeResponse(p11, p12, _held_force_position(gamma, delta, s, p11), p21, p22, p12)
+
+
+_SERIES_TERMS = 24  # x^24 / 24! < 1e-24 for x <= 1: below rounding
+
+
+def _held_force_position(gamma: float, delta: float, s: NDArray[np.float64],
+                         p11: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``g1(s)``: the position under a unit held force from rest, without cancellation.
+
+    The closed forms ``(1 - p11) / gamma`` and ``(delta s + expm1(-delta s)) / delta^2``
+    lose ``eps / (gamma s^2)`` and ``eps / (delta s)^2`` to cancellation, so they are
+    worthless for tiny but non-zero ``gamma`` or ``delta`` (an estimated damping of 1e-17,
+    say).  Where both ``gamma s^2`` and ``delta s`` are small the power series of the ODE
+    ``g'' + delta g' + gamma g = 1`` is used instead (``c_2 = 1/2``,
+    ``n (n - 1) c_n = -delta (n - 1) c_{n-1} - gamma c_{n-2}``); elsewhere, where
+    ``gamma < 4e-3 delta^2``, the poles ``lambda_1,2`` are real and far apart and the
+    divided difference ``s (phi_1(lambda_1 s) - phi_1(lambda_2 s)) / (lambda_1 - lambda_2)``
+    with ``phi_1(x) = expm1(x) / x`` is exact (``lambda_1 s`` is never 0 there).
+    """
+    if gamma == 0.0 and delta == 0.0:
+        return 0.5 * s * s
+    coefficients = [0.0, 0.0, 0.5]
+    for n in range(3, _SERIES_TERMS + 3):
+        coefficients.append((-delta * (n - 1) * coefficients[-1] - gamma * coefficients[-2])
+                            / (n * (n - 1)))
+    series = np.polynomial.polynomial.polyval(s, coefficients)
+    small = (delta * s <= 0.5) & (gamma * s * s <= 0.25)
+    if gamma == 0.0:
+        closed = (delta * s + np.expm1(-delta * s)) / delta ** 2
     else:
-        g1 = 0.5 * s * s
-    return FreeResponse(p11, p12, g1, p21, p22, p12)
+        closed = (1.0 - p11) / gamma  # loses eps / (gamma s^2) <= 2e-13 here
+        far = ~small & (gamma < 4e-3 * delta * delta)
+        if np.any(far):
+            # Real poles, the slow one from the product
+            # gamma = lambda_1 lambda_2 (mu + q would cancel).
+            mu, q = _modes(gamma, delta)
+            fast = mu - q.real
+            lambdas = (gamma / fast, fast)
+            sf = s[far]
+            phi = [np.expm1(lam * sf) / (lam * sf) for lam in lambdas]
+            closed[far] = sf * (phi[0] - phi[1]) / (lambdas[0] - lambdas[1])
+    return np.where(small, series, closed)
 
 
 def velocity_zero(gamma: float, delta: float, velocity: ArrayLike, acceleration: ArrayLike
