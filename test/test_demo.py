@@ -11,6 +11,9 @@ from ros_harness import DomainLease
 from haptic_settle.bag_writer import read_trials
 from haptic_settle.demo import progress_bar
 
+MOCK_DELAY_TICKS = 2      # config/mock.yaml: joint_driver intrinsic_delay_ticks
+MOCK_INERTIA = 0.19       # config/mock.yaml: joint_driver inertia, kg m^2
+
 
 def test_progress_bar():
     assert progress_bar(5, 10, 10.0, width=10) == (
@@ -24,7 +27,7 @@ def test_demo_runs_the_experiment_and_the_analysis(tmp_path):
     try:
         done = subprocess.run(
             [str(Path(sys.executable).parent / 'haptic-settle'), 'demo', '--out',
-             str(tmp_path / 'out'), '--dampings', '30', '--delays', '0', '--K-step', '2500',
+             str(tmp_path / 'out'), '--dampings', '30', '--delays', '0,2', '--K-step', '2500',
              '--domain-id', str(lease.domain_id)],
             capture_output=True, text=True, timeout=300)
     finally:
@@ -36,6 +39,17 @@ def test_demo_runs_the_experiment_and_the_analysis(tmp_path):
     assert 'trial' in done.stderr and 'of ~' in done.stderr            # the progress bar
     results = json.loads((out / 'analysis' / 'results.json').read_text())
     assert sum(d['trials'] for d in results['delays']) == len(trials)
+    # The plant estimated from the bag is the mock's (config/mock.yaml): intrinsic delay
+    # 2 ticks, I = 0.19 kg m^2; each added delay adds to it, trial by trial.
+    plant = results['plant']
+    assert plant['delay_ticks'] == MOCK_DELAY_TICKS, plant
+    assert plant['inertia'] == pytest.approx(MOCK_INERTIA, rel=0.02), plant
+    assert [(d['added_delay_ticks'], d['total_delay_ticks']) for d in results['delays']] == [
+        (added, MOCK_DELAY_TICKS + added) for added in (0, 2)]
+    assert {t['added_delay_ticks'] for t in trials} == {0, 2}
+    for trial in results['trials']:
+        assert trial['delay_stamps'] == trial['delay_onset'] == (
+            MOCK_DELAY_TICKS + trial['added_delay_ticks']), trial
     assert f'report {out / "analysis" / "report.md"}' in done.stderr
     assert (out / 'analysis' / 'report.md').is_file()
     assert 'Traceback' not in done.stderr
