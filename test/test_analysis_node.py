@@ -57,7 +57,12 @@ def test_online_results_one_per_trial(ros_graph, bag):
         publishers[topic].publish(msg)
         if topic == '/trials':
             events.append(json.loads(msg.data))
-        if not count % 200:
+            finished = sum('trial' in e for e in events)
+            # Flow control, as a recorder's pace would give: the node's queues hold one
+            # trial, so the next trial is sent once this one's result is out.
+            ros_graph.spin_until(lambda n=finished: len(results) >= n, timeout=60.0,
+                                 what=f'the result of trial {finished}')
+        elif not count % 200:
             ros_graph.spin_for(0.01)
     trials = [e for e in events if 'trial' in e]
     ros_graph.spin_until(lambda: len(results) >= len(trials), timeout=30.0,
@@ -69,10 +74,14 @@ def test_online_results_one_per_trial(ros_graph, bag):
         assert result['delay_ticks'] == 2 and result['missing'] == 0
         assert result['Cstar'] == event['Cstar'] and result['verdict'] == event['verdict']
     assert any(r['stable'] for r in got.values()) and not all(r['stable'] for r in got.values())
+    def logged():
+        return [line for line in node.output().splitlines()
+                if 'trial ' in line and ('C* = ' in line or 'not settled' in line)]
+
+    ros_graph.spin_until(lambda: len(logged()) >= len(trials), timeout=10.0,
+                         what='one log line per trial')
     ros_graph.stop(node)
-    lines = [line for line in node.output().splitlines()
-             if 'trial ' in line and ('C* = ' in line or 'not settled' in line)]
-    assert len(lines) == len(trials)
+    assert len(logged()) == len(trials)
 
 
 @pytest.mark.ros

@@ -108,12 +108,12 @@ class Analysis(Node):
             'Cstar_recorded': m.cstar_recorded, 'threshold': m.threshold,
             'missing': m.missing,
         }
-        self.results.publish(String(data=json.dumps(result)))
         cost = 'not settled' if result['Cstar'] is None else f'C* = {m.cstar:g}'
         self.get_logger().info(
             f'trial {m.trial}: K = {m.stiffness:g} Nm/rad, B = {m.damping:g} Nms/rad, '
             f'd = {m.delay_ticks} ticks, {cost} (experiment: {m.cstar_recorded}, '
             f'{m.verdict}){f", {m.missing} samples missing" if m.missing else ""}')
+        self.results.publish(String(data=json.dumps(result)))
 
     def run_offline(self) -> int:
         """Analyze the ``bag`` parameter's bag; return the exit code."""
