@@ -389,6 +389,9 @@ class _Trial:
     waited: int = 0
     onset_ns: int | None = None
     excited_ns: int = 0
+    unanswered: list = field(default_factory=list)
+    """(stamp ns, position) of every state from ``excited_ns`` on while the onset is
+    unknown: the command fixing it may arrive any number of states later."""
     samples: list = field(default_factory=list)
     missing: int = 0
     in_band: int = 0
@@ -426,8 +429,7 @@ class Runner:
         self.finished = False
         self.counts = dict.fromkeys(VERDICTS, 0)
         self._period_ns = round(settings.period * 1e9)
-        self._recent = deque(maxlen=256)
-        self._latest_ns = 0
+        self._latest = (0, math.nan)
 
     def total_delay(self, added: int) -> int:
         """Return the loop delay ``d`` in ticks for an added delay (intrinsic unknown: 0)."""
@@ -486,10 +488,13 @@ class Runner:
         if trial.phase == _ARM:
             trial.phase = _STEP
             trial.waited = 0
-            # Commands older than this cannot carry the step (the wall answers delayed
-            # states); the commands topic may lag the states topic under load.
-            delay = trial.spec.added_delay_ticks * self._period_ns
-            trial.excited_ns = self._latest_ns - delay
+            # The first command that can carry the step answers the delayed state the wall
+            # gets with the state in hand (CONTRACT: a command carries the stamp of the
+            # state it answers); older ones, however late they arrive (the commands topic
+            # may lag the states topic under load), cannot be the onset.
+            latest_ns, position = self._latest
+            trial.excited_ns = latest_ns - trial.spec.added_delay_ticks * self._period_ns
+            trial.unanswered = [(latest_ns, position)]
             return [Excite(self.settings.tau0)]
         return []
 
@@ -517,18 +522,17 @@ class Runner:
             trial.onset_ns = stamp_ns + d * self._period_ns
             trial.last_ns = trial.onset_ns - self._period_ns
             actions = []
-            for recent_ns, position, _ in list(self._recent):
+            unanswered, trial.unanswered = trial.unanswered, []
+            for state_ns, position in unanswered:
                 if self.trial is not trial:
                     break                     # the buffered samples already ended it
-                if recent_ns >= trial.onset_ns:
-                    actions += self._record(recent_ns, position)
+                actions += self._record(state_ns, position)
             return actions
         return []
 
     def on_state(self, stamp_ns: int, position: float, velocity: float) -> list:
         """Take one joint state (stamp in ns, position rad, velocity rad/s)."""
-        self._recent.append((stamp_ns, position, velocity))
-        self._latest_ns = stamp_ns
+        self._latest = (stamp_ns, position)
         trial = self.trial
         if trial is None or trial.pending:
             return []
@@ -537,6 +541,7 @@ class Runner:
         if trial.phase == _STEP:
             if trial.onset_ns is not None:
                 return self._record(stamp_ns, position)
+            trial.unanswered.append((stamp_ns, position))
             trial.waited += 1
             if trial.waited > self.settings.onset_timeout_ticks:
                 return self._finish('safety_stop', 'the excitation never reached the wall')

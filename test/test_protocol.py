@@ -161,8 +161,10 @@ class SimLoop:
     """The lockstep loop in-process: driver FIFO + MockJoint, delay line, wall (CONTRACT)."""
 
     def __init__(self, runner, damping=0.0, intrinsic=2, stiffness_limit=1e5,
-                 position_limit=1.0):
+                 position_limit=1.0, command_lag=0):
         self.runner = runner
+        self.command_lag = command_lag    # the runner sees each command this many ticks late
+        self.lagging = deque()
         self.joint = MockJoint(INERTIA, damping, 0.0, PERIOD,
                                limits=SafetyLimits(position_limit=position_limit,
                                                    velocity_limit=10.0, torque_limit=200.0))
@@ -211,7 +213,9 @@ class SimLoop:
                                               self.joint.velocity))
             delayed_stamp, delayed_position = self.line.push((stamp, self.joint.position))
             command = self.wall.torque(delayed_position)
-            self.execute(self.runner.on_command(delayed_stamp, command))
+            self.lagging.append((delayed_stamp, command))
+            while len(self.lagging) > self.command_lag:
+                self.execute(self.runner.on_command(*self.lagging.popleft()))
             self.fifo.append(command)
             self.joint.step(torque)
             self.tick += 1
@@ -255,6 +259,23 @@ def test_runner_costs_and_boundary_equal_the_theory():
                                2 + added)
             largest = stiffness[stable].max()
             assert last_stable <= largest < last_stable + 200.0
+
+
+def test_runner_onset_and_response_exact_when_the_commands_lag_the_states():
+    # Commands reaching the runner 600 ticks after the states (a loaded recorder): the
+    # parking transient's commands arrive while the next step is waiting for its onset,
+    # and the onset command long after the response began; same trials, same C*.
+    schedule = StaircaseSchedule([0, 2], [30.0], 2500.0)
+    results = SimLoop(make_runner(schedule, trial_ticks=20000), command_lag=600).run()
+    expected = SimLoop(make_runner(StaircaseSchedule([0, 2], [30.0], 2500.0),
+                                   trial_ticks=20000)).run()
+    assert len(results) == len(expected) >= 8
+    for r, e in zip(results, expected, strict=True):
+        assert (r.K, r.B, r.added_delay_ticks, r.verdict) == (e.K, e.B, e.added_delay_ticks,
+                                                              e.verdict), r
+        assert r.missing_samples == 0 and r.samples == e.samples, r
+        if r.verdict == 'settled':
+            assert r.Cstar == theory_cost(r), r
 
 
 def test_runner_grid_best_is_the_theory_best_of_the_pairs_tested():
