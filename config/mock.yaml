@@ -53,6 +53,8 @@ experiment:
     period: 0.001
     intrinsic_delay_ticks: 2
     inertia: 0.19               # model for the parking gains
+    park_stiffness: 300.0       # Nm/rad: gentle, critically damped parking (B = 2 sqrt(K I));
+    park_damping: 15.0          # the fastest-decay default trips the 10 rad/s limit far away
     plant_damping: 0.0
     plant_stiffness: 0.0
     bag: lwr_mock_bag

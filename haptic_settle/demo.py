@@ -30,6 +30,11 @@ from haptic_settle.bringup import Loop, loop_parameters
 
 REDUCED = {'added_delays_ticks': [0, 2], 'damping_list': [15.0, 25.0, 35.0]}
 FULL = {'added_delays_ticks': list(range(7)), 'damping_list': [float(b) for b in range(41)]}
+#: Parking gains of the mock (config/mock.yaml's experiment section): critically damped
+#: (B = 2 sqrt(K I)), stable up to d = 10.  The default fastest-decay gains are deadbeat:
+#: parking 0.1 rad or more away (setpoint -tau0/K at small K) saturates the wall's 100 Nm
+#: and trips the mock's 10 rad/s velocity limit, again after every brake reset.
+MOCK_PARKING = {'park_stiffness': 300.0, 'park_damping': 15.0}
 DEFAULT_DOMAIN = 77
 
 
@@ -107,7 +112,7 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         domain_id = int(os.environ.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN))
     env = {'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_LOG_DIR': str(out / 'ros_log')}
-    overrides = {**(FULL if full else REDUCED), **overrides}
+    overrides = {**(FULL if full else REDUCED), **MOCK_PARKING, **overrides}
     print(f'demo: mock LWR joint 5 (lockstep), dampings {overrides["damping_list"][0]:g}..'
           f'{overrides["damping_list"][-1]:g} Nms/rad, added delays '
           f'{overrides["added_delays_ticks"]} ticks; bag {bag}', file=stream)
