@@ -56,7 +56,10 @@ experiment:
     intrinsic_delay_ticks: 2
     inertia: 0.19
     # The robot's stable region is 1/3..1/2 of the model's (Sect. VI.C): park with
-    # gains well inside it rather than the model's fastest-decay gains.
-    park_stiffness: 1000.0
-    park_damping: 10.0
+    # gains well inside it rather than the model's fastest-decay gains, and gentle:
+    # critically damped (B = 2 sqrt(K I)), so that parking at -tau0/K for the smallest
+    # K of the protocol (0.375 rad away at K = 40) peaks near 3 rad/s, under the 5 rad/s
+    # velocity limit.  Not yet validated on the hardware.
+    park_stiffness: 100.0
+    park_damping: 9.0
     bag: lwr_joint5_bag
