@@ -14,6 +14,7 @@ import time
 import numpy as np
 import pytest
 
+from haptic_settle.analysis import analyze_bag
 from haptic_settle.bag_writer import read_trials
 from haptic_settle.bringup import loop_parameters, write_params_file
 from haptic_settle.protocol import StaircaseSchedule
@@ -129,6 +130,10 @@ def test_sigkill_leaves_a_readable_bag_and_resume_finishes_without_repeating(ros
         expected.record(trial['verdict'])
     assert expected.next_trial() is None
     assert_trials_match_theory(trials)
+    # Killed in an unstable trial, the joint diverges until the driver brakes; the brake
+    # reset of the resumed run must keep the loop delay (torque = command d ticks older).
+    measured = analyze_bag(bag, figures=False)
+    assert {t['delay_stamps'] for t in measured['trials']} == {INTRINSIC}, measured['trials']
 
 
 @pytest.mark.ros

@@ -340,6 +340,10 @@ class JointDriver(Node):
         why = self.joint.why
         self.joint.reset()
         self._clear_fifo()
+        if self.clock_mode == 'lockstep' and self._waiting_since is not None and self._fifo_length:
+            # The outstanding state took its entry when it was published: one less, or the
+            # loop delay stays one tick longer for the rest of the run.
+            self._fifo.popleft()
         # The first state after the reset: tick + 1 in lockstep (state `tick` is out already).
         self._reset_tick = self.tick + (self.clock_mode == 'lockstep')
         self._reported_braked = False
