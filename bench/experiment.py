@@ -20,7 +20,7 @@ from pathlib import Path
 
 from haptic_settle.bag_writer import read_trials
 from haptic_settle.bringup import Loop, loop_parameters
-from haptic_settle.demo import run_experiment
+from haptic_settle.demo import MOCK_PARKING, run_experiment
 
 GRID = {'mode': 'grid', 'grid_K_list': [2000.0, 3000.0, 4000.0, 5000.0, 6000.0],
         'grid_B_list': [20.0, 30.0], 'added_delays_ticks': [0]}
@@ -35,7 +35,7 @@ def run(directory: Path, name: str, experiment: dict, clock: str, domain_id: int
     started = time.monotonic()
     with Loop(parameters, layout='single', env=env, log_dir=directory / f'{name}_loop'):
         loop_up = time.monotonic()
-        run_experiment(experiment, bag, env)
+        run_experiment({**MOCK_PARKING, **experiment}, bag, env)
         finished = time.monotonic()
     _, trials = read_trials(bag)
     stamps = [t[key] for t in trials for key in ('start_ns', 'end_ns') if t[key] is not None]
