@@ -43,6 +43,8 @@ from haptic_settle.theory.settling import discrete_settling_cost
 from haptic_settle.theory.stability import closed_loop_poles, stability_region
 
 VERDICTS = ('settled', 'unstable', 'safety_stop', 'refused')
+#: Brakes while parking for one trial after which it ends as ``safety_stop``.
+MAX_PARKING_BRAKES = 3
 #: The trial verdicts of CONTRACT; only ``settled`` counts as stable for the protocol.
 
 WALL = 'virtual_wall'
@@ -428,6 +430,7 @@ class Runner:
         self.braked = False
         self.finished = False
         self.counts = dict.fromkeys(VERDICTS, 0)
+        self._parking_brakes = 0
         self._period_ns = round(settings.period * 1e9)
         self._latest = (0, math.nan)
 
@@ -510,6 +513,12 @@ class Runner:
             return []
         if trial.phase == _STEP:
             return self._finish('safety_stop', f'driver braked: {why}')
+        self._parking_brakes += 1
+        if self._parking_brakes >= MAX_PARKING_BRAKES:
+            # The move to this trial's setpoint itself trips a limit, and a brake reset
+            # would only repeat it: give the trial up instead of looping forever.
+            return self._finish('safety_stop', f'driver braked {self._parking_brakes} times '
+                                f'while parking at {trial.setpoint:g} rad: {why}')
         return self._begin_next()
 
     def on_command(self, stamp_ns: int, effort: float) -> list:
@@ -617,6 +626,7 @@ class Runner:
             samples=len(trial.samples), missing_samples=trial.missing)
         self.counts[verdict] += 1
         self.schedule.record(verdict)
+        self._parking_brakes = 0
         actions = [Finished(result)]
         if trial.phase == _STEP:
             actions.append(Excite(0.0))

@@ -327,3 +327,12 @@ def test_settings_are_checked():
         TrialSettings(threshold=1.5).check()
     with pytest.raises(ValueError, match='hold_ticks'):
         TrialSettings(hold_ticks=5000, trial_ticks=100).check()
+
+
+def test_a_parking_move_that_trips_a_limit_ends_the_trial_instead_of_looping():
+    # K = 40 parks 0.375 rad away: the fastest-decay parking gains saturate the wall and
+    # trip the 10 rad/s velocity limit, and every brake reset repeats the move.
+    loop = SimLoop(make_runner(GridSchedule([0], [40.0], [30.0, 35.0])))
+    results = loop.run(max_ticks=200_000)
+    assert [r.verdict for r in results] == ['safety_stop', 'safety_stop']
+    assert all('3 times while parking' in r.reason and r.Cstar is None for r in results)
