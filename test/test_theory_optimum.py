@@ -1,10 +1,17 @@
 """Optimal points: Table II, Fig. 6, the discrete optima of Sect. VI.E, gamma/delta effects."""
 
+import math
+
 import numpy as np
 import pytest
 
 from haptic_settle.theory.costmap import settling_costs
-from haptic_settle.theory.optimum import continuous_optimum, discrete_optimum, optimum
+from haptic_settle.theory.optimum import (
+    centered_optimum,
+    continuous_optimum,
+    discrete_optimum,
+    optimum,
+)
 from haptic_settle.theory.response import extrema, steady_state
 from haptic_settle.theory.settling import settling_cost
 
@@ -58,6 +65,38 @@ def test_discrete_optima_of_sect_vi_e(delay, expected):
     result = discrete_optimum(delay)
     assert result.discrete_cost == expected
     assert settling_cost(result.alpha, result.beta, delay, discrete=True) == expected
+
+
+@pytest.mark.parametrize('delay', range(9))
+def test_discrete_optimum_reaches_the_ceiling_of_the_continuous_one(delay):
+    # The samples of a response settled at C are in the band from ceil(C) on, so
+    # C*_opt <= ceil(C_opt); the 251 grid alone gave ceil + 1 at d = 1, 3, 5, 8.
+    _, _, cost = continuous_optimum(float(delay))
+    result = discrete_optimum(float(delay))
+    assert result.discrete_cost <= math.ceil(cost)
+    assert settling_cost(result.alpha, result.beta, delay, discrete=True) == \
+        result.discrete_cost
+
+
+@pytest.mark.parametrize(('delay', 'delta'), [(2.0, 0.0), (5.0, 0.0), (7.0, 0.02)])
+def test_centered_optimum_keeps_the_optimal_cost_around_it(delay, delta):
+    found = discrete_optimum(delay, delta=delta)
+    center = centered_optimum(delay, delta=delta)
+    assert center.discrete_cost == found.discrete_cost
+    assert center.radius >= 0.002          # the islands are ~0.5 % of the gains across
+    angle = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+    for share in (0.5, 0.9):
+        e = share * center.radius
+        costs = settling_costs(center.alpha * (1.0 + e * np.cos(angle)),
+                               center.beta * (1.0 + e * np.sin(angle)), delay, delta=delta,
+                               discrete=True)
+        assert np.all(costs == center.discrete_cost)
+    # The island is small: 3 radii away some direction costs more.
+    e = 3.0 * center.radius
+    costs = settling_costs(center.alpha * (1.0 + e * np.cos(angle)),
+                           center.beta * (1.0 + e * np.sin(angle)), delay, delta=delta,
+                           discrete=True)
+    assert np.any(costs > center.discrete_cost)
 
 
 def test_physical_damping_and_stiffness_help_a_little(optima):

@@ -17,13 +17,19 @@ Hence the search is:
    best verified point wins.
 
 The discrete cost ``C*`` is integer valued and piecewise constant; its optimum is
-searched on the grid and refined on finer grids around the best cells.
+searched on the grid and refined on finer grids around the best cells and around the
+continuous optimum: the samples of a response settled at ``C`` are in the band from
+``ceil(C)`` on, so ``C*_opt <= ceil(C_opt)``, and the optimal plateaus are so small
+(about 0.5 % of the gains across) that the 251 grid alone misses them at d = 1, 3, 5, 8.
+:func:`centered_optimum` then moves to the centre of the optimal plateau, the gains
+that keep ``C*_opt`` under the largest relative error of both gains.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import distance_transform_edt
 from scipy.optimize import least_squares
 
 from .costmap import RESOLUTION
@@ -32,7 +38,8 @@ from .response import extrema, split_delay, steady_state
 from .settling import settling_costs_flat
 from .stability import stability_region
 
-__all__ = ['DiscreteOptimum', 'Optimum', 'continuous_optimum', 'discrete_optimum', 'optimum']
+__all__ = ['CenteredOptimum', 'DiscreteOptimum', 'Optimum', 'centered_optimum',
+           'continuous_optimum', 'discrete_optimum', 'optimum']
 
 #: Nested sub-grids of the 251 grid (every 25th, 5th point) that bound the optimal cost.
 _COARSE = (11, 51)
@@ -45,6 +52,11 @@ _INSIDE = 1e-9
 #: Refinement rounds and points per axis of the discrete search around the best cells.
 _DISCRETE_ROUNDS = 3
 _DISCRETE_LOCAL = 21
+#: Half width (relative to the gains) and points per axis of the plateau map of
+#: :func:`centered_optimum`; re-centred this many times while the plateau touches its edge.
+_PLATEAU_SPAN = 0.03
+_PLATEAU_POINTS = 121
+_PLATEAU_MOVES = 4
 
 
 @dataclass(frozen=True)
@@ -65,6 +77,20 @@ class DiscreteOptimum(Record):
     alpha: float
     beta: float
     discrete_cost: float
+
+
+@dataclass(frozen=True)
+class CenteredOptimum(Record):
+    """The centre of the optimal ``C*`` plateau and how far the gains may stray from it.
+
+    Every ``(alpha (1 + e_a), beta (1 + e_b))`` with ``hypot(e_a, e_b) < radius``
+    (relative errors; to the resolution of the plateau map) keeps ``discrete_cost``.
+    """
+
+    alpha: float
+    beta: float
+    discrete_cost: float
+    radius: float
 
 
 def _grid(delay: float, threshold: float, gamma: float, delta: float, discrete: bool
@@ -143,16 +169,25 @@ def continuous_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0
 
 
 def discrete_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
-                     delta: float = 0.0) -> DiscreteOptimum:
-    """Return the gains with the least discrete cost ``C*`` (grid + local refinement).
+                     delta: float = 0.0, seed: tuple[float, float] | None = None
+                     ) -> DiscreteOptimum:
+    """Return gains with the least discrete cost ``C*`` (grid + local refinement).
 
-    ``C*`` is piecewise constant: after the grid, finer grids of
-    ``_DISCRETE_LOCAL``^2 points over the cells around every grid point that reaches
-    the least value are searched, ``_DISCRETE_ROUNDS`` times.
+    ``C*`` is piecewise constant: after the grid and the continuous optimum ``seed``
+    (``(alpha, beta)``; computed when not given), finer grids of
+    ``_DISCRETE_LOCAL``^2 points over the cells around every point that reaches the
+    least value are searched, ``_DISCRETE_ROUNDS`` times.  The point returned may lie
+    on the edge of the optimal plateau; :func:`centered_optimum` gives its centre.
     """
     validate_threshold(threshold)
     split_delay(delay)
     a, b, costs, (da, db) = _grid(delay, threshold, gamma, delta, discrete=True)
+    if seed is None:
+        seed = continuous_optimum(delay, threshold, gamma, delta)[:2]
+    seed_cost = settling_costs_flat(np.array([seed[0]]), np.array([seed[1]]), delay, threshold,
+                                    gamma, delta, discrete=True)
+    a, b = np.append(seed[0], a), np.append(seed[1], b)
+    costs = np.append(np.where(np.isnan(seed_cost), np.inf, seed_cost), costs)
     best = np.min(costs)
     if not np.isfinite(best):
         raise ValueError(f'no settling gains found for delay {delay!r}')
@@ -193,6 +228,38 @@ def optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
         ``chi_inf = 1 / (alpha + gamma)``.
     """
     alpha, beta, cost = continuous_optimum(delay, threshold, gamma, delta)
-    discrete = discrete_optimum(delay, threshold, gamma, delta)
+    discrete = discrete_optimum(delay, threshold, gamma, delta, seed=(alpha, beta))
     return Optimum(alpha, beta, cost, discrete.discrete_cost,
                    float(steady_state(alpha, gamma)))
+
+
+def centered_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
+                     delta: float = 0.0) -> CenteredOptimum:
+    """Return the gains at the centre of the least-``C*`` plateau (robust optimal gains).
+
+    The optimal ``C*`` holds on small islands of the gain plane (Fig. 10 stars; about
+    0.5 % of the gains across for d = 2..8), and the point of :func:`discrete_optimum`
+    may sit on an island's edge, where a gain or model error of 1e-6 costs a sample.
+    This maps ``C*`` on a ``_PLATEAU_POINTS``^2 grid of relative deviations
+    ``+-_PLATEAU_SPAN`` around it and returns the point of the island farthest from
+    any other cost (Euclidean distance transform, ``scipy.ndimage``), re-centring the
+    map while the island reaches its edge.
+    """
+    found = discrete_optimum(delay, threshold, gamma, delta)
+    best = found.discrete_cost
+    alpha, beta = found.alpha, found.beta
+    relative = np.linspace(-_PLATEAU_SPAN, _PLATEAU_SPAN, _PLATEAU_POINTS)
+    step = relative[1] - relative[0]
+    for _ in range(_PLATEAU_MOVES):
+        a, b = np.meshgrid(alpha * (1.0 + relative), beta * (1.0 + relative))
+        costs = settling_costs_flat(a.ravel(), b.ravel(), delay, threshold, gamma, delta,
+                                    discrete=True, cap=best + 0.5).reshape(a.shape)
+        plateau = costs == best
+        # Padding: the map's edge counts as "other cost" (the plateau may go on beyond it).
+        distance = distance_transform_edt(np.pad(plateau, 1))[1:-1, 1:-1]
+        row, column = np.unravel_index(int(np.argmax(distance)), distance.shape)
+        alpha, beta = float(a[row, column]), float(b[row, column])
+        if distance[row, column] < min(row, column, _PLATEAU_POINTS - 1 - row,
+                                       _PLATEAU_POINTS - 1 - column) + 1:
+            break
+    return CenteredOptimum(alpha, beta, best, float(distance[row, column] * step))
