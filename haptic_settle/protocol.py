@@ -8,7 +8,9 @@ and tested with plain pytest:
   raise ``K`` in coarse steps (paper: 200 Nm/rad) until a response is not stable, then
   refine from the last stable ``K`` with steps of 20 % of the coarse step.
   :class:`GridSchedule` tests an explicit ``K x B`` grid (cost maps at a fixed
-  resolution).  Both replay the verdicts of a bag to resume after its last trial.
+  resolution); :class:`haptic_settle.adaptive.AdaptiveSchedule` lets the theory choose
+  from measured responses.  All replay the verdicts of a bag to resume after its last
+  trial.
 - :class:`Runner`: the trial state machine.  Every trial: park the joint with
   well-damped gains at the wall equilibrium ``setpoint = -tau0/K`` (the final position
   of the step response is then 0, as in the paper), wait until it is at rest, switch to
@@ -30,6 +32,7 @@ is :func:`haptic_settle.theory.settling.discrete_settling_cost` with ``initial``
 position at ``n0`` and ``final = setpoint + tau0/K = 0``.
 """
 
+import json
 import math
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -38,14 +41,21 @@ from functools import lru_cache
 
 import numpy as np
 
+from haptic_settle.analysis.measure import TrialMeasurement, measure_trial
+from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.theory.normalization import denormalize, normalize
 from haptic_settle.theory.settling import discrete_settling_cost
 from haptic_settle.theory.stability import closed_loop_poles, stability_region
 
+#: The trial verdicts of CONTRACT; only ``settled`` counts as stable for the protocol.
 VERDICTS = ('settled', 'unstable', 'safety_stop', 'refused')
 #: Brakes while parking for one trial after which it ends as ``safety_stop``.
 MAX_PARKING_BRAKES = 3
-#: The trial verdicts of CONTRACT; only ``settled`` counts as stable for the protocol.
+#: A schedule waiting for measurements gets them within this many samples, or the
+#: trials not yet cut are cut with the samples there are.
+MEASUREMENT_TIMEOUT_TICKS = 2000
+#: Yielded by a schedule's generator instead of a trial: wait for measurements.
+WAIT = None
 
 WALL = 'virtual_wall'
 DELAY = 'delay_injection'
@@ -64,45 +74,98 @@ class TrialSpec:
     added_delay_ticks: int
 
 
+@dataclass(frozen=True)
+class Outcome:
+    """What a schedule learns of a finished trial: its verdict and measured ``C*``."""
+
+    verdict: str
+    cost: int | None = None
+    """The discrete settling cost ``C*`` (samples) of a settled trial, else None."""
+
+    @property
+    def stable(self) -> bool:
+        """Settled (the only verdict that counts as stable)."""
+        return self.verdict == 'settled'
+
+
 class Schedule:
-    """Base of the schedules: hands out trials one by one and learns their verdicts.
+    """Base of the schedules: hands out trials one by one and learns their outcomes.
 
     Subclasses implement :meth:`_trials`, a generator that yields ``(K, B, delay)``
-    and receives, through ``send``, whether that trial was stable.
+    and receives, through ``send``, that trial's :class:`Outcome`; it may yield
+    :data:`WAIT` instead, to go on only once :meth:`_ready` (for schedules that learn
+    from the measured responses, ``measures = True``: the runner then hands every
+    trial's :class:`~haptic_settle.analysis.measure.TrialMeasurement` to
+    :meth:`observe`).
     """
 
     mode = ''
+    measures = False
+    """The schedule wants the measurement of every trial (:meth:`observe`)."""
 
     def __init__(self):
         self._generator = self._trials()
         self._pending = None
+        self._waiting = False
         self._count = 0
+        self._events: list[dict] = []
         self._advance(None)
 
     def _trials(self):
         raise NotImplementedError
 
-    def _advance(self, stable) -> None:
+    def _ready(self) -> bool:
+        """Whether a generator waiting at :data:`WAIT` may go on (default: at once)."""
+        return True
+
+    def _advance(self, outcome: Outcome | None) -> None:
         try:
-            stiffness, damping, delay = (self._generator.send(stable) if self._pending
-                                         else next(self._generator))
+            spec = self._generator.send(outcome) if outcome else next(self._generator)
         except StopIteration:
             self._pending = None
+            self._waiting = False
             return
+        self._waiting = spec is WAIT
+        if spec is WAIT:
+            self._pending = None
+            return
+        stiffness, damping, delay = spec
         self._pending = TrialSpec(self._count, round(stiffness, 9), round(damping, 9), int(delay))
 
     def next_trial(self) -> TrialSpec | None:
-        """Return the trial to run next (the same until :meth:`record`), or None when done."""
+        """Return the trial to run next (the same until :meth:`record`), or None.
+
+        None means done, or :attr:`waiting`.
+        """
+        while self._waiting and self._ready():
+            self._waiting = False
+            self._advance(None)
         return self._pending
 
-    def record(self, verdict: str) -> None:
-        """Report the verdict of the trial :meth:`next_trial` returned; move on."""
+    @property
+    def waiting(self) -> bool:
+        """No trial yet, but not done: waiting for measurements (:meth:`observe`)."""
+        return self._waiting and not self._ready()
+
+    def observe(self, measurement: TrialMeasurement) -> None:
+        """Take the measurement of a finished trial (only if :attr:`measures`)."""
+
+    def stop_waiting(self) -> None:
+        """The awaited measurements will not come: go on without them."""
+
+    def pop_events(self) -> list[dict]:
+        """Return (and forget) the schedule's reports (JSON-ready, with an ``event`` key)."""
+        events, self._events = self._events, []
+        return events
+
+    def record(self, verdict: str, cost: int | None = None) -> None:
+        """Report the verdict (and ``C*``) of the trial :meth:`next_trial` returned; move on."""
         if verdict not in VERDICTS:
             raise ValueError(f'unknown verdict {verdict!r} (expected one of {VERDICTS})')
         if self._pending is None:
             raise ValueError('the schedule is finished; there is no trial to record')
         self._count += 1
-        self._advance(verdict == 'settled')
+        self._advance(Outcome(verdict, cost))
 
     @property
     def done(self) -> int:
@@ -113,18 +176,22 @@ class Schedule:
         """Return the expected number of trials (exact for a grid, estimated for a staircase)."""
         raise NotImplementedError
 
-    def replay(self, trials: Iterable[Mapping]) -> int:
+    def replay(self, trials: Iterable[Mapping],
+               measurements: Iterable[TrialMeasurement] = ()) -> int:
         """Feed the records of finished trials (from a bag) to resume after the last one.
 
-        Returns the number of trials replayed.
+        ``measurements`` (for a schedule that :attr:`measures`) are observed after the
+        record of their trial, as they were in the run.  Returns the number of trials
+        replayed.
 
         Raises:
             ValueError: A record does not match what this schedule would have run (the
                 bag was recorded with other parameters).
 
         """
+        by_trial = {m.trial: m for m in measurements}
         for record in trials:
-            spec = self._pending
+            spec = self.next_trial()
             wanted = (record['trial'], record['K'], record['B'], record['added_delay_ticks'])
             if spec is None or not (
                     spec.trial == wanted[0] and math.isclose(spec.K, wanted[1], abs_tol=1e-6)
@@ -136,7 +203,10 @@ class Schedule:
                     f'cannot resume: the bag has trial {wanted[0]} K={wanted[1]:g} '
                     f'B={wanted[2]:g} d+={wanted[3]} where this schedule runs {have} '
                     '(were the parameters changed?)')
-            self.record(record['verdict'])
+            self.record(record['verdict'], record.get('Cstar'))
+            if record['trial'] in by_trial:
+                self.observe(by_trial[record['trial']])
+        self.pop_events()  # reported in the run that recorded them
         return self._count
 
 
@@ -203,7 +273,8 @@ class StaircaseSchedule(Schedule):
         n = 1
         while n * self.step <= self.stiffness_max:
             self._column_trials += 1
-            if not (yield n * self.step, damping, delay):
+            outcome = yield n * self.step, damping, delay
+            if not outcome.stable:
                 break
             last_stable = n * self.step
             n += 1
@@ -214,7 +285,8 @@ class StaircaseSchedule(Schedule):
             if stiffness > self.stiffness_max:
                 return
             self._column_trials += 1
-            if not (yield stiffness, damping, delay):
+            outcome = yield stiffness, damping, delay
+            if not outcome.stable:
                 return
 
     def estimated_total(self) -> int:
@@ -254,7 +326,8 @@ class GridSchedule(Schedule):
         for delay in self.delays:
             for damping in self.dampings:
                 for i, stiffness in enumerate(self.stiffnesses):
-                    if not (yield stiffness, damping, delay):
+                    outcome = yield stiffness, damping, delay
+                    if not outcome.stable:
                         self._skipped += len(self.stiffnesses) - i - 1
                         break
 
@@ -372,6 +445,13 @@ class Finished:
     result: TrialResult
 
 
+@dataclass(frozen=True)
+class Report:
+    """Action: record and log a report of the schedule (a ``/trials`` event)."""
+
+    event: dict
+
+
 _PREPARE, _REST, _ARM, _STEP = 'prepare', 'rest', 'arm', 'step'
 #: The excitation topic is best effort at the wall: while waiting for the onset (or for
 #: rest after a trial) the excitation in force is published again every this many samples.
@@ -407,8 +487,14 @@ class Runner:
     joint state), :meth:`on_command` (every wall command), :meth:`on_brake` (the driver
     reports a brake) and :meth:`on_parameters` (the answer to each :class:`SetParameters`
     action, in any order).  Each returns a list of actions (:class:`SetParameters`,
-    :class:`Excite`, :class:`Finished`) to execute in order.  :attr:`finished` tells
-    when the schedule is exhausted and the last trial recovered.
+    :class:`Excite`, :class:`Finished`, :class:`Report`) to execute in order.
+    :attr:`finished` tells when the schedule is exhausted and the last trial recovered.
+
+    For a schedule that :attr:`~Schedule.measures`, the runner cuts every trial out of
+    the messages it is fed (:class:`~haptic_settle.analysis.trials.TrialCutter`, the
+    offline analysis' segmentation) and hands its measurement
+    (:func:`~haptic_settle.analysis.measure.measure_trial`) to the schedule; while the
+    schedule waits for them the joint stays parked at 0.
 
     Args:
         schedule: What to test.
@@ -433,6 +519,12 @@ class Runner:
         self._parking_brakes = 0
         self._period_ns = round(settings.period * 1e9)
         self._latest = (0, math.nan)
+        self._waited = 0
+        self._cutter = (TrialCutter(settings.period, on_trial=self._measured)
+                        if schedule.measures else None)
+
+    def _measured(self, data) -> None:
+        self.schedule.observe(measure_trial(data))
 
     def total_delay(self, added: int) -> int:
         """Return the loop delay ``d`` in ticks for an added delay (intrinsic unknown: 0)."""
@@ -445,9 +537,10 @@ class Runner:
     def _begin_next(self) -> list:
         spec = self.schedule.next_trial()
         if spec is None:
-            # Done: leave the joint parked (at 0) and the driver's brake released.
+            # Done, or waiting for measurements: park the joint (at 0), release the brake.
             self.trial = None
-            self.finished = True
+            self.finished = not self.schedule.waiting
+            self._waited = 0
             stiffness, damping = self.park_gains(self.total_delay(self.delay_ticks or 0))
             actions = [SetParameters(WALL, {'stiffness': float(stiffness),
                                             'damping': float(damping), 'setpoint': 0.0})]
@@ -523,6 +616,8 @@ class Runner:
 
     def on_command(self, stamp_ns: int, effort: float) -> list:
         """Take one wall command; the first carrying the excitation fixes the onset."""
+        if self._cutter is not None:
+            self._cutter.command(stamp_ns, effort)
         trial = self.trial
         if trial is None or trial.phase != _STEP or trial.onset_ns is not None:
             return []
@@ -539,10 +634,15 @@ class Runner:
             return actions
         return []
 
-    def on_state(self, stamp_ns: int, position: float, velocity: float) -> list:
-        """Take one joint state (stamp in ns, position rad, velocity rad/s)."""
+    def on_state(self, stamp_ns: int, position: float, velocity: float,
+                 effort: float = math.nan) -> list:
+        """Take one joint state (stamp in ns, position rad, velocity rad/s, applied Nm)."""
         self._latest = (stamp_ns, position)
+        if self._cutter is not None:
+            self._cutter.state(stamp_ns, position, velocity, effort)
         trial = self.trial
+        if trial is None and not self.finished:
+            return self._wait()
         if trial is None or trial.pending:
             return []
         if trial.phase == _REST:
@@ -557,6 +657,20 @@ class Runner:
             if trial.waited % _RESEND_TICKS == 0:
                 return [Excite(self.settings.tau0)]
         return []
+
+    def _wait(self) -> list:
+        """Parked between trials while the schedule waits for measurements."""
+        self._waited += 1
+        if self.schedule.waiting and self._waited > MEASUREMENT_TIMEOUT_TICKS:
+            self._cutter.finish()             # cut what is pending with the samples there are
+            if self.schedule.waiting:
+                self.schedule.stop_waiting()
+        if self.schedule.waiting:
+            return []
+        return self._reports() + self._begin_next()
+
+    def _reports(self) -> list:
+        return [Report(event) for event in self.schedule.pop_events()]
 
     def _rest(self, trial: _Trial, position: float, velocity: float) -> list:
         settings = self.settings
@@ -625,17 +739,24 @@ class Runner:
             threshold=settings.threshold, mode=self.schedule.mode, reason=reason,
             samples=len(trial.samples), missing_samples=trial.missing)
         self.counts[verdict] += 1
-        self.schedule.record(verdict)
+        self.schedule.record(verdict, cost)
+        if self._cutter is not None:
+            self._cutter.event(json.dumps(result.record()))
         self._parking_brakes = 0
         actions = [Finished(result)]
         if trial.phase == _STEP:
             actions.append(Excite(0.0))
-        return actions + self._begin_next()
+        return actions + self._reports() + self._begin_next()
 
-    def resume(self, trials: Iterable[Mapping]) -> int:
-        """Replay the finished trials of a bag (before :meth:`start`); return their number."""
+    def resume(self, trials: Iterable[Mapping],
+               measurements: Iterable[TrialMeasurement] = ()) -> int:
+        """Replay the finished trials of a bag (before :meth:`start`); return their number.
+
+        ``measurements``: the bag's trials measured by the analysis (for a schedule that
+        :attr:`~Schedule.measures`).
+        """
         trials = list(trials)
-        replayed = self.schedule.replay(trials)
+        replayed = self.schedule.replay(trials, measurements)
         for record in trials:
             self.counts[record['verdict']] += 1
         return replayed

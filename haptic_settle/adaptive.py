@@ -1,0 +1,368 @@
+"""The theory-guided adaptive experiment (``mode: adaptive``) as pure logic (no rclpy).
+
+The paper's protocol (Sect. VI.A) spends about 1025 step responses at d = 2 and still
+misses the optimum at d = 7 (41 found, 40 possible) because its grid is coarse; the
+optimal ``C*`` holds on islands about 0.5 % of the gains across
+(:func:`haptic_settle.theory.optimum.centered_optimum`).  :class:`AdaptiveSchedule`
+lets the theory choose instead:
+
+1. **Probe**: a few trials at safe, well-damped gains (scaled parking gains) at the
+   first added delay.
+2. **Estimate** the plant from them with the offline analysis' code
+   (:func:`haptic_settle.analysis.estimate.estimate_plant`: intrinsic delay from the
+   stamps, inertia and physical damping from the momentum balance).
+3. **Predict**, for every added delay, the optimal gains of that plant: the centre of
+   the least-``C*`` island (normalized by Table I; ``gamma = 0`` as in the paper) and
+   the stability region (:mod:`haptic_settle.theory.stability`).
+4. **Search** locally on the measured ``C*``: start at the prediction, then a pattern
+   search in relative gain steps (``initial_step``, halved down to ``min_step``) over
+   the 8 neighbours of the best point, the theory's most promising first; a move on
+   every strict improvement.  A candidate is tested only if every gain pair within
+   ``+-safety_margin`` (relative, both gains) of it is predicted stable.  A delay ends
+   when the best measured ``C*`` has not improved for ``patience`` trials, the step is
+   below ``min_step``, or ``max_trials_per_delay`` trials were spent.
+
+Each delay ends with a report (a ``/trials`` event ``{"event": "adaptive", ...}``): the
+measured optimum, the predicted one, the plant, the trials it took and why it stopped.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from haptic_settle.analysis.estimate import PlantEstimate, estimate_plant
+from haptic_settle.analysis.measure import TrialMeasurement
+from haptic_settle.protocol import WAIT, Schedule, _check_list
+from haptic_settle.theory.costmap import settling_costs
+from haptic_settle.theory.normalization import denormalize
+from haptic_settle.theory.optimum import centered_optimum, continuous_optimum
+from haptic_settle.theory.stability import is_stable, stability_region
+
+__all__ = ['PROBE_SCALES', 'AdaptiveSchedule', 'Prediction', 'SearchSettings', 'predict']
+
+#: Probing gains as multiples of the parking gains ``(K, B)``: three distinct responses,
+#: each more damped or softer than the parking gains' own.
+PROBE_SCALES = ((1.0, 1.0), (0.5, 1.0), (1.0, 0.6), (0.75, 0.8), (0.5, 0.7), (0.6, 1.2))
+#: The 8 neighbours of the pattern search (relative steps of both gains).
+_NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1))
+#: Hypotheses of the calibration: the plant is this many times the estimate (0.05 % steps).
+_SCALES = 1.0 + np.linspace(-0.25, 0.25, 1001)
+#: Mismatch of a hypothesis predicting a settled trial not to settle, or the reverse, samples.
+_UNSETTLED_MISMATCH = 100.0
+#: Relative deviations within the safety margin checked for predicted stability.
+_STENCIL = np.array([(i, j) for i in (-1.0, 0.0, 1.0) for j in (-1.0, 0.0, 1.0)])
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """How the adaptive schedule probes and searches (experiment parameters of these names)."""
+
+    probes: int = 3
+    """Probing trials before the plant is estimated (1..6)."""
+    safety_margin: float = 0.1
+    """Every gain pair within this relative deviation of a candidate (both gains) must be
+    predicted stable for the candidate to be tested."""
+    patience: int = 12
+    """A delay ends after this many trials without a better measured ``C*``."""
+    max_trials_per_delay: int = 60
+    """Trials at most per delay (the probes included at the first)."""
+    initial_step: float = 0.01
+    """First relative step of the pattern search (the islands are ~0.5 % across)."""
+    min_step: float = 0.0025
+    """The search ends when the halved step falls below this."""
+
+    def check(self) -> None:
+        """Raise ValueError naming the first unusable setting."""
+        if not 1 <= self.probes <= len(PROBE_SCALES):
+            raise ValueError(f'adaptive_probes must be in 1..{len(PROBE_SCALES)}, '
+                             f'got {self.probes}')
+        if not 0.0 <= self.safety_margin < 1.0:
+            raise ValueError(f'safety_margin must be in [0, 1), got {self.safety_margin}')
+        if self.patience < 1:
+            raise ValueError(f'patience must be >= 1, got {self.patience}')
+        if self.max_trials_per_delay < self.probes + 1:
+            raise ValueError(f'max_trials_per_delay ({self.max_trials_per_delay}) must exceed '
+                             f'adaptive_probes ({self.probes})')
+        if not 0.0 < self.min_step <= self.initial_step < 1.0:
+            raise ValueError(f'need 0 < min_step ({self.min_step}) <= initial_step '
+                             f'({self.initial_step}) < 1')
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The theory's optimum for an estimated plant at one total delay (SI units)."""
+
+    total_delay_ticks: int
+    alpha: float
+    beta: float
+    gamma: float
+    delta: float
+    K: float  # noqa: N815 (the paper's symbols)
+    """Stiffness at the centre of the least-``C*`` island, Nm/rad."""
+    B: float  # noqa: N815
+    """Damping there, Nms/rad."""
+    Cstar: float  # noqa: N815
+    """The least discrete settling cost, samples."""
+    radius: float
+    """Relative gain error the island tolerates around ``(K, B)``."""
+    C: float  # noqa: N815
+    """The least continuous settling cost (eq. (4)), periods."""
+    K_max: float  # noqa: N815
+    """The largest stable stiffness (Fig. 4), Nm/rad."""
+
+    def as_dict(self) -> dict:
+        """JSON-ready dictionary."""
+        return asdict(self)
+
+
+def predict(plant: PlantEstimate, total_delay_ticks: int, threshold: float) -> Prediction:
+    """Return the theory's optimum for ``plant`` at a total delay (see the module docstring)."""
+    inertia, period = plant.inertia, plant.period
+    gamma = plant.stiffness * period ** 2 / inertia
+    delta = plant.delta
+    center = centered_optimum(total_delay_ticks, threshold, gamma, delta)
+    gains = denormalize(center.alpha, center.beta, inertia, period)
+    cost = continuous_optimum(total_delay_ticks, threshold, gamma, delta)[2]
+    alpha_max = stability_region(total_delay_ticks, gamma, delta).alpha_max
+    return Prediction(total_delay_ticks, center.alpha, center.beta, gamma, delta,
+                      gains.stiffness, gains.damping, center.discrete_cost, center.radius,
+                      cost, alpha_max * inertia / period ** 2)
+
+
+class AdaptiveSchedule(Schedule):
+    """Probe, estimate, predict and search (see the module docstring).
+
+    Args:
+        added_delays_ticks: Added delays to search, ticks; probed at the first.
+        probe_gains: ``(K, B)`` of the first probe (the parking gains at the first
+            delay); the others are multiples of it (:data:`PROBE_SCALES`).
+        period: Sampling period T, s.
+        threshold: Settling band of the trials' ``C*`` (fraction of the step).
+        settings: Search settings.
+        intrinsic_delay_ticks: The loop's own delay if the measurements give none.
+
+    """
+
+    mode = 'adaptive'
+    measures = True
+
+    def __init__(self, added_delays_ticks: Sequence[int], probe_gains: tuple[float, float],
+                 period: float, threshold: float, settings: SearchSettings = SearchSettings(),
+                 intrinsic_delay_ticks: int | None = None):
+        self.delays = [int(d) for d in _check_list('added_delays_ticks', added_delays_ticks, 0)]
+        stiffness, damping = probe_gains
+        if not (stiffness > 0.0 and damping > 0.0):
+            raise ValueError(f'the probing gains must be > 0, got K={stiffness}, B={damping}')
+        settings.check()
+        self.probe_gains = (float(stiffness), float(damping))
+        self.period = period
+        self.threshold = threshold
+        self.settings = settings
+        self.intrinsic_delay_ticks = intrinsic_delay_ticks
+        self.measurements: dict[int, TrialMeasurement] = {}
+        self.plant: PlantEstimate | None = None
+        self.predictions: list[Prediction] = []
+        self.reports: list[dict] = []
+        self._awaited: set[int] = set()
+        self._delay_trials = 0
+        self._scale = 1.0
+        super().__init__()
+
+    # -- Schedule -----------------------------------------------------------------------
+
+    def observe(self, measurement: TrialMeasurement) -> None:
+        """Keep every trial's measurement (the probes' make the plant estimate)."""
+        self.measurements[measurement.trial] = measurement
+
+    def _ready(self) -> bool:
+        return self._awaited <= self.measurements.keys()
+
+    def stop_waiting(self) -> None:
+        """Estimate from the probes measured so far."""
+        self._awaited &= self.measurements.keys()
+
+    def estimated_total(self) -> int:
+        """Trials so far plus the mean per finished delay (else ``patience + 1``) for the rest."""
+        if self._pending is None and not self._waiting:
+            return self._count
+        left = len(self.delays) - len(self.reports)
+        finished = [r['trials'] for r in self.reports]
+        mean = (sum(finished) / len(finished) if finished else self.settings.patience + 1)
+        if not self.plant:
+            return self._count + self.settings.probes - min(self._count, self.settings.probes) \
+                + round(mean * left)
+        return self._count + max(round(mean) - self._delay_trials, 1) + round(mean * (left - 1))
+
+    # -- the trials ---------------------------------------------------------------------
+
+    def _trials(self):
+        settings = self.settings
+        stiffness, damping = self.probe_gains
+        for k_scale, b_scale in PROBE_SCALES[:settings.probes]:
+            outcome = yield stiffness * k_scale, damping * b_scale, self.delays[0]
+            if outcome.stable:
+                self._awaited.add(self._count - 1)
+        yield WAIT
+        probes = [self.measurements[t] for t in sorted(self._awaited)]
+        self.plant = estimate_plant(probes, self.period)
+        intrinsic = self.plant.delay_ticks
+        if intrinsic is None:
+            intrinsic = self.intrinsic_delay_ticks
+        problem = self._unusable(intrinsic)
+        if problem:
+            self._report({'added_delay_ticks': self.delays[0], 'stopped': problem,
+                          'trials': self._count})
+            return
+        self.predictions = [predict(self.plant, intrinsic + added, self.threshold)
+                            for added in self.delays]
+        self._delay_trials = self._count
+        for added, prediction in zip(self.delays, self.predictions, strict=True):
+            yield from self._search(added, prediction)
+            self._delay_trials = 0
+
+    def _unusable(self, intrinsic: int | None) -> str:
+        plant = self.plant
+        if not self._awaited:
+            return 'no probing trial settled: no plant estimate (lower the parking gains)'
+        if intrinsic is None:
+            return 'the probes did not measure the loop delay'
+        if not (plant.inertia and plant.inertia > 0.0 and math.isfinite(plant.inertia)):
+            return f'the probes gave no usable inertia ({plant.inertia})'
+        return ''
+
+    def _gains(self, prediction: Prediction, u: float, v: float) -> tuple[float, float]:
+        return prediction.K * (1.0 + u), prediction.B * (1.0 + v)
+
+    def _safe(self, prediction: Prediction, points: np.ndarray) -> np.ndarray:
+        """Whether every pair within the safety margin of each ``(u, v)`` is predicted stable."""
+        margin = self.settings.safety_margin
+        alpha = prediction.alpha * (1.0 + points[:, None, 0]) * (1.0 + margin * _STENCIL[:, 0])
+        beta = prediction.beta * (1.0 + points[:, None, 1]) * (1.0 + margin * _STENCIL[:, 1])
+        stable = is_stable(alpha, beta, prediction.total_delay_ticks, prediction.gamma,
+                           prediction.delta)
+        return np.all(stable, axis=1) & np.all(beta >= 0.0, axis=1)
+
+    def _ring(self, prediction: Prediction, center: tuple[float, float], step: float,
+              tested: dict) -> list[tuple[float, float]]:
+        """Return the untested, safe neighbours of ``center``, the theory's cheapest first."""
+        points = np.array([(center[0] + i * step, center[1] + j * step) for i, j in _NEIGHBOURS])
+        keep = self._safe(prediction, points) & np.array(
+            [_key(p) not in tested for p in points])
+        points = points[keep]
+        if not points.size:
+            return []
+        costs = settling_costs(prediction.alpha * (1.0 + points[:, 0]),
+                               prediction.beta * (1.0 + points[:, 1]),
+                               prediction.total_delay_ticks, self.threshold, prediction.gamma,
+                               prediction.delta, discrete=True)
+        order = np.lexsort((np.hypot(points[:, 0] - center[0], points[:, 1] - center[1]),
+                            np.where(np.isnan(costs), np.inf, costs)))
+        return [tuple(map(float, points[i])) for i in order]
+
+    def _calibrated(self, prediction: Prediction, mismatch: np.ndarray) -> tuple[float, float]:
+        """Return the island centre of the plant scale that best explains the measured ``C*``.
+
+        Hypothesis ``s``: the plant is ``s`` times the estimate (inertia and damping), so
+        the trials' true normalized gains are ``alpha / s, beta / s`` and the optimal gains
+        are ``s`` times the predicted ones.  Of the hypotheses with the least total
+        mismatch, the middle of the run nearest ``s = 1`` is taken.
+        """
+        least = mismatch <= mismatch.min() + 1e-9
+        nearest = int(np.argmin(np.where(least, np.abs(_SCALES - 1.0), np.inf)))
+        low = high = nearest
+        while low > 0 and least[low - 1]:
+            low -= 1
+        while high < _SCALES.size - 1 and least[high + 1]:
+            high += 1
+        scale = float(_SCALES[(low + high) // 2]) * self._scale
+        return scale - 1.0, scale - 1.0
+
+    def _mismatch(self, prediction: Prediction, point: tuple[float, float],
+                  cost: float) -> np.ndarray:
+        """Per hypothesis, how far its predicted ``C*`` of a trial is from the measured one."""
+        scales = _SCALES * self._scale
+        predicted = settling_costs(prediction.alpha * (1.0 + point[0]) / scales,
+                                   prediction.beta * (1.0 + point[1]) / scales,
+                                   prediction.total_delay_ticks, self.threshold,
+                                   prediction.gamma, prediction.delta, discrete=True)
+        predicted = np.where(np.isnan(predicted), np.inf, predicted)
+        settled = np.isfinite(predicted)
+        if math.isfinite(cost):
+            return np.where(settled, np.abs(predicted - cost), _UNSETTLED_MISMATCH)
+        return np.where(settled, _UNSETTLED_MISMATCH, 0.0)
+
+    def _search(self, added: int, prediction: Prediction):
+        """Calibrate the plant scale on the measured ``C*``, then pattern-search (a generator)."""
+        settings = self.settings
+        tested: dict = {}
+        best, best_cost, best_trial = (0.0, 0.0), math.inf, None
+        since = 0
+        step = settings.initial_step
+        queue: list = []
+        mismatch = np.zeros(_SCALES.size)
+        calibrating = True
+        stopped = ''
+        while True:
+            if self._delay_trials >= settings.max_trials_per_delay:
+                stopped = f'{settings.max_trials_per_delay} trials spent'
+                break
+            if since >= settings.patience:
+                stopped = f'no better C* in {settings.patience} trials'
+                break
+            point = None
+            if calibrating:
+                point = self._calibrated(prediction, mismatch)
+                if _key(point) in tested or not self._safe(prediction, np.array([point]))[0]:
+                    calibrating, point = False, None
+            while point is None and step >= settings.min_step:
+                if not queue:
+                    queue = self._ring(prediction, best, step, tested)
+                if queue:
+                    point = queue.pop(0)
+                else:                         # ring done without a better C*: finer
+                    step /= 2.0
+            if point is None:
+                stopped = (f'step below {settings.min_step:g}' if tested else
+                           f'the predicted optimum is within the safety margin '
+                           f'({settings.safety_margin:g}) of the predicted stability boundary')
+                break
+            outcome = yield (*self._gains(prediction, *point), added)
+            self._delay_trials += 1
+            cost = outcome.cost if outcome.stable and outcome.cost is not None else math.inf
+            tested[_key(point)] = cost
+            mismatch += self._mismatch(prediction, point, cost)
+            if cost < best_cost:
+                best, best_cost, best_trial, since = point, cost, self._count - 1, 0
+                queue = []                    # a new centre: its own ring, same step
+            else:
+                since += 1
+        if best_trial is not None:             # the scale found, carried to the next delay
+            self._scale = 1.0 + (best[0] + best[1]) / 2.0
+        measured = None
+        if best_trial is not None:
+            stiffness, damping = self._gains(prediction, *best)
+            measured = {'trial': best_trial, 'K': round(stiffness, 9), 'B': round(damping, 9),
+                        'Cstar': best_cost if math.isfinite(best_cost) else None}
+        self._report({'added_delay_ticks': added, 'trials': self._delay_trials,
+                      'stopped': stopped, 'predicted': prediction.as_dict(),
+                      'measured': measured,
+                      'found_predicted': bool(measured and measured['Cstar'] is not None
+                                              and measured['Cstar'] <= prediction.Cstar)})
+
+    def _report(self, fields: dict) -> None:
+        plant = self.plant
+        report = {'event': 'adaptive', **fields,
+                  'plant': None if plant is None else {
+                      'intrinsic_delay_ticks': plant.delay_ticks, 'inertia': plant.inertia,
+                      'damping': plant.damping, 'delta': plant.delta,
+                      'probes': len(self._awaited)}}
+        self.reports.append(report)
+        self._events.append(report)
+
+
+def _key(point) -> tuple[float, float]:
+    return round(float(point[0]), 9), round(float(point[1]), 9)
