@@ -151,7 +151,7 @@ class Schedule:
         """Take the measurement of a finished trial (only if :attr:`measures`)."""
 
     def stop_waiting(self) -> None:
-        """The awaited measurements will not come: go on without them."""
+        """Go on without the awaited measurements (they will not come)."""
 
     def pop_events(self) -> list[dict]:
         """Return (and forget) the schedule's reports (JSON-ready, with an ``event`` key)."""
