@@ -323,6 +323,8 @@ def recover(path) -> int:
 def read_trials(path) -> tuple[dict | None, list[dict]]:
     """Return the ``config`` event and the finished-trial records of ``/trials``, in order.
 
+    Other events (the adaptive schedule's reports) are left out.
+
     Raises:
         BagError: The bag cannot be read (try :func:`recover`).
 
@@ -336,7 +338,7 @@ def read_trials(path) -> tuple[dict | None, list[dict]]:
                 record = json.loads(TYPESTORE.deserialize_cdr(data, STRING).data)
                 if record.get('event') == 'config':
                     config = record
-                else:
+                elif 'event' not in record:   # other events are reports, not trials
                     trials.append(record)
     except (ReaderError, OSError, ValueError) as error:
         raise BagError(f'cannot read bag {path}: {error}') from None

@@ -19,6 +19,7 @@ from haptic_settle.bag_writer import read_trials
 from haptic_settle.bringup import loop_parameters, write_params_file
 from haptic_settle.protocol import StaircaseSchedule
 from haptic_settle.theory.costmap import settling_costs
+from haptic_settle.theory.optimum import discrete_optimum
 from haptic_settle.theory.stability import is_stable
 
 INERTIA = 0.19
@@ -152,3 +153,55 @@ def test_a_refused_gain_is_reported_and_the_experiment_goes_on(ros_graph, tmp_pa
     assert [t['B'] for t in trials].count(30.0) >= 3          # the next column ran
     assert_trials_match_theory(trials)
     assert 'refused' in experiment.stderr()
+
+
+ADAPTIVE = {'mode': 'adaptive', 'added_delays_ticks': [0, 3], 'park_stiffness': 300.0,
+            'park_damping': 15.0}
+
+
+def assert_adaptive_found_the_optimum(bag):
+    results = analyze_bag(bag, figures=False)
+    reports = results['adaptive']
+    assert [r['added_delay_ticks'] for r in reports] == [0, 3]
+    for report in reports:
+        d = INTRINSIC + report['added_delay_ticks']
+        assert report['measured']['Cstar'] == discrete_optimum(d).discrete_cost, report
+        assert report['plant']['intrinsic_delay_ticks'] == INTRINSIC
+        assert report['plant']['inertia'] == pytest.approx(INERTIA, rel=1e-6)
+        assert report['trials'] <= 60
+    return reports
+
+
+@pytest.mark.ros
+def test_adaptive_mode_finds_the_discrete_optimum_at_two_delays(ros_graph, tmp_path):
+    start_loop(ros_graph, tmp_path)
+    bag = tmp_path / 'bag'
+    experiment = start_experiment(ros_graph, bag, **ADAPTIVE)
+    assert experiment.wait(240) == 0, experiment.tail()
+    _, trials = read_trials(bag)
+    assert all(t['verdict'] == 'settled' and t['mode'] == 'adaptive' for t in trials)
+    assert_trials_match_theory(trials)
+    reports = assert_adaptive_found_the_optimum(bag)
+    assert sum(r['trials'] for r in reports) == len(trials)
+    log = experiment.stderr()
+    assert 'adaptive, added delay 3: predicted C* = 30.0' in log and 'measured C* = 30' in log
+
+
+@pytest.mark.ros
+def test_adaptive_resume_relearns_the_plant_from_the_bag(ros_graph, tmp_path):
+    start_loop(ros_graph, tmp_path)
+    bag = tmp_path / 'bag'
+    first = start_experiment(ros_graph, bag, **ADAPTIVE)
+    wait_for_trials(bag, 6, first)                        # past the probes
+    os.killpg(first.pid, signal.SIGKILL)
+    first.popen.wait(10)
+    ros_graph.processes.remove(first)
+    _, kept = read_trials(bag)
+    second = start_experiment(ros_graph, bag, resume=True, **ADAPTIVE)
+    assert second.wait(240) == 0, second.tail()
+    assert f'going on with trial {len(kept)}' in second.stderr()
+    _, trials = read_trials(bag)
+    assert trials[:len(kept)] == kept
+    assert [t['trial'] for t in trials] == list(range(len(trials)))   # none twice
+    assert_trials_match_theory(trials)
+    assert_adaptive_found_the_optimum(bag)

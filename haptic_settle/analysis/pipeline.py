@@ -94,7 +94,8 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
         ``delays`` (one entry per total delay: ``total_delay_ticks``, ``trials``,
         ``stable_trials``, ``Cstar_opt``, ``K_opt``, ``B_opt``,
         ``theory_grid_Cstar_opt``, ``theory_Cstar_opt``, ...), ``trials`` (one entry
-        per trial), ``problems`` (one sentence per problem found in the bag), counts.
+        per trial), ``adaptive`` (the adaptive schedule's reports, one per delay),
+        ``problems`` (one sentence per problem found in the bag), counts.
 
     Raises
     ------
@@ -152,6 +153,7 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
             {k: e.get(k) for k in ('trial', 'K', 'B', 'added_delay_ticks', 'verdict', 'reason')}
             for e in cutter.without_response],
         'plant': plant.as_dict(), 'delays': [c.as_dict() for c in comparisons],
+        'adaptive': [n for n in cutter.notes if n.get('event') == 'adaptive'],
         'trials': sorted(trials, key=lambda t: t['trial']), 'figures': {},
     })
     if out_dir is not None:

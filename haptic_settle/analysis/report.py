@@ -72,6 +72,21 @@ def render_report(results: dict) -> str:
             f'{_fmt(d["theory_B_opt"])}) | {_fmt(d["theory_Cstar_opt_undamped"])} | '
             f'{_fmt(d["theory_C_opt"])} | {_fmt(d["rule_of_thumb"])} | '
             f'{d["matching_trials"]} of {d["stable_trials"]} |')
+    if results.get('adaptive'):
+        lines += ['', '## Adaptive search (`mode: adaptive`)', '',
+                  'Per added delay: the optimum the theory predicted for the plant the probes '
+                  'estimated, the best measured, the trials it took (probes included at the '
+                  'first) and why the search stopped.', '',
+                  '| total delay d | predicted C*_opt (K, B) | measured C*_opt (K, B) | trials | '
+                  'stopped |', '|---|---|---|---|---|']
+        for report in results['adaptive']:
+            predicted, measured = report.get('predicted') or {}, report.get('measured') or {}
+            lines.append(
+                f'| {_fmt(predicted.get("total_delay_ticks"))} | '
+                f'{_fmt(predicted.get("Cstar"))} ({_fmt(predicted.get("K"))}, '
+                f'{_fmt(predicted.get("B"))}) | {_fmt(measured.get("Cstar"))} '
+                f'({_fmt(measured.get("K"))}, {_fmt(measured.get("B"))}) | '
+                f'{report.get("trials")} | {report.get("stopped")} |')
     figures = results.get('figures') or {}
     if figures:
         lines += ['', '## Figures', '']

@@ -4,7 +4,8 @@ CONTRACT (ticks): ``joint_states`` at tick ``j`` is stamped ``t0 + j T``, so the
 any stamp is ``round((stamp - t0) / T)``; ``joint_command`` carries the stamp of the
 state it answers.  Each finished trial is announced by one ``trials`` JSON event with
 its response window ``[start_ns, end_ns]`` (``onset_ns`` = stamp of the step onset
-``n0``); a first ``{"event": "config", ...}`` event records the parameters.
+``n0``); a first ``{"event": "config", ...}`` event records the parameters, and other
+``{"event": ...}`` records (the adaptive schedule's reports) are kept in ``notes``.
 
 The cutter works on a stream: it buffers the recent samples (raw stamps, so that the
 period may become known later), keeps a trial pending until both streams have passed
@@ -91,6 +92,7 @@ class TrialCutter:
         self.dropped_samples = 0
         self.bad_events = 0
         self.without_response: list[dict] = []
+        self.notes: list[dict] = []
         self._t0: int | None = None
         self._stamps: list[int] = []
         self._position: list[float] = []
@@ -135,6 +137,9 @@ class TrialCutter:
             self.config = event
             if self.period is None and _positive(event.get('period')):
                 self.period = float(event['period'])
+            return
+        if 'event' in event:
+            self.notes.append(event)  # a report of the schedule (e.g. adaptive), no trial
             return
         if 'trial' in event and event.get('start_ns') is None and event.get('end_ns') is None:
             self.without_response.append(event)  # refused, or no onset: nothing recorded

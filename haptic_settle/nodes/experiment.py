@@ -5,8 +5,14 @@ Run on the robot or the mock::
     ros2 run haptic_settle experiment --ros-args --params-file config/lwr_joint5.yaml \\
         -p bag:=lwr_d2 -p damping_list:='[10.0, 20.0]'
 
-Logic lives in :mod:`haptic_settle.protocol` (schedules and the trial state machine)
-and :mod:`haptic_settle.bag_writer` (crash-safe bag); this node only moves messages:
+``mode``: ``protocol`` (the paper's staircase), ``grid`` (a K x B grid) or ``adaptive``
+(probe, estimate the plant, let the theory predict the optimum, search around it on
+the measured C*: :mod:`haptic_settle.adaptive`; ``-p mode:=adaptive
+-p added_delays_ticks:='[0, 1, 2]'``).
+
+Logic lives in :mod:`haptic_settle.protocol` (schedules and the trial state machine),
+:mod:`haptic_settle.adaptive` and :mod:`haptic_settle.bag_writer` (crash-safe bag);
+this node only moves messages:
 
 - subscribes (``raw=True``, reliable, deep queue, so no sample is lost) ``joint_states``,
   ``joint_command`` (and ``delayed_joint_states`` if ``record_delayed_states``) and
@@ -17,7 +23,9 @@ and :mod:`haptic_settle.bag_writer` (crash-safe bag); this node only moves messa
   trial goes on (a refusal is the trial's verdict ``refused``);
 - publishes ``excitation`` (std_msgs/Float64, Nm; also recorded) and, per finished
   trial, ``trials`` (std_msgs/String JSON, CONTRACT), logging progress (trial N of M,
-  elapsed, time left, verdict counts).
+  elapsed, time left, verdict counts); the adaptive schedule's reports (one per delay:
+  predicted and measured optimum, trials) go to ``trials`` and the bag as
+  ``{"event": "adaptive", ...}``.
 
 The bag (parameter ``bag``) gets a first ``/trials`` record ``{"event": "config", ...}``
 with every parameter, then one record per finished trial; it is checkpointed after each
@@ -46,6 +54,10 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
+from haptic_settle.adaptive import AdaptiveSchedule, SearchSettings
+from haptic_settle.analysis.bagio import stream_bag
+from haptic_settle.analysis.measure import measure_trial
+from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag_writer import BagError, BagWriter, read_trials
 from haptic_settle.nodes.common import STATUS_QOS, declare, make_executor
 from haptic_settle.protocol import (
@@ -55,6 +67,7 @@ from haptic_settle.protocol import (
     Excite,
     Finished,
     GridSchedule,
+    Report,
     Runner,
     SetParameters,
     StaircaseSchedule,
@@ -71,7 +84,7 @@ while a trial ends or a service answer is handled)."""
 EXCITATION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                             reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-MODES = ('protocol', 'grid')
+MODES = ('protocol', 'grid', 'adaptive')
 NODES = {WALL: 'wall_node', DELAY: 'delay_node', DRIVER: 'driver_node'}
 _STAMP = struct.Struct('<iI')
 _U32 = struct.Struct('<I')
@@ -126,19 +139,31 @@ class Experiment(Node):
             onset_timeout_ticks=p['onset_timeout_ticks'], period=p['period'],
             intrinsic_delay_ticks=None if p['intrinsic_delay_ticks'] < 0
             else p['intrinsic_delay_ticks'])
-        if p['mode'] == 'protocol':
-            schedule = StaircaseSchedule(p['added_delays_ticks'], p['damping_list'],
-                                         p['K_coarse_step'], p['refine_fraction'], p['K_max'])
-        elif p['mode'] == 'grid':
-            schedule = GridSchedule(p['added_delays_ticks'], p['grid_K_list'], p['grid_B_list'])
-        else:
-            raise ValueError(f"mode must be one of {MODES}, got {p['mode']!r}")
 
         def gains(total_delay):
             if p['park_stiffness'] > 0.0 and p['park_damping'] > 0.0:
                 return p['park_stiffness'], p['park_damping']
             return park_gains(p['inertia'], p['period'], total_delay, p['plant_damping'],
                               p['plant_stiffness'])
+
+        if p['mode'] == 'protocol':
+            schedule = StaircaseSchedule(p['added_delays_ticks'], p['damping_list'],
+                                         p['K_coarse_step'], p['refine_fraction'], p['K_max'])
+        elif p['mode'] == 'grid':
+            schedule = GridSchedule(p['added_delays_ticks'], p['grid_K_list'], p['grid_B_list'])
+        elif p['mode'] == 'adaptive':
+            intrinsic = settings.intrinsic_delay_ticks
+            schedule = AdaptiveSchedule(
+                p['added_delays_ticks'],
+                gains((intrinsic or 0) + min(p['added_delays_ticks'] or [0])), p['period'],
+                p['threshold'],
+                SearchSettings(probes=p['adaptive_probes'], safety_margin=p['safety_margin'],
+                               patience=p['patience'],
+                               max_trials_per_delay=p['max_trials_per_delay'],
+                               initial_step=p['search_step'], min_step=p['search_min_step']),
+                intrinsic)
+        else:
+            raise ValueError(f"mode must be one of {MODES}, got {p['mode']!r}")
 
         self.runner = Runner(schedule, settings, gains)
         self.bag = self._open_bag(Path(p['bag']), p['resume'])
@@ -175,8 +200,8 @@ class Experiment(Node):
 
         inf = math.inf
         return {
-            'mode': declare(self, 'mode', 'protocol', 'protocol (Sect. VI.A staircase) | grid',
-                            read_only=True),
+            'mode': declare(self, 'mode', 'protocol',
+                            'protocol (Sect. VI.A staircase) | grid | adaptive', read_only=True),
             'added_delays_ticks': array('added_delays_ticks', [0],
                                         'added delays to run, ticks (paper: 0..6)'),
             'damping_list': array('damping_list', [float(b) for b in range(41)],
@@ -189,6 +214,22 @@ class Experiment(Node):
                              1e-9, inf),
             'grid_K_list': array('grid_K_list', [1000.0], 'grid: stiffnesses, Nm/rad'),
             'grid_B_list': array('grid_B_list', [10.0], 'grid: dampings, Nms/rad'),
+            'adaptive_probes': declare(self, 'adaptive_probes', 3,
+                                       'adaptive: probing trials for the plant estimate',
+                                       1, 6),
+            'safety_margin': declare(self, 'safety_margin', 0.1,
+                                     'adaptive: test gains only if all within this relative '
+                                     'deviation are predicted stable', 0.0, 0.99),
+            'patience': declare(self, 'patience', 12,
+                                'adaptive: end a delay after this many trials without a '
+                                'better C*', 1, 10**6),
+            'max_trials_per_delay': declare(self, 'max_trials_per_delay', 60,
+                                            'adaptive: trials at most per delay', 2, 10**6),
+            'search_step': declare(self, 'search_step', 0.01,
+                                   'adaptive: first relative step of the pattern search',
+                                   1e-6, 0.5),
+            'search_min_step': declare(self, 'search_min_step', 0.0025,
+                                       'adaptive: smallest relative step', 1e-6, 0.5),
             'tau0': declare(self, 'tau0', 15.0, 'torque step, Nm (paper: 15)', 1e-9, inf),
             'threshold': declare(self, 'threshold', 0.02, 'settling band (2 %)', 1e-6, 0.5),
             'hold_ticks': declare(self, 'hold_ticks', 50,
@@ -247,7 +288,7 @@ class Experiment(Node):
         if resume and path.exists():
             bag = BagWriter.resume(path)
             _, trials = read_trials(path)
-            replayed = self.runner.resume(trials)
+            replayed = self.runner.resume(trials, self._measurements(path))
             if trials:
                 self._last_end_ns = max((t['end_ns'] or 0) for t in trials)
             self.get_logger().info(f'resuming {path}: {replayed} trials done, going on with '
@@ -261,6 +302,16 @@ class Experiment(Node):
         self.get_logger().info(f'recording to {path}')
         return bag
 
+    def _measurements(self, path: Path) -> list:
+        """Return the bag's trials measured by the analysis (what an adaptive schedule learnt)."""
+        if not self.runner.schedule.measures:
+            return []
+        measurements = []
+        cutter = TrialCutter(on_trial=lambda data: measurements.append(measure_trial(data)))
+        stream_bag(path, cutter)
+        cutter.finish()
+        return measurements
+
     def _record(self, topic, raw) -> int:
         stamp = _STAMP.unpack_from(raw, 4)
         stamp_ns = stamp[0] * 1_000_000_000 + stamp[1]
@@ -271,7 +322,7 @@ class Experiment(Node):
     # -- messages -----------------------------------------------------------------------
 
     def _on_state(self, raw):
-        stamp_ns, position, velocity, _ = joint_state_fields(raw)
+        stamp_ns, position, velocity, effort = joint_state_fields(raw)
         self._last_stamp = stamp_ns
         if stamp_ns <= self._resume_after_ns:
             if self._started is None:
@@ -282,7 +333,7 @@ class Experiment(Node):
             return
         self.bag.write('/joint_states', stamp_ns, raw)
         if self._started:
-            self._execute(self.runner.on_state(stamp_ns, position, velocity))
+            self._execute(self.runner.on_state(stamp_ns, position, velocity, effort))
 
     def _on_command(self, raw):
         stamp_ns, _, _, effort = joint_state_fields(raw)
@@ -335,6 +386,8 @@ class Experiment(Node):
                 self._excite(action.torque)
             elif isinstance(action, Finished):
                 self._finished(action.result)
+            elif isinstance(action, Report):
+                self._report(action.event)
         self._maybe_done()
 
     def _maybe_done(self):
@@ -382,6 +435,18 @@ class Experiment(Node):
             f"d+={record['added_delay_ticks']}: {record['verdict']}{cost}{reason}; "
             + progress_line(schedule.done, schedule.estimated_total(),
                             time.monotonic() - self._t_start, self.runner.counts))
+
+    def _report(self, event: dict):
+        self.bag.write_json('/trials', max(self._last_stamp, 0), event)
+        self.bag.checkpoint()
+        self._trials_pub.publish(String(data=json.dumps(event)))
+        predicted, measured = event.get('predicted') or {}, event.get('measured') or {}
+        self.get_logger().info(
+            f"adaptive, added delay {event['added_delay_ticks']}: predicted C* = "
+            f"{predicted.get('Cstar')} at K={predicted.get('K', math.nan):.6g} "
+            f"B={predicted.get('B', math.nan):.6g}; measured C* = {measured.get('Cstar')} at "
+            f"K={measured.get('K', math.nan):.6g} B={measured.get('B', math.nan):.6g}; "
+            f"{event['trials']} trials ({event['stopped']})")
 
     def close(self):
         """Remove the excitation and close the bag (also after an interruption)."""
