@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import TextIO
 
-from haptic_settle.theory.design import design
+from haptic_settle.theory.design import delay_budget, design, robust_gains
 from haptic_settle.theory.normalization import validate_threshold
 from haptic_settle.theory.optimum import optimum
 from haptic_settle.theory.rule import REFERENCE_DELAY, linear_rule, optimal_cost
@@ -189,24 +189,108 @@ def _rule(args: argparse.Namespace) -> int:
     return _emit(args, payload, text)
 
 
+#: Targets of the delay budget without ``--target-ms``: these multiples of the optimal
+#: settling time at the measured delay.
+BUDGET_FACTORS = (1.25, 1.5, 2.0)
+DESIGN_UNITS = {'mass': 'kg or kg m^2', 'rate_hz': 'Hz', 'delay_s': 's',
+                'delay_samples': 'periods', 'damping': 'Ns/m or Nms/rad',
+                'stiffness': 'N/m or Nm/rad', 'K_opt': 'N/m or Nm/rad', 'K_max': 'N/m or Nm/rad',
+                'B_opt': 'Ns/m or Nms/rad', 'settling_time_s': 's',
+                'settling_samples': 'periods (C)', 'discrete_settling_samples': 'periods (C*)'}
+
+
+def _plant_from_bag(bag: str) -> dict:
+    """Return the plant the offline analysis estimates from an experiment bag."""
+    from haptic_settle.analysis.pipeline import analyze_bag  # rosbags: only this path
+
+    results = analyze_bag(bag, figures=False)
+    plant = results['plant']
+    if not plant['inertia'] or plant['inertia'] <= 0.0:
+        raise ValueError(f'{bag}: no inertia estimate (no settled trial with a usable '
+                         'momentum balance)')
+    if plant['delay_ticks'] is None:
+        raise ValueError(f'{bag}: the loop delay could not be measured')
+    # delta is the analysis' damping rounded to zero below its resolution (>= 0).
+    return {'bag': str(bag), 'trials': results['trials_analyzed'], 'period': plant['period'],
+            'inertia': plant['inertia'], 'damping': plant['delta'] * plant['inertia']
+            / plant['period'], 'delay_ticks': plant['delay_ticks'],
+            'inertia_std': plant['inertia_spread']['std'], 'delta': plant['delta']}
+
+
 def _design(args: argparse.Namespace) -> int:
-    mass = _number(args.mass, '--mass', positive=True)
-    rate = _number(args.rate, '--rate', positive=True)
-    if args.delay_ms is not None:
-        delay = {'delay_s': _number(args.delay_ms, '--delay-ms', minimum=0.0) / 1000.0}
+    threshold = _threshold(args.threshold)
+    manual = [name for name in ('mass', 'rate', 'delay_ms', 'delay_samples')
+              if getattr(args, name) is not None]
+    plant = None
+    if args.from_bag:
+        if manual:
+            raise ValueError('give either --from-bag or the plant (--mass, --rate, --delay-*), '
+                             f'not both (got --{manual[0].replace("_", "-")})')
+        plant = _plant_from_bag(args.from_bag)
+        mass, rate, damping, stiffness = plant['inertia'], 1.0 / plant['period'], \
+            plant['damping'], 0.0
+        delay = {'delay_samples': float(plant['delay_ticks'])}
     else:
-        delay = {'delay_samples': _number(args.delay_samples, '--delay-samples', minimum=0.0)}
-    result = design(mass, rate, damping=_number(args.damping, '--damping', minimum=0.0),
-                    stiffness=_number(args.stiffness, '--stiffness', minimum=0.0),
-                    threshold=_threshold(args.threshold), **delay)
+        missing = [name for name in ('mass', 'rate') if getattr(args, name) is None]
+        if missing or (args.delay_ms is None and args.delay_samples is None):
+            raise ValueError('give --mass, --rate and --delay-ms or --delay-samples '
+                             '(or --from-bag BAG)')
+        mass = _number(args.mass, '--mass', positive=True)
+        rate = _number(args.rate, '--rate', positive=True)
+        if args.delay_ms is not None:
+            delay = {'delay_s': _number(args.delay_ms, '--delay-ms', minimum=0.0) / 1000.0}
+        else:
+            delay = {'delay_samples': _number(args.delay_samples, '--delay-samples',
+                                              minimum=0.0)}
+        damping = _number(args.damping, '--damping', minimum=0.0)
+        stiffness = _number(args.stiffness, '--stiffness', minimum=0.0)
+    result = design(mass, rate, damping=damping, stiffness=stiffness, threshold=threshold,
+                    **delay)
     payload = result.to_dict()
-    units = {'mass': 'kg or kg m^2', 'rate_hz': 'Hz', 'delay_s': 's',
-             'delay_samples': 'periods', 'damping': 'Ns/m or Nms/rad',
-             'stiffness': 'N/m or Nm/rad', 'K_opt': 'N/m or Nm/rad', 'K_max': 'N/m or Nm/rad',
-             'B_opt': 'Ns/m or Nms/rad', 'settling_time_s': 's',
-             'settling_samples': 'periods (C)', 'discrete_settling_samples': 'periods (C*)'}
-    return _emit(args, payload, lambda: _table((key, value, units.get(key, ''))
-                                               for key, value in payload.items()))
+    period = 1.0 / result.rate_hz
+    if args.target_ms is not None:
+        targets = [_number(args.target_ms, '--target-ms', positive=True) / 1000.0]
+    else:
+        targets = [factor * result.settling_time_s for factor in BUDGET_FACTORS]
+    if plant is not None or args.target_ms is not None:
+        gamma, delta = stiffness * period ** 2 / mass, damping * period / mass
+        progress = Progress('design: delay budget')
+        budgets = []
+        for i, target in enumerate(targets, 1):
+            budgets.append(delay_budget(period, result.delay_samples, target, threshold,
+                                        gamma, delta))
+            progress(i, len(targets), f'target {target * 1e3:.4g} ms')
+        payload['budgets'] = [budget.to_dict() for budget in budgets]
+    if plant is not None:
+        payload['plant'] = plant
+        payload['recommended'] = robust_gains(mass, period, result.delay_samples, damping,
+                                              stiffness, threshold).to_dict()
+
+    def text() -> str:
+        rows = [(key, value, DESIGN_UNITS.get(key, '')) for key, value in payload.items()
+                if not isinstance(value, dict | list)]
+        parts = []
+        if plant is not None:
+            parts.append(f'plant from {plant["bag"]} ({plant["trials"]} trials): inertia '
+                         f'{plant["inertia"]:.6g} kg m^2, damping {plant["damping"]:.4g} '
+                         f'Nms/rad, loop delay {plant["delay_ticks"]} periods of '
+                         f'{plant["period"] * 1e3:g} ms\n')
+        parts.append(_table(rows))
+        if plant is not None:
+            rec = payload['recommended']
+            parts.append(f'\nrecommended (centre of the C* = {rec["discrete_settling_samples"]:g}'
+                         f' island, holds for gain or inertia errors up to '
+                         f'{100 * rec["margin"]:.2g} %): K = {rec["K"]:.6g}, '
+                         f'B = {rec["B"]:.6g}')
+        if 'budgets' in payload:
+            parts.append('\ndelay budget (delay that may be added before the optimal '
+                         'settling time exceeds the target):\n' + _table(
+                             [(f'{b.target_time_s * 1e3:.4g} ms', b.target_samples,
+                               b.budget_ms_rule, b.budget_ms) for b in budgets],
+                             header=('target', 'C_target', 'rule of thumb ms', 'exact ms')))
+        return '\n'.join(parts)
+
+    return _emit(args, payload, text)
 
 
 def _figures(args: argparse.Namespace) -> int:
@@ -267,11 +351,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = _command(
         subparsers, 'design', _design, 'optimal wall gains K, B for a device (eq. (5))',
         'Optimal virtual stiffness and damping, the predicted settling time and the maximum '
-        'stable stiffness for a mass, sampling rate and delay.')
-    parser.add_argument('--mass', required=True, metavar='M',
+        'stable stiffness for a mass, sampling rate and delay, or for the plant measured '
+        'in an experiment bag (--from-bag), with the delay budget for a settling target.')
+    parser.add_argument('--from-bag', metavar='BAG',
+                        help='take inertia, damping, rate and loop delay from the analysis of '
+                             'an experiment bag; adds the robust gains and the delay budget')
+    parser.add_argument('--mass', metavar='M',
                         help='mass m (kg) or inertia (kg m^2) of device plus arm, eq. (1)')
-    parser.add_argument('--rate', required=True, metavar='HZ', help='sampling rate 1/T (Hz)')
-    delay = parser.add_mutually_exclusive_group(required=True)
+    parser.add_argument('--rate', metavar='HZ', help='sampling rate 1/T (Hz)')
+    parser.add_argument('--target-ms', metavar='MS',
+                        help='settling-time target of the delay budget, ms (default with '
+                             '--from-bag: 1.25, 1.5 and 2 times the optimal settling time)')
+    delay = parser.add_mutually_exclusive_group()
     delay.add_argument('--delay-ms', metavar='MS', help='total loop delay t_d (ms)')
     delay.add_argument('--delay-samples', metavar='D', help='delay factor d (sampling periods)')
     parser.add_argument('--damping', default='0', metavar='b',

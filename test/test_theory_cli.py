@@ -9,7 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from haptic_settle.theory.optimum import continuous_optimum
+from haptic_settle.theory.costmap import settling_costs
+from haptic_settle.theory.design import design
+from haptic_settle.theory.optimum import continuous_optimum, discrete_optimum
+from haptic_settle.theory.rule import optimal_cost, slope
 from haptic_settle.theory.stability import stability_region
 
 SCRIPT = Path(sys.executable).with_name('haptic-settle')
@@ -151,3 +154,57 @@ def test_figures_writes_the_six_pngs_with_progress(tmp_path):
     progress = result.stderr.strip().splitlines()
     total = int(progress[0].split(' of ')[1].split()[0])
     assert len(progress) == total and 'about' in progress[-1]
+
+
+BAGS = Path(__file__).resolve().parents[1] / 'bags'
+
+
+@pytest.mark.parametrize(('bag', 'damping'), [('lwr_d2_small', 0.0), ('lwr_d2_damped', 3.8)])
+def test_design_from_bag_learns_the_measured_plant(bag, damping):
+    payload = run_json('design', '--from-bag', str(BAGS / bag), timeout=300)
+    plant = payload['plant']
+    assert plant['delay_ticks'] == 2 and plant['period'] == 1e-3
+    assert plant['inertia'] == pytest.approx(0.19, rel=0.02)
+    assert plant['damping'] == pytest.approx(damping, abs=0.05 * 3.8)
+    # The design is the library's for the measured plant and its measured delay.
+    expected = design(plant['inertia'], 1000.0, delay_samples=2, damping=plant['damping'])
+    assert payload['K_opt'] == pytest.approx(expected.K_opt, rel=1e-9)
+    assert payload['B_opt'] == pytest.approx(expected.B_opt, rel=1e-9)
+    assert payload['settling_samples'] == pytest.approx(expected.settling_samples, rel=1e-9)
+    # Recommended: the centre of the optimal C* island, which holds within its margin.
+    recommended = payload['recommended']
+    delta = plant['damping'] * 1e-3 / plant['inertia']
+    best = discrete_optimum(2.0, delta=delta).discrete_cost
+    assert recommended['discrete_settling_samples'] == best
+    for scale in (1.0, 1.0 - 0.8 * recommended['margin'], 1.0 + 0.8 * recommended['margin']):
+        alpha = recommended['K'] * scale * 1e-6 / plant['inertia']
+        beta = recommended['B'] * scale * 1e-3 / plant['inertia']
+        assert settling_costs(alpha, beta, 2.0, delta=delta, discrete=True) == best
+    # Budgets for 1.25, 1.5, 2 x the optimal settling time: C_opt(2 + budget) = target.
+    budgets = payload['budgets']
+    assert [b['target_time_s'] for b in budgets] == pytest.approx(
+        [f * payload['settling_time_s'] for f in (1.25, 1.5, 2.0)])
+    for budget in budgets:
+        d = 2.0 + budget['budget_ms']
+        assert optimal_cost(d, 0.02, 0.0, delta) == pytest.approx(budget['target_samples'],
+                                                                  abs=1e-3)
+        rule = budget['target_samples'] / slope(0.02) - 1.0 - 2.0
+        assert budget['budget_ms_rule'] == pytest.approx(rule)
+        assert budget['budget_ms'] > 0.0
+
+
+def test_design_budget_for_a_target_and_from_bag_errors(tmp_path):
+    payload = run_json('design', '--mass', '0.19', '--rate', '1000', '--delay-ms', '2',
+                       '--target-ms', '10')
+    (budget,) = payload['budgets']
+    assert budget['target_samples'] == pytest.approx(10.0)
+    assert budget['budget_ms'] < 0.0 < budget['max_delay_samples']    # missed already
+    for args, message in [
+            (('--from-bag', str(BAGS / 'lwr_d2_small'), '--mass', '1'), 'not both'),
+            (('--from-bag', str(tmp_path / 'missing')), 'no such bag'),
+            (('--mass', '0.19'), 'give --mass, --rate and'),
+            (('--mass', '0.19', '--rate', '1000', '--delay-ms', '2', '--target-ms', '1'),
+             'not reachable even without delay')]:
+        result = run('design', *args)
+        assert result.returncode == 2 and message in result.stderr, result.stderr
+        assert result.stderr.count('\n') == 1 and 'Traceback' not in result.stderr

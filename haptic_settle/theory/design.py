@@ -5,16 +5,23 @@ normalize (Table I), find the optimum of the settling-time criterion
 (:func:`.optimum.continuous_optimum`) and map it back:
 ``K_opt = alpha_opt m / T^2``, ``B_opt = beta_opt m / T`` (eq. (5)).  Translational
 (kg, N/m, Ns/m) or rotational (kg m^2, Nm/rad, Nms/rad) units alike.
+
+:func:`robust_gains` gives the gains at the centre of the least-``C*`` island (the
+continuous optimum sits where one more extremum leaving the band costs a whole
+oscillation); :func:`delay_budget` the delay that may still be added before the
+optimal settling time exceeds a target, by the rule of thumb (eqs. (6), (8)) and exactly.
 """
 
+import math
 from dataclasses import dataclass
 
 from .normalization import Record, denormalize, normalize, validate_threshold
-from .optimum import continuous_optimum
+from .optimum import centered_optimum, continuous_optimum
+from .rule import max_delay, slope
 from .settling import settling_cost
 from .stability import stability_region
 
-__all__ = ['Design', 'design']
+__all__ = ['DelayBudget', 'Design', 'RobustGains', 'delay_budget', 'design', 'robust_gains']
 
 
 @dataclass(frozen=True)
@@ -90,3 +97,56 @@ def design(mass: float, rate_hz: float, delay_s: float | None = None,
         discrete_settling_samples=settling_cost(alpha, beta, p.delay, threshold, p.gamma,
                                                 p.delta, discrete=True),
         K_max=region.alpha_max * mass / period ** 2, alpha_max=region.alpha_max)
+
+
+@dataclass(frozen=True)
+class RobustGains(Record):
+    """Gains at the centre of the least-``C*`` island (SI units; costs in samples)."""
+
+    K: float  # noqa: N815 (the paper's symbols)
+    B: float  # noqa: N815
+    discrete_settling_samples: float
+    margin: float
+    """Relative error of both gains (and of the mass) that keeps this ``C*``."""
+
+
+def robust_gains(mass: float, period: float, delay_samples: float, damping: float = 0.0,
+                 stiffness: float = 0.0, threshold: float = 0.02) -> RobustGains:
+    """Return :func:`.optimum.centered_optimum` in physical units (eq. (5))."""
+    p = normalize(mass, period, physical_stiffness=stiffness, physical_damping=damping)
+    center = centered_optimum(delay_samples, validate_threshold(threshold), p.gamma, p.delta)
+    gains = denormalize(center.alpha, center.beta, mass, period)
+    return RobustGains(gains.stiffness, gains.damping, center.discrete_cost, center.radius)
+
+
+@dataclass(frozen=True)
+class DelayBudget(Record):
+    """How much loop delay may be added before the optimal settling time exceeds a target."""
+
+    target_time_s: float
+    target_samples: float
+    max_delay_samples_rule: float
+    """Rule of thumb: ``C_target / C0 - 1`` (eq. (6); ``t_total = t_d + T``, eq. (8))."""
+    max_delay_samples: float
+    """Exact: ``C_opt(d) = C_target`` for this plant (:func:`.rule.max_delay`)."""
+    budget_ms_rule: float
+    """``(max_delay_samples_rule - delay) T``, ms (negative: the target is missed now)."""
+    budget_ms: float
+
+
+def delay_budget(period: float, delay_samples: float, target_time_s: float,
+                 threshold: float = 0.02, gamma: float = 0.0, delta: float = 0.0
+                 ) -> DelayBudget:
+    """Return the delay budget for a settling-time target (see :class:`DelayBudget`).
+
+    Raises ValueError if the target is not reachable even without delay.
+    """
+    if not (math.isfinite(target_time_s) and target_time_s > 0.0):
+        raise ValueError(f'the target settling time must be > 0 s, got {target_time_s!r}')
+    threshold = validate_threshold(threshold)
+    target = target_time_s / period
+    rule = target / slope(threshold) - 1.0
+    exact = max_delay(target, threshold, gamma, delta)
+    return DelayBudget(target_time_s, target, rule, exact,
+                       (rule - delay_samples) * period * 1e3,
+                       (exact - delay_samples) * period * 1e3)
