@@ -14,13 +14,24 @@ lets the theory choose instead:
 3. **Predict**, for every added delay, the optimal gains of that plant: the centre of
    the least-``C*`` island (normalized by Table I; ``gamma = 0`` as in the paper) and
    the stability region (:mod:`haptic_settle.theory.stability`).
-4. **Search** locally on the measured ``C*``: start at the prediction, then a pattern
-   search in relative gain steps (``initial_step``, halved down to ``min_step``) over
-   the 8 neighbours of the best point, the theory's most promising first; a move on
-   every strict improvement.  A candidate is tested only if every gain pair within
-   ``+-safety_margin`` (relative, both gains) of it is predicted stable.  A delay ends
-   when the best measured ``C*`` has not improved for ``patience`` trials, the step is
-   below ``min_step``, or ``max_trials_per_delay`` trials were spent.
+4. **Search** locally on the measured ``C*``, never testing a pair unless every gain
+   pair within ``+-safety_margin`` (relative, both gains) of it is predicted stable:
+
+   - *calibration*: hypotheses "the plant is ``s`` times the estimate (inertia and
+     damping; ``s`` from 1/2 to 2) with normalized damping ``delta``" are scored by how
+     far their predicted ``C*`` of every trial so far is from the measured one (clipped
+     at ``_MISMATCH_CLIP`` samples, robust to an odd trial); the island centre of the
+     best hypothesis is tried next, the damping grid refined when they are used up.  The
+     first trial is the prediction itself (``s = 1``, the estimated ``delta``); the
+     scale and damping found carry over to the next delay.
+   - *pattern search* from the best point in relative gain steps (``initial_step``,
+     halved down to ``min_step``) over its 8 neighbours, the theory's most promising
+     first, moving on every strict improvement.
+
+   A delay ends when the best measured ``C*`` has not improved for ``patience`` trials,
+   the step is below ``min_step``, or ``max_trials_per_delay`` trials were spent.  The
+   computations run between trials with the joint parked (:data:`~haptic_settle.
+   protocol.WAIT`).
 
 Each delay ends with a report (a ``/trials`` event ``{"event": "adaptive", ...}``): the
 measured optimum, the predicted one, the plant, the trials it took and why it stopped.
@@ -40,6 +51,7 @@ from haptic_settle.protocol import WAIT, Schedule, _check_list
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.normalization import denormalize
 from haptic_settle.theory.optimum import centered_optimum, continuous_optimum
+from haptic_settle.theory.settling import settling_costs_flat
 from haptic_settle.theory.stability import is_stable, stability_region
 
 __all__ = ['PROBE_SCALES', 'AdaptiveSchedule', 'Prediction', 'SearchSettings', 'predict']
@@ -49,10 +61,18 @@ __all__ = ['PROBE_SCALES', 'AdaptiveSchedule', 'Prediction', 'SearchSettings', '
 PROBE_SCALES = ((1.0, 1.0), (0.5, 1.0), (1.0, 0.6), (0.75, 0.8), (0.5, 0.7), (0.6, 1.2))
 #: The 8 neighbours of the pattern search (relative steps of both gains).
 _NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1))
-#: Hypotheses of the calibration: the plant is this many times the estimate (0.05 % steps).
-_SCALES = 1.0 + np.linspace(-0.25, 0.25, 1001)
-#: Mismatch of a hypothesis predicting a settled trial not to settle, or the reverse, samples.
-_UNSETTLED_MISMATCH = 100.0
+#: Hypotheses of the calibration: the plant is this many times the estimate (1/2 to 2,
+#: 0.1 % steps; the islands are ~0.5 % across) ...
+_SCALES = np.exp(np.linspace(-math.log(2.0), math.log(2.0), 1387))
+#: ... and normalized damping (Table I): this many values from 0 to
+#: ``max(_DELTA_SPAN, 2 delta_estimated)``, the estimate and the previous delay's finding;
+#: refined by halving the spacing around the best down to ``_DELTA_RESOLUTION``.
+_DELTAS = 21
+_DELTA_SPAN = 0.05
+_DELTA_RESOLUTION = 1e-4
+#: A trial's mismatch (samples) is at most this: one odd trial does not rule out the
+#: plant (noise), and costs beyond it need not be computed (``cap``).
+_MISMATCH_CLIP = 5.0
 #: Relative deviations within the safety margin checked for predicted stability.
 _STENCIL = np.array([(i, j) for i in (-1.0, 0.0, 1.0) for j in (-1.0, 0.0, 1.0)])
 
@@ -144,6 +164,7 @@ class AdaptiveSchedule(Schedule):
         threshold: Settling band of the trials' ``C*`` (fraction of the step).
         settings: Search settings.
         intrinsic_delay_ticks: The loop's own delay if the measurements give none.
+        stiffness_max: No trial above this stiffness, Nm/rad (the wall's limit).
 
     """
 
@@ -152,7 +173,7 @@ class AdaptiveSchedule(Schedule):
 
     def __init__(self, added_delays_ticks: Sequence[int], probe_gains: tuple[float, float],
                  period: float, threshold: float, settings: SearchSettings = SearchSettings(),
-                 intrinsic_delay_ticks: int | None = None):
+                 intrinsic_delay_ticks: int | None = None, stiffness_max: float = math.inf):
         self.delays = [int(d) for d in _check_list('added_delays_ticks', added_delays_ticks, 0)]
         stiffness, damping = probe_gains
         if not (stiffness > 0.0 and damping > 0.0):
@@ -163,6 +184,7 @@ class AdaptiveSchedule(Schedule):
         self.threshold = threshold
         self.settings = settings
         self.intrinsic_delay_ticks = intrinsic_delay_ticks
+        self.stiffness_max = stiffness_max
         self.measurements: dict[int, TrialMeasurement] = {}
         self.plant: PlantEstimate | None = None
         self.predictions: list[Prediction] = []
@@ -170,6 +192,9 @@ class AdaptiveSchedule(Schedule):
         self._awaited: set[int] = set()
         self._delay_trials = 0
         self._scale = 1.0
+        self._delta: float | None = None
+        self._delta_spacing = _DELTA_SPAN
+        self._centres: dict = {}
         super().__init__()
 
     # -- Schedule -----------------------------------------------------------------------
@@ -244,7 +269,8 @@ class AdaptiveSchedule(Schedule):
         beta = prediction.beta * (1.0 + points[:, None, 1]) * (1.0 + margin * _STENCIL[:, 1])
         stable = is_stable(alpha, beta, prediction.total_delay_ticks, prediction.gamma,
                            prediction.delta)
-        return np.all(stable, axis=1) & np.all(beta >= 0.0, axis=1)
+        allowed = prediction.K * (1.0 + points[:, 0]) <= self.stiffness_max
+        return np.all(stable, axis=1) & np.all(beta >= 0.0, axis=1) & allowed
 
     def _ring(self, prediction: Prediction, center: tuple[float, float], step: float,
               tested: dict) -> list[tuple[float, float]]:
@@ -263,47 +289,101 @@ class AdaptiveSchedule(Schedule):
                             np.where(np.isnan(costs), np.inf, costs)))
         return [tuple(map(float, points[i])) for i in order]
 
-    def _calibrated(self, prediction: Prediction, mismatch: np.ndarray) -> tuple[float, float]:
-        """Return the island centre of the plant scale that best explains the measured ``C*``.
+    def _hypotheses(self, rows: dict) -> list[tuple[float, float]]:
+        """Return the hypotheses ``(scale, delta)`` that best explain the measured ``C*``.
 
-        Hypothesis ``s``: the plant is ``s`` times the estimate (inertia and damping), so
-        the trials' true normalized gains are ``alpha / s, beta / s`` and the optimal gains
-        are ``s`` times the predicted ones.  Of the hypotheses with the least total
-        mismatch, the middle of the run nearest ``s = 1`` is taken.
+        Of those with the least total mismatch, one per damping, the damping nearest the
+        prior (the estimate, or what the previous delay found) first; per damping the
+        middle of the run of scales nearest the prior scale.
         """
-        least = mismatch <= mismatch.min() + 1e-9
-        nearest = int(np.argmin(np.where(least, np.abs(_SCALES - 1.0), np.inf)))
-        low = high = nearest
-        while low > 0 and least[low - 1]:
-            low -= 1
-        while high < _SCALES.size - 1 and least[high + 1]:
-            high += 1
-        scale = float(_SCALES[(low + high) // 2]) * self._scale
-        return scale - 1.0, scale - 1.0
+        least = min(float(row.min()) for row in rows.values()) + 1e-9
+        found = []
+        for delta in sorted(rows, key=lambda x: abs(x - self._delta)):
+            run = rows[delta] <= least
+            if not run.any():
+                continue
+            nearest = int(np.argmin(np.where(run, np.abs(np.log(_SCALES)), np.inf)))
+            low = high = nearest
+            while low > 0 and run[low - 1]:
+                low -= 1
+            while high < _SCALES.size - 1 and run[high + 1]:
+                high += 1
+            found.append((float(_SCALES[(low + high) // 2]) * self._scale, delta))
+        return found
 
-    def _mismatch(self, prediction: Prediction, point: tuple[float, float],
+    def _mismatch(self, prediction: Prediction, delta: float, point: tuple[float, float],
                   cost: float) -> np.ndarray:
-        """Per hypothesis, how far its predicted ``C*`` of a trial is from the measured one."""
+        """Per scale hypothesis, how far its predicted ``C*`` of a trial is from the measured."""
         scales = _SCALES * self._scale
-        predicted = settling_costs(prediction.alpha * (1.0 + point[0]) / scales,
-                                   prediction.beta * (1.0 + point[1]) / scales,
-                                   prediction.total_delay_ticks, self.threshold,
-                                   prediction.gamma, prediction.delta, discrete=True)
-        predicted = np.where(np.isnan(predicted), np.inf, predicted)
-        settled = np.isfinite(predicted)
+        alpha = prediction.alpha * (1.0 + point[0]) / scales
+        beta = prediction.beta * (1.0 + point[1]) / scales
         if math.isfinite(cost):
-            return np.where(settled, np.abs(predicted - cost), _UNSETTLED_MISMATCH)
-        return np.where(settled, _UNSETTLED_MISMATCH, 0.0)
+            predicted = settling_costs_flat(
+                alpha, beta, prediction.total_delay_ticks, self.threshold, prediction.gamma,
+                delta, discrete=True, cap=cost + _MISMATCH_CLIP + 0.5)
+            error = np.abs(predicted - cost)
+            return np.where(np.isnan(error), _MISMATCH_CLIP, np.minimum(error, _MISMATCH_CLIP))
+        stable = is_stable(alpha, beta, prediction.total_delay_ticks, prediction.gamma, delta)
+        return np.where(stable, _MISMATCH_CLIP, 0.0)  # not settled: a stable one mismatches
+
+    def _centre(self, prediction: Prediction, delta: float):
+        """Return the normalized island centre for ``delta`` (a generator: WAIT to compute)."""
+        key = (prediction.total_delay_ticks, delta)
+        if key not in self._centres:
+            yield WAIT                         # the joint parked while the theory computes
+            center = centered_optimum(prediction.total_delay_ticks, self.threshold,
+                                      prediction.gamma, delta)
+            self._centres[key] = (center.alpha, center.beta)
+        return self._centres[key]
+
+    def _calibrate(self, prediction: Prediction, rows: dict, observations: list,
+                   tested: dict):
+        """Return the next calibration point, or None when exhausted (a generator).
+
+        The best hypotheses' island centres are tried in order; when all were tested,
+        the damping grid is refined around the best ones.
+        """
+        spacing = self._delta_spacing
+        while True:
+            hypotheses = self._hypotheses(rows)
+            for scale, delta in hypotheses:
+                alpha, beta = yield from self._centre(prediction, delta)
+                point = (scale * alpha / prediction.alpha - 1.0,
+                         scale * beta / prediction.beta - 1.0)
+                if _key(point) not in tested and self._safe(prediction, np.array([point]))[0]:
+                    return point, (scale, delta)
+            spacing /= 2.0
+            if spacing < _DELTA_RESOLUTION:
+                return None, None
+            yield WAIT
+            for _, delta in hypotheses[:2]:
+                for new in (delta - spacing, delta + spacing):
+                    if new >= 0.0 and new not in rows:
+                        rows[new] = sum((self._mismatch(prediction, new, p, c)
+                                         for p, c in observations), np.zeros(_SCALES.size))
 
     def _search(self, added: int, prediction: Prediction):
-        """Calibrate the plant scale on the measured ``C*``, then pattern-search (a generator)."""
+        """Calibrate the plant on the measured ``C*``, then pattern-search (a generator).
+
+        Yields trials, and :data:`WAIT` before each computation, so that it runs with the
+        joint parked.
+        """
         settings = self.settings
+        if self._delta is None:
+            self._delta = prediction.delta
+        top = max(_DELTA_SPAN, 2.0 * prediction.delta)
+        self._delta_spacing = top / (_DELTAS - 1)
+        rows = {float(delta): np.zeros(_SCALES.size) for delta in np.append(
+            np.linspace(0.0, top, _DELTAS), [prediction.delta, self._delta])}
+        self._centres[(prediction.total_delay_ticks, prediction.delta)] = (prediction.alpha,
+                                                                           prediction.beta)
+        observations: list = []
         tested: dict = {}
+        hypotheses: dict = {}
         best, best_cost, best_trial = (0.0, 0.0), math.inf, None
         since = 0
         step = settings.initial_step
         queue: list = []
-        mismatch = np.zeros(_SCALES.size)
         calibrating = True
         stopped = ''
         while True:
@@ -315,9 +395,11 @@ class AdaptiveSchedule(Schedule):
                 break
             point = None
             if calibrating:
-                point = self._calibrated(prediction, mismatch)
-                if _key(point) in tested or not self._safe(prediction, np.array([point]))[0]:
-                    calibrating, point = False, None
+                point, hypothesis = yield from self._calibrate(prediction, rows, observations,
+                                                               tested)
+                calibrating = point is not None
+                if calibrating:
+                    hypotheses[_key(point)] = hypothesis
             while point is None and step >= settings.min_step:
                 if not queue:
                     queue = self._ring(prediction, best, step, tested)
@@ -332,16 +414,21 @@ class AdaptiveSchedule(Schedule):
                 break
             outcome = yield (*self._gains(prediction, *point), added)
             self._delay_trials += 1
+            yield WAIT                        # the joint parked while the evidence is weighed
             cost = outcome.cost if outcome.stable and outcome.cost is not None else math.inf
             tested[_key(point)] = cost
-            mismatch += self._mismatch(prediction, point, cost)
+            if outcome.verdict != 'refused':  # a refusal says nothing of the plant
+                observations.append((point, cost))
+                for delta, row in rows.items():
+                    row += self._mismatch(prediction, delta, point, cost)
             if cost < best_cost:
                 best, best_cost, best_trial, since = point, cost, self._count - 1, 0
                 queue = []                    # a new centre: its own ring, same step
             else:
                 since += 1
-        if best_trial is not None:             # the scale found, carried to the next delay
-            self._scale = 1.0 + (best[0] + best[1]) / 2.0
+        if best_trial is not None:             # what was learnt, carried to the next delay
+            self._scale, self._delta = hypotheses.get(
+                _key(best), (1.0 + (best[0] + best[1]) / 2.0, self._delta))
         measured = None
         if best_trial is not None:
             stiffness, damping = self._gains(prediction, *best)

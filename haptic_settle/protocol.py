@@ -92,11 +92,12 @@ class Schedule:
     """Base of the schedules: hands out trials one by one and learns their outcomes.
 
     Subclasses implement :meth:`_trials`, a generator that yields ``(K, B, delay)``
-    and receives, through ``send``, that trial's :class:`Outcome`; it may yield
-    :data:`WAIT` instead, to go on only once :meth:`_ready` (for schedules that learn
-    from the measured responses, ``measures = True``: the runner then hands every
-    trial's :class:`~haptic_settle.analysis.measure.TrialMeasurement` to
-    :meth:`observe`).
+    and receives, through ``send``, that trial's :class:`Outcome`.  It may yield
+    :data:`WAIT` instead: the runner then parks the joint and calls :meth:`resume` on a
+    later sample, once :attr:`ready` (for schedules that learn from the measured
+    responses, ``measures = True``: the runner hands every trial's
+    :class:`~haptic_settle.analysis.measure.TrialMeasurement` to :meth:`observe`), so
+    that long computations run with the joint at rest.
     """
 
     mode = ''
@@ -137,15 +138,23 @@ class Schedule:
 
         None means done, or :attr:`waiting`.
         """
-        while self._waiting and self._ready():
-            self._waiting = False
-            self._advance(None)
         return self._pending
 
     @property
     def waiting(self) -> bool:
-        """No trial yet, but not done: waiting for measurements (:meth:`observe`)."""
-        return self._waiting and not self._ready()
+        """No trial yet, but not done: call :meth:`resume` once :attr:`ready`."""
+        return self._waiting
+
+    @property
+    def ready(self) -> bool:
+        """Whether :meth:`resume` may go on (the awaited measurements are in)."""
+        return not self._waiting or self._ready()
+
+    def resume(self) -> None:
+        """Go on after :data:`WAIT` (when :attr:`ready`; the next trial may be computed)."""
+        while self._waiting and self._ready():
+            self._waiting = False
+            self._advance(None)
 
     def observe(self, measurement: TrialMeasurement) -> None:
         """Take the measurement of a finished trial (only if :attr:`measures`)."""
@@ -191,6 +200,7 @@ class Schedule:
         """
         by_trial = {m.trial: m for m in measurements}
         for record in trials:
+            self.resume()
             spec = self.next_trial()
             wanted = (record['trial'], record['K'], record['B'], record['added_delay_ticks'])
             if spec is None or not (
@@ -659,14 +669,17 @@ class Runner:
         return []
 
     def _wait(self) -> list:
-        """Parked between trials while the schedule waits for measurements."""
+        """Parked between trials while the schedule waits (for measurements, to compute)."""
+        schedule = self.schedule
         self._waited += 1
-        if self.schedule.waiting and self._waited > MEASUREMENT_TIMEOUT_TICKS:
-            self._cutter.finish()             # cut what is pending with the samples there are
-            if self.schedule.waiting:
-                self.schedule.stop_waiting()
-        if self.schedule.waiting:
+        if not schedule.ready and self._waited > MEASUREMENT_TIMEOUT_TICKS:
+            if self._cutter is not None:      # cut what is pending with the samples there are
+                self._cutter.finish()
+            if not schedule.ready:
+                schedule.stop_waiting()
+        if not schedule.ready:
             return []
+        schedule.resume()
         return self._reports() + self._begin_next()
 
     def _reports(self) -> list:

@@ -2,7 +2,8 @@
 
 On the exact mock the probes give the plant back (delay 2, inertia 0.19), so the first
 searched trial of every delay is at the centre of the theory's optimal island; with the
-inertia estimate 10 % off, the calibration on the measured ``C*`` must find it anyway.
+inertia estimate 10 % off, or a damping the probes did not see, the calibration on the
+measured ``C*`` must find it anyway.
 """
 
 import math
@@ -61,22 +62,24 @@ def fake_probe(trial, inertia):
         physical_damping=0.0, gram=np.eye(2), rhs=np.array([inertia, 0.0]), missing=0)
 
 
-def drive(schedule, estimated_inertia):
-    """Run the schedule on the theory of the true plant (I = 0.19, d = 2 + added)."""
+def drive(schedule, estimated_inertia, delta=0.0):
+    """Run the schedule on the theory of the true plant (I = 0.19, d = 2 + added, delta)."""
     specs = []
     while True:
         spec = schedule.next_trial()
         if spec is None:
             if not schedule.waiting:
                 return specs
-            for trial in range(schedule.done):
-                schedule.observe(fake_probe(trial, estimated_inertia))
+            if not schedule.ready:            # the probes' measurements
+                for trial in range(schedule.done):
+                    schedule.observe(fake_probe(trial, estimated_inertia))
+            schedule.resume()
             continue
         specs.append(spec)
         d = 2 + spec.added_delay_ticks
         alpha, beta = spec.K * PERIOD ** 2 / INERTIA, spec.B * PERIOD / INERTIA
-        cost = float(settling_costs(alpha, beta, d, discrete=True))
-        if is_stable(alpha, beta, d) and math.isfinite(cost):
+        cost = float(settling_costs(alpha, beta, d, delta=delta, discrete=True))
+        if is_stable(alpha, beta, d, 0.0, delta) and math.isfinite(cost):
             schedule.record('settled', int(cost))
         else:
             schedule.record('unstable')
@@ -96,12 +99,26 @@ def test_a_mis_estimated_inertia_is_calibrated_on_the_measured_costs(error):
         schedule.done - second['trials']
 
 
+def test_an_unmodelled_damping_is_calibrated_too():
+    # The probes say b = 0 and I 20 % high; the plant has delta = 0.013 (b = 2.5 Nms/rad),
+    # off the hypotheses' first damping grid.
+    schedule = AdaptiveSchedule([1, 5], PARK, PERIOD, 0.02)
+    drive(schedule, INERTIA * 1.2, delta=0.013)
+    for report in schedule.reports:
+        d = 2 + report['added_delay_ticks']
+        assert report['predicted']['Cstar'] > discrete_optimum(d, delta=0.013).discrete_cost
+        assert report['measured']['Cstar'] == discrete_optimum(d, delta=0.013).discrete_cost
+        assert report['trials'] <= 60
+
+
 def test_replay_with_the_measurements_continues_where_the_run_stopped():
     schedule, results, _ = run_adaptive([0, 1])
     records = [r.record() for r in results]
     measurements = list(schedule.measurements.values())
     resumed = AdaptiveSchedule([0, 1], PARK, PERIOD, 0.02)
     assert resumed.replay(records[:20], measurements) == 20
+    assert resumed.waiting and resumed.ready   # the runner parks, then resumes
+    resumed.resume()
     spec = resumed.next_trial()
     assert (spec.trial, spec.K, spec.B, spec.added_delay_ticks) == tuple(
         records[20][k] for k in ('trial', 'K', 'B', 'added_delay_ticks'))
@@ -113,6 +130,8 @@ def test_no_settled_probe_is_reported_and_ends_the_schedule():
     for _ in range(3):
         assert schedule.next_trial() is not None
         schedule.record('unstable')
+    assert schedule.next_trial() is None and schedule.waiting and schedule.ready
+    schedule.resume()
     assert schedule.next_trial() is None and not schedule.waiting
     (report,) = schedule.pop_events()
     assert 'no probing trial settled' in report['stopped']

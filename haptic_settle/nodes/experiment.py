@@ -161,7 +161,7 @@ class Experiment(Node):
                                patience=p['patience'],
                                max_trials_per_delay=p['max_trials_per_delay'],
                                initial_step=p['search_step'], min_step=p['search_min_step']),
-                intrinsic)
+                intrinsic, p['K_max'])
         else:
             raise ValueError(f"mode must be one of {MODES}, got {p['mode']!r}")
 
