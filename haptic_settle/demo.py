@@ -2,8 +2,8 @@
 
 ::
 
-    haptic-settle demo [--out DIR] [--full] [--dampings B,B,..] [--delays D,D,..]
-                       [--K-step K] [--domain-id N]
+    haptic-settle demo [--out DIR] [--full | --adaptive] [--dampings B,B,..]
+                       [--delays D,D,..] [--K-step K] [--domain-id N]
 
 1. starts the mock loop (``config/mock.yaml``: the LWR joint 5 of Sect. VI, I = 0.19 kg
    m^2, T = 1 ms, intrinsic delay 2 ms, lockstep clock) as one process;
@@ -13,8 +13,9 @@
    and prints where the figures and the report are.
 
 Default: dampings 15, 25, 35 Nms/rad at added delays 0 and 2 ticks (a few minutes);
-``--full``: the paper's protocol, dampings 0..40 at added delays 0..6; ``--dampings``,
-``--delays`` and ``--K-step`` choose others.  ``make demo``
+``--full``: the paper's protocol, dampings 0..40 at added delays 0..6; ``--adaptive``:
+the theory-guided search (:mod:`haptic_settle.adaptive`) at added delays 0..6 (d = 2..8);
+``--dampings``, ``--delays`` and ``--K-step`` choose others.  ``make demo``
 runs it.  The loop talks on ROS_DOMAIN_ID ``--domain-id`` (default: the environment's,
 else 77), localhost only.
 """
@@ -30,6 +31,7 @@ from haptic_settle.bringup import Loop, loop_parameters
 
 REDUCED = {'added_delays_ticks': [0, 2], 'damping_list': [15.0, 25.0, 35.0]}
 FULL = {'added_delays_ticks': list(range(7)), 'damping_list': [float(b) for b in range(41)]}
+ADAPTIVE = {'mode': 'adaptive', 'added_delays_ticks': list(range(7))}
 #: Parking gains of the mock (config/mock.yaml's experiment section): critically damped
 #: (B = 2 sqrt(K I)), stable up to d = 10.  The default fastest-decay gains are deadbeat:
 #: parking 0.1 rad or more away (setpoint -tau0/K at small K) saturates the wall's 100 Nm
@@ -93,10 +95,11 @@ def run_experiment(overrides: dict, bag: Path, env: dict, progress=None) -> dict
 
 
 def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys.stderr,
-         **overrides) -> dict:
+         adaptive: bool = False, **overrides) -> dict:
     """Run loop, experiment and analysis; return the analysis results (``results.json``).
 
-    ``overrides``: experiment parameters on top of the reduced (or ``full``) protocol.
+    ``overrides``: experiment parameters on top of the reduced (or ``full``, or
+    ``adaptive``) experiment.
     """
     from haptic_settle.analysis import analyze_bag
 
@@ -112,9 +115,14 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         domain_id = int(os.environ.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN))
     env = {'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_LOG_DIR': str(out / 'ros_log')}
-    overrides = {**(FULL if full else REDUCED), **MOCK_PARKING, **overrides}
-    print(f'demo: mock LWR joint 5 (lockstep), dampings {overrides["damping_list"][0]:g}..'
-          f'{overrides["damping_list"][-1]:g} Nms/rad, added delays '
+    if full and adaptive:
+        raise ValueError('choose --full or --adaptive, not both')
+    overrides = {**(ADAPTIVE if adaptive else FULL if full else REDUCED), **MOCK_PARKING,
+                 **overrides}
+    what = ('adaptive search' if adaptive else
+            f'dampings {overrides["damping_list"][0]:g}..{overrides["damping_list"][-1]:g} '
+            'Nms/rad')
+    print(f'demo: mock LWR joint 5 (lockstep), {what}, added delays '
           f'{overrides["added_delays_ticks"]} ticks; bag {bag}', file=stream)
     started = time.monotonic()
 
@@ -133,6 +141,11 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
           + ', '.join(f'{n} {v}' for v, n in counts.items() if n)
           + f') in {time.monotonic() - started:.0f} s; analyzing', file=stream)
     results = analyze_bag(bag, analysis)
+    for report in results.get('adaptive', []):
+        predicted, measured = report.get('predicted') or {}, report.get('measured') or {}
+        print(f'demo: adaptive, d = {predicted.get("total_delay_ticks")}: measured C* = '
+              f'{measured.get("Cstar")} (theory {predicted.get("Cstar")}) in '
+              f'{report["trials"]} trials', file=stream)
     for name, path in sorted(results.get('figures', {}).items()):
         print(f'demo: figure {name}: {path}', file=stream)
     print(f'demo: report {analysis / "report.md"}, numbers {analysis / "results.json"}',
@@ -155,7 +168,7 @@ def _run(args) -> int:
         overrides['added_delays_ticks'] = _numbers(args.delays, int)
     if args.K_step:
         overrides['K_coarse_step'] = float(args.K_step)
-    demo(Path(args.out), args.full, args.domain_id, **overrides)
+    demo(Path(args.out), args.full, args.domain_id, adaptive=args.adaptive, **overrides)
     return 0
 
 
@@ -166,6 +179,8 @@ def register(subparsers) -> None:
     parser.add_argument('--out', default='demo_out', help='output directory (default demo_out)')
     parser.add_argument('--full', action='store_true',
                         help="the paper's whole protocol (dampings 0..40, added delays 0..6)")
+    parser.add_argument('--adaptive', action='store_true',
+                        help='the theory-guided adaptive search at added delays 0..6')
     parser.add_argument('--dampings', help='dampings B, Nms/rad, e.g. 15,25,35')
     parser.add_argument('--delays', help='added delays, ticks, e.g. 0,2')
     parser.add_argument('--K-step', type=float, help='coarse stiffness step, Nm/rad (200)')

@@ -53,3 +53,25 @@ def test_demo_runs_the_experiment_and_the_analysis(tmp_path):
     assert f'report {out / "analysis" / "report.md"}' in done.stderr
     assert (out / 'analysis' / 'report.md').is_file()
     assert 'Traceback' not in done.stderr
+
+
+@pytest.mark.ros
+def test_demo_adaptive_finds_the_optimum_and_reports_it(tmp_path):
+    lease = DomainLease()
+    try:
+        done = subprocess.run(
+            [str(Path(sys.executable).parent / 'haptic-settle'), 'demo', '--adaptive',
+             '--delays', '1', '--out', str(tmp_path / 'out'), '--domain-id',
+             str(lease.domain_id)], capture_output=True, text=True, timeout=300)
+    finally:
+        lease.release()
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = tmp_path / 'out' / 'analysis'
+    results = json.loads((out / 'results.json').read_text())
+    (report,) = results['adaptive']
+    assert report['measured']['Cstar'] == report['predicted']['Cstar'] == 20, (   # d = 3
+        report, done.stderr[-3000:])
+    assert 'demo: adaptive, d = 3: measured C* = 20 (theory 20.0)' in done.stderr, \
+        done.stderr[-3000:]
+    assert '## Adaptive search' in (out / 'report.md').read_text()
+    assert 'Traceback' not in done.stderr
