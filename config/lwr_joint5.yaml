@@ -45,6 +45,15 @@ experiment:
                    38.0, 39.0, 40.0]
     K_coarse_step: 200.0
     K_max: 20000.0              # = the wall's stiffness_limit
+    # mode: adaptive (haptic_settle.adaptive) probes the plant, lets the theory predict the
+    # optimum of each added delay and searches around it on the measured C*:
+    adaptive_probes: 3          # probing trials (scaled parking gains) for the estimate
+    safety_margin: 0.3          # test a pair only if +-this (relative) is predicted stable;
+                                # wider than the mock's: the robot's region is smaller
+    patience: 12                # end a delay after this many trials without a better C*
+    max_trials_per_delay: 60
+    search_step: 0.01           # pattern search: first relative step, halved down to
+    search_min_step: 0.0025     # this (the optimal islands are ~0.5 % across)
     tau0: 15.0
     threshold: 0.02
     hold_ticks: 50
