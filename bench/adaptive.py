@@ -3,6 +3,7 @@
 ::
 
     python bench/adaptive.py [--delays 0,1,..] [--dampings N] [--domain-id N]
+    python bench/adaptive.py --robustness [--delays 0,1,..]
 
 For each added delay (total d = 2 + added on the mock LWR joint 5, lockstep), one fresh
 loop runs ``mode: adaptive`` (3 probes, prediction, search) and another the paper's
@@ -10,6 +11,11 @@ protocol (Sect. VI.A: B = 0..40 Nms/rad, K steps of 200 Nm/rad refined by 20 %).
 Printed per delay: the theory's discrete optimum, the best C* each found, their trials
 and wall times, and the ratios (the protocol is the baseline).  ``--dampings N`` runs
 the protocol over the first N dampings only (quicker, and a coarser baseline).
+
+``--robustness``: no loop; the adaptive schedule is run against the theory of the mock
+plant while its probes report a wrong plant (:func:`haptic_settle.adaptive.dry_run`), for
+inertia estimates off by -40 % .. +90 % and an unmodelled damping; printed per case and
+delay: the best C* found / the true optimum, and the trials.
 """
 
 import argparse
@@ -20,10 +26,48 @@ from pathlib import Path
 
 from experiment import run  # bench/experiment.py: one experiment on a fresh mock loop
 
+from haptic_settle.adaptive import AdaptiveSchedule, dry_run
 from haptic_settle.bag_writer import read_trials
+from haptic_settle.demo import MOCK_PARKING
 from haptic_settle.theory.optimum import discrete_optimum
 
 INTRINSIC = 2
+INERTIA = 0.19
+PERIOD = 1e-3
+#: (label, true damping Nms/rad, estimated inertia / true, estimated damping Nms/rad)
+CASES = [('exact', 0.0, 1.0, 0.0), ('I -40 %', 0.0, 0.6, 0.0), ('I -20 %', 0.0, 0.8, 0.0),
+         ('I +20 %', 0.0, 1.2, 0.0), ('I +50 %', 0.0, 1.5, 0.0), ('I +90 %', 0.0, 1.9, 0.0),
+         ('b 2.47 unseen', 0.013 * INERTIA / PERIOD, 1.0, 0.0),
+         ('b 2.47 unseen, I +20 %', 0.013 * INERTIA / PERIOD, 1.2, 0.0),
+         ('b 3.8 unseen, I -30 %', 0.02 * INERTIA / PERIOD, 0.7, 0.0)]
+
+
+def robustness(delays: list[int]) -> None:
+    """Print the dry runs of :data:`CASES` (see the module docstring)."""
+    park = (MOCK_PARKING['park_stiffness'], MOCK_PARKING['park_damping'])
+    rows = []
+    started = time.monotonic()
+    for n, (label, damping, inertia_factor, estimated_damping) in enumerate(CASES, 1):
+        print(f'case {n} of {len(CASES)} ({label}), {time.monotonic() - started:.0f} s '
+              'elapsed', file=sys.stderr)
+        schedule = AdaptiveSchedule(delays, park, PERIOD, 0.02)
+        dry_run(schedule, INERTIA, INTRINSIC, damping,
+                estimate=(INERTIA * inertia_factor, estimated_damping))
+        delta = damping * PERIOD / INERTIA
+        cells = []
+        for report in schedule.reports:
+            d = INTRINSIC + report['added_delay_ticks']
+            best = discrete_optimum(d, delta=delta).discrete_cost
+            found = (report['measured'] or {}).get('Cstar')
+            mark = '' if found == best else ' MISSED'
+            cells.append(f'{found}/{best:.0f} ({report["trials"]}){mark}')
+        rows.append((label, *cells, sum(r['trials'] for r in schedule.reports)))
+    header = ('case', *(f'd = {INTRINSIC + a}' for a in delays), 'trials')
+    widths = [max(len(str(x)) for x in column) for column in zip(header, *rows, strict=True)]
+    print('adaptive search against the theory of the mock while the probes report a wrong '
+          'plant: best C* / true optimum (trials):')
+    for row in (header, *rows):
+        print('  ' + ' | '.join(str(x).rjust(w) for x, w in zip(row, widths, strict=True)))
 
 
 def best_cost(bag: Path):
@@ -39,8 +83,13 @@ def main(argv=None) -> int:
     parser.add_argument('--dampings', type=int, default=41,
                         help='protocol: the first N dampings of 0..40 (default all 41)')
     parser.add_argument('--domain-id', type=int, default=48)
+    parser.add_argument('--robustness', action='store_true',
+                        help='dry runs against mis-estimated plants instead (no loop)')
     args = parser.parse_args(argv)
     delays = [int(x) for x in args.delays.split(',')]
+    if args.robustness:
+        robustness(delays)
+        return 0
     dampings = [float(b) for b in range(args.dampings)]
     header = ('d', 'theory C*', 'adaptive C*', 'trials', 'wall s', 'protocol C*', 'trials',
               'wall s', 'trials ratio', 'time ratio')

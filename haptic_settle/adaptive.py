@@ -54,7 +54,8 @@ from haptic_settle.theory.optimum import centered_optimum, continuous_optimum
 from haptic_settle.theory.settling import settling_costs_flat
 from haptic_settle.theory.stability import is_stable, stability_region
 
-__all__ = ['PROBE_SCALES', 'AdaptiveSchedule', 'Prediction', 'SearchSettings', 'predict']
+__all__ = ['PROBE_SCALES', 'AdaptiveSchedule', 'Prediction', 'SearchSettings', 'dry_run',
+           'predict']
 
 #: Probing gains as multiples of the parking gains ``(K, B)``: three distinct responses,
 #: each more damped or softer than the parking gains' own.
@@ -312,9 +313,12 @@ class AdaptiveSchedule(Schedule):
         return found
 
     def _mismatch(self, prediction: Prediction, delta: float, point: tuple[float, float],
-                  cost: float) -> np.ndarray:
-        """Per scale hypothesis, how far its predicted ``C*`` of a trial is from the measured."""
-        scales = _SCALES * self._scale
+                  cost: float, alive: np.ndarray | None = None) -> np.ndarray:
+        """Per scale hypothesis, how far its predicted ``C*`` of a trial is from the measured.
+
+        ``alive``: a mask of the scales to evaluate (default all); the result has its size.
+        """
+        scales = _SCALES * self._scale if alive is None else _SCALES[alive] * self._scale
         alpha = prediction.alpha * (1.0 + point[0]) / scales
         beta = prediction.beta * (1.0 + point[1]) / scales
         if math.isfinite(cost):
@@ -346,7 +350,7 @@ class AdaptiveSchedule(Schedule):
         spacing = self._delta_spacing
         while True:
             hypotheses = self._hypotheses(rows)
-            for scale, delta in hypotheses:
+            for scale, delta in hypotheses[:1]:  # ties: the prior's damping, not a new one
                 alpha, beta = yield from self._centre(prediction, delta)
                 point = (scale * alpha / prediction.alpha - 1.0,
                          scale * beta / prediction.beta - 1.0)
@@ -419,8 +423,14 @@ class AdaptiveSchedule(Schedule):
             tested[_key(point)] = cost
             if outcome.verdict != 'refused':  # a refusal says nothing of the plant
                 observations.append((point, cost))
+                # A hypothesis a whole clip behind the best is ruled out: charged the clip
+                # instead of computed (its mismatch only grows; it stays behind).
+                least = min(float(row.min()) for row in rows.values())
                 for delta, row in rows.items():
-                    row += self._mismatch(prediction, delta, point, cost)
+                    alive = row <= least + _MISMATCH_CLIP
+                    row[~alive] += _MISMATCH_CLIP
+                    if alive.any():
+                        row[alive] += self._mismatch(prediction, delta, point, cost, alive)
             if cost < best_cost:
                 best, best_cost, best_trial, since = point, cost, self._count - 1, 0
                 queue = []                    # a new centre: its own ring, same step
@@ -453,3 +463,47 @@ class AdaptiveSchedule(Schedule):
 
 def _key(point) -> tuple[float, float]:
     return round(float(point[0]), 9), round(float(point[1]), 9)
+
+
+def dry_run(schedule: AdaptiveSchedule, inertia: float, delay_ticks: int, damping: float = 0.0,
+            estimate: tuple[float, float] | None = None) -> list:
+    """Run ``schedule`` against the theory of a plant, without a loop; return its trials.
+
+    A preview of an experiment, and a test of the search against a wrong model: every
+    trial's verdict and ``C*`` are the theory's for the plant (inertia kg m^2, intrinsic
+    delay ticks, damping Nms/rad), while the probes measure ``estimate`` = (inertia,
+    damping) (default: the plant itself) with the stamps' delay.  ``schedule.reports``
+    holds the outcome.
+    """
+    measured_inertia, measured_damping = estimate or (inertia, damping)
+    period = schedule.period
+    delta = damping * period / inertia
+    trials = []
+    while True:
+        spec = schedule.next_trial()
+        if spec is None:
+            if not schedule.waiting:
+                return trials
+            if not schedule.ready:
+                for trial in range(schedule.done):   # each probe: exactly the estimate
+                    schedule.observe(TrialMeasurement(
+                        trial=trial, stiffness=math.nan, damping=math.nan,
+                        added_delay_ticks=schedule.delays[0],
+                        verdict='settled', threshold=schedule.threshold, cstar=math.nan,
+                        cstar_recorded=None, excitation_tick=None,
+                        delay_stamps=delay_ticks + schedule.delays[0],
+                        delay_onset=delay_ticks + schedule.delays[0],
+                        inertia=measured_inertia, physical_damping=measured_damping,
+                        gram=np.eye(2), rhs=np.array([measured_inertia, measured_damping]),
+                        missing=0))
+            schedule.resume()
+            continue
+        trials.append(spec)
+        d = delay_ticks + spec.added_delay_ticks
+        alpha, beta = spec.K * period ** 2 / inertia, spec.B * period / inertia
+        cost = float(settling_costs(alpha, beta, d, schedule.threshold, 0.0, delta,
+                                    discrete=True))
+        if is_stable(alpha, beta, d, 0.0, delta) and math.isfinite(cost):
+            schedule.record('settled', int(cost))
+        else:
+            schedule.record('unstable')

@@ -6,18 +6,14 @@ inertia estimate 10 % off, or a damping the probes did not see, the calibration 
 measured ``C*`` must find it anyway.
 """
 
-import math
 
-import numpy as np
 import pytest
 from sim_loop import INERTIA, PERIOD, SimLoop
 
-from haptic_settle.adaptive import AdaptiveSchedule, SearchSettings
-from haptic_settle.analysis.measure import TrialMeasurement
+from haptic_settle.adaptive import AdaptiveSchedule, SearchSettings, dry_run
 from haptic_settle.protocol import Runner, TrialSettings
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.optimum import discrete_optimum
-from haptic_settle.theory.stability import is_stable
 
 PARK = (300.0, 15.0)
 
@@ -53,42 +49,10 @@ def test_adaptive_finds_the_discrete_optimum_at_two_delays(damping):
     assert sum(r['trials'] for r in reports) == len(results)
 
 
-def fake_probe(trial, inertia):
-    """Return a probe whose momentum balance says ``inertia`` (kg m^2), b = 0, d = 2."""
-    return TrialMeasurement(
-        trial=trial, stiffness=PARK[0], damping=PARK[1], added_delay_ticks=0,
-        verdict='settled', threshold=0.02, cstar=100.0, cstar_recorded=100.0,
-        excitation_tick=0, delay_stamps=2, delay_onset=2, inertia=inertia,
-        physical_damping=0.0, gram=np.eye(2), rhs=np.array([inertia, 0.0]), missing=0)
-
-
-def drive(schedule, estimated_inertia, delta=0.0):
-    """Run the schedule on the theory of the true plant (I = 0.19, d = 2 + added, delta)."""
-    specs = []
-    while True:
-        spec = schedule.next_trial()
-        if spec is None:
-            if not schedule.waiting:
-                return specs
-            if not schedule.ready:            # the probes' measurements
-                for trial in range(schedule.done):
-                    schedule.observe(fake_probe(trial, estimated_inertia))
-            schedule.resume()
-            continue
-        specs.append(spec)
-        d = 2 + spec.added_delay_ticks
-        alpha, beta = spec.K * PERIOD ** 2 / INERTIA, spec.B * PERIOD / INERTIA
-        cost = float(settling_costs(alpha, beta, d, delta=delta, discrete=True))
-        if is_stable(alpha, beta, d, 0.0, delta) and math.isfinite(cost):
-            schedule.record('settled', int(cost))
-        else:
-            schedule.record('unstable')
-
-
 @pytest.mark.parametrize('error', [-0.1, 0.1])
 def test_a_mis_estimated_inertia_is_calibrated_on_the_measured_costs(error):
     schedule = AdaptiveSchedule([0, 4], PARK, PERIOD, 0.02)
-    drive(schedule, INERTIA * (1.0 + error))
+    dry_run(schedule, INERTIA, 2, estimate=(INERTIA * (1.0 + error), 0.0))
     for report in schedule.reports:
         d = 2 + report['added_delay_ticks']
         assert report['measured']['Cstar'] == discrete_optimum(d).discrete_cost
@@ -103,7 +67,8 @@ def test_an_unmodelled_damping_is_calibrated_too():
     # The probes say b = 0 and I 20 % high; the plant has delta = 0.013 (b = 2.5 Nms/rad),
     # off the hypotheses' first damping grid.
     schedule = AdaptiveSchedule([1, 5], PARK, PERIOD, 0.02)
-    drive(schedule, INERTIA * 1.2, delta=0.013)
+    dry_run(schedule, INERTIA, 2, damping=0.013 * INERTIA / PERIOD,
+            estimate=(INERTIA * 1.2, 0.0))
     for report in schedule.reports:
         d = 2 + report['added_delay_ticks']
         assert report['predicted']['Cstar'] > discrete_optimum(d, delta=0.013).discrete_cost
