@@ -194,7 +194,6 @@ class AdaptiveSchedule(Schedule):
         self._delay_trials = 0
         self._scale = 1.0
         self._delta: float | None = None
-        self._delta_spacing = _DELTA_SPAN
         self._centres: dict = {}
         super().__init__()
 
@@ -341,13 +340,12 @@ class AdaptiveSchedule(Schedule):
         return self._centres[key]
 
     def _calibrate(self, prediction: Prediction, rows: dict, observations: list,
-                   tested: dict):
+                   tested: dict, spacing: float):
         """Return the next calibration point, or None when exhausted (a generator).
 
         The best hypotheses' island centres are tried in order; when all were tested,
-        the damping grid is refined around the best ones.
+        the damping grid (``spacing`` apart) is refined around the best ones.
         """
-        spacing = self._delta_spacing
         while True:
             hypotheses = self._hypotheses(rows)
             for scale, delta in hypotheses[:1]:  # ties: the prior's damping, not a new one
@@ -376,7 +374,6 @@ class AdaptiveSchedule(Schedule):
         if self._delta is None:
             self._delta = prediction.delta
         top = max(_DELTA_SPAN, 2.0 * prediction.delta)
-        self._delta_spacing = top / (_DELTAS - 1)
         rows = {float(delta): np.zeros(_SCALES.size) for delta in np.append(
             np.linspace(0.0, top, _DELTAS), [prediction.delta, self._delta])}
         self._centres[(prediction.total_delay_ticks, prediction.delta)] = (prediction.alpha,
@@ -399,8 +396,8 @@ class AdaptiveSchedule(Schedule):
                 break
             point = None
             if calibrating:
-                point, hypothesis = yield from self._calibrate(prediction, rows, observations,
-                                                               tested)
+                point, hypothesis = yield from self._calibrate(
+                    prediction, rows, observations, tested, top / (_DELTAS - 1))
                 calibrating = point is not None
                 if calibrating:
                     hypotheses[_key(point)] = hypothesis

@@ -32,7 +32,6 @@ is :func:`haptic_settle.theory.settling.discrete_settling_cost` with ``initial``
 position at ``n0`` and ``final = setpoint + tau0/K = 0``.
 """
 
-import json
 import math
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -754,7 +753,7 @@ class Runner:
         self.counts[verdict] += 1
         self.schedule.record(verdict, cost)
         if self._cutter is not None:
-            self._cutter.event(json.dumps(result.record()))
+            self._cutter.record(result.record())
         self._parking_brakes = 0
         actions = [Finished(result)]
         if trial.phase == _STEP:

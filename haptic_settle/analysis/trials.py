@@ -128,11 +128,15 @@ class TrialCutter:
             self._last_command = stamp_ns
 
     def event(self, data: str) -> None:
-        """Take one ``trials`` event: the config record, or a finished trial."""
+        """Take one ``trials`` message (JSON): the config record, or a finished trial."""
         event = parse_event(data)
         if event is None:
             self.bad_events += 1
             return
+        self.record(event)
+
+    def record(self, event: dict) -> None:
+        """Take one decoded ``trials`` event (what :meth:`event` parses)."""
         if event.get('event') == 'config':
             self.config = event
             if self.period is None and _positive(event.get('period')):
