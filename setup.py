@@ -30,7 +30,7 @@ setup(
             'delay_injection = haptic_settle.nodes.delay_injection:main',
             'experiment = haptic_settle.nodes.experiment:main',
             'analysis = haptic_settle.nodes.analysis:main',
-            'haptic-settle = haptic_settle.cli:main',
+            'haptic-settle = haptic_settle.cli.main:main',
         ],
     },
 )

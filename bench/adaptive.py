@@ -13,7 +13,8 @@ and wall times, and the ratios (the protocol is the baseline).  ``--dampings N``
 the protocol over the first N dampings only (quicker, and a coarser baseline).
 
 ``--robustness``: no loop; the adaptive schedule is run against the theory of the mock
-plant while its probes report a wrong plant (:func:`haptic_settle.adaptive.dry_run`), for
+plant while its probes report a wrong plant
+(:func:`haptic_settle.experiment.adaptive.dry_run`), for
 inertia estimates off by -40 % .. +90 % and an unmodelled damping; printed per case and
 delay: the best C* found / the true optimum, and the trials.
 """
@@ -26,9 +27,9 @@ from pathlib import Path
 
 from experiment import run  # bench/experiment.py: one experiment on a fresh mock loop
 
-from haptic_settle.adaptive import AdaptiveSchedule, dry_run
-from haptic_settle.bag_writer import read_trials
-from haptic_settle.demo import MOCK_PARKING
+from haptic_settle.bag.writer import read_trials
+from haptic_settle.cli.demo import MOCK_PARKING
+from haptic_settle.experiment.adaptive import AdaptiveSchedule, dry_run
 from haptic_settle.theory.optimum import discrete_optimum
 
 INTRINSIC = 2

@@ -30,10 +30,10 @@ from pathlib import Path
 from rosbags.highlevel import AnyReader
 
 from haptic_settle.analysis import analyze_bag
-from haptic_settle.analysis.bagio import stream_bag
 from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
+from haptic_settle.bag.reader import stream_bag
 
 TOPICS = ('/joint_states', '/joint_command', '/trials')
 

@@ -18,9 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from haptic_settle.bag_writer import read_trials
-from haptic_settle.bringup import Loop, loop_parameters
-from haptic_settle.demo import MOCK_PARKING, run_experiment
+from haptic_settle.bag.writer import read_trials
+from haptic_settle.cli.bringup import Loop, loop_parameters
+from haptic_settle.cli.demo import MOCK_PARKING, run_experiment
 
 GRID = {'mode': 'grid', 'grid_K_list': [2000.0, 3000.0, 4000.0, 5000.0, 6000.0],
         'grid_B_list': [20.0, 30.0], 'added_delays_ticks': [0]}

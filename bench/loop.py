@@ -27,7 +27,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
-from haptic_settle.bringup import LAYOUTS, Loop, loop_parameters
+from haptic_settle.cli.bringup import LAYOUTS, Loop, loop_parameters
 from haptic_settle.nodes.common import STATS_QOS, executor_names
 
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')

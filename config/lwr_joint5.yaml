@@ -45,7 +45,7 @@ experiment:
                    38.0, 39.0, 40.0]
     K_coarse_step: 200.0
     K_max: 20000.0              # = the wall's stiffness_limit
-    # mode: adaptive (haptic_settle.adaptive) probes the plant, lets the theory predict the
+    # mode: adaptive (haptic_settle.experiment.adaptive) probes the plant, lets the theory predict the
     # optimum of each added delay and searches around it on the measured C*:
     adaptive_probes: 3          # probing trials (scaled parking gains) for the estimate
     safety_margin: 0.3          # test a pair only if +-this (relative) is predicted stable;

@@ -1,7 +1,7 @@
 """Launch the haptic loop: joint_driver, delay_injection and virtual_wall.
 
 For ROS 2 installations with ``launch``/``launch_ros``; without them use
-``haptic-settle bringup --config ...`` (haptic_settle.bringup).  Arguments:
+``haptic-settle bringup --config ...`` (haptic_settle.cli.bringup).  Arguments:
 
 - ``config``: parameters YAML with a ``ros__parameters`` section per node
   (default: the package's ``config/mock.yaml``; ``config/lwr_joint5.yaml`` for the LWR).

@@ -7,10 +7,18 @@ can be checked against the theory engine quickly.
 
 from collections import deque
 
-from haptic_settle.delay_line import DelayLine
-from haptic_settle.mock_joint import MockJoint, SafetyLimits
-from haptic_settle.protocol import DELAY, DRIVER, WALL, Excite, Finished, Report, SetParameters
-from haptic_settle.wall import VirtualWall, WallLimits
+from haptic_settle.experiment.protocol import (
+    DELAY,
+    DRIVER,
+    WALL,
+    Excite,
+    Finished,
+    Report,
+    SetParameters,
+)
+from haptic_settle.loop.delay_line import DelayLine
+from haptic_settle.loop.mock_joint import MockJoint, SafetyLimits
+from haptic_settle.loop.wall import VirtualWall, WallLimits
 
 INERTIA = 0.19
 PERIOD = 1e-3

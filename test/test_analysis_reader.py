@@ -1,4 +1,4 @@
-"""Reading bags for the analysis: storages, layouts, damaged bags (haptic_settle.analysis.bagio).
+"""Reading bags for the analysis: storages, layouts, damaged bags (haptic_settle.bag.reader).
 
 The bags are synthetic (haptic_settle.analysis.synthetic: the mock's exact ZOH physics
 and the wall law, CONTRACT's stamps, topics and trial events).
@@ -10,9 +10,9 @@ import shutil
 import numpy as np
 import pytest
 
-from haptic_settle.analysis.bagio import BagError, stream_bag
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
+from haptic_settle.bag.reader import BagError, stream_bag
 
 PLANT = MockPlant(inertia=0.19, damping=0.0, intrinsic_delay_ticks=2)
 # 30 trials, about 3.5 MB: a few MCAP chunks of 1 MiB, so a cut leaves complete chunks.

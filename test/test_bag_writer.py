@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, ReaderError
 
-from haptic_settle import bag_writer
-from haptic_settle.bag_writer import (
+from haptic_settle.bag import writer as bag_writer
+from haptic_settle.bag.writer import (
     JOINT_STATE,
     TYPESTORE,
     BagError,

@@ -1,10 +1,10 @@
-"""Tests of haptic_settle.delay_line: exact tick-counted delay, pre-fill, run-time resizing."""
+"""Tests of haptic_settle.loop.delay_line: exact tick-counted delay, pre-fill, resizing."""
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from haptic_settle.delay_line import DelayLine
+from haptic_settle.loop.delay_line import DelayLine
 
 
 def run(line, items):

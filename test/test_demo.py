@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 from ros_harness import DomainLease
 
-from haptic_settle.bag_writer import read_trials
-from haptic_settle.demo import progress_bar
+from haptic_settle.bag.writer import read_trials
+from haptic_settle.cli.demo import progress_bar
 
 MOCK_DELAY_TICKS = 2      # config/mock.yaml: joint_driver intrinsic_delay_ticks
 MOCK_INERTIA = 0.19       # config/mock.yaml: joint_driver inertia, kg m^2

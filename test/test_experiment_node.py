@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from haptic_settle.analysis import analyze_bag
-from haptic_settle.bag_writer import read_trials
-from haptic_settle.bringup import loop_parameters, write_params_file
-from haptic_settle.protocol import StaircaseSchedule
+from haptic_settle.bag.writer import read_trials
+from haptic_settle.cli.bringup import loop_parameters, write_params_file
+from haptic_settle.experiment.protocol import StaircaseSchedule
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.optimum import discrete_optimum
 from haptic_settle.theory.stability import is_stable

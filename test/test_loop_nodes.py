@@ -20,20 +20,20 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from haptic_settle.bringup import (
+from haptic_settle.cli.bringup import (
     loop_commands,
     loop_parameters,
     parse_overrides,
     write_params_file,
 )
-from haptic_settle.delay_line import DelayLine
-from haptic_settle.mock_joint import MockJoint
+from haptic_settle.loop.delay_line import DelayLine
+from haptic_settle.loop.mock_joint import MockJoint
+from haptic_settle.loop.wall import VirtualWall as WallLaw
+from haptic_settle.loop.wall import WallLimits
 from haptic_settle.nodes.common import NS_PER_S, STATS_QOS, STATUS_QOS, stamp_ns
 from haptic_settle.nodes.joint_driver import TickStatistics
 from haptic_settle.theory.response import discrete_step_response
 from haptic_settle.theory.stability import is_stable
-from haptic_settle.wall import VirtualWall as WallLaw
-from haptic_settle.wall import WallLimits
 
 INERTIA = 0.19
 PERIOD = 1e-3
@@ -48,7 +48,7 @@ def start_loop(graph, tmp_path, layout='processes', **overrides):
     parameters = loop_parameters('mock', overrides)
     params_file = write_params_file(parameters, tmp_path / 'loop.yaml')
     if layout == 'single':
-        graph.start(sys.executable, '-m', 'haptic_settle.bringup', params_file=params_file,
+        graph.start(sys.executable, '-m', 'haptic_settle.cli.bringup', params_file=params_file,
                     node='joint_driver')
         names = ('joint_driver', 'delay_injection', 'virtual_wall')
     else:
@@ -445,7 +445,7 @@ def test_overrides_and_commands():
     assert all(argv[-3:] == ['--ros-args', '--params-file', '/p.yaml'] and 'single' in argv
                for _, argv in processes)
     (name, argv), = loop_commands('/p.yaml', 'single')
-    assert name == 'joint_driver' and argv[1:3] == ['-m', 'haptic_settle.bringup']
+    assert name == 'joint_driver' and argv[1:3] == ['-m', 'haptic_settle.cli.bringup']
     with pytest.raises(ValueError, match='layout'):
         loop_commands('/p.yaml', 'threads')
 

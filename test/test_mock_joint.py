@@ -1,11 +1,11 @@
-"""Tests of haptic_settle.mock_joint: exact ZOH stepping, safety brake, optional realism."""
+"""Tests of haptic_settle.loop.mock_joint: exact ZOH stepping, safety brake, optional realism."""
 
 import math
 
 import numpy as np
 import pytest
 
-from haptic_settle.mock_joint import MockJoint, Realism, SafetyLimits
+from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.theory.plant import zoh
 
 

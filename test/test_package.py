@@ -66,7 +66,7 @@ def test_setup_py_matches_package_xml(package, distribution):
 def test_console_scripts_are_the_five_nodes_and_the_cli(distribution):
     scripts = console_scripts(distribution)
     assert scripts == {**{node: f'haptic_settle.nodes.{node}:main' for node in NODES},
-                       'haptic-settle': 'haptic_settle.cli:main'}
+                       'haptic-settle': 'haptic_settle.cli.main:main'}
 
 
 @pytest.mark.parametrize('node', NODES + ('haptic-settle',))

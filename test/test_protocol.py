@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from sim_loop import INERTIA, PERIOD, SimLoop
 
-from haptic_settle.protocol import (
+from haptic_settle.experiment.protocol import (
     GridSchedule,
     Runner,
     StaircaseSchedule,

@@ -1,10 +1,10 @@
-"""Tests of haptic_settle.wall: the spring-damper law and its parameter checks."""
+"""Tests of haptic_settle.loop.wall: the spring-damper law and its parameter checks."""
 
 import math
 
 import pytest
 
-from haptic_settle.wall import (
+from haptic_settle.loop.wall import (
     JointPicker,
     VirtualWall,
     WallLimits,

@@ -14,14 +14,13 @@ Python API (no rclpy):
   sentence each) and ``figures`` (name -> PNG file in ``out_dir``).  Raises
   :class:`BagError` (a ``ValueError``) when nothing could be analyzed.
 
-Modules: :mod:`.bagio` (streaming reader, crash recovery), :mod:`.trials`
+Modules: :mod:`.trials`
 (segmentation), :mod:`.measure` (per-trial C*, delays, momentum balance),
 :mod:`.estimate` (plant), :mod:`.compare` (experiment against theory per delay),
-:mod:`.figures`, :mod:`.report`, :mod:`.pipeline`, :mod:`.cli` (``haptic-settle
-analyze``), :mod:`.synthetic` (bags as the mock loop writes them, for tests).
+:mod:`.report`, :mod:`.pipeline`, :mod:`.synthetic` (bags as the mock loop writes them, for tests).
 """
 
-from haptic_settle.analysis.bagio import BagError
+from haptic_settle.bag import BagError
 
 __all__ = ['BagError', 'analyze_bag']
 

@@ -1,12 +1,12 @@
 """The offline analysis of one bag: :func:`analyze_bag` (used by the CLI, the node, the demo).
 
-One streaming pass over the bag (:mod:`~haptic_settle.analysis.bagio`) feeds the
+One streaming pass over the bag (:mod:`~haptic_settle.bag.reader`) feeds the
 segmentation (:mod:`~haptic_settle.analysis.trials`); each trial is measured
 (:mod:`~haptic_settle.analysis.measure`) as soon as its samples are complete and
 its samples are dropped, so memory does not grow with the bag.  Then the plant is
 estimated (:mod:`~haptic_settle.analysis.estimate`), each delay is compared with the
 theory (:mod:`~haptic_settle.analysis.compare`), and figures, ``report.md`` and
-``results.json`` are written (:mod:`~haptic_settle.analysis.figures`,
+``results.json`` are written (:mod:`~haptic_settle.plots.experiment`,
 :mod:`~haptic_settle.analysis.report`).
 """
 
@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from haptic_settle.analysis.bagio import BagError, stream_bag
 from haptic_settle.analysis.compare import compare_delays, jsonable
 from haptic_settle.analysis.estimate import estimate_plant
 from haptic_settle.analysis.measure import TrialMeasurement, measure_trial
 from haptic_settle.analysis.trials import TrialCutter, TrialData
+from haptic_settle.bag.reader import BagError, stream_bag
 
 __all__ = ['DEFAULT_THRESHOLD', 'analyze_bag']
 

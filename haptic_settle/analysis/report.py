@@ -8,7 +8,7 @@ from pathlib import Path
 
 from haptic_settle.analysis.compare import DelayComparison
 from haptic_settle.analysis.estimate import PlantEstimate
-from haptic_settle.analysis.figures import write_figures
+from haptic_settle.plots.experiment import write_figures
 
 __all__ = ['render_report', 'write_outputs']
 

@@ -1,8 +1,8 @@
 """Write bags exactly as the lockstep mock loop and the experiment would, without ROS.
 
-For tests and benchmarks of the analysis: the joint is :class:`haptic_settle.mock_joint.
+For tests and benchmarks of the analysis: the joint is :class:`haptic_settle.loop.mock_joint.
 MockJoint` (exact ZOH physics, ``theory.plant.zoh``), the controller is
-:class:`haptic_settle.wall.VirtualWall`, and the loop follows CONTRACT: state ``j`` is
+:class:`haptic_settle.loop.wall.VirtualWall`, and the loop follows CONTRACT: state ``j`` is
 stamped ``j T``, the wall answers it with a command stamped ``j``, and the command
 stamped ``s`` is applied over ``[s + d, s + d + 1)`` with ``d = intrinsic + added``.
 
@@ -30,9 +30,9 @@ import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from haptic_settle.mock_joint import MockJoint, Realism, SafetyLimits
+from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
+from haptic_settle.loop.wall import VirtualWall
 from haptic_settle.theory.settling import discrete_settling_cost
-from haptic_settle.wall import VirtualWall
 
 __all__ = ['MockPlant', 'Protocol', 'write_bag']
 

@@ -74,7 +74,7 @@ class TrialData:
 
 
 class TrialCutter:
-    """Streaming segmentation; implements :class:`haptic_settle.analysis.bagio.MessageSink`.
+    """Streaming segmentation; implements :class:`haptic_settle.bag.reader.MessageSink`.
 
     Feed it with :meth:`state`, :meth:`command` and :meth:`event`; finished trials go
     to ``on_trial`` as soon as their samples are complete, or, without it, are

@@ -31,9 +31,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from haptic_settle.analysis import analyze_bag
-from haptic_settle.analysis.bagio import BagError
 from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.trials import TrialCutter
+from haptic_settle.bag.reader import BagError
 from haptic_settle.nodes.common import STATUS_QOS, declare, make_executor, stamp_ns
 
 #: Subscriber QoS of the 1 kHz topics: reliable with a deep queue, so that a busy

@@ -3,7 +3,7 @@
 Subscribes ``joint_states``, publishes ``delayed_joint_states`` (JointState, stamps and
 contents unchanged).  The delay is counted in messages (ticks), never in wall time:
 after receiving state ``j`` it publishes state ``j - delay_ticks``
-(:class:`haptic_settle.delay_line.DelayLine`: pre-filled with the first state, so the
+(:class:`haptic_settle.loop.delay_line.DelayLine`: pre-filled with the first state, so the
 lockstep loop never stalls; on a larger delay the last output is held, on a smaller one
 the skipped states are dropped).  The loop delay is then
 ``d = intrinsic_delay_ticks + delay_ticks``.
@@ -18,7 +18,7 @@ import struct
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from haptic_settle.delay_line import DelayLine
+from haptic_settle.loop.delay_line import DelayLine
 from haptic_settle.nodes.common import (
     INPUT_QOS,
     LATCHED_QOS,

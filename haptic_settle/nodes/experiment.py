@@ -7,11 +7,11 @@ Run on the robot or the mock::
 
 ``mode``: ``protocol`` (the paper's staircase), ``grid`` (a K x B grid) or ``adaptive``
 (probe, estimate the plant, let the theory predict the optimum, search around it on
-the measured C*: :mod:`haptic_settle.adaptive`; ``-p mode:=adaptive
+the measured C*: :mod:`haptic_settle.experiment.adaptive`; ``-p mode:=adaptive
 -p added_delays_ticks:='[0, 1, 2]'``).
 
-Logic lives in :mod:`haptic_settle.protocol` (schedules and the trial state machine),
-:mod:`haptic_settle.adaptive` and :mod:`haptic_settle.bag_writer` (crash-safe bag);
+Logic lives in :mod:`haptic_settle.experiment.protocol` (schedules and the trial state machine),
+:mod:`haptic_settle.experiment.adaptive` and :mod:`haptic_settle.bag.writer` (crash-safe bag);
 this node only moves messages:
 
 - subscribes (``raw=True``, reliable, deep queue, so no sample is lost) ``joint_states``,
@@ -54,13 +54,12 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
-from haptic_settle.adaptive import AdaptiveSchedule, SearchSettings
-from haptic_settle.analysis.bagio import stream_bag
 from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.trials import TrialCutter
-from haptic_settle.bag_writer import BagError, BagWriter, read_trials
-from haptic_settle.nodes.common import STATUS_QOS, declare, make_executor
-from haptic_settle.protocol import (
+from haptic_settle.bag.reader import stream_bag
+from haptic_settle.bag.writer import BagError, BagWriter, read_trials
+from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
+from haptic_settle.experiment.protocol import (
     DELAY,
     DRIVER,
     WALL,
@@ -75,6 +74,7 @@ from haptic_settle.protocol import (
     park_gains,
     progress_line,
 )
+from haptic_settle.nodes.common import STATUS_QOS, declare, make_executor
 
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100000,
                         reliability=ReliabilityPolicy.RELIABLE,

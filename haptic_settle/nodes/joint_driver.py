@@ -4,7 +4,7 @@ Publishes ``joint_states`` (sensor_msgs/JointState) once per tick ``j``: stamp
 ``t0 + j * period``, ``position=[theta_j]``, ``velocity=[theta_dot_j]``,
 ``effort=[torque applied over [j, j+1)]``; subscribes ``joint_command`` (JointState,
 ``effort[0]`` = torque in Nm, stamp = stamp of the state it answers).  The physics is
-:class:`haptic_settle.mock_joint.MockJoint` (exact ZOH of ``I theta'' + b theta' + k theta
+:class:`haptic_settle.loop.mock_joint.MockJoint` (exact ZOH of ``I theta'' + b theta' + k theta
 = tau``).  The command stamped ``s`` is applied over ``[s + d, s + d + 1)``,
 ``d = intrinsic_delay_ticks + delay_ticks`` (CONTRACT); the driver holds an internal FIFO
 for the intrinsic part.
@@ -78,7 +78,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from haptic_settle.mock_joint import MockJoint, Realism, SafetyLimits
+from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.nodes.common import (
     LATCHED_QOS,
     NS_PER_S,

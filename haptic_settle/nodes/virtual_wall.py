@@ -4,7 +4,7 @@ Subscribes ``delayed_joint_states`` (JointState) and ``excitation`` (std_msgs/Fl
 Nm); publishes ``joint_command`` (JointState, ``effort[0]`` = torque in Nm, stamp =
 stamp of the state it answers) with
 ``tau = -K (theta - setpoint) - B (theta_k - theta_{k-1}) / T + excitation``
-(:mod:`haptic_settle.wall`), saturated to ``+-torque_limit``.
+(:mod:`haptic_settle.loop.wall`), saturated to ``+-torque_limit``.
 
 Parameters: ``stiffness`` K (Nm/rad, ``0..stiffness_limit``), ``damping`` B (Nms/rad,
 ``0..damping_limit``), ``setpoint`` (rad) -- changeable at run time, also together
@@ -36,6 +36,13 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
+from haptic_settle.loop.wall import (
+    JointPicker,
+    WallLimits,
+    check_command_layout,
+    check_wall_parameter,
+)
+from haptic_settle.loop.wall import VirtualWall as WallLaw
 from haptic_settle.nodes.common import (
     COMMAND_QOS,
     EVENT_QOS,
@@ -46,13 +53,6 @@ from haptic_settle.nodes.common import (
     run_nodes,
     validating_callback,
 )
-from haptic_settle.wall import (
-    JointPicker,
-    WallLimits,
-    check_command_layout,
-    check_wall_parameter,
-)
-from haptic_settle.wall import VirtualWall as WallLaw
 
 
 class VirtualWall(Node):

@@ -12,7 +12,7 @@ cleanly; a node that dies ends the bring-up with its exit code.
 
 Python API (used by the experiment demo and tests)::
 
-    from haptic_settle.bringup import Loop, loop_commands, loop_parameters, write_params_file
+    from haptic_settle.cli.bringup import Loop, loop_commands, loop_parameters, write_params_file
 
     parameters = loop_parameters('config/mock.yaml',
                                  {'delay_injection': {'delay_ticks': 3}})
@@ -49,7 +49,7 @@ import yaml
 LOOP_NODES = ('joint_driver', 'delay_injection', 'virtual_wall')
 NODE_MODULES = {name: f'haptic_settle.nodes.{name}' for name in LOOP_NODES}
 LAYOUTS = ('processes', 'single')
-PACKAGE_CONFIG = Path(__file__).resolve().parent.parent / 'config'
+PACKAGE_CONFIG = Path(__file__).resolve().parents[2] / 'config'
 PR_SET_PDEATHSIG = 1  # <sys/prctl.h>
 
 
@@ -297,7 +297,7 @@ def register(subparsers) -> None:
 
 
 def main(args=None) -> int:
-    """``python -m haptic_settle.bringup [--executor E] --ros-args ...``: the single layout."""
+    """``python -m haptic_settle.cli.bringup [--executor E] --ros-args ...``: the single layout."""
     return run_single(args)
 
 

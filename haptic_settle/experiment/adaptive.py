@@ -47,7 +47,7 @@ import numpy as np
 
 from haptic_settle.analysis.estimate import PlantEstimate, estimate_plant
 from haptic_settle.analysis.measure import TrialMeasurement
-from haptic_settle.protocol import WAIT, Schedule, _check_list
+from haptic_settle.experiment.protocol import WAIT, Schedule, _check_list
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.normalization import denormalize
 from haptic_settle.theory.optimum import centered_optimum, continuous_optimum

@@ -8,7 +8,7 @@ and tested with plain pytest:
   raise ``K`` in coarse steps (paper: 200 Nm/rad) until a response is not stable, then
   refine from the last stable ``K`` with steps of 20 % of the coarse step.
   :class:`GridSchedule` tests an explicit ``K x B`` grid (cost maps at a fixed
-  resolution); :class:`haptic_settle.adaptive.AdaptiveSchedule` lets the theory choose
+  resolution); :class:`haptic_settle.experiment.adaptive.AdaptiveSchedule` lets the theory choose
   from measured responses.  All replay the verdicts of a bag to resume after its last
   trial.
 - :class:`Runner`: the trial state machine.  Every trial: park the joint with

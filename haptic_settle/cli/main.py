@@ -11,10 +11,10 @@ import importlib
 import sys
 
 COMMAND_MODULES = (
-    'haptic_settle.theory_cli',
-    'haptic_settle.analysis.cli',
-    'haptic_settle.bringup',
-    'haptic_settle.demo',
+    'haptic_settle.cli.theory',
+    'haptic_settle.cli.analyze',
+    'haptic_settle.cli.bringup',
+    'haptic_settle.cli.demo',
 )
 
 

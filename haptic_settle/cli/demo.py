@@ -14,7 +14,8 @@
 
 Default: dampings 15, 25, 35 Nms/rad at added delays 0 and 2 ticks (a few minutes);
 ``--full``: the paper's protocol, dampings 0..40 at added delays 0..6; ``--adaptive``:
-the theory-guided search (:mod:`haptic_settle.adaptive`) at added delays 0..6 (d = 2..8);
+the theory-guided search (:mod:`haptic_settle.experiment.adaptive`) at added delays
+0..6 (d = 2..8);
 ``--dampings``, ``--delays`` and ``--K-step`` choose others.  ``make demo``
 runs it.  The loop talks on ROS_DOMAIN_ID ``--domain-id`` (default: the environment's,
 else 77), localhost only.
@@ -27,7 +28,7 @@ import sys
 import time
 from pathlib import Path
 
-from haptic_settle.bringup import Loop, loop_parameters
+from haptic_settle.cli.bringup import Loop, loop_parameters
 
 REDUCED = {'added_delays_ticks': [0, 2], 'damping_list': [15.0, 25.0, 35.0]}
 FULL = {'added_delays_ticks': list(range(7)), 'damping_list': [float(b) for b in range(41)]}
