@@ -1,0 +1,393 @@
+"""docs/CONTRACT.md against the code: parameters, topics, JSON fields and trial events.
+
+Plain pytest, no ROS: the nodes' parameters, topics and JSON dictionaries are read off
+their source with ``ast`` (every ``declare(...)``, ``declare_list(...)``,
+``create_publisher(...)``, ``create_subscription(...)``, the dictionary literals they
+publish), the trial events from a run of the in-process loop (``sim_loop.SimLoop``).
+Each check goes both ways where the document lists a closed set: a parameter, topic or
+field the code has and the document lacks fails, and so does one the document keeps
+after the code dropped it.
+"""
+
+import ast
+import math
+import re
+from pathlib import Path
+
+import pytest
+from sim_loop import PERIOD, SimLoop
+
+from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
+from haptic_settle.experiment.protocol import VERDICTS, GridSchedule, Runner, TrialSettings
+
+ROOT = Path(__file__).resolve().parents[1]
+CONTRACT_PATH = ROOT / 'docs' / 'CONTRACT.md'
+NODES = ROOT / 'haptic_settle' / 'nodes'
+NODE_FILES = ('joint_driver', 'virtual_wall', 'delay_injection', 'experiment', 'analysis')
+#: Names an expression in a parameter declaration may use (defaults and ranges).
+_EVAL_NAMES = {'float': float, 'range': range, 'math': math, 'inf': math.inf}
+_ARRAY_TYPES = {'STRING_ARRAY': 'string[]', 'DOUBLE_ARRAY': 'double[]',
+                'INTEGER_ARRAY': 'integer[]'}
+_SCALAR_TYPES = {float: 'double', int: 'integer', bool: 'bool', str: 'string'}
+
+
+# -- the document ------------------------------------------------------------------------
+
+def _sections(text: str, level: int) -> dict[str, str]:
+    """Map each heading of ``level`` (``##``: 2) to the text under it."""
+    marker = '#' * level + ' '
+    sections, name, lines = {}, None, []
+    for line in text.splitlines():
+        if line.startswith(marker):
+            if name is not None:
+                sections[name] = '\n'.join(lines)
+            name, lines = line[len(marker):].strip(), []
+        elif name is not None:
+            if re.match(r'#{1,%d} ' % (level - 1), line):
+                sections[name] = '\n'.join(lines)
+                name, lines = None, []
+            else:
+                lines.append(line)
+    if name is not None:
+        sections[name] = '\n'.join(lines)
+    return sections
+
+
+def _tables(text: str) -> list[list[dict[str, str]]]:
+    """Return every Markdown table of ``text`` as a list of rows (header -> cell)."""
+    tables, block = [], []
+    for line in text.splitlines() + ['']:
+        if line.startswith('|'):
+            block.append([cell.strip() for cell in line.strip().strip('|').split('|')])
+            continue
+        if len(block) > 2:
+            header = [h.lower() for h in block[0]]
+            tables.append([dict(zip(header, row, strict=True)) for row in block[2:]])
+        block = []
+    return tables
+
+
+def _code(cell: str) -> str:
+    """The first ``code`` span of a cell (or the cell itself)."""
+    found = re.search(r'`([^`]*)`', cell)
+    return found.group(1) if found else cell
+
+
+@pytest.fixture(scope='module')
+def contract() -> dict[str, str]:
+    """The document's ``##`` sections."""
+    assert CONTRACT_PATH.is_file(), f'{CONTRACT_PATH} is missing'
+    return _sections(CONTRACT_PATH.read_text(), 2)
+
+
+def _field_names(section: str) -> list[str]:
+    """The field names (first column, in backticks) of every table of a section."""
+    return [_code(row['field']) for table in _tables(section) for row in table
+            if 'field' in row]
+
+
+def _subsection_fields(contract, section, subsection) -> set[str]:
+    parts = _sections(contract[section], 3)
+    assert subsection in parts, f'CONTRACT.md, {section}: no subsection {subsection!r}'
+    return set(_field_names(parts[subsection]))
+
+
+# -- the code ----------------------------------------------------------------------------
+
+def _module(name: str) -> ast.Module:
+    return ast.parse((NODES / f'{name}.py').read_text())
+
+
+def _node_name(tree: ast.Module) -> str:
+    """The default ``node_name`` of the module's Node subclass ``__init__``."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef) and node.name == '__init__':
+            args = node.args
+            names = [a.arg for a in args.args]
+            if 'node_name' in names:
+                return ast.literal_eval(args.defaults[names.index('node_name') - len(names)])
+    raise AssertionError('no node_name default found')
+
+
+def _value(expr: ast.expr):
+    """Evaluate a declaration's constant expression; its source text if it needs a variable."""
+    try:
+        return eval(compile(ast.Expression(expr), '<declare>', 'eval'),  # noqa: S307
+                    {'__builtins__': {}}, dict(_EVAL_NAMES))
+    except (NameError, AttributeError):
+        return ast.unparse(expr)
+
+
+def _call_name(call: ast.Call) -> str:
+    func = call.func
+    return func.attr if isinstance(func, ast.Attribute) else getattr(func, 'id', '')
+
+
+def _live_names(tree: ast.Module) -> set[str]:
+    """String constants in the functions registered as post-set parameter callbacks."""
+    callbacks = {ast.unparse(call.args[0]).split('.')[-1] for call in ast.walk(tree)
+                 if isinstance(call, ast.Call)
+                 and _call_name(call) == 'add_post_set_parameters_callback'}
+    return {const.value for function in ast.walk(tree)
+            if isinstance(function, ast.FunctionDef) and function.name in callbacks
+            for const in ast.walk(function)
+            if isinstance(const, ast.Constant) and isinstance(const.value, str)}
+
+
+def declared_parameters(module: str) -> dict[str, dict]:
+    """Every parameter a node module declares: type, default, range, status."""
+    tree = _module(module)
+    live = _live_names(tree)
+    found = {}
+    for call in ast.walk(tree):
+        if not isinstance(call, ast.Call):
+            continue
+        kind = _call_name(call)
+        keywords = {k.arg: k.value for k in call.keywords}
+
+        def argument(index, keyword, default=None):
+            """Positional ``index`` or ``keyword`` argument of the call, evaluated."""
+            if len(call.args) > index:
+                return _value(call.args[index])
+            return _value(keywords[keyword]) if keyword in keywords else default
+
+        if kind == 'declare':              # declare(node, name, default, description, low, high)
+            default = argument(2, 'default')
+            entry = {'type': _SCALAR_TYPES[type(default)], 'default': default,
+                     'range': (argument(4, 'low'), argument(5, 'high')),
+                     'read_only': bool(argument(6, 'read_only', False))}
+        elif kind == 'declare_list':       # declare_list(node, name, Parameter.Type.X, ...)
+            entry = {'type': _ARRAY_TYPES[call.args[2].attr], 'default': [],
+                     'range': (None, None), 'read_only': True}
+        elif kind == 'array':              # the experiment's array(name, default, description)
+            default = _value(call.args[1])
+            entry = {'type': 'integer[]' if isinstance(default[0], int) else 'double[]',
+                     'default': default, 'range': (None, None), 'read_only': False}
+        else:
+            continue
+        args = call.args if kind == 'array' else call.args[1:]
+        name = ast.literal_eval(args[0])
+        entry['status'] = ('read-only' if entry['read_only'] else
+                           'live' if name in live else 'writable, not applied')
+        found[name] = entry
+    return found
+
+
+def created_topics(module: str) -> set[tuple[str, str, str]]:
+    """(topic, message type, 'pub' | 'sub') of every publisher and subscription."""
+    found = set()
+    for call in ast.walk(_module(module)):
+        if isinstance(call, ast.Call) and _call_name(call) in ('create_publisher',
+                                                                'create_subscription'):
+            msgtype, topic = ast.unparse(call.args[0]), call.args[1]
+            role = 'pub' if _call_name(call) == 'create_publisher' else 'sub'
+            # The wall picks its command type by command_interface.
+            for kind in (('JointState', 'Float64MultiArray') if msgtype == 'command_type'
+                         else (msgtype,)):
+                found.add((ast.literal_eval(topic), kind, role))
+    return found
+
+
+def dict_keys(module: str, function: str, variable: str) -> set[str]:
+    """The string keys ``function`` gives the dictionary ``variable``.
+
+    Those of its literal ``variable = {...}`` and of every ``variable['key'] = ...``.
+    """
+    keys = set()
+    for node in ast.walk(_module(module)):
+        if isinstance(node, ast.FunctionDef) and node.name == function:
+            for assign in ast.walk(node):
+                if not isinstance(assign, ast.Assign):
+                    continue
+                target = assign.targets[0]
+                if isinstance(assign.value, ast.Dict) and ast.unparse(target) == variable:
+                    keys |= {k.value for k in assign.value.keys if isinstance(k, ast.Constant)}
+                elif (isinstance(target, ast.Subscript) and ast.unparse(target.value) == variable
+                      and isinstance(target.slice, ast.Constant)):
+                    keys.add(target.slice.value)
+    assert keys, f'no {variable} = {{...}} in {module}.{function}'
+    return keys
+
+
+# -- parameters --------------------------------------------------------------------------
+
+def _parse_cell(cell: str):
+    """A table cell's value: a literal, an expression of ``_EVAL_NAMES``, else its text."""
+    text = _code(cell)
+    if text in ('', '-'):
+        return None
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        pass
+    try:
+        return eval(text, {'__builtins__': {}}, dict(_EVAL_NAMES))  # noqa: S307
+    except (NameError, SyntaxError, TypeError):
+        return text
+
+
+def _documented_parameters(contract, node_name) -> dict[str, dict[str, str]]:
+    nodes = _sections(contract['Parameters'], 3)
+    heading = f'`{node_name}`'
+    assert heading in nodes, f'CONTRACT.md, Parameters: no table for {heading}'
+    rows = [row for table in _tables(nodes[heading]) for row in table]
+    return {_code(row['parameter']): row for row in rows}
+
+
+def _documented_range(cell: str) -> tuple:
+    text = _code(cell)
+    if text in ('', '-'):
+        return None, None
+    low, _, high = text.partition('..')
+    return _parse_cell(f'`{low}`') if low else None, _parse_cell(f'`{high}`') if high else None
+
+
+@pytest.mark.parametrize('module', NODE_FILES)
+def test_every_declared_parameter_is_in_the_table_with_its_default_and_status(contract,
+                                                                                 module):
+    declared = declared_parameters(module)
+    assert declared, f'no parameters found in nodes/{module}.py (parser out of date?)'
+    documented = _documented_parameters(contract, _node_name(_module(module)))
+    assert sorted(documented) == sorted(declared), (
+        f'{module}: in the code only {sorted(set(declared) - set(documented))}, '
+        f'in CONTRACT.md only {sorted(set(documented) - set(declared))}')
+    for name, entry in declared.items():
+        row = documented[name]
+        where = f'{module}.{name}'
+        assert _code(row['type']) == entry['type'], where
+        assert _parse_cell(row['default']) == entry['default'], (
+            f'{where}: default {row["default"]} documented, {entry["default"]!r} declared')
+        assert row['status'] == entry['status'], (
+            f'{where}: {row["status"]} documented, {entry["status"]} declared')
+        low, high = entry['range']
+        documented_low, documented_high = _documented_range(row['range'])
+        for bound, doc in ((low, documented_low), (high, documented_high)):
+            # A bound that is another parameter's value is documented by that name.
+            expected = bound.split('.')[-1] if isinstance(bound, str) else bound
+            if expected == 'maximum':                   # delay_injection's local name
+                expected = 'max_delay_ticks'
+            assert doc == expected, f'{where}: range {row["range"]} against {entry["range"]}'
+
+
+def test_the_parameter_rule_is_stated_with_the_live_parameters(contract):
+    rule = contract['Parameters']
+    assert 'read_only=True' in rule
+    for module in NODE_FILES:
+        for name, entry in declared_parameters(module).items():
+            if entry['status'] == 'live':
+                assert f'`{name}`' in rule.split('###')[0], (
+                    f'{module}.{name} is live but the rule does not name it')
+
+
+# -- topics ------------------------------------------------------------------------------
+
+def test_every_topic_a_node_creates_is_in_the_topic_table_with_its_type_and_role(contract):
+    rows = [row for table in _tables(contract['Topics']) for row in table]
+    by_topic = {}
+    for row in rows:
+        by_topic.setdefault(_code(row['topic']), []).append(row)
+    created = set()
+    for module in NODE_FILES:
+        node = _node_name(_module(module))
+        for topic, msgtype, role in created_topics(module):
+            created.add(topic)
+            assert topic in by_topic, f'{module}: topic {topic} is not in CONTRACT.md, Topics'
+            column = 'publishers' if role == 'pub' else 'subscribers'
+            matching = [row for row in by_topic[topic]
+                        if row['type'].split('/')[-1].strip('` ') == msgtype
+                        and node in row[column]]
+            assert matching, (f'{module}: {role} {topic} ({msgtype}) not listed with '
+                              f'{node} under {column}')
+    assert set(by_topic) == created, f'documented but never created: {set(by_topic) - created}'
+
+
+# -- JSON payloads -----------------------------------------------------------------------
+
+def test_driver_status_fields_are_documented(contract):
+    keys = dict_keys('joint_driver', '_publish_status', 'status') | {'previous_why'}
+    assert set(_field_names(contract['driver_status'])) == keys
+
+
+def test_tick_stats_fields_are_documented(contract):
+    keys = (dict_keys('joint_driver', '_report_stats', 'report')
+            | dict_keys('joint_driver', 'report', 'report'))
+    assert set(_field_names(contract['tick_stats'])) == keys
+
+
+def test_trial_results_fields_are_documented(contract):
+    keys = dict_keys('analysis', '_on_trial', 'result')
+    assert set(_field_names(contract['trial_results'])) == keys
+
+
+def test_config_event_fields_are_documented(contract):
+    keys = dict_keys('experiment', '_open_bag', 'config')
+    assert keys <= _subsection_fields(contract, 'The trials topic', 'config')
+
+
+@pytest.fixture(scope='module')
+def grid_run():
+    """A grid run on the in-process loop: settled, unstable and refused trials."""
+    schedule = GridSchedule([0], [1000.0, 60000.0], [30.0, 150.0])
+    runner = Runner(schedule, TrialSettings(period=PERIOD, intrinsic_delay_ticks=2),
+                    lambda d: (300.0, 15.0))
+    return SimLoop(runner).run()        # the loop's damping_limit is 100: B = 150 refused
+
+
+def test_trial_records_of_a_run_have_exactly_the_documented_fields(contract, grid_run):
+    documented = _subsection_fields(contract, 'The trials topic', 'trial')
+    verdicts = {result.verdict for result in grid_run}
+    assert verdicts == {'settled', 'unstable', 'refused'}, verdicts
+    for result in grid_run:
+        record = result.record()
+        assert 'event' not in record, 'a trial record has no "event" key'
+        assert set(record) == documented, (
+            f'only in the run: {set(record) - documented}, '
+            f'only in CONTRACT.md: {documented - set(record)}')
+
+
+def test_every_verdict_is_documented(contract):
+    section = contract['The trials topic']
+    for verdict in VERDICTS:
+        assert f'`{verdict}`' in section, verdict
+
+
+def test_adaptive_reports_of_a_run_have_the_documented_fields(contract):
+    schedule = AdaptiveSchedule([0], (300.0, 15.0), PERIOD, 0.02,
+                                SearchSettings(patience=1, max_trials_per_delay=5))
+    runner = Runner(schedule, TrialSettings(period=PERIOD, intrinsic_delay_ticks=2,
+                                            trial_ticks=20000), lambda d: (300.0, 15.0))
+    loop = SimLoop(runner)
+    loop.run()
+    assert loop.reports, 'the adaptive run made no report'
+    rows = [row for table in _tables(_sections(contract['The trials topic'], 3)['adaptive'])
+            for row in table]
+    documented = {_code(row['field']) for row in rows}
+    always = {_code(row['field']) for row in rows if row['present'] == 'always'}
+    nested = {key: _subsection_fields(contract, 'The trials topic', f'adaptive.{key}')
+              for key in ('predicted', 'measured', 'plant')}
+    for report in loop.reports:
+        assert report['event'] == 'adaptive'
+        assert always <= set(report) <= documented, set(report) ^ documented
+        for key, fields in nested.items():
+            if report.get(key) is not None:
+                assert set(report[key]) == fields, (key, set(report[key]) ^ fields)
+    assert any(set(report) == documented for report in loop.reports), (
+        'no report of a finished search')
+
+
+# -- citations ---------------------------------------------------------------------------
+
+def test_every_citation_names_a_section_of_the_contract(contract):
+    cited = re.compile(r'docs/CONTRACT\.md(?:,\s*([A-Za-z_ ]+?))?[)`.;:\n]')
+    sources = [p for folder in ('haptic_settle', 'test', 'bench', 'launch')
+               for p in (ROOT / folder).rglob('*.py') if p != Path(__file__).resolve()]
+    citations = 0
+    for path in sources:
+        text = path.read_text()
+        assert not re.search(r'\bCONTRACT\b(?!\.md)', text), f'{path}: a citation without the path'
+        for match in cited.finditer(text):
+            citations += 1
+            if match.group(1):
+                assert match.group(1).strip() in contract, (
+                    f'{path}: cites section {match.group(1)!r}, not in CONTRACT.md')
+    assert citations
