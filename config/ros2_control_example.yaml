@@ -1,4 +1,4 @@
-# The haptic loop on a ros2_control robot (issue 7): joint_state_broadcaster publishes
+# The haptic loop on a ros2_control robot: joint_state_broadcaster publishes
 # /joint_states for every joint, a forward_command_controller with the effort interface
 # (here named effort_controller, joints shoulder, joint5, wrist) takes
 # std_msgs/Float64MultiArray on /effort_controller/commands.  The wall renders on one

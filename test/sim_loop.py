@@ -1,7 +1,7 @@
 """The lockstep loop in-process, for the experiment's pure logic (no ROS).
 
 Built from the loop's own pure parts (MockJoint with its exact ZOH physics, DelayLine,
-the wall law, the driver's intrinsic FIFO) and following CONTRACT, so verdicts and C*
+the wall law, the driver's intrinsic FIFO) and following docs/CONTRACT.md, so verdicts and C*
 can be checked against the theory engine quickly.
 """
 
@@ -25,7 +25,7 @@ PERIOD = 1e-3
 
 
 class SimLoop:
-    """The lockstep loop in-process: driver FIFO + MockJoint, delay line, wall (CONTRACT)."""
+    """Lockstep loop in-process: driver FIFO + MockJoint, delay line, wall (docs/CONTRACT.md)."""
 
     def __init__(self, runner, damping=0.0, intrinsic=2, stiffness_limit=1e5,
                  position_limit=1.0, command_lag=0, inertia=INERTIA):

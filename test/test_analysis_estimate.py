@@ -132,7 +132,7 @@ def test_bad_events_are_counted_not_fatal():
 
 
 def test_trials_without_a_response_are_kept_apart():
-    """A refused trial (CONTRACT: start_ns/end_ns null) has no samples to analyze."""
+    """A refused trial (start_ns/end_ns null: docs/CONTRACT.md, The trials topic): no samples."""
     cutter = TrialCutter(period=1e-3)
     cutter.event('{"trial": 4, "K": 1.0, "B": 2.0, "start_ns": null, "end_ns": null, '
                  '"verdict": "refused"}')

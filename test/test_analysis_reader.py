@@ -1,7 +1,7 @@
 """Reading bags for the analysis: storages, layouts, damaged bags (haptic_settle.bag.reader).
 
 The bags are synthetic (haptic_settle.analysis.synthetic: the mock's exact ZOH physics
-and the wall law, CONTRACT's stamps, topics and trial events).
+and the wall law, the stamps, topics and trial events of docs/CONTRACT.md).
 """
 
 import os

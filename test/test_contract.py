@@ -43,7 +43,7 @@ def _sections(text: str, level: int) -> dict[str, str]:
                 sections[name] = '\n'.join(lines)
             name, lines = line[len(marker):].strip(), []
         elif name is not None:
-            if re.match(r'#{1,%d} ' % (level - 1), line):
+            if re.match(rf'#{{1,{level - 1}}} ', line):
                 sections[name] = '\n'.join(lines)
                 name, lines = None, []
             else:
@@ -68,20 +68,20 @@ def _tables(text: str) -> list[list[dict[str, str]]]:
 
 
 def _code(cell: str) -> str:
-    """The first ``code`` span of a cell (or the cell itself)."""
+    """Return the first ``code`` span of a cell (or the cell itself)."""
     found = re.search(r'`([^`]*)`', cell)
     return found.group(1) if found else cell
 
 
 @pytest.fixture(scope='module')
 def contract() -> dict[str, str]:
-    """The document's ``##`` sections."""
+    """Return the document's ``##`` sections."""
     assert CONTRACT_PATH.is_file(), f'{CONTRACT_PATH} is missing'
     return _sections(CONTRACT_PATH.read_text(), 2)
 
 
 def _field_names(section: str) -> list[str]:
-    """The field names (first column, in backticks) of every table of a section."""
+    """Return the field names (first column) of every table of a section."""
     return [_code(row['field']) for table in _tables(section) for row in table
             if 'field' in row]
 
@@ -99,7 +99,7 @@ def _module(name: str) -> ast.Module:
 
 
 def _node_name(tree: ast.Module) -> str:
-    """The default ``node_name`` of the module's Node subclass ``__init__``."""
+    """Return the default ``node_name`` of the module's Node subclass ``__init__``."""
     for node in ast.walk(tree):
         if isinstance(node, ast.FunctionDef) and node.name == '__init__':
             args = node.args
@@ -124,7 +124,7 @@ def _call_name(call: ast.Call) -> str:
 
 
 def _live_names(tree: ast.Module) -> set[str]:
-    """String constants in the functions registered as post-set parameter callbacks."""
+    """Return the strings in the functions registered as post-set parameter callbacks."""
     callbacks = {ast.unparse(call.args[0]).split('.')[-1] for call in ast.walk(tree)
                  if isinstance(call, ast.Call)
                  and _call_name(call) == 'add_post_set_parameters_callback'}
@@ -132,6 +132,14 @@ def _live_names(tree: ast.Module) -> set[str]:
             if isinstance(function, ast.FunctionDef) and function.name in callbacks
             for const in ast.walk(function)
             if isinstance(const, ast.Constant) and isinstance(const.value, str)}
+
+
+def _argument(call: ast.Call, index: int, keyword: str, default=None):
+    """Return the positional ``index`` or ``keyword`` argument of ``call``, evaluated."""
+    if len(call.args) > index:
+        return _value(call.args[index])
+    keywords = {k.arg: k.value for k in call.keywords}
+    return _value(keywords[keyword]) if keyword in keywords else default
 
 
 def declared_parameters(module: str) -> dict[str, dict]:
@@ -143,19 +151,11 @@ def declared_parameters(module: str) -> dict[str, dict]:
         if not isinstance(call, ast.Call):
             continue
         kind = _call_name(call)
-        keywords = {k.arg: k.value for k in call.keywords}
-
-        def argument(index, keyword, default=None):
-            """Positional ``index`` or ``keyword`` argument of the call, evaluated."""
-            if len(call.args) > index:
-                return _value(call.args[index])
-            return _value(keywords[keyword]) if keyword in keywords else default
-
         if kind == 'declare':              # declare(node, name, default, description, low, high)
-            default = argument(2, 'default')
+            default = _argument(call, 2, 'default')
             entry = {'type': _SCALAR_TYPES[type(default)], 'default': default,
-                     'range': (argument(4, 'low'), argument(5, 'high')),
-                     'read_only': bool(argument(6, 'read_only', False))}
+                     'range': (_argument(call, 4, 'low'), _argument(call, 5, 'high')),
+                     'read_only': bool(_argument(call, 6, 'read_only', False))}
         elif kind == 'declare_list':       # declare_list(node, name, Parameter.Type.X, ...)
             entry = {'type': _ARRAY_TYPES[call.args[2].attr], 'default': [],
                      'range': (None, None), 'read_only': True}
@@ -189,7 +189,7 @@ def created_topics(module: str) -> set[tuple[str, str, str]]:
 
 
 def dict_keys(module: str, function: str, variable: str) -> set[str]:
-    """The string keys ``function`` gives the dictionary ``variable``.
+    """Return the string keys ``function`` gives the dictionary ``variable``.
 
     Those of its literal ``variable = {...}`` and of every ``variable['key'] = ...``.
     """
@@ -212,7 +212,7 @@ def dict_keys(module: str, function: str, variable: str) -> set[str]:
 # -- parameters --------------------------------------------------------------------------
 
 def _parse_cell(cell: str):
-    """A table cell's value: a literal, an expression of ``_EVAL_NAMES``, else its text."""
+    """Return a cell's value: a literal, an expression of ``_EVAL_NAMES``, else its text."""
     text = _code(cell)
     if text in ('', '-'):
         return None
@@ -299,6 +299,14 @@ def test_every_topic_a_node_creates_is_in_the_topic_table_with_its_type_and_role
             assert matching, (f'{module}: {role} {topic} ({msgtype}) not listed with '
                               f'{node} under {column}')
     assert set(by_topic) == created, f'documented but never created: {set(by_topic) - created}'
+    nodes = {_node_name(_module(module)): module for module in NODE_FILES}
+    for row in rows:
+        topic, msgtype = _code(row['topic']), row['type'].split('/')[-1].strip('` ')
+        for column, role in (('publishers', 'pub'), ('subscribers', 'sub')):
+            for node in re.findall(r'`([a-z_]+)`', row[column]):
+                if node in nodes:
+                    assert (topic, msgtype, role) in created_topics(nodes[node]), (
+                        f'CONTRACT.md lists {node} under {column} of {topic} ({msgtype})')
 
 
 # -- JSON payloads -----------------------------------------------------------------------
@@ -326,7 +334,7 @@ def test_config_event_fields_are_documented(contract):
 
 @pytest.fixture(scope='module')
 def grid_run():
-    """A grid run on the in-process loop: settled, unstable and refused trials."""
+    """Run a grid on the in-process loop: settled, unstable and refused trials."""
     schedule = GridSchedule([0], [1000.0, 60000.0], [30.0, 150.0])
     runner = Runner(schedule, TrialSettings(period=PERIOD, intrinsic_delay_ticks=2),
                     lambda d: (300.0, 15.0))
@@ -378,7 +386,7 @@ def test_adaptive_reports_of_a_run_have_the_documented_fields(contract):
 # -- citations ---------------------------------------------------------------------------
 
 def test_every_citation_names_a_section_of_the_contract(contract):
-    cited = re.compile(r'docs/CONTRACT\.md(?:,\s*([A-Za-z_ ]+?))?[)`.;:\n]')
+    cited = re.compile(r'docs/CONTRACT\.md(?:,\s*([A-Za-z_ ]+?))?[)`.,;:\n]')
     sources = [p for folder in ('haptic_settle', 'test', 'bench', 'launch')
                for p in (ROOT / folder).rglob('*.py') if p != Path(__file__).resolve()]
     citations = 0

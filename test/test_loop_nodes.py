@@ -157,7 +157,7 @@ def test_lockstep_response_equals_theory(ros_graph, tmp_path, stiffness, damping
     excite(ros_graph)
     n = 400
     ros_graph.spin_until(lambda: commands.first_nonzero_effort is not None, 20, 'the onset')
-    n0 = commands.first_nonzero_effort + d  # CONTRACT: n0 = s_e + d
+    n0 = commands.first_nonzero_effort + d  # docs/CONTRACT.md, Stamps: n0 = s_e + d
     ros_graph.spin_until(lambda: states.last >= n0 + n, 25, 'the step response')
     theta = states.by_tick
     missing = [k for k in range(n0 - d - 1, n0 + n) if k not in theta]

@@ -5,7 +5,7 @@ For one :class:`~haptic_settle.analysis.trials.TrialData` (Sect. VI.B, VI.D):
 - ``C*`` of the sampled response (``theory.settling.discrete_settling_cost``): samples
   from the onset ``n0``, initial ``theta_{n0}``, final ``setpoint + tau0 / K``;
 - the excitation command ``s_e``: the last command before the onset that jumps by
-  ``tau0`` (CONTRACT: the first command carrying the new excitation);
+  ``tau0`` (docs/CONTRACT.md, Stamps: the first command carrying the new excitation);
 - the loop delay from the stamps: the lag ``L`` for which the applied torque
   ``joint_states.effort[j]`` equals the command stamped ``j - L``;
 - the loop delay from the step onset: the first tick whose acceleration (second
@@ -82,7 +82,7 @@ def _number(value, default=math.nan) -> float:
 
 
 def settling_cost(data: TrialData, threshold: float) -> float:
-    """``C*`` of the trial's sampled response; ``final = setpoint + tau0 / K`` (CONTRACT).
+    """``C*`` of the sampled response; ``final = setpoint + tau0 / K`` (docs/CONTRACT.md, Stamps).
 
     NaN without samples at the onset, inf without a usable ``K`` (> 0) or ``tau0``.
     """

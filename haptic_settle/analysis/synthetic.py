@@ -2,7 +2,7 @@
 
 For tests and benchmarks of the analysis: the joint is :class:`haptic_settle.loop.mock_joint.
 MockJoint` (exact ZOH physics, ``theory.plant.zoh``), the controller is
-:class:`haptic_settle.loop.wall.VirtualWall`, and the loop follows CONTRACT: state ``j`` is
+:class:`haptic_settle.loop.wall.VirtualWall`; per docs/CONTRACT.md, Stamps, state ``j`` is
 stamped ``j T``, the wall answers it with a command stamped ``j``, and the command
 stamped ``s`` is applied over ``[s + d, s + d + 1)`` with ``d = intrinsic + added``.
 
@@ -11,7 +11,7 @@ Each trial (Sect. VI.A): the joint rests at the wall equilibrium ``setpoint = -t
 stamped ``s_e``, the onset at the plant is ``n0 = s_e + d``, and the response is recorded
 until it has stayed in the band for ``hold_ticks`` (``settled``), leaves a wide envelope
 (``unstable``), trips a safety limit (``safety_stop``) or reaches ``max_ticks``
-(``unstable``).  One ``trials`` event per finished trial, keys as in CONTRACT.
+(``unstable``).  One ``trials`` event per finished trial (docs/CONTRACT.md, The trials topic).
 
 ``style='record'`` imitates ``ros2 bag record``: sqlite3 storage is typical, topics are
 registered in another order, log times are receive times (a little after the stamps)
@@ -126,7 +126,7 @@ class _Recorder:
 
 
 class _Loop:
-    """The lockstep loop of CONTRACT, one tick at a time."""
+    """The lockstep loop of docs/CONTRACT.md (Clocks), one tick at a time."""
 
     def __init__(self, plant: MockPlant, protocol: Protocol, recorder: _Recorder) -> None:
         self.plant = plant
@@ -223,7 +223,7 @@ def write_bag(path: str | Path, plant: MockPlant = MockPlant(), protocol: Protoc
     """Simulate ``protocol`` on ``plant`` and write the bag to ``path``; return the trial count.
 
     ``storage``: ``'mcap'`` or ``'sqlite3'``; ``style``: ``'experiment'`` (log time =
-    header stamp, CONTRACT topic order) or ``'record'`` (see the module docstring).
+    header stamp, docs/CONTRACT.md, Bag layout) or ``'record'`` (see the module docstring).
     """
     plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
     with Writer(Path(path), version=9, storage_plugin=plugin) as writer:

@@ -1,6 +1,6 @@
 """Cut the ``joint_states`` / ``joint_command`` streams into trials using the ``trials`` events.
 
-CONTRACT (ticks): ``joint_states`` at tick ``j`` is stamped ``t0 + j T``, so the tick of
+docs/CONTRACT.md, Stamps: ``joint_states`` at tick ``j`` is stamped ``t0 + j T``, so the tick of
 any stamp is ``round((stamp - t0) / T)``; ``joint_command`` carries the stamp of the
 state it answers.  Each finished trial is announced by one ``trials`` JSON event with
 its response window ``[start_ns, end_ns]`` (``onset_ns`` = stamp of the step onset

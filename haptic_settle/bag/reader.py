@@ -45,7 +45,7 @@ __all__ = [
     'stream_bag',
 ]
 
-#: Relative topic names the analysis reads (CONTRACT: topics), and their message types.
+#: Relative topic names the analysis reads (docs/CONTRACT.md, Topics), and their types.
 TOPICS = {
     'joint_states': 'sensor_msgs/msg/JointState',
     'joint_command': 'sensor_msgs/msg/JointState',

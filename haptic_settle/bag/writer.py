@@ -1,4 +1,4 @@
-"""Crash-safe rosbag2 MCAP bags of the step-excitation experiment (CONTRACT: bag format).
+"""Crash-safe rosbag2 MCAP bags of the step-excitation experiment (docs/CONTRACT.md, Bag layout).
 
 The experiment records raw CDR messages (rclpy ``raw=True`` subscriptions) into one
 rosbag2 directory, storage ``mcap``, not split, written by ``rosbags`` (typestore
@@ -40,7 +40,7 @@ JOINT_STATE = 'sensor_msgs/msg/JointState'
 FLOAT64 = 'std_msgs/msg/Float64'
 STRING = 'std_msgs/msg/String'
 
-#: The bag topics of CONTRACT (name -> message type), required and optional ones.
+#: The bag topics (name -> message type; docs/CONTRACT.md, Bag layout), required and optional.
 TOPICS = {
     '/joint_states': JOINT_STATE,
     '/joint_command': JOINT_STATE,

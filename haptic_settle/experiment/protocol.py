@@ -24,7 +24,7 @@ and tested with plain pytest:
   run is reproducible.
 - :func:`progress_line`: trial N of M, elapsed, estimated time left, verdict counts.
 
-Conventions (CONTRACT): stamps are integer nanoseconds, one sample per ``period``; the
+Conventions (docs/CONTRACT.md, Stamps): stamps are integer ns, one sample per ``period``; the
 step onset at the plant is ``n0 = s_e + d`` with ``s_e`` the stamp of the first wall
 command that carries the excitation and ``d = intrinsic_delay_ticks + added delay``;
 the response is the positions at ``n0, n0 + 1, ...``; its discrete settling cost ``C*``
@@ -46,7 +46,7 @@ from haptic_settle.theory.normalization import denormalize, normalize
 from haptic_settle.theory.settling import discrete_settling_cost
 from haptic_settle.theory.stability import closed_loop_poles, stability_region
 
-#: The trial verdicts of CONTRACT; only ``settled`` counts as stable for the protocol.
+#: The trial verdicts (docs/CONTRACT.md, The trials topic); only ``settled`` counts as stable.
 VERDICTS = ('settled', 'unstable', 'safety_stop', 'refused')
 #: Brakes while parking for one trial after which it ends as ``safety_stop``.
 MAX_PARKING_BRAKES = 3
@@ -418,7 +418,7 @@ class Excite:
 
 @dataclass(frozen=True)
 class TrialResult:
-    """A finished trial: the ``/trials`` record of CONTRACT (:meth:`record`) and ``reason``."""
+    """A finished trial and its ``/trials`` record (docs/CONTRACT.md, The trials topic)."""
 
     trial: int
     K: float
@@ -594,7 +594,7 @@ class Runner:
             trial.phase = _STEP
             trial.waited = 0
             # The first command that can carry the step answers the delayed state the wall
-            # gets with the state in hand (CONTRACT: a command carries the stamp of the
+            # gets with the state in hand (docs/CONTRACT.md, Stamps: a command has the stamp of the
             # state it answers); older ones, however late they arrive (the commands topic
             # may lag the states topic under load), cannot be the onset.
             latest_ns, position = self._latest

@@ -1,7 +1,7 @@
 """Analysis node: the discrete settling cost of every trial as it ends, or a bag offline.
 
 Online (default): subscribes ``joint_states`` and ``joint_command`` (JointState) and
-``trials`` (std_msgs/String, JSON, CONTRACT); when a trial's event has arrived and its
+``trials`` (JSON; docs/CONTRACT.md, The trials topic); when a trial's event has arrived and its
 samples are in, it computes the trial's ``C*`` and its loop delay
 (:mod:`haptic_settle.analysis.measure`), publishes one JSON object on
 ``trial_results`` (std_msgs/String; reliable, transient local, depth 100) and logs one

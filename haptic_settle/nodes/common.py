@@ -4,7 +4,7 @@ Executor: ``rclpy.experimental.EventsExecutor`` where it exists (Jazzy's rclpy 7
 else ``SingleThreadedExecutor``; ``--executor events|single`` on a node's command line
 (before ``--ros-args``) forces one (the benchmark compares them).
 
-QoS of the 1 kHz loop topics (all reliable; see CONTRACT and bench/loop.py):
+QoS of the 1 kHz loop topics (all reliable; see bench/loop.py and docs/CONTRACT.md, Topics):
 
 - ``joint_states``: published volatile, keep last 1000 (``STATE_QOS``), so a recorder
   that falls behind for up to a second loses nothing; the delay node reads it keep
@@ -18,7 +18,7 @@ QoS of the 1 kHz loop topics (all reliable; see CONTRACT and bench/loop.py):
   for recorders); the driver reads it ``LATCHED_QOS``, so the answer to the first state
   is never lost to discovery.
 
-``driver_status`` is reliable, transient local, depth 100 (CONTRACT).  ``excitation``
+``driver_status``: reliable, transient local, depth 100 (docs/CONTRACT.md, Topics). ``excitation``
 is subscribed reliable, volatile, depth 10 (the ROS default): publish it reliably.
 """
 
@@ -66,7 +66,7 @@ RESEND_S = 0.05
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""QoS of ``driver_status`` (and ``trials``/``trial_results``, CONTRACT)."""
+"""QoS of ``driver_status`` (and ``trials``/``trial_results``; docs/CONTRACT.md, Topics)."""
 EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)

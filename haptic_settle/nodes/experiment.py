@@ -22,7 +22,7 @@ this node only moves messages:
   ``rcl_interfaces/srv/SetParameters`` services, and waits for each answer before the
   trial goes on (a refusal is the trial's verdict ``refused``);
 - publishes ``excitation`` (std_msgs/Float64, Nm; also recorded) and, per finished
-  trial, ``trials`` (std_msgs/String JSON, CONTRACT), logging progress (trial N of M,
+  trial, ``trials`` (JSON; docs/CONTRACT.md, The trials topic), logging progress (trial N of M,
   elapsed, time left, verdict counts); the adaptive schedule's reports (one per delay:
   predicted and measured optimum, trials) go to ``trials`` and the bag as
   ``{"event": "adaptive", ...}``.

@@ -6,7 +6,7 @@ Publishes ``joint_states`` (sensor_msgs/JointState) once per tick ``j``: stamp
 ``effort[0]`` = torque in Nm, stamp = stamp of the state it answers).  The physics is
 :class:`haptic_settle.loop.mock_joint.MockJoint` (exact ZOH of ``I theta'' + b theta' + k theta
 = tau``).  The command stamped ``s`` is applied over ``[s + d, s + d + 1)``,
-``d = intrinsic_delay_ticks + delay_ticks`` (CONTRACT); the driver holds an internal FIFO
+``d = intrinsic_delay_ticks + delay_ticks`` (docs/CONTRACT.md, Stamps), with an internal FIFO
 for the intrinsic part.
 
 Clocks (parameter ``clock``, read-only):
@@ -39,7 +39,7 @@ the reset are not applied (zero torque), so the wall takes over without a kick f
 stale states (the first clean command arrives ``d + 1`` ticks after the reset).  In
 lockstep the loop keeps its one-command-per-state rhythm while braked.
 
-ros2_control-like mode (issue 7; read-only parameters, defaults = one joint):
+ros2_control-like mode (read-only parameters, defaults = one joint):
 
 - ``joint_names`` (default ``[joint_name]``): the joints ``joint_states`` lists (as
   ``joint_state_broadcaster`` publishes them); ``active_joint`` (default ``''``: the

@@ -14,7 +14,7 @@ type or a gain above its limit is refused with a reason and the old values stay 
 force.  An integer given for a double parameter is taken as that double.  The
 excitation in force is the last one received (0 at start).
 
-ros2_control interop (issue 7; all read-only, defaults = the single-joint loop):
+ros2_control interop (all read-only, defaults = the single-joint loop):
 
 - ``joint_name`` (default ``''``: the first/only joint): the joint picked by name out of
   a multi-joint JointState (as ``joint_state_broadcaster`` publishes).  A name missing
