@@ -101,3 +101,25 @@ def test_marker_package_xml_config_and_launch_are_installed(distribution):
                  if path.is_file() and not path.name.startswith('.')}
         assert files, f'{folder}/ has no files'
         assert files <= installed, files - installed
+
+
+def _pins(path):
+    pins = {}
+    for line in (ROOT / path).read_text().splitlines():
+        line = line.split('#')[0].strip()
+        if line:
+            name, _, version = line.partition('==')
+            pins[re.sub(r'[-_.]+', '-', name.split('[')[0]).lower()] = version
+    return pins
+
+
+def test_lock_pins_every_direct_requirement_at_its_version():
+    direct, locked = _pins('requirements.txt'), _pins('requirements.lock')
+    assert all(locked) and all(direct.values()), 'every line of both files is name==version'
+    assert {name: locked.get(name) for name in direct} == direct
+
+
+def test_license_is_the_apache_license_package_xml_declares(package):
+    assert [str(license_) for license_ in package.licenses] == ['Apache-2.0']
+    text = (ROOT / 'LICENSE').read_text()
+    assert 'Apache License' in text and 'Version 2.0, January 2004' in text
