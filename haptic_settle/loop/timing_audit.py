@@ -1,0 +1,340 @@
+"""Per-tick timing truth of one trial: which command the joint applied at each tick.
+
+CONTRACT (docs/CONTRACT.md): state ``j`` is stamped ``t0 + j T``, the command stamped
+``s`` answers state ``s`` and the driver applies it over ``[s + d, s + d + 1)``, ``d`` the
+nominal total delay (intrinsic + added).  The paper's loop (Sect. II, eq. (1), Fig. 2)
+is that loop with a *constant* ``d``; a real-time loop may hold an older command (a
+late command), skip one (a burst after a stall) or apply one early.  This module finds
+out, per tick ``j`` from the excitation on, the lag ``L_j`` of the command applied over
+``[j, j + 1)`` (``command[j - L_j]``), from
+
+- ``effort`` (source ``'effort'``): ``joint_states.effort`` when the driver reports
+  the applied or measured torque (the mock: exactly; ros2_control effort state
+  interfaces and torque sensors: approximately), or else
+- the momentum balance (source ``'momentum'``, when no effort is reported): over one
+  tick of the hybrid system (``k = 0``, Sect. VI.B) ``v_{j+1} = p v_j + g u_j`` holds
+  exactly (:func:`_momentum_torque`); ``I`` and ``b`` are given or fitted to the
+  commands of the constant lag that explains the most ticks.  It takes the reported
+  velocities; the positions enter only through them (so position noise does not).
+
+The applied torque is matched against the commands with a tolerance derived from the
+data: ``TOLERANCE_SIGMAS`` robust standard deviations of the residual of the best
+constant lag (zero for the exact mock, so the floor of float rounding applies).  A tick
+whose torque matches the nominal command is on time (also when neighbouring commands
+are equal within the tolerance: then what was applied is indistinguishable from the
+nominal torque); otherwise the closest matching lag wins.  A tick of a braked joint
+(zero torque, held still) is counted apart: the driver's ``driver_status`` says why.
+
+Pure numpy; used online (the experiment, when a trial ends) and offline (the analysis).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ['EXTRA_LAG_TICKS', 'TOLERANCE_SIGMAS', 'TrialTiming', 'audit_ticks', 'audit_trial']
+
+#: Lags searched beyond the nominal delay, in ticks (a command held that long is found).
+EXTRA_LAG_TICKS = 8
+#: Matching tolerance in robust standard deviations of the applied-torque residual.
+TOLERANCE_SIGMAS = 6.0
+#: Relative floor of the tolerance (float rounding of the torque on its way), of max |command|.
+RELATIVE_FLOOR = 1e-9
+#: Refits of the momentum balance with each tick's best-fitting lag.
+REFINEMENTS = 4
+#: Lag code of a tick without data (no state, no applied torque or no command to compare).
+UNKNOWN = -1
+#: Lag code of a tick with a torque no command explains.
+UNMATCHED = -2
+#: Lag code of a tick of a braked joint (zero torque, held still).
+BRAKED = -3
+
+
+@dataclass(frozen=True)
+class TrialTiming:
+    """The timing truth of one trial, from its excitation to its end.
+
+    ``lags`` holds, per audited tick (``start``, ``start + 1``, ... as indices of the
+    arrays given), the lag in ticks of the command applied, or ``UNKNOWN`` (-1),
+    ``UNMATCHED`` (-2), ``BRAKED`` (-3).  ``tolerance`` is in Nm.
+    """
+
+    nominal_delay_ticks: int
+    source: str
+    tolerance: float
+    start: int
+    lags: NDArray[np.int64]
+
+    @property
+    def late_ticks(self) -> int:
+        """Ticks that applied a command older than nominal (or held the previous one)."""
+        return int(np.count_nonzero(self.lags > self.nominal_delay_ticks))
+
+    @property
+    def early_ticks(self) -> int:
+        """Ticks that applied a command younger than nominal."""
+        return int(np.count_nonzero((self.lags >= 0) & (self.lags < self.nominal_delay_ticks)))
+
+    @property
+    def unmatched_ticks(self) -> int:
+        """Ticks whose applied torque matches no command within the tolerance."""
+        return int(np.count_nonzero(self.lags == UNMATCHED))
+
+    @property
+    def braked_ticks(self) -> int:
+        """Ticks of a braked joint (zero torque, held still)."""
+        return int(np.count_nonzero(self.lags == BRAKED))
+
+    @property
+    def unknown_ticks(self) -> int:
+        """Ticks without the data to tell (missing sample)."""
+        return int(np.count_nonzero(self.lags == UNKNOWN))
+
+    @property
+    def skipped_commands(self) -> int:
+        """Commands between the first and the last one applied that no tick applied."""
+        ticks = np.arange(self.lags.size) + self.start
+        known = self.lags >= 0
+        applied = np.unique(ticks[known] - self.lags[known])
+        if not applied.size:
+            return 0
+        return int(applied[-1] - applied[0] + 1 - applied.size)
+
+    @property
+    def applied_delay_ticks(self) -> tuple[int, int] | None:
+        """Smallest and largest lag applied, in ticks (None: no tick matched)."""
+        known = self.lags[self.lags >= 0]
+        return (int(known.min()), int(known.max())) if known.size else None
+
+    @property
+    def histogram(self) -> dict[int, int]:
+        """Applied lag (ticks) -> ticks that applied it."""
+        return {int(lag): int(n) for lag, n in sorted(Counter(self.lags[self.lags >= 0]).items())}
+
+    @property
+    def disturbed(self) -> bool:
+        """Some tick applied other than the nominal delay, or a torque no command explains."""
+        return bool(self.late_ticks or self.early_ticks or self.unmatched_ticks)
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary (the per-trial fields of ``results.json`` and ``/trials``)."""
+        return {'disturbed': self.disturbed, 'late_ticks': self.late_ticks,
+                'early_ticks': self.early_ticks, 'skipped_commands': self.skipped_commands,
+                'unmatched_ticks': self.unmatched_ticks, 'braked_ticks': self.braked_ticks,
+                'unknown_ticks': self.unknown_ticks,
+                'applied_delay_ticks': (list(self.applied_delay_ticks)
+                                        if self.applied_delay_ticks else None),
+                'applied_delay_histogram': {str(k): v for k, v in self.histogram.items()},
+                'timing_source': self.source, 'timing_tolerance': self.tolerance,
+                'audited_ticks': int(self.lags.size)}
+
+
+def _lagged(command: NDArray[np.float64], start: int, stop: int, lags: int) -> NDArray:
+    """``out[i, L] = command[start + i - L]`` (NaN before the first command)."""
+    index = np.arange(start, stop)[:, None] - np.arange(lags + 1)[None, :]
+    out = np.full(index.shape, np.nan)
+    inside = (index >= 0) & (index < command.size)
+    out[inside] = command[index[inside]]
+    return out
+
+
+def _momentum_torque(velocity, command, start, delay, period, inertia, damping):
+    """Torque over each tick from the momentum balance; ``I``, ``b`` fitted if not given.
+
+    The exact one-tick balance of ``I theta'' + b theta' = u`` under a held torque:
+    ``v_{j+1} = p v_j + g u_j`` with ``p = exp(-b T / I)``, ``g = (1 - p) / b`` (``T / I``
+    for ``b = 0``), i.e. ``u_j = (v_{j+1} - v_j) / g + b v_j`` -- linear in ``1 / g``
+    and ``b``, the reported velocities only (position noise does not enter).
+    """
+    dv = velocity[1:] - velocity[:-1]
+    v = velocity[:-1]
+    if inertia is None:
+        inverse_gain, damping = _fit_plant(dv, v, command, start, delay)
+    else:
+        damping = damping or 0.0
+        decay = math.exp(-damping * period / inertia)
+        inverse_gain = damping / (1.0 - decay) if damping else inertia / period
+    return inverse_gain * dv + damping * v
+
+
+def _fit_plant(dv, v, command, start, delay):
+    """``(1 / g, b)`` of ``u_j = dv_j / g + b v_j`` from the excitation on, best constant lag.
+
+    Each lag is fitted by least squares, dropping the ticks the fit explains worst (above
+    half the largest residual) until every residual left is within ``TOLERANCE_SIGMAS``
+    robust sigmas: a tick that applied another lag must not bend the fit.  The lag whose
+    fit explains the most ticks wins (:func:`_best_column`; NaN, NaN without the data).
+    """
+    lagged = _lagged(command, 0, dv.size, delay + EXTRA_LAG_TICKS)
+    floor = RELATIVE_FLOOR * float(np.nanmax(np.abs(lagged), initial=0.0)) + 1e-300
+    fits, residuals = [], []
+    for torque in lagged.T:
+        use = np.isfinite(dv) & np.isfinite(v) & np.isfinite(torque)
+        use[:start] = False
+        solution = (math.nan, math.nan)
+        while np.count_nonzero(use) >= 3:
+            rows = np.column_stack((dv[use], v[use]))
+            solution, *_ = np.linalg.lstsq(rows, torque[use], rcond=None)
+            residual = np.abs(solution[0] * dv + solution[1] * v - torque)
+            largest = float(residual[use].max())
+            if largest <= TOLERANCE_SIGMAS * np.median(residual[use]) / 0.6745 + floor:
+                break
+            use &= residual <= 0.5 * largest
+        fits.append(solution)
+        residuals.append(np.abs(solution[0] * dv + solution[1] * v - torque)[start:])
+    best, _ = _best_column(np.column_stack(residuals), 0.0)
+    solution = fits[best]
+    # Refine: each tick takes the lag its torque fits best, and all ticks are refitted.
+    for _ in range(REFINEMENTS):
+        predicted = solution[0] * dv + solution[1] * v
+        distance = np.abs(predicted[:, None] - lagged)
+        distance[~np.isfinite(distance)] = np.inf
+        chosen = lagged[np.arange(dv.size), np.argmin(distance, axis=1)]
+        use = np.isfinite(chosen) & np.isfinite(dv) & np.isfinite(v)
+        use[:start] = False
+        if np.count_nonzero(use) < 3:
+            break
+        solution, *_ = np.linalg.lstsq(np.column_stack((dv[use], v[use])), chosen[use],
+                                       rcond=None)
+    return float(solution[0]), float(solution[1])
+
+
+def _best_column(distance: NDArray, floor: float) -> tuple[int, float]:
+    """The constant lag that explains the most ticks, and its robust sigma of the residual.
+
+    ``distance[i, L]`` is ``|applied - command|`` at tick ``i`` for lag ``L``.  The quiet
+    ticks (the settled tail) fit every lag about equally, so the lag is chosen by the count
+    of ticks within ``TOLERANCE_SIGMAS`` sigmas of the best-fitting lag's median, not by
+    a median (ties: the smaller median).
+    """
+    finite = np.isfinite(distance)
+    medians = np.array([np.median(col[ok]) if ok.any() else np.inf
+                        for col, ok in zip(distance.T, finite.T, strict=True)])
+    if not np.isfinite(medians).any():
+        return 0, 0.0
+    limit = TOLERANCE_SIGMAS * float(medians.min()) / 0.6745 + floor
+    inliers = np.count_nonzero(finite & (distance <= limit), axis=0)
+    best = int(np.lexsort((medians, -inliers))[0])
+    return best, float(medians[best]) / 0.6745
+
+
+def audit_ticks(position: ArrayLike, velocity: ArrayLike, effort: ArrayLike,
+                command: ArrayLike, *, start: int, delay_ticks: int, period: float,
+                inertia: float | None = None, damping: float | None = None) -> TrialTiming:
+    """Audit ticks ``start, ..., end`` of arrays aligned one element per tick.
+
+    Parameters
+    ----------
+    position, velocity, effort : array_like
+        ``joint_states`` at each tick: rad, rad/s, torque over ``[j, j + 1)`` in Nm
+        (NaN: missing; all NaN effort: use the momentum balance).
+    command : array_like
+        The command (Nm) stamped with each tick (NaN: missing).  Elements before
+        ``start`` must hold the commands up to ``delay_ticks + EXTRA_LAG_TICKS`` older.
+    start : int
+        Index of the excitation command ``s_e`` (CONTRACT); the audit ends at the last index.
+    delay_ticks : int
+        Nominal total loop delay ``d`` (intrinsic + added), ticks.
+    period : float
+        Sampling period ``T`` in s (for the momentum balance).
+    inertia, damping : float, optional
+        ``I`` (kg m^2) and ``b`` (Nms/rad) for the momentum balance; fitted when None.
+    """
+    position, velocity, effort, command = (np.asarray(a, dtype=np.float64) for a in
+                                           (position, velocity, effort, command))
+    size = position.size
+    if not 0 <= start < size or delay_ticks < 0:
+        raise ValueError(f'start {start} must index the arrays (size {size}) and '
+                         f'delay_ticks {delay_ticks} must be >= 0')
+    if np.isfinite(effort[start:]).any():
+        source, applied = 'effort', effort
+    else:
+        source = 'momentum'
+        applied = np.full(size, np.nan)
+        applied[:-1] = _momentum_torque(velocity, command, start, delay_ticks, period,
+                                        inertia, damping)
+    lags = delay_ticks + EXTRA_LAG_TICKS
+    residual = applied[start:, None] - _lagged(command, start, size, lags)
+    tolerance = _tolerance(residual, command)
+    return TrialTiming(delay_ticks, source, tolerance, start,
+                       _classify(residual, tolerance, delay_ticks,
+                                 applied[start:], velocity[start:]))
+
+
+def _tolerance(residual: NDArray, command: NDArray) -> float:
+    """``TOLERANCE_SIGMAS`` robust sigmas of the best constant lag's residual, with a floor."""
+    floor = RELATIVE_FLOOR * float(np.nanmax(np.abs(command), initial=0.0)) + 1e-12
+    _, sigma = _best_column(np.abs(residual), floor)
+    return max(TOLERANCE_SIGMAS * sigma, floor)
+
+
+def _classify(residual: NDArray, tolerance: float, delay: int, applied: NDArray,
+              velocity: NDArray) -> NDArray[np.int64]:
+    """Lag per tick: nominal if it matches, else the closest match, else a code."""
+    distance = np.abs(residual)
+    match = distance <= tolerance
+    # Closest match, ties broken toward the nominal lag.
+    penalty = np.where(match, distance, np.inf) + 1e-15 * np.abs(np.arange(match.shape[1])
+                                                                 - delay)
+    lags = np.argmin(penalty, axis=1).astype(np.int64)
+    lags[match[:, delay]] = delay
+    lags[~match.any(axis=1)] = UNMATCHED
+    # Braked (mock_joint): zero torque and the velocity held at exactly zero over the tick.
+    following = np.append(velocity[1:], np.nan)
+    held = (velocity == 0.0) & (following == 0.0) & (np.abs(applied) <= tolerance)
+    lags[held & ~match[:, delay]] = BRAKED
+    nothing_to_compare = ~np.isfinite(residual[:, delay]) & ~match.any(axis=1)
+    lags[~np.isfinite(applied) | nothing_to_compare] = UNKNOWN
+    return lags
+
+
+def audit_trial(state_stamps_ns: ArrayLike, position: ArrayLike, velocity: ArrayLike,
+                effort: ArrayLike, command_stamps_ns: ArrayLike, command: ArrayLike, *,
+                excitation_ns: int, delay_ticks: int, period: float,
+                inertia: float | None = None, damping: float | None = None) -> TrialTiming:
+    """Audit one trial from the raw streams (what the experiment's runner holds).
+
+    Parameters
+    ----------
+    state_stamps_ns, position, velocity, effort : array_like
+        Every ``joint_states`` sample from at least ``delay_ticks + EXTRA_LAG_TICKS``
+        ticks before the excitation to the trial's end: header stamp (int ns), rad,
+        rad/s, applied torque (Nm; NaN if the driver reports none).
+    command_stamps_ns, command : array_like
+        Every ``joint_command`` over the same span: header stamp (int ns, the stamp of
+        the state it answers) and torque (Nm).
+    excitation_ns : int
+        Stamp of the first command carrying the excitation, ``s_e`` (CONTRACT: the step
+        onset is ``n0 = s_e + d``); the audit runs from it to the last state.
+    delay_ticks, period, inertia, damping
+        As in :func:`audit_ticks`.
+
+    Ticks are ``round((stamp - excitation_ns) / T)``; a repeated stamp keeps its last
+    sample, a missing one is NaN (counted in ``unknown_ticks``).
+    """
+    period_ns = period * 1e9
+    stamps = np.asarray(state_stamps_ns, dtype=np.int64)
+    command_stamps = np.asarray(command_stamps_ns, dtype=np.int64)
+    if not stamps.size:
+        raise ValueError('no joint_states sample to audit')
+    first = int(min(stamps.min(), command_stamps.min(initial=stamps.min())))
+    first_tick = round((first - excitation_ns) / period_ns)
+    ticks = np.rint((stamps - excitation_ns) / period_ns).astype(np.int64) - first_tick
+    size = int(ticks.max()) + 1
+    columns = []
+    for index, values in ((ticks, position), (ticks, velocity), (ticks, effort)):
+        column = np.full(size, np.nan)
+        column[index] = np.asarray(values, dtype=np.float64)
+        columns.append(column)
+    command_ticks = np.rint((command_stamps - excitation_ns) / period_ns).astype(np.int64)
+    command_ticks -= first_tick
+    keep = (command_ticks >= 0) & (command_ticks < size)
+    command_column = np.full(size, np.nan)
+    command_column[command_ticks[keep]] = np.asarray(command, dtype=np.float64)[keep]
+    return audit_ticks(*columns, command_column, start=-first_tick, delay_ticks=delay_ticks,
+                       period=period, inertia=inertia, damping=damping)
