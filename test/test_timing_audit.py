@@ -12,9 +12,10 @@ DELAY = 2
 EXCITE = 60
 TICKS = 400
 TAU0 = 15.0
+IDEAL = Realism()
 
 
-def run_loop(lags: dict, realism=Realism(), damping=0.0, stiffness=3000.0, wall_damping=30.0,
+def run_loop(lags: dict, realism=IDEAL, damping=0.0, stiffness=3000.0, wall_damping=30.0,
              brake_at=None):
     """Wall + mock joint; tick j applies command[j - lags.get(j, DELAY)]; return the arrays."""
     setpoint = -TAU0 / stiffness

@@ -205,7 +205,7 @@ def _fit_plant(dv, v, command, start, delay):
 
 
 def _best_column(distance: NDArray, floor: float) -> tuple[int, float]:
-    """The constant lag that explains the most ticks, and its robust sigma of the residual.
+    """Return the constant lag that explains the most ticks and its residual's robust sigma.
 
     ``distance[i, L]`` is ``|applied - command|`` at tick ``i`` for lag ``L``.  The quiet
     ticks (the settled tail) fit every lag about equally, so the lag is chosen by the count
@@ -260,10 +260,12 @@ def audit_ticks(position: ArrayLike, velocity: ArrayLike, effort: ArrayLike,
                                         inertia, damping)
     lags = delay_ticks + EXTRA_LAG_TICKS
     residual = applied[start:, None] - _lagged(command, start, size, lags)
-    tolerance = _tolerance(residual, command)
+    # Braked (mock_joint): exactly zero torque, the velocity held at exactly zero.
+    following = np.append(velocity[start + 1:], np.nan)
+    held = (applied[start:] == 0.0) & (velocity[start:] == 0.0) & (following == 0.0)
+    tolerance = _tolerance(residual[~held], command)
     return TrialTiming(delay_ticks, source, tolerance, start,
-                       _classify(residual, tolerance, delay_ticks,
-                                 applied[start:], velocity[start:]))
+                       _classify(residual, tolerance, delay_ticks, applied[start:], held))
 
 
 def _tolerance(residual: NDArray, command: NDArray) -> float:
@@ -274,7 +276,7 @@ def _tolerance(residual: NDArray, command: NDArray) -> float:
 
 
 def _classify(residual: NDArray, tolerance: float, delay: int, applied: NDArray,
-              velocity: NDArray) -> NDArray[np.int64]:
+              held: NDArray) -> NDArray[np.int64]:
     """Lag per tick: nominal if it matches, else the closest match, else a code."""
     distance = np.abs(residual)
     match = distance <= tolerance
@@ -284,9 +286,6 @@ def _classify(residual: NDArray, tolerance: float, delay: int, applied: NDArray,
     lags = np.argmin(penalty, axis=1).astype(np.int64)
     lags[match[:, delay]] = delay
     lags[~match.any(axis=1)] = UNMATCHED
-    # Braked (mock_joint): zero torque and the velocity held at exactly zero over the tick.
-    following = np.append(velocity[1:], np.nan)
-    held = (velocity == 0.0) & (following == 0.0) & (np.abs(applied) <= tolerance)
     lags[held & ~match[:, delay]] = BRAKED
     nothing_to_compare = ~np.isfinite(residual[:, delay]) & ~match.any(axis=1)
     lags[~np.isfinite(applied) | nothing_to_compare] = UNKNOWN
