@@ -261,7 +261,7 @@ def audit_ticks(position: ArrayLike, velocity: ArrayLike, effort: ArrayLike,
     lags = delay_ticks + EXTRA_LAG_TICKS
     residual = applied[start:, None] - _lagged(command, start, size, lags)
     # Braked (mock_joint): exactly zero torque, the velocity held at exactly zero.
-    following = np.append(velocity[start + 1:], np.nan)
+    following = np.append(velocity[start + 1:], velocity[-1])  # the last: its own
     held = (applied[start:] == 0.0) & (velocity[start:] == 0.0) & (following == 0.0)
     tolerance = _tolerance(residual[~held], command)
     return TrialTiming(delay_ticks, source, tolerance, start,
