@@ -2,7 +2,10 @@
 
 For each added delay the trials give the experimental stability boundary (largest
 stable ``K`` for each ``B``, Fig. 8) and the experimental optimum (smallest ``C*`` of
-a stable trial, Fig. 9).  The theory is evaluated for the estimated plant
+a stable trial, Fig. 9).  A ``disturbed`` trial (a tick at another than the nominal
+delay, :mod:`haptic_settle.loop.timing_audit`) is not the paper's loop: it counts in
+``trials`` and ``disturbed_trials`` only, never in the boundary, the optimum or
+``stable_trials``.  The theory is evaluated for the estimated plant
 (``alpha = K T^2 / I``, ``beta = B T / I``, ``delta = b T / I``, ``gamma = 0``, Table I)
 at the measured total delay ``d``:
 
@@ -56,6 +59,7 @@ class DelayComparison:
     theory_C_opt_undamped: float  # noqa: N815 (results.json key)
     rule_of_thumb: float
     matching_trials: int
+    disturbed_trials: int = 0
     boundary: list[dict] = field(default_factory=list)
     measurements: list[TrialMeasurement] = field(default_factory=list, repr=False)
     theory_trial_costs: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
@@ -126,11 +130,14 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
         total = (plant.delay_ticks or 0) + added
     stiffness = np.array([m.stiffness for m in measurements])
     damping = np.array([m.damping for m in measurements])
-    stable = np.array([m.stable for m in measurements])
-    cstar = np.array([m.cstar if m.stable else math.inf for m in measurements])
+    disturbed = np.array([m.disturbed for m in measurements])
+    stable = np.array([m.stable for m in measurements]) & ~disturbed
+    cstar = np.array([m.cstar if ok else math.inf
+                      for m, ok in zip(measurements, stable, strict=True)])
     stable_by_b, unstable_by_b = defaultdict(list), defaultdict(list)
-    for m, ok in zip(measurements, stable, strict=True):
-        (stable_by_b if ok else unstable_by_b)[m.damping].append(m.stiffness)
+    for m, ok, bad in zip(measurements, stable, disturbed, strict=True):
+        if not bad:
+            (stable_by_b if ok else unstable_by_b)[m.damping].append(m.stiffness)
     best = _best(cstar, stiffness, damping)
     if plant.inertia and plant.inertia > 0:
         predicted = theory_costs(plant, total, threshold, stiffness, damping)
@@ -155,6 +162,7 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
         theory_C_opt=rule.optimal_cost(total, threshold, 0.0, plant.delta),
         theory_C_opt_undamped=rule.optimal_cost(total, threshold),
         rule_of_thumb=rule.slope(threshold) * (total + 1), matching_trials=matching,
+        disturbed_trials=int(disturbed.sum()),
         boundary=_boundary(stable_by_b, unstable_by_b), measurements=measurements,
         theory_trial_costs=predicted)
 

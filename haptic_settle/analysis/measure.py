@@ -10,6 +10,9 @@ For one :class:`~haptic_settle.analysis.trials.TrialData` (Sect. VI.B, VI.D):
   ``joint_states.effort[j]`` equals the command stamped ``j - L``;
 - the loop delay from the step onset: the first tick whose acceleration (second
   difference of the position) changes after ``s_e`` is ``n0 + 1``, so ``d = n0 - s_e``;
+- the loop timing (:func:`haptic_settle.loop.timing_audit.audit_ticks`): which command
+  the joint applied at each tick from the excitation on; a trial with any tick at
+  another than the nominal delay is ``disturbed``;
 - the momentum balance of the response (``k = 0``, as in the paper): over each window
   ``[a, b]`` of the hybrid system ``I (v_b - v_a) = T sum_{a <= j < b} u_j - b (theta_b -
   theta_a)`` holds exactly (the integral of the held torque is ``T`` times the sum), a
@@ -25,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from haptic_settle.analysis.trials import TrialData
+from haptic_settle.loop.timing_audit import TrialTiming, audit_ticks
 from haptic_settle.theory.settling import discrete_settling_cost
 
 __all__ = ['MOMENTUM_WINDOW', 'TrialMeasurement', 'measure_trial']
@@ -64,11 +68,17 @@ class TrialMeasurement:
     gram: NDArray[np.float64]
     rhs: NDArray[np.float64]
     missing: int
+    timing: TrialTiming | None = None
 
     @property
     def stable(self) -> bool:
         """Settled according to the experiment and to the samples."""
         return self.verdict == 'settled' and math.isfinite(self.cstar)
+
+    @property
+    def disturbed(self) -> bool:
+        """Some tick from the excitation on applied another than the nominal delay."""
+        return self.timing is not None and self.timing.disturbed
 
     @property
     def delay_ticks(self) -> int | None:
@@ -184,6 +194,7 @@ def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasu
             if rank == 2:
                 inertia, physical_damping = float(solution[0]), float(solution[1])
     recorded = event.get('Cstar')
+    timing = trial_timing(data, excitation, delay_stamps)
     return TrialMeasurement(
         trial=int(_number(event.get('trial'), -1)), stiffness=_number(event.get('K')),
         damping=_number(event.get('B')),
@@ -192,4 +203,27 @@ def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasu
         cstar_recorded=float(recorded) if isinstance(recorded, (int, float)) else None,
         excitation_tick=None if excitation is None else data.first_tick + excitation,
         delay_stamps=delay_stamps, delay_onset=delay_onset, inertia=inertia,
-        physical_damping=physical_damping, gram=gram, rhs=rhs, missing=data.missing)
+        physical_damping=physical_damping, gram=gram, rhs=rhs, missing=data.missing,
+        timing=timing)
+
+
+def trial_timing(data: TrialData, excitation: int | None, delay_stamps: int | None
+                 ) -> TrialTiming | None:
+    """Audit the trial's ticks from the excitation on at its nominal delay (CONTRACT).
+
+    The nominal delay is the event's ``intrinsic_delay_ticks + added_delay_ticks``, or
+    the delay from the stamps when the intrinsic one is unknown; the excitation is the
+    command jump, else the onset minus that delay.  None: nothing to audit.
+    """
+    event = data.event
+    intrinsic = event.get('intrinsic_delay_ticks')
+    if isinstance(intrinsic, int) and not isinstance(intrinsic, bool):
+        nominal = intrinsic + int(_number(event.get('added_delay_ticks'), 0))
+    else:
+        nominal = delay_stamps
+    start = excitation if excitation is not None else (
+        None if nominal is None else data.onset - nominal)
+    if nominal is None or start is None or not 0 <= start < data.position.size:
+        return None
+    return audit_ticks(data.position, data.velocity, data.effort, data.command, start=start,
+                       delay_ticks=nominal, period=data.period)

@@ -39,7 +39,8 @@ def _trial_dict(m: TrialMeasurement, theory_cost: float) -> dict:
             'delay_stamps': m.delay_stamps, 'delay_onset': m.delay_onset,
             'verdict': m.verdict, 'stable': m.stable, 'Cstar': m.cstar,
             'Cstar_recorded': m.cstar_recorded, 'theory_Cstar': theory_cost,
-            'inertia': m.inertia, 'damping': m.physical_damping, 'missing': m.missing}
+            'inertia': m.inertia, 'damping': m.physical_damping, 'missing': m.missing,
+            **(m.timing.as_dict() if m.timing is not None else {'disturbed': None})}
 
 
 class _Progress:

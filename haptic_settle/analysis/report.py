@@ -72,6 +72,7 @@ def render_report(results: dict) -> str:
             f'{_fmt(d["theory_B_opt"])}) | {_fmt(d["theory_Cstar_opt_undamped"])} | '
             f'{_fmt(d["theory_C_opt"])} | {_fmt(d["rule_of_thumb"])} | '
             f'{d["matching_trials"]} of {d["stable_trials"]} |')
+    lines += _timing_section(results)
     if results.get('adaptive'):
         lines += ['', '## Adaptive search (`mode: adaptive`)', '',
                   'Per added delay: the optimum the theory predicted for the plant the probes '
@@ -97,6 +98,40 @@ def render_report(results: dict) -> str:
                                              '(theory left, experiment right)')
             lines += [f'### {caption}', '', f'![{caption}]({file})', '']
     return '\n'.join(lines) + '\n'
+
+
+def _timing_section(results: dict) -> list[str]:
+    """Lines of "Loop timing": per delay, the trials, the disturbed ones, the applied delays."""
+    lines = ['', '## Loop timing', '',
+             'Which command the joint applied at each tick from the excitation to the end of '
+             'each trial (from `joint_states.effort`, else from the momentum balance). A trial '
+             'is *disturbed* when a tick applied other than the nominal delay (a late, held, '
+             'skipped or early command); disturbed trials are left out of the stability '
+             'boundary, the cost map and the optimum, and drawn apart in Figs. 8 and 9.', '',
+             '| total delay d | added | trials | disturbed | late ticks | skipped commands | '
+             'not audited | applied delay: ticks |', '|---|---|---|---|---|---|---|---|']
+    for d in results['delays']:
+        trials = [t for t in results['trials']
+                  if t['added_delay_ticks'] == d['added_delay_ticks']]
+        histogram: dict[int, int] = {}
+        for trial in trials:
+            for lag, count in (trial.get('applied_delay_histogram') or {}).items():
+                histogram[int(lag)] = histogram.get(int(lag), 0) + count
+        shown = ', '.join(f'{lag}: {count}' for lag, count in sorted(histogram.items()))
+        lines.append(
+            f'| {d["total_delay_ticks"]} | {d["added_delay_ticks"]} | {len(trials)} | '
+            f'{sum(bool(t.get("disturbed")) for t in trials)} | '
+            f'{sum(t.get("late_ticks") or 0 for t in trials)} | '
+            f'{sum(t.get("skipped_commands") or 0 for t in trials)} | '
+            f'{sum(t.get("disturbed") is None for t in trials)} | {shown or "–"} |')
+    disturbed = [t for t in results['trials'] if t.get('disturbed')]
+    if disturbed:
+        lines += ['', f'Disturbed trials ({len(disturbed)}): ' + ', '.join(
+            f'{t["trial"]} (K {_fmt(t["K"])}, B {_fmt(t["B"])}, applied delay '
+            f'{"..".join(map(str, t["applied_delay_ticks"] or ["?"]))})'
+            for t in disturbed[:20])
+            + (', ...' if len(disturbed) > 20 else '') + '.']
+    return lines
 
 
 def write_outputs(results: dict, plant: PlantEstimate, comparisons: list[DelayComparison],

@@ -48,6 +48,9 @@ class MockPlant:
     position_limit: float = math.inf
     position_noise: float = 0.0
     """Standard deviation of the measured position's noise, rad (mock realism)."""
+    held_ticks: tuple[tuple[int, int], ...] = ()
+    """``(trial, n)`` pairs: in that trial the driver applies at tick ``n0 + n`` the command
+    it applied the tick before (a late command, as in real time; the nominal one is skipped)."""
 
 
 @dataclass(frozen=True)
@@ -146,6 +149,8 @@ class _Loop:
                           Realism(position_noise=plant.position_noise, seed=self.trial))
         wall = VirtualWall(stiffness, damping, setpoint, plant.period)
         fifo = deque([0.0] * delay)
+        held = {n for trial, n in plant.held_ticks if trial == self.trial}
+        previous = 0.0
         excitation_tick = self.tick + protocol.rest_ticks
         onset_tick = excitation_tick + delay
         band = protocol.threshold * abs(setpoint)
@@ -160,7 +165,9 @@ class _Loop:
             position, velocity = joint.measured_position(), joint.velocity
             command = wall.torque(position)
             fifo.append(command)
-            applied = joint.check_torque(fifo.popleft())
+            nominal = fifo.popleft()
+            previous = previous if j - onset_tick in held else nominal
+            applied = joint.check_torque(previous)
             rec.joint('/joint_states', j * period_ns, applied, position, velocity)
             rec.joint('/joint_command', j * period_ns, command)
             if j >= onset_tick:

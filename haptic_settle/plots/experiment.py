@@ -1,12 +1,14 @@
 """Figures 8, 9 and 10 of the paper from an analyzed bag (matplotlib, Agg backend, PNG).
 
 - Fig. 8: stability boundaries in the (K, B) plane per total delay, theory for the
-  estimated plant (left) and experiment (right: largest stable K for each tested B).
+  estimated plant (left) and experiment (right: largest stable K for each tested B;
+  disturbed trials, left out, as red diamonds).
 - Fig. 9 (one per delay): discrete cost maps ``C*`` with contour lines every 10
   samples and the optimum marked (blue plus), theory (left,
   ``theory.costmap.cost_map``: 251 x 251 grid over the bounding box of the stable
   region, footnote 1) and experiment (right: each trial a
-  dot); below, the front view (smallest cost for each K).
+  dot, disturbed trials as red diamonds, left out); below, the front view (smallest
+  cost for each K).
 - Fig. 10: optimal costs over the total delay: experiment (blue plus), theoretical
   discrete optima (green stars), continuous optimum for ``delta = 0`` (solid) and for
   the estimated damping (dashed), and the linear rule ``C0 (d + 1)`` (eq. 6, dotted).
@@ -52,6 +54,7 @@ def _colors(count: int):
 def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Path) -> Path:
     """Stability boundaries, theory (left) and experiment (right), per total delay."""
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.6), sharex=True, sharey=True)
+    boundaries = 0
     for color, comparison in zip(_colors(len(comparisons)), comparisons, strict=True):
         label = f'd = {comparison.total_delay_ticks}'
         if plant.inertia:
@@ -64,11 +67,13 @@ def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Pat
         if rows:
             right.plot([r['K_max_stable'] for r in rows], [r['B'] for r in rows], '.-',
                        color=color, label=label)
+            boundaries += 1
+        _plot_disturbed(right, comparison, label)
     damping = plant.delta * (plant.inertia or 0.0) / plant.period
     left.set_title(f'theory (I = {plant.inertia or math.nan:.4g} kg m², '
                    f'b = {damping:.3g} Nms/rad, k = 0)')
     right.set_title('experiment (largest stable K per B)')
-    if not right.lines:
+    if not boundaries:
         right.text(0.5, 0.5, 'no B with an unstable trial above a stable one:\n'
                    'the boundary was not reached', ha='center', transform=right.transAxes)
     for axes in (left, right):
@@ -84,6 +89,16 @@ def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Pat
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _plot_disturbed(axes, comparison: DelayComparison, label: str = '') -> None:
+    """Mark the disturbed trials (not the paper's loop, left out of the results)."""
+    disturbed = [m for m in comparison.measurements if m.disturbed]
+    if disturbed:
+        axes.plot([m.stiffness for m in disturbed], [m.damping for m in disturbed], 'D',
+                  mfc='none', mec='tab:red', markersize=6, mew=1.2,
+                  label=f'disturbed trial, left out{", " + label if label else ""} '
+                        f'({len(disturbed)})')
 
 
 def _levels(costs: np.ndarray) -> np.ndarray:
@@ -142,8 +157,9 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
         theory_front.plot(k_best, best.discrete_cost, 'b+', markersize=12, mew=2)
         k_limit, b_limit = float(stiffness.max()), float(damping.max())
     measurements = comparison.measurements
-    stable = [m for m in measurements if m.stable]
-    unstable = [m for m in measurements if not m.stable]
+    stable = [m for m in measurements if m.stable and not m.disturbed]
+    unstable = [m for m in measurements if not m.stable and not m.disturbed]
+    _plot_disturbed(experiment_map, comparison)
     if unstable:
         experiment_map.plot([m.stiffness for m in unstable], [m.damping for m in unstable],
                             'x', color='0.6', markersize=3, label='unstable / not settled')
