@@ -45,6 +45,8 @@ EXTRA_LAG_TICKS = 8
 TOLERANCE_SIGMAS = 6.0
 #: Relative floor of the tolerance (float rounding of the torque on its way), of max |command|.
 RELATIVE_FLOOR = 1e-9
+#: Rounds of the outlier-resistant least squares of the momentum balance, per lag.
+FIT_ROUNDS = 12
 #: Refits of the momentum balance with each tick's best-fitting lag.
 REFINEMENTS = 4
 #: Lag code of a tick without data (no state, no applied torque or no command to compare).
@@ -165,43 +167,50 @@ def _momentum_torque(velocity, command, start, delay, period, inertia, damping):
 def _fit_plant(dv, v, command, start, delay):
     """``(1 / g, b)`` of ``u_j = dv_j / g + b v_j`` from the excitation on, best constant lag.
 
-    Each lag is fitted by least squares, dropping the ticks the fit explains worst (above
-    half the largest residual) until every residual left is within ``TOLERANCE_SIGMAS``
-    robust sigmas: a tick that applied another lag must not bend the fit.  The lag whose
-    fit explains the most ticks wins (:func:`_best_column`; NaN, NaN without the data).
+    Each lag is fitted by least squares on the ticks within half the largest residual of
+    the previous fit (at most ``FIT_ROUNDS`` times, until every tick used is within
+    ``TOLERANCE_SIGMAS`` robust sigmas): a tick that applied another lag must not bend
+    the fit.  The lag whose fit explains the most ticks wins (:func:`_best_column`); then
+    each tick takes the lag its torque fits best and all are refitted (``REFINEMENTS``).
+    NaN, NaN without the data.
     """
     lagged = _lagged(command, 0, dv.size, delay + EXTRA_LAG_TICKS)
     floor = RELATIVE_FLOOR * float(np.nanmax(np.abs(lagged), initial=0.0)) + 1e-300
+    base = np.isfinite(dv) & np.isfinite(v)
+    base[:start] = False
     fits, residuals = [], []
     for torque in lagged.T:
-        use = np.isfinite(dv) & np.isfinite(v) & np.isfinite(torque)
-        use[:start] = False
-        solution = (math.nan, math.nan)
-        while np.count_nonzero(use) >= 3:
-            rows = np.column_stack((dv[use], v[use]))
-            solution, *_ = np.linalg.lstsq(rows, torque[use], rcond=None)
+        usable = base & np.isfinite(torque)
+        use, solution = usable, (math.nan, math.nan)
+        for _ in range(FIT_ROUNDS):
+            solution = _solve(dv[use], v[use], torque[use])
             residual = np.abs(solution[0] * dv + solution[1] * v - torque)
-            largest = float(residual[use].max())
-            if largest <= TOLERANCE_SIGMAS * np.median(residual[use]) / 0.6745 + floor:
+            largest = float(residual[use].max(initial=0.0))
+            limit = TOLERANCE_SIGMAS * float(np.median(residual[use])) / 0.6745 + floor
+            if largest <= limit:
                 break
-            use &= residual <= 0.5 * largest
+            use = usable & (residual <= max(0.5 * largest, limit))
         fits.append(solution)
         residuals.append(np.abs(solution[0] * dv + solution[1] * v - torque)[start:])
     best, _ = _best_column(np.column_stack(residuals), 0.0)
     solution = fits[best]
-    # Refine: each tick takes the lag its torque fits best, and all ticks are refitted.
     for _ in range(REFINEMENTS):
-        predicted = solution[0] * dv + solution[1] * v
-        distance = np.abs(predicted[:, None] - lagged)
+        distance = np.abs((solution[0] * dv + solution[1] * v)[:, None] - lagged)
         distance[~np.isfinite(distance)] = np.inf
         chosen = lagged[np.arange(dv.size), np.argmin(distance, axis=1)]
-        use = np.isfinite(chosen) & np.isfinite(dv) & np.isfinite(v)
-        use[:start] = False
-        if np.count_nonzero(use) < 3:
-            break
-        solution, *_ = np.linalg.lstsq(np.column_stack((dv[use], v[use])), chosen[use],
-                                       rcond=None)
+        use = base & np.isfinite(chosen)
+        solution = _solve(dv[use], v[use], chosen[use])
     return float(solution[0]), float(solution[1])
+
+
+def _solve(x1: NDArray, x2: NDArray, y: NDArray) -> tuple[float, float]:
+    """Least squares ``y = a x1 + b x2`` (normal equations; ``b = 0`` if ``x2`` is null)."""
+    s11, s12, s22 = float(x1 @ x1), float(x1 @ x2), float(x2 @ x2)
+    r1, r2 = float(x1 @ y), float(x2 @ y)
+    determinant = s11 * s22 - s12 * s12
+    if x1.size >= 3 and determinant > 1e-12 * s11 * s22:
+        return (r1 * s22 - r2 * s12) / determinant, (s11 * r2 - s12 * r1) / determinant
+    return (r1 / s11 if s11 > 0 else math.nan), 0.0
 
 
 def _best_column(distance: NDArray, floor: float) -> tuple[int, float]:
