@@ -134,7 +134,8 @@ def test_momentum_fallback_with_position_noise(name, noise):
     realism = Realism(position_noise=noise, seed=4)
     position, velocity, _, command = run_loop(lags, realism=realism, damping=3.8)
     timing = audit((position, velocity, np.full(TICKS, np.nan), command))
-    assert timing.disturbed
+    assert timing.disturbed and timing.tolerance < 1e-7
+    assert_lags(timing, lags, command, stop=TICKS - 1)
     if name != 'held':
         np.testing.assert_array_equal(timing.lags[:-1], truth(lags)[:-1])
     position, velocity, _, command = run_loop({}, realism=realism, damping=3.8)

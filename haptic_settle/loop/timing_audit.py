@@ -170,15 +170,15 @@ def _fit_plant(dv, v, command, start, delay):
     Each lag is fitted by least squares on the ticks within half the largest residual of
     the previous fit (at most ``FIT_ROUNDS`` times, until every tick used is within
     ``TOLERANCE_SIGMAS`` robust sigmas): a tick that applied another lag must not bend
-    the fit.  The lag whose fit explains the most ticks wins (:func:`_best_column`); then
-    each tick takes the lag its torque fits best and all are refitted (``REFINEMENTS``).
-    NaN, NaN without the data.
+    the fit.  From each lag's fit each tick takes the lag its torque fits best and all are
+    refitted (:func:`_refine`); the fit closest to explaining every tick wins.  NaN, NaN
+    without the data.
     """
     lagged = _lagged(command, 0, dv.size, delay + EXTRA_LAG_TICKS)
     floor = RELATIVE_FLOOR * float(np.nanmax(np.abs(lagged), initial=0.0)) + 1e-300
     base = np.isfinite(dv) & np.isfinite(v)
     base[:start] = False
-    fits, residuals = [], []
+    candidates = []
     for torque in lagged.T:
         usable = base & np.isfinite(torque)
         use, solution = usable, (math.nan, math.nan)
@@ -190,17 +190,31 @@ def _fit_plant(dv, v, command, start, delay):
             if largest <= limit:
                 break
             use = usable & (residual <= max(0.5 * largest, limit))
-        fits.append(solution)
-        residuals.append(np.abs(solution[0] * dv + solution[1] * v - torque)[start:])
-    best, _ = _best_column(np.column_stack(residuals), 0.0)
-    solution = fits[best]
-    for _ in range(REFINEMENTS):
+        candidates.append(_refine(solution, dv, v, lagged, base))
+    return min(candidates, key=lambda fit: fit[2])[:2]
+
+
+def _refine(solution, dv, v, lagged, base) -> tuple[float, float, float]:
+    """Let each tick take the lag its torque fits best and refit, ``REFINEMENTS`` times.
+
+    Returns ``(1 / g, b, score)``, the score being the sum over the ticks of the distance
+    to the closest command: zero for the true plant whatever lag each tick applied.
+    """
+    best = (math.nan, math.nan, math.inf)
+    rows = np.arange(dv.size)
+    for _ in range(REFINEMENTS + 1):
         distance = np.abs((solution[0] * dv + solution[1] * v)[:, None] - lagged)
         distance[~np.isfinite(distance)] = np.inf
-        chosen = lagged[np.arange(dv.size), np.argmin(distance, axis=1)]
-        use = base & np.isfinite(chosen)
+        closest = np.argmin(distance, axis=1)
+        nearest = distance[rows, closest]
+        use = base & np.isfinite(nearest)
+        score = float(nearest[use].sum()) if use.any() else math.inf
+        if not score < best[2]:
+            break
+        best = (float(solution[0]), float(solution[1]), score)
+        chosen = lagged[rows, closest]
         solution = _solve(dv[use], v[use], chosen[use])
-    return float(solution[0]), float(solution[1])
+    return best
 
 
 def _solve(x1: NDArray, x2: NDArray, y: NDArray) -> tuple[float, float]:
