@@ -1,12 +1,17 @@
 """The loop timing in the analysis: disturbed trials are found, left out and reported."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from haptic_settle.analysis.measure import excitation_index, trial_timing
 from haptic_settle.analysis.pipeline import analyze_bag
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
+from haptic_settle.analysis.trials import TrialCutter
+from haptic_settle.bag.reader import stream_bag
 
 BAGS = Path(__file__).resolve().parents[1] / 'bags'
 GRID = Protocol(mode='grid', stiffnesses=(3000.0, 4000.0, 5000.0), dampings=(30.0, 40.0))
@@ -22,6 +27,20 @@ def test_example_bags_of_the_lockstep_mock_are_not_disturbed(bag):
     assert all(t['applied_delay_ticks'] == [2, 2] and t['late_ticks'] == 0
                and t['skipped_commands'] == 0 for t in trials)
     assert all(d['disturbed_trials'] == 0 for d in results['delays'])
+
+
+@pytest.mark.parametrize('bag', ['lwr_d2_small', 'lwr_d2_damped'])
+def test_example_bags_without_effort_are_not_disturbed(bag):
+    """The momentum-balance fallback (effort blanked) over the recorded lockstep runs."""
+    cutter = TrialCutter()
+    stream_bag(BAGS / bag, cutter)
+    trials = cutter.finish()
+    for data in trials:
+        blind = replace(data, effort=np.full(data.effort.size, np.nan))
+        timing = trial_timing(blind, excitation_index(data.command, 15.0, data.onset), None)
+        assert timing.source == 'momentum'
+        assert not timing.disturbed and timing.histogram.keys() == {2}
+        assert timing.unknown_ticks == 1  # the last tick: no following state
 
 
 def test_lockstep_synthetic_bag_has_no_disturbed_trial(tmp_path):

@@ -310,8 +310,8 @@ def _classify(residual: NDArray, tolerance: float, delay: int, applied: NDArray,
     lags[match[:, delay]] = delay
     lags[~match.any(axis=1)] = UNMATCHED
     lags[held & ~match[:, delay]] = BRAKED
-    nothing_to_compare = ~np.isfinite(residual[:, delay]) & ~match.any(axis=1)
-    lags[~np.isfinite(applied) | nothing_to_compare] = UNKNOWN
+    # Without the nominal command (not recorded) a tick cannot be told on time or not.
+    lags[~np.isfinite(applied) | ~np.isfinite(residual[:, delay])] = UNKNOWN
     return lags
 
 
