@@ -88,17 +88,18 @@ def test_effort_trace_gives_each_tick_its_command(name):
     assert timing.as_dict()['applied_delay_histogram'][str(DELAY)] > 0
 
 
+@pytest.mark.parametrize('gain, offset', [(1.0, 0.0), (0.95, 0.3)])
 @pytest.mark.parametrize('name', ['late', 'burst', 'early'])
-def test_measured_torque_with_sensor_noise(name):
-    """A torque sensor: the effort is the applied torque plus noise; the tolerance follows."""
+def test_measured_torque_with_sensor_noise(name, gain, offset):
+    """A torque sensor: gain, offset and noise on the applied torque; the tolerance follows."""
     lags = CASES[name][0]
     position, velocity, effort, command = run_loop(lags)
     noise = np.random.default_rng(1).normal(0.0, 0.002, effort.size)
-    timing = audit((position, velocity, effort + noise, command))
+    timing = audit((position, velocity, gain * effort + offset + noise, command))
     assert 0.002 < timing.tolerance < 0.05
     np.testing.assert_array_equal(timing.lags, truth(lags))
     position, velocity, effort, command = run_loop({})
-    assert not audit((position, velocity, effort + noise, command)).disturbed
+    assert not audit((position, velocity, gain * effort + offset + noise, command)).disturbed
 
 
 def test_nominal_loop_is_not_flagged():

@@ -1,6 +1,6 @@
 """Per-tick timing truth of one trial: which command the joint applied at each tick.
 
-CONTRACT (docs/CONTRACT.md): state ``j`` is stamped ``t0 + j T``, the command stamped
+CONTRACT: state ``j`` is stamped ``t0 + j T``, the command stamped
 ``s`` answers state ``s`` and the driver applies it over ``[s + d, s + d + 1)``, ``d`` the
 nominal total delay (intrinsic + added).  The paper's loop (Sect. II, eq. (1), Fig. 2)
 is that loop with a *constant* ``d``; a real-time loop may hold an older command (a
@@ -17,9 +17,11 @@ out, per tick ``j`` from the excitation on, the lag ``L_j`` of the command appli
   commands of the constant lag that explains the most ticks.  It takes the reported
   velocities; the positions enter only through them (so position noise does not).
 
-The applied torque is matched against the commands with a tolerance derived from the
-data: ``TOLERANCE_SIGMAS`` robust standard deviations of the residual of the best
-constant lag (zero for the exact mock, so the floor of float rounding applies).  A tick
+A reported effort is first mapped onto the commands' scale (gain and offset of a
+measured torque, fitted on the best constant lag; none for the mock).  The applied
+torque is matched against the commands with a tolerance derived from the data:
+``TOLERANCE_SIGMAS`` robust standard deviations of the residual of the best constant
+lag (zero for the exact mock, so the floor of float rounding applies).  A tick
 whose torque matches the nominal command is on time (also when neighbouring commands
 are equal within the tolerance: then what was applied is indistinguishable from the
 nominal torque); otherwise the closest matching lag wins.  A tick of a braked joint
@@ -274,21 +276,52 @@ def audit_ticks(position: ArrayLike, velocity: ArrayLike, effort: ArrayLike,
     if not 0 <= start < size or delay_ticks < 0:
         raise ValueError(f'start {start} must index the arrays (size {size}) and '
                          f'delay_ticks {delay_ticks} must be >= 0')
+    lagged = _lagged(command, start, size, delay_ticks + EXTRA_LAG_TICKS)
     if np.isfinite(effort[start:]).any():
-        source, applied = 'effort', effort
+        source, applied = 'effort', effort[start:]
     else:
         source = 'momentum'
         applied = np.full(size, np.nan)
         applied[:-1] = _momentum_torque(velocity, command, start, delay_ticks, period,
                                         inertia, damping)
-    lags = delay_ticks + EXTRA_LAG_TICKS
-    residual = applied[start:, None] - _lagged(command, start, size, lags)
+        applied = applied[start:]
     # Braked (mock_joint): exactly zero torque, the velocity held at exactly zero.
     following = np.append(velocity[start + 1:], velocity[-1])  # the last: its own
-    held = (applied[start:] == 0.0) & (velocity[start:] == 0.0) & (following == 0.0)
+    held = (applied == 0.0) & (velocity[start:] == 0.0) & (following == 0.0)
+    if source == 'effort':
+        applied = _calibrated(applied, lagged, held)
+    residual = applied[:, None] - lagged
     tolerance = _tolerance(residual[~held], command)
     return TrialTiming(delay_ticks, source, tolerance, start,
-                       _classify(residual, tolerance, delay_ticks, applied[start:], held))
+                       _classify(residual, tolerance, delay_ticks, applied, held))
+
+
+def _calibrated(effort: NDArray, lagged: NDArray, held: NDArray) -> NDArray:
+    """``(effort - c) / a``, with ``effort = a u + c`` fitted on the best constant lag.
+
+    A measured torque (ros2_control effort state interface, torque sensor) may carry a
+    gain and an offset; the fit skips the ticks it does not explain (another lag) like
+    the momentum balance does.  The mock's applied torque gives ``a = 1``, ``c = 0``.
+    """
+    best, _ = _best_column(np.abs(effort[:, None] - lagged)[~held], 0.0)
+    torque = lagged[:, best]
+    use = np.isfinite(effort) & np.isfinite(torque) & ~held
+    ones = np.ones(effort.size)
+    floor = RELATIVE_FLOOR * float(np.nanmax(np.abs(torque), initial=0.0)) + 1e-300
+    gain, offset = 1.0, 0.0
+    for _ in range(FIT_ROUNDS):
+        if np.count_nonzero(use) < 3:
+            return effort
+        gain, offset = _solve(torque[use], ones[use], effort[use])
+        residual = np.abs(gain * torque + offset - effort)
+        largest = float(residual[use].max())
+        limit = TOLERANCE_SIGMAS * float(np.median(residual[use])) / 0.6745 + floor
+        if largest <= limit:
+            break
+        use = np.isfinite(residual) & ~held & (residual <= max(0.5 * largest, limit))
+    if not (math.isfinite(gain) and gain > 0.0 and math.isfinite(offset)):
+        return effort
+    return (effort - offset) / gain
 
 
 def _tolerance(residual: NDArray, command: NDArray) -> float:
