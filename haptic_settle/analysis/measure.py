@@ -209,7 +209,7 @@ def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasu
 
 def trial_timing(data: TrialData, excitation: int | None, delay_stamps: int | None
                  ) -> TrialTiming | None:
-    """Audit the trial's ticks from the excitation on at its nominal delay (CONTRACT).
+    """Audit the ticks from the excitation on at the nominal delay (docs/CONTRACT.md, Stamps).
 
     The nominal delay is the event's ``intrinsic_delay_ticks + added_delay_ticks``, or
     the delay from the stamps when the intrinsic one is unknown; the excitation is the

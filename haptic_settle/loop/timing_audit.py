@@ -1,6 +1,6 @@
 """Per-tick timing truth of one trial: which command the joint applied at each tick.
 
-CONTRACT: state ``j`` is stamped ``t0 + j T``, the command stamped
+docs/CONTRACT.md, Stamps: state ``j`` is stamped ``t0 + j T``, the command stamped
 ``s`` answers state ``s`` and the driver applies it over ``[s + d, s + d + 1)``, ``d`` the
 nominal total delay (intrinsic + added).  The paper's loop (Sect. II, eq. (1), Fig. 2)
 is that loop with a *constant* ``d``; a real-time loop may hold an older command (a
@@ -262,7 +262,7 @@ def audit_ticks(position: ArrayLike, velocity: ArrayLike, effort: ArrayLike,
         The command (Nm) stamped with each tick (NaN: missing).  Elements before
         ``start`` must hold the commands up to ``delay_ticks + EXTRA_LAG_TICKS`` older.
     start : int
-        Index of the excitation command ``s_e`` (CONTRACT); the audit ends at the last index.
+        Index of the excitation command ``s_e`` (docs/CONTRACT.md, Stamps); audited to the end.
     delay_ticks : int
         Nominal total loop delay ``d`` (intrinsic + added), ticks.
     period : float
@@ -364,7 +364,7 @@ def audit_trial(state_stamps_ns: ArrayLike, position: ArrayLike, velocity: Array
         Every ``joint_command`` over the same span: header stamp (int ns, the stamp of
         the state it answers) and torque (Nm).
     excitation_ns : int
-        Stamp of the first command carrying the excitation, ``s_e`` (CONTRACT: the step
+        Stamp of the first command with the excitation, ``s_e`` (docs/CONTRACT.md, Stamps: the step
         onset is ``n0 = s_e + d``); the audit runs from it to the last state.
     delay_ticks, period, inertia, damping
         As in :func:`audit_ticks`.
