@@ -35,7 +35,7 @@ def run(directory: Path, name: str, experiment: dict, clock: str, domain_id: int
     started = time.monotonic()
     with Loop(parameters, layout='single', env=env, log_dir=directory / f'{name}_loop'):
         loop_up = time.monotonic()
-        run_experiment({**MOCK_PARKING, **experiment}, bag, env)
+        run_experiment({**MOCK_PARKING, **experiment}, bag, domain_id, environment=env)
         finished = time.monotonic()
     _, trials = read_trials(bag)
     stamps = [t[key] for t in trials for key in ('start_ns', 'end_ns') if t[key] is not None]

@@ -109,3 +109,12 @@ def test_offline_missing_bag_fails_with_one_line(tmp_path):
     assert 'Traceback' not in output
     errors = [line for line in output.splitlines() if 'ERROR' in line]
     assert len(errors) == 1 and 'no such bag' in errors[0]
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_online_node_stops_cleanly_on_ctrl_c(ros_graph):
+    process = ros_graph.start('analysis')
+    assert ros_graph.stop(process) == 0
+    assert 'Traceback' not in process.output()
+    assert 'RuntimeError' not in process.output()

@@ -27,11 +27,11 @@ from haptic_settle.cli.bringup import (
     write_params_file,
 )
 from haptic_settle.loop.delay_line import DelayLine
+from haptic_settle.loop.driver_clock import TickStatistics
 from haptic_settle.loop.mock_joint import MockJoint
 from haptic_settle.loop.wall import VirtualWall as WallLaw
 from haptic_settle.loop.wall import WallLimits
 from haptic_settle.nodes.common import NS_PER_S, STATS_QOS, STATUS_QOS, stamp_ns
-from haptic_settle.nodes.joint_driver import TickStatistics
 from haptic_settle.theory.response import discrete_step_response
 from haptic_settle.theory.stability import is_stable
 

@@ -224,9 +224,9 @@ def run_single(args=None) -> int:
 
     ``args``: a node command line (``[prog, '--executor', E, '--ros-args', ...]``).
     """
-    from haptic_settle.nodes.common import run_nodes
     from haptic_settle.nodes.delay_injection import DelayInjection
     from haptic_settle.nodes.joint_driver import JointDriver
+    from haptic_settle.nodes.runtime import run_nodes
     from haptic_settle.nodes.virtual_wall import VirtualWall
 
     return run_nodes([JointDriver, DelayInjection, VirtualWall], args, prog='bringup')

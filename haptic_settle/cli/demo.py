@@ -51,48 +51,57 @@ def progress_bar(done: int, total: int, elapsed_s: float, width: int = 30) -> st
             f'{elapsed_s:.0f} s elapsed, ~{left_text} left')
 
 
-def run_experiment(overrides: dict, bag: Path, env: dict, progress=None) -> dict:
+def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
+                   progress=None, environment=None) -> dict:
     """Run the experiment node in this process until its schedule is done.
 
-    ``overrides`` are experiment parameters (on top of the node's defaults);
-    ``progress(done, total)`` is called a few times a second.  Returns the verdict counts.
+    Parameters
+    ----------
+    overrides : dict
+        Experiment parameters (on top of the node's defaults); ``bag`` is set to ``bag``.
+    bag : Path
+        The bag directory to record.
+    domain_id : int, optional
+        ``ROS_DOMAIN_ID`` of the experiment (default: the environment's).
+    progress : callable, optional
+        ``progress(done, total)``, called a few times a second.
+    environment : dict, optional
+        ``ROS_AUTOMATIC_DISCOVERY_RANGE`` / ``ROS_LOG_DIR`` for rcl
+        (:func:`haptic_settle.nodes.runtime.rcl_environment`).
 
-    Raises:
-        KeyboardInterrupt: Ctrl-C (the bag is closed with every finished trial).
+    Returns
+    -------
+    dict
+        The verdict counts.
 
+    Raises
+    ------
+    KeyboardInterrupt
+        On SIGINT or SIGTERM (the bag is closed with every finished trial).
     """
-    import rclpy
     from rclpy.logging import LoggingSeverity, set_logger_level
     from rclpy.parameter import Parameter
 
-    from haptic_settle.nodes.common import make_executor
     from haptic_settle.nodes.experiment import Experiment
+    from haptic_settle.nodes.runtime import Runtime
 
-    os.environ.update(env)
-    rclpy.init(args=['haptic-settle-demo'])
-    node = executor = None
-    try:
-        executor = make_executor()
-        parameters = {**overrides, 'bag': str(bag)}
-        node = Experiment(parameter_overrides=[Parameter(name, value=value)
+    parameters = {**overrides, 'bag': str(bag)}
+
+    def experiment():
+        return Experiment(parameter_overrides=[Parameter(name, value=value)
                                                for name, value in parameters.items()])
+
+    def show():
+        schedule = node.runner.schedule
+        progress(schedule.done, schedule.estimated_total())
+
+    with Runtime(['haptic-settle-demo'], domain_id=domain_id,
+                 environment=environment) as runtime:
+        node = runtime.add(experiment, on_exit=lambda node: node.close())
         set_logger_level(node.get_logger().name, LoggingSeverity.WARN)
-        executor.add_node(node)
-        while not node.finished.done():
-            if not rclpy.ok():
-                raise KeyboardInterrupt
-            executor.spin_until_future_complete(node.finished, timeout_sec=0.25)
-            if progress is not None:
-                schedule = node.runner.schedule
-                progress(schedule.done, schedule.estimated_total())
+        if runtime.spin(node.finished, tick=show if progress else None):
+            raise KeyboardInterrupt
         return dict(node.runner.counts)
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown()
 
 
 def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys.stderr,
@@ -114,8 +123,8 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
     out.mkdir(parents=True, exist_ok=True)
     if domain_id is None:
         domain_id = int(os.environ.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN))
-    env = {'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
-           'ROS_LOG_DIR': str(out / 'ros_log')}
+    environment = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+                   'ROS_LOG_DIR': str(out / 'ros_log')}
     if full and adaptive:
         raise ValueError('choose --full or --adaptive, not both')
     overrides = {**(ADAPTIVE if adaptive else FULL if full else REDUCED), **MOCK_PARKING,
@@ -131,9 +140,10 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         stream.write('\r' + progress_bar(done, total, time.monotonic() - started))
         stream.flush()
 
-    with Loop(loop_parameters('mock.yaml'), layout='single', env=env,
+    with Loop(loop_parameters('mock.yaml'), layout='single',
+              env={**environment, 'ROS_DOMAIN_ID': str(domain_id)},
               log_dir=out / 'loop_log') as loop:
-        counts = run_experiment(overrides, bag, env, show)
+        counts = run_experiment(overrides, bag, domain_id, show, environment)
         ended = loop.poll()
     stream.write('\n')
     if ended:

@@ -22,9 +22,6 @@ import math
 import sys
 import time
 
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -34,7 +31,8 @@ from haptic_settle.analysis import analyze_bag
 from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import BagError
-from haptic_settle.nodes.common import STATUS_QOS, declare, make_executor, stamp_ns
+from haptic_settle.nodes.common import STATUS_QOS, declare, stamp_ns
+from haptic_settle.nodes.runtime import run
 
 #: Subscriber QoS of the 1 kHz topics: reliable with a deep queue, so that a busy
 #: analysis does not lose samples (compatible with the loop's publishers).
@@ -42,9 +40,9 @@ SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                         reliability=ReliabilityPolicy.RELIABLE)
 #: Seconds without new samples after which pending trials are cut with what there is.
 IDLE_FLUSH = 1.0
-#: Executor of the online node.  rclpy 7.1.6's EventsExecutor, spun with ``spin()``,
-#: delivered none of this node's messages in our tests (``spin_once`` did), so the
-#: analysis, which needs no 1 kHz latency, uses the SingleThreadedExecutor.
+#: Default executor of the online node.  rclpy 7.1.6's EventsExecutor, spun with
+#: ``spin()``, delivered none of this node's messages in our tests (``spin_once`` did), so
+#: the analysis, which needs no 1 kHz latency, uses the SingleThreadedExecutor.
 EXECUTOR = 'single'
 
 
@@ -145,29 +143,10 @@ class Analysis(Node):
 
 def main(args=None) -> int:
     """Run the node: online until shut down, or the offline analysis of ``bag``."""
-    node = executor = None
-    code = 0
-    try:
-        rclpy.init(args=args)
-        node = Analysis()
-        if node.bag:
-            code = node.run_offline()
-        else:
-            executor = make_executor(EXECUTOR)
-            executor.add_node(node)
-            executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as error:
-        print(f'analysis: error: {error}', file=sys.stderr)
-        code = 2
-    finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    def analysis(runtime):
+        node = runtime.add(Analysis)
+        return node.run_offline() if node.bag else runtime.spin()
+    return run(analysis, args, prog='analysis', executor=EXECUTOR)
 
 
 if __name__ == '__main__':

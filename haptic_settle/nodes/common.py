@@ -1,4 +1,6 @@
-"""What the loop nodes share: executor choice, QoS profiles, stamps, parameters, main().
+"""What the nodes share: executor choice, QoS profiles, stamps, parameter declaration.
+
+Spinning and shutdown live in :mod:`haptic_settle.nodes.runtime`.
 
 Executor: ``rclpy.experimental.EventsExecutor`` where it exists (Jazzy's rclpy 7.1.x),
 else ``SingleThreadedExecutor``; ``--executor events|single`` on a node's command line
@@ -22,12 +24,8 @@ QoS of the 1 kHz loop topics (all reliable; see CONTRACT and bench/loop.py):
 is subscribed reliable, volatile, depth 10 (the ROS default): publish it reliably.
 """
 
-import argparse
 import math
-import signal
-import sys
 
-import rclpy
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -35,18 +33,15 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
-from rclpy.task import Future
-from rclpy.utilities import remove_ros_args
 
 try:
     from rclpy.experimental import EventsExecutor
 except ImportError:  # rclpy before Jazzy
     EventsExecutor = None
+
 
 def _reliable(depth, durability=DurabilityPolicy.VOLATILE):
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
@@ -80,8 +75,6 @@ STATS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 """QoS of the driver's ``tick_stats`` reports."""
 
 NS_PER_S = 1_000_000_000
-STOP_CHECK_S = 0.1
-"""How often a node process checks for SIGINT/SIGTERM (s)."""
 EXECUTORS = ('events', 'single')
 
 
@@ -141,6 +134,29 @@ def declare(node, name, default, description, low=None, high=None, read_only=Fal
     return node.declare_parameter(name, default, descriptor).value
 
 
+def declare_table(node, table, live=()) -> dict:
+    """Declare the scalar parameters of ``table``; return their values by name.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node.
+    table : iterable of tuple
+        ``(name, default, description, low, high)`` per parameter (see :func:`declare`).
+    live : collection of str
+        The names that stay writable (the node applies them at once); every other one
+        is declared read-only.
+
+    Returns
+    -------
+    dict
+        ``{name: value}``.
+    """
+    return {name: declare(node, name, default, description, low, high,
+                          read_only=name not in live)
+            for name, default, description, low, high in table}
+
+
 def declare_list(node, name, kind, description) -> list:
     """Declare a read-only array parameter of ``kind`` (e.g. ``Parameter.Type.STRING_ARRAY``).
 
@@ -188,64 +204,3 @@ def validating_callback(check):
                 return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
     return callback
-
-
-def run_nodes(node_classes, args=None, prog=None):
-    """Start ``node_classes`` in one process on one executor and spin until told to stop.
-
-    The shared ``main()`` of the loop nodes (``--layout single`` passes all three).
-    SIGINT (Ctrl-C) and SIGTERM only set a flag; a timer checks it every ``STOP_CHECK_S``
-    and completes the future the executor spins on, so no callback is cut in half and
-    the node ends cleanly; a refused start-up parameter is one line on stderr.
-
-    Spin strategy: ``spin_until_future_complete`` runs callback after callback inside
-    the executor (one call per ``STOP_CHECK_S`` instead of one ``spin_once`` per
-    callback: ~1.15x the one-process lockstep ticks/s in an interleaved A/B on a loaded
-    machine).  A busy EventsExecutor (rclpy 7.1.6) does not return at its timeout, and
-    ``spin()`` returns neither on ``rclpy.try_shutdown()`` from a callback nor on
-    SIGINT, hence the future.
-
-    :param args: command line (default ``sys.argv``); ``--executor`` before ``--ros-args``.
-    :returns: the process exit code (0, or 2 for a refused parameter or bad option).
-    """
-    args = sys.argv if args is None else list(args)
-    parser = argparse.ArgumentParser(prog=prog, description='haptic_settle loop node(s)')
-    parser.add_argument('--executor', choices=executor_names(), default=None,
-                        help='executor (default: events where available)')
-    options = parser.parse_args(remove_ros_args(args)[1:])
-    stop = []
-    previous = {sig: signal.signal(sig, lambda number, frame: stop.append(number))
-                for sig in (signal.SIGINT, signal.SIGTERM)}
-    nodes = []
-    executor = None
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        executor = make_executor(options.executor)
-        for node_class in node_classes:
-            if stop:
-                return 0
-            nodes.append(node_class())
-        stopped = Future()
-
-        def check_stop():
-            if stop and not stopped.done():
-                stopped.set_result(stop[0])
-        nodes[0].create_timer(STOP_CHECK_S, check_stop)
-        for node in nodes:
-            executor.add_node(node)
-        while not stopped.done() and not stop and rclpy.ok():
-            executor.spin_until_future_complete(stopped, timeout_sec=STOP_CHECK_S)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as error:
-        print(f'{parser.prog}: error: {error}', file=sys.stderr)
-        return 2
-    finally:
-        if executor is not None:
-            executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    return 0

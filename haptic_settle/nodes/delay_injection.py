@@ -13,23 +13,13 @@ Parameters: ``delay_ticks`` (int, ``0..max_delay_ticks``, changeable at run time
 one taken is a re-send (see :mod:`haptic_settle.nodes.common`) and is ignored.
 """
 
-import struct
-
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from haptic_settle.loop.delay_line import DelayLine
-from haptic_settle.nodes.common import (
-    INPUT_QOS,
-    LATCHED_QOS,
-    NS_PER_S,
-    declare,
-    run_nodes,
-    validating_callback,
-)
-
-STAMP = struct.Struct('<iI')
-STAMP_BE = struct.Struct('>iI')
+from haptic_settle.nodes.cdr import stamp_ns
+from haptic_settle.nodes.common import INPUT_QOS, LATCHED_QOS, declare, validating_callback
+from haptic_settle.nodes.runtime import run_nodes
 
 
 class DelayInjection(Node):
@@ -59,10 +49,8 @@ class DelayInjection(Node):
 
     def _on_state(self, raw):
         # Serialized pass-through (raw=True): the states are re-published byte for byte,
-        # never deserialized; only the stamp is read (the first field after the CDR
-        # encapsulation header: int32 sec, uint32 nanosec).
-        sec, nanosec = STAMP.unpack_from(raw, 4) if raw[1] & 1 else STAMP_BE.unpack_from(raw, 4)
-        stamp = sec * NS_PER_S + nanosec
+        # never deserialized; only the stamp is read.
+        stamp = stamp_ns(raw)
         if self._last_stamp is not None and stamp <= self._last_stamp:
             return  # a re-send of a state already taken (lockstep driver waiting)
         self._last_stamp = stamp

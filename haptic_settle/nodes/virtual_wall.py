@@ -50,9 +50,9 @@ from haptic_settle.nodes.common import (
     declare,
     declare_list,
     integers_as_doubles,
-    run_nodes,
     validating_callback,
 )
+from haptic_settle.nodes.runtime import run_nodes
 
 
 class VirtualWall(Node):

@@ -1,0 +1,274 @@
+"""The one way a haptic_settle process starts, spins and stops its nodes.
+
+Every node's ``main()`` and the demo go through :class:`Runtime` (usually via
+:func:`run`)::
+
+    def main(args=None):
+        return run_nodes([VirtualWall], args, prog='virtual_wall')
+
+    def main(args=None):                      # a node with an end: 0 done, 130 stopped
+        def experiment(runtime):
+            node = runtime.add(Experiment, on_exit=Experiment.close)
+            return runtime.spin(node.finished, stay=not node.config['exit_when_done'])
+        return run(experiment, args, prog='experiment')
+
+Shutdown: SIGINT (Ctrl-C) and SIGTERM only set a flag (rclpy's own handlers are off:
+they raise inside a callback, which in rclpy 7.1.6 ends in ``RuntimeError: Unable to
+convert call argument '0' to Python object``).  A timer checks the flag every
+``STOP_CHECK_S`` and completes the future the executor spins on, so no callback is
+cut in half; then the ``on_exit`` hooks run, the executor and the nodes are destroyed
+and the context is shut down, without a traceback.
+
+Spin strategy: ``spin_until_future_complete`` runs callback after callback inside the
+executor (one call per ``STOP_CHECK_S`` instead of one ``spin_once`` per callback:
+~1.15x the one-process lockstep ticks/s in an interleaved A/B on a loaded machine).  A
+busy EventsExecutor (rclpy 7.1.6) does not return at its timeout, and ``spin()``
+returns neither on ``rclpy.try_shutdown()`` from a callback nor on SIGINT, hence the
+future.
+
+Exit codes: 0 (a node without an end stopped by a signal, or a node with an end done),
+130 (a node with an end stopped before it was done), 2 (a refused start-up parameter,
+a bad option or a bad bag: one line on stderr).
+"""
+
+import argparse
+import os
+import signal
+import sys
+import threading
+from contextlib import contextmanager
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+from rclpy.utilities import remove_ros_args
+
+from haptic_settle.nodes.common import executor_names, make_executor
+
+STOP_CHECK_S = 0.1
+"""How often a spinning process checks for SIGINT/SIGTERM (s)."""
+INTERRUPTED = 130
+"""Exit code of a node with an end that was stopped before it was done."""
+USAGE_ERROR = 2
+"""Exit code of a refused start-up parameter or option."""
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def rcl_environment(environment):
+    """Set environment variables for the duration of ``rclpy.init`` only.
+
+    rcl reads the discovery range (``ROS_AUTOMATIC_DISCOVERY_RANGE``) and the log
+    directory (``ROS_LOG_DIR``) from the environment when a context is initialized,
+    with no argument for them; the previous environment is restored afterwards.
+
+    Parameters
+    ----------
+    environment : dict of str to str or None
+        The variables to set (nothing is changed for None or an empty dict).
+    """
+    saved = {name: os.environ.get(name) for name in environment or {}}
+    os.environ.update(environment or {})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+class Runtime:
+    """A context manager owning rclpy's context, one executor and the nodes on it.
+
+    Parameters
+    ----------
+    args : list of str, optional
+        Command line given to ``rclpy.init`` (``--ros-args`` are taken from it).
+    domain_id : int, optional
+        ``ROS_DOMAIN_ID`` of the context (default: the environment's).
+    executor : {'events', 'single'}, optional
+        The executor (default: the best there is, :func:`~.common.make_executor`).
+    environment : dict of str to str, optional
+        Variables rcl reads only from the environment, set while the context is
+        initialized (:func:`rcl_environment`).
+    """
+
+    def __init__(self, args=None, *, domain_id=None, executor=None, environment=None):
+        self.args = args
+        self.domain_id = domain_id
+        self.executor_kind = executor
+        self.environment = environment
+        self.executor = None
+        self.nodes = []
+        self.stop_signals = []
+        self._on_exit = []
+        self._previous_handlers = {}
+
+    def __enter__(self):
+        """Install the stop-signal handlers, initialize rclpy and make the executor."""
+        if threading.current_thread() is threading.main_thread():
+            self._previous_handlers = {
+                number: signal.signal(number, lambda sig, frame: self.stop_signals.append(sig))
+                for number in STOP_SIGNALS}
+        try:
+            with rcl_environment(self.environment):
+                rclpy.init(args=self.args, domain_id=self.domain_id,
+                           signal_handler_options=SignalHandlerOptions.NO)
+            self.executor = make_executor(self.executor_kind)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, exc_type, exc, traceback):
+        """Run the exit hooks, destroy executor and nodes, shut rclpy down."""
+        for hook, node in reversed(self._on_exit):
+            hook(node)
+        if self.executor is not None:
+            self.executor.shutdown()
+        for node in self.nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for number, handler in self._previous_handlers.items():
+            signal.signal(number, handler)
+        return False
+
+    @property
+    def stopped(self) -> bool:
+        """Whether SIGINT or SIGTERM arrived."""
+        return bool(self.stop_signals)
+
+    def add(self, factory, *, on_exit=None):
+        """Construct a node and spin it on the executor.
+
+        Parameters
+        ----------
+        factory : callable
+            Returns the node (a node class, or a function building one).
+        on_exit : callable, optional
+            ``on_exit(node)`` runs at shutdown, before the node is destroyed (e.g. to
+            close a bag), also after an interruption.
+
+        Returns
+        -------
+        rclpy.node.Node
+            The node.
+        """
+        node = factory()
+        self.nodes.append(node)
+        if on_exit is not None:
+            self._on_exit.append((on_exit, node))
+        self.executor.add_node(node)
+        return node
+
+    def spin(self, until=None, *, stay=False, tick=None) -> int:
+        """Spin the nodes until a stop signal, or until ``until`` is done.
+
+        Parameters
+        ----------
+        until : rclpy.task.Future, optional
+            The end of the work (None: spin until a stop signal).
+        stay : bool
+            Keep spinning after ``until`` is done, until a stop signal.
+        tick : callable, optional
+            Called every ``STOP_CHECK_S`` while spinning (e.g. a progress line).
+
+        Returns
+        -------
+        int
+            The exit code: 0, or ``INTERRUPTED`` if ``until`` was not done.
+        """
+        if not self.nodes:
+            raise ValueError('spin() needs a node (add one first)')
+        wake = Future()
+
+        def wake_up(_=None):
+            if not wake.done():
+                wake.set_result(None)
+
+        def check():
+            if tick is not None:
+                tick()
+            if self.stop_signals:
+                wake_up()
+
+        if until is not None and not stay:
+            until.add_done_callback(wake_up)
+        timer = self.nodes[0].create_timer(STOP_CHECK_S, check)
+        try:
+            while not wake.done() and not self.stop_signals and rclpy.ok():
+                self.executor.spin_until_future_complete(wake, timeout_sec=STOP_CHECK_S)
+        except ExternalShutdownException:
+            pass
+        finally:
+            self.nodes[0].destroy_timer(timer)
+        return 0 if until is None or until.done() else INTERRUPTED
+
+
+def run(body, args=None, *, prog, executor=None, errors=(ValueError, ParameterException)):
+    """Run ``body(runtime)`` in a :class:`Runtime`; return its exit code.
+
+    The command line may hold ``--executor events|single`` before ``--ros-args``.
+
+    Parameters
+    ----------
+    body : callable
+        ``body(runtime) -> int``: adds the nodes, spins, returns the exit code.
+    args : list of str, optional
+        Command line (default ``sys.argv``).
+    prog : str
+        Program name of the error messages.
+    executor : {'events', 'single'}, optional
+        Default executor (the command line's ``--executor`` overrides it).
+    errors : tuple of type
+        Exceptions reported as one line ``prog: error: ...`` with exit code 2 (the
+        default: refused parameters; ``BagError`` is a ``ValueError``).
+
+    Returns
+    -------
+    int
+        The exit code (see the module docstring).
+    """
+    args = sys.argv if args is None else list(args)
+    parser = argparse.ArgumentParser(prog=prog, description=f'haptic_settle {prog}')
+    parser.add_argument('--executor', choices=executor_names(), default=executor,
+                        help='executor (default: events where available)')
+    options = parser.parse_args(remove_ros_args(args)[1:])
+    try:
+        with Runtime(args, executor=options.executor) as runtime:
+            return body(runtime)
+    except errors as error:
+        print(f'{prog}: error: {error}', file=sys.stderr)
+        return USAGE_ERROR
+    except KeyboardInterrupt:  # Ctrl-C before the handlers were installed
+        return INTERRUPTED
+
+
+def run_nodes(node_classes, args=None, *, prog):
+    """Run nodes without an end in one process until SIGINT or SIGTERM (exit code 0).
+
+    Parameters
+    ----------
+    node_classes : sequence of callable
+        The nodes, constructed in this order (``bringup --layout single`` passes three).
+    args : list of str, optional
+        Command line (default ``sys.argv``).
+    prog : str
+        Program name of the error messages.
+
+    Returns
+    -------
+    int
+        0, or 2 for a refused parameter or a bad option.
+    """
+    def spin_all(runtime):
+        for node_class in node_classes:
+            if runtime.stopped:
+                return 0
+            runtime.add(node_class)
+        return runtime.spin()
+    return run(spin_all, args, prog=prog)
