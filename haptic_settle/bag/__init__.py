@@ -1,9 +1,12 @@
 """Recording and reading the experiment's MCAP bags (rosbags), free of rclpy.
 
-- :mod:`.writer`: the crash-safe recorder (chunked MCAP, ``metadata.yaml`` kept current).
-- :mod:`.reader`: the streaming reader with crash recovery, and :class:`BagError`.
+- :mod:`.mcap`: what writer and reader share: the MCAP magic and record walk, the
+  Jazzy typestore, and the one :class:`BagError`.
+- :mod:`.writer`: the crash-safe recorder (chunked MCAP, ``metadata.yaml`` kept current),
+  :func:`~.writer.recover` and :func:`~.writer.read_trials`.
+- :mod:`.reader`: the streaming reader with crash recovery.
 """
 
-from haptic_settle.bag.reader import BagError
+from haptic_settle.bag.mcap import BagError
 
 __all__ = ['BagError']

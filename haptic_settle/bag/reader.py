@@ -30,7 +30,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
 from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.typesys import Stores, get_typestore
+
+from haptic_settle.bag.mcap import MAGIC, BagError, has_footer, jazzy_typestore, records_end
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -54,17 +55,9 @@ TOPICS = {
 #: Topics without which nothing can be analyzed.
 REQUIRED = ('joint_states', 'trials')
 
-_MCAP_MAGIC = b'\x89MCAP0\r\n'
 # Footer record (op 0x02) with summary_start = summary_offset_start = crc = 0, then magic.
-_EMPTY_FOOTER = b'\x02' + struct.pack('<QQQI', 20, 0, 0, 0) + _MCAP_MAGIC
-#: Opcodes after which no data record follows: a zeroed opcode (an interrupted write),
-#: footer, data end.
-_MCAP_END_OPCODES = frozenset({0x00, 0x02, 0x0F})
+_EMPTY_FOOTER = b'\x02' + struct.pack('<QQQI', 20, 0, 0, 0) + MAGIC
 _PROGRESS_EVERY = 1 << 14
-
-
-class BagError(ValueError):
-    """The bag cannot be analyzed at all (missing, unreadable, lacking topics)."""
 
 
 class MessageSink(Protocol):
@@ -154,34 +147,17 @@ class _TruncatedMcap(io.RawIOBase):
 
 
 def _records_end(path: Path) -> int:
-    """Return the length of the complete data records at the start of an MCAP file.
-
-    Walks the record headers (opcode, uint64 length) from the file header on, and
-    stops at the first record that runs past the end of the file, or at a record that
-    ends the data (data end, footer, or the zero opcode an interrupted checkpoint of
-    the experiment's writer leaves).
-    """
+    """Return the length of the complete data records at the start of an MCAP file."""
     size = path.stat().st_size
     with path.open('rb') as bio:
-        if bio.read(8) != _MCAP_MAGIC:
+        if bio.read(len(MAGIC)) != MAGIC:
             raise BagError(f'{path}: not an MCAP file (bad magic), nothing to analyze')
-        position = 8
-        while position + 9 <= size:
-            bio.seek(position)
-            opcode, length = struct.unpack('<BQ', bio.read(9))
-            if opcode in _MCAP_END_OPCODES or position + 9 + length > size:
-                break
-            position += 9 + length
-        return position
+        return records_end(bio, len(MAGIC), size)
 
 
 def _has_footer(path: Path) -> bool:
     with path.open('rb') as bio:
-        bio.seek(0, io.SEEK_END)
-        if bio.tell() < 8 + 37:
-            return False
-        bio.seek(-8, io.SEEK_END)
-        return bio.read(8) == _MCAP_MAGIC
+        return has_footer(bio)
 
 
 def _storage_files(directory: Path) -> list[Path]:
@@ -202,7 +178,7 @@ def _any_reader(source: Path) -> AnyReader:
     except AnyReaderError as error:
         if 'no type definitions' not in str(error):
             raise
-        reader = AnyReader([source], default_typestore=get_typestore(Stores.ROS2_JAZZY))
+        reader = AnyReader([source], default_typestore=jazzy_typestore())
         reader.open()
     return reader
 

@@ -32,9 +32,10 @@ from pathlib import Path
 from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2.storage_mcap import McapReader, McapWriter
-from rosbags.typesys import Stores, get_typestore
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+from haptic_settle.bag.mcap import MAGIC, BagError, jazzy_typestore, records_end
+
+TYPESTORE = jazzy_typestore()
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 FLOAT64 = 'std_msgs/msg/Float64'
@@ -52,14 +53,6 @@ TOPICS = {
 TRIALS_TOPIC = '/trials'
 #: Seconds between refreshes of ``metadata.yaml`` at checkpoints.
 METADATA_INTERVAL = 2.0
-
-MCAP_MAGIC = b'\x89MCAP0\r\n'
-#: MCAP opcodes that end the data section (footer, data end).
-_END_OPCODES = {0x00, 0x02, 0x0F}
-
-
-class BagError(ValueError):
-    """A bag cannot be written or read; the message names the bag and the problem."""
 
 
 class _FileTail:
@@ -268,19 +261,6 @@ def _readable_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
         reader.close()
 
 
-def _data_end(bio, start: int, size: int) -> int:
-    """Return the end of the last complete record of the data section from ``start``."""
-    position = start
-    while position + 9 <= size:
-        bio.seek(position)
-        opcode = bio.read(1)[0]
-        length = int.from_bytes(bio.read(8), 'little')
-        if opcode in _END_OPCODES or position + 9 + length > size:
-            break
-        position += 9 + length
-    return position
-
-
 def _salvage(mcap: Path) -> Iterator[tuple[str, int, bytes]]:
     """Yield the messages of the complete records of an MCAP file cut short.
 
@@ -289,7 +269,7 @@ def _salvage(mcap: Path) -> Iterator[tuple[str, int, bytes]]:
     """
     with mcap.open('rb') as bio:
         size = os.fstat(bio.fileno()).st_size
-        if bio.read(9) != MCAP_MAGIC + b'\x01':
+        if bio.read(9) != MAGIC + b'\x01':
             raise BagError(f'{mcap}: not an MCAP file (bad magic or header)')
         header_end = 17 + int.from_bytes(bio.read(8), 'little')
         if header_end > size:
@@ -297,7 +277,7 @@ def _salvage(mcap: Path) -> Iterator[tuple[str, int, bytes]]:
         reader = McapReader(mcap)
         reader.bio = bio
         reader.data_start = header_end
-        reader.data_end = _data_end(bio, header_end, size)
+        reader.data_end = records_end(bio, header_end, size)
         try:
             reader.meta_scan()
             for connection, timestamp, data in reader.messages_scan(reader.connections):
