@@ -484,3 +484,31 @@ def test_tick_statistics_report():
     assert report['latency_ms']['p50'] == pytest.approx(0.51, abs=0.011)
     assert report['latency_ms']['max'] >= 100.0
     assert report['within_one_tick'] == 0.995 and report['late_ticks'] == 1
+
+
+LIVE_PARAMETERS = {
+    'joint_driver': {'position_limit', 'velocity_limit', 'torque_limit', 'command_timeout',
+                     'brake_reset'},
+    'delay_injection': {'delay_ticks'},
+    'virtual_wall': {'stiffness', 'damping', 'setpoint'},
+    'analysis': set(),
+}
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(90)
+def test_only_live_parameters_are_writable(ros_graph, tmp_path):
+    """The parameter rule: live parameters are writable, every other one is read-only."""
+    from rcl_interfaces.srv import DescribeParameters, ListParameters
+
+    start_loop(ros_graph, tmp_path)
+    ros_graph.start('analysis')
+    for node, live in LIVE_PARAMETERS.items():
+        names = ros_graph.call(ListParameters, f'{node}/list_parameters',
+                               ListParameters.Request()).result.names
+        names = [name for name in names if name != 'use_sim_time']  # rclpy's own
+        descriptors = ros_graph.call(DescribeParameters, f'{node}/describe_parameters',
+                                     DescribeParameters.Request(names=names)).descriptors
+        writable = {d.name for d in descriptors if not d.read_only}
+        assert writable == live, node
+        assert len(names) > len(live), node

@@ -1,9 +1,17 @@
-"""Thin rclpy nodes of the haptic loop (the logic lives in plain modules beside them).
+"""Thin rclpy nodes of haptic_settle; the logic lives in loop/, experiment/, bag/, analysis/.
 
-- :class:`haptic_settle.nodes.joint_driver.JointDriver` (``joint_driver``): mock joint.
-- :class:`haptic_settle.nodes.virtual_wall.VirtualWall` (``virtual_wall``): spring-damper.
-- :class:`haptic_settle.nodes.delay_injection.DelayInjection` (``delay_injection``).
+- :mod:`.joint_driver` (``joint_driver``): the mock joint (:mod:`haptic_settle.loop`).
+- :mod:`.virtual_wall` (``virtual_wall``): the spring-damper wall.
+- :mod:`.delay_injection` (``delay_injection``): the added loop delay.
+- :mod:`.experiment` (``experiment``): the step-excitation protocol, recorded to a bag.
+- :mod:`.analysis` (``analysis``): per-trial results online, or a bag offline.
+- :mod:`.runtime`: the one way every node process (and the demo) spins and stops.
+- :mod:`.common`: QoS profiles, stamps, executor choice, parameter declaration.
+- :mod:`.cdr`: stamps and joint values read from serialized messages.
 
-Each is a console script and also constructible in-process, so several can share one
-executor (``haptic-settle bringup --layout single``), as composition would.
+Each node is a console script and also constructible in-process, so several can share
+one executor (``haptic-settle bringup --layout single``), as composition would.  Every
+node follows one parameter rule (in its module docstring): a parameter is live when
+changing it mid-run has a defined effect the node applies at once; every other one is
+read-only.
 """

@@ -12,9 +12,12 @@ Offline: with the ``bag`` parameter set it runs ``haptic-settle analyze`` on tha
 (:func:`haptic_settle.analysis.analyze_bag`, output in ``out_dir`` if set), logs the
 summary and exits (exit code 2 when nothing could be analyzed).
 
-Parameters (read-only): ``bag`` (str, '' = online), ``out_dir`` (str), ``threshold``
-(settling band in (0, 1); 0 = each trial's own, else 2 %), ``joint`` (joint name in a
-multi-joint JointState; '' = the first).
+Parameters (the rule of every haptic_settle node): a parameter is *live* when changing
+it mid-run has a defined effect the node applies at once; every other one is read-only
+(``ros2 param set`` is refused with a reason).  None is live here: all are read-only,
+``bag`` (str, '' = online), ``out_dir`` (str), ``threshold`` (settling band in (0, 1);
+0 = each trial's own, else 2 %), ``joint`` (joint name in a multi-joint JointState; '' = the
+first).
 """
 
 import json

@@ -86,7 +86,10 @@ def executor_names():
 def make_executor(kind=None):
     """Return an executor: ``'events'`` (EventsExecutor), ``'single'`` or None (best there is).
 
-    :raises ValueError: if the requested executor does not exist in this rclpy.
+    Raises
+    ------
+    ValueError
+        If the requested executor does not exist in this rclpy.
     """
     kind = kind or executor_names()[0]
     if kind not in executor_names():
@@ -116,9 +119,21 @@ _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_IN
 def declare(node, name, default, description, low=None, high=None, read_only=False):
     """Declare a parameter with a descriptor (range, read-only); return its value.
 
-    ``low``/``high`` give a FloatingPointRange (float default) or IntegerRange (int default).
-    :raises rclpy.exceptions.ParameterException: if the override is out of range or of the
-        wrong type (the message names the parameter).
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node.
+    name, default, description
+        The parameter; its type is the default's.
+    low, high : float or int, optional
+        A FloatingPointRange (float default) or IntegerRange (int default).
+    read_only : bool
+        Refuse every change after the start (see the parameter rule in each node).
+
+    Raises
+    ------
+    rclpy.exceptions.ParameterException
+        If the override is out of range or of the wrong type (the message names it).
     """
     kind = type(default)
     descriptor = ParameterDescriptor(description=description, read_only=read_only,

@@ -8,9 +8,14 @@ lockstep loop never stalls; on a larger delay the last output is held, on a smal
 the skipped states are dropped).  The loop delay is then
 ``d = intrinsic_delay_ticks + delay_ticks``.
 
-Parameters: ``delay_ticks`` (int, ``0..max_delay_ticks``, changeable at run time),
-``max_delay_ticks`` (int, read-only).  A state whose stamp is not newer than the last
-one taken is a re-send (see :mod:`haptic_settle.nodes.common`) and is ignored.
+Parameters (the rule of every haptic_settle node): a parameter is *live* when changing
+it mid-run has a defined effect the node applies at once; every other one is read-only
+(``ros2 param set`` is refused with a reason).  Live: ``delay_ticks`` (int,
+``0..max_delay_ticks``; the next state received is the first one delayed by the new
+value).  Read-only: ``max_delay_ticks`` (int).
+
+A state whose stamp is not newer than the last one taken is a re-send (see
+:mod:`haptic_settle.nodes.common`) and is ignored.
 """
 
 from rclpy.node import Node

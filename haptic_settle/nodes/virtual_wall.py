@@ -6,15 +6,18 @@ stamp of the state it answers) with
 ``tau = -K (theta - setpoint) - B (theta_k - theta_{k-1}) / T + excitation``
 (:mod:`haptic_settle.loop.wall`), saturated to ``+-torque_limit``.
 
-Parameters: ``stiffness`` K (Nm/rad, ``0..stiffness_limit``), ``damping`` B (Nms/rad,
-``0..damping_limit``), ``setpoint`` (rad) -- changeable at run time, also together
-(``set_parameters_atomically``); ``period`` T (s), ``torque_limit`` (Nm),
-``stiffness_limit``, ``damping_limit`` -- read-only.  A NaN, a negative gain, a wrong
+Parameters (the rule of every haptic_settle node): a parameter is *live* when changing
+it mid-run has a defined effect the node applies at once; every other one is read-only
+(``ros2 param set`` is refused with a reason).  Live here: ``stiffness`` K (Nm/rad,
+``0..stiffness_limit``), ``damping`` B (Nms/rad, ``0..damping_limit``), ``setpoint``
+(rad), from the next state answered on, also together (``set_parameters_atomically``).
+Read-only: ``period`` T (s), ``torque_limit`` (Nm), ``stiffness_limit``,
+``damping_limit`` and the interop parameters below.  A NaN, a negative gain, a wrong
 type or a gain above its limit is refused with a reason and the old values stay in
 force.  An integer given for a double parameter is taken as that double.  The
 excitation in force is the last one received (0 at start).
 
-ros2_control interop (issue 7; all read-only, defaults = the single-joint loop):
+ros2_control interop (defaults = the single-joint loop):
 
 - ``joint_name`` (default ``''``: the first/only joint): the joint picked by name out of
   a multi-joint JointState (as ``joint_state_broadcaster`` publishes).  A name missing
