@@ -31,6 +31,7 @@ from haptic_settle.loop.driver_clock import TickStatistics
 from haptic_settle.loop.mock_joint import MockJoint
 from haptic_settle.loop.wall import VirtualWall as WallLaw
 from haptic_settle.loop.wall import WallLimits
+from haptic_settle.nodes import cdr
 from haptic_settle.nodes.common import NS_PER_S, STATS_QOS, STATUS_QOS, stamp_ns
 from haptic_settle.theory.response import discrete_step_response
 from haptic_settle.theory.stability import is_stable
@@ -59,7 +60,6 @@ def start_loop(graph, tmp_path, layout='processes', **overrides):
     return parameters
 
 
-STAMP = struct.Struct('<iI')
 EFFORT = struct.Struct('<d')
 
 
@@ -78,8 +78,8 @@ class Recorder:
     """Every JointState of a topic by tick (the last one of a tick wins), kept cheaply.
 
     The subscription is raw (no deserialization while recording, so the probe keeps up
-    with a lockstep loop faster than real time); the stamp and ``effort[0]`` (the last
-    field, one element) are read from the little-endian CDR bytes.
+    with a lockstep loop faster than real time); the stamp (:mod:`haptic_settle.nodes.cdr`)
+    and ``effort[index]`` (in the last field) are read from the little-endian CDR bytes.
     """
 
     def __init__(self, graph, topic, joints=1, index=0):
@@ -94,8 +94,7 @@ class Recorder:
 
     def _take(self, raw):
         assert raw[1] == 1, 'expected little-endian CDR'
-        sec, nanosec = STAMP.unpack_from(raw, 4)
-        tick = round((sec * NS_PER_S + nanosec) / (PERIOD * NS_PER_S))
+        tick = round(cdr.stamp_ns(raw) / (PERIOD * NS_PER_S))
         if self.first is None:
             self.first = tick
         self.by_tick[tick] = raw
