@@ -4,7 +4,8 @@
   Jazzy typestore, and the one :class:`BagError`.
 - :mod:`.writer`: the crash-safe recorder (chunked MCAP, ``metadata.yaml`` kept current),
   :func:`~.writer.recover` and :func:`~.writer.read_trials`.
-- :mod:`.reader`: the streaming reader with crash recovery.
+- :mod:`.reader`: the streaming reader of the analysis.
+- :mod:`.recovery`: reading what a crash or a damaged file left (both use it).
 """
 
 from haptic_settle.bag.mcap import BagError

@@ -21,9 +21,7 @@ A bag that cannot be opened at all, or lacks the topics needed, raises
 
 from __future__ import annotations
 
-import io
 import math
-import struct
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +29,8 @@ from typing import TYPE_CHECKING, Protocol
 
 from rosbags.highlevel import AnyReader, AnyReaderError
 
-from haptic_settle.bag.mcap import MAGIC, BagError, has_footer, jazzy_typestore, records_end
+from haptic_settle.bag.mcap import BagError, jazzy_typestore
+from haptic_settle.bag.recovery import has_footer, scan_view
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -55,8 +54,6 @@ TOPICS = {
 #: Topics without which nothing can be analyzed.
 REQUIRED = ('joint_states', 'trials')
 
-# Footer record (op 0x02) with summary_start = summary_offset_start = crc = 0, then magic.
-_EMPTY_FOOTER = b'\x02' + struct.pack('<QQQI', 20, 0, 0, 0) + MAGIC
 _PROGRESS_EVERY = 1 << 14
 
 
@@ -87,87 +84,8 @@ class StreamReport:
     problems: list[str] = field(default_factory=list)
 
 
-class _McapView(type(Path())):
-    """Path of a truncated MCAP file that opens as the readable part plus an empty footer."""
-
-    cut: int = 0
-
-    def open(self, mode='r', buffering=-1, encoding=None, errors=None, newline=None):
-        """Open the view (binary read only, the only way rosbags opens storage files)."""
-        if mode != 'rb':
-            raise OSError(f'{self} is a read-only view')
-        return io.BufferedReader(_TruncatedMcap(Path(self), self.cut))
-
-
-class _TruncatedMcap(io.RawIOBase):
-    """Bytes ``[0, cut)`` of an MCAP file followed by :data:`_EMPTY_FOOTER`."""
-
-    def __init__(self, path: Path, cut: int) -> None:
-        super().__init__()
-        self._file = path.open('rb')
-        self._cut = cut
-        self._size = cut + len(_EMPTY_FOOTER)
-        self._position = 0
-
-    def readable(self) -> bool:
-        """Return True."""
-        return True
-
-    def seekable(self) -> bool:
-        """Return True."""
-        return True
-
-    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
-        """Move within the view."""
-        base = {io.SEEK_SET: 0, io.SEEK_CUR: self._position, io.SEEK_END: self._size}[whence]
-        self._position = max(0, base + offset)
-        return self._position
-
-    def tell(self) -> int:
-        """Return the position in the view."""
-        return self._position
-
-    def readinto(self, buffer) -> int:
-        """Read from the file part, then from the footer."""
-        view = memoryview(buffer).cast('B')
-        if self._position < self._cut:
-            self._file.seek(self._position)
-            count = self._file.readinto(view[:min(len(view), self._cut - self._position)])
-        else:
-            tail = _EMPTY_FOOTER[self._position - self._cut:][:len(view)]
-            count = len(tail)
-            view[:count] = tail
-        self._position += count
-        return count
-
-    def close(self) -> None:
-        """Close the underlying file."""
-        self._file.close()
-        super().close()
-
-
-def _records_end(path: Path) -> int:
-    """Return the length of the complete data records at the start of an MCAP file."""
-    size = path.stat().st_size
-    with path.open('rb') as bio:
-        if bio.read(len(MAGIC)) != MAGIC:
-            raise BagError(f'{path}: not an MCAP file (bad magic), nothing to analyze')
-        return records_end(bio, len(MAGIC), size)
-
-
-def _has_footer(path: Path) -> bool:
-    with path.open('rb') as bio:
-        return has_footer(bio)
-
-
 def _storage_files(directory: Path) -> list[Path]:
     return sorted([*directory.glob('*.mcap'), *directory.glob('*.db3')])
-
-
-def _scan_view(mcap: Path) -> _McapView:
-    view = _McapView(mcap)
-    view.cut = _records_end(mcap)
-    return view
 
 
 def _any_reader(source: Path) -> AnyReader:
@@ -202,14 +120,14 @@ def _open_reader(path: Path, report: StreamReport, stack: ExitStack) -> tuple[An
     elif path.is_dir():
         report.problems.append(
             f'no metadata.yaml (the recording was not closed): read {storage.name} directly')
-    if storage.suffix == '.mcap' and not _has_footer(storage):
+    if storage.suffix == '.mcap' and not has_footer(storage):
         report.problems.append(f'{storage.name} is truncated (no MCAP footer): '
                                'read its complete records')
-        candidates = [(_scan_view(storage), True, '')]
+        candidates = [(scan_view(storage), True, '')]
     else:
         candidates.append((storage, False, f'read {storage.name} directly'))
         if storage.suffix == '.mcap':
-            candidates.append((_scan_view(storage), True, f'read the complete records of '
+            candidates.append((scan_view(storage), True, f'read the complete records of '
                                                           f'{storage.name} without its index'))
     errors = []
     for source, scan, note in candidates:
@@ -301,6 +219,38 @@ def _raw_messages(reader: AnyReader, connections: list[Connection], scan: bool
         yield from reader.messages(connections=connections)
 
 
+def _deliver(messages, by_id: dict, deserialize, report: StreamReport,
+             progress: Callable[[int, int], None] | None) -> tuple[int, int]:
+    """Hand each raw message, deserialized, to its handler; return (delivered, skipped).
+
+    A message that does not deserialize is skipped; an error of the reader itself (corrupt
+    data) stops the reading there, with a problem in ``report``.
+    """
+    count = skipped = 0
+    last_ns = None
+    try:
+        for connection, timestamp, rawdata in messages:
+            msgtype, handler = by_id[id(connection)]
+            try:
+                msg = deserialize(rawdata, msgtype)
+            except Exception:  # a damaged message: skip it, count it
+                skipped += 1
+                continue
+            handler(msg)
+            count += 1
+            last_ns = timestamp
+            if progress is not None and not count % _PROGRESS_EVERY:
+                progress(count, report.expected_messages)
+    except BagError:
+        raise
+    except Exception as error:  # corrupt data can make rosbags raise anything
+        report.stopped_at_ns = last_ns
+        report.problems.append(
+            f'unreadable data after {count} messages (log time {(last_ns or 0) / 1e9:.3f} s): '
+            f'{_one_line(error)}; stopped reading there')
+    return count, skipped
+
+
 def stream_bag(path: str | Path, sink: MessageSink, *, topics: dict[str, str] | None = None,
                joint: str | None = None,
                progress: Callable[[int, int], None] | None = None) -> StreamReport:
@@ -347,30 +297,8 @@ def stream_bag(path: str | Path, sink: MessageSink, *, topics: dict[str, str] | 
                 by_id[id(conn)] = (conn.msgtype, handlers[key])
         connections = [c for conns in found.values() for c in conns]
         report.expected_messages = sum(c.msgcount for c in connections)
-        deserialize = reader.typestore.deserialize_cdr
-        count = 0
-        skipped = 0
-        last_ns = None
-        try:
-            for connection, timestamp, rawdata in _raw_messages(reader, connections, scan):
-                msgtype, handler = by_id[id(connection)]
-                try:
-                    msg = deserialize(rawdata, msgtype)
-                except Exception:  # a damaged message: skip it, count it
-                    skipped += 1
-                    continue
-                handler(msg)
-                count += 1
-                last_ns = timestamp
-                if progress is not None and not count % _PROGRESS_EVERY:
-                    progress(count, report.expected_messages)
-        except BagError:
-            raise
-        except Exception as error:  # corrupt data can make rosbags raise anything
-            report.stopped_at_ns = last_ns
-            report.problems.append(
-                f'unreadable data after {count} messages (log time {(last_ns or 0) / 1e9:.3f} s): '
-                f'{_one_line(error)}; stopped reading there')
+        count, skipped = _deliver(_raw_messages(reader, connections, scan), by_id,
+                                  reader.typestore.deserialize_cdr, report, progress)
         report.messages = count
         report.skipped_messages = skipped
         if skipped:

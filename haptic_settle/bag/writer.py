@@ -25,15 +25,16 @@ import json
 import os
 import shutil
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from io import BytesIO
 from pathlib import Path
 
 from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
-from rosbags.rosbag2.storage_mcap import McapReader, McapWriter
+from rosbags.rosbag2.storage_mcap import McapWriter
 
-from haptic_settle.bag.mcap import MAGIC, BagError, jazzy_typestore, records_end
+from haptic_settle.bag.mcap import BagError, jazzy_typestore
+from haptic_settle.bag.recovery import mcap_path, readable_messages
 
 TYPESTORE = jazzy_typestore()
 
@@ -173,14 +174,14 @@ class BagWriter:
 
         """
         path = Path(path)
-        mcap = _mcap_path(path)
+        mcap = mcap_path(path)
         scratch = path / '.resume'
         if scratch.exists():
             shutil.rmtree(scratch)
         scratch.mkdir()
         fresh = cls(scratch / mcap.stem, topics, compress)
         try:
-            for topic, timestamp, data in _readable_messages(path):
+            for topic, timestamp, data in readable_messages(path):
                 if topic in fresh.connections:
                     fresh.write(topic, timestamp, data)
             fresh._writer.checkpoint()
@@ -234,56 +235,6 @@ class BagWriter:
 
     def __exit__(self, *exc_info) -> None:
         self.close()
-
-
-def _mcap_path(path: Path) -> Path:
-    """Return the one MCAP file of the bag directory ``path``."""
-    if not path.is_dir():
-        raise BagError(f'{path}: no such bag directory')
-    files = sorted(path.glob('*.mcap'))
-    if len(files) != 1:
-        raise BagError(f'{path}: expected one .mcap file in the bag, found {len(files)}')
-    return files[0]
-
-
-def _readable_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
-    """Yield (topic, log time, data) of every message of the bag that can be read."""
-    try:
-        reader = Reader(path)
-        reader.open()
-    except (ReaderError, FileNotFoundError, KeyError, ValueError):
-        yield from _salvage(_mcap_path(path))
-        return
-    try:
-        for connection, timestamp, data in reader.messages():
-            yield connection.topic, timestamp, data
-    finally:
-        reader.close()
-
-
-def _salvage(mcap: Path) -> Iterator[tuple[str, int, bytes]]:
-    """Yield the messages of the complete records of an MCAP file cut short.
-
-    The records are scanned with ``rosbags``' own record parser (``meta_scan`` and
-    ``messages_scan`` of :class:`McapReader`), stopped at the last complete record.
-    """
-    with mcap.open('rb') as bio:
-        size = os.fstat(bio.fileno()).st_size
-        if bio.read(9) != MAGIC + b'\x01':
-            raise BagError(f'{mcap}: not an MCAP file (bad magic or header)')
-        header_end = 17 + int.from_bytes(bio.read(8), 'little')
-        if header_end > size:
-            raise BagError(f'{mcap}: the MCAP header is cut short')
-        reader = McapReader(mcap)
-        reader.bio = bio
-        reader.data_start = header_end
-        reader.data_end = records_end(bio, header_end, size)
-        try:
-            reader.meta_scan()
-            for connection, timestamp, data in reader.messages_scan(reader.connections):
-                yield connection.topic, timestamp, data
-        except ReaderError as error:
-            raise BagError(f'{mcap}: corrupt record: {error}') from None
 
 
 def recover(path) -> int:

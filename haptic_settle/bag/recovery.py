@@ -1,0 +1,156 @@
+"""Reading what a crash or a damaged file left of an MCAP bag.
+
+Two ways, both stopping after the last complete record
+(:func:`haptic_settle.bag.mcap.records_end`):
+
+- :func:`scan_view`: a read-only view of the file's complete records followed by an
+  empty footer, which rosbags' ``AnyReader`` opens and scans (the analysis reader);
+- :func:`salvage` / :func:`readable_messages`: the raw messages through rosbags' own
+  MCAP record parser (the writer's :meth:`~haptic_settle.bag.writer.BagWriter.resume`).
+"""
+
+import io
+import os
+import struct
+from collections.abc import Iterator
+from pathlib import Path
+
+from rosbags.rosbag2 import Reader, ReaderError
+from rosbags.rosbag2.storage_mcap import McapReader
+
+from haptic_settle.bag.mcap import MAGIC, BagError, records_end
+from haptic_settle.bag.mcap import has_footer as _ends_with_footer
+
+# Footer record (op 0x02) with summary_start = summary_offset_start = crc = 0, then magic.
+EMPTY_FOOTER = b'\x02' + struct.pack('<QQQI', 20, 0, 0, 0) + MAGIC
+
+
+class McapView(type(Path())):
+    """Path of a truncated MCAP file that opens as the readable part plus an empty footer."""
+
+    cut: int = 0
+
+    def open(self, mode='r', buffering=-1, encoding=None, errors=None, newline=None):
+        """Open the view (binary read only, the only way rosbags opens storage files)."""
+        if mode != 'rb':
+            raise OSError(f'{self} is a read-only view')
+        return io.BufferedReader(TruncatedMcap(Path(self), self.cut))
+
+
+class TruncatedMcap(io.RawIOBase):
+    """Bytes ``[0, cut)`` of an MCAP file followed by :data:`EMPTY_FOOTER`."""
+
+    def __init__(self, path: Path, cut: int) -> None:
+        super().__init__()
+        self._file = path.open('rb')
+        self._cut = cut
+        self._size = cut + len(EMPTY_FOOTER)
+        self._position = 0
+
+    def readable(self) -> bool:
+        """Return True."""
+        return True
+
+    def seekable(self) -> bool:
+        """Return True."""
+        return True
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        """Move within the view."""
+        base = {io.SEEK_SET: 0, io.SEEK_CUR: self._position, io.SEEK_END: self._size}[whence]
+        self._position = max(0, base + offset)
+        return self._position
+
+    def tell(self) -> int:
+        """Return the position in the view."""
+        return self._position
+
+    def readinto(self, buffer) -> int:
+        """Read from the file part, then from the footer."""
+        view = memoryview(buffer).cast('B')
+        if self._position < self._cut:
+            self._file.seek(self._position)
+            count = self._file.readinto(view[:min(len(view), self._cut - self._position)])
+        else:
+            tail = EMPTY_FOOTER[self._position - self._cut:][:len(view)]
+            count = len(tail)
+            view[:count] = tail
+        self._position += count
+        return count
+
+    def close(self) -> None:
+        """Close the underlying file."""
+        self._file.close()
+        super().close()
+
+
+def _records_end(path: Path) -> int:
+    """Return the length of the complete data records at the start of an MCAP file."""
+    size = path.stat().st_size
+    with path.open('rb') as bio:
+        if bio.read(len(MAGIC)) != MAGIC:
+            raise BagError(f'{path}: not an MCAP file (bad magic), nothing to analyze')
+        return records_end(bio, len(MAGIC), size)
+
+
+def has_footer(path: Path) -> bool:
+    """Return whether the MCAP file ``path`` ends with its footer."""
+    with path.open('rb') as bio:
+        return _ends_with_footer(bio)
+
+
+def scan_view(mcap: Path) -> McapView:
+    """Return a view of the complete records of ``mcap`` followed by an empty footer."""
+    view = McapView(mcap)
+    view.cut = _records_end(mcap)
+    return view
+
+
+def mcap_path(path: Path) -> Path:
+    """Return the one MCAP file of the bag directory ``path``."""
+    if not path.is_dir():
+        raise BagError(f'{path}: no such bag directory')
+    files = sorted(path.glob('*.mcap'))
+    if len(files) != 1:
+        raise BagError(f'{path}: expected one .mcap file in the bag, found {len(files)}')
+    return files[0]
+
+
+def readable_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
+    """Yield (topic, log time, data) of every message of the bag that can be read."""
+    try:
+        reader = Reader(path)
+        reader.open()
+    except (ReaderError, FileNotFoundError, KeyError, ValueError):
+        yield from salvage(mcap_path(path))
+        return
+    try:
+        for connection, timestamp, data in reader.messages():
+            yield connection.topic, timestamp, data
+    finally:
+        reader.close()
+
+
+def salvage(mcap: Path) -> Iterator[tuple[str, int, bytes]]:
+    """Yield the messages of the complete records of an MCAP file cut short.
+
+    The records are scanned with ``rosbags``' own record parser (``meta_scan`` and
+    ``messages_scan`` of :class:`McapReader`), stopped at the last complete record.
+    """
+    with mcap.open('rb') as bio:
+        size = os.fstat(bio.fileno()).st_size
+        if bio.read(9) != MAGIC + b'\x01':
+            raise BagError(f'{mcap}: not an MCAP file (bad magic or header)')
+        header_end = 17 + int.from_bytes(bio.read(8), 'little')
+        if header_end > size:
+            raise BagError(f'{mcap}: the MCAP header is cut short')
+        reader = McapReader(mcap)
+        reader.bio = bio
+        reader.data_start = header_end
+        reader.data_end = records_end(bio, header_end, size)
+        try:
+            reader.meta_scan()
+            for connection, timestamp, data in reader.messages_scan(reader.connections):
+                yield connection.topic, timestamp, data
+        except ReaderError as error:
+            raise BagError(f'{mcap}: corrupt record: {error}') from None
