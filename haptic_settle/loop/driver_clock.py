@@ -25,7 +25,9 @@ A command timeout (lockstep: the answer to a state takes longer than
 command) brakes the joint.  A reset (:meth:`DriverClock.reset`) releases the brake,
 puts the joint at rest, clears the FIFO and re-arms the timeout; commands answering
 states from before the reset are not applied (zero torque), so the wall takes over
-without a kick from stale states.  A *counted* command (no stamp, e.g.
+without a kick from stale states (the first clean command arrives ``d + 1`` ticks
+after the reset); in lockstep the loop keeps its one-command-per-state rhythm while
+braked.  A *counted* command (no stamp, e.g.
 ``std_msgs/Float64MultiArray``) is the answer to the outstanding lockstep state; for
 those the loop delay is not measured and the reset filter does not apply.
 """
@@ -75,6 +77,11 @@ def check_driver_options(clock: str, intrinsic_delay_ticks: int,
 
 class TickStatistics:
     """Counters and histograms of the driver's ticks; O(1) per tick, no allocation.
+
+    The report: ticks, achieved rate, measured loop delay ``d`` (ticks, from the
+    stamps), and in realtime the share of ticks that had a fresh, in-sequence command
+    (one that arrived within one tick), late ticks and the loop latency (state
+    published -> its command received) percentiles.
 
     Parameters
     ----------
@@ -129,6 +136,13 @@ class TickStatistics:
 
 class JointLayout:
     """Which joint of ``joint_states`` is simulated, and where a command's effort is.
+
+    ros2_control-like layout (defaults = one joint): ``joint_names`` are the joints
+    ``joint_states`` lists (as ``joint_state_broadcaster`` publishes them); the active
+    one is simulated, the others are held still at 0 rad, 0 Nm.  A ``JointState``
+    command gives the active joint's effort by name (``effort[0]`` of an unnamed one);
+    a ``std_msgs/Float64MultiArray`` command (a ``forward_command_controller``) one
+    effort per ``joint_names`` entry, and another length brakes with the reason.
 
     Parameters
     ----------

@@ -16,18 +16,11 @@ The driver logs why and publishes it on ``driver_status`` (std_msgs/String, JSON
 and ``"reset"`` events).  It stays braked until the service ``~/reset_brake``
 (std_srvs/Trigger) or ``brake_reset := true`` (it flips back to false) resets it.
 
-ros2_control-like layout (defaults = one joint): ``joint_names`` (default
-``[joint_name]``) are the joints ``joint_states`` lists; ``active_joint`` (``''``: the
-first) is the simulated one, the others are held still at 0 rad, 0 Nm.
-``command_interface``: ``joint_state`` (the effort of the active joint's name, or
-``effort[0]`` of an unnamed command) or ``float64_multi_array`` (lockstep only: one
-effort per ``joint_names`` entry, as a ``forward_command_controller`` takes them;
-another length brakes with the reason; unstamped, so each command counts as the
-answer to the outstanding state and ``loop_delay_ticks`` is null).
-
-Tick statistics (``tick_stats``, std_msgs/String JSON, and the log, every
-``stats_interval`` s): ticks, rate, measured loop delay (ticks, from the stamps), and
-in realtime the share of in-sequence commands, late ticks, latency percentiles.
+``joint_names``/``active_joint`` and ``command_interface`` give the ros2_control-like
+layout (:class:`~haptic_settle.loop.driver_clock.JointLayout`; ``float64_multi_array``
+commands are unstamped and counted, lockstep only).  ``tick_stats`` (std_msgs/String
+JSON, also logged every ``stats_interval`` s) is
+:meth:`~haptic_settle.loop.driver_clock.TickStatistics.report`.
 
 Parameters (the rule of every haptic_settle node): a parameter is *live* when changing
 it mid-run has a defined effect the node applies at once; every other one is read-only
