@@ -27,11 +27,12 @@ from haptic_settle.cli.bringup import (
     write_params_file,
 )
 from haptic_settle.loop.delay_line import DelayLine
+from haptic_settle.loop.driver_clock import TickStatistics
 from haptic_settle.loop.mock_joint import MockJoint
 from haptic_settle.loop.wall import VirtualWall as WallLaw
 from haptic_settle.loop.wall import WallLimits
+from haptic_settle.nodes import cdr
 from haptic_settle.nodes.common import NS_PER_S, STATS_QOS, STATUS_QOS, stamp_ns
-from haptic_settle.nodes.joint_driver import TickStatistics
 from haptic_settle.theory.response import discrete_step_response
 from haptic_settle.theory.stability import is_stable
 
@@ -59,7 +60,6 @@ def start_loop(graph, tmp_path, layout='processes', **overrides):
     return parameters
 
 
-STAMP = struct.Struct('<iI')
 EFFORT = struct.Struct('<d')
 
 
@@ -78,8 +78,8 @@ class Recorder:
     """Every JointState of a topic by tick (the last one of a tick wins), kept cheaply.
 
     The subscription is raw (no deserialization while recording, so the probe keeps up
-    with a lockstep loop faster than real time); the stamp and ``effort[0]`` (the last
-    field, one element) are read from the little-endian CDR bytes.
+    with a lockstep loop faster than real time); the stamp (:mod:`haptic_settle.nodes.cdr`)
+    and ``effort[index]`` (in the last field) are read from the little-endian CDR bytes.
     """
 
     def __init__(self, graph, topic, joints=1, index=0):
@@ -94,8 +94,7 @@ class Recorder:
 
     def _take(self, raw):
         assert raw[1] == 1, 'expected little-endian CDR'
-        sec, nanosec = STAMP.unpack_from(raw, 4)
-        tick = round((sec * NS_PER_S + nanosec) / (PERIOD * NS_PER_S))
+        tick = round(cdr.stamp_ns(raw) / (PERIOD * NS_PER_S))
         if self.first is None:
             self.first = tick
         self.by_tick[tick] = raw
@@ -484,3 +483,31 @@ def test_tick_statistics_report():
     assert report['latency_ms']['p50'] == pytest.approx(0.51, abs=0.011)
     assert report['latency_ms']['max'] >= 100.0
     assert report['within_one_tick'] == 0.995 and report['late_ticks'] == 1
+
+
+LIVE_PARAMETERS = {
+    'joint_driver': {'position_limit', 'velocity_limit', 'torque_limit', 'command_timeout',
+                     'brake_reset'},
+    'delay_injection': {'delay_ticks'},
+    'virtual_wall': {'stiffness', 'damping', 'setpoint'},
+    'analysis': set(),
+}
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(90)
+def test_only_live_parameters_are_writable(ros_graph, tmp_path):
+    """The parameter rule: live parameters are writable, every other one is read-only."""
+    from rcl_interfaces.srv import DescribeParameters, ListParameters
+
+    start_loop(ros_graph, tmp_path)
+    ros_graph.start('analysis')
+    for node, live in LIVE_PARAMETERS.items():
+        names = ros_graph.call(ListParameters, f'{node}/list_parameters',
+                               ListParameters.Request()).result.names
+        names = [name for name in names if name != 'use_sim_time']  # rclpy's own
+        descriptors = ros_graph.call(DescribeParameters, f'{node}/describe_parameters',
+                                     DescribeParameters.Request(names=names)).descriptors
+        writable = {d.name for d in descriptors if not d.read_only}
+        assert writable == live, node
+        assert len(names) > len(live), node
