@@ -30,6 +30,7 @@ from experiment import run  # bench/experiment.py: one experiment on a fresh moc
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.cli.demo import MOCK_PARKING
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, dry_run
+from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.theory.optimum import discrete_optimum
 
 INTRINSIC = 2
@@ -73,8 +74,8 @@ def robustness(delays: list[int]) -> None:
 
 def best_cost(bag: Path):
     _, trials = read_trials(bag)
-    costs = [t['Cstar'] for t in trials if t['verdict'] == 'settled']
-    return min(costs) if costs else None, sum(t['verdict'] == 'safety_stop' for t in trials)
+    costs = [t['Cstar'] for t in trials if t['verdict'] == Verdict.SETTLED]
+    return min(costs) if costs else None, sum(t['verdict'] == Verdict.SAFETY_STOP for t in trials)
 
 
 def main(argv=None) -> int:

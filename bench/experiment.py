@@ -21,6 +21,7 @@ from pathlib import Path
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.cli.bringup import Loop, loop_parameters
 from haptic_settle.cli.demo import MOCK_PARKING, run_experiment
+from haptic_settle.experiment.verdict import Verdict
 
 GRID = {'mode': 'grid', 'grid_K_list': [2000.0, 3000.0, 4000.0, 5000.0, 6000.0],
         'grid_B_list': [20.0, 30.0], 'added_delays_ticks': [0]}
@@ -42,7 +43,7 @@ def run(directory: Path, name: str, experiment: dict, clock: str, domain_id: int
     ticks = (max(stamps) - min(stamps)) / 1e6 if stamps else 0.0   # first onset to last end
     return {'trials': len(trials), 'seconds': finished - loop_up,
             'startup_s': loop_up - started, 'ticks': ticks,
-            'settled': sum(t['verdict'] == 'settled' for t in trials)}
+            'settled': sum(t['verdict'] == Verdict.SETTLED for t in trials)}
 
 
 def main(argv=None) -> int:

@@ -7,7 +7,7 @@ can be checked against the theory engine quickly.
 
 from collections import deque
 
-from haptic_settle.experiment.protocol import (
+from haptic_settle.experiment.actions import (
     DELAY,
     DRIVER,
     WALL,

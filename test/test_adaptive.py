@@ -11,7 +11,7 @@ import pytest
 from sim_loop import INERTIA, PERIOD, SimLoop
 
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings, dry_run
-from haptic_settle.experiment.protocol import Runner, TrialSettings
+from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.optimum import discrete_optimum
 

@@ -17,7 +17,7 @@ import pytest
 from haptic_settle.analysis import analyze_bag
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.cli.bringup import loop_parameters, write_params_file
-from haptic_settle.experiment.protocol import StaircaseSchedule
+from haptic_settle.experiment.schedules import StaircaseSchedule
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.optimum import discrete_optimum
 from haptic_settle.theory.stability import is_stable

@@ -10,14 +10,10 @@ import numpy as np
 import pytest
 from sim_loop import INERTIA, PERIOD, SimLoop
 
-from haptic_settle.experiment.protocol import (
-    GridSchedule,
-    Runner,
-    StaircaseSchedule,
-    TrialSettings,
-    park_gains,
-    progress_line,
-)
+from haptic_settle.experiment.parking import park_gains
+from haptic_settle.experiment.progress import progress_line
+from haptic_settle.experiment.runner import Runner, TrialSettings
+from haptic_settle.experiment.schedules import GridSchedule, StaircaseSchedule
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.stability import is_stable
 

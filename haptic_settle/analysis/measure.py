@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from haptic_settle.analysis.trials import TrialData
+from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.theory.settling import discrete_settling_cost
 
 __all__ = ['MOMENTUM_WINDOW', 'TrialMeasurement', 'measure_trial']
@@ -68,7 +69,7 @@ class TrialMeasurement:
     @property
     def stable(self) -> bool:
         """Settled according to the experiment and to the samples."""
-        return self.verdict == 'settled' and math.isfinite(self.cstar)
+        return self.verdict == Verdict.SETTLED and math.isfinite(self.cstar)
 
     @property
     def delay_ticks(self) -> int | None:
@@ -176,7 +177,7 @@ def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasu
         delay_onset = delay_from_onset(data.position, excitation)
     gram, rhs = np.zeros((2, 2)), np.zeros(2)
     inertia = physical_damping = None
-    if verdict == 'settled' and math.isfinite(cstar):
+    if verdict == Verdict.SETTLED and math.isfinite(cstar):
         rows, impulse = momentum_equations(data)
         if rows.shape[0] >= 2:
             gram, rhs = rows.T @ rows, rows.T @ impulse

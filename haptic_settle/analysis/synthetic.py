@@ -30,6 +30,7 @@ import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.loop.wall import VirtualWall
 from haptic_settle.theory.settling import discrete_settling_cost
@@ -151,7 +152,7 @@ class _Loop:
         band = protocol.threshold * abs(setpoint)
         inside = 0
         response = []
-        verdict = 'unstable'
+        verdict = Verdict.UNSTABLE
         while True:
             j = self.tick
             if j == excitation_tick:
@@ -167,10 +168,10 @@ class _Loop:
                 response.append(position)
                 inside = inside + 1 if abs(position) <= band else 0
                 if inside >= protocol.hold_ticks:
-                    verdict = 'settled'
+                    verdict = Verdict.SETTLED
                     break
                 if joint.braked:
-                    verdict = 'safety_stop'
+                    verdict = Verdict.SAFETY_STOP
                     break
                 if (abs(position) > protocol.envelope * abs(setpoint)
                         or len(response) >= protocol.max_ticks):
@@ -186,7 +187,7 @@ class _Loop:
             'intrinsic_delay_ticks': plant.intrinsic_delay_ticks, 'tau0': protocol.tau0,
             'setpoint': setpoint, 'period': plant.period, 'start_ns': onset_tick * period_ns,
             'end_ns': end_ns, 'onset_ns': onset_tick * period_ns, 'verdict': verdict,
-            'Cstar': int(cost) if verdict == 'settled' and math.isfinite(cost) else None,
+            'Cstar': int(cost) if verdict == Verdict.SETTLED and math.isfinite(cost) else None,
             'threshold': protocol.threshold, 'mode': protocol.mode,
         }
         rec.event(end_ns, event)
@@ -205,14 +206,14 @@ class _Loop:
                 stable = 0.0
                 stiffness = protocol.k_step
                 while stiffness <= protocol.k_max:
-                    if self.run_trial(stiffness, damping, added)['verdict'] != 'settled':
+                    if self.run_trial(stiffness, damping, added)['verdict'] != Verdict.SETTLED:
                         break
                     stable = stiffness
                     stiffness += protocol.k_step
                 step = protocol.refine * protocol.k_step
                 stiffness = stable + step
                 while stiffness < stable + protocol.k_step and stiffness <= protocol.k_max:
-                    if self.run_trial(stiffness, damping, added)['verdict'] != 'settled':
+                    if self.run_trial(stiffness, damping, added)['verdict'] != Verdict.SETTLED:
                         break
                     stiffness += step
         return self.trial

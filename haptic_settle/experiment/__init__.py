@@ -1,6 +1,17 @@
 """The step-excitation experiment of the paper's Sect. VI, free of rclpy.
 
-- :mod:`.protocol`: the schedules (the paper's protocol, a grid) and the trial
-  :class:`~haptic_settle.experiment.protocol.Runner`, which turns states into actions.
+- :mod:`.verdict`: :class:`~haptic_settle.experiment.verdict.Verdict`, how a trial ended.
+- :mod:`.schedules`: what to test next: the paper's protocol (a staircase in ``K``), a
+  grid; resuming after the last trial of a bag.
 - :mod:`.adaptive`: the theory-guided schedule (probe, estimate, predict, search).
+- :mod:`.runner`: the trial state machine
+  (:class:`~haptic_settle.experiment.runner.Runner`, its phases and settings),
+  which turns the loop's messages into actions.
+- :mod:`.actions`: what the runner asks of the node (set parameters, excite, a finished
+  trial, a report).
+- :mod:`.parking`: well-damped gains that bring the joint to rest before each step.
+- :mod:`.progress`: the log lines (progress, finished trials, reports).
+- :mod:`.parameters`: the experiment node's parameters, and the schedule, settings and
+  parking gains made from them.
+- :mod:`.resume`: continuing a bag after its last finished trial.
 """

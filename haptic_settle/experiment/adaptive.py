@@ -31,7 +31,7 @@ lets the theory choose instead:
    A delay ends when the best measured ``C*`` has not improved for ``patience`` trials,
    the step is below ``min_step``, or ``max_trials_per_delay`` trials were spent.  The
    computations run between trials with the joint parked (:data:`~haptic_settle.
-   protocol.WAIT`).
+   experiment.schedules.WAIT`).
 
 Each delay ends with a report (a ``/trials`` event ``{"event": "adaptive", ...}``): the
 measured optimum, the predicted one, the plant, the trials it took and why it stopped.
@@ -47,7 +47,8 @@ import numpy as np
 
 from haptic_settle.analysis.estimate import PlantEstimate, estimate_plant
 from haptic_settle.analysis.measure import TrialMeasurement
-from haptic_settle.experiment.protocol import WAIT, Schedule, _check_list
+from haptic_settle.experiment.schedules import WAIT, Schedule, check_list
+from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.normalization import denormalize
 from haptic_settle.theory.optimum import centered_optimum, continuous_optimum
@@ -175,7 +176,7 @@ class AdaptiveSchedule(Schedule):
     def __init__(self, added_delays_ticks: Sequence[int], probe_gains: tuple[float, float],
                  period: float, threshold: float, settings: SearchSettings = SearchSettings(),
                  intrinsic_delay_ticks: int | None = None, stiffness_max: float = math.inf):
-        self.delays = [int(d) for d in _check_list('added_delays_ticks', added_delays_ticks, 0)]
+        self.delays = [int(d) for d in check_list('added_delays_ticks', added_delays_ticks, 0)]
         stiffness, damping = probe_gains
         if not (stiffness > 0.0 and damping > 0.0):
             raise ValueError(f'the probing gains must be > 0, got K={stiffness}, B={damping}')
@@ -418,7 +419,7 @@ class AdaptiveSchedule(Schedule):
             yield WAIT                        # the joint parked while the evidence is weighed
             cost = outcome.cost if outcome.stable and outcome.cost is not None else math.inf
             tested[_key(point)] = cost
-            if outcome.verdict != 'refused':  # a refusal says nothing of the plant
+            if outcome.verdict.is_evidence:
                 observations.append((point, cost))
                 # A hypothesis a whole clip behind the best is ruled out: charged the clip
                 # instead of computed (its mismatch only grows; it stays behind).
@@ -486,7 +487,7 @@ def dry_run(schedule: AdaptiveSchedule, inertia: float, delay_ticks: int, dampin
                     schedule.observe(TrialMeasurement(
                         trial=trial, stiffness=math.nan, damping=math.nan,
                         added_delay_ticks=schedule.delays[0],
-                        verdict='settled', threshold=schedule.threshold, cstar=math.nan,
+                        verdict=Verdict.SETTLED, threshold=schedule.threshold, cstar=math.nan,
                         cstar_recorded=None, excitation_tick=None,
                         delay_stamps=delay_ticks + schedule.delays[0],
                         delay_onset=delay_ticks + schedule.delays[0],
@@ -501,6 +502,6 @@ def dry_run(schedule: AdaptiveSchedule, inertia: float, delay_ticks: int, dampin
         cost = float(settling_costs(alpha, beta, d, schedule.threshold, 0.0, delta,
                                     discrete=True))
         if is_stable(alpha, beta, d, 0.0, delta) and math.isfinite(cost):
-            schedule.record('settled', int(cost))
+            schedule.record(Verdict.SETTLED, int(cost))
         else:
-            schedule.record('unstable')
+            schedule.record(Verdict.UNSTABLE)

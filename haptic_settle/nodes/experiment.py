@@ -58,22 +58,20 @@ from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
 from haptic_settle.bag.writer import BagError, BagWriter, read_trials
-from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
-from haptic_settle.experiment.protocol import (
+from haptic_settle.experiment.actions import (
     DELAY,
     DRIVER,
     WALL,
     Excite,
     Finished,
-    GridSchedule,
     Report,
-    Runner,
     SetParameters,
-    StaircaseSchedule,
-    TrialSettings,
-    park_gains,
-    progress_line,
 )
+from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
+from haptic_settle.experiment.parking import park_gains
+from haptic_settle.experiment.progress import progress_line
+from haptic_settle.experiment.runner import Runner, TrialSettings
+from haptic_settle.experiment.schedules import GridSchedule, StaircaseSchedule
 from haptic_settle.nodes.common import STATUS_QOS, declare, make_executor
 
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100000,

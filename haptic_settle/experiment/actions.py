@@ -1,0 +1,94 @@
+"""The actions the :class:`~haptic_settle.experiment.runner.Runner` returns for the node.
+
+The runner never talks to ROS: it returns these, and the experiment node
+(``haptic_settle.nodes.experiment``) or an in-process loop executes them in order.
+
+- :class:`SetParameters`: set parameters of a loop node (:data:`WALL`, :data:`DELAY`,
+  :data:`DRIVER`) and report the answer back (``Runner.on_parameters``).
+- :class:`Excite`: publish an excitation torque.
+- :class:`Finished`: a trial is over; its :class:`TrialResult` is the ``/trials``
+  record of docs/CONTRACT.md.
+- :class:`Report`: a schedule's report (a ``/trials`` event).
+"""
+
+from dataclasses import asdict, dataclass
+
+from haptic_settle.experiment.verdict import Verdict
+
+#: The loop nodes the runner sets parameters of (their default names).
+WALL = 'virtual_wall'
+DELAY = 'delay_injection'
+DRIVER = 'joint_driver'
+
+
+@dataclass(frozen=True, eq=False)
+class SetParameters:
+    """Action: set ROS parameters of ``node`` (WALL, DELAY or DRIVER); confirm to the runner.
+
+    Compared and hashed by identity: each action is one request, answered once.
+    """
+
+    node: str
+    """:data:`WALL`, :data:`DELAY` or :data:`DRIVER`."""
+    values: dict
+    """Parameter name -> value."""
+
+
+@dataclass(frozen=True)
+class Excite:
+    """Action: publish this excitation torque (Nm) on ``excitation``."""
+
+    torque: float
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """A finished trial: the ``/trials`` record of docs/CONTRACT.md (:meth:`record`).
+
+    The fields are the record's keys: the trial's gains (Nm/rad, Nms/rad) and delays
+    (ticks), the step ``tau0`` (Nm) and the ``setpoint`` (rad), the sampling ``period``
+    (s), the stamps (ns) of the recorded response and of its onset, the verdict and
+    ``Cstar`` (samples, settled trials), the settling ``threshold`` and the schedule's
+    ``mode``.
+    """
+
+    trial: int
+    K: float
+    B: float
+    added_delay_ticks: int
+    intrinsic_delay_ticks: int | None
+    tau0: float
+    setpoint: float
+    period: float
+    start_ns: int | None
+    end_ns: int | None
+    onset_ns: int | None
+    verdict: Verdict
+    Cstar: int | None
+    threshold: float
+    mode: str
+    reason: str = ''
+    """Why the verdict (empty for settled)."""
+    samples: int = 0
+    """Samples of the recorded response."""
+    missing_samples: int = 0
+    """Samples of the response that never arrived (0 when the recording is complete)."""
+
+    def record(self) -> dict:
+        """Return the JSON-ready ``/trials`` record."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Finished:
+    """Action: a trial is over (write its record)."""
+
+    result: TrialResult
+
+
+@dataclass(frozen=True)
+class Report:
+    """Action: record and log a report of the schedule (a ``/trials`` event)."""
+
+    event: dict
+

@@ -1,0 +1,469 @@
+"""The trial state machine: :class:`Runner` turns the loop's messages into actions.
+
+Every trial: park the joint with well-damped gains at the wall equilibrium
+``setpoint = -tau0/K`` (the final position of the step response is then 0, as in the
+paper), wait until it is at rest, switch to the trial's gains, apply the torque step
+``tau0``, record until the response has stayed in the threshold band for the hold
+window (``settled``) or is judged unstable (its deviation exceeds ``divergence`` times
+the step, or no settling within the trial window), or the driver braked
+(``safety_stop``); a gain the wall refuses gives ``refused`` (:class:`Verdict`).  Then
+the excitation is removed, the joint parked again for the next trial, and the driver's
+brake reset if it tripped.  The phases of a trial and their transitions are one table,
+:data:`TRANSITIONS`.  Time is counted in samples of the recorded joint states, never in
+wall time, so the runner has no sleeps and a lockstep run is reproducible.
+
+Conventions (docs/CONTRACT.md): stamps are integer nanoseconds, one sample per
+``period``; the step onset at the plant is ``n0 = s_e + d`` with ``s_e`` the stamp of the
+first wall command that carries the excitation and ``d = intrinsic_delay_ticks + added
+delay``; the response is the positions at ``n0, n0 + 1, ...``; its discrete settling
+cost ``C*`` is :func:`haptic_settle.theory.settling.discrete_settling_cost` with
+``initial`` the position at ``n0`` and ``final = setpoint + tau0/K = 0``.
+"""
+
+import enum
+import math
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+
+from haptic_settle.analysis.measure import TrialMeasurement, measure_trial
+from haptic_settle.analysis.trials import TrialCutter
+from haptic_settle.experiment.actions import (
+    DELAY,
+    DRIVER,
+    WALL,
+    Excite,
+    Finished,
+    Report,
+    SetParameters,
+    TrialResult,
+)
+from haptic_settle.experiment.schedules import Schedule, TrialSpec
+from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.theory.settling import discrete_settling_cost
+
+#: Brakes while parking for one trial after which it ends as ``safety_stop``.
+MAX_PARKING_BRAKES = 3
+#: A schedule waiting for measurements gets them within this many samples, or the
+#: trials not yet cut are cut with the samples there are.
+MEASUREMENT_TIMEOUT_TICKS = 2000
+
+
+@dataclass(frozen=True)
+class TrialSettings:
+    """How every trial is run (the experiment node's parameters of the same names)."""
+
+    tau0: float = 15.0
+    """Torque step, Nm (paper: 15)."""
+    threshold: float = 0.02
+    """Settling band, fraction of the step ``|final - initial|`` (paper: 2 %)."""
+    hold_ticks: int = 50
+    """Samples the response must stay in the band to count as settled (at least)."""
+    hold_fraction: float = 0.25
+    """... and at least this fraction of its settling time so far: a slow, lightly damped
+    response can leave the band again half an oscillation after it entered it."""
+    trial_ticks: int = 3000
+    """Trial window: a response not settled after this many samples is unstable."""
+    divergence: float = 1.5
+    """A deviation ``|x - final|`` above this times the step is unstable (> 1: a stable
+    response of the paper's model never exceeds its initial deviation)."""
+    rest_ticks: int = 5
+    """Consecutive samples at rest before the step (at least the loop delay + 2)."""
+    rest_tolerance: float = 1e-6
+    """At rest: the position spread and ``|velocity| T`` over the rest samples are below
+    this fraction of the step ``tau0/K``."""
+    rest_timeout_ticks: int = 20000
+    """No rest within this many samples: ``safety_stop``."""
+    onset_timeout_ticks: int = 2000
+    """The excitation not seen in the wall's commands within this many samples:
+    ``safety_stop``."""
+    period: float = 1e-3
+    """Sampling period T, s."""
+    intrinsic_delay_ticks: int | None = None
+    """The loop's own delay, ticks (None: unknown, the onset is then ``s_e + added``)."""
+
+    def check(self) -> None:
+        """Raise ValueError naming the first unusable setting."""
+        positive = {'tau0': self.tau0, 'period': self.period, 'divergence': self.divergence,
+                    'rest_tolerance': self.rest_tolerance}
+        for name, value in positive.items():
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name} must be finite and > 0, got {value}')
+        if not 0.0 < self.threshold < 1.0:
+            raise ValueError(f'threshold must be in (0, 1), got {self.threshold}')
+        if not (math.isfinite(self.hold_fraction) and self.hold_fraction >= 0.0):
+            raise ValueError(f'hold_fraction must be finite and >= 0, got {self.hold_fraction}')
+        for name in ('hold_ticks', 'trial_ticks', 'rest_ticks', 'rest_timeout_ticks',
+                     'onset_timeout_ticks'):
+            if getattr(self, name) < 1:
+                raise ValueError(f'{name} must be >= 1, got {getattr(self, name)}')
+        if self.hold_ticks >= self.trial_ticks:
+            raise ValueError(f'hold_ticks ({self.hold_ticks}) must be < trial_ticks '
+                             f'({self.trial_ticks})')
+
+
+class Phase(enum.Enum):
+    """Where the trial being run is (:attr:`Runner.trial`); see :data:`TRANSITIONS`."""
+
+    PREPARE = 'prepare'
+    """The parking gains at the trial's setpoint (and its delay, a brake reset) were
+    sent; their answers are awaited."""
+    REST = 'rest'
+    """Parked: waiting until the joint is at rest at the setpoint."""
+    ARM = 'arm'
+    """The trial's gains were sent; their answer is awaited."""
+    STEP = 'step'
+    """The torque step is applied; the response is recorded."""
+
+    @property
+    def excited(self) -> bool:
+        """Whether the step is applied.
+
+        A brake then ends the trial as ``safety_stop`` (before it, the trial starts
+        over), and the trial's end removes the excitation.
+        """
+        return self is Phase.STEP
+
+
+class Event(enum.Enum):
+    """What moves a trial on to its next phase (:data:`TRANSITIONS`)."""
+
+    CONFIRMED = 'the loop accepted every parameter sent'
+    AT_REST = 'the joint is at rest at the setpoint'
+
+
+#: The phase transitions of a trial: ``(phase, event) -> next phase``.  A trial starts
+#: in ``PREPARE``; a verdict (:meth:`Runner._finish`) ends it in any phase, and a brake
+#: before ``STEP`` starts it over in ``PREPARE`` (:attr:`Phase.excited`).
+TRANSITIONS = {
+    (Phase.PREPARE, Event.CONFIRMED): Phase.REST,
+    (Phase.REST, Event.AT_REST): Phase.ARM,
+    (Phase.ARM, Event.CONFIRMED): Phase.STEP,
+}
+#: The excitation topic is best effort at the wall: while waiting for the onset (or for
+#: rest after a trial) the excitation in force is published again every this many samples.
+_RESEND_TICKS = 100
+
+
+@dataclass
+class _Trial:
+    """The state of the trial being run."""
+
+    spec: TrialSpec
+    setpoint: float
+    phase: Phase = Phase.PREPARE
+    pending: list = field(default_factory=list)
+    refusal: str = ''
+    rest: deque = field(default_factory=deque)
+    waited: int = 0
+    onset_ns: int | None = None
+    excited_ns: int = 0
+    unanswered: list = field(default_factory=list)
+    """(stamp ns, position) of every state from ``excited_ns`` on while the onset is
+    unknown: the command fixing it may arrive any number of states later."""
+    samples: list = field(default_factory=list)
+    missing: int = 0
+    in_band: int = 0
+    last_ns: int | None = None
+
+
+class Runner:
+    """The trial state machine; feed it the loop's messages, execute the actions it returns.
+
+    The node calls :meth:`start` once, then for each message :meth:`on_state` (every
+    joint state), :meth:`on_command` (every wall command), :meth:`on_brake` (the driver
+    reports a brake) and :meth:`on_parameters` (the answer to each :class:`SetParameters`
+    action, in any order).  Each returns a list of actions (:class:`SetParameters`,
+    :class:`Excite`, :class:`Finished`, :class:`Report`) to execute in order.
+    :attr:`finished` tells when the schedule is exhausted and the last trial recovered.
+
+    For a schedule that :attr:`~Schedule.measures`, the runner cuts every trial out of
+    the messages it is fed (:class:`~haptic_settle.analysis.trials.TrialCutter`, the
+    offline analysis' segmentation) and hands its measurement
+    (:func:`~haptic_settle.analysis.measure.measure_trial`) to the schedule; while the
+    schedule waits for them the joint stays parked at 0.
+
+    Parameters
+    ----------
+    schedule : Schedule
+        What to test.
+    settings : TrialSettings
+        How to test it.
+    park_gains : callable
+        ``park_gains(total_delay_ticks) -> (K, B)``: well-damped, surely stable gains
+        that bring the joint to rest before each step
+        (:func:`haptic_settle.experiment.parking.park_gains`).
+    delay_ticks : int or None
+        The added delay currently set on the delay node (None: unknown).
+    """
+
+    def __init__(self, schedule: Schedule, settings: TrialSettings,
+                 park_gains: Callable[[int], tuple[float, float]], delay_ticks: int | None = None):
+        settings.check()
+        self.schedule = schedule
+        self.settings = settings
+        self.park_gains = park_gains
+        self.delay_ticks = delay_ticks
+        self.trial: _Trial | None = None
+        self.braked = False
+        self.finished = False
+        self.counts = dict.fromkeys(Verdict, 0)
+        self._parking_brakes = 0
+        self._period_ns = round(settings.period * 1e9)
+        self._latest = (0, math.nan)
+        self._waited = 0
+        self._cutter = (TrialCutter(settings.period, on_trial=self._measured)
+                        if schedule.measures else None)
+
+    def _measured(self, data) -> None:
+        self.schedule.observe(measure_trial(data))
+
+    def total_delay(self, added: int) -> int:
+        """Return the loop delay ``d`` in ticks for an added delay (intrinsic unknown: 0)."""
+        return (self.settings.intrinsic_delay_ticks or 0) + added
+
+    def start(self) -> list:
+        """Return the actions that start the first trial."""
+        return self._begin_next()
+
+    def _begin_next(self) -> list:
+        spec = self.schedule.next_trial()
+        if spec is None:
+            # Done, or waiting for measurements: park the joint (at 0), release the brake.
+            self.trial = None
+            self.finished = not self.schedule.waiting
+            self._waited = 0
+            stiffness, damping = self.park_gains(self.total_delay(self.delay_ticks or 0))
+            actions = [SetParameters(WALL, {'stiffness': float(stiffness),
+                                            'damping': float(damping), 'setpoint': 0.0})]
+            if self.braked:
+                actions.append(SetParameters(DRIVER, {'brake_reset': True}))
+                self.braked = False
+            return actions
+        setpoint = -self.settings.tau0 / spec.K
+        self.trial = _Trial(spec, setpoint)
+        actions = []
+        if spec.added_delay_ticks != self.delay_ticks:
+            actions.append(SetParameters(DELAY, {'delay_ticks': spec.added_delay_ticks}))
+            self.delay_ticks = spec.added_delay_ticks
+        stiffness, damping = self.park_gains(self.total_delay(spec.added_delay_ticks))
+        self._park = (stiffness, damping)
+        actions.append(SetParameters(WALL, {'stiffness': float(stiffness),
+                                            'damping': float(damping),
+                                            'setpoint': setpoint}))
+        if self.braked:
+            actions.append(SetParameters(DRIVER, {'brake_reset': True}))
+            self.braked = False
+        self.trial.pending = list(actions)
+        return actions
+
+    def on_parameters(self, action: SetParameters, ok: bool, reason: str = '') -> list:
+        """Take the answer to a :class:`SetParameters` action (refused: ``ok`` False)."""
+        trial = self.trial
+        if trial is None or not any(action is pending for pending in trial.pending):
+            return []
+        if not ok and not trial.refusal and action.node != DRIVER:
+            trial.refusal = f'{action.node} refused {action.values}: {reason}'
+        trial.pending = [pending for pending in trial.pending if pending is not action]
+        if trial.pending:
+            return []
+        if trial.refusal:
+            return self._finish(Verdict.REFUSED, trial.refusal)
+        return self._advance(trial, Event.CONFIRMED)
+
+    def _advance(self, trial: _Trial, event: Event) -> list:
+        """Move ``trial`` on by :data:`TRANSITIONS`; return the new phase's first actions."""
+        phase = TRANSITIONS.get((trial.phase, event))
+        if phase is None:
+            return []
+        trial.phase = phase
+        trial.waited = 0
+        if phase is Phase.ARM:
+            trial.pending = [SetParameters(WALL, {'stiffness': trial.spec.K,
+                                                  'damping': trial.spec.B})]
+            return list(trial.pending)
+        if phase is Phase.STEP:
+            # The first command that can carry the step answers the delayed state the wall
+            # gets with the state in hand (CONTRACT: a command carries the stamp of the
+            # state it answers); older ones, however late they arrive (the commands topic
+            # may lag the states topic under load), cannot be the onset.
+            latest_ns, position = self._latest
+            trial.excited_ns = latest_ns - trial.spec.added_delay_ticks * self._period_ns
+            trial.unanswered = [(latest_ns, position)]
+            return [Excite(self.settings.tau0)]
+        return []
+
+    def on_brake(self, why: str) -> list:
+        """Take a brake report of the driver (safety limit or command timeout).
+
+        A step response under way ends as ``safety_stop``; before the step, the trial
+        starts over (park, brake reset, rest).
+        """
+        self.braked = True
+        trial = self.trial
+        if trial is None:
+            return []
+        if trial.phase.excited:
+            return self._finish(Verdict.SAFETY_STOP, f'driver braked: {why}')
+        self._parking_brakes += 1
+        if self._parking_brakes >= MAX_PARKING_BRAKES:
+            # The move to this trial's setpoint itself trips a limit, and a brake reset
+            # would only repeat it: give the trial up instead of looping forever.
+            return self._finish(Verdict.SAFETY_STOP, f'driver braked {self._parking_brakes} times '
+                                f'while parking at {trial.setpoint:g} rad: {why}')
+        return self._begin_next()
+
+    def on_command(self, stamp_ns: int, effort: float) -> list:
+        """Take one wall command; the first carrying the excitation fixes the onset."""
+        if self._cutter is not None:
+            self._cutter.command(stamp_ns, effort)
+        trial = self.trial
+        if trial is None or trial.phase is not Phase.STEP or trial.onset_ns is not None:
+            return []
+        if stamp_ns >= trial.excited_ns and abs(effort) >= 0.5 * self.settings.tau0:
+            d = self.total_delay(trial.spec.added_delay_ticks)
+            trial.onset_ns = stamp_ns + d * self._period_ns
+            trial.last_ns = trial.onset_ns - self._period_ns
+            actions = []
+            unanswered, trial.unanswered = trial.unanswered, []
+            for state_ns, position in unanswered:
+                if self.trial is not trial:
+                    break                     # the buffered samples already ended it
+                actions += self._record(state_ns, position)
+            return actions
+        return []
+
+    def on_state(self, stamp_ns: int, position: float, velocity: float,
+                 effort: float = math.nan) -> list:
+        """Take one joint state (stamp in ns, position rad, velocity rad/s, applied Nm)."""
+        self._latest = (stamp_ns, position)
+        if self._cutter is not None:
+            self._cutter.state(stamp_ns, position, velocity, effort)
+        trial = self.trial
+        if trial is None and not self.finished:
+            return self._wait()
+        if trial is None or trial.pending:
+            return []
+        if trial.phase is Phase.REST:
+            return self._rest(trial, position, velocity)
+        if trial.phase is Phase.STEP:
+            return self._step(trial, stamp_ns, position)
+        return []
+
+    def _step(self, trial: _Trial, stamp_ns: int, position: float) -> list:
+        """Record a state during the step, or keep it until the onset is known."""
+        if trial.onset_ns is not None:
+            return self._record(stamp_ns, position)
+        trial.unanswered.append((stamp_ns, position))
+        trial.waited += 1
+        if trial.waited > self.settings.onset_timeout_ticks:
+            return self._finish(Verdict.SAFETY_STOP, 'the excitation never reached the wall')
+        if trial.waited % _RESEND_TICKS == 0:
+            return [Excite(self.settings.tau0)]
+        return []
+
+    def _wait(self) -> list:
+        """Parked between trials while the schedule waits (for measurements, to compute)."""
+        schedule = self.schedule
+        self._waited += 1
+        if not schedule.ready and self._waited > MEASUREMENT_TIMEOUT_TICKS:
+            if self._cutter is not None:      # cut what is pending with the samples there are
+                self._cutter.finish()
+            if not schedule.ready:
+                schedule.stop_waiting()
+        if not schedule.ready:
+            return []
+        schedule.resume()
+        return self._reports() + self._begin_next()
+
+    def _reports(self) -> list:
+        return [Report(event) for event in self.schedule.pop_events()]
+
+    def _rest(self, trial: _Trial, position: float, velocity: float) -> list:
+        settings = self.settings
+        trial.waited += 1
+        if trial.waited > settings.rest_timeout_ticks:
+            return self._finish(Verdict.SAFETY_STOP, 'the joint did not come to rest')
+        resend = [Excite(0.0)] if trial.waited % _RESEND_TICKS == 0 else []
+        needed = max(settings.rest_ticks, self.total_delay(trial.spec.added_delay_ticks) + 2)
+        tolerance = settings.rest_tolerance * settings.tau0 / trial.spec.K
+        rest = trial.rest
+        if abs(velocity) * settings.period > tolerance:
+            rest.clear()
+            return resend
+        rest.append(position)
+        while len(rest) > needed:
+            rest.popleft()
+        if len(rest) < needed or max(rest) - min(rest) > tolerance:
+            return resend
+        if abs(position - trial.setpoint) > 0.5 * settings.tau0 / self._park[0]:
+            # At rest, but away from the setpoint by about tau0/K_park: the excitation is
+            # still on (the message removing it was lost); send it again, wait.
+            rest.clear()
+            return [Excite(0.0)]
+        return self._advance(trial, Event.AT_REST)
+
+    def _record(self, stamp_ns: int, position: float) -> list:
+        trial = self.trial
+        if stamp_ns < trial.onset_ns or stamp_ns <= trial.last_ns:
+            return []
+        trial.missing += round((stamp_ns - trial.last_ns) / self._period_ns) - 1
+        trial.last_ns = stamp_ns
+        settings = self.settings
+        samples = trial.samples
+        samples.append(position)
+        step = abs(samples[0])
+        deviation = abs(position)
+        if deviation > settings.divergence * step:
+            return self._finish(Verdict.UNSTABLE, f'deviation {deviation:.3g} rad exceeds '
+                                f'{settings.divergence:g} x the step {step:.3g} rad')
+        trial.in_band = trial.in_band + 1 if deviation <= settings.threshold * step else 0
+        entered = len(samples) - trial.in_band
+        if trial.in_band >= max(settings.hold_ticks, settings.hold_fraction * entered):
+            return self._finish(Verdict.SETTLED)
+        if len(samples) >= settings.trial_ticks:
+            return self._finish(Verdict.UNSTABLE,
+                                f'not settled within {settings.trial_ticks} samples')
+        return []
+
+    def _finish(self, verdict: Verdict, reason: str = '') -> list:
+        trial = self.trial
+        settings = self.settings
+        spec = trial.spec
+        cost = None
+        if verdict.stable:
+            cost = int(discrete_settling_cost(trial.samples, trial.samples[0], 0.0,
+                                              settings.threshold))
+        recorded = trial.onset_ns is not None and bool(trial.samples)
+        result = TrialResult(
+            trial=spec.trial, K=spec.K, B=spec.B, added_delay_ticks=spec.added_delay_ticks,
+            intrinsic_delay_ticks=settings.intrinsic_delay_ticks, tau0=settings.tau0,
+            setpoint=trial.setpoint, period=settings.period,
+            start_ns=trial.onset_ns if recorded else None,
+            end_ns=trial.last_ns if recorded else None,
+            onset_ns=trial.onset_ns, verdict=verdict, Cstar=cost,
+            threshold=settings.threshold, mode=self.schedule.mode, reason=reason,
+            samples=len(trial.samples), missing_samples=trial.missing)
+        self.counts[verdict] += 1
+        self.schedule.record(verdict, cost)
+        if self._cutter is not None:
+            self._cutter.record(result.record())
+        self._parking_brakes = 0
+        actions = [Finished(result)]
+        if trial.phase.excited:
+            actions.append(Excite(0.0))
+        return actions + self._reports() + self._begin_next()
+
+    def resume(self, trials: Iterable[Mapping],
+               measurements: Iterable[TrialMeasurement] = ()) -> int:
+        """Replay the finished trials of a bag (before :meth:`start`); return their number.
+
+        ``measurements``: the bag's trials measured by the analysis (for a schedule that
+        :attr:`~Schedule.measures`).
+        """
+        trials = list(trials)
+        replayed = self.schedule.replay(trials, measurements)
+        for record in trials:
+            self.counts[record['verdict']] += 1
+        return replayed
+

@@ -1,0 +1,61 @@
+"""The verdict of a trial (the ``verdict`` of a ``/trials`` record, docs/CONTRACT.md).
+
+:class:`Verdict` is a :class:`str` enum: a member compares, hashes, formats and
+serializes (JSON, the bag) as its value, so records written with it are byte-identical
+to records written with the plain strings, and a record read back from a bag (plain
+strings) compares equal to the members.
+"""
+
+import enum
+
+
+class Verdict(enum.StrEnum):
+    """How a trial ended.
+
+    Attributes
+    ----------
+    SETTLED
+        The step response stayed in the settling band for the hold window.
+    UNSTABLE
+        It diverged (deviation beyond ``divergence`` times the step) or did not settle
+        within the trial window.
+    SAFETY_STOP
+        The driver braked, the joint did not come to rest, or the excitation never
+        reached the wall.
+    REFUSED
+        The loop refused the trial's gains (or another parameter of the trial).
+    """
+
+    SETTLED = 'settled'
+    UNSTABLE = 'unstable'
+    SAFETY_STOP = 'safety_stop'
+    REFUSED = 'refused'
+
+    @property
+    def stable(self) -> bool:
+        """Whether the trial counts as stable (only ``settled``).
+
+        The schedules go on up the stiffness column of a damping only after a stable
+        trial.
+        """
+        return self is Verdict.SETTLED
+
+    @property
+    def is_evidence(self) -> bool:
+        """Whether the verdict says something about the plant (a refusal does not)."""
+        return self is not Verdict.REFUSED
+
+    @classmethod
+    def parse(cls, value: str) -> 'Verdict':
+        """Return the member of ``value``.
+
+        Raises
+        ------
+        ValueError
+            ``value`` is no verdict (the message lists the verdicts).
+        """
+        try:
+            return cls(value)
+        except ValueError:
+            expected = tuple(member.value for member in cls)
+            raise ValueError(f'unknown verdict {value!r} (expected one of {expected})') from None
