@@ -7,6 +7,9 @@ can be checked against the theory engine quickly.
 
 from collections import deque
 
+import numpy as np
+
+from haptic_settle.bag.writer import JOINT_STATE, TYPESTORE
 from haptic_settle.experiment.actions import (
     DELAY,
     DRIVER,
@@ -24,12 +27,33 @@ INERTIA = 0.19
 PERIOD = 1e-3
 
 
+def joint_state_cdr(stamp_ns, position, velocity=0.0, effort=0.0):
+    """Return a CDR sensor_msgs/JointState of one joint (what the node's topics carry)."""
+    types = TYPESTORE.types
+    seconds, nanoseconds = divmod(stamp_ns, 1_000_000_000)
+    header = types['std_msgs/msg/Header'](
+        stamp=types['builtin_interfaces/msg/Time'](sec=seconds, nanosec=nanoseconds),
+        frame_id='')
+    message = types[JOINT_STATE](header=header, name=['joint'],
+                                 position=np.array([position]),
+                                 velocity=np.array([velocity]), effort=np.array([effort]))
+    return bytes(TYPESTORE.serialize_cdr(message, JOINT_STATE))
+
+
 class SimLoop:
-    """The lockstep loop in-process: driver FIFO + MockJoint, delay line, wall (CONTRACT)."""
+    """The lockstep loop in-process: driver FIFO + MockJoint, delay line, wall (CONTRACT).
+
+    With a ``session`` (:class:`haptic_settle.experiment.session.Session`) the messages
+    go through it, as CDR, to the bag and the runner (as in the experiment node), and
+    the run starts once the clock is past the session's bag; ``start_tick``: the clock's
+    first tick.
+    """
 
     def __init__(self, runner, damping=0.0, intrinsic=2, stiffness_limit=1e5,
-                 position_limit=1.0, command_lag=0, inertia=INERTIA):
+                 position_limit=1.0, command_lag=0, inertia=INERTIA, session=None,
+                 start_tick=0):
         self.runner = runner
+        self.session = session
         self.command_lag = command_lag    # the runner sees each command this many ticks late
         self.lagging = deque()
         self.joint = MockJoint(inertia, damping, 0.0, PERIOD,
@@ -40,7 +64,7 @@ class SimLoop:
                                                   damping_limit=100.0, torque_limit=100.0))
         self.line = DelayLine(0, 20)
         self.fifo = deque([0.0] * intrinsic)
-        self.tick = 0
+        self.tick = start_tick
         self.results = []
         self.reports = []
         self.excitations = []
@@ -69,24 +93,45 @@ class SimLoop:
                 self.results.append(action.result)
             elif isinstance(action, Report):
                 self.reports.append(action.event)
+            if self.session is not None and isinstance(action, (Finished, Report)):
+                self.session.write(action)
 
-    def run(self, max_ticks=2_000_000):
-        self.execute(self.runner.start())
-        while not self.runner.finished:
+    def run(self, max_ticks=2_000_000, trials=None):
+        """Run until the runner is finished (or ``trials`` finished); return the results."""
+        if self.session is None:
+            self.execute(self.runner.start())
+        while not self.runner.finished and (trials is None or len(self.results) < trials):
             assert self.tick < max_ticks, 'the runner never finished'
+            if self.session is not None and self.session.started is not True and \
+                    self.session.ready:
+                self.execute(self.session.start())
             torque = self.joint.check_torque(self.fifo.popleft())
             stamp = self.tick * 1_000_000
             if self.joint.braked and not self.reported:
                 self.reported = True
                 self.execute(self.runner.on_brake(self.joint.why))
-            self.execute(self.runner.on_state(stamp, self.joint.measured_position(),
-                                              self.joint.velocity, torque))
+            self.state((stamp, self.joint.measured_position(), self.joint.velocity, torque))
             delayed_stamp, delayed_position = self.line.push((stamp, self.joint.position))
             command = self.wall.torque(delayed_position)
             self.lagging.append((delayed_stamp, command))
             while len(self.lagging) > self.command_lag:
-                self.execute(self.runner.on_command(*self.lagging.popleft()))
+                self.command(*self.lagging.popleft())
             self.fifo.append(command)
             self.joint.step(torque)
             self.tick += 1
         return self.results
+
+    def state(self, fields):
+        """Hand a joint state (stamp ns, position, velocity, effort) to the runner."""
+        if self.session is None:
+            self.execute(self.runner.on_state(*fields))
+        else:
+            self.execute(self.session.state(joint_state_cdr(*fields), fields))
+
+    def command(self, stamp_ns, effort):
+        """Hand a wall command (stamp ns, torque Nm) to the runner."""
+        if self.session is None:
+            self.execute(self.runner.on_command(stamp_ns, effort))
+        else:
+            raw = joint_state_cdr(stamp_ns, 0.0, effort=effort)
+            self.execute(self.session.command(raw, stamp_ns, effort))

@@ -205,3 +205,19 @@ def test_adaptive_resume_relearns_the_plant_from_the_bag(ros_graph, tmp_path):
     assert [t['trial'] for t in trials] == list(range(len(trials)))   # none twice
     assert_trials_match_theory(trials)
     assert_adaptive_found_the_optimum(bag)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_parameters_are_read_only_a_set_is_refused_and_the_value_stays(ros_graph, tmp_path):
+    # No loop: the node waits for its services, its parameters answer meanwhile.
+    ros_graph.start(sys.executable, '-m', 'haptic_settle.nodes.experiment', node='experiment',
+                    params={'bag': str(tmp_path / 'bag'), 'tau0': 12.0})
+    for values in ({'tau0': 20.0}, {'damping_list': [5.0]}, {'mode': 'grid'},
+                   {'service_timeout': 1.0}):
+        result = ros_graph.set_parameters('experiment', values)[0]
+        assert not result.successful and 'read-only' in result.reason, (values, result.reason)
+    assert ros_graph.get_parameters('experiment', ['tau0', 'mode', 'service_timeout']) == {
+        'tau0': 12.0, 'mode': 'protocol', 'service_timeout': 30.0}
+    assert ros_graph.get_parameters('experiment', ['damping_list'])['damping_list'] == [
+        float(b) for b in range(41)]

@@ -1,0 +1,158 @@
+"""The experiment node's parameters, and what is made of them (free of rclpy).
+
+:data:`PARAMETERS` is the one list of the node's parameters (name, default,
+description, range), in the order of the bag's ``config`` record; the node declares
+them all read-only (see ``haptic_settle.nodes.experiment``).  :func:`make_runner` turns
+their values into the trial :class:`~haptic_settle.experiment.runner.Runner`: its
+:class:`~haptic_settle.experiment.runner.TrialSettings`, the parking gains and the
+schedule of ``mode``.
+"""
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
+from haptic_settle.experiment.parking import park_gains
+from haptic_settle.experiment.runner import Runner, TrialSettings
+from haptic_settle.experiment.schedules import GridSchedule, Schedule, StaircaseSchedule
+
+MODES = ('protocol', 'grid', 'adaptive')
+_INF = math.inf
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One parameter of the experiment node.
+
+    A list default makes an array parameter (integer or double, by its first item);
+    ``low``/``high`` (both or neither) make the descriptor's range.
+    """
+
+    name: str
+    default: object
+    description: str
+    low: float | None = None
+    high: float | None = None
+
+
+_P = ParameterSpec
+#: The experiment node's parameters (units in the descriptions; the paper's values
+#: where it gives them).
+PARAMETERS = (
+    _P('mode', 'protocol', 'protocol (Sect. VI.A staircase) | grid | adaptive'),
+    _P('added_delays_ticks', [0], 'added delays to run, ticks (paper: 0..6)'),
+    _P('damping_list', [float(b) for b in range(41)],
+       'protocol: dampings B, Nms/rad (paper: 0..40)'),
+    _P('K_coarse_step', 200.0, 'protocol: coarse stiffness step, Nm/rad', 1e-9, _INF),
+    _P('refine_fraction', 0.2, 'protocol: refinement step / coarse step', 0.01, 0.99),
+    _P('K_max', 1.0e5, 'largest stiffness tested, Nm/rad', 1e-9, _INF),
+    _P('grid_K_list', [1000.0], 'grid: stiffnesses, Nm/rad'),
+    _P('grid_B_list', [10.0], 'grid: dampings, Nms/rad'),
+    _P('adaptive_probes', 3, 'adaptive: probing trials for the plant estimate', 1, 6),
+    _P('safety_margin', 0.1, 'adaptive: test gains only if all within this relative '
+       'deviation are predicted stable', 0.0, 0.99),
+    _P('patience', 12, 'adaptive: end a delay after this many trials without a better C*',
+       1, 10**6),
+    _P('max_trials_per_delay', 60, 'adaptive: trials at most per delay', 2, 10**6),
+    _P('search_step', 0.01, 'adaptive: first relative step of the pattern search',
+       1e-6, 0.5),
+    _P('search_min_step', 0.0025, 'adaptive: smallest relative step', 1e-6, 0.5),
+    _P('tau0', 15.0, 'torque step, Nm (paper: 15)', 1e-9, _INF),
+    _P('threshold', 0.02, 'settling band (2 %)', 1e-6, 0.5),
+    _P('hold_ticks', 50, 'samples in the band before settled (at least)', 1, 10**7),
+    _P('hold_fraction', 0.25, 'settled only after staying in the band this fraction of its '
+       'settling time', 0.0, 10.0),
+    _P('trial_ticks', 3000, 'trial window: not settled after it = unstable', 2, 10**8),
+    _P('divergence', 1.5, 'unstable once |x - final| exceeds this times the step', 1.0, 1e6),
+    _P('rest_ticks', 5, 'samples at rest before the step', 1, 10**6),
+    _P('rest_tolerance', 1e-6, 'at rest: spread and |v| T below this fraction of the step '
+       'tau0/K', 1e-12, 1.0),
+    _P('rest_timeout_ticks', 20000, 'no rest within this: safety_stop', 1, 10**8),
+    _P('onset_timeout_ticks', 2000, 'excitation not seen within this: safety_stop', 1, 10**8),
+    _P('period', 0.001, 'sampling period T, s', 1e-6, 1.0),
+    _P('intrinsic_delay_ticks', 2, "the loop's own delay, ticks (-1: unknown)", -1, 10**6),
+    _P('inertia', 0.19, 'model inertia for the parking gains, kg m^2', 1e-12, _INF),
+    _P('plant_damping', 0.0, 'model physical damping b, Nms/rad', 0.0, _INF),
+    _P('plant_stiffness', 0.0, 'model physical stiffness k, Nm/rad', 0.0, _INF),
+    _P('park_stiffness', 0.0, 'parking K, Nm/rad (0: fastest-decay gains of the model)',
+       0.0, _INF),
+    _P('park_damping', 0.0, 'parking B, Nms/rad (0: from the model)', 0.0, _INF),
+    _P('bag', 'experiment_bag', 'bag directory (rosbag2, MCAP)'),
+    _P('resume', False, 'continue the bag after its last finished trial'),
+    _P('record_delayed_states', False, 'also record delayed_joint_states'),
+    _P('wall_node', 'virtual_wall', 'wall node name'),
+    _P('delay_node', 'delay_injection', 'delay node name'),
+    _P('driver_node', 'joint_driver', 'driver node name'),
+    _P('service_timeout', 30.0, 'answer to a parameter change within, s', 0.01, 3600.0),
+    _P('exit_when_done', True, 'end the node after the last trial'),
+)
+
+
+def trial_settings(config: Mapping) -> TrialSettings:
+    """Return the :class:`TrialSettings` of the parameter values ``config``."""
+    intrinsic = config['intrinsic_delay_ticks']
+    return TrialSettings(
+        tau0=config['tau0'], threshold=config['threshold'], hold_ticks=config['hold_ticks'],
+        hold_fraction=config['hold_fraction'], trial_ticks=config['trial_ticks'],
+        divergence=config['divergence'], rest_ticks=config['rest_ticks'],
+        rest_tolerance=config['rest_tolerance'],
+        rest_timeout_ticks=config['rest_timeout_ticks'],
+        onset_timeout_ticks=config['onset_timeout_ticks'], period=config['period'],
+        intrinsic_delay_ticks=None if intrinsic < 0 else intrinsic)
+
+
+def parking(config: Mapping) -> Callable[[int], tuple[float, float]]:
+    """Return ``gains(total_delay_ticks) -> (K, B)``: the parking gains of ``config``.
+
+    ``park_stiffness`` and ``park_damping`` if both are set (> 0), else the model's
+    fastest-decay gains (:func:`~haptic_settle.experiment.parking.park_gains`).
+    """
+    if config['park_stiffness'] > 0.0 and config['park_damping'] > 0.0:
+        fixed = (config['park_stiffness'], config['park_damping'])
+        return lambda total_delay: fixed
+    return lambda total_delay: park_gains(config['inertia'], config['period'], total_delay,
+                                          config['plant_damping'], config['plant_stiffness'])
+
+
+def make_schedule(config: Mapping, gains: Callable[[int], tuple[float, float]]) -> Schedule:
+    """Return the schedule of ``config['mode']`` (``gains``: the parking gains).
+
+    Raises
+    ------
+    ValueError
+        An unknown mode, or parameters the schedule cannot use (the message names them).
+    """
+    mode, delays = config['mode'], config['added_delays_ticks']
+    if mode == 'protocol':
+        return StaircaseSchedule(delays, config['damping_list'], config['K_coarse_step'],
+                                 config['refine_fraction'], config['K_max'])
+    if mode == 'grid':
+        return GridSchedule(delays, config['grid_K_list'], config['grid_B_list'])
+    if mode == 'adaptive':
+        intrinsic = trial_settings(config).intrinsic_delay_ticks
+        search = SearchSettings(
+            probes=config['adaptive_probes'], safety_margin=config['safety_margin'],
+            patience=config['patience'], max_trials_per_delay=config['max_trials_per_delay'],
+            initial_step=config['search_step'], min_step=config['search_min_step'])
+        return AdaptiveSchedule(delays, gains((intrinsic or 0) + min(delays or [0])),
+                                config['period'], config['threshold'], search, intrinsic,
+                                config['K_max'])
+    raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
+
+
+def make_runner(config: Mapping) -> Runner:
+    """Return the trial runner of the parameter values ``config`` (see :data:`PARAMETERS`).
+
+    Raises
+    ------
+    ValueError
+        Parameters that cannot be run (the message names the first).
+    """
+    gains = parking(config)
+    return Runner(make_schedule(config, gains), trial_settings(config), gains)
+
+
+def defaults() -> dict:
+    """Return the default parameter values (name -> value, :data:`PARAMETERS` order)."""
+    return {spec.name: spec.default for spec in PARAMETERS}

@@ -1,0 +1,78 @@
+"""Opening the experiment's bag: a new one, or an old one to continue (free of rclpy).
+
+:func:`open_bag` starts a new bag with its ``config`` record, or, to resume, replays
+the finished trials of an existing bag into the runner (and, for a schedule that learns
+from measurements, the offline analysis' measurement of each), so the run goes on after
+the last finished trial without repeating one.
+"""
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from haptic_settle.analysis.measure import TrialMeasurement, measure_trial
+from haptic_settle.analysis.trials import TrialCutter
+from haptic_settle.bag.reader import stream_bag
+from haptic_settle.bag.writer import BagWriter, read_trials
+from haptic_settle.experiment.runner import Runner
+
+
+@dataclass
+class OpenedBag:
+    """The bag the experiment records to, and where a resumed run goes on."""
+
+    bag: BagWriter
+    replayed: int | None
+    """Trials replayed from the bag (None: a new bag)."""
+    after_ns: int
+    """Stamp (ns) of the end of the last finished trial; messages up to it are not
+    recorded again (-1: a new bag, or no trial recorded)."""
+
+
+def open_bag(path: Path, resume: bool, runner: Runner, node: str,
+             config: Mapping) -> OpenedBag:
+    """Open the bag at ``path``: continue it (``resume`` and it exists), else a new one.
+
+    Parameters
+    ----------
+    path : Path
+        The bag directory.
+    resume : bool
+        Continue an existing bag after its last finished trial.
+    runner : Runner
+        Not started yet; a resumed bag's trials are replayed into it.
+    node : str
+        The node's fully qualified name (for the ``config`` record of a new bag).
+    config : mapping
+        The node's parameter values (the ``config`` record of a new bag).
+
+    Raises
+    ------
+    BagError
+        The bag cannot be read or written.
+    ValueError
+        The bag's trials are not what this schedule would run (other parameters).
+    """
+    if resume and path.exists():
+        bag = BagWriter.resume(path)
+        _, trials = read_trials(path)
+        replayed = runner.resume(trials, measurements(path) if runner.schedule.measures
+                                 else [])
+        after_ns = max((t['end_ns'] or 0) for t in trials) if trials else -1
+        return OpenedBag(bag, replayed, after_ns)
+    bag = BagWriter(path)
+    record = {'event': 'config', 'node': node,
+              'started': time.strftime('%Y-%m-%dT%H:%M:%S%z'), **config}
+    bag.write_json('/trials', 0, record)
+    bag.checkpoint()
+    return OpenedBag(bag, None, -1)
+
+
+def measurements(path: Path) -> list[TrialMeasurement]:
+    """Return the bag's trials measured by the offline analysis (what a schedule learnt)."""
+    found = []
+    cutter = TrialCutter(on_trial=lambda data: found.append(measure_trial(data)))
+    stream_bag(path, cutter)
+    cutter.finish()
+    return found

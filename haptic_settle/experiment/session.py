@@ -1,0 +1,155 @@
+"""One experiment run between the loop's messages, the runner and the bag (free of rclpy).
+
+The experiment node parses each message it receives and hands it to a
+:class:`Session`, which
+
+- records it to the bag unchanged (log time = header stamp), except messages up to the
+  end of a resumed bag, which it already holds;
+- feeds the joint states, wall commands and brake reports to the
+  :class:`~haptic_settle.experiment.runner.Runner` once the run has started
+  (:meth:`Session.start`), and returns the runner's actions;
+- writes each finished trial and each schedule report to the bag's ``/trials`` topic,
+  checkpointed (:meth:`Session.write`), and logs it with the progress;
+- closes the bag once the schedule is done and no parameter change is pending.
+
+The node executes the actions that need ROS (parameter services, the ``excitation``
+and ``trials`` topics).
+"""
+
+import json
+import time
+from collections.abc import Callable
+
+from haptic_settle.experiment.actions import Excite, Finished, Report
+from haptic_settle.experiment.progress import adaptive_line, progress_line, trial_line
+from haptic_settle.experiment.resume import OpenedBag
+from haptic_settle.experiment.runner import Runner
+
+
+class Session:
+    """Record the loop's messages and drive the runner (see the module docstring).
+
+    Parameters
+    ----------
+    runner : Runner
+        The trial runner (already replayed, for a resumed bag).
+    opened : OpenedBag
+        The bag to record to (:func:`~haptic_settle.experiment.resume.open_bag`).
+    info, warning : callable
+        Log a line (the node's logger).
+    clock : callable
+        Monotonic time, s (the elapsed and remaining time of the progress lines).
+    """
+
+    def __init__(self, runner: Runner, opened: OpenedBag, info: Callable[[str], None],
+                 warning: Callable[[str], None], clock: Callable[[], float] = time.monotonic):
+        self.runner = runner
+        self.bag = opened.bag
+        self.after_ns = opened.after_ns
+        self.started: bool | None = None
+        """None: not yet; False: waiting for the loop clock to pass the bag's end; True."""
+        self.last_stamp = 0
+        """Stamp (ns) of the latest joint state."""
+        self.driver_braked = False
+        self.closed = False
+        self._info, self._warning, self._clock = info, warning, clock
+        self._started_at = 0.0
+
+    @property
+    def ready(self) -> bool:
+        """Whether the loop clock is past the end of the bag (the run may start)."""
+        return self.last_stamp > self.after_ns
+
+    def start(self) -> list:
+        """Start the run; return the first actions (no excitation, then the first trial's)."""
+        self.started, self._started_at = True, self._clock()
+        schedule = self.runner.schedule
+        self._info(f'loop found: {schedule.mode} schedule, about '
+                   f'{schedule.estimated_total()} trials')
+        self.runner.braked = self.driver_braked
+        return [Excite(0.0), *self.runner.start()]
+
+    # -- messages -----------------------------------------------------------------------
+
+    def state(self, raw: bytes, fields: tuple[int, float, float, float]) -> list:
+        """Take a joint state: ``raw`` CDR and (stamp ns, position, velocity, effort)."""
+        stamp_ns = self.last_stamp = fields[0]
+        if stamp_ns <= self.after_ns:
+            if self.started is None:
+                self.started = False
+                self._warning(
+                    f'the loop clock ({stamp_ns / 1e9:.3f} s) is behind the end of the bag '
+                    f'({self.after_ns / 1e9:.3f} s): waiting until it passes it')
+            return []
+        self.bag.write('/joint_states', stamp_ns, raw)
+        return self.runner.on_state(*fields) if self.started else []
+
+    def command(self, raw: bytes, stamp_ns: int, effort: float) -> list:
+        """Take a wall command: ``raw`` CDR, its stamp (ns) and torque (Nm)."""
+        if stamp_ns <= self.after_ns:
+            return []
+        self.bag.write('/joint_command', stamp_ns, raw)
+        return self.runner.on_command(stamp_ns, effort) if self.started else []
+
+    def delayed_state(self, raw: bytes, stamp_ns: int) -> None:
+        """Record a delayed joint state (``record_delayed_states``)."""
+        if stamp_ns > self.after_ns:
+            self.bag.write('/delayed_joint_states', stamp_ns, raw)
+
+    def driver_status(self, raw: bytes, text: str) -> list:
+        """Take a driver status: ``raw`` CDR and its JSON ``text``; a brake goes to the runner."""
+        self.bag.write('/driver_status', max(self.last_stamp, 0), raw)
+        try:
+            status = json.loads(text)
+        except ValueError:
+            return []
+        self.driver_braked = bool(status.get('braked'))
+        if self.driver_braked and status.get('event') == 'brake' and self.started:
+            return self.runner.on_brake(str(status.get('why')))
+        return []
+
+    def excitation(self, raw: bytes) -> None:
+        """Record a published excitation (``raw`` CDR std_msgs/Float64)."""
+        self.bag.write('/excitation', max(self.last_stamp, 0), raw)
+
+    # -- records ------------------------------------------------------------------------
+
+    def write(self, action: Finished | Report) -> str:
+        """Write a finished trial or a report to ``/trials`` (checkpointed), log it.
+
+        Returns
+        -------
+        str
+            The record as JSON, for the ``trials`` topic.
+        """
+        if isinstance(action, Finished):
+            record = action.result.record()
+            line = trial_line(record, self.progress())
+        else:
+            record = action.event
+            line = adaptive_line(record)
+        self.bag.write_json('/trials', max(self.last_stamp, record.get('end_ns') or 0), record)
+        self.bag.checkpoint()
+        self._info(line)
+        return json.dumps(record)
+
+    def progress(self, final: bool = False) -> str:
+        """Return the progress line (``final``: the total is the trials done)."""
+        schedule = self.runner.schedule
+        total = schedule.done if final else schedule.estimated_total()
+        return progress_line(schedule.done, total, self._clock() - self._started_at,
+                             self.runner.counts)
+
+    def finish(self, pending: bool, bag: str) -> bool:
+        """Close the bag once the schedule is done and nothing is ``pending``; say if closed."""
+        if self.closed or pending or not self.runner.finished:
+            return False
+        self.close()
+        self._info(f'experiment done: {self.progress(final=True)}; bag {bag}')
+        return True
+
+    def close(self) -> None:
+        """Close the bag (also after an interruption; once)."""
+        if not self.closed:
+            self.closed = True
+            self.bag.close()
