@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -153,6 +153,33 @@ def predict(plant: PlantEstimate, total_delay_ticks: int, threshold: float) -> P
     return Prediction(total_delay_ticks, center.alpha, center.beta, gamma, delta,
                       gains.stiffness, gains.damping, center.discrete_cost, center.radius,
                       cost, alpha_max * inertia / period ** 2)
+
+
+@dataclass
+class _Search:
+    """The state of the search at one delay (:meth:`AdaptiveSchedule._search`)."""
+
+    prediction: Prediction
+    rows: dict
+    """Normalized damping ``delta`` -> total mismatch (samples) per scale (``_SCALES``)."""
+    spacing: float
+    """Spacing of the damping grid of ``rows`` (halved by each refinement)."""
+    observations: list = field(default_factory=list)
+    """``((u, v), C*)`` of the trials that are evidence (``inf``: not settled)."""
+    tested: dict = field(default_factory=dict)
+    """Key of each tested ``(u, v)`` -> its ``C*``."""
+    hypotheses: dict = field(default_factory=dict)
+    """Key of each calibration point -> its hypothesis ``(scale, delta)``."""
+    best: tuple[float, float] = (0.0, 0.0)
+    best_cost: float = math.inf
+    best_trial: int | None = None
+    since: int = 0
+    """Trials since the best ``C*`` improved."""
+    step: float = 0.0
+    """Relative step of the pattern search."""
+    queue: list = field(default_factory=list)
+    """Points of the current ring left to test."""
+    calibrating: bool = True
 
 
 class AdaptiveSchedule(Schedule):
@@ -371,7 +398,26 @@ class AdaptiveSchedule(Schedule):
         Yields trials, and :data:`WAIT` before each computation, so that it runs with the
         joint parked.
         """
-        settings = self.settings
+        search = self._start_search(prediction)
+        while True:
+            stopped = self._spent(search)
+            if stopped:
+                break
+            point = yield from self._next_point(search)
+            if point is None:
+                stopped = (f'step below {self.settings.min_step:g}' if search.tested else
+                           f'the predicted optimum is within the safety margin '
+                           f'({self.settings.safety_margin:g}) of the predicted stability '
+                           'boundary')
+                break
+            outcome = yield (*self._gains(prediction, *point), added)
+            self._delay_trials += 1
+            yield WAIT                        # the joint parked while the evidence is weighed
+            self._learn(search, point, outcome)
+        self._end_search(added, search, stopped)
+
+    def _start_search(self, prediction: Prediction) -> _Search:
+        """Return the search state at a new delay: the hypotheses' rows, nothing tested."""
         if self._delta is None:
             self._delta = prediction.delta
         top = max(_DELTA_SPAN, 2.0 * prediction.delta)
@@ -379,69 +425,72 @@ class AdaptiveSchedule(Schedule):
             np.linspace(0.0, top, _DELTAS), [prediction.delta, self._delta])}
         self._centres[(prediction.total_delay_ticks, prediction.delta)] = (prediction.alpha,
                                                                            prediction.beta)
-        observations: list = []
-        tested: dict = {}
-        hypotheses: dict = {}
-        best, best_cost, best_trial = (0.0, 0.0), math.inf, None
-        since = 0
-        step = settings.initial_step
-        queue: list = []
-        calibrating = True
-        stopped = ''
-        while True:
-            if self._delay_trials >= settings.max_trials_per_delay:
-                stopped = f'{settings.max_trials_per_delay} trials spent'
-                break
-            if since >= settings.patience:
-                stopped = f'no better C* in {settings.patience} trials'
-                break
-            point = None
-            if calibrating:
-                point, hypothesis = yield from self._calibrate(
-                    prediction, rows, observations, tested, top / (_DELTAS - 1))
-                calibrating = point is not None
-                if calibrating:
-                    hypotheses[_key(point)] = hypothesis
-            while point is None and step >= settings.min_step:
-                if not queue:
-                    queue = self._ring(prediction, best, step, tested)
-                if queue:
-                    point = queue.pop(0)
-                else:                         # ring done without a better C*: finer
-                    step /= 2.0
-            if point is None:
-                stopped = (f'step below {settings.min_step:g}' if tested else
-                           f'the predicted optimum is within the safety margin '
-                           f'({settings.safety_margin:g}) of the predicted stability boundary')
-                break
-            outcome = yield (*self._gains(prediction, *point), added)
-            self._delay_trials += 1
-            yield WAIT                        # the joint parked while the evidence is weighed
-            cost = outcome.cost if outcome.stable and outcome.cost is not None else math.inf
-            tested[_key(point)] = cost
-            if outcome.verdict.is_evidence:
-                observations.append((point, cost))
-                # A hypothesis a whole clip behind the best is ruled out: charged the clip
-                # instead of computed (its mismatch only grows; it stays behind).
-                least = min(float(row.min()) for row in rows.values())
-                for delta, row in rows.items():
-                    alive = row <= least + _MISMATCH_CLIP
-                    row[~alive] += _MISMATCH_CLIP
-                    if alive.any():
-                        row[alive] += self._mismatch(prediction, delta, point, cost, alive)
-            if cost < best_cost:
-                best, best_cost, best_trial, since = point, cost, self._count - 1, 0
-                queue = []                    # a new centre: its own ring, same step
-            else:
-                since += 1
-        if best_trial is not None:             # what was learnt, carried to the next delay
-            self._scale, self._delta = hypotheses.get(
+        return _Search(prediction, rows, top / (_DELTAS - 1), step=self.settings.initial_step)
+
+    def _spent(self, search: _Search) -> str:
+        """Return why the delay's search ends before its next trial ('' if it goes on)."""
+        settings = self.settings
+        if self._delay_trials >= settings.max_trials_per_delay:
+            return f'{settings.max_trials_per_delay} trials spent'
+        if search.since >= settings.patience:
+            return f'no better C* in {settings.patience} trials'
+        return ''
+
+    def _next_point(self, search: _Search):
+        """Return the next ``(u, v)`` to test, or None (a generator: WAIT to compute).
+
+        A calibration point while there is one, then the pattern search's ring around
+        the best point, halving the step while a ring has nothing left to test.
+        """
+        point = None
+        if search.calibrating:
+            point, hypothesis = yield from self._calibrate(
+                search.prediction, search.rows, search.observations, search.tested,
+                search.spacing)
+            search.calibrating = point is not None
+            if search.calibrating:
+                search.hypotheses[_key(point)] = hypothesis
+        while point is None and search.step >= self.settings.min_step:
+            if not search.queue:
+                search.queue = self._ring(search.prediction, search.best, search.step,
+                                          search.tested)
+            if search.queue:
+                point = search.queue.pop(0)
+            else:                             # ring done without a better C*: finer
+                search.step /= 2.0
+        return point
+
+    def _learn(self, search: _Search, point: tuple[float, float], outcome) -> None:
+        """Take a trial's outcome: score the hypotheses by it, move the best point."""
+        cost = outcome.cost if outcome.stable and outcome.cost is not None else math.inf
+        search.tested[_key(point)] = cost
+        if outcome.verdict.is_evidence:
+            search.observations.append((point, cost))
+            # A hypothesis a whole clip behind the best is ruled out: charged the clip
+            # instead of computed (its mismatch only grows; it stays behind).
+            least = min(float(row.min()) for row in search.rows.values())
+            for delta, row in search.rows.items():
+                alive = row <= least + _MISMATCH_CLIP
+                row[~alive] += _MISMATCH_CLIP
+                if alive.any():
+                    row[alive] += self._mismatch(search.prediction, delta, point, cost, alive)
+        if cost < search.best_cost:
+            search.best, search.best_cost, search.best_trial = point, cost, self._count - 1
+            search.since = 0
+            search.queue = []                 # a new centre: its own ring, same step
+        else:
+            search.since += 1
+
+    def _end_search(self, added: int, search: _Search, stopped: str) -> None:
+        """Carry what was learnt to the next delay; report the delay's outcome."""
+        prediction, best, measured = search.prediction, search.best, None
+        if search.best_trial is not None:
+            self._scale, self._delta = search.hypotheses.get(
                 _key(best), (1.0 + (best[0] + best[1]) / 2.0, self._delta))
-        measured = None
-        if best_trial is not None:
             stiffness, damping = self._gains(prediction, *best)
-            measured = {'trial': best_trial, 'K': round(stiffness, 9), 'B': round(damping, 9),
-                        'Cstar': best_cost if math.isfinite(best_cost) else None}
+            measured = {'trial': search.best_trial, 'K': round(stiffness, 9),
+                        'B': round(damping, 9),
+                        'Cstar': search.best_cost if math.isfinite(search.best_cost) else None}
         self._report({'added_delay_ticks': added, 'trials': self._delay_trials,
                       'stopped': stopped, 'predicted': prediction.as_dict(),
                       'measured': measured,
@@ -468,14 +517,28 @@ def dry_run(schedule: AdaptiveSchedule, inertia: float, delay_ticks: int, dampin
     """Run ``schedule`` against the theory of a plant, without a loop; return its trials.
 
     A preview of an experiment, and a test of the search against a wrong model: every
-    trial's verdict and ``C*`` are the theory's for the plant (inertia kg m^2, intrinsic
-    delay ticks, damping Nms/rad), while the probes measure ``estimate`` = (inertia,
-    damping) (default: the plant itself) with the stamps' delay.  ``schedule.reports``
-    holds the outcome.
+    trial's verdict and ``C*`` are the theory's for the plant, while the probes measure
+    ``estimate`` with the stamps' delay.  ``schedule.reports`` holds the outcome.
+
+    Parameters
+    ----------
+    schedule : AdaptiveSchedule
+        The schedule to run (not started).
+    inertia : float
+        The plant's inertia, kg m^2.
+    delay_ticks : int
+        The plant's intrinsic delay, ticks.
+    damping : float
+        The plant's physical damping, Nms/rad.
+    estimate : tuple of float, optional
+        ``(inertia, damping)`` the probes measure (default: the plant's own).
+
+    Returns
+    -------
+    list of TrialSpec
+        The trials run, in order.
     """
-    measured_inertia, measured_damping = estimate or (inertia, damping)
-    period = schedule.period
-    delta = damping * period / inertia
+    measured = estimate or (inertia, damping)
     trials = []
     while True:
         spec = schedule.next_trial()
@@ -484,24 +547,34 @@ def dry_run(schedule: AdaptiveSchedule, inertia: float, delay_ticks: int, dampin
                 return trials
             if not schedule.ready:
                 for trial in range(schedule.done):   # each probe: exactly the estimate
-                    schedule.observe(TrialMeasurement(
-                        trial=trial, stiffness=math.nan, damping=math.nan,
-                        added_delay_ticks=schedule.delays[0],
-                        verdict=Verdict.SETTLED, threshold=schedule.threshold, cstar=math.nan,
-                        cstar_recorded=None, excitation_tick=None,
-                        delay_stamps=delay_ticks + schedule.delays[0],
-                        delay_onset=delay_ticks + schedule.delays[0],
-                        inertia=measured_inertia, physical_damping=measured_damping,
-                        gram=np.eye(2), rhs=np.array([measured_inertia, measured_damping]),
-                        missing=0))
+                    schedule.observe(_exact_probe(schedule, trial, delay_ticks, *measured))
             schedule.resume()
             continue
         trials.append(spec)
-        d = delay_ticks + spec.added_delay_ticks
-        alpha, beta = spec.K * period ** 2 / inertia, spec.B * period / inertia
-        cost = float(settling_costs(alpha, beta, d, schedule.threshold, 0.0, delta,
-                                    discrete=True))
-        if is_stable(alpha, beta, d, 0.0, delta) and math.isfinite(cost):
-            schedule.record(Verdict.SETTLED, int(cost))
-        else:
-            schedule.record(Verdict.UNSTABLE)
+        schedule.record(*_theory_outcome(schedule, spec, inertia, delay_ticks, damping))
+
+
+def _exact_probe(schedule: AdaptiveSchedule, trial: int, delay_ticks: int, inertia: float,
+                 damping: float) -> TrialMeasurement:
+    """Return the measurement of a probe that estimates the plant exactly as given."""
+    delay = delay_ticks + schedule.delays[0]
+    return TrialMeasurement(
+        trial=trial, stiffness=math.nan, damping=math.nan,
+        added_delay_ticks=schedule.delays[0], verdict=Verdict.SETTLED,
+        threshold=schedule.threshold, cstar=math.nan, cstar_recorded=None,
+        excitation_tick=None, delay_stamps=delay, delay_onset=delay, inertia=inertia,
+        physical_damping=damping, gram=np.eye(2), rhs=np.array([inertia, damping]), missing=0)
+
+
+def _theory_outcome(schedule: AdaptiveSchedule, spec, inertia: float, delay_ticks: int,
+                    damping: float) -> tuple[Verdict, int | None]:
+    """Return the theory's verdict and ``C*`` of a trial on the plant (Table I normalized)."""
+    period = schedule.period
+    d = delay_ticks + spec.added_delay_ticks
+    alpha, beta = spec.K * period ** 2 / inertia, spec.B * period / inertia
+    delta = damping * period / inertia
+    cost = float(settling_costs(alpha, beta, d, schedule.threshold, 0.0, delta,
+                                discrete=True))
+    if is_stable(alpha, beta, d, 0.0, delta) and math.isfinite(cost):
+        return Verdict.SETTLED, int(cost)
+    return Verdict.UNSTABLE, None
