@@ -1,7 +1,7 @@
 """The lockstep loop in-process, for the experiment's pure logic (no ROS).
 
 Built from the loop's own pure parts (MockJoint with its exact ZOH physics, DelayLine,
-the wall law, the driver's intrinsic FIFO) and following CONTRACT, so verdicts and C*
+the wall law, the driver's intrinsic FIFO) and following docs/CONTRACT.md, so verdicts and C*
 can be checked against the theory engine quickly.
 """
 
@@ -41,7 +41,7 @@ def joint_state_cdr(stamp_ns, position, velocity=0.0, effort=0.0):
 
 
 class SimLoop:
-    """The lockstep loop in-process: driver FIFO + MockJoint, delay line, wall (CONTRACT).
+    """The lockstep loop in-process: driver FIFO + MockJoint, delay line, wall (docs/CONTRACT.md).
 
     With a ``session`` (:class:`haptic_settle.experiment.session.Session`) the messages
     go through it, as CDR, to the bag and the runner (as in the experiment node), and

@@ -7,7 +7,7 @@ The runner never talks to ROS: it returns these, and the experiment node
   :data:`DRIVER`) and report the answer back (``Runner.on_parameters``).
 - :class:`Excite`: publish an excitation torque.
 - :class:`Finished`: a trial is over; its :class:`TrialResult` is the ``/trials``
-  record of docs/CONTRACT.md.
+  record (docs/CONTRACT.md, The trials topic).
 - :class:`Report`: a schedule's report (a ``/trials`` event).
 """
 
@@ -43,7 +43,7 @@ class Excite:
 
 @dataclass(frozen=True)
 class TrialResult:
-    """A finished trial: the ``/trials`` record of docs/CONTRACT.md (:meth:`record`).
+    """A finished trial: the ``/trials`` record (docs/CONTRACT.md, The trials topic).
 
     The fields are the record's keys: the trial's gains (Nm/rad, Nms/rad) and delays
     (ticks), the step ``tau0`` (Nm) and the ``setpoint`` (rad), the sampling ``period``

@@ -142,7 +142,22 @@ class Prediction:
 
 
 def predict(plant: PlantEstimate, total_delay_ticks: int, threshold: float) -> Prediction:
-    """Return the theory's optimum for ``plant`` at a total delay (see the module docstring)."""
+    """Return the theory's optimum for ``plant`` at a total delay (see the module docstring).
+
+    Parameters
+    ----------
+    plant : PlantEstimate
+        The estimated plant (inertia kg m^2, damping Nms/rad, stiffness Nm/rad).
+    total_delay_ticks : int
+        The loop delay ``d``, ticks.
+    threshold : float
+        Settling band (fraction of the step).
+
+    Returns
+    -------
+    Prediction
+        The centre of the least-``C*`` island and the stability limit.
+    """
     inertia, period = plant.inertia, plant.period
     gamma = plant.stiffness * period ** 2 / inertia
     delta = plant.delta
@@ -185,16 +200,23 @@ class _Search:
 class AdaptiveSchedule(Schedule):
     """Probe, estimate, predict and search (see the module docstring).
 
-    Args:
-        added_delays_ticks: Added delays to search, ticks; probed at the first.
-        probe_gains: ``(K, B)`` of the first probe (the parking gains at the first
-            delay); the others are multiples of it (:data:`PROBE_SCALES`).
-        period: Sampling period T, s.
-        threshold: Settling band of the trials' ``C*`` (fraction of the step).
-        settings: Search settings.
-        intrinsic_delay_ticks: The loop's own delay if the measurements give none.
-        stiffness_max: No trial above this stiffness, Nm/rad (the wall's limit).
-
+    Parameters
+    ----------
+    added_delays_ticks : sequence of int
+        Added delays to search, ticks; probed at the first.
+    probe_gains : tuple of float
+        ``(K, B)`` of the first probe, Nm/rad and Nms/rad (the parking gains at the
+        first delay); the others are multiples of it (:data:`PROBE_SCALES`).
+    period : float
+        Sampling period T, s.
+    threshold : float
+        Settling band of the trials' ``C*`` (fraction of the step).
+    settings : SearchSettings
+        Search settings.
+    intrinsic_delay_ticks : int or None
+        The loop's own delay if the measurements give none, ticks.
+    stiffness_max : float
+        No trial above this stiffness, Nm/rad (the wall's limit).
     """
 
     mode = 'adaptive'

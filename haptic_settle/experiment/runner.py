@@ -12,7 +12,7 @@ brake reset if it tripped.  The phases of a trial and their transitions are one 
 :data:`TRANSITIONS`.  Time is counted in samples of the recorded joint states, never in
 wall time, so the runner has no sleeps and a lockstep run is reproducible.
 
-Conventions (docs/CONTRACT.md): stamps are integer nanoseconds, one sample per
+Conventions (docs/CONTRACT.md, Stamps): stamps are integer nanoseconds, one sample per
 ``period``; the step onset at the plant is ``n0 = s_e + d`` with ``s_e`` the stamp of the
 first wall command that carries the excitation and ``d = intrinsic_delay_ticks + added
 delay``; the response is the positions at ``n0, n0 + 1, ...``; its discrete settling
@@ -284,9 +284,9 @@ class Runner:
             return list(trial.pending)
         if phase is Phase.STEP:
             # The first command that can carry the step answers the delayed state the wall
-            # gets with the state in hand (CONTRACT: a command carries the stamp of the
-            # state it answers); older ones, however late they arrive (the commands topic
-            # may lag the states topic under load), cannot be the onset.
+            # gets with the state in hand (docs/CONTRACT.md, Stamps: a command carries the stamp
+            # of the state it answers); older ones, however late they arrive (the commands
+            # topic may lag the states topic under load), cannot be the onset.
             latest_ns, position = self._latest
             trial.excited_ns = latest_ns - trial.spec.added_delay_ticks * self._period_ns
             trial.unanswered = [(latest_ns, position)]

@@ -1,4 +1,4 @@
-"""The verdict of a trial (the ``verdict`` of a ``/trials`` record, docs/CONTRACT.md).
+"""The verdict of a trial (docs/CONTRACT.md, The trials topic).
 
 :class:`Verdict` is a :class:`str` enum: a member compares, hashes, formats and
 serializes (JSON, the bag) as its value, so records written with it are byte-identical

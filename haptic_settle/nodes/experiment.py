@@ -13,10 +13,11 @@ in :mod:`haptic_settle.experiment`; this node only moves messages: it records
 Nm) to the bag unchanged (reliable, deep queues, log time = header stamp); sets the
 wall's, delay node's and driver's parameters through their SetParameters services,
 waiting for each answer (a refusal is the verdict ``refused``); and publishes each
-finished trial and schedule report on ``trials`` (std_msgs/String JSON,
-docs/CONTRACT.md), logging progress.  The bag starts with a ``config`` record of every
-parameter and is checkpointed after each trial: a SIGINT, SIGTERM or SIGKILL leaves a
-readable bag of every finished trial, which ``resume:=true`` continues.
+finished trial and schedule report on ``trials`` (std_msgs/String JSON;
+docs/CONTRACT.md, The trials topic), logging progress.  The bag starts with a
+``config`` record of every parameter and is checkpointed after each trial: a SIGINT,
+SIGTERM or SIGKILL leaves a readable bag of every finished trial, which
+``resume:=true`` continues.
 
 Parameters (:data:`haptic_settle.experiment.parameters.PARAMETERS`) follow the rule of
 every node of this package: a parameter is *live* when changing it mid-run has a
