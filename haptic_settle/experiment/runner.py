@@ -216,6 +216,7 @@ class Runner:
                         if schedule.measures else None)
 
     def _measured(self, data) -> None:
+        """Hand the measurement of a trial the cutter cut out to the schedule."""
         self.schedule.observe(measure_trial(data))
 
     def total_delay(self, added: int) -> int:
@@ -227,6 +228,7 @@ class Runner:
         return self._begin_next()
 
     def _begin_next(self) -> list:
+        """Park for the schedule's next trial (or at 0 when it is done or waiting)."""
         spec = self.schedule.next_trial()
         if spec is None:
             # Done, or waiting for measurements: park the joint (at 0), release the brake.
@@ -377,9 +379,11 @@ class Runner:
         return self._reports() + self._begin_next()
 
     def _reports(self) -> list:
+        """Return the schedule's new reports as actions."""
         return [Report(event) for event in self.schedule.pop_events()]
 
     def _rest(self, trial: _Trial, position: float, velocity: float) -> list:
+        """Take a state while parked; at rest at the setpoint, arm the trial's gains."""
         settings = self.settings
         trial.waited += 1
         if trial.waited > settings.rest_timeout_ticks:
@@ -404,6 +408,7 @@ class Runner:
         return self._advance(trial, Event.AT_REST)
 
     def _record(self, stamp_ns: int, position: float) -> list:
+        """Record a sample of the response; judge it (settled, unstable) when it can be."""
         trial = self.trial
         if stamp_ns < trial.onset_ns or stamp_ns <= trial.last_ns:
             return []
@@ -427,6 +432,7 @@ class Runner:
         return []
 
     def _finish(self, verdict: Verdict, reason: str = '') -> list:
+        """End the trial with ``verdict``: its result, the excitation off, the next trial."""
         trial = self.trial
         settings = self.settings
         spec = trial.spec

@@ -75,6 +75,7 @@ class Schedule:
         self._advance(None)
 
     def _trials(self):
+        """Yield ``(K, B, added delay)`` or :data:`WAIT`; receive each trial's outcome."""
         raise NotImplementedError
 
     def _ready(self) -> bool:
@@ -82,6 +83,7 @@ class Schedule:
         return True
 
     def _advance(self, outcome: Outcome | None) -> None:
+        """Send ``outcome`` to the generator; keep the trial it yields next."""
         try:
             spec = self._generator.send(outcome) if outcome else next(self._generator)
         except StopIteration:
@@ -280,6 +282,7 @@ class StaircaseSchedule(Schedule):
                 self._column_trials = 0
 
     def _column(self, damping, delay):
+        """Yield the trials of one ``(B, delay)`` column: coarse steps, then refinement."""
         last_stable = 0.0
         n = 1
         while n * self.step <= self.stiffness_max:
