@@ -10,6 +10,7 @@ after the code dropped it.
 """
 
 import ast
+import importlib
 import math
 import re
 from pathlib import Path
@@ -18,7 +19,10 @@ import pytest
 from sim_loop import PERIOD, SimLoop
 
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
-from haptic_settle.experiment.protocol import VERDICTS, GridSchedule, Runner, TrialSettings
+from haptic_settle.experiment.parameters import PARAMETERS
+from haptic_settle.experiment.runner import Runner, TrialSettings
+from haptic_settle.experiment.schedules import GridSchedule
+from haptic_settle.experiment.verdict import Verdict
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTRACT_PATH = ROOT / 'docs' / 'CONTRACT.md'
@@ -142,8 +146,34 @@ def _argument(call: ast.Call, index: int, keyword: str, default=None):
     return _value(keywords[keyword]) if keyword in keywords else default
 
 
+def _experiment_parameters() -> dict[str, dict]:
+    """Return the experiment node's table (experiment.parameters), all read-only."""
+    found = {}
+    for spec in PARAMETERS:
+        kind = (('integer[]' if isinstance(spec.default[0], int) else 'double[]')
+                if isinstance(spec.default, list) else _SCALAR_TYPES[type(spec.default)])
+        found[spec.name] = {'type': kind, 'default': spec.default,
+                            'range': (spec.low, spec.high), 'read_only': True,
+                            'status': 'read-only'}
+    return found
+
+
+def _table_parameters(module: str, table: str, live: str) -> dict[str, dict]:
+    """Return the parameters of a ``declare_table(node, table, live)`` call of a node."""
+    namespace = vars(importlib.import_module(f'haptic_settle.nodes.{module}'))
+    found = {}
+    for name, default, _, low, high in namespace[table]:
+        read_only = name not in namespace[live]
+        found[name] = {'type': _SCALAR_TYPES[type(default)], 'default': default,
+                       'range': (low, high), 'read_only': read_only,
+                       'status': 'read-only' if read_only else 'live'}
+    return found
+
+
 def declared_parameters(module: str) -> dict[str, dict]:
     """Every parameter a node module declares: type, default, range, status."""
+    if module == 'experiment':
+        return _experiment_parameters()
     tree = _module(module)
     live = _live_names(tree)
     found = {}
@@ -163,6 +193,9 @@ def declared_parameters(module: str) -> dict[str, dict]:
             default = _value(call.args[1])
             entry = {'type': 'integer[]' if isinstance(default[0], int) else 'double[]',
                      'default': default, 'range': (None, None), 'read_only': False}
+        elif kind == 'declare_table':      # declare_table(node, PARAMETERS, LIVE)
+            found.update(_table_parameters(module, *(ast.unparse(a) for a in call.args[1:3])))
+            continue
         else:
             continue
         args = call.args if kind == 'array' else call.args[1:]
@@ -328,7 +361,7 @@ def test_trial_results_fields_are_documented(contract):
 
 
 def test_config_event_fields_are_documented(contract):
-    keys = dict_keys('experiment', '_open_bag', 'config')
+    keys = {'event', 'node', 'started'} | {spec.name for spec in PARAMETERS}
     assert keys <= _subsection_fields(contract, 'The trials topic', 'config')
 
 
@@ -355,7 +388,7 @@ def test_trial_records_of_a_run_have_exactly_the_documented_fields(contract, gri
 
 def test_every_verdict_is_documented(contract):
     section = contract['The trials topic']
-    for verdict in VERDICTS:
+    for verdict in Verdict:
         assert f'`{verdict}`' in section, verdict
 
 
