@@ -1,0 +1,346 @@
+"""Plant descriptions (rigid or flexible joint) and their exact sampled models.
+
+Two plants, link-side quantities, SI units (rotational: kg m^2, Nm/rad, Nms/rad):
+
+- :class:`RigidPlant`, the paper's eq. (1): ``I th'' + b th' + k th = tau``.
+- :class:`FlexiblePlant`, a motor and a link coupled by an elastic joint, with an inner
+  joint-torque loop running ``N = torque_rate * period`` times per control period::
+
+      I_m th_m'' = u - k_j (th_m - th_l) - d_j (th_m' - th_l') - b_m th_m'
+      I_l th_l'' =     k_j (th_m - th_l) + d_j (th_m' - th_l') - b_l th_l'
+      u = tau_d + K_T (tau_d - tau_j) - D_T tau_j',   tau_j = k_j (th_m - th_l)
+
+  ``u`` is held over each substep from the state at its start, the wall's command
+  ``tau_d`` over its whole hold; the measured position is ``th_l``.  ``K_T = D_T = 0``
+  is a joint without a torque loop; the inertia the wall sees at low frequency is
+  ``I_l + I_m / (1 + K_T)``.
+
+:func:`sampled_plant` gives the exact discrete model (matrix exponentials of the
+substeps, no integrator) on which :mod:`.general` builds the theory of any such plant.
+A joint-driver parameters YAML (``joint_driver: ros__parameters:``) is a plant file
+(:func:`read_plant_file`); :data:`PLANT_PARAMETERS` lists the parameter names, defaults
+and ranges a node declares, :func:`plant_from_parameters` builds the plant from them.
+"""
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+from scipy.linalg import expm
+
+from .plant import zoh
+
+__all__ = [
+    'PLANT_MODELS', 'PLANT_PARAMETERS', 'FlexiblePlant', 'ParameterSpec', 'Plant', 'PlantFile',
+    'RigidPlant', 'SampledPlant', 'check_plant', 'plant_from_parameters', 'read_plant_file',
+    'sampled_plant', 'substeps',
+]
+
+Array = NDArray[np.float64]
+
+#: Values of the ``plant_model`` parameter.
+PLANT_MODELS = ('rigid', 'flexible')
+#: ``torque_rate * period`` may differ from an integer by this (relative) rounding.
+_INTEGER_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One plant parameter as a node declares it (descriptor and range)."""
+
+    name: str
+    default: float | str
+    low: float | None
+    high: float | None
+    unit: str
+    description: str
+    model: str
+    """``rigid``, ``flexible`` or ``any`` (the ``plant_model`` selector itself)."""
+
+
+#: The plant parameters of the joint driver: name, default, range, unit, meaning.
+PLANT_PARAMETERS = (
+    ParameterSpec('plant_model', 'rigid', None, None, '', 'rigid | flexible', 'any'),
+    ParameterSpec('inertia', 0.19, 1e-9, 1e6, 'kg m^2', 'joint inertia I', 'rigid'),
+    ParameterSpec('damping', 0.0, 0.0, 1e6, 'Nms/rad', 'physical damping b', 'rigid'),
+    ParameterSpec('stiffness', 0.0, 0.0, 1e9, 'Nm/rad', 'physical stiffness k', 'rigid'),
+    ParameterSpec('motor_inertia', 0.1, 1e-9, 1e6, 'kg m^2', 'motor inertia I_m (link side)',
+                  'flexible'),
+    ParameterSpec('link_inertia', 0.19, 1e-9, 1e6, 'kg m^2', 'link inertia I_l', 'flexible'),
+    ParameterSpec('joint_stiffness', 1e4, 1e-6, 1e9, 'Nm/rad', 'joint stiffness k_j',
+                  'flexible'),
+    ParameterSpec('joint_damping', 0.0, 0.0, 1e6, 'Nms/rad', 'joint damping d_j', 'flexible'),
+    ParameterSpec('motor_damping', 0.0, 0.0, 1e6, 'Nms/rad', 'motor damping b_m', 'flexible'),
+    ParameterSpec('link_damping', 0.0, 0.0, 1e6, 'Nms/rad', 'link damping b_l', 'flexible'),
+    ParameterSpec('torque_gain', 0.0, 0.0, 1e3, '1', 'torque loop gain K_T', 'flexible'),
+    ParameterSpec('torque_damping', 0.0, 0.0, 1.0, 's', 'torque loop damping D_T',
+                  'flexible'),
+    ParameterSpec('torque_rate', 3000.0, 1.0, 1e7, 'Hz', 'torque loop rate', 'flexible'),
+)
+_SPECS = {spec.name: spec for spec in PLANT_PARAMETERS}
+
+
+def _checked(name: str, value: object) -> float:
+    """Return ``value`` as float after checking it against its :data:`PLANT_PARAMETERS` range."""
+    spec = _SPECS[name]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f'{name} must be a number, got {value!r}')
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f'{name} must be finite, got {value!r}')
+    if value < spec.low or value > spec.high:
+        raise ValueError(f'{name} must lie in [{spec.low:g}, {spec.high:g}] {spec.unit}, '
+                         f'got {value!r}')
+    return value
+
+
+def _validate(plant: object) -> None:
+    """Check every field of a plant dataclass against its range (in place: float values)."""
+    for field in fields(plant):
+        object.__setattr__(plant, field.name, _checked(field.name, getattr(plant, field.name)))
+
+
+@dataclass(frozen=True)
+class RigidPlant:
+    """The paper's rigid joint, eq. (1): ``I th'' + b th' + k th = tau``.
+
+    Raises ValueError (one line) on a value outside :data:`PLANT_PARAMETERS`.
+    """
+
+    inertia: float
+    damping: float = 0.0
+    stiffness: float = 0.0
+
+    def __post_init__(self):
+        _validate(self)
+
+    @property
+    def low_frequency_inertia(self) -> float:
+        """Inertia seen by the wall at low frequency, kg m^2."""
+        return self.inertia
+
+
+@dataclass(frozen=True)
+class FlexiblePlant:
+    """Motor and link coupled by an elastic joint, with an inner torque loop (module doc).
+
+    Raises ValueError (one line) on a value outside :data:`PLANT_PARAMETERS`.
+    """
+
+    motor_inertia: float
+    link_inertia: float
+    joint_stiffness: float
+    joint_damping: float = 0.0
+    motor_damping: float = 0.0
+    link_damping: float = 0.0
+    torque_gain: float = 0.0
+    torque_damping: float = 0.0
+    torque_rate: float = 3000.0
+
+    def __post_init__(self):
+        _validate(self)
+
+    @property
+    def low_frequency_inertia(self) -> float:
+        """``I_l + I_m / (1 + K_T)``, kg m^2: the inertia the wall sees at low frequency."""
+        return self.link_inertia + self.motor_inertia / (1.0 + self.torque_gain)
+
+
+Plant = RigidPlant | FlexiblePlant
+
+
+def substeps(plant: Plant, period: float) -> int:
+    """Return ``N = torque_rate * period`` (1 for a rigid plant); ValueError if not integer."""
+    if isinstance(period, bool) or not isinstance(period, (int, float)) or not (
+            math.isfinite(period) and period > 0.0):
+        raise ValueError(f'period must be a finite number > 0 s, got {period!r}')
+    if isinstance(plant, RigidPlant):
+        return 1
+    product = plant.torque_rate * period
+    count = round(product)
+    if count < 1 or abs(product - count) > _INTEGER_TOLERANCE * max(1.0, product):
+        raise ValueError(f'torque_rate * period must be an integer >= 1, got '
+                         f'{plant.torque_rate:g} Hz * {period:g} s = {product:g}')
+    return count
+
+
+def check_plant(plant: Plant, period: float) -> str | None:
+    """Return why the plant cannot be sampled at ``period`` (one line), or ``None``."""
+    try:
+        substeps(plant, period)
+    except ValueError as error:
+        return str(error)
+    return None
+
+
+def plant_from_parameters(parameters: Mapping[str, object]) -> Plant:
+    """Build the plant from joint-driver parameters (names of :data:`PLANT_PARAMETERS`).
+
+    ``plant_model`` (default ``rigid``) selects the model; its parameters that are
+    missing take their defaults; parameters of the other model and any other driver
+    parameters are ignored.  Raises ValueError (one line) on a bad value.
+    """
+    model = parameters.get('plant_model', 'rigid')
+    if model not in PLANT_MODELS:
+        raise ValueError(f'plant_model must be one of {", ".join(PLANT_MODELS)}, got {model!r}')
+    kind = RigidPlant if model == 'rigid' else FlexiblePlant
+    values = {field.name: parameters.get(field.name, _SPECS[field.name].default)
+              for field in fields(kind)}
+    return kind(**values)
+
+
+@dataclass(frozen=True)
+class PlantFile:
+    """What a plant file (a joint-driver parameters YAML) says about the plant."""
+
+    plant: Plant
+    period: float
+    """Sampling period ``T``, s (``period``, default 0.001)."""
+    intrinsic_delay_ticks: int
+    """The driver's own loop delay, periods (``intrinsic_delay_ticks``, default 0)."""
+
+
+def _driver_sections(document: object) -> list[Mapping]:
+    """The ``ros__parameters`` that apply to the node ``joint_driver``, wildcards first.
+
+    Keys may be ``joint_driver``, ``/**``, ``/**/joint_driver``, ``/ns/joint_driver`` or a
+    namespace mapping containing one of these (ROS 2 parameter-file rules).
+    """
+    found = []
+
+    def visit(mapping: Mapping, depth: int) -> None:
+        for key, value in mapping.items():
+            if not isinstance(value, Mapping):
+                continue
+            name = str(key).rstrip('/').rsplit('/', 1)[-1]
+            parameters = value.get('ros__parameters')
+            if isinstance(parameters, Mapping) and name in ('joint_driver', '**', '*'):
+                found.append((name != 'joint_driver', parameters))
+            elif depth < 4:
+                visit(value, depth + 1)
+
+    if isinstance(document, Mapping):
+        visit(document, 0)
+    return [parameters for _, parameters in sorted(found, key=lambda item: not item[0])]
+
+
+def read_plant_file(path: str | Path) -> PlantFile:
+    """Read the plant from a joint-driver parameters YAML (``joint_driver: ros__parameters:``).
+
+    Wildcard sections (``/**``) apply first, the driver's own section overrides them.
+    Raises ValueError (one line, naming the file) if it is unreadable, has no driver
+    section or holds a bad value.
+    """
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
+        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise ValueError(f'cannot read plant file {path}: {reason}') from None
+    sections = _driver_sections(document)
+    if not sections:
+        raise ValueError(f'plant file {path}: no joint_driver ros__parameters section')
+    parameters: dict = {}
+    for section in sections:
+        parameters.update(section)
+    try:
+        plant = plant_from_parameters(parameters)
+        period = parameters.get('period', 0.001)
+        substeps(plant, period)
+        ticks = parameters.get('intrinsic_delay_ticks', 0)
+        if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 0:
+            raise ValueError(f'intrinsic_delay_ticks must be an integer >= 0, got {ticks!r}')
+    except ValueError as error:
+        raise ValueError(f'plant file {path}: {error}') from None
+    return PlantFile(plant, float(period), ticks)
+
+
+@dataclass(frozen=True)
+class SampledPlant:
+    """Exact discrete model of a plant under a command held per substep (no integrator).
+
+    The state is ``x = [th, ...]`` with the measured position first (rigid:
+    ``[th, th']``; flexible: ``[th_l, th_m - th_l, th_l', th_m' - th_l']``); one substep
+    of length ``period / substeps`` maps ``x`` to ``phi_step @ x + gamma_step * tau_d``
+    (the inner torque loop included).  ``phi``, ``gamma`` are the whole period.
+    """
+
+    plant: Plant
+    period: float
+    substeps: int
+    phi_step: Array
+    gamma_step: Array
+    phi: Array
+    gamma: Array
+
+    def hold(self, count: int) -> tuple[Array, Array]:
+        """Return ``(Phi, Gamma)`` over ``count`` substeps (``0 <= count <= substeps``)."""
+        phi, gamma = np.eye(self.phi.shape[0]), np.zeros(self.phi.shape[0])
+        for _ in range(count):
+            phi, gamma = self.phi_step @ phi, self.phi_step @ gamma + self.gamma_step
+        return phi, gamma
+
+    def hold_fraction(self, fraction: float) -> tuple[Array, Array]:
+        """``(Phi, Gamma)`` of a hold over the first ``fraction`` of a period (0..1).
+
+        Rigid: exact ZOH over ``fraction * period``.  Flexible: the inner loop reads
+        ``tau_d`` at its substep starts, so a command that changes within a period acts
+        from the next substep on: the hold is ``ceil(fraction * N)`` substeps.
+        """
+        if isinstance(self.plant, RigidPlant):
+            return _rigid_zoh(self.plant, fraction * self.period)
+        return self.hold(self.early_substeps(fraction))
+
+    def early_substeps(self, fraction: float) -> int:
+        """Substeps of a period before a command switching at ``fraction`` takes effect."""
+        return min(self.substeps, math.ceil(fraction * self.substeps - _INTEGER_TOLERANCE))
+
+
+def _rigid_zoh(plant: RigidPlant, dt: float) -> tuple[Array, Array]:
+    """ZOH of the rigid plant over ``dt``; the integrator column exact when ``k = 0``."""
+    phi, gamma = zoh(mass=plant.inertia, damping=plant.damping, stiffness=plant.stiffness,
+                     dt=dt)
+    if plant.stiffness == 0.0:
+        phi[:, 0] = (1.0, 0.0)
+    return phi, gamma
+
+
+def flexible_matrices(plant: FlexiblePlant) -> tuple[Array, Array, Array]:
+    """Return ``(A, B, F)``: ``x' = A x + B u`` and ``u = (1 + K_T) tau_d - F x``.
+
+    State ``x = [th_l, delta, th_l', delta']`` with ``delta = th_m - th_l``.
+    """
+    i_m, i_l = plant.motor_inertia, plant.link_inertia
+    k, d = plant.joint_stiffness, plant.joint_damping
+    b_m, b_l = plant.motor_damping, plant.link_damping
+    link = np.array([0.0, k, -b_l, d]) / i_l  # th_l''
+    motor = np.array([0.0, -k, -b_m, -d - b_m]) / i_m  # th_m'' without u
+    a = np.array([[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0], link, motor - link])
+    b = np.array([0.0, 0.0, 0.0, 1.0 / i_m])
+    f = np.array([0.0, plant.torque_gain * k, 0.0, plant.torque_damping * k])
+    return a, b, f
+
+
+def sampled_plant(plant: Plant, period: float) -> SampledPlant:
+    """Exact discrete model of ``plant`` at ``period`` (s), inner loop included.
+
+    Raises ValueError if ``torque_rate * period`` is not an integer.
+    """
+    count = substeps(plant, period)
+    if isinstance(plant, RigidPlant):
+        phi, gamma = _rigid_zoh(plant, period)
+        return SampledPlant(plant, float(period), 1, phi, gamma, phi, gamma)
+    a, b, f = flexible_matrices(plant)
+    augmented = np.zeros((5, 5))
+    augmented[:4, :4], augmented[:4, 4] = a, b
+    exponential = expm(augmented * (period / count))
+    ad, bd = exponential[:4, :4], exponential[:4, 4]
+    ad[:, 0] = (1.0, 0.0, 0.0, 0.0)  # nothing depends on th_l: an exact integrator
+    step = SampledPlant(plant, float(period), count, ad - np.outer(bd, f),
+                        bd * (1.0 + plant.torque_gain), ad, bd)
+    phi, gamma = step.hold(count)
+    return SampledPlant(plant, float(period), count, step.phi_step, step.gamma_step, phi, gamma)
