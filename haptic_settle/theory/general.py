@@ -112,7 +112,7 @@ class DelayedLoop:
                 np.asarray(beta, dtype=float) * i / t)
 
     def final_value(self, stiffness: ArrayLike, tau0: float = 1.0) -> Array:
-        """Final position ``y_inf = tau0 num(1) / (den(1) + K num(1))``, rad (stable loop)."""
+        """Return the final position (rad), ``tau0 num(1) / (den(1) + K num(1))`` (stable loop)."""
         polys = self.polynomials
         alpha, _ = self.normalized(stiffness, 0.0)
         den_one = polys.a_at(np.array(1.0 + 0j)).real  # factored: exact 0 at an integrator
@@ -239,7 +239,7 @@ def closed_loop_matrix(loop: DelayedLoop, stiffness: ArrayLike, damping: ArrayLi
 
 def sampled_response(loop: DelayedLoop, stiffness: float, damping: float, steps: int,
                      tau0: float = 1.0) -> Array:
-    """Sampled positions ``y_0 .. y_{steps-1}`` (rad) of the step ``tau0`` (Nm) from rest."""
+    """Return the samples ``y_0 .. y_{steps-1}`` (rad) of the step ``tau0`` (Nm) from rest."""
     a, b = closed_loop_matrix(loop, stiffness, damping)
     state, samples = np.zeros(a.shape[-1]), np.empty(steps)
     for k in range(steps):
@@ -298,7 +298,10 @@ def stability_region(loop: DelayedLoop, n_points: int = 512) -> Region:
     try:
         loops = stability._boundary_loops(polys, -line)
     except ValueError as error:
-        raise ValueError(f'{error} (d={loop.delay:g})') from None
+        radius = float(np.abs(polys.plant_poles).max())
+        why = f'; the plant itself is unstable (pole radius {radius:.6g})' if radius > 1.0 \
+            else ''
+        raise ValueError(f'{error} (d={loop.delay:g}){why}') from None
     region = max(loops, key=lambda pieces: stability._winding(
         np.vstack([p.points for p in pieces])))
 
@@ -338,7 +341,7 @@ def stability_region(loop: DelayedLoop, n_points: int = 512) -> Region:
 
 
 def _simulate(a: Array, b: Array, steps: int) -> Array:
-    """Samples ``y_0 .. y_{steps-1}`` of ``s_{k+1} = A s_k + b`` from rest, ``(steps, point)``."""
+    """Return ``y_0 .. y_{steps-1}`` of ``s_{k+1} = A s_k + b`` from rest, ``(steps, point)``."""
     state = np.zeros(b.shape)
     samples = np.empty((steps, b.shape[0]))
     for k in range(steps):

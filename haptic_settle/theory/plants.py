@@ -205,7 +205,7 @@ class PlantFile:
 
 
 def _driver_sections(document: object) -> list[Mapping]:
-    """The ``ros__parameters`` that apply to the node ``joint_driver``, wildcards first.
+    """Return the ``ros__parameters`` that apply to the node ``joint_driver``, wildcards first.
 
     Keys may be ``joint_driver``, ``/**``, ``/**/joint_driver``, ``/ns/joint_driver`` or a
     namespace mapping containing one of these (ROS 2 parameter-file rules).
