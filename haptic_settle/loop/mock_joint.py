@@ -14,7 +14,9 @@ holds still (velocity zero, position frozen) until :meth:`MockJoint.reset`.
 
 Optional realism, all off by default (for robustness tests, never for the exact
 comparison with the theory): Gaussian position noise and encoder quantization of the
-*measured* position, and Coulomb friction in the physics.  Pure Python, no rclpy.
+*measured* position, Coulomb and static friction and torque saturation in the physics.
+The flexible joint (motor, elastic joint, link, inner torque loop) is
+:class:`.flexible_joint.FlexibleMockJoint`.  Pure Python, no rclpy.
 """
 
 import math
@@ -47,6 +49,10 @@ class Realism:
     """Quantization step of the measured position, rad per count."""
     coulomb_friction: float = 0.0
     """Coulomb friction torque, Nm (opposes the motion; sticks below it)."""
+    static_friction: float = 0.0
+    """Breakaway torque at rest, Nm (sticks below the larger of it and the Coulomb torque)."""
+    torque_saturation: float = math.inf
+    """Largest torque the actuator delivers, Nm (clipped, no brake; inf: none)."""
     seed: int = 0
     """Seed of the noise generator (runs stay reproducible)."""
 
@@ -56,7 +62,8 @@ def check_joint(inertia, damping, stiffness, period, limits: SafetyLimits, reali
     values = {'inertia': inertia, 'damping': damping, 'stiffness': stiffness, 'period': period,
               'position_noise': realism.position_noise,
               'encoder_resolution': realism.encoder_resolution,
-              'coulomb_friction': realism.coulomb_friction}
+              'coulomb_friction': realism.coulomb_friction,
+              'static_friction': realism.static_friction}
     for name, value in values.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return f'{name} must be a number, got {value!r}'
@@ -64,6 +71,8 @@ def check_joint(inertia, damping, stiffness, period, limits: SafetyLimits, reali
             return f'{name} must be finite and >= 0, got {value}'
     if inertia <= 0.0 or period <= 0.0:
         return f'inertia and period must be > 0, got {inertia}, {period}'
+    if math.isnan(realism.torque_saturation) or realism.torque_saturation <= 0.0:
+        return f'torque_saturation must be > 0 (inf: none), got {realism.torque_saturation}'
     for name in ('position_limit', 'velocity_limit', 'torque_limit'):
         value = getattr(limits, name)
         if math.isnan(value) or value <= 0.0:
@@ -142,26 +151,35 @@ class MockJoint:
             return
         x, v = self.position, self.velocity
         friction = self.realism.coulomb_friction
-        if friction:
+        breakaway = max(friction, self.realism.static_friction)
+        saturation = self.realism.torque_saturation
+        if saturation < math.inf:
+            torque = min(max(torque, -saturation), saturation)
+        if breakaway:
             # Coulomb friction, held over the tick like the torque: it opposes the velocity
-            # at the tick start; at rest it holds the joint unless |torque| exceeds it.
-            if v == 0.0 and abs(torque) <= friction:
+            # at the tick start; at rest it holds the joint unless |torque| exceeds the
+            # breakaway torque.
+            if v == 0.0 and abs(torque) <= breakaway:
                 return
             torque -= math.copysign(friction, v if v != 0.0 else torque)
         x_next = self._p00 * x + self._p01 * v + self._g0 * torque
         v_next = self._p10 * x + self._p11 * v + self._g1 * torque
-        if friction and v != 0.0 and (v_next > 0.0) != (v > 0.0):
+        if breakaway and v != 0.0 and (v_next > 0.0) != (v > 0.0):
             # Friction stops the joint within the tick; it cannot reverse the motion.  Stop
             # where the (linearly interpolated) velocity reaches zero.
             stop = v / (v - v_next) * self.period
             x_next, v_next = x + 0.5 * v * stop, 0.0
         self.position, self.velocity = x_next, v_next
+        self._check_limits()
+
+    def _check_limits(self) -> None:
+        """Brake if the position or the velocity is beyond its limit (after a step)."""
         limits = self.limits
-        if not abs(x_next) <= limits.position_limit:
-            self.brake(f'position {x_next:.6g} rad exceeds position_limit '
+        if not abs(self.position) <= limits.position_limit:
+            self.brake(f'position {self.position:.6g} rad exceeds position_limit '
                        f'{limits.position_limit:g} rad')
-        elif not abs(v_next) <= limits.velocity_limit:
-            self.brake(f'velocity {v_next:.6g} rad/s exceeds velocity_limit '
+        elif not abs(self.velocity) <= limits.velocity_limit:
+            self.brake(f'velocity {self.velocity:.6g} rad/s exceeds velocity_limit '
                        f'{limits.velocity_limit:g} rad/s')
 
     def measured_position(self) -> float:
