@@ -14,6 +14,7 @@ from haptic_settle.theory.general import (
     sampled_response,
     stability_region,
 )
+from haptic_settle.theory.optimum import discrete_optimum as rigid_discrete_optimum
 from haptic_settle.theory.plants import FlexiblePlant, RigidPlant
 from haptic_settle.theory.settling import discrete_settling_cost, settling_costs_flat
 from haptic_settle.theory.stability import stability_region as rigid_region
@@ -57,11 +58,11 @@ def test_rigid_costs_are_todays(delay):
     assert np.isfinite(costs).mean() > 0.5
 
 
-@pytest.mark.parametrize('delay, best', [(2, 15.0), (7, 40.0)])
+@pytest.mark.parametrize('delay, best', [(1, 10.0), (2, 15.0), (3, 20.0), (7, 40.0)])
 def test_rigid_discrete_optimum_is_todays(delay, best):
     loop = delayed_loop(RigidPlant(INERTIA), delay, PERIOD)
     found = discrete_optimum(loop)
-    assert found.discrete_cost == best
+    assert found.discrete_cost == best == rigid_discrete_optimum(delay).discrete_cost
     alpha, beta = loop.normalized(found.K, found.B)
     assert settling_costs_flat(np.array([alpha]), np.array([beta]), delay, 0.02,
                                discrete=True)[0] == best

@@ -56,12 +56,15 @@ _CHUNK = 2 ** 21
 #: Grid of the optimum search (the paper's 251, footnote 1) and its nested coarse grids.
 _RESOLUTION = 251
 _COARSE = (11, 51)
-#: Refinement of the discrete optimum: rounds, points per axis, seeds per round, and the
-#: costs above the best whose cells are refined too (the optimal islands are small).
-_ROUNDS = 4
-_LOCAL = 21
-_SEEDS = 24
+#: Refinement of the discrete optimum: costs above the best whose cells are surveyed, and
+#: points per axis and half width (cells) of the survey; then rounds, points per axis
+#: and seeds per round of the local grids (the optimal islands are small).
 _SLACK = 1.0
+_SURVEY = 9
+_SURVEY_SPAN = 1.0
+_ROUNDS = 3
+_LOCAL = 21
+_SEEDS = 8
 
 
 @dataclass(frozen=True)
@@ -476,15 +479,39 @@ class DiscreteOptimum(Record):
     discrete_cost: float
 
 
+def _refine(loop: DelayedLoop, points: tuple[Array, Array, Array], cell: tuple[float, float],
+            seeds: NDArray[np.int64], count: int, span: float, threshold: float
+            ) -> tuple[tuple[Array, Array, Array], tuple[float, float]]:
+    """Evaluate ``count``^2 grids over ``+-span`` cells around the points ``seeds``.
+
+    Returns the seeds with the new points and their costs, and the new cell size.
+    """
+    stiffness, damping, costs = points
+    offsets = np.linspace(-span, span, count)
+    local_k, local_b = (q.ravel() for q in np.broadcast_arrays(
+        stiffness[seeds, None, None] + cell[0] * offsets[None, None, :],
+        damping[seeds, None, None] + cell[1] * offsets[None, :, None]))
+    local = discrete_costs(loop, local_k, local_b, threshold,
+                           cap=float(np.min(costs[seeds])) + 0.5)
+    local[np.isnan(local)] = np.inf
+    points = (np.append(stiffness[seeds], local_k), np.append(damping[seeds], local_b),
+              np.append(costs[seeds], local))
+    return points, (2.0 * span * cell[0] / (count - 1), 2.0 * span * cell[1] / (count - 1))
+
+
 def discrete_optimum(loop: DelayedLoop, threshold: float = 0.02) -> DiscreteOptimum:
     """Gains with the least ``C*``: the paper's grid, then finer grids around the best cells.
 
     As :func:`.optimum.discrete_optimum`: the 251 x 251 grid over the region's bounding
-    box (hopeless points pruned by the bounds of nested coarse grids), then
-    ``_ROUNDS`` rounds of ``_LOCAL``^2 grids over the cells around the best points.
-    Without a continuous optimum to seed it, every cell whose cost is within
-    ``_SLACK`` samples of the best is refined too (the optimal islands lie next to
-    the near-optimal ones, about 0.5 % of the gains across).
+    box, with the hopeless points pruned by the bounds of nested coarse grids.  Without
+    a continuous optimum to seed the refinement, the cells around every grid point
+    within ``_SLACK`` samples of the best are first surveyed at a quarter cell
+    (``_SURVEY``^2 points over +-``_SURVEY_SPAN`` cells): the optimal islands are thin
+    bands, a tenth of a cell wide, along the edge between the best grid cost and a
+    worse one, which the grid alone misses (d = 1, 3, 5, 8 for the rigid plant).  Then
+    ``_ROUNDS`` rounds of ``_LOCAL``^2 grids refine the cells around the ``_SEEDS``
+    best points.  For the rigid plant this finds :func:`.optimum.discrete_optimum`'s
+    ``C*`` at d = 0..8.
     """
     validate_threshold(threshold)
     box = stability_region(loop).bounding_box
@@ -494,24 +521,20 @@ def discrete_optimum(loop: DelayedLoop, threshold: float = 0.02) -> DiscreteOpti
     for size in (*_COARSE, _RESOLUTION):
         step = (_RESOLUTION - 1) // (size - 1)
         k, b = (q.ravel() for q in np.meshgrid(stiffness[::step], damping[::step]))
-        costs = discrete_costs(loop, k, b, threshold, cap=cap + _SLACK)
-        costs[~(costs < cap + _SLACK)] = np.inf
+        costs = discrete_costs(loop, k, b, threshold, cap=cap + _SLACK + 0.5)
+        costs[~(costs <= cap + _SLACK)] = np.inf  # lower bounds, unproven (NaN)
         if np.isfinite(costs).any():
             cap = float(np.min(costs))
     if not np.isfinite(cap):
         raise ValueError(f'no settling gains found for delay {loop.delay!r}')
-    dk, db = stiffness[1] - stiffness[0], damping[1] - damping[0]
-    offsets = np.linspace(-1.0, 1.0, _LOCAL)
+    points = (k, b, costs)
+    cell = (stiffness[1] - stiffness[0], damping[1] - damping[0])
+    points, cell = _refine(loop, points, cell, np.flatnonzero(costs <= cap + _SLACK), _SURVEY,
+                           _SURVEY_SPAN, threshold)
     for _ in range(_ROUNDS):
-        best = np.min(costs)
+        costs = points[2]
         order = np.argsort(costs, kind='stable')
-        seeds = order[costs[order] <= best + _SLACK][:_SEEDS]
-        local_k = (k[seeds, None, None] + dk * offsets[None, None, :]).ravel()
-        local_b = (b[seeds, None, None] + db * offsets[None, :, None]).ravel()
-        local = discrete_costs(loop, local_k, local_b, threshold, cap=best + _SLACK + 0.5)
-        local[np.isnan(local)] = np.inf
-        k, b = np.append(k[seeds], local_k), np.append(b[seeds], local_b)
-        costs = np.append(costs[seeds], local)
-        dk, db = dk / (_LOCAL - 1) * 2.0, db / (_LOCAL - 1) * 2.0
-    i = int(np.argmin(costs))
-    return DiscreteOptimum(float(k[i]), float(b[i]), float(costs[i]))
+        seeds = order[costs[order] == costs[order[0]]][:_SEEDS]
+        points, cell = _refine(loop, points, cell, seeds, _LOCAL, 1.0, threshold)
+    i = int(np.argmin(points[2]))
+    return DiscreteOptimum(float(points[0][i]), float(points[1][i]), float(points[2][i]))
