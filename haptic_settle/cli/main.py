@@ -12,6 +12,7 @@ import sys
 
 COMMAND_MODULES = (
     'haptic_settle.cli.theory',
+    'haptic_settle.cli.plant',
     'haptic_settle.cli.analyze',
     'haptic_settle.cli.bringup',
     'haptic_settle.cli.demo',

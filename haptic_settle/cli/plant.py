@@ -1,0 +1,159 @@
+"""Theory of a plant file on the command line: ``stability``, ``design`` and ``cost --plant``.
+
+A plant file is a joint-driver parameters YAML (:func:`.theory.plants.read_plant_file`,
+rigid or flexible joint).  ``--plant FILE`` on ``stability`` and ``design`` switches them
+from the normalized rigid model to the theory of that plant
+(:mod:`haptic_settle.theory.general`), in physical units (K in Nm/rad, B in Nms/rad,
+costs in samples); ``cost`` gives the exact ``C*`` of one gain pair.  ``--json`` prints
+one object with fixed keys: ``K_max``, ``B_max``, ``boundary`` (stability); ``K_opt``,
+``B_opt``, ``discrete_settling_samples``, ``K_max``, ``B_max`` (design); ``stable``,
+``Cstar`` (cost; null when unstable or not settled).
+"""
+
+import argparse
+import math
+from collections.abc import Callable
+from dataclasses import asdict
+
+from haptic_settle.theory.general import (
+    delayed_loop,
+    discrete_cost,
+    discrete_optimum,
+    is_stable,
+    stability_region,
+)
+from haptic_settle.theory.plants import RigidPlant, read_plant_file
+
+from .theory import THRESHOLD_HELP, _emit, _number, _table, _threshold
+
+__all__ = ['register']
+
+_PLANT_HELP = 'plant file: a joint-driver parameters YAML (plant_model rigid or flexible)'
+
+
+def _loop(args: argparse.Namespace) -> tuple[dict, object]:
+    """Return the plant summary and the delayed loop of ``--plant`` at ``--delay-samples``."""
+    if args.delay_samples is None:
+        raise ValueError('give --delay-samples D (the loop delay in sampling periods)')
+    delay = _number(args.delay_samples, '--delay-samples', minimum=0.0)
+    found = read_plant_file(args.plant)
+    loop = delayed_loop(found.plant, delay, found.period)
+    model = 'rigid' if isinstance(found.plant, RigidPlant) else 'flexible'
+    summary = {'plant_file': str(args.plant), 'plant_model': model,
+               'plant': asdict(found.plant), 'period': found.period,
+               'intrinsic_delay_ticks': found.intrinsic_delay_ticks, 'delay_samples': delay,
+               'effective_delay': loop.effective_delay,
+               'low_frequency_inertia': found.plant.low_frequency_inertia}
+    return summary, loop
+
+
+def _plant_stability(args: argparse.Namespace) -> int:
+    summary, loop = _loop(args)
+    region = stability_region(loop)
+    payload = {**summary, 'K_max': region.K_max, 'B_at_K_max': region.B_at_K_max,
+               'B_max': region.B_max, 'bounding_box': list(region.bounding_box),
+               'boundary': region.boundary.tolist()}
+
+    def text() -> str:
+        rows = [('delay d', loop.delay, 'periods'), ('K_max', region.K_max, 'Nm/rad'),
+                ('B at K_max', region.B_at_K_max, 'Nms/rad'), ('B_max', region.B_max, 'Nms/rad')]
+        step = max(1, (len(region.boundary) - 1) // 16)
+        points = _table(region.boundary[::step].tolist(), header=('K Nm/rad', 'B Nms/rad'))
+        return (f'{summary["plant_model"]} plant from {args.plant}\n{_table(rows)}\n\nboundary: '
+                f'{len(region.boundary)} points, 1 in {step} shown (--json gives all)\n{points}')
+
+    return _emit(args, payload, text)
+
+
+def _cost(args: argparse.Namespace) -> int:
+    summary, loop = _loop(args)
+    stiffness = _number(args.K, '--K')
+    damping = _number(args.B, '--B')
+    threshold = _threshold(args.threshold)
+    stable = bool(is_stable(loop, stiffness, damping))
+    cost = discrete_cost(loop, stiffness, damping, threshold) if stable else math.inf
+    payload = {**summary, 'K': stiffness, 'B': damping, 'threshold': threshold,
+               'stable': stable, 'Cstar': cost if math.isfinite(cost) else None,
+               'final_value_per_Nm': float(loop.final_value(stiffness)) if stable else None}
+
+    def text() -> str:
+        return _table([('K', stiffness, 'Nm/rad'), ('B', damping, 'Nms/rad'),
+                       ('delay d', loop.delay, 'periods'), ('stable', str(stable), ''),
+                       ('C*', cost, 'samples')])
+
+    return _emit(args, payload, text)
+
+
+def _plant_design(args: argparse.Namespace) -> int:
+    manual = [name for name in ('mass', 'rate', 'delay_ms', 'from_bag')
+              if getattr(args, name) is not None]
+    if manual:
+        raise ValueError(f'give either --plant or --{manual[0].replace("_", "-")}, not both')
+    summary, loop = _loop(args)
+    threshold = _threshold(args.threshold)
+    region = stability_region(loop)
+    best = discrete_optimum(loop, threshold)
+    payload = {**summary, 'threshold': threshold, 'K_opt': best.K, 'B_opt': best.B,
+               'discrete_settling_samples': best.discrete_cost,
+               'discrete_settling_time_s': best.discrete_cost * loop.period,
+               'K_max': region.K_max, 'B_max': region.B_max}
+
+    def text() -> str:
+        units = {'K_opt': 'Nm/rad', 'B_opt': 'Nms/rad', 'K_max': 'Nm/rad', 'B_max': 'Nms/rad',
+                 'discrete_settling_samples': 'samples', 'discrete_settling_time_s': 's',
+                 'period': 's', 'delay_samples': 'periods', 'effective_delay': 'periods',
+                 'low_frequency_inertia': 'kg m^2'}
+        return _table([(key, value, units.get(key, '')) for key, value in payload.items()
+                       if not isinstance(value, dict | list)])
+
+    return _emit(args, payload, text)
+
+
+def _with_plant(original: Callable[[argparse.Namespace], int],
+                variant: Callable[[argparse.Namespace], int]
+                ) -> Callable[[argparse.Namespace], int]:
+    """Run ``variant`` when ``--plant`` is given, else ``original``."""
+    def run(args: argparse.Namespace) -> int:
+        return variant(args) if args.plant is not None else original(args)
+    return run
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``cost`` and the ``--plant`` option of ``stability`` and ``design``.
+
+    Runs after :func:`haptic_settle.cli.theory.register` (``--plant`` extends its parsers).
+    """
+    parser = subparsers.add_parser(
+        'cost', help='exact discrete settling cost C* of one gain pair on a plant file',
+        description='Stability and the exact discrete settling cost C* (samples) of the '
+                    'virtual wall K, B on the plant of a joint-driver parameters YAML.')
+    parser.add_argument('--plant', required=True, metavar='FILE', help=_PLANT_HELP)
+    parser.add_argument('--delay-samples', required=True, metavar='D',
+                        help='loop delay d (sampling periods)')
+    parser.add_argument('--K', required=True, metavar='K', help='wall stiffness K (Nm/rad)')
+    parser.add_argument('--B', required=True, metavar='B', help='wall damping B (Nms/rad)')
+    parser.add_argument('--threshold', default='0.02', metavar='P',
+                        help=THRESHOLD_HELP + ' (default 2%%)')
+    parser.add_argument('--json', action='store_true', help='print one JSON object')
+    parser.set_defaults(func=_cost)
+
+    stability = subparsers.choices['stability']
+    stability.add_argument('--plant', metavar='FILE',
+                           help=_PLANT_HELP + '; with --delay-samples instead of --delay')
+    stability.add_argument('--delay-samples', metavar='D',
+                           help='loop delay d (sampling periods) of --plant')
+    for action in stability._actions:  # --delay is not needed with --plant
+        if action.dest == 'delay':
+            action.required = False
+    original = stability.get_default('func')
+
+    def rigid(args: argparse.Namespace) -> int:
+        if args.delay is None:
+            raise ValueError('give --delay D (or --plant FILE --delay-samples D)')
+        return original(args)
+
+    stability.set_defaults(func=_with_plant(rigid, _plant_stability))
+    design = subparsers.choices['design']
+    design.add_argument('--plant', metavar='FILE',
+                        help=_PLANT_HELP + '; with --delay-samples: the discrete optimum')
+    design.set_defaults(func=_with_plant(design.get_default('func'), _plant_design))

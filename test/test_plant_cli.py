@@ -1,0 +1,97 @@
+"""The plant-file sub-commands of ``haptic-settle`` (stability, cost, design --plant)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from haptic_settle.theory.general import (
+    closed_loop_poles,
+    delayed_loop,
+    discrete_cost,
+    stability_region,
+)
+from haptic_settle.theory.plants import FlexiblePlant, RigidPlant
+
+SCRIPT = Path(sys.executable).with_name('haptic-settle')
+FLEXIBLE = dict(motor_inertia=0.1, link_inertia=0.09, joint_stiffness=1e4, joint_damping=2.0,
+                motor_damping=0.3, link_damping=0.1, torque_gain=1.5, torque_damping=0.002,
+                torque_rate=3000.0)
+
+
+def run(*args, timeout=120):
+    return subprocess.run([str(SCRIPT), *args], capture_output=True, text=True,
+                          timeout=timeout, check=False)
+
+
+def run_json(*args):
+    result = run(*args, '--json')
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)
+
+
+@pytest.fixture
+def plant_file(tmp_path):
+    path = tmp_path / 'flexible.yaml'
+    lines = [f'    {name}: {value!r}' for name, value in FLEXIBLE.items()]
+    path.write_text('joint_driver:\n  ros__parameters:\n    plant_model: flexible\n'
+                    '    period: 0.001\n' + '\n'.join(lines) + '\n')
+    return path
+
+
+def test_stability_of_a_plant_file(plant_file):
+    payload = run_json('stability', '--plant', str(plant_file), '--delay-samples', '2')
+    region = stability_region(delayed_loop(FlexiblePlant(**FLEXIBLE), 2, 1e-3))
+    assert payload['plant_model'] == 'flexible'
+    assert payload['K_max'] == pytest.approx(region.K_max, rel=1e-12)
+    assert payload['B_max'] == pytest.approx(region.B_max, rel=1e-12)
+    boundary = np.array(payload['boundary'])
+    loop = delayed_loop(FlexiblePlant(**FLEXIBLE), 2, 1e-3)
+    radius = np.abs(closed_loop_poles(loop, boundary[:, 0], boundary[:, 1])).max(axis=-1)
+    np.testing.assert_allclose(radius, 1.0, atol=1e-7)
+
+
+def test_rigid_plant_file_gives_todays_k_max():
+    payload = run_json('stability', '--plant', 'config/mock.yaml', '--delay-samples', '2')
+    assert payload['K_max'] == pytest.approx(11861.8, abs=0.05)
+    assert payload['plant'] == {'inertia': 0.19, 'damping': 0.0, 'stiffness': 0.0}
+    assert run('stability', '--delay', '2').returncode == 0  # the rigid command unchanged
+
+
+def test_cost_of_a_gain_pair(plant_file):
+    loop = delayed_loop(FlexiblePlant(**FLEXIBLE), 2, 1e-3)
+    payload = run_json('cost', '--plant', str(plant_file), '--delay-samples', '2',
+                       '--K', '1500', '--B', '15')
+    assert payload['stable'] is True
+    assert payload['Cstar'] == discrete_cost(loop, 1500.0, 15.0)
+    payload = run_json('cost', '--plant', str(plant_file), '--delay-samples', '2',
+                       '--K', '9000', '--B', '15')
+    assert payload['stable'] is False and payload['Cstar'] is None
+
+
+def test_design_of_a_plant_file(plant_file):
+    payload = run_json('design', '--plant', str(plant_file), '--delay-samples', '2')
+    assert {'K_opt', 'B_opt', 'discrete_settling_samples', 'K_max', 'B_max'} <= payload.keys()
+    loop = delayed_loop(FlexiblePlant(**FLEXIBLE), 2, 1e-3)
+    assert discrete_cost(loop, payload['K_opt'], payload['B_opt']) \
+        == payload['discrete_settling_samples']
+    rigid = delayed_loop(RigidPlant(0.19), 2, 1e-3)
+    assert payload['K_max'] < stability_region(rigid).K_max
+
+
+@pytest.mark.parametrize('args, words', [
+    (('stability',), 'give --delay D'),
+    (('stability', '--plant', 'nowhere.yaml', '--delay-samples', '2'), 'cannot read plant'),
+    (('stability', '--plant', 'config/mock.yaml'), 'give --delay-samples'),
+    (('cost', '--plant', 'config/mock.yaml', '--delay-samples', '-1', '--K', '1', '--B', '1'),
+     '--delay-samples must be >= 0'),
+    (('design', '--plant', 'config/mock.yaml', '--delay-samples', '2', '--mass', '1'),
+     'not both'),
+])
+def test_bad_input_is_one_line(args, words):
+    result = run(*args)
+    assert result.returncode == 2
+    assert words in result.stderr and len(result.stderr.strip().splitlines()) == 1
