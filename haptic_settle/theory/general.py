@@ -146,6 +146,22 @@ def _numerator(phi: Array, charpoly: Array, g: Array) -> Array:
                      for k in range(size)])
 
 
+def _split(plant: SampledPlant, delay: float) -> tuple[int, float, float]:
+    """Return ``(n, f, effective delay)`` of ``d = n + f`` on the plant's switching grid.
+
+    With an inner loop the command acts from the next substep on: ``f`` is kept as
+    given (:meth:`.plants.SampledPlant.hold_fraction` rounds it), but becomes 0 or moves
+    ``n`` up when it rounds to a whole period.
+    """
+    whole, fraction = split_delay(delay)
+    if plant.substeps == 1 or not fraction:
+        return whole, fraction, whole + fraction
+    early = plant.early_substeps(fraction)
+    if early == plant.substeps:
+        return whole + 1, 0.0, whole + 1.0
+    return whole, fraction if early else 0.0, whole + early / plant.substeps
+
+
 def delayed_loop(plant: Plant | SampledPlant, delay: float, period: float | None = None
                  ) -> DelayedLoop:
     """Build the loop of ``plant`` (a plant and ``period``, or a sampled plant) at delay ``d``.
@@ -162,21 +178,11 @@ def delayed_loop(plant: Plant | SampledPlant, delay: float, period: float | None
         if period is None:
             raise ValueError('give the sampling period of the plant')
         plant = sampled_plant(plant, period)
-    whole, fraction = split_delay(delay)
-    early_steps = plant.early_substeps(fraction) if fraction else 0
-    if plant.substeps > 1 or early_steps == 0:  # substep grid: the switch on a substep
-        effective = whole + early_steps / plant.substeps
-        if early_steps == plant.substeps:
-            whole, fraction = whole + 1, 0.0
-        elif early_steps == 0:
-            fraction = 0.0
-    else:
-        effective = whole + fraction
+    whole, fraction, effective = _split(plant, delay)
     size = plant.phi.shape[0]
     if fraction:
         phi_early, gamma_early = plant.hold_fraction(fraction)
-        phi_late, g_late = (plant.hold(plant.substeps - early_steps) if plant.substeps > 1
-                            else _late_hold(plant, fraction))
+        phi_late, g_late = plant.hold_after(fraction)
         g_early = phi_late @ gamma_early
     else:
         g_late, g_early = plant.gamma, np.zeros(size)
@@ -198,12 +204,6 @@ def delayed_loop(plant: Plant | SampledPlant, delay: float, period: float | None
         num=num, den=den, plant_poles=poles)
     return DelayedLoop(plant, float(delay), float(effective), whole, bool(fraction), g_late,
                        g_early, float(inertia), polynomials)
-
-
-def _late_hold(plant: SampledPlant, fraction: float) -> tuple[Array, Array]:
-    """Hold over the rest ``1 - f`` of a period of a plant without substeps."""
-    from .plants import _rigid_zoh
-    return _rigid_zoh(plant.plant, (1.0 - fraction) * plant.period)
 
 
 def closed_loop_matrix(loop: DelayedLoop, stiffness: ArrayLike, damping: ArrayLike

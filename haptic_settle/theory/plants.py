@@ -285,7 +285,7 @@ class SampledPlant:
         return phi, gamma
 
     def hold_fraction(self, fraction: float) -> tuple[Array, Array]:
-        """``(Phi, Gamma)`` of a hold over the first ``fraction`` of a period (0..1).
+        """Return ``(Phi, Gamma)`` of a hold over the first ``fraction`` of a period (0..1).
 
         Rigid: exact ZOH over ``fraction * period``.  Flexible: the inner loop reads
         ``tau_d`` at its substep starts, so a command that changes within a period acts
@@ -294,6 +294,12 @@ class SampledPlant:
         if isinstance(self.plant, RigidPlant):
             return _rigid_zoh(self.plant, fraction * self.period)
         return self.hold(self.early_substeps(fraction))
+
+    def hold_after(self, fraction: float) -> tuple[Array, Array]:
+        """Return ``(Phi, Gamma)`` of the rest of the period after :meth:`hold_fraction`."""
+        if isinstance(self.plant, RigidPlant):
+            return _rigid_zoh(self.plant, (1.0 - fraction) * self.period)
+        return self.hold(self.substeps - self.early_substeps(fraction))
 
     def early_substeps(self, fraction: float) -> int:
         """Substeps of a period before a command switching at ``fraction`` takes effect."""
