@@ -113,6 +113,7 @@ def _with_plant(original: Callable[[argparse.Namespace], int],
                 variant: Callable[[argparse.Namespace], int]
                 ) -> Callable[[argparse.Namespace], int]:
     """Run ``variant`` when ``--plant`` is given, else ``original``."""
+
     def run(args: argparse.Namespace) -> int:
         return variant(args) if args.plant is not None else original(args)
     return run
