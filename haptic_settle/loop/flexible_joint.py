@@ -77,11 +77,15 @@ class FlexibleMockJoint(MockJoint):
         self.plant = plant
         self._substeps = count
         h = period / count
-        self._ad, self._bd = _open_loop(plant, h)
+        ad, bd = _open_loop(plant, h)
+        # Python floats: x_next = Ad x + Bd u in scalar products (no array overhead).
+        self._rows = tuple(zip(*ad.T.tolist(), bd.tolist(), strict=True))
         # Motor stuck: the link alone on the joint spring, driven by k_j th_m.
-        self._stuck_phi, self._stuck_gamma = zoh(
+        stuck_phi, stuck_gamma = zoh(
             mass=plant.link_inertia, damping=plant.joint_damping + plant.link_damping,
             stiffness=plant.joint_stiffness, dt=h)
+        self._stuck = tuple(zip(*stuck_phi.T.tolist(),
+                                (stuck_gamma * plant.joint_stiffness).tolist(), strict=True))
         self.motor_position = self.initial_position
         self.motor_velocity = 0.0
 
@@ -96,7 +100,7 @@ class FlexibleMockJoint(MockJoint):
         self.motor_position = self.initial_position
         self.motor_velocity = 0.0
 
-    def _motor_torque(self, torque: float, state: np.ndarray) -> float:
+    def _motor_torque(self, torque: float, state: tuple[float, ...]) -> float:
         """Return the torque loop's ``u`` for the held command ``torque`` (Nm), saturated."""
         plant = self.plant
         joint_torque = plant.joint_stiffness * (state[0] - state[1])
@@ -106,26 +110,32 @@ class FlexibleMockJoint(MockJoint):
         saturation = self.realism.torque_saturation
         return min(max(u, -saturation), saturation)
 
-    def _substep(self, u: float, state: np.ndarray) -> np.ndarray:
+    def _advance(self, u: float, state: tuple[float, ...]) -> list[float]:
+        """Return the exact substep of the motor/link dynamics under the held torque ``u``."""
+        th_m, th_l, w_m, w_l = state
+        return [a * th_m + b * th_l + c * w_m + d * w_l + g * u
+                for a, b, c, d, g in self._rows]
+
+    def _substep(self, u: float, state: tuple[float, ...]) -> list[float]:
         """Advance one substep under the motor torque ``u`` with friction (if any)."""
         realism = self.realism
         friction = realism.coulomb_friction
         breakaway = max(friction, realism.static_friction)
         if not breakaway:
-            return self._ad @ state + self._bd * u
+            return self._advance(u, state)
         plant = self.plant
         w_m = state[2]
         if w_m == 0.0:
             net = (u - plant.joint_stiffness * (state[0] - state[1])
                    + plant.joint_damping * state[3])
             if abs(net) <= breakaway:  # stuck: the link alone moves
-                link = self._stuck_phi @ state[[1, 3]] \
-                    + self._stuck_gamma * plant.joint_stiffness * state[0]
-                return np.array([state[0], link[0], 0.0, link[1]])
+                link = [a * state[1] + b * state[3] + g * state[0]
+                        for a, b, g in self._stuck]
+                return [state[0], link[0], 0.0, link[1]]
             u -= math.copysign(friction, net)
         else:
             u -= math.copysign(friction, w_m)
-        after = self._ad @ state + self._bd * u
+        after = self._advance(u, state)
         if w_m != 0.0 and (after[2] > 0.0) != (w_m > 0.0):
             after[2] = 0.0  # friction stops the motor; it cannot reverse it
         return after
@@ -138,12 +148,10 @@ class FlexibleMockJoint(MockJoint):
         """
         if self.braked:
             return
-        state = np.array([self.motor_position, self.position, self.motor_velocity,
-                          self.velocity])
+        state = (self.motor_position, self.position, self.motor_velocity, self.velocity)
         for _ in range(self._substeps):
             state = self._substep(self._motor_torque(torque, state), state)
-        self.motor_position, self.position, self.motor_velocity, self.velocity = (
-            float(q) for q in state)
+        self.motor_position, self.position, self.motor_velocity, self.velocity = state
         self._check_limits()
 
 def make_joint(plant: Plant, period: float = 1e-3, initial_position: float = 0.0,
