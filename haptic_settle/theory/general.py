@@ -49,6 +49,10 @@ _MARGIN = 1e-9
 #: First backward scan window (periods, doubling) and its maximum.
 _WINDOW = 16
 _MAX_WINDOW = 2 ** 16
+#: Periods of a window evaluated from one ``exp`` of the poles by multiplication.
+_SEGMENT = 16
+#: Complex numbers per block of a modal window evaluation (memory bound).
+_BLOCK = 2 ** 22
 #: Longest horizon scanned with the recursion where the modal form does not fit.
 _DIRECT_LIMIT = 2 ** 16
 #: Matrix entries per chunk of points (memory bound).
@@ -362,10 +366,38 @@ def _last_exit(deviation: Array, band: Array) -> NDArray[np.int64]:
 
 def _modal_window(coefficients: NDArray[np.complex128], log_poles: NDArray[np.complex128],
                   first: NDArray[np.int64], width: int) -> Array:
-    """``sum_i c_i lambda_i^k`` for ``k = first .. first + width - 1``, ``(width, point)``."""
-    k = first[None, :] + np.arange(width)[:, None]
-    return np.einsum('mp,kmp->kp', coefficients, np.exp(k[:, None, :] * log_poles[None]),
-                     optimize=False).real
+    """``sum_i c_i lambda_i^k`` for ``k = first .. first + width - 1``, ``(width, point)``.
+
+    ``lambda^k`` from ``exp`` at the start of every segment of ``_SEGMENT`` periods, by
+    multiplication within it (rounding stays ~1e-15).
+    """
+    segments = -(-width // _SEGMENT)
+    starts = first[None, :] + _SEGMENT * np.arange(segments)[:, None]
+    terms = coefficients[None] * np.exp(starts[:, None, :] * log_poles[None])
+    poles = np.exp(log_poles)[None]
+    values = np.empty((segments, _SEGMENT, first.size))
+    for j in range(_SEGMENT):
+        np.sum(terms.real, axis=1, out=values[:, j])
+        terms *= poles
+    return values.reshape(segments * _SEGMENT, first.size)[:width]
+
+
+def _window_exits(coefficients: NDArray[np.complex128], log_poles: NDArray[np.complex128],
+                  band: Array, first: NDArray[np.int64], count: NDArray[np.int64]
+                  ) -> NDArray[np.int64]:
+    """Last sample outside the band among ``first_i .. first_i + count_i - 1`` (offset, -1).
+
+    Blocks of points keep the modal terms under ``_BLOCK`` complex numbers.
+    """
+    found = np.empty(first.size, dtype=np.int64)
+    width = int(count.max())
+    rows = max(1, _BLOCK // (-(-width // _SEGMENT) * _SEGMENT * coefficients.shape[0]))
+    for block in np.array_split(np.arange(first.size), -(-first.size // rows)):
+        values = _modal_window(coefficients[:, block], log_poles[:, block], first[block],
+                               int(count[block].max()))
+        values[np.arange(values.shape[0])[:, None] >= count[block][None]] = 0.0
+        found[block] = _last_exit(values, band[block])
+    return found
 
 
 def _exact(a: Array, b: Array, final: Array, band: Array) -> Array:
@@ -385,10 +417,8 @@ def _exact(a: Array, b: Array, final: Array, band: Array) -> Array:
     todo, end, window = np.flatnonzero(proven), horizon[proven], _WINDOW
     while todo.size:
         first = np.maximum(end - window, 0)
-        values = _modal_window(coefficients[:, todo], log_poles[:, todo], first,
-                               int((end - first).max()))
-        values[np.arange(values.shape[0])[:, None] >= (end - first)[None]] = 0.0
-        found = _last_exit(values, band[todo])
+        found = _window_exits(coefficients[:, todo], log_poles[:, todo], band[todo], first,
+                              end - first)
         exit_[todo[found >= 0]] = (first + found)[found >= 0]
         more = (found < 0) & (first > 0)
         todo, end, window = todo[more], first[more], min(2 * window, _MAX_WINDOW)
