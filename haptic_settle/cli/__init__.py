@@ -2,6 +2,7 @@
 
 - :mod:`.main`: the entry point, which registers every sub-command.
 - :mod:`.theory`: ``optimum``, ``stability``, ``rule``, ``design``, ``figures``.
+- :mod:`.plant`: ``cost`` and ``--plant FILE`` on ``stability`` and ``design``.
 - :mod:`.analyze`: ``analyze BAG``.
 - :mod:`.bringup`: ``bringup``, the launch-free way to start the loop.
 - :mod:`.demo`: ``demo``, the main job on the built-in mock.

@@ -4,4 +4,6 @@
   excitation torque, with gain validation.
 - :mod:`.delay_line`: the delay injection, a FIFO of ``delay_ticks`` samples.
 - :mod:`.mock_joint`: the mock joint's physics (exact ZOH step), realism and safety limits.
+- :mod:`.flexible_joint`: the flexible mock joint (motor, elastic joint, link, inner
+  torque loop, exact substeps) and ``make_joint`` for either plant.
 """
