@@ -165,12 +165,18 @@ def test_stiff_joint_approaches_the_rigid_plant():
     assert region.B_max == pytest.approx(rigid.B_max, rel=1e-3)
 
 
-def test_flexible_optimum_is_a_verified_island():
-    loop = delayed_loop(PLANTS[0], 2, PERIOD)
+@pytest.mark.parametrize('delay, resolution', [(2, 101), (5, 701)])
+def test_flexible_optimum_is_a_verified_island(delay, resolution):
+    loop = delayed_loop(PLANTS[0], delay, PERIOD)
     found = discrete_optimum(loop)
     assert discrete_costs(loop, found.K, found.B) == found.discrete_cost
-    stiffness, damping, costs = cost_map(loop, resolution=101)
-    assert found.discrete_cost <= np.min(costs)
+    # d = 5: the optimal island is one point of a 701 x 701 map, next to a cliff; no
+    # point of the map is better (capped: the others are lower bounds above the optimum)
+    box = stability_region(loop).bounding_box
+    costs = discrete_costs(loop, np.linspace(box[0], box[1], resolution)[None, :],
+                           np.linspace(box[2], box[3], resolution)[:, None],
+                           cap=found.discrete_cost + 0.5)
+    assert found.discrete_cost <= np.nanmin(costs)
 
 
 def test_unstable_plant_says_so():

@@ -64,8 +64,8 @@ _COARSE = (11, 51)
 #: points per axis and half width (cells) of the survey; then rounds, points per axis
 #: and seeds per round of the local grids (the optimal islands are small).
 _SLACK = 1.0
-_SURVEY = 9
-_SURVEY_SPAN = 1.0
+_SURVEY = 17
+_SURVEY_SPAN = 2.0
 _ROUNDS = 3
 _LOCAL = 21
 _SEEDS = 8
@@ -538,7 +538,9 @@ def discrete_optimum(loop: DelayedLoop, threshold: float = 0.02) -> DiscreteOpti
     within ``_SLACK`` samples of the best are first surveyed at a quarter cell
     (``_SURVEY``^2 points over +-``_SURVEY_SPAN`` cells): the optimal islands are thin
     bands, a tenth of a cell wide, along the edge between the best grid cost and a
-    worse one, which the grid alone misses (d = 1, 3, 5, 8 for the rigid plant).  Then
+    worse one, which the grid alone misses (d = 1, 3, 5, 8 for the rigid plant), and
+    may lie in a cell next to the seed's cells (the flexible joint of the tests at
+    d = 5), hence two cells around.  Then
     ``_ROUNDS`` rounds of ``_LOCAL``^2 grids refine the cells around the ``_SEEDS``
     best points.  For the rigid plant this finds :func:`.optimum.discrete_optimum`'s
     ``C*`` at d = 0..8.
