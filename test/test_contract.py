@@ -99,7 +99,9 @@ def _subsection_fields(contract, section, subsection) -> set[str]:
 # -- the code ----------------------------------------------------------------------------
 
 def _module(name: str) -> ast.Module:
-    return ast.parse((NODES / f'{name}.py').read_text())
+    """Parse ``nodes/<name>.py``, or ``haptic_settle/<name>.py`` for a name with a slash."""
+    path = NODES.parent / f'{name}.py' if '/' in name else NODES / f'{name}.py'
+    return ast.parse(path.read_text())
 
 
 def _node_name(tree: ast.Module) -> str:
@@ -208,12 +210,19 @@ def declared_parameters(module: str) -> dict[str, dict]:
 
 def created_topics(module: str) -> set[tuple[str, str, str]]:
     """(topic, message type, 'pub' | 'sub') of every publisher and subscription."""
-    found = set()
-    for call in ast.walk(_module(module)):
+    found, tree = set(), _module(module)
+    for call in ast.walk(tree):
         if isinstance(call, ast.Call) and _call_name(call) in ('create_publisher',
                                                                 'create_subscription'):
             msgtype, topic = ast.unparse(call.args[0]), call.args[1]
             role = 'pub' if _call_name(call) == 'create_publisher' else 'sub'
+            if not isinstance(topic, ast.Constant):   # a loop over (type, topic, ...) tuples
+                found |= {(row.elts[1].value, ast.unparse(row.elts[0]), role)
+                          for row in ast.walk(tree) if isinstance(row, ast.Tuple)
+                          and len(row.elts) > 2 and isinstance(row.elts[1], ast.Constant)
+                          and isinstance(row.elts[1].value, str)
+                          and isinstance(row.elts[0], ast.Name)}
+                continue
             # The wall picks its command type by command_interface.
             for kind in (('JointState', 'Float64MultiArray') if msgtype == 'command_type'
                          else (msgtype,)):
@@ -230,6 +239,8 @@ def dict_keys(module: str, function: str, variable: str) -> set[str]:
     for node in ast.walk(_module(module)):
         if isinstance(node, ast.FunctionDef) and node.name == function:
             for assign in ast.walk(node):
+                if isinstance(assign, ast.Return) and isinstance(assign.value, ast.Dict):
+                    keys |= {k.value for k in assign.value.keys if isinstance(k, ast.Constant)}
                 if not isinstance(assign, ast.Assign):
                     continue
                 target = assign.targets[0]
@@ -254,7 +265,7 @@ def _parse_cell(cell: str):
     except (ValueError, SyntaxError):
         pass
     try:
-        return eval(text, {'__builtins__': {}}, dict(_EVAL_NAMES))  # noqa: S307
+        return eval(text, {'__builtins__': {}, **_EVAL_NAMES})  # noqa: S307
     except (NameError, SyntaxError, TypeError):
         return text
 
@@ -345,13 +356,13 @@ def test_every_topic_a_node_creates_is_in_the_topic_table_with_its_type_and_role
 # -- JSON payloads -----------------------------------------------------------------------
 
 def test_driver_status_fields_are_documented(contract):
-    keys = dict_keys('joint_driver', '_publish_status', 'status') | {'previous_why'}
+    keys = dict_keys('loop/driver_clock', 'status', 'status') | {'previous_why'}
     assert set(_field_names(contract['driver_status'])) == keys
 
 
 def test_tick_stats_fields_are_documented(contract):
     keys = (dict_keys('joint_driver', '_report_stats', 'report')
-            | dict_keys('joint_driver', 'report', 'report'))
+            | dict_keys('loop/driver_clock', 'report', 'report'))
     assert set(_field_names(contract['tick_stats'])) == keys
 
 
@@ -361,8 +372,10 @@ def test_trial_results_fields_are_documented(contract):
 
 
 def test_config_event_fields_are_documented(contract):
-    keys = {'event', 'node', 'started'} | {spec.name for spec in PARAMETERS}
-    assert keys <= _subsection_fields(contract, 'The trials topic', 'config')
+    documented = _subsection_fields(contract, 'The trials topic', 'config')
+    assert {'event', 'node', 'started'} <= documented
+    parameters = _documented_parameters(contract, 'experiment')
+    assert {spec.name for spec in PARAMETERS} <= set(parameters) | documented
 
 
 @pytest.fixture(scope='module')
