@@ -63,19 +63,19 @@ def main() -> None:
     alpha_min, alpha_max, beta_min, beta_max = stability_region(0.0).bounding_box
     alpha, beta = np.meshgrid(np.linspace(alpha_min, alpha_max, RESOLUTION),
                               np.linspace(beta_min, beta_max, RESOLUTION))
-    settling_costs(alpha[:5, :5], beta[:5, :5], 0.0, 0.02)  # warm-up (imports, caches)
+    settling_costs(alpha[:5, :5], beta[:5, :5], 0.0, threshold=0.02)  # warm-up (imports, caches)
     costs, map_wall, map_cpu = timed(settling_costs, alpha, beta, 0.0, 0.02)
     rows.append((f'{RESOLUTION} x {RESOLUTION} continuous 2 % map, d = 0',
                  seconds(map_wall, map_cpu), '<= 0.3 s'))
-    table, *table_time = timed(lambda: [continuous_optimum(0.0, p) for p in THRESHOLDS])
+    table, *table_time = timed(lambda: [continuous_optimum(0.0, threshold=p) for p in THRESHOLDS])
     rows.append(('Table II: 3 refined optima, d = 0', seconds(*table_time), '<= 3 s'))
-    rules, *rule_time = timed(lambda: [linear_rule(p) for p in THRESHOLDS])
+    rules, *rule_time = timed(lambda: [linear_rule(threshold=p) for p in THRESHOLDS])
     rows.append(('rule: d = 0..8 and 32, 3 thresholds', seconds(*rule_time), '<= 60 s'))
 
     # Baseline on a 25 x 25 sub-grid: every 10th point of the map, edges left out.
     sub = (slice(5, RESOLUTION, 10), slice(5, RESOLUTION, 10))
     exact = costs[sub]
-    stars = settling_costs(alpha[sub], beta[sub], 0.0, 0.02, discrete=True)
+    stars = settling_costs(alpha[sub], beta[sub], 0.0, threshold=0.02, discrete=True)
     theirs, base_wall, base_cpu = timed(baseline_costs, alpha[sub], beta[sub], 0.02)
     rows.append((f'baseline python-control, {theirs.shape[0]} x {theirs.shape[1]} points',
                  seconds(base_wall, base_cpu), ''))

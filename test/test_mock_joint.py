@@ -21,7 +21,7 @@ def test_free_mass_under_constant_torque_is_exact():
 def test_steps_with_the_theory_plant():
     joint = MockJoint(inertia=0.5, damping=0.3, stiffness=20.0, period=2e-3,
                       initial_position=0.1)
-    phi, gamma = zoh(0.5, 0.3, 20.0, 2e-3)
+    phi, gamma = zoh(dt=2e-3, mass=0.5, stiffness=20.0, damping=0.3)
     x = np.array([0.1, 0.0])
     for k in range(50):
         torque = math.sin(k / 7.0)

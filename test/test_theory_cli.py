@@ -32,7 +32,7 @@ def run_json(*args, timeout=120):
 def test_stability_json_matches_the_library():
     payload = run_json('stability', '--delay', '2.5', '--delta', '0.02')
     assert {'alpha_max', 'beta_at_alpha_max', 'bounding_box', 'boundary'} <= payload.keys()
-    region = stability_region(2.5, 0.0, 0.02)
+    region = stability_region(2.5, gamma=0.0, delta=0.02)
     assert payload['alpha_max'] == pytest.approx(region.alpha_max, rel=1e-12)
     assert payload['beta_at_alpha_max'] == pytest.approx(region.beta_at_alpha_max, rel=1e-12)
     np.testing.assert_allclose(payload['bounding_box'], region.bounding_box, rtol=1e-12)
@@ -96,7 +96,7 @@ def test_rule_json_and_progress_on_stderr():
 def test_design_converts_the_optimum_with_eq_5():
     payload = run_json('design', '--mass', '0.19', '--rate', '1000', '--delay-samples', '2')
     assert {'K_opt', 'B_opt', 'settling_time_s', 'settling_samples', 'K_max'} <= payload.keys()
-    alpha, beta, cost = continuous_optimum(2.0, 0.02)
+    alpha, beta, cost = continuous_optimum(2.0, threshold=0.02)
     period = 1e-3
     assert payload['K_opt'] == pytest.approx(alpha * 0.19 / period ** 2, rel=1e-9)
     assert payload['B_opt'] == pytest.approx(beta * 0.19 / period, rel=1e-9)
@@ -167,7 +167,8 @@ def test_design_from_bag_learns_the_measured_plant(bag, damping):
     assert plant['inertia'] == pytest.approx(0.19, rel=0.02)
     assert plant['damping'] == pytest.approx(damping, abs=0.05 * 3.8)
     # The design is the library's for the measured plant and its measured delay.
-    expected = design(plant['inertia'], 1000.0, delay_samples=2, damping=plant['damping'])
+    expected = design(rate_hz=1000.0, mass=plant['inertia'], delay_samples=2,
+                      damping=plant['damping'])
     assert payload['K_opt'] == pytest.approx(expected.K_opt, rel=1e-9)
     assert payload['B_opt'] == pytest.approx(expected.B_opt, rel=1e-9)
     assert payload['settling_samples'] == pytest.approx(expected.settling_samples, rel=1e-9)
@@ -186,9 +187,9 @@ def test_design_from_bag_learns_the_measured_plant(bag, damping):
         [f * payload['settling_time_s'] for f in (1.25, 1.5, 2.0)])
     for budget in budgets:
         d = 2.0 + budget['budget_ms']
-        assert optimal_cost(d, 0.02, 0.0, delta) == pytest.approx(budget['target_samples'],
-                                                                  abs=1e-3)
-        rule = budget['target_samples'] / slope(0.02) - 1.0 - 2.0
+        assert optimal_cost(d, delta=delta, threshold=0.02) == pytest.approx(
+            budget['target_samples'], abs=1e-3)
+        rule = budget['target_samples'] / slope(threshold=0.02) - 1.0 - 2.0
         assert budget['budget_ms_rule'] == pytest.approx(rule)
         assert budget['budget_ms'] > 0.0
 

@@ -11,7 +11,7 @@ from haptic_settle.theory.stability import stability_region
 
 def test_lwr_joint_design():
     # Sect. VI: I = 0.19 kg m^2, 1 kHz, intrinsic delay 2 ms.
-    result = design(0.19, 1000.0, delay_s=2e-3)
+    result = design(mass=0.19, rate_hz=1000.0, delay_s=2e-3)
     alpha, beta, cost = continuous_optimum(2.0)
     assert result.delay_samples == pytest.approx(2.0)
     assert result.K_opt == pytest.approx(alpha * 0.19 / 1e-6)
@@ -25,14 +25,14 @@ def test_lwr_joint_design():
 
 
 def test_delay_in_samples_equals_seconds():
-    a = design(2.0, 500.0, delay_samples=1)
-    b = design(2.0, 500.0, delay_s=2e-3)
+    a = design(mass=2.0, rate_hz=500.0, delay_samples=1)
+    b = design(mass=2.0, rate_hz=500.0, delay_s=2e-3)
     assert a.K_opt == pytest.approx(b.K_opt) and a.B_opt == pytest.approx(b.B_opt)
 
 
 def test_physical_damping_is_normalized():
-    result = design(0.19, 1000.0, delay_samples=0, damping=3.8)  # delta = 0.02
-    plain = design(0.19, 1000.0, delay_samples=0)
+    result = design(mass=0.19, rate_hz=1000.0, delay_samples=0, damping=3.8)  # delta = 0.02
+    plain = design(mass=0.19, rate_hz=1000.0, delay_samples=0)
     assert result.settling_samples < plain.settling_samples
 
 

@@ -63,8 +63,8 @@ def test_fig4_band_is_bounded_by_the_physical_parameter_limits(tmp_path):
 def test_fig5_marks_the_optimum_on_the_optimal_curves(tmp_path):
     figure = figure_cost_map()
     top, front = figure.axes
-    alpha, beta, cost = continuous_optimum(0.0, 0.02)
-    curves = cost_map(0.0, 0.02).optimal_curves()
+    alpha, beta, cost = continuous_optimum(0.0, threshold=0.02)
+    curves = cost_map(0.0, threshold=0.02).optimal_curves()
     marker = next(line for line in top.get_lines() if line.get_marker() == '+')
     assert marker.get_xydata()[0] == pytest.approx([alpha, beta])
     solid, dashed = [line for line in top.get_lines() if line.get_color() == 'black']
@@ -81,7 +81,7 @@ def test_fig5_marks_the_optimum_on_the_optimal_curves(tmp_path):
 def test_fig6_touching_points_lie_on_the_band_edges(tmp_path):
     figure = figure_optimal_response()
     close_up = figure.axes[0].child_axes[0]
-    alpha, _, cost = continuous_optimum(0.0, 0.02)
+    alpha, _, cost = continuous_optimum(0.0, threshold=0.02)
     circle = next(line for line in close_up.get_lines() if line.get_marker() == 'o')
     star = next(line for line in close_up.get_lines() if line.get_marker() == '*')
     upper, lower = 1.02 / alpha, 0.98 / alpha  # chi_inf = 1 / alpha
@@ -111,9 +111,9 @@ def test_fig7_draws_the_rule_data(tmp_path):
 def test_rule_curves_reports_progress_and_computes_each_optimum_once(monkeypatch):
     computed = []
 
-    def counting(*args):
-        computed.append(args)
-        return continuous_optimum(*args)
+    def counting(*args, **kwargs):
+        computed.append((args, tuple(sorted(kwargs.items()))))
+        return continuous_optimum(*args, **kwargs)
 
     rule_module._optimal_cost.cache_clear()
     monkeypatch.setattr(rule_module, 'continuous_optimum', counting)
@@ -123,6 +123,6 @@ def test_rule_curves_reports_progress_and_computes_each_optimum_once(monkeypatch
     assert [call[:2] for call in calls] == [(1, 5), (2, 5), (3, 5), (4, 5), (5, 5)]
     assert len(computed) == len(set(computed)) == 5
     (rule,), (physical,) = curves.rules, curves.physical_costs
-    assert rule.costs == (optimal_cost(0.0, 0.05), optimal_cost(1.0, 0.05))
+    assert rule.costs == (optimal_cost(0.0, threshold=0.05), optimal_cost(1.0, threshold=0.05))
     assert rule.C0 == pytest.approx(3.772, rel=2e-4)
     assert all(p < c for p, c in zip(physical, rule.costs, strict=True))

@@ -36,8 +36,10 @@ def test_lwr_joint_example():
 @given(mass=positive, period=st.floats(min_value=1e-5, max_value=1.0), k_wall=nonneg,
        b_wall=nonneg, k=nonneg, b=nonneg, td=st.floats(min_value=0.0, max_value=1.0))
 def test_round_trip(mass, period, k_wall, b_wall, k, b, td):
-    n = normalize(mass, period, k_wall, b_wall, k, b, td)
-    phys = denormalize(n.alpha, n.beta, mass, period, n.gamma, n.delta, n.delay)
+    n = normalize(period=period, mass=mass, delay_s=td, stiffness=k_wall, damping=b_wall,
+                  physical_stiffness=k, physical_damping=b)
+    phys = denormalize(n.alpha, n.beta, period=period, mass=mass, delay=n.delay, gamma=n.gamma,
+                       delta=n.delta)
     for got, want in ((phys.stiffness, k_wall), (phys.damping, b_wall),
                       (phys.physical_stiffness, k), (phys.physical_damping, b),
                       (phys.delay_s, td)):
@@ -47,8 +49,8 @@ def test_round_trip(mass, period, k_wall, b_wall, k, b, td):
 @given(x=st.floats(min_value=-10, max_value=10), mass=positive,
        period=st.floats(min_value=1e-5, max_value=1.0))
 def test_chi_round_trip(x, mass, period):
-    chi = position_to_chi(x, mass, period)
-    assert math.isclose(float(chi_to_position(chi, mass, period)), x, rel_tol=1e-12,
+    chi = position_to_chi(x, mass=mass, period=period)
+    assert math.isclose(float(chi_to_position(chi, mass=mass, period=period)), x, rel_tol=1e-12,
                         abs_tol=1e-300)
 
 
@@ -66,9 +68,9 @@ def test_normalize_refuses_impossible_input(kwargs):
 
 def test_denormalize_refuses_impossible_input():
     with pytest.raises(ValueError, match='alpha'):
-        denormalize(-0.1, 0.5, 1.0, 1e-3)
+        denormalize(-0.1, 0.5, mass=1.0, period=1e-3)
     with pytest.raises(ValueError, match='period'):
-        denormalize(0.1, 0.5, 1.0, float('nan'))
+        denormalize(0.1, 0.5, mass=1.0, period=float('nan'))
 
 
 @pytest.mark.parametrize('bad', [0.0, 1.0, -0.02, 1.5, float('nan'), float('inf')])

@@ -24,7 +24,7 @@ TABLE_II = {  # threshold: (alpha_opt, beta_opt, C_opt) as printed
 
 @pytest.fixture(scope='module')
 def optima():
-    return {p: continuous_optimum(0.0, p) for p in TABLE_II}
+    return {p: continuous_optimum(0.0, threshold=p) for p in TABLE_II}
 
 
 @pytest.mark.parametrize('threshold', sorted(TABLE_II))
@@ -35,7 +35,7 @@ def test_table_ii(optima, threshold):
     assert round(beta, 4) == expected[1]
     assert round(cost, 3) == expected[2]
     # The reported cost is the exact cost at the reported gains.
-    assert settling_cost(alpha, beta, 0.0, threshold) == pytest.approx(cost, rel=1e-12)
+    assert settling_cost(alpha, beta, 0.0, threshold=threshold) == pytest.approx(cost, rel=1e-12)
 
 
 def test_fig6_touches_both_band_edges(optima):
@@ -101,24 +101,24 @@ def test_centered_optimum_keeps_the_optimal_cost_around_it(delay, delta):
 
 def test_physical_damping_and_stiffness_help_a_little(optima):
     base = optima[0.02][2]
-    damped = continuous_optimum(0.0, 0.02, delta=0.02)[2]
-    stiff = continuous_optimum(0.0, 0.02, gamma=0.001)[2]
+    damped = continuous_optimum(0.0, threshold=0.02, delta=0.02)[2]
+    stiff = continuous_optimum(0.0, threshold=0.02, gamma=0.001)[2]
     assert 0.0 < (base - damped) / base < 0.02
     assert 0.0 < (base - stiff) / base < 0.005
 
 
 def test_bad_input():
     with pytest.raises(ValueError, match='threshold'):
-        continuous_optimum(0.0, 1.5)
+        continuous_optimum(0.0, threshold=1.5)
     with pytest.raises(ValueError, match='delay'):
         discrete_optimum(-1.0)
 
 
 @pytest.mark.parametrize(('delay', 'threshold'), [(0.0, 0.02), (0.5, 0.05)])
 def test_no_nearby_gains_settle_faster(delay, threshold):
-    alpha, beta, cost = continuous_optimum(delay, threshold)
+    alpha, beta, cost = continuous_optimum(delay, threshold=threshold)
     rng = np.random.default_rng(7)
     for spread in (0.03, 0.003):
         a = alpha * (1 + spread * rng.uniform(-1, 1, 4000))
         b = beta * (1 + spread * rng.uniform(-1, 1, 4000))
-        assert np.min(settling_costs(a, b, delay, threshold)) >= cost - 1e-9
+        assert np.min(settling_costs(a, b, delay, threshold=threshold)) >= cost - 1e-9

@@ -61,23 +61,24 @@ def test_continuous_response_matches_brute_force(alpha, beta, delay, gamma, delt
     for start, stop, sol in pieces:
         t = np.linspace(start, stop, 7)[:-1]
         expected = sol(t)[0]
-        got = step_response(alpha, beta, delay, t, gamma, delta)
+        got = step_response(alpha, beta, delay, t, gamma=gamma, delta=delta)
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-8 / (alpha + gamma))
 
 
 @pytest.mark.parametrize(('alpha', 'beta', 'delay', 'gamma', 'delta'), CASES)
 def test_samples_match_state_space_and_intersample(alpha, beta, delay, gamma, delta):
     n = 60
-    samples = discrete_step_response(alpha, beta, delay, n, gamma, delta)
-    a, b = closed_loop_matrices(alpha, beta, delay, gamma, delta)
+    samples = discrete_step_response(alpha, beta, delay, n, gamma=gamma, delta=delta)
+    a, b = closed_loop_matrices(alpha, beta, delay, gamma=gamma, delta=delta)
     z = np.zeros(b.size)
     expected = []
     for _ in range(n):
         expected.append(z[0])
         z = a @ z + b
     np.testing.assert_allclose(samples, expected, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(step_response(alpha, beta, delay, np.arange(n), gamma, delta),
-                               samples, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        step_response(alpha, beta, delay, np.arange(n), gamma=gamma, delta=delta),
+        samples, rtol=1e-12, atol=1e-12)
     assert samples[0] == 0.0
 
 

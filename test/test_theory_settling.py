@@ -15,10 +15,10 @@ from haptic_settle.theory.stability import is_stable, stability_region
 
 def brute_force_cost(alpha, beta, delay, threshold, gamma=0.0, delta=0.0):
     """Last time outside the band on a time grid: 1e-3 everywhere, 1e-6 near the exit."""
-    exact = settling_cost(alpha, beta, delay, threshold, gamma, delta)
+    exact = settling_cost(alpha, beta, delay, threshold=threshold, gamma=gamma, delta=delta)
     t = np.union1d(np.arange(0.0, 4 * exact + 50, 1e-3),
                    np.arange(max(exact - 1.0, 0.0), exact + 1.0, 1e-6))
-    chi = step_response(alpha, beta, delay, t, gamma, delta)
+    chi = step_response(alpha, beta, delay, t, gamma=gamma, delta=delta)
     chi_inf = 1.0 / (alpha + gamma)
     outside = np.abs(chi - chi_inf) > threshold * chi_inf
     return exact, t[np.flatnonzero(outside)[-1]]
@@ -26,22 +26,23 @@ def brute_force_cost(alpha, beta, delay, threshold, gamma=0.0, delta=0.0):
 
 def test_discrete_cost_of_a_record():
     x = [0.0, 0.5, 1.2, 0.97, 1.01, 0.99, 1.0]
-    assert discrete_settling_cost(x, 0.0, 1.0, 0.02) == 4.0
-    assert discrete_settling_cost(x, 0.0, 1.0, 0.05) == 3.0
-    assert discrete_settling_cost([1.0, 1.0], 0.0, 1.0, 0.02) == 0.0
-    assert discrete_settling_cost([0.0, 1.0, 0.5], 0.0, 1.0, 0.02) == math.inf
-    assert discrete_settling_cost([0.0, float('nan'), 1.0], 0.0, 1.0, 0.02) == 2.0
-    assert discrete_settling_cost([0.0, 1.0, float('nan')], 0.0, 1.0, 0.02) == math.inf
+    assert discrete_settling_cost(x, 0.0, 1.0, threshold=0.02) == 4.0
+    assert discrete_settling_cost(x, 0.0, 1.0, threshold=0.05) == 3.0
+    assert discrete_settling_cost([1.0, 1.0], 0.0, 1.0, threshold=0.02) == 0.0
+    assert discrete_settling_cost([0.0, 1.0, 0.5], 0.0, 1.0, threshold=0.02) == math.inf
+    assert discrete_settling_cost([0.0, float('nan'), 1.0], 0.0, 1.0, threshold=0.02) == 2.0
+    assert discrete_settling_cost([0.0, 1.0, float('nan')], 0.0, 1.0, threshold=0.02) == math.inf
     # Band relative to the deflection, any sign and offset.
-    assert discrete_settling_cost([2.0, 1.0, -0.9, -1.01], 2.0, -1.0, 0.02) == 3.0
+    assert discrete_settling_cost([2.0, 1.0, -0.9, -1.01], 2.0, -1.0, threshold=0.02) == 3.0
 
 
 @pytest.mark.parametrize('args', [([], 0.0, 1.0, 0.02), ([[1.0]], 0.0, 1.0, 0.02),
                                   ([1.0], 0.0, 1.0, 0.0), ([1.0], 0.0, 1.0, 1.0),
                                   ([1.0], float('nan'), 1.0, 0.02)])
 def test_discrete_cost_refuses_bad_input(args):
+    *samples_initial_final, threshold = args
     with pytest.raises(ValueError):
-        discrete_settling_cost(*args)
+        discrete_settling_cost(*samples_initial_final, threshold=threshold)
 
 
 @pytest.mark.parametrize(('alpha', 'beta', 'delay', 'threshold', 'gamma', 'delta'), [
@@ -76,16 +77,16 @@ def test_long_horizon_near_the_boundary_is_exact():
     cost = settling_cost(alpha, beta, 0.0, discrete=True)
     assert 300 < cost < math.inf
     samples = discrete_step_response(alpha, beta, 0.0, int(3 * cost))
-    assert discrete_settling_cost(samples, 0.0, 1.0 / alpha, 0.02) == cost
+    assert discrete_settling_cost(samples, 0.0, 1.0 / alpha, threshold=0.02) == cost
 
 
 def test_vectorized_costs_equal_pointwise():
     alpha = np.array([0.05, 0.1, 0.17705, 0.3, 0.6, 0.9])
     beta = np.array([0.3, 0.45, 0.56865, 0.9, 1.2, 0.1])
     for discrete in (False, True):
-        costs = settling_costs(alpha, beta, 0.5, 0.02, discrete=discrete)
+        costs = settling_costs(alpha, beta, 0.5, threshold=0.02, discrete=discrete)
         for a, b, c in zip(alpha, beta, costs, strict=True):
-            assert settling_cost(a, b, 0.5, 0.02, discrete=discrete) == c
+            assert settling_cost(a, b, 0.5, threshold=0.02, discrete=discrete) == c
     assert settling_costs(alpha[:, None], beta[None, :], 0.0).shape == (6, 6)
 
 
@@ -94,10 +95,10 @@ def stable_points(draw):
     delay = draw(st.sampled_from([0.0, 0.5, 1.0, 2.0, 2.75]))
     gamma, delta = draw(st.sampled_from([(0.0, 0.0), (0.001, 0.0), (0.0, 0.02),
                                          (0.001, 0.02)]))
-    box = stability_region(delay, gamma, delta).bounding_box
+    box = stability_region(delay, gamma=gamma, delta=delta).bounding_box
     alpha = draw(st.floats(min_value=0.02 * box[1], max_value=box[1]))
     beta = draw(st.floats(min_value=0.0, max_value=box[3]))
-    assume(bool(is_stable(alpha, beta, delay, gamma, delta)))
+    assume(bool(is_stable(alpha, beta, delay, gamma=gamma, delta=delta)))
     threshold = draw(st.sampled_from([0.01, 0.02, 0.05]))
     return alpha, beta, delay, threshold, gamma, delta
 
@@ -106,8 +107,9 @@ def stable_points(draw):
 @given(point=stable_points())
 def test_properties_on_random_stable_points(point):
     alpha, beta, delay, threshold, gamma, delta = point
-    cost = settling_cost(alpha, beta, delay, threshold, gamma, delta)
-    discrete = settling_cost(alpha, beta, delay, threshold, gamma, delta, discrete=True)
+    plant = {'gamma': gamma, 'delta': delta}
+    cost = settling_cost(alpha, beta, delay, **plant, threshold=threshold)
+    discrete = settling_cost(alpha, beta, delay, **plant, threshold=threshold, discrete=True)
     assume(cost < 3000)
     # Every sample after the last continuous exit is in the band.
     assert discrete <= math.ceil(cost)
@@ -115,15 +117,15 @@ def test_properties_on_random_stable_points(point):
     band = threshold * chi_inf
     # The response stays in the band after C (dense check over several times C)...
     t = np.linspace(cost, 3 * cost + 20, 4000)
-    chi = step_response(alpha, beta, delay, t, gamma, delta)
+    chi = step_response(alpha, beta, delay, t, gamma=gamma, delta=delta)
     assert np.all(np.abs(chi - chi_inf) <= band * (1 + 1e-9))
     # ...and is on its edge at C, coming from outside.
-    edge = step_response(alpha, beta, delay, [cost, max(cost - 1e-6, 0.0)], gamma, delta)
+    edge = step_response(alpha, beta, delay, [cost, max(cost - 1e-6, 0.0)], **plant)
     assert abs(abs(edge[0] - chi_inf) - band) <= 1e-9 * chi_inf
     assert abs(edge[1] - chi_inf) >= band * (1 - 1e-6)
     # C* agrees with the recorded-array definition on a long record.
-    samples = discrete_step_response(alpha, beta, delay, int(2 * discrete) + 50, gamma, delta)
-    assert discrete_settling_cost(samples, 0.0, chi_inf, threshold) == discrete
+    samples = discrete_step_response(alpha, beta, delay, int(2 * discrete) + 50, **plant)
+    assert discrete_settling_cost(samples, 0.0, chi_inf, threshold=threshold) == discrete
 
 
 def test_closed_form_poles_at_d0_match_lapack():
@@ -166,11 +168,11 @@ def test_repeated_pole_cost_is_exact(threshold):
     exact, dense = brute_force_cost(alpha, beta, 0.0, threshold)
     assert math.isfinite(exact)
     assert dense <= exact <= dense + 1.01e-6
-    discrete = settling_cost(alpha, beta, 0.0, threshold, discrete=True)
+    discrete = settling_cost(alpha, beta, 0.0, threshold=threshold, discrete=True)
     samples = discrete_step_response(alpha, beta, 0.0, int(4 * exact) + 50)
-    assert discrete_settling_cost(samples, 0.0, 1.0 / alpha, threshold) == discrete
+    assert discrete_settling_cost(samples, 0.0, 1.0 / alpha, threshold=threshold) == discrete
     # ...and agrees with the modal expansion just off the repeated pole.
-    near = settling_costs(alpha * (1 + 1e-7), beta, 0.0, threshold)
+    near = settling_costs(alpha * (1 + 1e-7), beta, 0.0, threshold=threshold)
     assert abs(near - exact) < 1e-3
 
 

@@ -40,8 +40,9 @@ def closed_loop_matrix(alpha, beta, delay, gamma, delta):
         row[1 + lag] = 1.0
         return row
 
-    phi_early, gamma_early = zoh(1.0, delta, gamma, fraction)
-    phi_late, gamma_late = zoh(1.0, delta, gamma, 1.0 - fraction)
+    phi_early, gamma_early = zoh(dt=fraction, mass=1.0, stiffness=gamma, damping=delta)
+    phi_late, gamma_late = zoh(dt=1.0 - fraction, mass=1.0, stiffness=gamma,
+                                 damping=delta)
     matrix = np.zeros((size, size))
     matrix[:2, :2] = phi_late @ phi_early
     matrix[:2] += np.outer(gamma_late, force(whole))
@@ -57,7 +58,7 @@ def closed_loop_matrix(alpha, beta, delay, gamma, delta):
 @pytest.mark.parametrize(('gamma', 'delta'), [(0.0, 0.0), (0.001, 0.02), (0.3, 0.5)])
 def test_integer_delay_plant_is_zoh_times_z_to_minus_d(delay, gamma, delta):
     numd, dend, _ = cont2discrete(([1.0], [1.0, delta, gamma]), 1.0, 'zoh')
-    num, den = delayed_plant(delay, gamma, delta)
+    num, den = delayed_plant(delay, gamma=gamma, delta=delta)
     z = np.exp(1j * np.linspace(0.1, 3.0, 7)) * 1.3
     expected = np.polyval(numd[0], z) / np.polyval(dend, z) * z ** -delay
     np.testing.assert_allclose(np.polyval(num, z) / np.polyval(den, z), expected, rtol=1e-10)
@@ -68,7 +69,7 @@ def test_integer_delay_plant_is_zoh_times_z_to_minus_d(delay, gamma, delta):
 def test_poles_are_eigenvalues_of_closed_loop_state_matrix(delay, gamma, delta):
     rng = np.random.default_rng(int(delay * 100) + int(delta * 1e3))
     for alpha, beta in rng.uniform([0.0, 0.0], [0.8, 2.0], size=(5, 2)):
-        poles = closed_loop_poles(alpha, beta, delay, gamma, delta)
+        poles = closed_loop_poles(alpha, beta, delay, gamma=gamma, delta=delta)
         reference = np.linalg.eigvals(closed_loop_matrix(alpha, beta, delay, gamma, delta))
         assert poles.shape == reference.shape
         # Each pole has a partner among the eigenvalues (and vice versa: equal counts).
@@ -80,16 +81,16 @@ def test_poles_are_eigenvalues_of_closed_loop_state_matrix(delay, gamma, delta):
 @pytest.mark.parametrize('delay', [0.0, 0.5, 2.0, 3.75])
 def test_poles_are_eigenvalues_of_the_response_models_matrix(delay):
     alpha, beta = np.meshgrid([0.01, 0.1, 0.5], [0.05, 0.4, 1.5])
-    matrices, _ = closed_loop_matrices(alpha, beta, delay, 0.001, 0.02)
+    matrices, _ = closed_loop_matrices(alpha, beta, delay, gamma=0.001, delta=0.02)
     reference = np.linalg.eigvals(matrices)
-    poles = closed_loop_poles(alpha, beta, delay, 0.001, 0.02)
+    poles = closed_loop_poles(alpha, beta, delay, gamma=0.001, delta=0.02)
     distance = np.abs(poles[..., :, None] - reference[..., None, :])
     assert distance.min(axis=-1).max() < 1e-7
     assert distance.min(axis=-2).max() < 1e-7
 
 
 def test_polynomial_is_linear_in_the_gains():
-    poly = loop_polynomials(2.5, 0.001, 0.02)
+    poly = loop_polynomials(2.5, gamma=0.001, delta=0.02)
     c00, c10, c01 = poly.coefficients(0, 0), poly.coefficients(1, 0), poly.coefficients(0, 1)
     np.testing.assert_allclose(poly.coefficients(0.3, 0.7), c00 + 0.3 * (c10 - c00)
                                + 0.7 * (c01 - c00), atol=1e-15)
@@ -99,13 +100,14 @@ def test_polynomial_is_linear_in_the_gains():
 @pytest.mark.parametrize('delay', DELAYS)
 @pytest.mark.parametrize(('gamma', 'delta'), PHYSICAL)
 def test_is_stable_agrees_with_pole_radius(delay, gamma, delta):
-    alpha_min, alpha_max, beta_min, beta_max = stability_region(delay, gamma, delta).bounding_box
+    region = stability_region(delay, gamma=gamma, delta=delta)
+    alpha_min, alpha_max, beta_min, beta_max = region.bounding_box
     rng = np.random.default_rng(7)
     alpha = rng.uniform(alpha_min - 0.2 * alpha_max, 1.2 * alpha_max, 4000)
     beta = rng.uniform(beta_min - 0.1, 1.2 * beta_max, 4000)
-    radius = np.abs(closed_loop_poles(alpha, beta, delay, gamma, delta)).max(axis=-1)
+    radius = np.abs(closed_loop_poles(alpha, beta, delay, gamma=gamma, delta=delta)).max(axis=-1)
     clear = np.abs(radius - 1.0) > 1e-7
-    stable = is_stable(alpha, beta, delay, gamma, delta)
+    stable = is_stable(alpha, beta, delay, gamma=gamma, delta=delta)
     np.testing.assert_array_equal(stable[clear], radius[clear] < 1.0)
     assert 0.1 < stable.mean() < 0.9
 
@@ -129,8 +131,8 @@ def assert_edge_of_stable_region(region):
     boundary = region.boundary
     np.testing.assert_array_equal(boundary[0], boundary[-1])
     # Every boundary point has its largest pole exactly on the unit circle.
-    radius = np.abs(closed_loop_poles(boundary[:, 0], boundary[:, 1], delay, gamma,
-                                      delta)).max(axis=-1)
+    radius = np.abs(closed_loop_poles(boundary[:, 0], boundary[:, 1], delay, gamma=gamma,
+                                      delta=delta)).max(axis=-1)
     np.testing.assert_allclose(radius, 1.0, atol=1e-6)
     # Just inside (along the inward normal) stable, just outside unstable.
     points = boundary[:-1]
@@ -150,15 +152,15 @@ def assert_edge_of_stable_region(region):
     assert keep.sum() > 0.9 * len(points)
     inside = points[keep] + step * inward[keep]
     outside = points[keep] - step * inward[keep]
-    assert is_stable(inside[:, 0], inside[:, 1], delay, gamma, delta).all()
-    assert not is_stable(outside[:, 0], outside[:, 1], delay, gamma, delta).any()
+    assert is_stable(inside[:, 0], inside[:, 1], delay, gamma=gamma, delta=delta).all()
+    assert not is_stable(outside[:, 0], outside[:, 1], delay, gamma=gamma, delta=delta).any()
     return corners
 
 
 @pytest.mark.parametrize('delay', DELAYS + [16.0, 32.0])
 @pytest.mark.parametrize(('gamma', 'delta'), PHYSICAL)
 def test_boundary_is_the_edge_of_the_stable_region(delay, gamma, delta):
-    corners = assert_edge_of_stable_region(stability_region(delay, gamma, delta))
+    corners = assert_edge_of_stable_region(stability_region(delay, gamma=gamma, delta=delta))
     assert len(corners) == 2  # where the curve meets the line of z = 1
     np.testing.assert_allclose(corners[:, 0], -gamma, atol=1e-15)
 
@@ -171,13 +173,13 @@ def test_boundary_is_the_edge_of_the_stable_region(delay, gamma, delta):
     (2.5, 1.0, 2.0),  # sampling slower than the plant's own dynamics
 ])
 def test_boundary_outside_the_realistic_ranges(delay, gamma, delta):
-    assert_edge_of_stable_region(stability_region(delay, gamma, delta))
+    assert_edge_of_stable_region(stability_region(delay, gamma=gamma, delta=delta))
 
 
 @pytest.mark.parametrize('delay', DELAYS)
 @pytest.mark.parametrize(('gamma', 'delta'), PHYSICAL)
 def test_alpha_max_is_the_rightmost_stable_point(delay, gamma, delta):
-    region = stability_region(delay, gamma, delta)
+    region = stability_region(delay, gamma=gamma, delta=delta)
     alpha_min, alpha_max, beta_min, beta_max = region.bounding_box
     assert alpha_max == region.alpha_max
     assert alpha_min == -gamma
@@ -185,8 +187,9 @@ def test_alpha_max_is_the_rightmost_stable_point(delay, gamma, delta):
     assert beta_min == pytest.approx(region.boundary[:, 1].min(), abs=1e-6)
     assert beta_max == pytest.approx(region.boundary[:, 1].max(), abs=1e-6)
     beta = np.linspace(beta_min, beta_max, 2001)
-    assert is_stable(alpha_max * (1 - 1e-6), region.beta_at_alpha_max, delay, gamma, delta)
-    assert not is_stable(alpha_max * (1 + 1e-6), beta, delay, gamma, delta).any()
+    assert is_stable(alpha_max * (1 - 1e-6), region.beta_at_alpha_max, delay, gamma=gamma,
+                     delta=delta)
+    assert not is_stable(alpha_max * (1 + 1e-6), beta, delay, gamma=gamma, delta=delta).any()
 
 
 def test_undelayed_double_integrator_matches_jury_conditions():
@@ -246,10 +249,11 @@ def test_region_is_continuous_across_integer_delays():
 @pytest.mark.parametrize('args', [(-1.0,), (float('nan'),), (float('inf'),), (1.0, -0.1),
                                   (1.0, 0.0, float('nan'))])
 def test_impossible_parameters_are_refused(args):
+    delay, plant = args[0], dict(zip(('gamma', 'delta'), args[1:], strict=False))
     with pytest.raises(ValueError):
-        stability_region(*args)
+        stability_region(delay, **plant)
     with pytest.raises(ValueError):
-        is_stable(0.1, 0.3, *args)
+        is_stable(0.1, 0.3, delay, **plant)
 
 
 def test_d_decomposition_rejects_frequencies_outside_the_open_half_circle():

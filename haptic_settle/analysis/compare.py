@@ -136,7 +136,7 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
         predicted = theory_costs(plant, total, threshold, stiffness, damping)
         grid = _best(predicted, stiffness, damping)
         matching = int(np.count_nonzero(stable & (predicted == cstar)))
-        discrete = optimum.discrete_optimum(total, threshold, 0.0, plant.delta)
+        discrete = optimum.discrete_optimum(total, delta=plant.delta, threshold=threshold)
         theory_k = discrete.alpha * plant.inertia / plant.period ** 2
         theory_b = discrete.beta * plant.inertia / plant.period
         theory_cost = float(discrete.discrete_cost)
@@ -145,16 +145,16 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
         grid, matching = (None, None, None), 0
         theory_k = theory_b = None
         theory_cost = math.nan
-    undamped = optimum.discrete_optimum(total, threshold, 0.0, 0.0)
+    undamped = optimum.discrete_optimum(total, threshold=threshold, gamma=0.0, delta=0.0)
     return DelayComparison(
         added_delay_ticks=added, total_delay_ticks=int(total), trials=len(measurements),
         stable_trials=int(stable.sum()), Cstar_opt=best[0], K_opt=best[1], B_opt=best[2],
         theory_grid_Cstar_opt=grid[0], theory_grid_K_opt=grid[1], theory_grid_B_opt=grid[2],
         theory_Cstar_opt=theory_cost, theory_K_opt=theory_k, theory_B_opt=theory_b,
         theory_Cstar_opt_undamped=float(undamped.discrete_cost),
-        theory_C_opt=rule.optimal_cost(total, threshold, 0.0, plant.delta),
-        theory_C_opt_undamped=rule.optimal_cost(total, threshold),
-        rule_of_thumb=rule.slope(threshold) * (total + 1), matching_trials=matching,
+        theory_C_opt=rule.optimal_cost(total, threshold=threshold, gamma=0.0, delta=plant.delta),
+        theory_C_opt_undamped=rule.optimal_cost(total, threshold=threshold),
+        rule_of_thumb=rule.slope(threshold=threshold) * (total + 1), matching_trials=matching,
         boundary=_boundary(stable_by_b, unstable_by_b), measurements=measurements,
         theory_trial_costs=predicted)
 

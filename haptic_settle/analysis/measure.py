@@ -98,7 +98,7 @@ def settling_cost(data: TrialData, threshold: float) -> float:
     # the band (never a cost lower than the samples prove).
     recorded = response[:int(np.flatnonzero(~np.isnan(response))[-1]) + 1]
     return float(discrete_settling_cost(recorded, response[0], setpoint + tau0 / stiffness,
-                                        threshold))
+                                        threshold=threshold))
 
 
 def excitation_index(command: NDArray[np.float64], tau0: float, onset: int) -> int | None:

@@ -180,7 +180,8 @@ class _Loop:
         self.tick += 1
         end_ns = j * period_ns
         rec.excitation(end_ns, 0.0)
-        cost = discrete_settling_cost(np.asarray(response), response[0], 0.0, protocol.threshold)
+        cost = discrete_settling_cost(np.asarray(response), response[0], 0.0,
+                                      threshold=protocol.threshold)
         event = {
             'trial': self.trial, 'K': stiffness, 'B': damping, 'added_delay_ticks': added,
             'intrinsic_delay_ticks': plant.intrinsic_delay_ticks, 'tau0': protocol.tau0,

@@ -132,7 +132,7 @@ def _physical(args: argparse.Namespace) -> tuple[float, float]:
 def _stability(args: argparse.Namespace) -> int:
     delay = _number(args.delay, '--delay', minimum=0.0)
     gamma, delta = _physical(args)
-    region = stability_region(delay, gamma, delta)
+    region = stability_region(delay, gamma=gamma, delta=delta)
     payload = {
         'delay': delay, 'gamma': gamma, 'delta': delta,
         'alpha_max': region.alpha_max, 'beta_at_alpha_max': region.beta_at_alpha_max,
@@ -159,7 +159,7 @@ def _optimum(args: argparse.Namespace) -> int:
     delay = _number(args.delay, '--delay', minimum=0.0)
     threshold = _threshold(args.threshold)
     gamma, delta = _physical(args)
-    best = optimum(delay, threshold, gamma, delta)
+    best = optimum(delay, threshold=threshold, gamma=gamma, delta=delta)
     payload = {'delay': delay, 'threshold': threshold, 'gamma': gamma, 'delta': delta,
                'alpha': best.alpha, 'beta': best.beta, 'cost': best.cost,
                'discrete_cost': best.discrete_cost, 'chi_inf': best.chi_inf}
@@ -174,9 +174,9 @@ def _rule(args: argparse.Namespace) -> int:
     progress = Progress('rule')
     total = len(RULE_DELAYS) + 1
     for step, delay in enumerate((REFERENCE_DELAY, *RULE_DELAYS), 1):
-        optimal_cost(delay, threshold)  # cached: linear_rule reuses it
+        optimal_cost(delay, threshold=threshold)  # cached: linear_rule reuses it
         progress(step, total, f'optimum at d = {delay}')
-    fit = linear_rule(threshold, RULE_DELAYS)
+    fit = linear_rule(threshold=threshold, delays=RULE_DELAYS)
     payload = {'threshold': threshold, 'C0': fit.C0, 'delays': list(fit.delays),
                'costs': list(fit.costs), 'rho': list(fit.rho)}
 
@@ -244,8 +244,8 @@ def _design(args: argparse.Namespace) -> int:
                                               minimum=0.0)}
         damping = _number(args.damping, '--damping', minimum=0.0)
         stiffness = _number(args.stiffness, '--stiffness', minimum=0.0)
-    result = design(mass, rate, damping=damping, stiffness=stiffness, threshold=threshold,
-                    **delay)
+    result = design(rate_hz=rate, mass=mass, **delay, stiffness=stiffness, damping=damping,
+                    threshold=threshold)
     payload = result.to_dict()
     period = 1.0 / result.rate_hz
     if args.target_ms is not None:
@@ -257,14 +257,15 @@ def _design(args: argparse.Namespace) -> int:
         progress = Progress('design: delay budget')
         budgets = []
         for i, target in enumerate(targets, 1):
-            budgets.append(delay_budget(period, result.delay_samples, target, threshold,
-                                        gamma, delta))
+            budgets.append(delay_budget(target, period=period, delay_samples=result.delay_samples,
+                                        gamma=gamma, delta=delta, threshold=threshold))
             progress(i, len(targets), f'target {target * 1e3:.4g} ms')
         payload['budgets'] = [budget.to_dict() for budget in budgets]
     if plant is not None:
         payload['plant'] = plant
-        payload['recommended'] = robust_gains(mass, period, result.delay_samples, damping,
-                                              stiffness, threshold).to_dict()
+        payload['recommended'] = robust_gains(
+            period=period, mass=mass, delay_samples=result.delay_samples, stiffness=stiffness,
+            damping=damping, threshold=threshold).to_dict()
 
     def text() -> str:
         rows = [(key, value, DESIGN_UNITS.get(key, '')) for key, value in payload.items()

@@ -145,10 +145,10 @@ def predict(plant: PlantEstimate, total_delay_ticks: int, threshold: float) -> P
     inertia, period = plant.inertia, plant.period
     gamma = plant.stiffness * period ** 2 / inertia
     delta = plant.delta
-    center = centered_optimum(total_delay_ticks, threshold, gamma, delta)
-    gains = denormalize(center.alpha, center.beta, inertia, period)
-    cost = continuous_optimum(total_delay_ticks, threshold, gamma, delta)[2]
-    alpha_max = stability_region(total_delay_ticks, gamma, delta).alpha_max
+    center = centered_optimum(total_delay_ticks, gamma=gamma, delta=delta, threshold=threshold)
+    gains = denormalize(center.alpha, center.beta, period=period, mass=inertia)
+    cost = continuous_optimum(total_delay_ticks, gamma=gamma, delta=delta, threshold=threshold)[2]
+    alpha_max = stability_region(total_delay_ticks, gamma=gamma, delta=delta).alpha_max
     return Prediction(total_delay_ticks, center.alpha, center.beta, gamma, delta,
                       gains.stiffness, gains.damping, center.discrete_cost, center.radius,
                       cost, alpha_max * inertia / period ** 2)
@@ -267,8 +267,8 @@ class AdaptiveSchedule(Schedule):
         margin = self.settings.safety_margin
         alpha = prediction.alpha * (1.0 + points[:, None, 0]) * (1.0 + margin * _STENCIL[:, 0])
         beta = prediction.beta * (1.0 + points[:, None, 1]) * (1.0 + margin * _STENCIL[:, 1])
-        stable = is_stable(alpha, beta, prediction.total_delay_ticks, prediction.gamma,
-                           prediction.delta)
+        stable = is_stable(alpha, beta, prediction.total_delay_ticks, gamma=prediction.gamma,
+                           delta=prediction.delta)
         allowed = prediction.K * (1.0 + points[:, 0]) <= self.stiffness_max
         return np.all(stable, axis=1) & np.all(beta >= 0.0, axis=1) & allowed
 
@@ -283,8 +283,8 @@ class AdaptiveSchedule(Schedule):
             return []
         costs = settling_costs(prediction.alpha * (1.0 + points[:, 0]),
                                prediction.beta * (1.0 + points[:, 1]),
-                               prediction.total_delay_ticks, self.threshold, prediction.gamma,
-                               prediction.delta, discrete=True)
+                               prediction.total_delay_ticks, gamma=prediction.gamma,
+                               delta=prediction.delta, threshold=self.threshold, discrete=True)
         order = np.lexsort((np.hypot(points[:, 0] - center[0], points[:, 1] - center[1]),
                             np.where(np.isnan(costs), np.inf, costs)))
         return [tuple(map(float, points[i])) for i in order]
@@ -322,11 +322,12 @@ class AdaptiveSchedule(Schedule):
         beta = prediction.beta * (1.0 + point[1]) / scales
         if math.isfinite(cost):
             predicted = settling_costs_flat(
-                alpha, beta, prediction.total_delay_ticks, self.threshold, prediction.gamma,
-                delta, discrete=True, cap=cost + _MISMATCH_CLIP + 0.5)
+                alpha, beta, prediction.total_delay_ticks, gamma=prediction.gamma, delta=delta,
+                threshold=self.threshold, discrete=True, cap=cost + _MISMATCH_CLIP + 0.5)
             error = np.abs(predicted - cost)
             return np.where(np.isnan(error), _MISMATCH_CLIP, np.minimum(error, _MISMATCH_CLIP))
-        stable = is_stable(alpha, beta, prediction.total_delay_ticks, prediction.gamma, delta)
+        stable = is_stable(alpha, beta, prediction.total_delay_ticks, gamma=prediction.gamma,
+                           delta=delta)
         return np.where(stable, _MISMATCH_CLIP, 0.0)  # not settled: a stable one mismatches
 
     def _centre(self, prediction: Prediction, delta: float):
@@ -334,8 +335,8 @@ class AdaptiveSchedule(Schedule):
         key = (prediction.total_delay_ticks, delta)
         if key not in self._centres:
             yield WAIT                         # the joint parked while the theory computes
-            center = centered_optimum(prediction.total_delay_ticks, self.threshold,
-                                      prediction.gamma, delta)
+            center = centered_optimum(prediction.total_delay_ticks, gamma=prediction.gamma,
+                                      delta=delta, threshold=self.threshold)
             self._centres[key] = (center.alpha, center.beta)
         return self._centres[key]
 
@@ -498,9 +499,9 @@ def dry_run(schedule: AdaptiveSchedule, inertia: float, delay_ticks: int, dampin
         trials.append(spec)
         d = delay_ticks + spec.added_delay_ticks
         alpha, beta = spec.K * period ** 2 / inertia, spec.B * period / inertia
-        cost = float(settling_costs(alpha, beta, d, schedule.threshold, 0.0, delta,
+        cost = float(settling_costs(alpha, beta, d, delta=delta, threshold=schedule.threshold,
                                     discrete=True))
-        if is_stable(alpha, beta, d, 0.0, delta) and math.isfinite(cost):
+        if is_stable(alpha, beta, d, delta=delta) and math.isfinite(cost):
             schedule.record('settled', int(cost))
         else:
             schedule.record('unstable')

@@ -739,7 +739,7 @@ class Runner:
         cost = None
         if verdict == 'settled':
             cost = int(discrete_settling_cost(trial.samples, trial.samples[0], 0.0,
-                                              settings.threshold))
+                                              threshold=settings.threshold))
         recorded = trial.onset_ns is not None and bool(trial.samples)
         result = TrialResult(
             trial=spec.trial, K=spec.K, B=spec.B, added_delay_ticks=spec.added_delay_ticks,
@@ -778,11 +778,11 @@ class Runner:
 def _fastest_decay(delay: int, gamma: float, delta: float, points: int = 60
                    ) -> tuple[float, float]:
     """Return the normalized gains (alpha, beta) whose slowest closed-loop pole is fastest."""
-    box = stability_region(delay, gamma, delta).bounding_box
+    box = stability_region(delay, gamma=gamma, delta=delta).bounding_box
     alpha, beta = np.meshgrid(np.linspace(box[0], box[1], points + 1)[1:],
                               np.linspace(box[2], box[3], points + 1)[1:])
-    radius = np.abs(closed_loop_poles(alpha.ravel(), beta.ravel(), delay, gamma,
-                                      delta)).max(axis=-1)
+    radius = np.abs(closed_loop_poles(alpha.ravel(), beta.ravel(), delay, gamma=gamma,
+                                      delta=delta)).max(axis=-1)
     best = int(np.argmin(radius))
     return float(alpha.ravel()[best]), float(beta.ravel()[best])
 
@@ -803,9 +803,10 @@ def park_gains(inertia: float, period: float, delay_ticks: int, damping: float =
         stiffness: Physical stiffness ``k``, Nm/rad.
 
     """
-    plant = normalize(inertia, period, physical_stiffness=stiffness, physical_damping=damping)
+    plant = normalize(period=period, mass=inertia, physical_stiffness=stiffness,
+                      physical_damping=damping)
     alpha, beta = _fastest_decay(int(delay_ticks), plant.gamma, plant.delta)
-    gains = denormalize(alpha, beta, inertia, period)
+    gains = denormalize(alpha, beta, period=period, mass=inertia)
     return gains.stiffness, gains.damping
 
 

@@ -92,7 +92,7 @@ class MockJoint:
             raise ValueError(reason)
         if not math.isfinite(initial_position):
             raise ValueError(f'initial_position must be finite, got {initial_position}')
-        phi, gamma = zoh(inertia, damping, stiffness, period)
+        phi, gamma = zoh(dt=period, mass=inertia, stiffness=stiffness, damping=damping)
         # Scalars: the 2x2 product x_next = Phi @ x + Gamma * u on Python floats.
         (self._p00, self._p01), (self._p10, self._p11) = phi.tolist()
         self._g0, self._g1 = gamma.tolist()

@@ -55,7 +55,7 @@ def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Pat
     for color, comparison in zip(_colors(len(comparisons)), comparisons, strict=True):
         label = f'd = {comparison.total_delay_ticks}'
         if plant.inertia:
-            region = stability.stability_region(comparison.total_delay_ticks, 0.0, plant.delta)
+            region = stability.stability_region(comparison.total_delay_ticks, delta=plant.delta)
             stiffness, damping = _gains(plant, region.boundary[:, 0], region.boundary[:, 1])
             left.plot(stiffness, damping, color=color, label=label)
         # A B whose largest tested K was stable has no boundary in the data: left out.
@@ -98,7 +98,7 @@ def _levels(costs: np.ndarray) -> np.ndarray:
 
 def _theory_map(plant: PlantEstimate, delay: float, threshold: float):
     """``(K, B, C*)`` on the discrete cost map over the stable region's bounding box."""
-    grid = costmap.cost_map(delay, threshold, 0.0, plant.delta, discrete=True)
+    grid = costmap.cost_map(delay, delta=plant.delta, threshold=threshold, discrete=True)
     stiffness, damping = _gains(plant, *np.meshgrid(grid.alpha, grid.beta))
     return stiffness, damping, np.asarray(grid.costs, dtype=float)
 
@@ -132,7 +132,7 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
         lines = theory_map.contour(stiffness, damping, shown, levels=_levels(costs),
                                    cmap='viridis', linewidths=0.8)
         theory_map.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
-        best = optimum.discrete_optimum(delay, threshold, 0.0, plant.delta)
+        best = optimum.discrete_optimum(delay, threshold=threshold, gamma=0.0, delta=plant.delta)
         k_best, b_best = _gains(plant, best.alpha, best.beta)
         theory_map.plot(k_best, b_best, 'b+', markersize=14, mew=2,
                         label=f'optimum C* = {best.discrete_cost:g}')
@@ -193,17 +193,18 @@ def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshol
     top = max([8] + [c.total_delay_ticks for c in comparisons])
     delays = np.arange(0, top + 1)
     fig, axes = plt.subplots(figsize=(7.5, 5))
-    undamped = [rule.optimal_cost(float(d), threshold) for d in delays]
+    undamped = [rule.optimal_cost(float(d), threshold=threshold) for d in delays]
     axes.plot(delays, undamped, '-', color='tab:green', label='theory C_opt, δ = 0' + (
         '' if plant.delta else ' (the estimated damping)'))
     if plant.delta:
-        damped = [rule.optimal_cost(float(d), threshold, 0.0, plant.delta) for d in delays]
+        damped = [rule.optimal_cost(float(d), delta=plant.delta, threshold=threshold)
+                  for d in delays]
         axes.plot(delays, damped, '--', color='tab:green',
                   label=f'theory C_opt, δ = {plant.delta:.3g} (estimated)')
-    stars = [optimum.discrete_optimum(float(d), threshold, 0.0, 0.0).discrete_cost
+    stars = [optimum.discrete_optimum(float(d), threshold=threshold).discrete_cost
              for d in delays]
     axes.plot(delays, stars, '*', color='tab:green', markersize=9, label='theory C*_opt, δ = 0')
-    axes.plot(delays, rule.slope(threshold) * (delays + 1), ':',
+    axes.plot(delays, rule.slope(threshold=threshold) * (delays + 1), ':',
               color='0.4', label='rule of thumb C0 (d + 1)')
     found = [c for c in comparisons if c.Cstar_opt is not None]
     axes.plot([c.total_delay_ticks for c in found], [c.Cstar_opt for c in found], 'b+',

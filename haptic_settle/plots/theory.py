@@ -76,7 +76,7 @@ def figure_alpha_max(max_delay: int = 8) -> Figure:
     delays = np.linspace(0.0, max_delay, 10 * max_delay + 1)  # integer d at [::10]
 
     def course(gamma: float, delta: float) -> np.ndarray:
-        return np.array([stability_region(d, gamma, delta).alpha_max for d in delays])
+        return np.array([stability_region(d, gamma=gamma, delta=delta).alpha_max for d in delays])
 
     lower, nominal, upper = course(GAMMA_MAX, 0.0), course(0.0, 0.0), course(0.0, DELTA_MAX)
     figure = Figure(figsize=(6.4, 4.8), layout='constrained')
@@ -109,9 +109,9 @@ def figure_cost_map(delay: float = 0.0, threshold: float = 0.02) -> Figure:
     each ``alpha`` (solid), the best ``alpha`` for each ``beta`` (dashed) and the refined
     optimum (blue plus).  Lower plot: the front view, the minimal cost for each ``alpha``.
     """
-    costs = cost_map(delay, threshold)
+    costs = cost_map(delay, threshold=threshold)
     curves = costs.optimal_curves()
-    best_alpha, best_beta, best_cost = continuous_optimum(delay, threshold)
+    best_alpha, best_beta, best_cost = continuous_optimum(delay, threshold=threshold)
     region = stability_region(delay)
     finite = costs.costs[np.isfinite(costs.costs)]
     levels = np.arange(5.0, min(finite.max(), _FIG5_MAX_LEVEL) + 1.0, 5.0)
@@ -160,7 +160,7 @@ def figure_optimal_response(delay: float = 0.0, threshold: float = 0.02,
     the close-up around ``chi_inf`` with the points where the response touches the band
     edges after entering it (circle: global maximum, star: the following minimum).
     """
-    alpha, beta, cost = continuous_optimum(delay, threshold)
+    alpha, beta, cost = continuous_optimum(delay, threshold=threshold)
     chi_inf = float(steady_state(alpha))
     t = np.linspace(0.0, duration, 5601)
     chi = step_response(alpha, beta, delay, t)
@@ -236,9 +236,10 @@ def rule_curves(thresholds: Sequence[float] = FIG7_THRESHOLDS,
         if progress is not None:
             progress(step, len(steps), what)
     return RuleCurves(
-        rules=tuple(linear_rule(p, tuple(delays)) for p in thresholds), gamma=gamma,
-        delta=delta, physical_costs=tuple(tuple(optimal_cost(float(d), p, gamma, delta)
-                                                for d in delays) for p in thresholds))
+        rules=tuple(linear_rule(threshold=p, delays=tuple(delays)) for p in thresholds),
+        gamma=gamma, delta=delta, physical_costs=tuple(
+            tuple(optimal_cost(float(d), gamma=gamma, delta=delta, threshold=p) for d in delays)
+            for p in thresholds))
 
 
 def figure_optimal_costs(curves: RuleCurves) -> Figure:

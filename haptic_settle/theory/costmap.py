@@ -20,8 +20,8 @@ __all__ = ['CostMap', 'OptimalCurves', 'RESOLUTION', 'cost_map', 'settling_costs
 RESOLUTION = 251
 
 
-def settling_costs(alpha: ArrayLike, beta: ArrayLike, delay: float, threshold: float = 0.02,
-                   gamma: float = 0.0, delta: float = 0.0, discrete: bool = False
+def settling_costs(alpha: ArrayLike, beta: ArrayLike, delay: float, *, gamma: float = 0.0,
+                   delta: float = 0.0, threshold: float = 0.02, discrete: bool = False
                    ) -> NDArray[np.float64]:
     """Exact settling costs ``C`` (eq. (4)) or ``C*`` for arrays of gains (broadcasting).
 
@@ -46,8 +46,8 @@ def settling_costs(alpha: ArrayLike, beta: ArrayLike, delay: float, threshold: f
     """
     alpha, beta = np.broadcast_arrays(np.asarray(alpha, dtype=float),
                                       np.asarray(beta, dtype=float))
-    costs = settling_costs_flat(alpha.ravel(), beta.ravel(), delay, threshold, gamma, delta,
-                                discrete)
+    costs = settling_costs_flat(alpha.ravel(), beta.ravel(), delay, gamma=gamma, delta=delta,
+                                threshold=threshold, discrete=discrete)
     return costs.reshape(alpha.shape)
 
 
@@ -77,9 +77,9 @@ class CostMap:
     beta: NDArray[np.float64]
     costs: NDArray[np.float64]
     delay: float
-    threshold: float
     gamma: float
     delta: float
+    threshold: float
     discrete: bool
 
     def best(self) -> tuple[float, float, float]:
@@ -106,7 +106,7 @@ class CostMap:
                              alpha_of_beta, cost_of_beta)
 
 
-def cost_map(delay: float, threshold: float = 0.02, gamma: float = 0.0, delta: float = 0.0,
+def cost_map(delay: float, *, gamma: float = 0.0, delta: float = 0.0, threshold: float = 0.02,
              discrete: bool = False, resolution: int = RESOLUTION,
              box: tuple[float, float, float, float] | None = None) -> CostMap:
     """Cost map of Fig. 5 (or Fig. 9 with ``discrete``) on the stable region's box.
@@ -124,10 +124,10 @@ def cost_map(delay: float, threshold: float = 0.02, gamma: float = 0.0, delta: f
     if resolution < 2:
         raise ValueError(f'resolution must be >= 2, got {resolution!r}')
     if box is None:
-        box = stability_region(delay, gamma, delta).bounding_box
+        box = stability_region(delay, gamma=gamma, delta=delta).bounding_box
     alpha = np.linspace(box[0], box[1], resolution)
     beta = np.linspace(box[2], box[3], resolution)
-    costs = settling_costs(alpha[None, :], beta[:, None], delay, threshold, gamma, delta,
-                           discrete)
-    return CostMap(alpha, beta, costs, float(delay), float(threshold), float(gamma),
-                   float(delta), bool(discrete))
+    costs = settling_costs(alpha[None, :], beta[:, None], delay, gamma=gamma, delta=delta,
+                           threshold=threshold, discrete=discrete)
+    return CostMap(alpha, beta, costs, delay=float(delay), gamma=float(gamma),
+                   delta=float(delta), threshold=float(threshold), discrete=bool(discrete))

@@ -46,8 +46,8 @@ class Design(Record):
     alpha_max: float
 
 
-def design(mass: float, rate_hz: float, delay_s: float | None = None,
-           delay_samples: float | None = None, damping: float = 0.0, stiffness: float = 0.0,
+def design(*, rate_hz: float, mass: float, delay_s: float | None = None,
+           delay_samples: float | None = None, stiffness: float = 0.0, damping: float = 0.0,
            threshold: float = 0.02) -> Design:
     """Optimal ``K`` and ``B`` of the virtual wall and the settling time they achieve.
 
@@ -84,18 +84,19 @@ def design(mass: float, rate_hz: float, delay_s: float | None = None,
     if delay_s is None:
         delay_s = float(delay_samples) * period
     threshold = validate_threshold(threshold)
-    p = normalize(mass, period, physical_stiffness=stiffness, physical_damping=damping,
-                  delay_s=delay_s)
-    alpha, beta, cost = continuous_optimum(p.delay, threshold, p.gamma, p.delta)
-    gains = denormalize(alpha, beta, mass, period, p.gamma, p.delta, p.delay)
-    region = stability_region(p.delay, p.gamma, p.delta)
+    p = normalize(period=period, mass=mass, delay_s=delay_s, physical_stiffness=stiffness,
+                  physical_damping=damping)
+    plant = {'gamma': p.gamma, 'delta': p.delta}
+    alpha, beta, cost = continuous_optimum(p.delay, **plant, threshold=threshold)
+    gains = denormalize(alpha, beta, period=period, mass=mass, delay=p.delay, **plant)
+    region = stability_region(p.delay, **plant)
     return Design(
         mass=float(mass), rate_hz=rate_hz, delay_s=float(delay_s), delay_samples=p.delay,
         damping=float(damping), stiffness=float(stiffness), threshold=threshold,
         alpha_opt=alpha, beta_opt=beta, K_opt=gains.stiffness, B_opt=gains.damping,
         settling_samples=cost, settling_time_s=cost * period,
-        discrete_settling_samples=settling_cost(alpha, beta, p.delay, threshold, p.gamma,
-                                                p.delta, discrete=True),
+        discrete_settling_samples=settling_cost(alpha, beta, p.delay, **plant,
+                                                threshold=threshold, discrete=True),
         K_max=region.alpha_max * mass / period ** 2, alpha_max=region.alpha_max)
 
 
@@ -110,12 +111,14 @@ class RobustGains(Record):
     """Relative error of both gains (and of the mass) that keeps this ``C*``."""
 
 
-def robust_gains(mass: float, period: float, delay_samples: float, damping: float = 0.0,
-                 stiffness: float = 0.0, threshold: float = 0.02) -> RobustGains:
+def robust_gains(*, period: float, mass: float, delay_samples: float, stiffness: float = 0.0,
+                 damping: float = 0.0, threshold: float = 0.02) -> RobustGains:
     """Return :func:`.optimum.centered_optimum` in physical units (eq. (5))."""
-    p = normalize(mass, period, physical_stiffness=stiffness, physical_damping=damping)
-    center = centered_optimum(delay_samples, validate_threshold(threshold), p.gamma, p.delta)
-    gains = denormalize(center.alpha, center.beta, mass, period)
+    p = normalize(period=period, mass=mass, physical_stiffness=stiffness,
+                  physical_damping=damping)
+    center = centered_optimum(delay_samples, gamma=p.gamma, delta=p.delta,
+                              threshold=validate_threshold(threshold))
+    gains = denormalize(center.alpha, center.beta, period=period, mass=mass)
     return RobustGains(gains.stiffness, gains.damping, center.discrete_cost, center.radius)
 
 
@@ -134,8 +137,8 @@ class DelayBudget(Record):
     budget_ms: float
 
 
-def delay_budget(period: float, delay_samples: float, target_time_s: float,
-                 threshold: float = 0.02, gamma: float = 0.0, delta: float = 0.0
+def delay_budget(target_time_s: float, *, period: float, delay_samples: float,
+                 gamma: float = 0.0, delta: float = 0.0, threshold: float = 0.02
                  ) -> DelayBudget:
     """Return the delay budget for a settling-time target (see :class:`DelayBudget`).
 
@@ -145,8 +148,8 @@ def delay_budget(period: float, delay_samples: float, target_time_s: float,
         raise ValueError(f'the target settling time must be > 0 s, got {target_time_s!r}')
     threshold = validate_threshold(threshold)
     target = target_time_s / period
-    rule = target / slope(threshold) - 1.0
-    exact = max_delay(target, threshold, gamma, delta)
+    rule = target / slope(threshold=threshold) - 1.0
+    exact = max_delay(target, gamma=gamma, delta=delta, threshold=threshold)
     return DelayBudget(target_time_s, target, rule, exact,
                        (rule - delay_samples) * period * 1e3,
                        (exact - delay_samples) * period * 1e3)

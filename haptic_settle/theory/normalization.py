@@ -1,6 +1,8 @@
 """Normalization rules of Table I and the realistic parameter ranges of eqs. (2)-(3).
 
-Table I maps the seven physical parameters to five dimensionless ones::
+Table I maps the seven physical parameters (sampling period T, mass m, delay t_d,
+virtual stiffness K and damping B, physical stiffness k and damping b) to five
+dimensionless ones::
 
     d     = t_d / T          delay factor
     alpha = K T^2 / m        virtual stiffness
@@ -47,30 +49,60 @@ class Record:
 
 @dataclass(frozen=True)
 class NormalizedParameters(Record):
-    """Dimensionless parameters of Table I (all >= 0)."""
+    """Dimensionless parameters of Table I (all >= 0), in its order.
 
+    Attributes
+    ----------
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods).
+    alpha, beta : float
+        Virtual stiffness ``K T^2 / m`` and damping ``B T / m``.
+    gamma, delta : float
+        Physical stiffness ``k T^2 / m`` and damping ``b T / m``.
+    """
+
+    delay: float
     alpha: float
     beta: float
     gamma: float
     delta: float
-    delay: float
 
 
 @dataclass(frozen=True)
 class PhysicalParameters(Record):
-    """Physical parameters of Table I (SI units, translational or rotational)."""
+    """Physical parameters of Table I (SI units, translational or rotational), in its order.
 
-    mass: float
+    Attributes
+    ----------
+    period : float
+        Sampling period ``T`` (s).
+    mass : float
+        Mass ``m`` (kg) or inertia (kg m^2), eq. (1).
+    delay_s : float
+        Total loop delay ``t_d`` (s).
+    stiffness, damping : float
+        Virtual wall ``K`` (N/m or Nm/rad) and ``B`` (Ns/m or Nms/rad).
+    physical_stiffness, physical_damping : float
+        Physical ``k`` and ``b`` of device and arm, eq. (1).
+    """
+
     period: float
+    mass: float
+    delay_s: float
     stiffness: float
     damping: float
     physical_stiffness: float
     physical_damping: float
-    delay_s: float
 
 
 def _check(name: str, value: float, *, positive: bool = False) -> float:
-    """Return ``value`` as float after checking it is finite and >= 0 (> 0 if positive)."""
+    """Return ``value`` as float after checking it is finite and >= 0 (> 0 if positive).
+
+    Raises
+    ------
+    ValueError
+        Naming ``name``, for a value that is not a number, not finite or out of range.
+    """
     try:
         value = float(value)
     except (TypeError, ValueError):
@@ -85,30 +117,57 @@ def _check(name: str, value: float, *, positive: bool = False) -> float:
 
 
 def validate_threshold(threshold: float) -> float:
-    """Return the settling threshold ``p`` (fraction, e.g. 0.02) after checking 0 < p < 1."""
+    """Return the settling threshold ``p`` after checking ``0 < p < 1`` (Sect. IV.A).
+
+    Parameters
+    ----------
+    threshold : float
+        Settling band as a fraction of the step (0.02 for the 2 % criterion).
+
+    Returns
+    -------
+    float
+        ``threshold`` as a float.
+
+    Raises
+    ------
+    ValueError
+        If it is not a number in (0, 1).
+    """
     value = _check('threshold', threshold, positive=True)
     if value >= 1.0:
         raise ValueError(f'threshold must be a fraction in (0, 1), got {threshold!r}')
     return value
 
 
-def normalize(mass: float, period: float, stiffness: float = 0.0, damping: float = 0.0,
-              physical_stiffness: float = 0.0, physical_damping: float = 0.0,
-              delay_s: float = 0.0) -> NormalizedParameters:
+def normalize(*, period: float, mass: float, delay_s: float = 0.0, stiffness: float = 0.0,
+              damping: float = 0.0, physical_stiffness: float = 0.0,
+              physical_damping: float = 0.0) -> NormalizedParameters:
     """Convert physical to normalized parameters (Table I).
 
     Parameters
     ----------
-    mass : float
-        Effective mass m (kg) or inertia I (kg m^2), eq. (1); > 0.
     period : float
-        Sampling period T (s); > 0.
-    stiffness, damping : float
-        Virtual wall K (N/m or Nm/rad) and B (Ns/m or Nms/rad).
-    physical_stiffness, physical_damping : float
-        Physical k and b of device and arm, eq. (1).
+        Sampling period ``T`` (s); > 0.
+    mass : float
+        Effective mass ``m`` (kg) or inertia ``I`` (kg m^2), eq. (1); > 0.
     delay_s : float
-        Total closed-loop delay t_d (s).
+        Total closed-loop delay ``t_d`` (s); >= 0.
+    stiffness, damping : float
+        Virtual wall ``K`` (N/m or Nm/rad) and ``B`` (Ns/m or Nms/rad); >= 0.
+    physical_stiffness, physical_damping : float
+        Physical ``k`` (N/m or Nm/rad) and ``b`` (Ns/m or Nms/rad) of device and arm,
+        eq. (1); >= 0.
+
+    Returns
+    -------
+    NormalizedParameters
+        ``d``, ``alpha``, ``beta``, ``gamma``, ``delta`` (dimensionless).
+
+    Raises
+    ------
+    ValueError
+        For a parameter that is not a finite number >= 0 (``mass``, ``period`` > 0).
     """
     mass = _check('mass', mass, positive=True)
     period = _check('period', period, positive=True)
@@ -121,17 +180,34 @@ def normalize(mass: float, period: float, stiffness: float = 0.0, damping: float
     )
 
 
-def denormalize(alpha: float, beta: float, mass: float, period: float, gamma: float = 0.0,
-                delta: float = 0.0, delay: float = 0.0) -> PhysicalParameters:
+def denormalize(alpha: float, beta: float, *, period: float, mass: float,
+                delay: float = 0.0, gamma: float = 0.0, delta: float = 0.0
+                ) -> PhysicalParameters:
     """Convert normalized to physical parameters (Table I inverted; eq. (5) for K, B).
 
     ``K = alpha m / T^2``, ``B = beta m / T``, ``k = gamma m / T^2``, ``b = delta m / T``,
-    ``t_d = d T``; units as in :func:`normalize`.
+    ``t_d = d T``.
+
+    Parameters
+    ----------
+    alpha, beta : float
+        Normalized virtual stiffness and damping (Table I); >= 0.
+    period : float
+        Sampling period ``T`` (s); > 0.
+    mass : float
+        Mass ``m`` (kg) or inertia (kg m^2); > 0.
+    delay, gamma, delta : float
+        Delay factor ``d`` and normalized physical stiffness and damping; >= 0.
+
+    Returns
+    -------
+    PhysicalParameters
+        SI values, units as in :func:`normalize`.
     """
     mass = _check('mass', mass, positive=True)
     period = _check('period', period, positive=True)
     return PhysicalParameters(
-        mass=mass, period=period,
+        period=period, mass=mass,
         stiffness=_check('alpha', alpha) * mass / period ** 2,
         damping=_check('beta', beta) * mass / period,
         physical_stiffness=_check('gamma', gamma) * mass / period ** 2,
@@ -140,13 +216,41 @@ def denormalize(alpha: float, beta: float, mass: float, period: float, gamma: fl
     )
 
 
-def position_to_chi(position: ArrayLike, mass: float, period: float) -> NDArray[np.float64]:
-    """Scaled position of Fig. 2: ``chi = x m / T^2`` (position in m or rad)."""
+def position_to_chi(position: ArrayLike, *, period: float, mass: float) -> NDArray[np.float64]:
+    """Scaled position of Fig. 2: ``chi = x m / T^2``.
+
+    Parameters
+    ----------
+    position : array_like
+        Position ``x`` (m or rad).
+    period : float
+        Sampling period ``T`` (s); > 0.
+    mass : float
+        Mass ``m`` (kg) or inertia (kg m^2); > 0.
+
+    Returns
+    -------
+    ndarray
+        ``chi`` in the unit of the force (N or Nm).
+    """
     return np.asarray(position, dtype=float) * _check('mass', mass, positive=True) / _check(
         'period', period, positive=True) ** 2
 
 
-def chi_to_position(chi: ArrayLike, mass: float, period: float) -> NDArray[np.float64]:
-    """Inverse of :func:`position_to_chi`: ``x = chi T^2 / m``."""
+def chi_to_position(chi: ArrayLike, *, period: float, mass: float) -> NDArray[np.float64]:
+    """Inverse of :func:`position_to_chi`: ``x = chi T^2 / m``.
+
+    Parameters
+    ----------
+    chi : array_like
+        Scaled position (N or Nm), Fig. 2.
+    period, mass : float
+        Sampling period ``T`` (s) and mass ``m`` (kg or kg m^2); > 0.
+
+    Returns
+    -------
+    ndarray
+        Position ``x`` (m or rad).
+    """
     return np.asarray(chi, dtype=float) * _check('period', period, positive=True) ** 2 / _check(
         'mass', mass, positive=True)

@@ -97,15 +97,15 @@ def _grid(delay: float, threshold: float, gamma: float, delta: float, discrete: 
           ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                      tuple[float, float]]:
     """Return the grid points and their exact costs (inf at and above the coarse best)."""
-    box = stability_region(delay, gamma, delta).bounding_box
+    box = stability_region(delay, gamma=gamma, delta=delta).bounding_box
     alpha = np.linspace(box[0], box[1], RESOLUTION)
     beta = np.linspace(box[2], box[3], RESOLUTION)
     cap = np.inf
     for size in (*_COARSE, RESOLUTION):  # nested grids: each bounds the next one's best
         step = (RESOLUTION - 1) // (size - 1)
         a, b = np.meshgrid(alpha[::step], beta[::step])
-        costs = settling_costs_flat(a.ravel(), b.ravel(), delay, threshold, gamma, delta,
-                                    discrete, cap=cap)
+        costs = settling_costs_flat(a.ravel(), b.ravel(), delay, gamma=gamma, delta=delta,
+                                    threshold=threshold, discrete=discrete, cap=cap)
         costs[~(costs < cap)] = np.inf  # lower bounds of pruned points, unproven (NaN)
         if np.isfinite(costs).any():
             cap = np.min(costs) * (1.0 + 1e-12) + (0.5 if discrete else 1e-12)
@@ -121,8 +121,8 @@ def _touching(alpha: float, beta: float, cost: float, delay: float, threshold: f
     periods = 3 * int(np.ceil(cost)) + 8  # the post-entry extrema, Fig. 6
 
     def deviations(x):
-        chi_inf = steady_state(x[0], gamma)
-        times, chi = extrema(x[0], x[1], delay, periods, gamma, delta)
+        chi_inf = steady_state(x[0], gamma=gamma)
+        times, chi = extrema(x[0], x[1], delay, periods, gamma=gamma, delta=delta)
         return times, (chi - chi_inf) / (threshold * chi_inf)
 
     times, values = deviations((alpha, beta))
@@ -147,8 +147,8 @@ def _touching(alpha: float, beta: float, cost: float, delay: float, threshold: f
     return solution.x
 
 
-def continuous_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
-                       delta: float = 0.0) -> tuple[float, float, float]:
+def continuous_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
+                       threshold: float = 0.02) -> tuple[float, float, float]:
     """Return ``(alpha, beta, C)`` of the least continuous cost, refined beyond the grid."""
     validate_threshold(threshold)
     split_delay(delay)
@@ -163,13 +163,14 @@ def continuous_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0
         if refined is not None:
             candidates.append(tuple(refined))
     points = np.array(candidates)
-    verified = settling_costs_flat(points[:, 0], points[:, 1], delay, threshold, gamma, delta)
+    verified = settling_costs_flat(points[:, 0], points[:, 1], delay, gamma=gamma, delta=delta,
+                                   threshold=threshold)
     best = int(np.argmin(np.where(np.isnan(verified), np.inf, verified)))
     return float(points[best, 0]), float(points[best, 1]), float(verified[best])
 
 
-def discrete_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
-                     delta: float = 0.0, seed: tuple[float, float] | None = None
+def discrete_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
+                     threshold: float = 0.02, seed: tuple[float, float] | None = None
                      ) -> DiscreteOptimum:
     """Return gains with the least discrete cost ``C*`` (grid + local refinement).
 
@@ -183,9 +184,9 @@ def discrete_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
     split_delay(delay)
     a, b, costs, (da, db) = _grid(delay, threshold, gamma, delta, discrete=True)
     if seed is None:
-        seed = continuous_optimum(delay, threshold, gamma, delta)[:2]
-    seed_cost = settling_costs_flat(np.array([seed[0]]), np.array([seed[1]]), delay, threshold,
-                                    gamma, delta, discrete=True)
+        seed = continuous_optimum(delay, gamma=gamma, delta=delta, threshold=threshold)[:2]
+    seed_cost = settling_costs_flat(np.array([seed[0]]), np.array([seed[1]]), delay,
+                                    gamma=gamma, delta=delta, threshold=threshold, discrete=True)
     a, b = np.append(seed[0], a), np.append(seed[1], b)
     costs = np.append(np.where(np.isnan(seed_cost), np.inf, seed_cost), costs)
     best = np.min(costs)
@@ -196,8 +197,8 @@ def discrete_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
         offsets = np.linspace(-1.0, 1.0, _DISCRETE_LOCAL)
         local_a = (a[winners, None, None] + da * offsets[None, None, :]).ravel()
         local_b = (b[winners, None, None] + db * offsets[None, :, None]).ravel()
-        local = settling_costs_flat(local_a, local_b, delay, threshold, gamma, delta,
-                                    discrete=True, cap=best + 0.5)
+        local = settling_costs_flat(local_a, local_b, delay, gamma=gamma, delta=delta,
+                                    threshold=threshold, discrete=True, cap=best + 0.5)
         local[np.isnan(local)] = np.inf
         a, b, costs = np.append(a[winners], local_a), np.append(b[winners], local_b), \
             np.append(costs[winners], local)
@@ -207,8 +208,8 @@ def discrete_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
     return DiscreteOptimum(float(a[i]), float(b[i]), float(costs[i]))
 
 
-def optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
-            delta: float = 0.0) -> Optimum:
+def optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
+            threshold: float = 0.02) -> Optimum:
     """Optimal point of the settling-time criterion (Table II, Fig. 6).
 
     Parameters
@@ -227,14 +228,15 @@ def optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
         optimum, ``discrete_cost`` (the least ``C*``, :func:`discrete_optimum`) and
         ``chi_inf = 1 / (alpha + gamma)``.
     """
-    alpha, beta, cost = continuous_optimum(delay, threshold, gamma, delta)
-    discrete = discrete_optimum(delay, threshold, gamma, delta, seed=(alpha, beta))
+    alpha, beta, cost = continuous_optimum(delay, gamma=gamma, delta=delta, threshold=threshold)
+    discrete = discrete_optimum(delay, gamma=gamma, delta=delta, threshold=threshold,
+                                seed=(alpha, beta))
     return Optimum(alpha, beta, cost, discrete.discrete_cost,
-                   float(steady_state(alpha, gamma)))
+                   float(steady_state(alpha, gamma=gamma)))
 
 
-def centered_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
-                     delta: float = 0.0) -> CenteredOptimum:
+def centered_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
+                     threshold: float = 0.02) -> CenteredOptimum:
     """Return the gains at the centre of the least-``C*`` plateau (robust optimal gains).
 
     The optimal ``C*`` holds on small islands of the gain plane (Fig. 10 stars; about
@@ -245,15 +247,16 @@ def centered_optimum(delay: float, threshold: float = 0.02, gamma: float = 0.0,
     any other cost (Euclidean distance transform, ``scipy.ndimage``), re-centring the
     map while the island reaches its edge.
     """
-    found = discrete_optimum(delay, threshold, gamma, delta)
+    found = discrete_optimum(delay, gamma=gamma, delta=delta, threshold=threshold)
     best = found.discrete_cost
     alpha, beta = found.alpha, found.beta
     relative = np.linspace(-_PLATEAU_SPAN, _PLATEAU_SPAN, _PLATEAU_POINTS)
     step = relative[1] - relative[0]
     for _ in range(_PLATEAU_MOVES):
         a, b = np.meshgrid(alpha * (1.0 + relative), beta * (1.0 + relative))
-        costs = settling_costs_flat(a.ravel(), b.ravel(), delay, threshold, gamma, delta,
-                                    discrete=True, cap=best + 0.5).reshape(a.shape)
+        costs = settling_costs_flat(a.ravel(), b.ravel(), delay, gamma=gamma, delta=delta,
+                                    threshold=threshold, discrete=True,
+                                    cap=best + 0.5).reshape(a.shape)
         plateau = costs == best
         # Padding: the map's edge counts as "other cost" (the plateau may go on beyond it).
         distance = distance_transform_edt(np.pad(plateau, 1))[1:-1, 1:-1]

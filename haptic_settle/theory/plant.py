@@ -8,7 +8,7 @@ driven by a force ``u`` that is held constant over each interval.  The ZOH
 equivalent is not an approximation: it reproduces the hybrid system exactly at the
 ends of every hold interval.  In normalized form (Table I, time in sampling periods)
 the plant is ``chi'' + delta chi' + gamma chi = F`` and its ZOH over one period is
-``zoh(1, delta, gamma, 1)``.
+``zoh(dt=1, mass=1, stiffness=gamma, damping=delta)``.
 """
 
 from typing import NamedTuple
@@ -21,20 +21,27 @@ __all__ = ['FreeResponse', 'continuous_matrices', 'free_response', 'velocity_zer
            'zoh_normalized']
 
 
-def continuous_matrices(mass: float, damping: float, stiffness: float
+def continuous_matrices(*, mass: float, stiffness: float, damping: float
                         ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Return ``(A, B)`` of ``x_dot = A x + B u`` for ``m x'' + b x' + k x = u``.
+    """Return ``(A, B)`` of ``x_dot = A x + B u`` for ``m x'' + b x' + k x = u`` (eq. (1)).
 
     Parameters
     ----------
     mass : float
         Mass ``m`` (kg), or inertia (kg m^2) for a rotational joint; > 0.
-    damping : float
-        Physical damping ``b`` (Ns/m or Nms/rad); >= 0.
     stiffness : float
         Physical stiffness ``k`` (N/m or Nm/rad); >= 0.
+    damping : float
+        Physical damping ``b`` (Ns/m or Nms/rad); >= 0.
+
+    Returns
+    -------
+    A : ndarray, shape (2, 2)
+        System matrix of the state ``[x, x_dot]`` (m and m/s, or rad and rad/s).
+    B : ndarray, shape (2,)
+        Input vector of the force ``u`` (N or Nm).
     """
-    for name, value in (('mass', mass), ('damping', damping), ('stiffness', stiffness)):
+    for name, value in (('mass', mass), ('stiffness', stiffness), ('damping', damping)):
         if not np.isfinite(value):
             raise ValueError(f'{name} must be finite, got {value!r}')
     if mass <= 0.0:
@@ -46,7 +53,7 @@ def continuous_matrices(mass: float, damping: float, stiffness: float
     return a, b
 
 
-def zoh(mass: float, damping: float, stiffness: float, dt: float
+def zoh(*, dt: float, mass: float, stiffness: float, damping: float
         ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Exact ZOH discretization of ``m x'' + b x' + k x = u`` over a hold of length ``dt``.
 
@@ -56,10 +63,10 @@ def zoh(mass: float, damping: float, stiffness: float, dt: float
 
     Parameters
     ----------
-    mass, damping, stiffness : float
-        ``m`` (kg or kg m^2), ``b`` (Ns/m or Nms/rad), ``k`` (N/m or Nm/rad).
     dt : float
         Hold length (s); >= 0.
+    mass, stiffness, damping : float
+        ``m`` (kg or kg m^2), ``k`` (N/m or Nm/rad), ``b`` (Ns/m or Nms/rad), eq. (1).
 
     Returns
     -------
@@ -71,7 +78,7 @@ def zoh(mass: float, damping: float, stiffness: float, dt: float
     """
     if not np.isfinite(dt) or dt < 0.0:
         raise ValueError(f'dt must be finite and >= 0, got {dt!r}')
-    a, b = continuous_matrices(mass, damping, stiffness)
+    a, b = continuous_matrices(mass=mass, stiffness=stiffness, damping=damping)
     augmented = np.zeros((3, 3))
     augmented[:2, :2] = a
     augmented[:2, 2] = b
@@ -79,29 +86,31 @@ def zoh(mass: float, damping: float, stiffness: float, dt: float
     return exponential[:2, :2], exponential[:2, 2]
 
 
-def zoh_normalized(gamma: float, delta: float, tau: ArrayLike
+def zoh_normalized(tau: ArrayLike, *, gamma: float, delta: float
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """ZOH of the normalized plant ``chi'' + delta chi' + gamma chi = F`` (Fig. 2).
 
-    The same matrices as ``zoh(1, delta, gamma, tau)``, vectorized over hold lengths
-    and computed from the closed form :func:`free_response`.
+    The same matrices as ``zoh(dt=tau, mass=1, stiffness=gamma, damping=delta)``,
+    vectorized over hold lengths and computed from the closed form :func:`free_response`.
 
     Parameters
     ----------
-    gamma, delta : float
-        Normalized physical stiffness and damping (Table I); >= 0.
     tau : array_like
         Hold lengths in sampling periods (``t/T``); >= 0.
+    gamma, delta : float
+        Normalized physical stiffness and damping (Table I); >= 0.
 
     Returns
     -------
     Phi : ndarray, shape tau.shape + (2, 2)
+        State transitions of the normalized state ``[chi, chi']`` (Fig. 2).
     Gamma : ndarray, shape tau.shape + (2,)
+        Input vectors of the held normalized force ``F`` (N or Nm).
     """
     tau = np.asarray(tau, dtype=float)
     if np.any(~np.isfinite(tau)) or np.any(tau < 0.0):
         raise ValueError('hold lengths must be finite and >= 0')
-    basis = free_response(gamma, delta, tau)
+    basis = free_response(tau, gamma=gamma, delta=delta)
     phi = np.stack([np.stack([basis.p11, basis.p12], axis=-1),
                     np.stack([basis.p21, basis.p22], axis=-1)], axis=-2)
     return phi, np.stack([basis.g1, basis.g2], axis=-1)
@@ -130,7 +139,7 @@ def _modes(gamma: float, delta: float) -> tuple[float, complex]:
     return mu, np.sqrt(complex(mu * mu - gamma))
 
 
-def free_response(gamma: float, delta: float, s: ArrayLike) -> FreeResponse:
+def free_response(s: ArrayLike, *, gamma: float, delta: float) -> FreeResponse:
     """Analytic solution of ``chi'' + delta chi' + gamma chi = F`` under a held force.
 
     Closed form of the matrix exponential (the same numbers as :func:`zoh`, vectorized
@@ -140,10 +149,15 @@ def free_response(gamma: float, delta: float, s: ArrayLike) -> FreeResponse:
 
     Parameters
     ----------
-    gamma, delta : float
-        Normalized physical stiffness and damping (Table I).
     s : array_like
         Times since the start of the hold, in sampling periods.
+    gamma, delta : float
+        Normalized physical stiffness and damping (Table I); >= 0.
+
+    Returns
+    -------
+    FreeResponse
+        The entries of ``Phi(s)`` and ``Gamma(s)``, each of the shape of ``s``.
     """
     s = np.asarray(s, dtype=float)
     mu, q = _modes(gamma, delta)
@@ -202,7 +216,7 @@ def _held_force_position(gamma: float, delta: float, s: NDArray[np.float64],
     return np.where(small, series, closed)
 
 
-def velocity_zero(gamma: float, delta: float, velocity: ArrayLike, acceleration: ArrayLike
+def velocity_zero(velocity: ArrayLike, acceleration: ArrayLike, *, gamma: float, delta: float
                   ) -> NDArray[np.float64]:
     """First time ``s > 0`` at which the velocity vanishes under a held force (inf if never).
 
@@ -211,6 +225,19 @@ def velocity_zero(gamma: float, delta: float, velocity: ArrayLike, acceleration:
     extremum of the position) has a closed form.  Between two zeros of a non-trivial
     solution lie ``pi / omega`` sampling periods, so a hold of at most one period
     contains at most one extremum when ``gamma < pi^2``.
+
+    Parameters
+    ----------
+    velocity, acceleration : array_like
+        ``chi'`` and ``chi''`` at the start of the hold (normalized, per sampling period
+        and per sampling period squared); broadcast together.
+    gamma, delta : float
+        Normalized physical stiffness and damping (Table I); >= 0.
+
+    Returns
+    -------
+    ndarray
+        Times of the first velocity zero after the start, in sampling periods.
     """
     v0 = np.asarray(velocity, dtype=float)
     a0 = np.asarray(acceleration, dtype=float)

@@ -76,7 +76,7 @@ def hold_schedule(delay: float) -> tuple[SubInterval, ...]:
     return (SubInterval(0.0, f, n + 1), SubInterval(f, 1.0 - f, n))
 
 
-def steady_state(alpha: ArrayLike, gamma: float = 0.0) -> NDArray[np.float64]:
+def steady_state(alpha: ArrayLike, *, gamma: float = 0.0) -> NDArray[np.float64]:
     """Return the final value of the step response, ``chi_inf = 1 / (alpha + gamma)``."""
     with np.errstate(divide='ignore'):
         return 1.0 / (np.asarray(alpha, dtype=float) + gamma)
@@ -86,7 +86,7 @@ def steady_state(alpha: ArrayLike, gamma: float = 0.0) -> NDArray[np.float64]:
 def _sub_step(gamma: float, delta: float, length: float
               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """ZOH ``(Phi, Gamma)`` of one hold of ``length`` periods (cached, read-only)."""
-    phi, gam = zoh_normalized(gamma, delta, length)
+    phi, gam = zoh_normalized(length, gamma=gamma, delta=delta)
     phi.flags.writeable = gam.flags.writeable = False
     return phi, gam
 
@@ -101,8 +101,8 @@ def _check_gains(alpha: ArrayLike, beta: ArrayLike
     return alpha, beta
 
 
-def closed_loop_matrices(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.0,
-                         delta: float = 0.0
+def closed_loop_matrices(alpha: ArrayLike, beta: ArrayLike, delay: float, *,
+                         gamma: float = 0.0, delta: float = 0.0
                          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Return the sampled closed loop ``z_{k+1} = A z_k + b`` of Fig. 2 (unit step).
 
@@ -158,8 +158,8 @@ class LoopSimulator:
         Delay factor ``d`` and the normalized physical stiffness and damping.
     """
 
-    def __init__(self, alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.0,
-                 delta: float = 0.0):
+    def __init__(self, alpha: ArrayLike, beta: ArrayLike, delay: float, *,
+                 gamma: float = 0.0, delta: float = 0.0):
         alpha, beta = _check_gains(alpha, beta)
         self.alpha = alpha.ravel().copy()
         self.beta = beta.ravel().copy()
@@ -203,7 +203,7 @@ class LoopSimulator:
         return parts
 
 
-def discrete_step_response(alpha: ArrayLike, beta: ArrayLike, delay: float, n: int,
+def discrete_step_response(alpha: ArrayLike, beta: ArrayLike, delay: float, n: int, *,
                            gamma: float = 0.0, delta: float = 0.0) -> NDArray[np.float64]:
     """Return the unit step response at the samples ``chi_k``, ``k = 0..n-1``.
 
@@ -213,7 +213,7 @@ def discrete_step_response(alpha: ArrayLike, beta: ArrayLike, delay: float, n: i
     alpha, beta = _check_gains(alpha, beta)
     if n < 0:
         raise ValueError(f'n must be >= 0, got {n!r}')
-    simulator = LoopSimulator(alpha.ravel(), beta.ravel(), delay, gamma, delta)
+    simulator = LoopSimulator(alpha.ravel(), beta.ravel(), delay, gamma=gamma, delta=delta)
     samples = np.empty((alpha.size, n))
     for k in range(n):
         samples[:, k] = simulator.chi
@@ -236,14 +236,14 @@ class Segments:
     force: NDArray[np.float64]
 
 
-def hold_segments(alpha: float, beta: float, delay: float, periods: int, gamma: float = 0.0,
-                  delta: float = 0.0) -> Segments:
+def hold_segments(alpha: float, beta: float, delay: float, periods: int, *,
+                  gamma: float = 0.0, delta: float = 0.0) -> Segments:
     """Return the holds of the first ``periods`` sampling periods, in time order.
 
     Iterates :func:`closed_loop_matrices` (one matrix-vector product per period) and
     maps the states to the start of every hold with the sub-step ZOH.
     """
-    a, b = closed_loop_matrices(alpha, beta, delay, gamma, delta)
+    a, b = closed_loop_matrices(alpha, beta, delay, gamma=gamma, delta=delta)
     states = np.empty((periods, b.size))
     z = np.zeros(b.size)
     for k in range(periods):
@@ -267,8 +267,8 @@ def hold_segments(alpha: float, beta: float, delay: float, periods: int, gamma: 
                                                         for q in (chi, velocity, force)))
 
 
-def step_response(alpha: float, beta: float, delay: float, t: ArrayLike, gamma: float = 0.0,
-                  delta: float = 0.0) -> NDArray[np.float64]:
+def step_response(alpha: float, beta: float, delay: float, t: ArrayLike, *,
+                  gamma: float = 0.0, delta: float = 0.0) -> NDArray[np.float64]:
     """Return the continuous unit step response ``chi(t)`` at times ``t >= 0`` (periods).
 
     Exact between the samples: the plant's analytic solution under the held force
@@ -278,26 +278,26 @@ def step_response(alpha: float, beta: float, delay: float, t: ArrayLike, gamma: 
     if np.any(~np.isfinite(t)) or np.any(t < 0.0):
         raise ValueError('times must be finite and >= 0')
     periods = int(np.floor(t.max())) + 1 if t.size else 0
-    segments = hold_segments(alpha, beta, delay, periods, gamma, delta)
+    segments = hold_segments(alpha, beta, delay, periods, gamma=gamma, delta=delta)
     index = np.searchsorted(segments.start, t, side='right') - 1
-    basis = free_response(gamma, delta, t - segments.start[index])
+    basis = free_response(t - segments.start[index], gamma=gamma, delta=delta)
     return (basis.p11 * segments.chi[index] + basis.p12 * segments.velocity[index]
             + basis.g1 * segments.force[index])
 
 
-def extrema(alpha: float, beta: float, delay: float, periods: int, gamma: float = 0.0,
+def extrema(alpha: float, beta: float, delay: float, periods: int, *, gamma: float = 0.0,
             delta: float = 0.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Return times and values of all local extrema of ``chi(t)`` in the first periods.
 
     Exact: the zeros of the velocity inside every hold in closed form
     (:func:`.plant.velocity_zero`), e.g. the band-touching points of Fig. 6.
     """
-    segments = hold_segments(alpha, beta, delay, periods, gamma, delta)
+    segments = hold_segments(alpha, beta, delay, periods, gamma=gamma, delta=delta)
     acceleration = segments.force - delta * segments.velocity - gamma * segments.chi
-    peak = velocity_zero(gamma, delta, segments.velocity, acceleration)
+    peak = velocity_zero(segments.velocity, acceleration, gamma=gamma, delta=delta)
     inside = peak < segments.length
     s = peak[inside]
-    basis = free_response(gamma, delta, s)
+    basis = free_response(s, gamma=gamma, delta=delta)
     chi = (basis.p11 * segments.chi[inside] + basis.p12 * segments.velocity[inside]
            + basis.g1 * segments.force[inside])
     return segments.start[inside] + s, chi

@@ -24,8 +24,8 @@ __all__ = ['REFERENCE_DELAY', 'Rule', 'linear_rule', 'max_delay', 'optimal_cost'
 REFERENCE_DELAY = 32
 
 
-def optimal_cost(delay: float, threshold: float = 0.02, gamma: float = 0.0,
-                 delta: float = 0.0) -> float:
+def optimal_cost(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
+                 threshold: float = 0.02) -> float:
     """Return ``C_opt(d)``, the least continuous cost at delay factor ``d`` (cached)."""
     return _optimal_cost(float(delay), float(threshold), float(gamma), float(delta))
 
@@ -33,12 +33,13 @@ def optimal_cost(delay: float, threshold: float = 0.02, gamma: float = 0.0,
 @lru_cache(maxsize=256)
 def _optimal_cost(delay: float, threshold: float, gamma: float, delta: float) -> float:
     """Cache of :func:`optimal_cost` keyed by the four numbers."""
-    return continuous_optimum(delay, threshold, gamma, delta)[2]
+    return continuous_optimum(delay, gamma=gamma, delta=delta, threshold=threshold)[2]
 
 
-def slope(threshold: float = 0.02) -> float:
+def slope(*, threshold: float = 0.02) -> float:
     """Return ``C0 = C_opt(32) / 33`` of eq. (6) (Table II: 5.812, 4.896, 3.772)."""
-    return optimal_cost(REFERENCE_DELAY, validate_threshold(threshold)) / (REFERENCE_DELAY + 1)
+    return (optimal_cost(REFERENCE_DELAY, threshold=validate_threshold(threshold))
+            / (REFERENCE_DELAY + 1))
 
 
 @dataclass(frozen=True)
@@ -57,24 +58,24 @@ class Rule:
                 'costs': list(self.costs), 'rho': list(self.rho)}
 
 
-def linear_rule(threshold: float = 0.02, delays: tuple[int, ...] = tuple(range(9))) -> Rule:
+def linear_rule(*, threshold: float = 0.02, delays: tuple[int, ...] = tuple(range(9))) -> Rule:
     """Return the rule of Fig. 7: ``C0``, ``C_opt(d)`` and ``rho(d)`` (eq. (7))."""
     threshold = validate_threshold(threshold)
-    c0 = slope(threshold)
-    costs = tuple(optimal_cost(float(d), threshold) for d in delays)
+    c0 = slope(threshold=threshold)
+    costs = tuple(optimal_cost(float(d), threshold=threshold) for d in delays)
     rho = tuple((c - c0 * (d + 1)) / c for d, c in zip(delays, costs, strict=True))
     return Rule(threshold, c0, tuple(delays), costs, rho)
 
 
-def t_total(delay_s: float, period: float) -> float:
+def t_total(*, period: float, delay_s: float) -> float:
     """Eq. (8): the decisive time ``t_total = t_d + T`` (s)."""
     if not (np.isfinite(delay_s) and np.isfinite(period)) or delay_s < 0.0 or period <= 0.0:
         raise ValueError(f'need delay >= 0 and period > 0, got {delay_s!r}, {period!r}')
     return delay_s + period
 
 
-def max_delay(target_cost: float, threshold: float = 0.02, gamma: float = 0.0,
-              delta: float = 0.0) -> float:
+def max_delay(target_cost: float, *, gamma: float = 0.0, delta: float = 0.0,
+              threshold: float = 0.02) -> float:
     """Largest delay factor ``d`` whose optimal cost still meets ``target_cost`` periods.
 
     The inverse question of the rule: solves ``C_opt(d) = target_cost`` over real
@@ -86,12 +87,13 @@ def max_delay(target_cost: float, threshold: float = 0.02, gamma: float = 0.0,
     threshold = validate_threshold(threshold)
 
     def excess(d):
-        return optimal_cost(float(d), threshold, gamma, delta) - target_cost
+        return optimal_cost(float(d), gamma=gamma, delta=delta, threshold=threshold) - target_cost
 
     if excess(0.0) > 0.0:
+        reachable = optimal_cost(0.0, gamma=gamma, delta=delta, threshold=threshold)
         raise ValueError(f'settling in {target_cost} periods is not reachable even without '
-                         f'delay (C_opt(0) = {optimal_cost(0.0, threshold, gamma, delta):.4g})')
-    high = max(target_cost / slope(threshold) - 1.0, 0.5)
+                         f'delay (C_opt(0) = {reachable:.4g})')
+    high = max(target_cost / slope(threshold=threshold) - 1.0, 0.5)
     while excess(high) <= 0.0:
         high *= 1.5
     return float(brentq(excess, 0.0, high, xtol=1e-4))

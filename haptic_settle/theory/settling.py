@@ -75,7 +75,7 @@ _DIRECT_LIMIT = 2 ** 16
 _MARGIN = 1e-9
 
 
-def discrete_settling_cost(samples: ArrayLike, initial: float, final: float,
+def discrete_settling_cost(samples: ArrayLike, initial: float, final: float, *,
                            threshold: float) -> float:
     """Discrete settling cost ``C*`` of a recorded or computed sampled response.
 
@@ -105,12 +105,12 @@ def discrete_settling_cost(samples: ArrayLike, initial: float, final: float,
     return float(hits[-1] + 1) if hits.size else 0.0
 
 
-def settling_cost(alpha: float, beta: float, delay: float, threshold: float = 0.02,
-                  gamma: float = 0.0, delta: float = 0.0, discrete: bool = False) -> float:
+def settling_cost(alpha: float, beta: float, delay: float, *, gamma: float = 0.0,
+                  delta: float = 0.0, threshold: float = 0.02, discrete: bool = False) -> float:
     """Exact settling cost of one gain pair (``C`` of eq. (4), or ``C*`` if ``discrete``)."""
     return float(settling_costs_flat(np.array([alpha], dtype=float),
-                                     np.array([beta], dtype=float), delay, threshold,
-                                     gamma, delta, discrete)[0])
+                                     np.array([beta], dtype=float), delay, gamma=gamma,
+                                     delta=delta, threshold=threshold, discrete=discrete)[0])
 
 
 def _deviation(parts: list[tuple[Array, Array, Array]], chi_inf: Array, gamma: float
@@ -122,7 +122,7 @@ def _deviation(parts: list[tuple[Array, Array, Array]], chi_inf: Array, gamma: f
 def _intersample(gamma: float, delta: float, e0: Array, dv: Array, dforce: Array,
                  s: Array) -> Array:
     """Deviation ``chi(s) - chi_inf`` a time ``s`` into a hold (analytic solution)."""
-    basis = free_response(gamma, delta, s)
+    basis = free_response(s, gamma=gamma, delta=delta)
     return basis.p11 * e0 + basis.p12 * dv + basis.g1 * dforce
 
 
@@ -145,7 +145,7 @@ def _leaves_band(gamma: float, delta: float, e0: Array, dv: Array | None,
             interior &= vertex > band
             outside |= interior
             return outside
-    peak = velocity_zero(gamma, delta, dv, dforce - delta * dv - gamma * e0)
+    peak = velocity_zero(dv, dforce - delta * dv - gamma * e0, gamma=gamma, delta=delta)
     interior = peak < length
     if np.any(interior):
         at_peak = _intersample(gamma, delta, e0, dv, dforce, np.where(interior, peak, 0.0))
@@ -181,7 +181,7 @@ def _scan(alpha: Array, beta: Array, delay: float, gamma: float, delta: float, b
           chi_inf: Array, discrete: bool, index: NDArray[np.int64], count: NDArray[np.int64],
           record: '_LastExit') -> None:
     """Scan periods ``0 .. count_i - 1`` from rest with the exact sample recursion."""
-    simulator = LoopSimulator(alpha[index], beta[index], delay, gamma, delta)
+    simulator = LoopSimulator(alpha[index], beta[index], delay, gamma=gamma, delta=delta)
     band, chi_inf = band[index], chi_inf[index]
     step = 0
     while True:
@@ -215,13 +215,13 @@ class _Modes:
 
     def __init__(self, alpha: Array, beta: Array, delay: float, gamma: float, delta: float,
                  band: Array, discrete: bool):
-        a, _ = closed_loop_matrices(alpha, beta, delay, gamma, delta)
+        a, _ = closed_loop_matrices(alpha, beta, delay, gamma=gamma, delta=delta)
         dim = a.shape[-1]
         poles = _cubic_poles(a) if dim == 3 else np.linalg.eigvals(a).T
         self.stable = np.flatnonzero(np.abs(poles).max(axis=0) < 1.0)
         alpha, beta = alpha[self.stable], beta[self.stable]
-        chi_inf = steady_state(alpha, gamma)
-        simulator = LoopSimulator(alpha, beta, delay, gamma, delta)
+        chi_inf = steady_state(alpha, gamma=gamma)
+        simulator = LoopSimulator(alpha, beta, delay, gamma=gamma, delta=delta)
         lengths = [part.length for part in simulator.schedule]
         weights = [1.0] if discrete else [w for length in lengths
                                           for w in (1.0, length, 0.5 * length ** 2)]
@@ -238,7 +238,8 @@ class _Modes:
             self.coefficients[..., retry], self.proven[retry] = _fit(
                 self.poles[:, retry], values[..., retry], 0)
         # P(z) = z^dim + p_1 z^(dim - 1) + ... + p_dim: -p_m, m = 1..dim, per point.
-        self.recurrence = -loop_polynomials(delay, gamma, delta).coefficients(alpha, beta).T[1:]
+        polynomials = loop_polynomials(delay, gamma=gamma, delta=delta)
+        self.recurrence = -polynomials.coefficients(alpha, beta).T[1:]
         with np.errstate(divide='ignore'):  # a pole at 0: lambda^0 = 1, lambda^k ~ 0
             log_radius = np.maximum(np.log(np.abs(self.poles)), -700.0)
         self.log_poles = log_radius + 1j * np.angle(self.poles)
@@ -280,7 +281,7 @@ class _Modes:
             # (Re c, Im c) interleaved along the points: one real product with the basis
             pairs = np.ascontiguousarray(coefficients[:, 3 * j:3 * j + 3]).view(np.float64)
             s = np.linspace(0.0, part.length, _GRID)
-            basis = free_response(gamma, delta, s)
+            basis = free_response(s, gamma=gamma, delta=delta)
             # einsum, not matmul: a multithreaded BLAS call costs more than it saves here
             g = np.einsum('sq,iqm->sim', np.stack([basis.p11, basis.p12, basis.g1], axis=1),
                           pairs)
@@ -477,7 +478,7 @@ def _exit_time(gamma: float, delta: float, band: Array, record: _LastExit,
     offsets = np.array([part.offset for part in schedule])[record.part]
     lengths = np.array([part.length for part in schedule])[record.part]
     e0, dv, dforce = record.start.T
-    peak = velocity_zero(gamma, delta, dv, dforce - delta * dv - gamma * e0)
+    peak = velocity_zero(dv, dforce - delta * dv - gamma * e0, gamma=gamma, delta=delta)
     peak = np.where(peak < lengths, peak, 0.0)
     at_peak = _intersample(gamma, delta, e0, dv, dforce, peak)
     # e is monotone on [0, peak] and [peak, length]: the exit is the band crossing on
@@ -516,7 +517,7 @@ def _quadratic_crossing(c: Array, b: Array, a: Array, low: Array, high: Array) -
 
 
 def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], delay: float,
-                        threshold: float, gamma: float = 0.0, delta: float = 0.0,
+                        *, gamma: float = 0.0, delta: float = 0.0, threshold: float,
                         discrete: bool = False, cap: float = np.inf) -> NDArray[np.float64]:
     """Exact costs ``C`` (or ``C*``) of 1-D arrays of gain pairs; the engine of this module.
 
@@ -534,7 +535,7 @@ def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], d
     alpha = np.asarray(alpha, dtype=float).ravel()
     beta = np.asarray(beta, dtype=float).ravel()
     costs = np.full(alpha.size, np.inf)
-    chi_inf = steady_state(alpha, gamma)
+    chi_inf = steady_state(alpha, gamma=gamma)
     band = p * chi_inf
     todo = np.flatnonzero(alpha + gamma > 0.0)
     with np.errstate(over='ignore', invalid='ignore'):
@@ -546,7 +547,7 @@ def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], d
             hopeless = bound >= cap
             costs[todo[hopeless]] = bound[hopeless]
             todo = todo[~hopeless]
-        todo = todo[is_stable(alpha[todo], beta[todo], delay, gamma, delta)]
+        todo = todo[is_stable(alpha[todo], beta[todo], delay, gamma=gamma, delta=delta)]
         dim = closed_loop_matrices(0.0, 0.0, delay)[1].size
         for chunk in np.array_split(todo, max(1, -(-todo.size * dim ** 2 // _CHUNK))):
             if chunk.size:

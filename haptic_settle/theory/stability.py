@@ -129,7 +129,7 @@ def _delayed_plant(delay: float, gamma: float, delta: float
     """Return ``num``, ``den`` of :func:`delayed_plant` and ``Phi(1)``."""
     whole, fraction = split_delay(delay)
     # Closed-form ZOH of the two sub-steps (no expm), [early f, late 1 - f].
-    hold = free_response(gamma, delta, [fraction, 1.0 - fraction])
+    hold = free_response([fraction, 1.0 - fraction], gamma=gamma, delta=delta)
     phis = np.array([[hold.p11, hold.p12], [hold.p21, hold.p22]]).transpose(2, 0, 1)
     (phi_early, phi_late), (gamma_early, gamma_late) = phis, np.column_stack([hold.g1, hold.g2])
     phi = phi_late @ phi_early
@@ -144,7 +144,7 @@ def _delayed_plant(delay: float, gamma: float, delta: float
     return num, den, phi
 
 
-def delayed_plant(delay: float, gamma: float = 0.0, delta: float = 0.0
+def delayed_plant(delay: float, *, gamma: float = 0.0, delta: float = 0.0
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Pulse transfer function ``chi(z) / u(z) = num(z) / den(z)`` of the delayed plant.
 
@@ -170,7 +170,8 @@ def delayed_plant(delay: float, gamma: float = 0.0, delta: float = 0.0
     return num, den
 
 
-def loop_polynomials(delay: float, gamma: float = 0.0, delta: float = 0.0) -> LoopPolynomials:
+def loop_polynomials(delay: float, *, gamma: float = 0.0, delta: float = 0.0
+                     ) -> LoopPolynomials:
     """Return the characteristic polynomial of the loop, linear in ``alpha`` and ``beta``.
 
     Parameters are those of :func:`delayed_plant`.
@@ -186,8 +187,8 @@ def loop_polynomials(delay: float, gamma: float = 0.0, delta: float = 0.0) -> Lo
                            plant_poles=np.linalg.eigvals(phi).astype(complex))
 
 
-def closed_loop_poles(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.0,
-                      delta: float = 0.0) -> NDArray[np.complex128]:
+def closed_loop_poles(alpha: ArrayLike, beta: ArrayLike, delay: float, *,
+                      gamma: float = 0.0, delta: float = 0.0) -> NDArray[np.complex128]:
     """Closed-loop poles of the loop of Fig. 2 (roots of ``P(z)``, eigenvalues of its companion).
 
     Parameters
@@ -202,7 +203,7 @@ def closed_loop_poles(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: fl
     ndarray, complex, shape ``broadcast(alpha, beta).shape + (n + 3 + [f > 0],)``
         The poles in the z-plane (z per sampling period ``T``).
     """
-    coefficients = loop_polynomials(delay, gamma, delta).coefficients(alpha, beta)
+    coefficients = loop_polynomials(delay, gamma=gamma, delta=delta).coefficients(alpha, beta)
     return np.linalg.eigvals(companion(coefficients))
 
 
@@ -223,7 +224,7 @@ def _schur_cohn(coefficients: NDArray[np.float64]) -> NDArray[np.bool_]:
     return stable
 
 
-def is_stable(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.0,
+def is_stable(alpha: ArrayLike, beta: ArrayLike, delay: float, *, gamma: float = 0.0,
               delta: float = 0.0) -> NDArray[np.bool_]:
     """Whether all closed-loop poles lie strictly inside the unit circle.
 
@@ -237,7 +238,7 @@ def is_stable(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.
     -------
     ndarray of bool, shape ``broadcast(alpha, beta).shape``
     """
-    coefficients = loop_polynomials(delay, gamma, delta).coefficients(alpha, beta)
+    coefficients = loop_polynomials(delay, gamma=gamma, delta=delta).coefficients(alpha, beta)
     return (np.asarray(alpha) > -gamma) & _schur_cohn(coefficients)
 
 
@@ -252,7 +253,7 @@ def _curve(polynomials: LoopPolynomials, omega: NDArray[np.float64]
     return total - beta, beta
 
 
-def d_decomposition(omega: ArrayLike, delay: float, gamma: float = 0.0, delta: float = 0.0
+def d_decomposition(omega: ArrayLike, delay: float, *, gamma: float = 0.0, delta: float = 0.0
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Gains ``(alpha(omega), beta(omega))`` that place a closed-loop pole at ``exp(j omega)``.
 
@@ -274,7 +275,7 @@ def d_decomposition(omega: ArrayLike, delay: float, gamma: float = 0.0, delta: f
     omega = np.asarray(omega, dtype=float)
     if np.any(~((omega > 0.0) & (omega < np.pi))):
         raise ValueError('omega must lie in (0, pi)')
-    return _curve(loop_polynomials(delay, gamma, delta), omega)
+    return _curve(loop_polynomials(delay, gamma=gamma, delta=delta), omega)
 
 
 def _limit(polynomials: LoopPolynomials, z0: float) -> tuple[float, float]:
@@ -522,7 +523,7 @@ def _boundary_loops(polynomials: LoopPolynomials, gamma: float) -> list[list[_Pi
     return _chain(pieces, tolerance)
 
 
-def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
+def stability_region(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
                      n_points: int = 512) -> StabilityRegion:
     """Boundary curve, ``alpha_max`` and bounding box of the stable region (Figs. 3 and 4).
 
@@ -558,7 +559,7 @@ def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
     """
     if n_points < 8:
         raise ValueError(f'n_points must be >= 8, got {n_points!r}')
-    polynomials = loop_polynomials(delay, gamma, delta)
+    polynomials = loop_polynomials(delay, gamma=gamma, delta=delta)
     try:
         loops = _boundary_loops(polynomials, gamma)
     except ValueError as error:
