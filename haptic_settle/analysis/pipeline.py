@@ -17,15 +17,16 @@ import math
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from haptic_settle.analysis.compare import compare_delays, jsonable
-from haptic_settle.analysis.estimate import estimate_plant
+from haptic_settle.analysis.compare import DelayComparison, compare_delays, jsonable
+from haptic_settle.analysis.estimate import PlantEstimate, estimate_plant
 from haptic_settle.analysis.measure import TrialMeasurement, measure_trial
 from haptic_settle.analysis.trials import TrialCutter, TrialData
-from haptic_settle.bag.reader import BagError, stream_bag
+from haptic_settle.bag.reader import BagError, StreamReport, stream_bag
 
 __all__ = ['DEFAULT_THRESHOLD', 'analyze_bag']
 
@@ -105,6 +106,44 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
     if threshold is not None and not 0.0 < threshold < 1.0:
         raise ValueError(f'threshold must be in (0, 1), got {threshold}')
     path = Path(path)
+    read = _read_trials(path, threshold, topics=topics, joint=joint, progress=progress)
+    problems = _problems(read)
+    if not read.measurements:
+        what = '; '.join(problems) or 'no trial events'
+        raise BagError(f'{path}: no complete trial to analyze ({what})')
+    if problems:
+        problems.append(f'analyzed the {len(read.measurements)} complete trials')
+    if threshold is None:
+        threshold = Counter(m.threshold for m in read.measurements).most_common(1)[0][0]
+    cutter = read.cutter
+    period = cutter.period or float(cutter.config.get('period') or 1e-3)
+    plant = estimate_plant(read.measurements, period)
+    comparisons = compare_delays(read.measurements, plant, threshold)
+    results = _results(path, read, problems, threshold, plant, comparisons)
+    if out_dir is not None:
+        from haptic_settle.analysis.report import write_outputs  # matplotlib only when drawing
+        write_outputs(results, plant, comparisons, threshold, Path(out_dir), figures=figures)
+    return results
+
+
+@dataclass
+class _Read:
+    """What one streaming pass over a bag gave: measured and incomplete trials."""
+
+    stream: StreamReport
+    cutter: TrialCutter
+    measurements: list[TrialMeasurement]
+    incomplete: list[int]
+    """Numbers of the trials whose samples end before the trial (truncated bag)."""
+
+
+def _read_trials(path: Path, threshold: float | None, *, topics: dict[str, str] | None,
+                 joint: str | None, progress: Callable[[str], None] | None) -> _Read:
+    """Stream the bag, cut it into trials and measure each one as it completes.
+
+    Parameters are those of :func:`analyze_bag`; ``threshold`` None measures each trial
+    with the band its trial event names.
+    """
     measurements: list[TrialMeasurement] = []
     incomplete: list[int] = []
 
@@ -119,36 +158,39 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
     reporter = _Progress(progress, lambda: len(measurements)) if progress else None
     stream = stream_bag(path, cutter, topics=topics, joint=joint, progress=reporter)
     cutter.finish()
-    problems = list(stream.problems)
+    return _Read(stream, cutter, measurements, incomplete)
+
+
+def _problems(read: _Read) -> list[str]:
+    """One sentence per problem of the bag: the reader's, then the trials' and events'."""
+    problems = list(read.stream.problems)
+    incomplete, cutter = read.incomplete, read.cutter
     if incomplete:
         problems.append(f'{len(incomplete)} trials whose samples end before the trial left out '
                         f'(trials {incomplete[:5]}{"..." if len(incomplete) > 5 else ""})')
-    if gaps := [m for m in measurements if m.missing]:
+    if gaps := [m for m in read.measurements if m.missing]:
         problems.append(f'{len(gaps)} trials miss {sum(m.missing for m in gaps)} samples of '
                         'their response; a missing sample counts as outside the band')
     if cutter.bad_events:
         problems.append(f'{cutter.bad_events} unreadable trial events skipped')
     if cutter.dropped_samples:
         problems.append(f'{cutter.dropped_samples} samples outside any trial window dropped')
-    if not measurements:
-        what = '; '.join(problems) or 'no trial events'
-        raise BagError(f'{path}: no complete trial to analyze ({what})')
-    if problems:
-        problems.append(f'analyzed the {len(measurements)} complete trials')
-    if threshold is None:
-        threshold = Counter(m.threshold for m in measurements).most_common(1)[0][0]
-    period = cutter.period or float(cutter.config.get('period') or 1e-3)
-    plant = estimate_plant(measurements, period)
-    comparisons = compare_delays(measurements, plant, threshold)
+    return problems
+
+
+def _results(path: Path, read: _Read, problems: list[str], threshold: float,
+             plant: PlantEstimate, comparisons: list[DelayComparison]) -> dict:
+    """Return the content of ``results.json`` (see :func:`analyze_bag`, Returns)."""
+    stream, cutter = read.stream, read.cutter
     trials = []
     for comparison in comparisons:
         for m, cost in zip(comparison.measurements, comparison.theory_trial_costs, strict=True):
             trials.append(_trial_dict(m, float(cost)))
-    results = jsonable({
+    return jsonable({
         'bag': str(path), 'storage': stream.storage, 'topics': stream.topics,
         'messages': stream.messages, 'problems': problems, 'threshold': threshold,
-        'config': cutter.config, 'trials_analyzed': len(measurements),
-        'trials_incomplete': len(incomplete),
+        'config': cutter.config, 'trials_analyzed': len(read.measurements),
+        'trials_incomplete': len(read.incomplete),
         'trials_without_response': [
             {k: e.get(k) for k in ('trial', 'K', 'B', 'added_delay_ticks', 'verdict', 'reason')}
             for e in cutter.without_response],
@@ -156,10 +198,6 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
         'adaptive': [n for n in cutter.notes if n.get('event') == 'adaptive'],
         'trials': sorted(trials, key=lambda t: t['trial']), 'figures': {},
     })
-    if out_dir is not None:
-        from haptic_settle.analysis.report import write_outputs  # matplotlib only when drawing
-        write_outputs(results, plant, comparisons, threshold, Path(out_dir), figures=figures)
-    return results
 
 
 def load_results(out_dir: str | Path) -> dict:

@@ -31,8 +31,19 @@ def _spread(spread: dict, unit: str) -> str:
 
 
 def render_report(results: dict) -> str:
-    """Return the Markdown report of ``results`` (as returned by ``analyze_bag``)."""
-    plant = results['plant']
+    """Return the Markdown report of ``results``.
+
+    Parameters
+    ----------
+    results : dict
+        As returned by :func:`~haptic_settle.analysis.pipeline.analyze_bag`.
+
+    Returns
+    -------
+    str
+        Summary, problems, the plant (Sect. VI.B), the optimal costs per delay
+        (Sect. VI.D-E), the adaptive searches and the figures, as Markdown.
+    """
     lines = [f'# Analysis of `{results["bag"]}`', '',
              f'{results["trials_analyzed"]} trials analyzed from {results["messages"]} messages '
              f'({results["storage"]}); settling band {results["threshold"]:.0%}; '
@@ -41,29 +52,44 @@ def render_report(results: dict) -> str:
     if results['problems']:
         lines += ['**Problems found in the bag:**', '']
         lines += [f'- {p}' for p in results['problems']] + ['']
-    lines += ['## Plant as seen from the controller (Sect. VI.B)', '',
-              '| quantity | estimate | spread over trials |', '|---|---|---|',
-              f'| intrinsic delay from the stamps (ticks) | {_fmt(plant["delay_ticks"])} | '
-              f'{_spread(plant["delay_stamps"], "ticks")} |',
-              f'| intrinsic delay from the step onset (ticks) | '
-              f'{_fmt(plant["delay_onset"]["value"])} | '
-              f'{_spread(plant["delay_onset"], "ticks")} |',
-              f'| inertia I (kg m²), momentum balance | {_fmt(plant["inertia"], 5)} | '
-              f'{_spread(plant["inertia_spread"], "kg m²")} |',
-              f'| physical damping b (Nms/rad) | {_fmt(plant["damping"], 3)} | '
-              f'{_spread(plant["damping_spread"], "Nms/rad")} |',
-              f'| normalized damping δ = bT/I | {_fmt(plant["delta"], 3)} | |',
-              f'| sampling period T (s) | {_fmt(plant["period"])} | |', '',
-              '## Optimal costs per total delay (Sect. VI.D-E)', '',
-              'Costs are discrete settling costs C* in sampling periods. "theory, tested pairs" '
-              'is the theory\'s best over the (K, B) pairs the experiment tried; "theory" is its '
-              'best over all gains, for the estimated plant and for δ = 0 (the paper\'s '
-              'assumption); the rule of thumb is C0 (d + 1) (eq. 6).', '',
-              '| total delay d | added | trials | stable | experiment C*_opt (K, B) | '
-              'theory, tested pairs | theory C*_opt (K, B) | theory δ = 0 | continuous C_opt | '
-              'rule of thumb | trials matching theory |',
-              '|---|---|---|---|---|---|---|---|---|---|---|']
-    for d in results['delays']:
+    lines += _plant_lines(results['plant']) + _delay_lines(results['delays'])
+    if results.get('adaptive'):
+        lines += _adaptive_lines(results['adaptive'])
+    figures = results.get('figures') or {}
+    if figures:
+        lines += _figure_lines(figures)
+    return '\n'.join(lines) + '\n'
+
+
+def _plant_lines(plant: dict) -> list[str]:
+    """Return the table of the estimated plant and its spreads (Sect. VI.B)."""
+    return ['## Plant as seen from the controller (Sect. VI.B)', '',
+            '| quantity | estimate | spread over trials |', '|---|---|---|',
+            f'| intrinsic delay from the stamps (ticks) | {_fmt(plant["delay_ticks"])} | '
+            f'{_spread(plant["delay_stamps"], "ticks")} |',
+            f'| intrinsic delay from the step onset (ticks) | '
+            f'{_fmt(plant["delay_onset"]["value"])} | '
+            f'{_spread(plant["delay_onset"], "ticks")} |',
+            f'| inertia I (kg m²), momentum balance | {_fmt(plant["inertia"], 5)} | '
+            f'{_spread(plant["inertia_spread"], "kg m²")} |',
+            f'| physical damping b (Nms/rad) | {_fmt(plant["damping"], 3)} | '
+            f'{_spread(plant["damping_spread"], "Nms/rad")} |',
+            f'| normalized damping δ = bT/I | {_fmt(plant["delta"], 3)} | |',
+            f'| sampling period T (s) | {_fmt(plant["period"])} | |', '']
+
+
+def _delay_lines(delays: list[dict]) -> list[str]:
+    """Return the table of the optimal costs per delay, experiment and theory (Sect. VI.D-E)."""
+    lines = ['## Optimal costs per total delay (Sect. VI.D-E)', '',
+             'Costs are discrete settling costs C* in sampling periods. "theory, tested pairs" '
+             'is the theory\'s best over the (K, B) pairs the experiment tried; "theory" is its '
+             'best over all gains, for the estimated plant and for δ = 0 (the paper\'s '
+             'assumption); the rule of thumb is C0 (d + 1) (eq. 6).', '',
+             '| total delay d | added | trials | stable | experiment C*_opt (K, B) | '
+             'theory, tested pairs | theory C*_opt (K, B) | theory δ = 0 | continuous C_opt | '
+             'rule of thumb | trials matching theory |',
+             '|---|---|---|---|---|---|---|---|---|---|---|']
+    for d in delays:
         lines.append(
             f'| {d["total_delay_ticks"]} | {d["added_delay_ticks"]} | {d["trials"]} | '
             f'{d["stable_trials"]} | {_fmt(d["Cstar_opt"])} ({_fmt(d["K_opt"])}, '
@@ -72,31 +98,38 @@ def render_report(results: dict) -> str:
             f'{_fmt(d["theory_B_opt"])}) | {_fmt(d["theory_Cstar_opt_undamped"])} | '
             f'{_fmt(d["theory_C_opt"])} | {_fmt(d["rule_of_thumb"])} | '
             f'{d["matching_trials"]} of {d["stable_trials"]} |')
-    if results.get('adaptive'):
-        lines += ['', '## Adaptive search (`mode: adaptive`)', '',
-                  'Per added delay: the optimum the theory predicted for the plant the probes '
-                  'estimated, the best measured, the trials it took (probes included at the '
-                  'first) and why the search stopped.', '',
-                  '| total delay d | predicted C*_opt (K, B) | measured C*_opt (K, B) | trials | '
-                  'stopped |', '|---|---|---|---|---|']
-        for report in results['adaptive']:
-            predicted, measured = report.get('predicted') or {}, report.get('measured') or {}
-            lines.append(
-                f'| {_fmt(predicted.get("total_delay_ticks"))} | '
-                f'{_fmt(predicted.get("Cstar"))} ({_fmt(predicted.get("K"))}, '
-                f'{_fmt(predicted.get("B"))}) | {_fmt(measured.get("Cstar"))} '
-                f'({_fmt(measured.get("K"))}, {_fmt(measured.get("B"))}) | '
-                f'{report.get("trials")} | {report.get("stopped")} |')
-    figures = results.get('figures') or {}
-    if figures:
-        lines += ['', '## Figures', '']
-        captions = {'fig8': 'Fig. 8: stability boundaries, theory (left), experiment (right)',
-                    'fig10': 'Fig. 10: optimal costs over the total delay'}
-        for name, file in figures.items():
-            caption = captions.get(name) or (f'Fig. 9: cost maps at d = {name[len("fig9_d"):]} '
-                                             '(theory left, experiment right)')
-            lines += [f'### {caption}', '', f'![{caption}]({file})', '']
-    return '\n'.join(lines) + '\n'
+    return lines
+
+
+def _adaptive_lines(reports: list[dict]) -> list[str]:
+    """Return the table of the adaptive searches: predicted and measured optimum per delay."""
+    lines = ['', '## Adaptive search (`mode: adaptive`)', '',
+             'Per added delay: the optimum the theory predicted for the plant the probes '
+             'estimated, the best measured, the trials it took (probes included at the '
+             'first) and why the search stopped.', '',
+             '| total delay d | predicted C*_opt (K, B) | measured C*_opt (K, B) | trials | '
+             'stopped |', '|---|---|---|---|---|']
+    for report in reports:
+        predicted, measured = report.get('predicted') or {}, report.get('measured') or {}
+        lines.append(
+            f'| {_fmt(predicted.get("total_delay_ticks"))} | '
+            f'{_fmt(predicted.get("Cstar"))} ({_fmt(predicted.get("K"))}, '
+            f'{_fmt(predicted.get("B"))}) | {_fmt(measured.get("Cstar"))} '
+            f'({_fmt(measured.get("K"))}, {_fmt(measured.get("B"))}) | '
+            f'{report.get("trials")} | {report.get("stopped")} |')
+    return lines
+
+
+def _figure_lines(figures: dict[str, str]) -> list[str]:
+    """Return the figures (name -> file) with their captions (Figs. 8, 9, 10)."""
+    lines = ['', '## Figures', '']
+    captions = {'fig8': 'Fig. 8: stability boundaries, theory (left), experiment (right)',
+                'fig10': 'Fig. 10: optimal costs over the total delay'}
+    for name, file in figures.items():
+        caption = captions.get(name) or (f'Fig. 9: cost maps at d = {name[len("fig9_d"):]} '
+                                         '(theory left, experiment right)')
+        lines += [f'### {caption}', '', f'![{caption}]({file})', '']
+    return lines
 
 
 def write_outputs(results: dict, plant: PlantEstimate, comparisons: list[DelayComparison],

@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import TextIO
 
-from haptic_settle.theory.design import delay_budget, design, robust_gains
+from haptic_settle.theory.design import DelayBudget, delay_budget, design, robust_gains
 from haptic_settle.theory.normalization import validate_threshold
 from haptic_settle.theory.optimum import optimum
 from haptic_settle.theory.rule import REFERENCE_DELAY, linear_rule, optimal_cost
@@ -217,45 +217,54 @@ def _plant_from_bag(bag: str) -> dict:
             'inertia_std': plant['inertia_spread']['std'], 'delta': plant['delta']}
 
 
-def _design(args: argparse.Namespace) -> int:
-    threshold = _threshold(args.threshold)
+def _design_plant(args: argparse.Namespace) -> tuple[dict | None, dict]:
+    """Return the bag's plant (None without ``--from-bag``) and the keywords of ``design``.
+
+    The keywords are ``rate_hz``, ``mass``, the delay (``delay_s`` or ``delay_samples``),
+    ``stiffness`` and ``damping``, from the bag or from the command line.
+    """
     manual = [name for name in ('mass', 'rate', 'delay_ms', 'delay_samples')
               if getattr(args, name) is not None]
-    plant = None
     if args.from_bag:
         if manual:
             raise ValueError('give either --from-bag or the plant (--mass, --rate, --delay-*), '
                              f'not both (got --{manual[0].replace("_", "-")})')
         plant = _plant_from_bag(args.from_bag)
-        mass, rate, damping, stiffness = plant['inertia'], 1.0 / plant['period'], \
-            plant['damping'], 0.0
-        delay = {'delay_samples': float(plant['delay_ticks'])}
+        return plant, {'rate_hz': 1.0 / plant['period'], 'mass': plant['inertia'],
+                       'delay_samples': float(plant['delay_ticks']), 'stiffness': 0.0,
+                       'damping': plant['damping']}
+    missing = [name for name in ('mass', 'rate') if getattr(args, name) is None]
+    if missing or (args.delay_ms is None and args.delay_samples is None):
+        raise ValueError('give --mass, --rate and --delay-ms or --delay-samples '
+                         '(or --from-bag BAG)')
+    mass = _number(args.mass, '--mass', positive=True)
+    rate = _number(args.rate, '--rate', positive=True)
+    if args.delay_ms is not None:
+        delay = {'delay_s': _number(args.delay_ms, '--delay-ms', minimum=0.0) / 1000.0}
     else:
-        missing = [name for name in ('mass', 'rate') if getattr(args, name) is None]
-        if missing or (args.delay_ms is None and args.delay_samples is None):
-            raise ValueError('give --mass, --rate and --delay-ms or --delay-samples '
-                             '(or --from-bag BAG)')
-        mass = _number(args.mass, '--mass', positive=True)
-        rate = _number(args.rate, '--rate', positive=True)
-        if args.delay_ms is not None:
-            delay = {'delay_s': _number(args.delay_ms, '--delay-ms', minimum=0.0) / 1000.0}
-        else:
-            delay = {'delay_samples': _number(args.delay_samples, '--delay-samples',
-                                              minimum=0.0)}
-        damping = _number(args.damping, '--damping', minimum=0.0)
-        stiffness = _number(args.stiffness, '--stiffness', minimum=0.0)
-    result = design(rate_hz=rate, mass=mass, **delay, stiffness=stiffness, damping=damping,
-                    threshold=threshold)
+        delay = {'delay_samples': _number(args.delay_samples, '--delay-samples',
+                                          minimum=0.0)}
+    damping = _number(args.damping, '--damping', minimum=0.0)
+    stiffness = _number(args.stiffness, '--stiffness', minimum=0.0)
+    return None, {'rate_hz': rate, 'mass': mass, **delay, 'stiffness': stiffness,
+                  'damping': damping}
+
+
+def _design(args: argparse.Namespace) -> int:
+    threshold = _threshold(args.threshold)
+    plant, device = _design_plant(args)
+    mass, stiffness, damping = device['mass'], device['stiffness'], device['damping']
+    result = design(**device, threshold=threshold)
     payload = result.to_dict()
     period = 1.0 / result.rate_hz
     if args.target_ms is not None:
         targets = [_number(args.target_ms, '--target-ms', positive=True) / 1000.0]
     else:
         targets = [factor * result.settling_time_s for factor in BUDGET_FACTORS]
+    budgets = []
     if plant is not None or args.target_ms is not None:
         gamma, delta = stiffness * period ** 2 / mass, damping * period / mass
         progress = Progress('design: delay budget')
-        budgets = []
         for i, target in enumerate(targets, 1):
             budgets.append(delay_budget(target, period=period, delay_samples=result.delay_samples,
                                         gamma=gamma, delta=delta, threshold=threshold))
@@ -266,32 +275,33 @@ def _design(args: argparse.Namespace) -> int:
         payload['recommended'] = robust_gains(
             period=period, mass=mass, delay_samples=result.delay_samples, stiffness=stiffness,
             damping=damping, threshold=threshold).to_dict()
+    return _emit(args, payload, lambda: _design_text(payload, plant, budgets))
 
-    def text() -> str:
-        rows = [(key, value, DESIGN_UNITS.get(key, '')) for key, value in payload.items()
-                if not isinstance(value, dict | list)]
-        parts = []
-        if plant is not None:
-            parts.append(f'plant from {plant["bag"]} ({plant["trials"]} trials): inertia '
-                         f'{plant["inertia"]:.6g} kg m^2, damping {plant["damping"]:.4g} '
-                         f'Nms/rad, loop delay {plant["delay_ticks"]} periods of '
-                         f'{plant["period"] * 1e3:g} ms\n')
-        parts.append(_table(rows))
-        if plant is not None:
-            rec = payload['recommended']
-            parts.append(f'\nrecommended (centre of the C* = {rec["discrete_settling_samples"]:g}'
-                         f' island, holds for gain or inertia errors up to '
-                         f'{100 * rec["margin"]:.2g} %): K = {rec["K"]:.6g}, '
-                         f'B = {rec["B"]:.6g}')
-        if 'budgets' in payload:
-            parts.append('\ndelay budget (delay that may be added before the optimal '
-                         'settling time exceeds the target):\n' + _table(
-                             [(f'{b.target_time_s * 1e3:.4g} ms', b.target_samples,
-                               b.budget_ms_rule, b.budget_ms) for b in budgets],
-                             header=('target', 'C_target', 'rule of thumb ms', 'exact ms')))
-        return '\n'.join(parts)
 
-    return _emit(args, payload, text)
+def _design_text(payload: dict, plant: dict | None, budgets: list[DelayBudget]) -> str:
+    """Return the text output of ``design``: plant, table, recommendation, budgets."""
+    rows = [(key, value, DESIGN_UNITS.get(key, '')) for key, value in payload.items()
+            if not isinstance(value, dict | list)]
+    parts = []
+    if plant is not None:
+        parts.append(f'plant from {plant["bag"]} ({plant["trials"]} trials): inertia '
+                     f'{plant["inertia"]:.6g} kg m^2, damping {plant["damping"]:.4g} '
+                     f'Nms/rad, loop delay {plant["delay_ticks"]} periods of '
+                     f'{plant["period"] * 1e3:g} ms\n')
+    parts.append(_table(rows))
+    if plant is not None:
+        rec = payload['recommended']
+        parts.append(f'\nrecommended (centre of the C* = {rec["discrete_settling_samples"]:g}'
+                     f' island, holds for gain or inertia errors up to '
+                     f'{100 * rec["margin"]:.2g} %): K = {rec["K"]:.6g}, '
+                     f'B = {rec["B"]:.6g}')
+    if 'budgets' in payload:
+        parts.append('\ndelay budget (delay that may be added before the optimal '
+                     'settling time exceeds the target):\n' + _table(
+                         [(f'{b.target_time_s * 1e3:.4g} ms', b.target_samples,
+                           b.budget_ms_rule, b.budget_ms) for b in budgets],
+                         header=('target', 'C_target', 'rule of thumb ms', 'exact ms')))
+    return '\n'.join(parts)
 
 
 def _figures(args: argparse.Namespace) -> int:

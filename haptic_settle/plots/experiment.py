@@ -120,48 +120,33 @@ def _trial_mesh(stiffness: np.ndarray, damping: np.ndarray) -> Triangulation:
 
 def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float,
              path: Path) -> Path:
-    """Theoretical and experimental cost maps at one total delay, with front views."""
+    """Theoretical and experimental cost maps at one total delay, with front views (Fig. 9).
+
+    Parameters
+    ----------
+    plant : PlantEstimate
+        The estimated plant (inertia in kg m^2, normalized damping ``delta``).
+    comparison : DelayComparison
+        The trials and the optimum at this total delay.
+    threshold : float
+        Settling band as a fraction of the step.
+    path : Path
+        The PNG to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     delay = comparison.total_delay_ticks
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.8), sharex='col',
                              gridspec_kw={'height_ratios': [3, 1.3]})
     (theory_map, experiment_map), (theory_front, experiment_front) = axes
     k_limit = b_limit = 0.0
     if plant.inertia:
-        stiffness, damping, costs = _theory_map(plant, delay, threshold)
-        shown = np.where(np.isfinite(costs), costs, np.nan)
-        lines = theory_map.contour(stiffness, damping, shown, levels=_levels(costs),
-                                   cmap='viridis', linewidths=0.8)
-        theory_map.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
-        best = optimum.discrete_optimum(delay, threshold=threshold, gamma=0.0, delta=plant.delta)
-        k_best, b_best = _gains(plant, best.alpha, best.beta)
-        theory_map.plot(k_best, b_best, 'b+', markersize=14, mew=2,
-                        label=f'optimum C* = {best.discrete_cost:g}')
-        front = np.min(np.where(np.isfinite(costs), costs, np.inf), axis=0)
-        front[~np.isfinite(front)] = np.nan  # columns without a settling pair
-        theory_front.plot(stiffness[0], front, color='tab:green')
-        theory_front.plot(k_best, best.discrete_cost, 'b+', markersize=12, mew=2)
-        k_limit, b_limit = float(stiffness.max()), float(damping.max())
+        k_limit, b_limit = _draw_theory_map(plant, delay, threshold, theory_map, theory_front)
+    _draw_trials(comparison, experiment_map, experiment_front)
     measurements = comparison.measurements
-    stable = [m for m in measurements if m.stable]
-    unstable = [m for m in measurements if not m.stable]
-    if unstable:
-        experiment_map.plot([m.stiffness for m in unstable], [m.damping for m in unstable],
-                            'x', color='0.6', markersize=3, label='unstable / not settled')
-    if stable:
-        k = np.array([m.stiffness for m in stable])
-        b = np.array([m.damping for m in stable])
-        c = np.array([m.cstar for m in stable])
-        experiment_map.plot(k, b, '.', color='tab:green', markersize=4, label='settled trial')
-        if len(stable) >= 3 and np.ptp(k) > 0 and np.ptp(b) > 0:
-            lines = experiment_map.tricontour(_trial_mesh(k, b), c, levels=_levels(c),
-                                              cmap='viridis', linewidths=0.8)
-            experiment_map.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
-        experiment_map.plot(comparison.K_opt, comparison.B_opt, 'b+', markersize=14, mew=2,
-                            label=f'optimum C* = {comparison.Cstar_opt:g}')
-        for value in np.unique(k):
-            experiment_front.plot(value, c[k == value].min(), '.', color='tab:green')
-        experiment_front.plot(comparison.K_opt, comparison.Cstar_opt, 'b+', markersize=12,
-                              mew=2)
     k_limit = max(k_limit, max(m.stiffness for m in measurements))
     b_limit = max(b_limit, max(m.damping for m in measurements))
     theory_map.set_title(f'theory, d = {delay} (I = {plant.inertia or math.nan:.4g} kg m², '
@@ -185,6 +170,50 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _draw_theory_map(plant: PlantEstimate, delay: float, threshold: float, top, bottom
+                     ) -> tuple[float, float]:
+    """Draw the theory's cost map (top) and its front view (bottom); return the K, B extent."""
+    stiffness, damping, costs = _theory_map(plant, delay, threshold)
+    shown = np.where(np.isfinite(costs), costs, np.nan)
+    lines = top.contour(stiffness, damping, shown, levels=_levels(costs), cmap='viridis',
+                        linewidths=0.8)
+    top.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
+    best = optimum.discrete_optimum(delay, delta=plant.delta, threshold=threshold)
+    k_best, b_best = _gains(plant, best.alpha, best.beta)
+    top.plot(k_best, b_best, 'b+', markersize=14, mew=2,
+             label=f'optimum C* = {best.discrete_cost:g}')
+    front = np.min(np.where(np.isfinite(costs), costs, np.inf), axis=0)
+    front[~np.isfinite(front)] = np.nan  # columns without a settling pair
+    bottom.plot(stiffness[0], front, color='tab:green')
+    bottom.plot(k_best, best.discrete_cost, 'b+', markersize=12, mew=2)
+    return float(stiffness.max()), float(damping.max())
+
+
+def _draw_trials(comparison: DelayComparison, top, bottom) -> None:
+    """Draw the trials' costs as a map (top) and the best per K (bottom)."""
+    measurements = comparison.measurements
+    stable = [m for m in measurements if m.stable]
+    unstable = [m for m in measurements if not m.stable]
+    if unstable:
+        top.plot([m.stiffness for m in unstable], [m.damping for m in unstable],
+                 'x', color='0.6', markersize=3, label='unstable / not settled')
+    if not stable:
+        return
+    k = np.array([m.stiffness for m in stable])
+    b = np.array([m.damping for m in stable])
+    c = np.array([m.cstar for m in stable])
+    top.plot(k, b, '.', color='tab:green', markersize=4, label='settled trial')
+    if len(stable) >= 3 and np.ptp(k) > 0 and np.ptp(b) > 0:
+        lines = top.tricontour(_trial_mesh(k, b), c, levels=_levels(c), cmap='viridis',
+                               linewidths=0.8)
+        top.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
+    top.plot(comparison.K_opt, comparison.B_opt, 'b+', markersize=14, mew=2,
+             label=f'optimum C* = {comparison.Cstar_opt:g}')
+    for value in np.unique(k):
+        bottom.plot(value, c[k == value].min(), '.', color='tab:green')
+    bottom.plot(comparison.K_opt, comparison.Cstar_opt, 'b+', markersize=12, mew=2)
 
 
 def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshold: float,

@@ -565,39 +565,61 @@ def stability_region(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
     except ValueError as error:
         raise ValueError(f'{error} (d={delay:g}, gamma={gamma:g}, delta={delta:g})') from None
     region = max(loops, key=lambda loop: _winding(np.vstack([p.points for p in loop])))
+    alpha_max, beta_at_alpha_max, box = _extremes(polynomials, region)
+    return StabilityRegion(delay=float(delay), gamma=float(gamma), delta=float(delta),
+                           boundary=_boundary_points(polynomials, region, n_points),
+                           alpha_max=alpha_max, beta_at_alpha_max=beta_at_alpha_max,
+                           bounding_box=box)
 
-    def extreme(values_at: Callable[[float], float], column: int, sign: float
-                ) -> tuple[float, float]:
-        """Return ``(sign * extreme value, omega or nan)`` over the region's pieces."""
-        best = (-np.inf, np.nan)
-        for piece in region:
-            values = sign * piece.points[:, column]
-            if piece.omega is None:
-                best = max(best, (float(values.max()), np.nan))
-            else:
-                w, value = _refined_maximum(lambda w: sign * values_at(w), piece.omega,
-                                            values)
-                best = max(best, (value, w))
-        return best
 
-    alpha_max, omega_star = extreme(lambda w: _curve_point(polynomials, w)[0], 0, 1.0)
-    alpha_min = -extreme(lambda w: _curve_point(polynomials, w)[0], 0, -1.0)[0] + 0.0
-    beta_max = extreme(lambda w: _curve_point(polynomials, w)[1], 1, 1.0)[0]
-    beta_min = -extreme(lambda w: _curve_point(polynomials, w)[1], 1, -1.0)[0]
+def _extreme(polynomials: LoopPolynomials, region: list[_Piece], column: int, sign: float
+             ) -> tuple[float, float]:
+    """Return ``(sign * extreme value, omega or nan)`` of a gain over the region's pieces.
+
+    ``column`` 0 is ``alpha``, 1 is ``beta``; ``sign`` +1 finds the maximum, -1 the
+    minimum.  Along a curve piece the sampled extreme is refined by bounded
+    minimization; on a line piece it is at a corner (``omega`` nan).
+    """
+    def values_at(w: float) -> float:
+        return _curve_point(polynomials, w)[column]
+
+    best = (-np.inf, np.nan)
+    for piece in region:
+        values = sign * piece.points[:, column]
+        if piece.omega is None:
+            best = max(best, (float(values.max()), np.nan))
+        else:
+            w, value = _refined_maximum(lambda w: sign * values_at(w), piece.omega, values)
+            best = max(best, (value, w))
+    return best
+
+
+def _extremes(polynomials: LoopPolynomials, region: list[_Piece]
+              ) -> tuple[float, float, tuple[float, float, float, float]]:
+    """Return ``alpha_max``, ``beta`` there and the bounding box of the region (Fig. 4)."""
+    alpha_max, omega_star = _extreme(polynomials, region, 0, 1.0)
+    alpha_min = -_extreme(polynomials, region, 0, -1.0)[0] + 0.0
+    beta_max = _extreme(polynomials, region, 1, 1.0)[0]
+    beta_min = -_extreme(polynomials, region, 1, -1.0)[0]
     if np.isnan(omega_star):  # the rightmost point is a corner on a line
         points = np.vstack([p.points for p in region])
         beta_at_alpha_max = float(points[np.argmax(points[:, 0]), 1])
     else:
         beta_at_alpha_max = _curve_point(polynomials, omega_star)[1]
+    return alpha_max, beta_at_alpha_max, (alpha_min, alpha_max, beta_min, beta_max)
 
+
+def _boundary_points(polynomials: LoopPolynomials, region: list[_Piece], n_points: int
+                     ) -> NDArray[np.float64]:
+    """Return the closed boundary curve, about ``n_points`` points equally spaced in arc length.
+
+    The points go to the curve pieces in proportion to their length; a line piece
+    needs only its two ends.
+    """
     lengths = [np.hypot(*np.diff(p.points, axis=0).T).sum() if p.omega is not None else 0.0
-               for p in region]  # points go to the curve pieces; a line needs its two ends
+               for p in region]
     total = sum(lengths) or 1.0
     boundary = np.vstack([
         _resampled(polynomials, piece, max(2, round(n_points * length / total)))[:-1]
         for piece, length in zip(region, lengths, strict=True)])
-    boundary = np.vstack([boundary, boundary[:1]])
-    return StabilityRegion(delay=float(delay), gamma=float(gamma), delta=float(delta),
-                           boundary=boundary, alpha_max=alpha_max,
-                           beta_at_alpha_max=beta_at_alpha_max,
-                           bounding_box=(alpha_min, alpha_max, beta_min, beta_max))
+    return np.vstack([boundary, boundary[:1]])
