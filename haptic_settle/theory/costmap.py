@@ -31,10 +31,10 @@ def settling_costs(alpha: ArrayLike, beta: ArrayLike, delay: float, *, gamma: fl
         Normalized virtual stiffness and damping (Table I), broadcast together.
     delay : float
         Delay factor ``d = t_d / T`` (rational or real, >= 0).
+    gamma, delta : float
+        Normalized physical stiffness and damping (Table I); >= 0.
     threshold : float
         Band as a fraction of the step, in (0, 1).
-    gamma, delta : float
-        Normalized physical stiffness and damping.
     discrete : bool
         ``C*`` from the samples instead of the continuous ``C``.
 
@@ -83,14 +83,26 @@ class CostMap:
     discrete: bool
 
     def best(self) -> tuple[float, float, float]:
-        """Return ``(alpha, beta, cost)`` of the lowest cost on the grid (inf if none)."""
+        """Return ``(alpha, beta, cost)`` of the lowest cost on the grid (inf if none).
+
+        Returns
+        -------
+        alpha, beta, cost : float
+            The grid point of least cost (periods); nan, nan, inf if none settles.
+        """
         if not np.isfinite(self.costs).any():
             return float('nan'), float('nan'), float('inf')
         j, i = np.unravel_index(np.argmin(self.costs), self.costs.shape)
         return float(self.alpha[i]), float(self.beta[j]), float(self.costs[j, i])
 
     def optimal_curves(self) -> OptimalCurves:
-        """Best beta for each alpha and best alpha for each beta (Fig. 5)."""
+        """Best beta for each alpha and best alpha for each beta (Fig. 5).
+
+        Returns
+        -------
+        OptimalCurves
+            Solid and dashed curves of Fig. 5 with their costs.
+        """
         finite = np.isfinite(self.costs)
 
         def along(axis, values):
@@ -113,13 +125,18 @@ def cost_map(delay: float, *, gamma: float = 0.0, delta: float = 0.0, threshold:
 
     Parameters
     ----------
-    delay, threshold, gamma, delta, discrete
+    delay, gamma, delta, threshold, discrete
         As in :func:`settling_costs`.
     resolution : int
         Grid points per axis, edges included (footnote 1: 251).
     box : (alpha_min, alpha_max, beta_min, beta_max), optional
         Grid extent; default the bounding box of
         :func:`.stability.stability_region`.
+
+    Returns
+    -------
+    CostMap
+        ``costs[j, i]`` at ``(alpha[i], beta[j])``, in sampling periods.
     """
     if resolution < 2:
         raise ValueError(f'resolution must be >= 2, got {resolution!r}')

@@ -53,14 +53,15 @@ def design(*, rate_hz: float, mass: float, delay_s: float | None = None,
 
     Parameters
     ----------
-    mass : float
-        Effective mass (kg) or inertia (kg m^2), eq. (1); > 0.
     rate_hz : float
         Sampling rate ``1/T`` (Hz); > 0.
+    mass : float
+        Effective mass (kg) or inertia (kg m^2), eq. (1); > 0.
     delay_s, delay_samples : float
         Total loop delay ``t_d``, in seconds or in sampling periods (exactly one).
-    damping, stiffness : float
-        Physical damping ``b`` and stiffness ``k`` of device and operator, eq. (1).
+    stiffness, damping : float
+        Physical stiffness ``k`` (N/m or Nm/rad) and damping ``b`` (Ns/m or Nms/rad) of
+        device and operator, eq. (1).
     threshold : float
         Settling band as a fraction of the step, in (0, 1).
 
@@ -113,7 +114,26 @@ class RobustGains(Record):
 
 def robust_gains(*, period: float, mass: float, delay_samples: float, stiffness: float = 0.0,
                  damping: float = 0.0, threshold: float = 0.02) -> RobustGains:
-    """Return :func:`.optimum.centered_optimum` in physical units (eq. (5))."""
+    """Return :func:`.optimum.centered_optimum` in physical units (eq. (5)).
+
+    Parameters
+    ----------
+    period : float
+        Sampling period ``T`` (s); > 0.
+    mass : float
+        Mass (kg) or inertia (kg m^2); > 0.
+    delay_samples : float
+        Loop delay factor ``d`` (sampling periods).
+    stiffness, damping : float
+        Physical ``k`` (N/m or Nm/rad) and ``b`` (Ns/m or Nms/rad), eq. (1).
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+
+    Returns
+    -------
+    RobustGains
+        ``K`` (N/m or Nm/rad), ``B`` (Ns/m or Nms/rad), their ``C*`` and ``margin``.
+    """
     p = normalize(period=period, mass=mass, physical_stiffness=stiffness,
                   physical_damping=damping)
     center = centered_optimum(delay_samples, gamma=p.gamma, delta=p.delta,
@@ -143,6 +163,24 @@ def delay_budget(target_time_s: float, *, period: float, delay_samples: float,
     """Return the delay budget for a settling-time target (see :class:`DelayBudget`).
 
     Raises ValueError if the target is not reachable even without delay.
+
+    Parameters
+    ----------
+    target_time_s : float
+        Settling time to meet (s); > 0.
+    period : float
+        Sampling period ``T`` (s).
+    delay_samples : float
+        The present loop delay factor ``d``.
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+
+    Returns
+    -------
+    DelayBudget
+        Budgets by the rule of thumb (eqs. (6), (8)) and exactly, ms.
     """
     if not (math.isfinite(target_time_s) and target_time_s > 0.0):
         raise ValueError(f'the target settling time must be > 0 s, got {target_time_s!r}')

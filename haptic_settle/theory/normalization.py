@@ -43,7 +43,13 @@ class Record:
     """Mixin of the theory's result dataclasses: their fields as a JSON-ready dict."""
 
     def to_dict(self) -> dict:
-        """Return the fields as a JSON-ready dict."""
+        """Return the fields as a JSON-ready dict.
+
+        Returns
+        -------
+        dict
+            Field name to value.
+        """
         return asdict(self)
 
 

@@ -149,7 +149,29 @@ def _touching(alpha: float, beta: float, cost: float, delay: float, threshold: f
 
 def continuous_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
                        threshold: float = 0.02) -> tuple[float, float, float]:
-    """Return ``(alpha, beta, C)`` of the least continuous cost, refined beyond the grid."""
+    """Return ``(alpha, beta, C)`` of the least continuous cost, refined beyond the grid.
+
+    Parameters
+    ----------
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+
+    Returns
+    -------
+    alpha, beta : float
+        Optimal normalized gains (Table II).
+    cost : float
+        Their continuous cost ``C`` (eq. (4)), sampling periods.
+
+    Raises
+    ------
+    ValueError
+        For impossible parameters, or if no gain pair settles.
+    """
     validate_threshold(threshold)
     split_delay(delay)
     a, b, costs, _ = _grid(delay, threshold, gamma, delta, discrete=False)
@@ -179,6 +201,22 @@ def discrete_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
     ``_DISCRETE_LOCAL``^2 points over the cells around every point that reaches the
     least value are searched, ``_DISCRETE_ROUNDS`` times.  The point returned may lie
     on the edge of the optimal plateau; :func:`centered_optimum` gives its centre.
+
+    Parameters
+    ----------
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+    seed : (float, float), optional
+        ``(alpha, beta)`` of the continuous optimum, if already known.
+
+    Returns
+    -------
+    DiscreteOptimum
+        Gains and their ``C*`` (samples).
     """
     validate_threshold(threshold)
     split_delay(delay)
@@ -216,10 +254,10 @@ def optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
     ----------
     delay : float
         Delay factor ``d = t_d / T``.
+    gamma, delta : float
+        Normalized physical stiffness and damping (Table I); >= 0.
     threshold : float
         Band as a fraction of the step (0.01, 0.02, 0.05 in Table II).
-    gamma, delta : float
-        Normalized physical stiffness and damping (Table I).
 
     Returns
     -------
@@ -246,6 +284,20 @@ def centered_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
     ``+-_PLATEAU_SPAN`` around it and returns the point of the island farthest from
     any other cost (Euclidean distance transform, ``scipy.ndimage``), re-centring the
     map while the island reaches its edge.
+
+    Parameters
+    ----------
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+
+    Returns
+    -------
+    CenteredOptimum
+        Gains, their ``C*`` (samples) and the relative ``radius`` that keeps it.
     """
     found = discrete_optimum(delay, gamma=gamma, delta=delta, threshold=threshold)
     best = found.discrete_cost

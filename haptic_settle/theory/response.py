@@ -40,7 +40,20 @@ _FRACTION_TOLERANCE = 1e-12
 
 
 def split_delay(delay: float) -> tuple[int, float]:
-    """Split the delay factor ``d = t_d / T`` (Table I) into ``(n, f)``, ``d = n + f``."""
+    """Split the delay factor ``d = t_d / T`` (Table I) into ``(n, f)``, ``d = n + f``.
+
+    Parameters
+    ----------
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+
+    Returns
+    -------
+    n : int
+        Whole sampling periods of the delay.
+    f : float
+        Fractional part in [0, 1); within 1e-12 of 0 or 1 it counts as 0.
+    """
     try:
         delay = float(delay)
     except (TypeError, ValueError):
@@ -69,7 +82,19 @@ class SubInterval:
 
 
 def hold_schedule(delay: float) -> tuple[SubInterval, ...]:
-    """Return the sub-intervals of one plant period for delay factor ``d`` (Sect. II)."""
+    """Return the sub-intervals of one plant period for delay factor ``d`` (Sect. II).
+
+    Parameters
+    ----------
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+
+    Returns
+    -------
+    tuple of SubInterval
+        One part for integer ``d``, else two: ``[k, k + f)`` under ``u_{k-n-1}`` and
+        ``[k + f, k + 1)`` under ``u_{k-n}``.
+    """
     n, f = split_delay(delay)
     if f == 0.0:
         return (SubInterval(0.0, 1.0, n),)
@@ -77,7 +102,20 @@ def hold_schedule(delay: float) -> tuple[SubInterval, ...]:
 
 
 def steady_state(alpha: ArrayLike, *, gamma: float = 0.0) -> NDArray[np.float64]:
-    """Return the final value of the step response, ``chi_inf = 1 / (alpha + gamma)``."""
+    """Return the final value of the step response, ``chi_inf = 1 / (alpha + gamma)``.
+
+    Parameters
+    ----------
+    alpha : array_like
+        Normalized virtual stiffness (Table I).
+    gamma : float
+        Normalized physical stiffness (Table I); >= 0.
+
+    Returns
+    -------
+    ndarray
+        ``chi_inf`` (the unit of the normalized force, Fig. 2); inf where ``alpha + gamma = 0``.
+    """
     with np.errstate(divide='ignore'):
         return 1.0 / (np.asarray(alpha, dtype=float) + gamma)
 
@@ -111,10 +149,21 @@ def closed_loop_matrices(alpha: ArrayLike, beta: ArrayLike, delay: float, *,
     ``n + 3`` for integer ``d = n`` and ``n + 4`` otherwise; minimal, so the
     eigenvalues of ``A`` are the closed-loop poles.  ``z_0 = 0``.
 
+    Parameters
+    ----------
+    alpha, beta : array_like
+        Normalized virtual stiffness and damping (Table I); broadcast together.
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    gamma, delta : float
+        Normalized physical stiffness and damping (Table I); >= 0.
+
     Returns
     -------
     A : ndarray, shape broadcast(alpha, beta).shape + (dim, dim)
+        Transition of the state over one sampling period.
     b : ndarray, shape broadcast(alpha, beta).shape + (dim,)
+        Effect of the unit step force over one sampling period.
     """
     alpha, beta = _check_gains(alpha, beta)
     schedule = hold_schedule(delay)
@@ -174,17 +223,35 @@ class LoopSimulator:
         self._count = 0  # periods stepped by this simulator (ring-buffer position)
 
     def keep(self, mask: NDArray[np.bool_]) -> None:
-        """Keep only the points where ``mask`` is true."""
+        """Keep only the points where ``mask`` is true.
+
+        Parameters
+        ----------
+        mask : ndarray of bool
+            One entry per point still simulated.
+        """
         for name in ('alpha', 'beta', 'chi', 'velocity', 'chi_previous', '_forces'):
             setattr(self, name, getattr(self, name)[mask])
 
     def wall_force(self) -> NDArray[np.float64]:
-        """Return the wall force ``u_k`` (Fig. 2) computed from the current sample."""
+        """Return the wall force ``u_k`` (Fig. 2) computed from the current sample.
+
+        Returns
+        -------
+        ndarray
+            ``u_k = -(alpha chi_k + beta (chi_k - chi_{k-1}))`` per point.
+        """
         return -(self.alpha * self.chi + self.beta * (self.chi - self.chi_previous))
 
     def step(self) -> list[tuple[NDArray[np.float64], NDArray[np.float64],
                                  NDArray[np.float64]]]:
-        """Advance one period; return ``(chi, chi', force)`` at the start of each part."""
+        """Advance one period; return ``(chi, chi', force)`` at the start of each part.
+
+        Returns
+        -------
+        list of (chi, chi', force)
+            One tuple of arrays (per point) for each part of :func:`hold_schedule`.
+        """
         u_now = self.wall_force()
         parts = []
         chi, velocity = self.chi, self.velocity
@@ -209,6 +276,23 @@ def discrete_step_response(alpha: ArrayLike, beta: ArrayLike, delay: float, n: i
 
     Exact (ZOH equivalent, Sect. III step 1).  Broadcasts over ``alpha`` and ``beta``:
     the result has shape ``broadcast(alpha, beta).shape + (n,)``.
+
+    Parameters
+    ----------
+    alpha, beta : array_like
+        Normalized virtual stiffness ``K T^2 / m`` and damping ``B T / m`` (Table I);
+        broadcast together.
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    n : int
+        Number of samples; >= 0.
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+
+    Returns
+    -------
+    ndarray, shape broadcast(alpha, beta).shape + (n,)
+        ``chi_k`` of the unit step response (Fig. 2 scaling).
     """
     alpha, beta = _check_gains(alpha, beta)
     if n < 0:
@@ -242,6 +326,22 @@ def hold_segments(alpha: float, beta: float, delay: float, periods: int, *,
 
     Iterates :func:`closed_loop_matrices` (one matrix-vector product per period) and
     maps the states to the start of every hold with the sub-step ZOH.
+
+    Parameters
+    ----------
+    alpha, beta : float
+        Normalized virtual stiffness and damping (Table I).
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    periods : int
+        Number of sampling periods.
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+
+    Returns
+    -------
+    Segments
+        Start (periods), length, plant state and held force of every hold.
     """
     a, b = closed_loop_matrices(alpha, beta, delay, gamma=gamma, delta=delta)
     states = np.empty((periods, b.size))
@@ -273,6 +373,22 @@ def step_response(alpha: float, beta: float, delay: float, t: ArrayLike, *,
 
     Exact between the samples: the plant's analytic solution under the held force
     (:func:`.plant.free_response`) on every hold of :func:`hold_segments`.
+
+    Parameters
+    ----------
+    alpha, beta : float
+        Normalized virtual stiffness and damping (Table I).
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    t : array_like
+        Times in sampling periods (``t/T``); >= 0.
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+
+    Returns
+    -------
+    ndarray
+        ``chi(t)``, the shape of ``t``.
     """
     t = np.asarray(t, dtype=float)
     if np.any(~np.isfinite(t)) or np.any(t < 0.0):
@@ -291,6 +407,24 @@ def extrema(alpha: float, beta: float, delay: float, periods: int, *, gamma: flo
 
     Exact: the zeros of the velocity inside every hold in closed form
     (:func:`.plant.velocity_zero`), e.g. the band-touching points of Fig. 6.
+
+    Parameters
+    ----------
+    alpha, beta : float
+        Normalized virtual stiffness and damping (Table I).
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    periods : int
+        Number of sampling periods searched.
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+
+    Returns
+    -------
+    times : ndarray
+        Times of the extrema in sampling periods, increasing.
+    values : ndarray
+        ``chi`` at those times.
     """
     segments = hold_segments(alpha, beta, delay, periods, gamma=gamma, delta=delta)
     acceleration = segments.force - delta * segments.velocity - gamma * segments.chi

@@ -26,7 +26,22 @@ REFERENCE_DELAY = 32
 
 def optimal_cost(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
                  threshold: float = 0.02) -> float:
-    """Return ``C_opt(d)``, the least continuous cost at delay factor ``d`` (cached)."""
+    """Return ``C_opt(d)``, the least continuous cost at delay factor ``d`` (cached).
+
+    Parameters
+    ----------
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+
+    Returns
+    -------
+    float
+        ``C_opt(d)`` in sampling periods (Table II, Fig. 7).
+    """
     return _optimal_cost(float(delay), float(threshold), float(gamma), float(delta))
 
 
@@ -37,7 +52,18 @@ def _optimal_cost(delay: float, threshold: float, gamma: float, delta: float) ->
 
 
 def slope(*, threshold: float = 0.02) -> float:
-    """Return ``C0 = C_opt(32) / 33`` of eq. (6) (Table II: 5.812, 4.896, 3.772)."""
+    """Return ``C0 = C_opt(32) / 33`` of eq. (6) (Table II: 5.812, 4.896, 3.772).
+
+    Parameters
+    ----------
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+
+    Returns
+    -------
+    float
+        ``C0`` in sampling periods per sampling period of ``d + 1``.
+    """
     return (optimal_cost(REFERENCE_DELAY, threshold=validate_threshold(threshold))
             / (REFERENCE_DELAY + 1))
 
@@ -53,13 +79,32 @@ class Rule:
     rho: tuple[float, ...]
 
     def to_dict(self) -> dict:
-        """Return the rule as a JSON-ready dict."""
+        """Return the rule as a JSON-ready dict.
+
+        Returns
+        -------
+        dict
+            ``threshold``, ``C0``, ``delays``, ``costs``, ``rho``.
+        """
         return {'threshold': self.threshold, 'C0': self.C0, 'delays': list(self.delays),
                 'costs': list(self.costs), 'rho': list(self.rho)}
 
 
 def linear_rule(*, threshold: float = 0.02, delays: tuple[int, ...] = tuple(range(9))) -> Rule:
-    """Return the rule of Fig. 7: ``C0``, ``C_opt(d)`` and ``rho(d)`` (eq. (7))."""
+    """Return the rule of Fig. 7: ``C0``, ``C_opt(d)`` and ``rho(d)`` (eq. (7)).
+
+    Parameters
+    ----------
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+    delays : tuple of int
+        Delay factors ``d`` at which ``C_opt`` and ``rho`` are computed.
+
+    Returns
+    -------
+    Rule
+        ``C0``, ``C_opt(d)`` and ``rho(d)`` (eqs. (6), (7)).
+    """
     threshold = validate_threshold(threshold)
     c0 = slope(threshold=threshold)
     costs = tuple(optimal_cost(float(d), threshold=threshold) for d in delays)
@@ -68,7 +113,20 @@ def linear_rule(*, threshold: float = 0.02, delays: tuple[int, ...] = tuple(rang
 
 
 def t_total(*, period: float, delay_s: float) -> float:
-    """Eq. (8): the decisive time ``t_total = t_d + T`` (s)."""
+    """Eq. (8): the decisive time ``t_total = t_d + T`` (s).
+
+    Parameters
+    ----------
+    period : float
+        Sampling period ``T`` (s); > 0.
+    delay_s : float
+        Total loop delay ``t_d`` (s); >= 0.
+
+    Returns
+    -------
+    float
+        ``t_total`` (s).
+    """
     if not (np.isfinite(delay_s) and np.isfinite(period)) or delay_s < 0.0 or period <= 0.0:
         raise ValueError(f'need delay >= 0 and period > 0, got {delay_s!r}, {period!r}')
     return delay_s + period
@@ -81,6 +139,20 @@ def max_delay(target_cost: float, *, gamma: float = 0.0, delta: float = 0.0,
     The inverse question of the rule: solves ``C_opt(d) = target_cost`` over real
     ``d >= 0`` (``brentq``; ``C_opt`` increases with ``d``), bracketed by the rule's
     estimate ``target_cost / C0 - 1``.  Raises ValueError if even ``d = 0`` misses it.
+
+    Parameters
+    ----------
+    target_cost : float
+        Settling time to meet, in sampling periods; > 0.
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+
+    Returns
+    -------
+    float
+        The delay factor ``d`` (sampling periods) with ``C_opt(d) = target_cost``.
     """
     if not np.isfinite(target_cost) or target_cost <= 0.0:
         raise ValueError(f'target cost must be finite and > 0, got {target_cost!r}')

@@ -91,6 +91,11 @@ def discrete_settling_cost(samples: ArrayLike, initial: float, final: float, *,
         Position before the step and the final value.
     threshold : float
         Band as a fraction of the deflection, in (0, 1) (0.02 for 2 %).
+
+    Returns
+    -------
+    float
+        ``C*`` in samples; ``inf`` if never settled within the record.
     """
     samples = np.asarray(samples, dtype=float)
     if samples.ndim != 1 or samples.size == 0:
@@ -107,7 +112,26 @@ def discrete_settling_cost(samples: ArrayLike, initial: float, final: float, *,
 
 def settling_cost(alpha: float, beta: float, delay: float, *, gamma: float = 0.0,
                   delta: float = 0.0, threshold: float = 0.02, discrete: bool = False) -> float:
-    """Exact settling cost of one gain pair (``C`` of eq. (4), or ``C*`` if ``discrete``)."""
+    """Exact settling cost of one gain pair (``C`` of eq. (4), or ``C*`` if ``discrete``).
+
+    Parameters
+    ----------
+    alpha, beta : float
+        Normalized virtual stiffness and damping (Table I).
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+    discrete : bool
+        ``C*`` from the samples instead of the continuous ``C``.
+
+    Returns
+    -------
+    float
+        Cost in sampling periods; ``inf`` if unstable or never settled.
+    """
     return float(settling_costs_flat(np.array([alpha], dtype=float),
                                      np.array([beta], dtype=float), delay, gamma=gamma,
                                      delta=delta, threshold=threshold, discrete=discrete)[0])
@@ -529,6 +553,26 @@ def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], d
     recursion, the Newton form bounds the horizon (:func:`_confluent_horizon`) and the
     periods before it are scanned with the exact recursion; NaN only where neither
     form reproduces the recursion (no proof of the horizon).
+
+    Parameters
+    ----------
+    alpha, beta : ndarray, 1-D
+        Normalized virtual stiffness and damping (Table I), of equal length.
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    gamma, delta : float
+        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+    discrete : bool
+        ``C*`` from the samples instead of the continuous ``C``.
+    cap : float
+        Costs at or above this (periods) need not be exact (lower bounds).
+
+    Returns
+    -------
+    ndarray
+        Costs in sampling periods, one per gain pair.
     """
     p = validate_threshold(threshold)
     schedule = hold_schedule(delay)

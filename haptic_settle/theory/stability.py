@@ -83,13 +83,36 @@ class LoopPolynomials:
     plant_poles: NDArray[np.complex128]
 
     def coefficients(self, alpha: ArrayLike, beta: ArrayLike) -> NDArray[np.float64]:
-        """Return the coefficients of ``P``, shape ``broadcast(alpha, beta).shape + (len(a),)``."""
+        """Return the coefficients of ``P``, shape ``broadcast(alpha, beta).shape + (len(a),)``.
+
+        Parameters
+        ----------
+        alpha, beta : array_like
+            Normalized virtual stiffness ``K T^2 / m`` and damping ``B T / m`` (Table I);
+            broadcast together.
+
+        Returns
+        -------
+        ndarray
+            Coefficients of ``P(z)``, highest power first.
+        """
         alpha = np.asarray(alpha, dtype=float)[..., None]
         beta = np.asarray(beta, dtype=float)[..., None]
         return self.a + alpha * self.b1 + beta * self.b2
 
     def a_at(self, z: NDArray[np.complex128]) -> NDArray[np.complex128]:
-        """Evaluate ``a(z)`` in factored form (accurate next to the plant poles at ``z = 1``)."""
+        """Evaluate ``a(z)`` in factored form (accurate next to the plant poles at ``z = 1``).
+
+        Parameters
+        ----------
+        z : ndarray, complex
+            Points of the z-plane.
+
+        Returns
+        -------
+        ndarray, complex
+            ``a(z)``, the shape of ``z``.
+        """
         zero_poles = len(self.a) - 1 - len(self.plant_poles)
         return z ** zero_poles * np.prod(z[..., None] - self.plant_poles, axis=-1)
 
@@ -175,6 +198,12 @@ def loop_polynomials(delay: float, *, gamma: float = 0.0, delta: float = 0.0
     """Return the characteristic polynomial of the loop, linear in ``alpha`` and ``beta``.
 
     Parameters are those of :func:`delayed_plant`.
+
+    Returns
+    -------
+    LoopPolynomials
+        ``a``, ``b1``, ``b2`` of ``P(z) = a + alpha b1 + beta b2``, the plant's ``num``,
+        ``den`` and poles.
     """
     num, den, phi = _delayed_plant(delay, gamma, delta)
     a = np.polymul(den, [1.0, 0.0])
