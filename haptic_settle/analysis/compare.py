@@ -61,13 +61,30 @@ class DelayComparison:
     theory_trial_costs: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
     def as_dict(self) -> dict:
-        """JSON-ready entry of ``results.json``'s ``delays`` list."""
+        """JSON-ready entry of ``results.json``'s ``delays`` list.
+
+        Returns
+        -------
+        dict
+            Every field but the trials and their predicted costs.
+        """
         return jsonable({k: v for k, v in self.__dict__.items()
                          if k not in ('measurements', 'theory_trial_costs')})
 
 
 def jsonable(value):
-    """``value`` with numpy scalars made plain and inf/NaN replaced by ``None`` (JSON null)."""
+    """``value`` with numpy scalars made plain and inf/NaN replaced by ``None`` (JSON null).
+
+    Parameters
+    ----------
+    value : object
+        A number, list, tuple or dict (nested).
+
+    Returns
+    -------
+    object
+        The same structure, JSON-ready.
+    """
     if isinstance(value, (np.floating, np.integer)):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
@@ -80,14 +97,44 @@ def jsonable(value):
 
 
 def normalized(plant: PlantEstimate, stiffness, damping):
-    """``(alpha, beta)`` of gains ``K`` (Nm/rad), ``B`` (Nms/rad) for the plant (Table I)."""
+    """``(alpha, beta)`` of gains ``K`` (Nm/rad), ``B`` (Nms/rad) for the plant (Table I).
+
+    Parameters
+    ----------
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    stiffness, damping : array_like
+        Virtual wall gains ``K`` (Nm/rad) and ``B`` (Nms/rad).
+
+    Returns
+    -------
+    alpha, beta : ndarray
+        ``K T^2 / I`` and ``B T / I``.
+    """
     period, inertia = plant.period, plant.inertia
     return (np.asarray(stiffness, float) * period ** 2 / inertia,
             np.asarray(damping, float) * period / inertia)
 
 
 def theory_costs(plant: PlantEstimate, delay: float, threshold: float, stiffness, damping):
-    """Discrete costs ``C*`` the theory predicts for gains ``(K, B)`` on the estimated plant."""
+    """Discrete costs ``C*`` the theory predicts for gains ``(K, B)`` on the estimated plant.
+
+    Parameters
+    ----------
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    delay : float
+        Total delay factor ``d`` (ticks).
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+    stiffness, damping : array_like
+        Virtual wall gains ``K`` (Nm/rad) and ``B`` (Nms/rad).
+
+    Returns
+    -------
+    ndarray
+        ``C*`` in samples (inf where unstable), the shape of the gains.
+    """
     alpha, beta = normalized(plant, stiffness, damping)
     return np.asarray(costmap.settling_costs(alpha, beta, delay, threshold=threshold,
                                              gamma=0.0, delta=plant.delta, discrete=True),
@@ -117,7 +164,22 @@ def _best(costs: np.ndarray, stiffness: np.ndarray, damping: np.ndarray):
 
 def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
                   threshold: float) -> DelayComparison:
-    """Compare the trials of one added delay with the theory for the estimated plant."""
+    """Compare the trials of one added delay with the theory for the estimated plant.
+
+    Parameters
+    ----------
+    measurements : list of TrialMeasurement
+        The measured trials. (all of one added delay)
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+
+    Returns
+    -------
+    DelayComparison
+        Experiment and theory side by side (Sect. VI.D-E, Figs. 9 and 10).
+    """
     added = measurements[0].added_delay_ticks
     measured = [m.delay_ticks for m in measurements if m.delay_ticks is not None]
     if measured:
@@ -145,14 +207,14 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
         grid, matching = (None, None, None), 0
         theory_k = theory_b = None
         theory_cost = math.nan
-    undamped = optimum.discrete_optimum(total, threshold=threshold, gamma=0.0, delta=0.0)
+    undamped = optimum.discrete_optimum(total, threshold=threshold)
     return DelayComparison(
         added_delay_ticks=added, total_delay_ticks=int(total), trials=len(measurements),
         stable_trials=int(stable.sum()), Cstar_opt=best[0], K_opt=best[1], B_opt=best[2],
         theory_grid_Cstar_opt=grid[0], theory_grid_K_opt=grid[1], theory_grid_B_opt=grid[2],
         theory_Cstar_opt=theory_cost, theory_K_opt=theory_k, theory_B_opt=theory_b,
         theory_Cstar_opt_undamped=float(undamped.discrete_cost),
-        theory_C_opt=rule.optimal_cost(total, threshold=threshold, gamma=0.0, delta=plant.delta),
+        theory_C_opt=rule.optimal_cost(total, delta=plant.delta, threshold=threshold),
         theory_C_opt_undamped=rule.optimal_cost(total, threshold=threshold),
         rule_of_thumb=rule.slope(threshold=threshold) * (total + 1), matching_trials=matching,
         boundary=_boundary(stable_by_b, unstable_by_b), measurements=measurements,
@@ -161,7 +223,22 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
 
 def compare_delays(measurements: list[TrialMeasurement], plant: PlantEstimate,
                    threshold: float) -> list[DelayComparison]:
-    """One :class:`DelayComparison` per added delay, in increasing order of delay."""
+    """One :class:`DelayComparison` per added delay, in increasing order of delay.
+
+    Parameters
+    ----------
+    measurements : list of TrialMeasurement
+        The measured trials.
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+
+    Returns
+    -------
+    list of DelayComparison
+        One per added delay.
+    """
     groups: dict[int, list[TrialMeasurement]] = defaultdict(list)
     for m in measurements:
         groups[m.added_delay_ticks].append(m)

@@ -39,7 +39,20 @@ class Spread:
 
     @classmethod
     def of(cls, values: Iterable[float], value: float | None = None) -> Spread:
-        """Summarize ``values``; ``value`` overrides the central value (default: median)."""
+        """Summarize ``values``; ``value`` overrides the central value (default: median).
+
+        Parameters
+        ----------
+        values : iterable of float
+            Per-trial values; None and non-finite ones are left out.
+        value : float, optional
+            Central value; default the median.
+
+        Returns
+        -------
+        Spread
+            Value, standard deviation, range and count.
+        """
         array = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
         if not array.size:
             return cls(value, None, None, None, 0)
@@ -78,13 +91,20 @@ class PlantEstimate:
         return delta if delta >= DELTA_RESOLUTION else 0.0
 
     def as_dict(self) -> dict:
-        """JSON-ready dictionary (``results.json``'s ``plant``)."""
+        """JSON-ready dictionary (``results.json``'s ``plant``).
+
+        Returns
+        -------
+        dict
+            The fields and ``delta``.
+        """
         result = asdict(self)
         result['delta'] = self.delta
         return result
 
 
 def _mode(values: list[int]) -> int | None:
+    """Return the most frequent value (the smallest of a tie), None for no values."""
     if not values:
         return None
     counts = Counter(values).most_common()
@@ -92,7 +112,21 @@ def _mode(values: list[int]) -> int | None:
 
 
 def estimate_plant(measurements: list[TrialMeasurement], period: float) -> PlantEstimate:
-    """Pool the trials' measurements into one plant estimate (see the module docstring)."""
+    """Pool the trials' measurements into one plant estimate (see the module docstring).
+
+    Parameters
+    ----------
+    measurements : list of TrialMeasurement
+        The measured trials.
+    period : float
+        Sampling period ``T`` (s).
+
+    Returns
+    -------
+    PlantEstimate
+        Intrinsic delay (ticks, the mode over the trials), inertia (kg m^2) and damping
+        (Nms/rad) of the pooled momentum balance (Sect. VI.B).
+    """
     stamps = [m.delay_stamps - m.added_delay_ticks for m in measurements
               if m.delay_stamps is not None]
     onset = [m.delay_onset - m.added_delay_ticks for m in measurements

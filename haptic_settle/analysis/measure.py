@@ -77,6 +77,7 @@ class TrialMeasurement:
 
 
 def _number(value, default=math.nan) -> float:
+    """Return ``value`` as a float if it is a number (not a bool), else ``default``."""
     return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) \
         else default
 
@@ -85,6 +86,18 @@ def settling_cost(data: TrialData, threshold: float) -> float:
     """``C*`` of the trial's sampled response; ``final = setpoint + tau0 / K`` (CONTRACT).
 
     NaN without samples at the onset, inf without a usable ``K`` (> 0) or ``tau0``.
+
+    Parameters
+    ----------
+    data : TrialData
+        The trial's samples and event.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+
+    Returns
+    -------
+    float
+        ``C*`` in samples.
     """
     event = data.event
     stiffness, tau0 = _number(event.get('K')), _number(event.get('tau0'))
@@ -102,7 +115,22 @@ def settling_cost(data: TrialData, threshold: float) -> float:
 
 
 def excitation_index(command: NDArray[np.float64], tau0: float, onset: int) -> int | None:
-    """Index of the command that first carries the excitation: the last ``tau0`` jump <= onset."""
+    """Index of the command that first carries the excitation: the last ``tau0`` jump <= onset.
+
+    Parameters
+    ----------
+    command : ndarray
+        Commanded torques per tick (Nm).
+    tau0 : float
+        The excitation torque step (Nm).
+    onset : int
+        Index of the step onset.
+
+    Returns
+    -------
+    int or None
+        The index ``s_e``; None without a jump.
+    """
     if not tau0:
         return None
     jumps = np.diff(command[:onset + 1]) * math.copysign(1.0, tau0)
@@ -116,6 +144,18 @@ def delay_from_stamps(effort: NDArray[np.float64], command: NDArray[np.float64],
 
     ``start`` is the excitation command ``s_e``; the window ``[s_e, s_e + 2 L_max]``
     holds the applied step for every lag searched, which is what tells them apart.
+
+    Parameters
+    ----------
+    effort, command : ndarray
+        Applied and commanded torques per tick (Nm).
+    start : int
+        Index of the excitation command ``s_e``.
+
+    Returns
+    -------
+    int or None
+        The loop delay in ticks; None without samples.
     """
     stop = min(effort.size, start + 2 * MAX_DELAY_TICKS + 2)
     best, best_error = None, math.inf
@@ -130,7 +170,20 @@ def delay_from_stamps(effort: NDArray[np.float64], command: NDArray[np.float64],
 
 
 def delay_from_onset(position: NDArray[np.float64], excitation: int) -> int | None:
-    """``n0 - s_e``, ``n0 + 1`` being the first tick whose acceleration changes after ``s_e``."""
+    """``n0 - s_e``, ``n0 + 1`` being the first tick whose acceleration changes after ``s_e``.
+
+    Parameters
+    ----------
+    position : ndarray
+        Positions per tick (rad).
+    excitation : int
+        Index of the excitation command ``s_e``.
+
+    Returns
+    -------
+    int or None
+        The loop delay in ticks; None if the change is lost in noise.
+    """
     acceleration = np.full(position.size, np.nan)
     acceleration[2:] = np.diff(position, 2)  # acceleration[k] uses theta_{k-2..k}
     before = acceleration[max(2, excitation - 16):excitation + 1]
@@ -148,7 +201,23 @@ def delay_from_onset(position: NDArray[np.float64], excitation: int) -> int | No
 
 def momentum_equations(data: TrialData, window: int = MOMENTUM_WINDOW
                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Rows ``[v_b - v_a, theta_b - theta_a]`` and right sides ``T sum u`` of the response."""
+    """Rows ``[v_b - v_a, theta_b - theta_a]`` and right sides ``T sum u`` of the response.
+
+    Parameters
+    ----------
+    data : TrialData
+        The trial's samples.
+    window : int
+        Ticks per equation.
+
+    Returns
+    -------
+    rows : ndarray, shape (n, 2)
+        ``[v_b - v_a, theta_b - theta_a]`` (rad/s, rad), so that ``rows @ [I, b]`` is the
+        impulse.
+    impulse : ndarray, shape (n,)
+        ``T sum u`` over each window (Nms).
+    """
     start = data.onset
     bounds = np.arange(start, data.position.size, window)
     if bounds.size < 2:
@@ -163,7 +232,20 @@ def momentum_equations(data: TrialData, window: int = MOMENTUM_WINDOW
 
 
 def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasurement:
-    """Measure one trial; ``threshold`` defaults to the trial's own (else 2 %)."""
+    """Measure one trial; ``threshold`` defaults to the trial's own (else 2 %).
+
+    Parameters
+    ----------
+    data : TrialData
+        The trial's samples and event.
+    threshold : float, optional
+        Settling band as a fraction of the step.
+
+    Returns
+    -------
+    TrialMeasurement
+        Cost, delays and the trial's share of the plant estimate.
+    """
     event = data.event
     if threshold is None:
         threshold = _number(event.get('threshold'), 0.02)

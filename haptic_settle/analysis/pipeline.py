@@ -35,6 +35,7 @@ DEFAULT_THRESHOLD = 0.02
 
 
 def _trial_dict(m: TrialMeasurement, theory_cost: float) -> dict:
+    """Return the entry of ``results.json``'s ``trials`` list for one measured trial."""
     return {'trial': m.trial, 'K': m.stiffness, 'B': m.damping,
             'added_delay_ticks': m.added_delay_ticks, 'delay_ticks': m.delay_ticks,
             'delay_stamps': m.delay_stamps, 'delay_onset': m.delay_onset,
@@ -201,5 +202,16 @@ def _results(path: Path, read: _Read, problems: list[str], threshold: float,
 
 
 def load_results(out_dir: str | Path) -> dict:
-    """Read back ``results.json`` from an output directory."""
+    """Read back ``results.json`` from an output directory.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The output directory of :func:`analyze_bag`.
+
+    Returns
+    -------
+    dict
+        The results.
+    """
     return json.loads((Path(out_dir) / 'results.json').read_text())

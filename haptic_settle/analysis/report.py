@@ -14,6 +14,7 @@ __all__ = ['render_report', 'write_outputs']
 
 
 def _fmt(value, digits: int = 4) -> str:
+    """Format a table cell: '–' for none or not finite, whole floats as integers."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return '–'
     if isinstance(value, float) and value.is_integer() and abs(value) < 1e6:
@@ -24,6 +25,7 @@ def _fmt(value, digits: int = 4) -> str:
 
 
 def _spread(spread: dict, unit: str) -> str:
+    """Format a :class:`~haptic_settle.analysis.estimate.Spread` dict with its unit."""
     if not spread or not spread.get('count'):
         return 'not measured'
     return (f'std {_fmt(spread["std"], 3)} {unit}, range {_fmt(spread["min"])} .. '
@@ -137,6 +139,21 @@ def write_outputs(results: dict, plant: PlantEstimate, comparisons: list[DelayCo
     """Write the figures (optional), ``report.md`` and ``results.json`` into ``out_dir``.
 
     Fills ``results['figures']`` (name -> file) and ``results['report']`` in place.
+
+    Parameters
+    ----------
+    results : dict
+        As returned by :func:`~haptic_settle.analysis.pipeline.analyze_bag`.
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    comparisons : list of DelayComparison
+        One per delay.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+    out_dir : Path
+        Created if missing.
+    figures : bool
+        Draw Figs. 8, 9, 10 (only with a known inertia).
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     if figures and plant.inertia:

@@ -35,7 +35,18 @@ MAX_BUFFER = 300_000
 
 
 def parse_event(data: str) -> dict | None:
-    """Return a ``trials`` message's JSON object, or ``None`` if it is not one."""
+    """Return a ``trials`` message's JSON object, or ``None`` if it is not one.
+
+    Parameters
+    ----------
+    data : str
+        The message text.
+
+    Returns
+    -------
+    dict or None
+        The decoded event.
+    """
     try:
         event = json.loads(data)
     except ValueError:
@@ -108,7 +119,15 @@ class TrialCutter:
 
     # --- MessageSink ---------------------------------------------------------------
     def state(self, stamp_ns: int, position: float, velocity: float, effort: float) -> None:
-        """Buffer one ``joint_states`` sample."""
+        """Buffer one ``joint_states`` sample.
+
+        Parameters
+        ----------
+        stamp_ns : int
+            Stamp of the sample (ns).
+        position, velocity, effort : float
+            Joint position (rad), velocity (rad/s) and applied torque (Nm).
+        """
         if self._t0 is None:
             self._t0 = stamp_ns
         self._stamps.append(stamp_ns)
@@ -121,14 +140,28 @@ class TrialCutter:
             self._overflow()
 
     def command(self, stamp_ns: int, effort: float) -> None:
-        """Buffer one ``joint_command``."""
+        """Buffer one ``joint_command``.
+
+        Parameters
+        ----------
+        stamp_ns : int
+            Stamp of the command (ns).
+        effort : float
+            Commanded torque (Nm).
+        """
         self._command_stamps.append(stamp_ns)
         self._command.append(effort)
         if stamp_ns > self._last_command:
             self._last_command = stamp_ns
 
     def event(self, data: str) -> None:
-        """Take one ``trials`` message (JSON): the config record, or a finished trial."""
+        """Take one ``trials`` message (JSON): the config record, or a finished trial.
+
+        Parameters
+        ----------
+        data : str
+            The message text.
+        """
         event = parse_event(data)
         if event is None:
             self.bad_events += 1
@@ -136,7 +169,13 @@ class TrialCutter:
         self.record(event)
 
     def record(self, event: dict) -> None:
-        """Take one decoded ``trials`` event (what :meth:`event` parses)."""
+        """Take one decoded ``trials`` event (what :meth:`event` parses).
+
+        Parameters
+        ----------
+        event : dict
+            The decoded event.
+        """
         if event.get('event') == 'config':
             self.config = event
             if self.period is None and _positive(event.get('period')):
@@ -164,12 +203,24 @@ class TrialCutter:
 
     # --- output --------------------------------------------------------------------
     def pop_ready(self) -> list[TrialData]:
-        """Return (and forget) the trials whose samples are complete."""
+        """Return (and forget) the trials whose samples are complete.
+
+        Returns
+        -------
+        list of TrialData
+            The complete trials since the last call.
+        """
         ready, self._ready = self._ready, []
         return ready
 
     def finish(self) -> list[TrialData]:
-        """End of stream: cut every pending trial with the samples there are."""
+        """End of stream: cut every pending trial with the samples there are.
+
+        Returns
+        -------
+        list of TrialData
+            The trials not yet popped.
+        """
         self._release(math.inf)
         return self.pop_ready()
 
@@ -254,4 +305,5 @@ class TrialCutter:
 
 
 def _positive(value) -> bool:
+    """Whether ``value`` is a finite number > 0."""
     return isinstance(value, (int, float)) and math.isfinite(value) and value > 0
