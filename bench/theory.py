@@ -64,7 +64,7 @@ def main() -> None:
     alpha, beta = np.meshgrid(np.linspace(alpha_min, alpha_max, RESOLUTION),
                               np.linspace(beta_min, beta_max, RESOLUTION))
     settling_costs(alpha[:5, :5], beta[:5, :5], 0.0, threshold=0.02)  # warm-up (imports, caches)
-    costs, map_wall, map_cpu = timed(settling_costs, alpha, beta, 0.0, 0.02)
+    costs, map_wall, map_cpu = timed(lambda: settling_costs(alpha, beta, 0.0, threshold=0.02))
     rows.append((f'{RESOLUTION} x {RESOLUTION} continuous 2 % map, d = 0',
                  seconds(map_wall, map_cpu), '<= 0.3 s'))
     table, *table_time = timed(lambda: [continuous_optimum(0.0, threshold=p) for p in THRESHOLDS])

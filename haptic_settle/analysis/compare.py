@@ -136,8 +136,8 @@ def theory_costs(plant: PlantEstimate, delay: float, threshold: float, stiffness
         ``C*`` in samples (inf where unstable), the shape of the gains.
     """
     alpha, beta = normalized(plant, stiffness, damping)
-    return np.asarray(costmap.settling_costs(alpha, beta, delay, threshold=threshold,
-                                             gamma=0.0, delta=plant.delta, discrete=True),
+    return np.asarray(costmap.settling_costs(alpha, beta, delay, delta=plant.delta,
+                                             threshold=threshold, discrete=True),
                       dtype=float)
 
 

@@ -216,10 +216,12 @@ def _rule_steps(thresholds: Sequence[float], delays: Sequence[int], gamma: float
     steps = []
     for p in thresholds:
         steps.append((f'{p:.0%}: C0 from d = {REFERENCE_DELAY}',
-                      partial(optimal_cost, REFERENCE_DELAY, p)))
-        steps += [(f'{p:.0%}: d = {d}', partial(optimal_cost, d, p)) for d in delays]
+                      partial(optimal_cost, REFERENCE_DELAY, threshold=p)))
+        steps += [(f'{p:.0%}: d = {d}', partial(optimal_cost, d, threshold=p))
+                  for d in delays]
         steps += [(f'{p:.0%}: d = {d}, gamma = {gamma:g}, delta = {delta:g}',
-                   partial(optimal_cost, d, p, gamma, delta)) for d in delays]
+                   partial(optimal_cost, d, gamma=gamma, delta=delta, threshold=p))
+                  for d in delays]
     return steps
 
 
