@@ -18,6 +18,7 @@ __all__ = ['register']
 
 
 def _threshold(text: str) -> float:
+    """Parse ``--threshold``: a fraction of the step in (0, 1)."""
     value = float(text)
     if not 0.0 < value < 1.0:
         raise argparse.ArgumentTypeError(f'must be in (0, 1), got {text}')
@@ -25,7 +26,13 @@ def _threshold(text: str) -> float:
 
 
 def register(subparsers) -> None:
-    """Add the ``analyze`` sub-command."""
+    """Add the ``analyze`` sub-command.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``haptic-settle`` sub-commands to add ``analyze`` to.
+    """
     parser = subparsers.add_parser(
         'analyze', help='analyze an experiment bag against the theory (Figs. 8, 9, 10)',
         description='Estimate the plant (delay, inertia, damping) from an experiment bag, '
@@ -42,10 +49,12 @@ def register(subparsers) -> None:
 
 
 def _value(value, digits: int = 4) -> str:
+    """Format a summary cell: '-' for None."""
     return '-' if value is None else f'{value:.{digits}g}'
 
 
 def _print_summary(results: dict) -> None:
+    """Print the plant and the optimal costs per delay as a text table."""
     plant = results['plant']
     print(f'{results["trials_analyzed"]} trials from {results["bag"]} '
           f'(band {results["threshold"]:.0%})')
@@ -64,7 +73,18 @@ def _print_summary(results: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the analysis; return 0 (a :class:`ValueError` reaches the CLI's one-line error)."""
+    """Run the analysis; return 0 (a :class:`ValueError` reaches the CLI's one-line error).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed ``analyze`` command line.
+
+    Returns
+    -------
+    int
+        The exit status: 0 on success.
+    """
     def progress(line: str) -> None:
         print(f'haptic-settle analyze: {line}', file=sys.stderr, flush=True)
 

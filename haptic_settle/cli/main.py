@@ -19,7 +19,13 @@ COMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Return the parser with every sub-command registered."""
+    """Return the parser with every sub-command registered.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        ``haptic-settle`` with every sub-command.
+    """
     parser = argparse.ArgumentParser(
         prog='haptic-settle',
         description='Optimal settling time of a delayed haptic virtual wall (Hulin).',
@@ -31,7 +37,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Run the command line; return the exit code."""
+    """Run the command line; return the exit code.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit status.
+    """
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -90,6 +90,7 @@ def _json_value(value):
 
 
 def _format(value) -> str:
+    """Format one table cell: floats to 6 significant digits, sequences comma-separated."""
     if isinstance(value, float):
         return f'{value:.6g}'
     if isinstance(value, list | tuple):
@@ -125,11 +126,13 @@ def _emit(args: argparse.Namespace, payload: dict, text: Callable[[], str]) -> i
 
 
 def _physical(args: argparse.Namespace) -> tuple[float, float]:
+    """Return ``(gamma, delta)`` of ``--gamma``/``--delta`` (normalized, Table I)."""
     return (_number(args.gamma, '--gamma', minimum=0.0),
             _number(args.delta, '--delta', minimum=0.0))
 
 
 def _stability(args: argparse.Namespace) -> int:
+    """Run ``stability``: the stable region (Figs. 3 and 4)."""
     delay = _number(args.delay, '--delay', minimum=0.0)
     gamma, delta = _physical(args)
     region = stability_region(delay, gamma=gamma, delta=delta)
@@ -156,6 +159,7 @@ def _stability(args: argparse.Namespace) -> int:
 
 
 def _optimum(args: argparse.Namespace) -> int:
+    """Run ``optimum``: the optimal gains (Table II)."""
     delay = _number(args.delay, '--delay', minimum=0.0)
     threshold = _threshold(args.threshold)
     gamma, delta = _physical(args)
@@ -170,6 +174,7 @@ def _optimum(args: argparse.Namespace) -> int:
 
 
 def _rule(args: argparse.Namespace) -> int:
+    """Run ``rule``: the rule of thumb (eqs. (6)-(7))."""
     threshold = _threshold(args.threshold)
     progress = Progress('rule')
     total = len(RULE_DELAYS) + 1
@@ -251,6 +256,7 @@ def _design_plant(args: argparse.Namespace) -> tuple[dict | None, dict]:
 
 
 def _design(args: argparse.Namespace) -> int:
+    """Run ``design``: optimal K, B (eq. (5)), delay budget and robust gains."""
     threshold = _threshold(args.threshold)
     plant, device = _design_plant(args)
     mass, stiffness, damping = device['mass'], device['stiffness'], device['damping']
@@ -305,6 +311,7 @@ def _design_text(payload: dict, plant: dict | None, budgets: list[DelayBudget]) 
 
 
 def _figures(args: argparse.Namespace) -> int:
+    """Run ``figures``: write the theoretical figures as PNGs."""
     from haptic_settle.plots.theory import save_figures  # matplotlib: only this command
     max_delay = _number(args.max_delay, '--max-delay', minimum=1.0)
     if max_delay != int(max_delay):
@@ -315,6 +322,7 @@ def _figures(args: argparse.Namespace) -> int:
 
 
 def _add_common(parser: argparse.ArgumentParser, *, physical: bool = True) -> None:
+    """Add ``--gamma``/``--delta`` (with ``physical``) and ``--json``."""
     if physical:
         parser.add_argument('--gamma', default='0', metavar='G',
                             help='normalized physical stiffness k T^2 / m (Table I; default 0)')
@@ -336,7 +344,13 @@ def _command(subparsers: argparse._SubParsersAction, name: str,
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the theory sub-commands to the ``haptic-settle`` parser."""
+    """Add the theory sub-commands to the ``haptic-settle`` parser.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``haptic-settle`` sub-commands to add the theory commands to.
+    """
     parser = _command(
         subparsers, 'optimum', _optimum,
         'optimal (alpha, beta) for the settling time (Table II, Fig. 6)',
@@ -358,7 +372,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         'of the linear approximation (gamma = delta = 0).')
     parser.add_argument('--threshold', required=True, metavar='P', help=THRESHOLD_HELP)
     _add_common(parser, physical=False)
+    _register_design(subparsers)
 
+    parser = _command(
+        subparsers, 'figures', _figures, 'write Figs. 3, 4, 5, 6, 7a, 7b as PNG files',
+        'Compute and draw the theoretical figures of the paper into a directory.')
+    parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    parser.add_argument('--max-delay', default='8', metavar='N',
+                        help='largest delay factor of Figs. 4 and 7 (default 8, as in the '
+                             'paper; each step adds six refined optima)')
+
+
+def _register_design(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``design`` sub-command (eq. (5)) and its plant options."""
     parser = _command(
         subparsers, 'design', _design, 'optimal wall gains K, B for a device (eq. (5))',
         'Optimal virtual stiffness and damping, the predicted settling time and the maximum '
@@ -383,11 +409,3 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--threshold', default='0.02', metavar='P',
                         help=THRESHOLD_HELP + ' (default 2%%)')
     _add_common(parser, physical=False)
-
-    parser = _command(
-        subparsers, 'figures', _figures, 'write Figs. 3, 4, 5, 6, 7a, 7b as PNG files',
-        'Compute and draw the theoretical figures of the paper into a directory.')
-    parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
-    parser.add_argument('--max-delay', default='8', metavar='N',
-                        help='largest delay factor of Figs. 4 and 7 (default 8, as in the '
-                             'paper; each step adds six refined optima)')

@@ -50,7 +50,22 @@ def _colors(count: int):
 
 
 def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Path) -> Path:
-    """Stability boundaries, theory (left) and experiment (right), per total delay."""
+    """Stability boundaries, theory (left) and experiment (right), per total delay.
+
+    Parameters
+    ----------
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    comparisons : list of DelayComparison
+        One per total delay.
+    path : Path
+        The PNG to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.6), sharex=True, sharey=True)
     for color, comparison in zip(_colors(len(comparisons)), comparisons, strict=True):
         label = f'd = {comparison.total_delay_ticks}'
@@ -218,7 +233,24 @@ def _draw_trials(comparison: DelayComparison, top, bottom) -> None:
 
 def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshold: float,
               path: Path) -> Path:
-    """Optimal costs over the total delay: experiment against theory and the linear rule."""
+    """Optimal costs over the total delay: experiment against theory and the linear rule.
+
+    Parameters
+    ----------
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    comparisons : list of DelayComparison
+        One per total delay.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+    path : Path
+        The PNG to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     top = max([8] + [c.total_delay_ticks for c in comparisons])
     delays = np.arange(0, top + 1)
     fig, axes = plt.subplots(figsize=(7.5, 5))
@@ -253,7 +285,24 @@ def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshol
 
 def write_figures(plant: PlantEstimate, comparisons: list[DelayComparison], threshold: float,
                   out_dir: Path) -> dict[str, str]:
-    """Write all figures into ``out_dir``; return ``{name: file name}``."""
+    """Write all figures into ``out_dir``; return ``{name: file name}``.
+
+    Parameters
+    ----------
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    comparisons : list of DelayComparison
+        One per total delay.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+    out_dir : Path
+        Where the PNGs go (created if missing).
+
+    Returns
+    -------
+    dict
+        Figure name (``fig8``, ``fig9_d<d>``, ``fig10``) to file name.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {'fig8': figure_8(plant, comparisons, out_dir / 'fig8_stability.png')}
     for comparison in comparisons:

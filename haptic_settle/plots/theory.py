@@ -46,6 +46,16 @@ def figure_stability_boundaries(delays: Sequence[float] = FIG3_DELAYS) -> Figure
     Red solid: the boundary of the stable region for each delay factor ``d``; dashed:
     the course of the rightmost point ``(alpha_max, beta)`` for ``d`` from 0 to
     ``max(delays)``.
+
+    Parameters
+    ----------
+    delays : sequence of float
+        Delay factors ``d`` whose boundaries are drawn.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, not yet saved.
     """
     figure = Figure(figsize=(6.4, 4.8), layout='constrained')
     axes = figure.add_subplot()
@@ -72,10 +82,21 @@ def figure_alpha_max(max_delay: int = 8) -> Figure:
 
     Lower edge ``gamma = 0.001, delta = 0``, upper edge ``gamma = 0, delta = 0.02``,
     solid ``gamma = delta = 0``; at integer ``d`` the value range is written out.
+
+    Parameters
+    ----------
+    max_delay : int
+        Largest delay factor ``d`` on the axis.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, not yet saved.
     """
     delays = np.linspace(0.0, max_delay, 10 * max_delay + 1)  # integer d at [::10]
 
     def course(gamma: float, delta: float) -> np.ndarray:
+        """Return ``alpha_max`` at each delay of the axis for one physical plant."""
         return np.array([stability_region(d, gamma=gamma, delta=delta).alpha_max for d in delays])
 
     lower, nominal, upper = course(GAMMA_MAX, 0.0), course(0.0, 0.0), course(0.0, DELTA_MAX)
@@ -108,6 +129,18 @@ def figure_cost_map(delay: float = 0.0, threshold: float = 0.02) -> Figure:
     bounding box (``gamma = delta = 0``), the stability boundary, the best ``beta`` for
     each ``alpha`` (solid), the best ``alpha`` for each ``beta`` (dashed) and the refined
     optimum (blue plus).  Lower plot: the front view, the minimal cost for each ``alpha``.
+
+    Parameters
+    ----------
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods).
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, not yet saved.
     """
     costs = cost_map(delay, threshold=threshold)
     curves = costs.optimal_curves()
@@ -159,6 +192,20 @@ def figure_optimal_response(delay: float = 0.0, threshold: float = 0.02,
     sampled position ``chi*`` (held); green: the band ``chi_inf (1 +- p)``; the inset is
     the close-up around ``chi_inf`` with the points where the response touches the band
     edges after entering it (circle: global maximum, star: the following minimum).
+
+    Parameters
+    ----------
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods).
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+    duration : float
+        Time axis length in sampling periods.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, not yet saved.
     """
     alpha, beta, cost = continuous_optimum(delay, threshold=threshold)
     chi_inf = float(steady_state(alpha))
@@ -231,6 +278,22 @@ def rule_curves(thresholds: Sequence[float] = FIG7_THRESHOLDS,
     """Compute the optimal costs of Fig. 7 (one refined optimum per threshold and delay).
 
     ``progress(step, total, what)`` is called after each optimum (the slow part).
+
+    Parameters
+    ----------
+    thresholds : sequence of float
+        Settling bands (fractions of the step), one curve each.
+    delays : sequence of int
+        Delay factors ``d``.
+    gamma, delta : float
+        Physical terms of the small markers (default the limits of eq. (3)).
+    progress : callable, optional
+        ``progress(step, total, what)``.
+
+    Returns
+    -------
+    RuleCurves
+        The rules (eqs. (6), (7)) and the costs with the physical terms.
     """
     steps = _rule_steps(thresholds, delays, gamma, delta)
     for step, (what, compute) in enumerate(steps, 1):
@@ -250,6 +313,16 @@ def figure_optimal_costs(curves: RuleCurves) -> Figure:
     Blue circles 1 %, green stars 2 %, red pluses 5 % (as in the paper); the small
     markers below each curve are the optimal costs with ``gamma`` and ``delta`` at the
     limits of eq. (3).
+
+    Parameters
+    ----------
+    curves : RuleCurves
+        From :func:`rule_curves`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, not yet saved.
     """
     figure = Figure(figsize=(6.4, 4.8), layout='constrained')
     axes = figure.add_subplot()
@@ -276,7 +349,18 @@ def figure_optimal_costs(curves: RuleCurves) -> Figure:
 
 
 def figure_relative_error(curves: RuleCurves) -> Figure:
-    """Fig. 7b: the relative error ``rho(d)`` of eq. (7), ``gamma = delta = 0``, in percent."""
+    """Fig. 7b: the relative error ``rho(d)`` of eq. (7), ``gamma = delta = 0``, in percent.
+
+    Parameters
+    ----------
+    curves : RuleCurves
+        From :func:`rule_curves`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, not yet saved.
+    """
     figure = Figure(figsize=(6.4, 3.6), layout='constrained')
     axes = figure.add_subplot()
     for rule, (color, marker) in zip(curves.rules, FIG7_STYLES, strict=False):
@@ -298,6 +382,20 @@ def save_figures(directory: Path, max_delay: int = 8,
     Figs. 4 and 7 span ``d = 0..max_delay`` (8 in the paper).  ``progress(step, total,
     what)`` is called after each figure and each refined optimum of Fig. 7 (57 optima
     for ``max_delay = 8``: minutes on a busy machine).
+
+    Parameters
+    ----------
+    directory : Path
+        Where the PNGs go (created if missing).
+    max_delay : int
+        Largest delay factor of Figs. 4 and 7; >= 1.
+    progress : callable, optional
+        ``progress(step, total, what)``.
+
+    Returns
+    -------
+    list of Path
+        The PNG files written.
     """
     if max_delay < 1:
         raise ValueError(f'max_delay must be >= 1, got {max_delay!r}')
