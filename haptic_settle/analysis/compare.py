@@ -169,7 +169,7 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
     Parameters
     ----------
     measurements : list of TrialMeasurement
-        The measured trials. (all of one added delay)
+        The measured trials of one added delay.
     plant : PlantEstimate
         The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
     threshold : float
@@ -228,11 +228,9 @@ def compare_delays(measurements: list[TrialMeasurement], plant: PlantEstimate,
     Parameters
     ----------
     measurements : list of TrialMeasurement
-        The measured trials.
-    plant : PlantEstimate
-        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
-    threshold : float
-        Settling band as a fraction of the step, in (0, 1).
+        The measured trials, of any added delays.
+    plant, threshold
+        As in :func:`compare_delay`.
 
     Returns
     -------

@@ -54,17 +54,15 @@ def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Pat
 
     Parameters
     ----------
-    plant : PlantEstimate
-        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
-    comparisons : list of DelayComparison
-        One per total delay.
+    plant, comparisons
+        As in :func:`figure_10`.
     path : Path
         The PNG to write.
 
     Returns
     -------
     Path
-        ``path``.
+        ``path``, for :func:`write_figures`.
     """
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.6), sharex=True, sharey=True)
     for color, comparison in zip(_colors(len(comparisons)), comparisons, strict=True):
@@ -146,7 +144,7 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
     threshold : float
         Settling band as a fraction of the step.
     path : Path
-        The PNG to write.
+        Where the PNG goes (overwritten).
 
     Returns
     -------
@@ -289,12 +287,8 @@ def write_figures(plant: PlantEstimate, comparisons: list[DelayComparison], thre
 
     Parameters
     ----------
-    plant : PlantEstimate
-        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
-    comparisons : list of DelayComparison
-        One per total delay.
-    threshold : float
-        Settling band as a fraction of the step, in (0, 1).
+    plant, comparisons, threshold
+        As in :func:`figure_10`.
     out_dir : Path
         Where the PNGs go (created if missing).
 

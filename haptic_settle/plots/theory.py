@@ -195,10 +195,8 @@ def figure_optimal_response(delay: float = 0.0, threshold: float = 0.02,
 
     Parameters
     ----------
-    delay : float
-        Delay factor ``d = t_d / T`` (sampling periods).
-    threshold : float
-        Settling band as a fraction of the step, in (0, 1).
+    delay, threshold : float
+        As in :func:`figure_cost_map`.
     duration : float
         Time axis length in sampling periods.
 
@@ -317,12 +315,12 @@ def figure_optimal_costs(curves: RuleCurves) -> Figure:
     Parameters
     ----------
     curves : RuleCurves
-        From :func:`rule_curves`.
+        From :func:`rule_curves` (its ``C_opt``, ``C0`` and physical costs).
 
     Returns
     -------
     matplotlib.figure.Figure
-        The figure, not yet saved.
+        Fig. 7a, not yet saved.
     """
     figure = Figure(figsize=(6.4, 4.8), layout='constrained')
     axes = figure.add_subplot()
@@ -354,12 +352,12 @@ def figure_relative_error(curves: RuleCurves) -> Figure:
     Parameters
     ----------
     curves : RuleCurves
-        From :func:`rule_curves`.
+        From :func:`rule_curves` (its ``rho``, eq. (7)).
 
     Returns
     -------
     matplotlib.figure.Figure
-        The figure, not yet saved.
+        Fig. 7b, not yet saved.
     """
     figure = Figure(figsize=(6.4, 3.6), layout='constrained')
     axes = figure.add_subplot()

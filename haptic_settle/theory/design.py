@@ -172,10 +172,8 @@ def delay_budget(target_time_s: float, *, period: float, delay_samples: float,
         Sampling period ``T`` (s).
     delay_samples : float
         The present loop delay factor ``d``.
-    gamma, delta : float
-        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
-    threshold : float
-        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+    gamma, delta, threshold : float
+        The plant and the band, as in :func:`.rule.max_delay`.
 
     Returns
     -------

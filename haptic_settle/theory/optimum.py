@@ -154,11 +154,9 @@ def continuous_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
     Parameters
     ----------
     delay : float
-        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
-    gamma, delta : float
-        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
-    threshold : float
-        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+        Delay factor ``d = t_d / T`` of the loop (sampling periods; >= 0).
+    gamma, delta, threshold : float
+        The plant (Table I) and the band, as in :func:`.settling.settling_cost`.
 
     Returns
     -------
@@ -204,12 +202,8 @@ def discrete_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
 
     Parameters
     ----------
-    delay : float
-        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
-    gamma, delta : float
-        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
-    threshold : float
-        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+    delay, gamma, delta, threshold : float
+        As in :func:`continuous_optimum`.
     seed : (float, float), optional
         ``(alpha, beta)`` of the continuous optimum, if already known.
 
@@ -287,12 +281,8 @@ def centered_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
 
     Parameters
     ----------
-    delay : float
-        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
-    gamma, delta : float
-        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
-    threshold : float
-        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+    delay, gamma, delta, threshold : float
+        As in :func:`continuous_optimum`.
 
     Returns
     -------

@@ -87,7 +87,7 @@ def hold_schedule(delay: float) -> tuple[SubInterval, ...]:
     Parameters
     ----------
     delay : float
-        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+        As in :func:`split_delay`.
 
     Returns
     -------
@@ -283,11 +283,11 @@ def discrete_step_response(alpha: ArrayLike, beta: ArrayLike, delay: float, n: i
         Normalized virtual stiffness ``K T^2 / m`` and damping ``B T / m`` (Table I);
         broadcast together.
     delay : float
-        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+        Delay factor ``d`` (sampling periods).
     n : int
         Number of samples; >= 0.
     gamma, delta : float
-        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+        As in :func:`closed_loop_matrices`.
 
     Returns
     -------
@@ -329,14 +329,12 @@ def hold_segments(alpha: float, beta: float, delay: float, periods: int, *,
 
     Parameters
     ----------
-    alpha, beta : float
-        Normalized virtual stiffness and damping (Table I).
-    delay : float
-        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    alpha, beta, delay : float
+        The gains and the delay factor, as in :func:`closed_loop_matrices`.
     periods : int
         Number of sampling periods.
     gamma, delta : float
-        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+        As in :func:`closed_loop_matrices`.
 
     Returns
     -------
@@ -376,14 +374,12 @@ def step_response(alpha: float, beta: float, delay: float, t: ArrayLike, *,
 
     Parameters
     ----------
-    alpha, beta : float
-        Normalized virtual stiffness and damping (Table I).
-    delay : float
-        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    alpha, beta, delay : float
+        The gains and the delay factor, as in :func:`closed_loop_matrices`.
     t : array_like
         Times in sampling periods (``t/T``); >= 0.
     gamma, delta : float
-        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+        As in :func:`closed_loop_matrices`.
 
     Returns
     -------
@@ -410,14 +406,12 @@ def extrema(alpha: float, beta: float, delay: float, periods: int, *, gamma: flo
 
     Parameters
     ----------
-    alpha, beta : float
-        Normalized virtual stiffness and damping (Table I).
-    delay : float
-        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    alpha, beta, delay : float
+        The gains and the delay factor, as in :func:`closed_loop_matrices`.
     periods : int
         Number of sampling periods searched.
     gamma, delta : float
-        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
+        As in :func:`closed_loop_matrices`.
 
     Returns
     -------

@@ -30,12 +30,8 @@ def optimal_cost(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
 
     Parameters
     ----------
-    delay : float
-        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
-    gamma, delta : float
-        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
-    threshold : float
-        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+    delay, gamma, delta, threshold : float
+        As in :func:`.optimum.continuous_optimum`.
 
     Returns
     -------
@@ -144,10 +140,8 @@ def max_delay(target_cost: float, *, gamma: float = 0.0, delta: float = 0.0,
     ----------
     target_cost : float
         Settling time to meet, in sampling periods; > 0.
-    gamma, delta : float
-        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
-    threshold : float
-        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
+    gamma, delta, threshold : float
+        As in :func:`optimal_cost`.
 
     Returns
     -------

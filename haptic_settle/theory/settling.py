@@ -558,14 +558,8 @@ def settling_costs_flat(alpha: NDArray[np.float64], beta: NDArray[np.float64], d
     ----------
     alpha, beta : ndarray, 1-D
         Normalized virtual stiffness and damping (Table I), of equal length.
-    delay : float
-        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
-    gamma, delta : float
-        Normalized physical stiffness ``k T^2 / m`` and damping ``b T / m`` (Table I); >= 0.
-    threshold : float
-        Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
-    discrete : bool
-        ``C*`` from the samples instead of the continuous ``C``.
+    delay, gamma, delta, threshold, discrete
+        As in :func:`settling_cost`.
     cap : float
         Costs at or above this (periods) need not be exact (lower bounds).
 
