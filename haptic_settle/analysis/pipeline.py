@@ -56,6 +56,7 @@ class _Progress:
         self.last = self.start
 
     def __call__(self, done: int, expected: int) -> None:
+        """Report ``done`` of ``expected`` messages, at most every ``every`` seconds."""
         now = time.monotonic()
         if now - self.last < self.every:
             return

@@ -264,6 +264,7 @@ class TrialCutter:
         return step if step > 0 else None
 
     def _cut(self, event: dict, period: float) -> TrialData:
+        """Return the trial's samples on its tick grid (NaN where a tick has no sample)."""
         t0 = self._t0 or 0
         period_ns = period * 1e9
         onset_tick = round((int(event.get('onset_ns', event['start_ns'])) - t0) / period_ns)
@@ -289,6 +290,7 @@ class TrialCutter:
                          effort=effort, command=command)
 
     def _forget_before(self, stamp_ns: int) -> None:
+        """Drop the buffered samples stamped before ``stamp_ns`` (ns)."""
         for stamps, series in ((self._stamps, (self._position, self._velocity, self._effort)),
                                (self._command_stamps, (self._command,))):
             i = bisect_left(stamps, stamp_ns)

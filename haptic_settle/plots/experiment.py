@@ -46,6 +46,7 @@ def _gains(plant: PlantEstimate, alpha, beta):
 
 
 def _colors(count: int):
+    """Return ``count`` colours of the viridis map, one per delay."""
     return plt.cm.viridis(np.linspace(0.0, 0.9, max(count, 1)))
 
 
