@@ -42,7 +42,7 @@ def closed_loop_matrix(alpha, beta, delay, gamma, delta):
 
     phi_early, gamma_early = zoh(dt=fraction, mass=1.0, stiffness=gamma, damping=delta)
     phi_late, gamma_late = zoh(dt=1.0 - fraction, mass=1.0, stiffness=gamma,
-                                 damping=delta)
+                               damping=delta)
     matrix = np.zeros((size, size))
     matrix[:2, :2] = phi_late @ phi_early
     matrix[:2] += np.outer(gamma_late, force(whole))

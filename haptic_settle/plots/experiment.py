@@ -305,4 +305,3 @@ def write_figures(plant: PlantEstimate, comparisons: list[DelayComparison], thre
         paths[name] = figure_9(plant, comparison, threshold, out_dir / f'{name}_costmap.png')
     paths['fig10'] = figure_10(plant, comparisons, threshold, out_dir / 'fig10_optimal_costs.png')
     return {name: path.name for name, path in paths.items()}
-
