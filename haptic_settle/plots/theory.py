@@ -357,7 +357,7 @@ def figure_relative_error(curves: RuleCurves) -> Figure:
     Returns
     -------
     matplotlib.figure.Figure
-        Fig. 7b, not yet saved.
+        Fig. 7b, rho in percent over the delay factor; not yet saved.
     """
     figure = Figure(figsize=(6.4, 3.6), layout='constrained')
     axes = figure.add_subplot()
