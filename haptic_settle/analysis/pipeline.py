@@ -85,8 +85,8 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
     figures : bool
         Draw Figs. 8, 9, 10 (only with ``out_dir``).
     topics, joint
-        Other topic names / the joint to use (see :func:`~haptic_settle.analysis.
-        bagio.stream_bag`).
+        Other topic names / the joint to use (see
+        :func:`~haptic_settle.bag.reader.stream_bag`).
     progress : callable, optional
         Receives a progress line (messages read, trials, time left) every 2 s.
 
