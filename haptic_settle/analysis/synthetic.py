@@ -2,7 +2,7 @@
 
 For tests and benchmarks of the analysis: the joint is :class:`haptic_settle.loop.mock_joint.
 MockJoint` (exact ZOH physics, ``theory.plant.zoh``), the controller is
-:class:`haptic_settle.loop.wall.VirtualWall`, and the loop follows CONTRACT: state ``j`` is
+:class:`haptic_settle.loop.wall.VirtualWall`; per docs/CONTRACT.md, Stamps, state ``j`` is
 stamped ``j T``, the wall answers it with a command stamped ``j``, and the command
 stamped ``s`` is applied over ``[s + d, s + d + 1)`` with ``d = intrinsic + added``.
 
@@ -11,7 +11,7 @@ Each trial (Sect. VI.A): the joint rests at the wall equilibrium ``setpoint = -t
 stamped ``s_e``, the onset at the plant is ``n0 = s_e + d``, and the response is recorded
 until it has stayed in the band for ``hold_ticks`` (``settled``), leaves a wide envelope
 (``unstable``), trips a safety limit (``safety_stop``) or reaches ``max_ticks``
-(``unstable``).  One ``trials`` event per finished trial, keys as in CONTRACT.
+(``unstable``).  One ``trials`` event per finished trial (docs/CONTRACT.md, The trials topic).
 
 ``style='record'`` imitates ``ros2 bag record``: sqlite3 storage is typical, topics are
 registered in another order, log times are receive times (a little after the stamps)
@@ -48,6 +48,9 @@ class MockPlant:
     position_limit: float = math.inf
     position_noise: float = 0.0
     """Standard deviation of the measured position's noise, rad (mock realism)."""
+    held_ticks: tuple[tuple[int, int], ...] = ()
+    """``(trial, n)`` pairs: in that trial the driver applies at tick ``n0 + n`` the command
+    it applied the tick before (a late command, as in real time; the nominal one is skipped)."""
 
 
 @dataclass(frozen=True)
@@ -126,7 +129,7 @@ class _Recorder:
 
 
 class _Loop:
-    """The lockstep loop of CONTRACT, one tick at a time."""
+    """The lockstep loop of docs/CONTRACT.md (Clocks), one tick at a time."""
 
     def __init__(self, plant: MockPlant, protocol: Protocol, recorder: _Recorder) -> None:
         self.plant = plant
@@ -146,6 +149,8 @@ class _Loop:
                           Realism(position_noise=plant.position_noise, seed=self.trial))
         wall = VirtualWall(stiffness, damping, setpoint, plant.period)
         fifo = deque([0.0] * delay)
+        held = {n for trial, n in plant.held_ticks if trial == self.trial}
+        previous = 0.0
         excitation_tick = self.tick + protocol.rest_ticks
         onset_tick = excitation_tick + delay
         band = protocol.threshold * abs(setpoint)
@@ -160,7 +165,9 @@ class _Loop:
             position, velocity = joint.measured_position(), joint.velocity
             command = wall.torque(position)
             fifo.append(command)
-            applied = joint.check_torque(fifo.popleft())
+            nominal = fifo.popleft()
+            previous = previous if j - onset_tick in held else nominal
+            applied = joint.check_torque(previous)
             rec.joint('/joint_states', j * period_ns, applied, position, velocity)
             rec.joint('/joint_command', j * period_ns, command)
             if j >= onset_tick:
@@ -224,7 +231,7 @@ def write_bag(path: str | Path, plant: MockPlant = MockPlant(), protocol: Protoc
     """Simulate ``protocol`` on ``plant`` and write the bag to ``path``; return the trial count.
 
     ``storage``: ``'mcap'`` or ``'sqlite3'``; ``style``: ``'experiment'`` (log time =
-    header stamp, CONTRACT topic order) or ``'record'`` (see the module docstring).
+    header stamp, docs/CONTRACT.md, Bag layout) or ``'record'`` (see the module docstring).
     """
     plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
     with Writer(Path(path), version=9, storage_plugin=plugin) as writer:
