@@ -166,6 +166,17 @@ def _best(costs: np.ndarray, stiffness: np.ndarray, damping: np.ndarray):
     return float(costs[i]), float(stiffness[i]), float(damping[i])
 
 
+def _total_delay(measurements: list[TrialMeasurement], plant: PlantEstimate) -> int:
+    """Return the total delay (ticks) of one added delay's trials: the most frequent measured.
+
+    Without a measured one: the plant's intrinsic delay plus the added delay.
+    """
+    measured = [m.delay_ticks for m in measurements if m.delay_ticks is not None]
+    if measured:
+        return max(set(measured), key=measured.count)
+    return (plant.delay_ticks or 0) + measurements[0].added_delay_ticks
+
+
 def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
                   threshold: float) -> DelayComparison:
     """Compare the trials of one added delay with the theory for the estimated plant.
@@ -185,11 +196,7 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
         Experiment and theory side by side (Sect. VI.D-E, Figs. 9 and 10).
     """
     added = measurements[0].added_delay_ticks
-    measured = [m.delay_ticks for m in measurements if m.delay_ticks is not None]
-    if measured:
-        total = max(set(measured), key=measured.count)
-    else:
-        total = (plant.delay_ticks or 0) + added
+    total = _total_delay(measurements, plant)
     stiffness = np.array([m.stiffness for m in measurements])
     damping = np.array([m.damping for m in measurements])
     disturbed = np.array([m.disturbed for m in measurements])
