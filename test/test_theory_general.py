@@ -53,7 +53,7 @@ def test_rigid_costs_are_todays(delay):
     loop = delayed_loop(RigidPlant(INERTIA), delay, PERIOD)
     stiffness, damping, costs = cost_map(loop, resolution=41)
     alpha, beta = loop.normalized(*np.meshgrid(stiffness, damping))
-    today = settling_costs_flat(alpha.ravel(), beta.ravel(), delay, 0.02, discrete=True)
+    today = settling_costs_flat(alpha.ravel(), beta.ravel(), delay, threshold=0.02, discrete=True)
     np.testing.assert_array_equal(costs.ravel(), today)
     assert np.isfinite(costs).mean() > 0.5
 
@@ -64,7 +64,7 @@ def test_rigid_discrete_optimum_is_todays(delay, best):
     found = discrete_optimum(loop)
     assert found.discrete_cost == best == rigid_discrete_optimum(delay).discrete_cost
     alpha, beta = loop.normalized(found.K, found.B)
-    assert settling_costs_flat(np.array([alpha]), np.array([beta]), delay, 0.02,
+    assert settling_costs_flat(np.array([alpha]), np.array([beta]), delay, threshold=0.02,
                                discrete=True)[0] == best
 
 
@@ -132,7 +132,7 @@ def test_costs_equal_the_simulated_samples(plant):
         if not np.isfinite(cost) or cost > 6000:
             continue
         samples = sampled_response(loop, k, b, 12000)
-        assert discrete_settling_cost(samples, 0.0, y_inf, 0.02) == cost
+        assert discrete_settling_cost(samples, 0.0, y_inf, threshold=0.02) == cost
         checked += 1
     assert checked >= 10
     assert np.isinf(costs[~is_stable(loop, stiffness, damping)]).all()

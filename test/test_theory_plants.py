@@ -115,7 +115,7 @@ def test_config_files_are_plant_files():
 def test_rigid_sampling_is_the_zoh():
     plant = RigidPlant(0.5, 0.3, 20.0)
     sampled = sampled_plant(plant, 2e-3)
-    phi, gamma = zoh(0.5, 0.3, 20.0, 2e-3)
+    phi, gamma = zoh(dt=2e-3, mass=0.5, stiffness=20.0, damping=0.3)
     np.testing.assert_array_equal(sampled.phi, phi)
     np.testing.assert_array_equal(sampled.gamma, gamma)
 

@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import TextIO
 
-from haptic_settle.theory.design import delay_budget, design, robust_gains
+from haptic_settle.theory.design import DelayBudget, delay_budget, design, robust_gains
 from haptic_settle.theory.normalization import validate_threshold
 from haptic_settle.theory.optimum import optimum
 from haptic_settle.theory.rule import REFERENCE_DELAY, linear_rule, optimal_cost
@@ -90,6 +90,7 @@ def _json_value(value):
 
 
 def _format(value) -> str:
+    """Format one table cell: floats to 6 significant digits, sequences comma-separated."""
     if isinstance(value, float):
         return f'{value:.6g}'
     if isinstance(value, list | tuple):
@@ -125,14 +126,16 @@ def _emit(args: argparse.Namespace, payload: dict, text: Callable[[], str]) -> i
 
 
 def _physical(args: argparse.Namespace) -> tuple[float, float]:
+    """Return ``(gamma, delta)`` of ``--gamma``/``--delta`` (normalized, Table I)."""
     return (_number(args.gamma, '--gamma', minimum=0.0),
             _number(args.delta, '--delta', minimum=0.0))
 
 
 def _stability(args: argparse.Namespace) -> int:
+    """Run ``stability``: the stable region (Figs. 3 and 4)."""
     delay = _number(args.delay, '--delay', minimum=0.0)
     gamma, delta = _physical(args)
-    region = stability_region(delay, gamma, delta)
+    region = stability_region(delay, gamma=gamma, delta=delta)
     payload = {
         'delay': delay, 'gamma': gamma, 'delta': delta,
         'alpha_max': region.alpha_max, 'beta_at_alpha_max': region.beta_at_alpha_max,
@@ -156,10 +159,11 @@ def _stability(args: argparse.Namespace) -> int:
 
 
 def _optimum(args: argparse.Namespace) -> int:
+    """Run ``optimum``: the optimal gains (Table II)."""
     delay = _number(args.delay, '--delay', minimum=0.0)
     threshold = _threshold(args.threshold)
     gamma, delta = _physical(args)
-    best = optimum(delay, threshold, gamma, delta)
+    best = optimum(delay, threshold=threshold, gamma=gamma, delta=delta)
     payload = {'delay': delay, 'threshold': threshold, 'gamma': gamma, 'delta': delta,
                'alpha': best.alpha, 'beta': best.beta, 'cost': best.cost,
                'discrete_cost': best.discrete_cost, 'chi_inf': best.chi_inf}
@@ -170,13 +174,14 @@ def _optimum(args: argparse.Namespace) -> int:
 
 
 def _rule(args: argparse.Namespace) -> int:
+    """Run ``rule``: the rule of thumb (eqs. (6)-(7))."""
     threshold = _threshold(args.threshold)
     progress = Progress('rule')
     total = len(RULE_DELAYS) + 1
     for step, delay in enumerate((REFERENCE_DELAY, *RULE_DELAYS), 1):
-        optimal_cost(delay, threshold)  # cached: linear_rule reuses it
+        optimal_cost(delay, threshold=threshold)  # cached: linear_rule reuses it
         progress(step, total, f'optimum at d = {delay}')
-    fit = linear_rule(threshold, RULE_DELAYS)
+    fit = linear_rule(threshold=threshold, delays=RULE_DELAYS)
     payload = {'threshold': threshold, 'C0': fit.C0, 'delays': list(fit.delays),
                'costs': list(fit.costs), 'rho': list(fit.rho)}
 
@@ -217,83 +222,96 @@ def _plant_from_bag(bag: str) -> dict:
             'inertia_std': plant['inertia_spread']['std'], 'delta': plant['delta']}
 
 
-def _design(args: argparse.Namespace) -> int:
-    threshold = _threshold(args.threshold)
+def _design_plant(args: argparse.Namespace) -> tuple[dict | None, dict]:
+    """Return the bag's plant (None without ``--from-bag``) and the keywords of ``design``.
+
+    The keywords are ``rate_hz``, ``mass``, the delay (``delay_s`` or ``delay_samples``),
+    ``stiffness`` and ``damping``, from the bag or from the command line.
+    """
     manual = [name for name in ('mass', 'rate', 'delay_ms', 'delay_samples')
               if getattr(args, name) is not None]
-    plant = None
     if args.from_bag:
         if manual:
             raise ValueError('give either --from-bag or the plant (--mass, --rate, --delay-*), '
                              f'not both (got --{manual[0].replace("_", "-")})')
         plant = _plant_from_bag(args.from_bag)
-        mass, rate, damping, stiffness = plant['inertia'], 1.0 / plant['period'], \
-            plant['damping'], 0.0
-        delay = {'delay_samples': float(plant['delay_ticks'])}
+        return plant, {'rate_hz': 1.0 / plant['period'], 'mass': plant['inertia'],
+                       'delay_samples': float(plant['delay_ticks']), 'stiffness': 0.0,
+                       'damping': plant['damping']}
+    missing = [name for name in ('mass', 'rate') if getattr(args, name) is None]
+    if missing or (args.delay_ms is None and args.delay_samples is None):
+        raise ValueError('give --mass, --rate and --delay-ms or --delay-samples '
+                         '(or --from-bag BAG)')
+    mass = _number(args.mass, '--mass', positive=True)
+    rate = _number(args.rate, '--rate', positive=True)
+    if args.delay_ms is not None:
+        delay = {'delay_s': _number(args.delay_ms, '--delay-ms', minimum=0.0) / 1000.0}
     else:
-        missing = [name for name in ('mass', 'rate') if getattr(args, name) is None]
-        if missing or (args.delay_ms is None and args.delay_samples is None):
-            raise ValueError('give --mass, --rate and --delay-ms or --delay-samples '
-                             '(or --from-bag BAG)')
-        mass = _number(args.mass, '--mass', positive=True)
-        rate = _number(args.rate, '--rate', positive=True)
-        if args.delay_ms is not None:
-            delay = {'delay_s': _number(args.delay_ms, '--delay-ms', minimum=0.0) / 1000.0}
-        else:
-            delay = {'delay_samples': _number(args.delay_samples, '--delay-samples',
-                                              minimum=0.0)}
-        damping = _number(args.damping, '--damping', minimum=0.0)
-        stiffness = _number(args.stiffness, '--stiffness', minimum=0.0)
-    result = design(mass, rate, damping=damping, stiffness=stiffness, threshold=threshold,
-                    **delay)
+        delay = {'delay_samples': _number(args.delay_samples, '--delay-samples',
+                                          minimum=0.0)}
+    damping = _number(args.damping, '--damping', minimum=0.0)
+    stiffness = _number(args.stiffness, '--stiffness', minimum=0.0)
+    return None, {'rate_hz': rate, 'mass': mass, **delay, 'stiffness': stiffness,
+                  'damping': damping}
+
+
+def _design(args: argparse.Namespace) -> int:
+    """Run ``design``: optimal K, B (eq. (5)), delay budget and robust gains."""
+    threshold = _threshold(args.threshold)
+    plant, device = _design_plant(args)
+    mass, stiffness, damping = device['mass'], device['stiffness'], device['damping']
+    result = design(**device, threshold=threshold)
     payload = result.to_dict()
     period = 1.0 / result.rate_hz
     if args.target_ms is not None:
         targets = [_number(args.target_ms, '--target-ms', positive=True) / 1000.0]
     else:
         targets = [factor * result.settling_time_s for factor in BUDGET_FACTORS]
+    budgets = []
     if plant is not None or args.target_ms is not None:
         gamma, delta = stiffness * period ** 2 / mass, damping * period / mass
         progress = Progress('design: delay budget')
-        budgets = []
         for i, target in enumerate(targets, 1):
-            budgets.append(delay_budget(period, result.delay_samples, target, threshold,
-                                        gamma, delta))
+            budgets.append(delay_budget(target, period=period, delay_samples=result.delay_samples,
+                                        gamma=gamma, delta=delta, threshold=threshold))
             progress(i, len(targets), f'target {target * 1e3:.4g} ms')
         payload['budgets'] = [budget.to_dict() for budget in budgets]
     if plant is not None:
         payload['plant'] = plant
-        payload['recommended'] = robust_gains(mass, period, result.delay_samples, damping,
-                                              stiffness, threshold).to_dict()
+        payload['recommended'] = robust_gains(
+            period=period, mass=mass, delay_samples=result.delay_samples, stiffness=stiffness,
+            damping=damping, threshold=threshold).to_dict()
+    return _emit(args, payload, lambda: _design_text(payload, plant, budgets))
 
-    def text() -> str:
-        rows = [(key, value, DESIGN_UNITS.get(key, '')) for key, value in payload.items()
-                if not isinstance(value, dict | list)]
-        parts = []
-        if plant is not None:
-            parts.append(f'plant from {plant["bag"]} ({plant["trials"]} trials): inertia '
-                         f'{plant["inertia"]:.6g} kg m^2, damping {plant["damping"]:.4g} '
-                         f'Nms/rad, loop delay {plant["delay_ticks"]} periods of '
-                         f'{plant["period"] * 1e3:g} ms\n')
-        parts.append(_table(rows))
-        if plant is not None:
-            rec = payload['recommended']
-            parts.append(f'\nrecommended (centre of the C* = {rec["discrete_settling_samples"]:g}'
-                         f' island, holds for gain or inertia errors up to '
-                         f'{100 * rec["margin"]:.2g} %): K = {rec["K"]:.6g}, '
-                         f'B = {rec["B"]:.6g}')
-        if 'budgets' in payload:
-            parts.append('\ndelay budget (delay that may be added before the optimal '
-                         'settling time exceeds the target):\n' + _table(
-                             [(f'{b.target_time_s * 1e3:.4g} ms', b.target_samples,
-                               b.budget_ms_rule, b.budget_ms) for b in budgets],
-                             header=('target', 'C_target', 'rule of thumb ms', 'exact ms')))
-        return '\n'.join(parts)
 
-    return _emit(args, payload, text)
+def _design_text(payload: dict, plant: dict | None, budgets: list[DelayBudget]) -> str:
+    """Return the text output of ``design``: plant, table, recommendation, budgets."""
+    rows = [(key, value, DESIGN_UNITS.get(key, '')) for key, value in payload.items()
+            if not isinstance(value, dict | list)]
+    parts = []
+    if plant is not None:
+        parts.append(f'plant from {plant["bag"]} ({plant["trials"]} trials): inertia '
+                     f'{plant["inertia"]:.6g} kg m^2, damping {plant["damping"]:.4g} '
+                     f'Nms/rad, loop delay {plant["delay_ticks"]} periods of '
+                     f'{plant["period"] * 1e3:g} ms\n')
+    parts.append(_table(rows))
+    if plant is not None:
+        rec = payload['recommended']
+        parts.append(f'\nrecommended (centre of the C* = {rec["discrete_settling_samples"]:g}'
+                     f' island, holds for gain or inertia errors up to '
+                     f'{100 * rec["margin"]:.2g} %): K = {rec["K"]:.6g}, '
+                     f'B = {rec["B"]:.6g}')
+    if 'budgets' in payload:
+        parts.append('\ndelay budget (delay that may be added before the optimal '
+                     'settling time exceeds the target):\n' + _table(
+                         [(f'{b.target_time_s * 1e3:.4g} ms', b.target_samples,
+                           b.budget_ms_rule, b.budget_ms) for b in budgets],
+                         header=('target', 'C_target', 'rule of thumb ms', 'exact ms')))
+    return '\n'.join(parts)
 
 
 def _figures(args: argparse.Namespace) -> int:
+    """Run ``figures``: write the theoretical figures as PNGs."""
     from haptic_settle.plots.theory import save_figures  # matplotlib: only this command
     max_delay = _number(args.max_delay, '--max-delay', minimum=1.0)
     if max_delay != int(max_delay):
@@ -304,6 +322,7 @@ def _figures(args: argparse.Namespace) -> int:
 
 
 def _add_common(parser: argparse.ArgumentParser, *, physical: bool = True) -> None:
+    """Add ``--gamma``/``--delta`` (with ``physical``) and ``--json``."""
     if physical:
         parser.add_argument('--gamma', default='0', metavar='G',
                             help='normalized physical stiffness k T^2 / m (Table I; default 0)')
@@ -325,7 +344,13 @@ def _command(subparsers: argparse._SubParsersAction, name: str,
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the theory sub-commands to the ``haptic-settle`` parser."""
+    """Add the theory sub-commands to the ``haptic-settle`` parser.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``haptic-settle`` sub-commands to add the theory commands to.
+    """
     parser = _command(
         subparsers, 'optimum', _optimum,
         'optimal (alpha, beta) for the settling time (Table II, Fig. 6)',
@@ -347,7 +372,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         'of the linear approximation (gamma = delta = 0).')
     parser.add_argument('--threshold', required=True, metavar='P', help=THRESHOLD_HELP)
     _add_common(parser, physical=False)
+    _register_design(subparsers)
 
+    parser = _command(
+        subparsers, 'figures', _figures, 'write Figs. 3, 4, 5, 6, 7a, 7b as PNG files',
+        'Compute and draw the theoretical figures of the paper into a directory.')
+    parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    parser.add_argument('--max-delay', default='8', metavar='N',
+                        help='largest delay factor of Figs. 4 and 7 (default 8, as in the '
+                             'paper; each step adds six refined optima)')
+
+
+def _register_design(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``design`` sub-command (eq. (5)) and its plant options."""
     parser = _command(
         subparsers, 'design', _design, 'optimal wall gains K, B for a device (eq. (5))',
         'Optimal virtual stiffness and damping, the predicted settling time and the maximum '
@@ -372,11 +409,3 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--threshold', default='0.02', metavar='P',
                         help=THRESHOLD_HELP + ' (default 2%%)')
     _add_common(parser, physical=False)
-
-    parser = _command(
-        subparsers, 'figures', _figures, 'write Figs. 3, 4, 5, 6, 7a, 7b as PNG files',
-        'Compute and draw the theoretical figures of the paper into a directory.')
-    parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
-    parser.add_argument('--max-delay', default='8', metavar='N',
-                        help='largest delay factor of Figs. 4 and 7 (default 8, as in the '
-                             'paper; each step adds six refined optima)')

@@ -16,11 +16,11 @@ from haptic_settle.theory.stability import closed_loop_poles, stability_region
 def _fastest_decay(delay: int, gamma: float, delta: float, points: int = 60
                    ) -> tuple[float, float]:
     """Return the normalized gains (alpha, beta) whose slowest closed-loop pole is fastest."""
-    box = stability_region(delay, gamma, delta).bounding_box
+    box = stability_region(delay, gamma=gamma, delta=delta).bounding_box
     alpha, beta = np.meshgrid(np.linspace(box[0], box[1], points + 1)[1:],
                               np.linspace(box[2], box[3], points + 1)[1:])
-    radius = np.abs(closed_loop_poles(alpha.ravel(), beta.ravel(), delay, gamma,
-                                      delta)).max(axis=-1)
+    radius = np.abs(closed_loop_poles(alpha.ravel(), beta.ravel(), delay, gamma=gamma,
+                                      delta=delta)).max(axis=-1)
     best = int(np.argmin(radius))
     return float(alpha.ravel()[best]), float(beta.ravel()[best])
 
@@ -51,7 +51,8 @@ def park_gains(inertia: float, period: float, delay_ticks: int, damping: float =
     tuple of float
         ``(K, B)``, Nm/rad and Nms/rad.
     """
-    plant = normalize(inertia, period, physical_stiffness=stiffness, physical_damping=damping)
+    plant = normalize(period=period, mass=inertia, physical_stiffness=stiffness,
+                      physical_damping=damping)
     alpha, beta = _fastest_decay(int(delay_ticks), plant.gamma, plant.delta)
-    gains = denormalize(alpha, beta, inertia, period)
+    gains = denormalize(alpha, beta, period=period, mass=inertia)
     return gains.stiffness, gains.damping

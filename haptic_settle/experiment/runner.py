@@ -439,7 +439,7 @@ class Runner:
         cost = None
         if verdict.stable:
             cost = int(discrete_settling_cost(trial.samples, trial.samples[0], 0.0,
-                                              settings.threshold))
+                                              threshold=settings.threshold))
         recorded = trial.onset_ns is not None and bool(trial.samples)
         result = TrialResult(
             trial=spec.trial, K=spec.K, B=spec.B, added_delay_ticks=spec.added_delay_ticks,

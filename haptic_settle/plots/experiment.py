@@ -48,17 +48,31 @@ def _gains(plant: PlantEstimate, alpha, beta):
 
 
 def _colors(count: int):
+    """Return ``count`` colours of the viridis map, one per delay."""
     return plt.cm.viridis(np.linspace(0.0, 0.9, max(count, 1)))
 
 
 def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Path) -> Path:
-    """Stability boundaries, theory (left) and experiment (right), per total delay."""
+    """Stability boundaries, theory (left) and experiment (right), per total delay.
+
+    Parameters
+    ----------
+    plant, comparisons
+        As in :func:`figure_10`.
+    path : Path
+        The PNG to write.
+
+    Returns
+    -------
+    Path
+        ``path``, for :func:`write_figures`.
+    """
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.6), sharex=True, sharey=True)
     boundaries = 0
     for color, comparison in zip(_colors(len(comparisons)), comparisons, strict=True):
         label = f'd = {comparison.total_delay_ticks}'
         if plant.inertia:
-            region = stability.stability_region(comparison.total_delay_ticks, 0.0, plant.delta)
+            region = stability.stability_region(comparison.total_delay_ticks, delta=plant.delta)
             stiffness, damping = _gains(plant, region.boundary[:, 0], region.boundary[:, 1])
             left.plot(stiffness, damping, color=color, label=label)
         # A B whose largest tested K was stable has no boundary in the data: left out.
@@ -113,7 +127,7 @@ def _levels(costs: np.ndarray) -> np.ndarray:
 
 def _theory_map(plant: PlantEstimate, delay: float, threshold: float):
     """``(K, B, C*)`` on the discrete cost map over the stable region's bounding box."""
-    grid = costmap.cost_map(delay, threshold, 0.0, plant.delta, discrete=True)
+    grid = costmap.cost_map(delay, delta=plant.delta, threshold=threshold, discrete=True)
     stiffness, damping = _gains(plant, *np.meshgrid(grid.alpha, grid.beta))
     return stiffness, damping, np.asarray(grid.costs, dtype=float)
 
@@ -135,49 +149,33 @@ def _trial_mesh(stiffness: np.ndarray, damping: np.ndarray) -> Triangulation:
 
 def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float,
              path: Path) -> Path:
-    """Theoretical and experimental cost maps at one total delay, with front views."""
+    """Theoretical and experimental cost maps at one total delay, with front views (Fig. 9).
+
+    Parameters
+    ----------
+    plant : PlantEstimate
+        The estimated plant (inertia in kg m^2, normalized damping ``delta``).
+    comparison : DelayComparison
+        The trials and the optimum at this total delay.
+    threshold : float
+        Settling band as a fraction of the step.
+    path : Path
+        Where the PNG goes (overwritten).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     delay = comparison.total_delay_ticks
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.8), sharex='col',
                              gridspec_kw={'height_ratios': [3, 1.3]})
     (theory_map, experiment_map), (theory_front, experiment_front) = axes
     k_limit = b_limit = 0.0
     if plant.inertia:
-        stiffness, damping, costs = _theory_map(plant, delay, threshold)
-        shown = np.where(np.isfinite(costs), costs, np.nan)
-        lines = theory_map.contour(stiffness, damping, shown, levels=_levels(costs),
-                                   cmap='viridis', linewidths=0.8)
-        theory_map.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
-        best = optimum.discrete_optimum(delay, threshold, 0.0, plant.delta)
-        k_best, b_best = _gains(plant, best.alpha, best.beta)
-        theory_map.plot(k_best, b_best, 'b+', markersize=14, mew=2,
-                        label=f'optimum C* = {best.discrete_cost:g}')
-        front = np.min(np.where(np.isfinite(costs), costs, np.inf), axis=0)
-        front[~np.isfinite(front)] = np.nan  # columns without a settling pair
-        theory_front.plot(stiffness[0], front, color='tab:green')
-        theory_front.plot(k_best, best.discrete_cost, 'b+', markersize=12, mew=2)
-        k_limit, b_limit = float(stiffness.max()), float(damping.max())
+        k_limit, b_limit = _draw_theory_map(plant, delay, threshold, theory_map, theory_front)
+    _draw_trials(comparison, experiment_map, experiment_front)
     measurements = comparison.measurements
-    stable = [m for m in measurements if m.stable and not m.disturbed]
-    unstable = [m for m in measurements if not m.stable and not m.disturbed]
-    _plot_disturbed(experiment_map, comparison)
-    if unstable:
-        experiment_map.plot([m.stiffness for m in unstable], [m.damping for m in unstable],
-                            'x', color='0.6', markersize=3, label='unstable / not settled')
-    if stable:
-        k = np.array([m.stiffness for m in stable])
-        b = np.array([m.damping for m in stable])
-        c = np.array([m.cstar for m in stable])
-        experiment_map.plot(k, b, '.', color='tab:green', markersize=4, label='settled trial')
-        if len(stable) >= 3 and np.ptp(k) > 0 and np.ptp(b) > 0:
-            lines = experiment_map.tricontour(_trial_mesh(k, b), c, levels=_levels(c),
-                                              cmap='viridis', linewidths=0.8)
-            experiment_map.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
-        experiment_map.plot(comparison.K_opt, comparison.B_opt, 'b+', markersize=14, mew=2,
-                            label=f'optimum C* = {comparison.Cstar_opt:g}')
-        for value in np.unique(k):
-            experiment_front.plot(value, c[k == value].min(), '.', color='tab:green')
-        experiment_front.plot(comparison.K_opt, comparison.Cstar_opt, 'b+', markersize=12,
-                              mew=2)
     k_limit = max(k_limit, max(m.stiffness for m in measurements))
     b_limit = max(b_limit, max(m.damping for m in measurements))
     theory_map.set_title(f'theory, d = {delay} (I = {plant.inertia or math.nan:.4g} kg m², '
@@ -203,23 +201,86 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
     return path
 
 
+def _draw_theory_map(plant: PlantEstimate, delay: float, threshold: float, top, bottom
+                     ) -> tuple[float, float]:
+    """Draw the theory's cost map (top) and its front view (bottom); return the K, B extent."""
+    stiffness, damping, costs = _theory_map(plant, delay, threshold)
+    shown = np.where(np.isfinite(costs), costs, np.nan)
+    lines = top.contour(stiffness, damping, shown, levels=_levels(costs), cmap='viridis',
+                        linewidths=0.8)
+    top.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
+    best = optimum.discrete_optimum(delay, delta=plant.delta, threshold=threshold)
+    k_best, b_best = _gains(plant, best.alpha, best.beta)
+    top.plot(k_best, b_best, 'b+', markersize=14, mew=2,
+             label=f'optimum C* = {best.discrete_cost:g}')
+    front = np.min(np.where(np.isfinite(costs), costs, np.inf), axis=0)
+    front[~np.isfinite(front)] = np.nan  # columns without a settling pair
+    bottom.plot(stiffness[0], front, color='tab:green')
+    bottom.plot(k_best, best.discrete_cost, 'b+', markersize=12, mew=2)
+    return float(stiffness.max()), float(damping.max())
+
+
+def _draw_trials(comparison: DelayComparison, top, bottom) -> None:
+    """Draw the trials' costs as a map (top) and the best per K (bottom)."""
+    measurements = comparison.measurements
+    stable = [m for m in measurements if m.stable and not m.disturbed]
+    unstable = [m for m in measurements if not m.stable and not m.disturbed]
+    _plot_disturbed(top, comparison)
+    if unstable:
+        top.plot([m.stiffness for m in unstable], [m.damping for m in unstable],
+                 'x', color='0.6', markersize=3, label='unstable / not settled')
+    if not stable:
+        return
+    k = np.array([m.stiffness for m in stable])
+    b = np.array([m.damping for m in stable])
+    c = np.array([m.cstar for m in stable])
+    top.plot(k, b, '.', color='tab:green', markersize=4, label='settled trial')
+    if len(stable) >= 3 and np.ptp(k) > 0 and np.ptp(b) > 0:
+        lines = top.tricontour(_trial_mesh(k, b), c, levels=_levels(c), cmap='viridis',
+                               linewidths=0.8)
+        top.clabel(lines, lines.levels[:6], fontsize=7, fmt='%d')
+    top.plot(comparison.K_opt, comparison.B_opt, 'b+', markersize=14, mew=2,
+             label=f'optimum C* = {comparison.Cstar_opt:g}')
+    for value in np.unique(k):
+        bottom.plot(value, c[k == value].min(), '.', color='tab:green')
+    bottom.plot(comparison.K_opt, comparison.Cstar_opt, 'b+', markersize=12, mew=2)
+
+
 def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshold: float,
               path: Path) -> Path:
-    """Optimal costs over the total delay: experiment against theory and the linear rule."""
+    """Optimal costs over the total delay: experiment against theory and the linear rule.
+
+    Parameters
+    ----------
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    comparisons : list of DelayComparison
+        One per total delay.
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+    path : Path
+        The PNG to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     top = max([8] + [c.total_delay_ticks for c in comparisons])
     delays = np.arange(0, top + 1)
     fig, axes = plt.subplots(figsize=(7.5, 5))
-    undamped = [rule.optimal_cost(float(d), threshold) for d in delays]
+    undamped = [rule.optimal_cost(float(d), threshold=threshold) for d in delays]
     axes.plot(delays, undamped, '-', color='tab:green', label='theory C_opt, δ = 0' + (
         '' if plant.delta else ' (the estimated damping)'))
     if plant.delta:
-        damped = [rule.optimal_cost(float(d), threshold, 0.0, plant.delta) for d in delays]
+        damped = [rule.optimal_cost(float(d), delta=plant.delta, threshold=threshold)
+                  for d in delays]
         axes.plot(delays, damped, '--', color='tab:green',
                   label=f'theory C_opt, δ = {plant.delta:.3g} (estimated)')
-    stars = [optimum.discrete_optimum(float(d), threshold, 0.0, 0.0).discrete_cost
+    stars = [optimum.discrete_optimum(float(d), threshold=threshold).discrete_cost
              for d in delays]
     axes.plot(delays, stars, '*', color='tab:green', markersize=9, label='theory C*_opt, δ = 0')
-    axes.plot(delays, rule.slope(threshold) * (delays + 1), ':',
+    axes.plot(delays, rule.slope(threshold=threshold) * (delays + 1), ':',
               color='0.4', label='rule of thumb C0 (d + 1)')
     found = [c for c in comparisons if c.Cstar_opt is not None]
     axes.plot([c.total_delay_ticks for c in found], [c.Cstar_opt for c in found], 'b+',
@@ -239,7 +300,20 @@ def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshol
 
 def write_figures(plant: PlantEstimate, comparisons: list[DelayComparison], threshold: float,
                   out_dir: Path) -> dict[str, str]:
-    """Write all figures into ``out_dir``; return ``{name: file name}``."""
+    """Write all figures into ``out_dir``; return ``{name: file name}``.
+
+    Parameters
+    ----------
+    plant, comparisons, threshold
+        As in :func:`figure_10`.
+    out_dir : Path
+        Where the PNGs go (created if missing).
+
+    Returns
+    -------
+    dict
+        Figure name (``fig8``, ``fig9_d<d>``, ``fig10``) to file name.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {'fig8': figure_8(plant, comparisons, out_dir / 'fig8_stability.png')}
     for comparison in comparisons:
@@ -247,4 +321,3 @@ def write_figures(plant: PlantEstimate, comparisons: list[DelayComparison], thre
         paths[name] = figure_9(plant, comparison, threshold, out_dir / f'{name}_costmap.png')
     paths['fig10'] = figure_10(plant, comparisons, threshold, out_dir / 'fig10_optimal_costs.png')
     return {name: path.name for name, path in paths.items()}
-

@@ -40,7 +40,20 @@ _FRACTION_TOLERANCE = 1e-12
 
 
 def split_delay(delay: float) -> tuple[int, float]:
-    """Split the delay factor ``d = t_d / T`` (Table I) into ``(n, f)``, ``d = n + f``."""
+    """Split the delay factor ``d = t_d / T`` (Table I) into ``(n, f)``, ``d = n + f``.
+
+    Parameters
+    ----------
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+
+    Returns
+    -------
+    n : int
+        Whole sampling periods of the delay.
+    f : float
+        Fractional part in [0, 1); within 1e-12 of 0 or 1 it counts as 0.
+    """
     try:
         delay = float(delay)
     except (TypeError, ValueError):
@@ -69,15 +82,40 @@ class SubInterval:
 
 
 def hold_schedule(delay: float) -> tuple[SubInterval, ...]:
-    """Return the sub-intervals of one plant period for delay factor ``d`` (Sect. II)."""
+    """Return the sub-intervals of one plant period for delay factor ``d`` (Sect. II).
+
+    Parameters
+    ----------
+    delay : float
+        As in :func:`split_delay`.
+
+    Returns
+    -------
+    tuple of SubInterval
+        One part for integer ``d``, else two: ``[k, k + f)`` under ``u_{k-n-1}`` and
+        ``[k + f, k + 1)`` under ``u_{k-n}``.
+    """
     n, f = split_delay(delay)
     if f == 0.0:
         return (SubInterval(0.0, 1.0, n),)
     return (SubInterval(0.0, f, n + 1), SubInterval(f, 1.0 - f, n))
 
 
-def steady_state(alpha: ArrayLike, gamma: float = 0.0) -> NDArray[np.float64]:
-    """Return the final value of the step response, ``chi_inf = 1 / (alpha + gamma)``."""
+def steady_state(alpha: ArrayLike, *, gamma: float = 0.0) -> NDArray[np.float64]:
+    """Return the final value of the step response, ``chi_inf = 1 / (alpha + gamma)``.
+
+    Parameters
+    ----------
+    alpha : array_like
+        Normalized virtual stiffness (Table I).
+    gamma : float
+        Normalized physical stiffness (Table I); >= 0.
+
+    Returns
+    -------
+    ndarray
+        ``chi_inf`` (the unit of the normalized force, Fig. 2); inf where ``alpha + gamma = 0``.
+    """
     with np.errstate(divide='ignore'):
         return 1.0 / (np.asarray(alpha, dtype=float) + gamma)
 
@@ -86,7 +124,7 @@ def steady_state(alpha: ArrayLike, gamma: float = 0.0) -> NDArray[np.float64]:
 def _sub_step(gamma: float, delta: float, length: float
               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """ZOH ``(Phi, Gamma)`` of one hold of ``length`` periods (cached, read-only)."""
-    phi, gam = zoh_normalized(gamma, delta, length)
+    phi, gam = zoh_normalized(length, gamma=gamma, delta=delta)
     phi.flags.writeable = gam.flags.writeable = False
     return phi, gam
 
@@ -101,8 +139,8 @@ def _check_gains(alpha: ArrayLike, beta: ArrayLike
     return alpha, beta
 
 
-def closed_loop_matrices(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.0,
-                         delta: float = 0.0
+def closed_loop_matrices(alpha: ArrayLike, beta: ArrayLike, delay: float, *,
+                         gamma: float = 0.0, delta: float = 0.0
                          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Return the sampled closed loop ``z_{k+1} = A z_k + b`` of Fig. 2 (unit step).
 
@@ -111,10 +149,21 @@ def closed_loop_matrices(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma:
     ``n + 3`` for integer ``d = n`` and ``n + 4`` otherwise; minimal, so the
     eigenvalues of ``A`` are the closed-loop poles.  ``z_0 = 0``.
 
+    Parameters
+    ----------
+    alpha, beta : array_like
+        Normalized virtual stiffness and damping (Table I); broadcast together.
+    delay : float
+        Delay factor ``d = t_d / T`` (sampling periods; >= 0, any real value).
+    gamma, delta : float
+        Normalized physical stiffness and damping (Table I); >= 0.
+
     Returns
     -------
     A : ndarray, shape broadcast(alpha, beta).shape + (dim, dim)
+        Transition of the state over one sampling period.
     b : ndarray, shape broadcast(alpha, beta).shape + (dim,)
+        Effect of the unit step force over one sampling period.
     """
     alpha, beta = _check_gains(alpha, beta)
     schedule = hold_schedule(delay)
@@ -158,8 +207,8 @@ class LoopSimulator:
         Delay factor ``d`` and the normalized physical stiffness and damping.
     """
 
-    def __init__(self, alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.0,
-                 delta: float = 0.0):
+    def __init__(self, alpha: ArrayLike, beta: ArrayLike, delay: float, *,
+                 gamma: float = 0.0, delta: float = 0.0):
         alpha, beta = _check_gains(alpha, beta)
         self.alpha = alpha.ravel().copy()
         self.beta = beta.ravel().copy()
@@ -174,17 +223,35 @@ class LoopSimulator:
         self._count = 0  # periods stepped by this simulator (ring-buffer position)
 
     def keep(self, mask: NDArray[np.bool_]) -> None:
-        """Keep only the points where ``mask`` is true."""
+        """Keep only the points where ``mask`` is true.
+
+        Parameters
+        ----------
+        mask : ndarray of bool
+            One entry per point still simulated.
+        """
         for name in ('alpha', 'beta', 'chi', 'velocity', 'chi_previous', '_forces'):
             setattr(self, name, getattr(self, name)[mask])
 
     def wall_force(self) -> NDArray[np.float64]:
-        """Return the wall force ``u_k`` (Fig. 2) computed from the current sample."""
+        """Return the wall force ``u_k`` (Fig. 2) computed from the current sample.
+
+        Returns
+        -------
+        ndarray
+            ``u_k = -(alpha chi_k + beta (chi_k - chi_{k-1}))`` per point.
+        """
         return -(self.alpha * self.chi + self.beta * (self.chi - self.chi_previous))
 
     def step(self) -> list[tuple[NDArray[np.float64], NDArray[np.float64],
                                  NDArray[np.float64]]]:
-        """Advance one period; return ``(chi, chi', force)`` at the start of each part."""
+        """Advance one period; return ``(chi, chi', force)`` at the start of each part.
+
+        Returns
+        -------
+        list of (chi, chi', force)
+            One tuple of arrays (per point) for each part of :func:`hold_schedule`.
+        """
         u_now = self.wall_force()
         parts = []
         chi, velocity = self.chi, self.velocity
@@ -203,17 +270,34 @@ class LoopSimulator:
         return parts
 
 
-def discrete_step_response(alpha: ArrayLike, beta: ArrayLike, delay: float, n: int,
+def discrete_step_response(alpha: ArrayLike, beta: ArrayLike, delay: float, n: int, *,
                            gamma: float = 0.0, delta: float = 0.0) -> NDArray[np.float64]:
     """Return the unit step response at the samples ``chi_k``, ``k = 0..n-1``.
 
     Exact (ZOH equivalent, Sect. III step 1).  Broadcasts over ``alpha`` and ``beta``:
     the result has shape ``broadcast(alpha, beta).shape + (n,)``.
+
+    Parameters
+    ----------
+    alpha, beta : array_like
+        Normalized virtual stiffness ``K T^2 / m`` and damping ``B T / m`` (Table I);
+        broadcast together.
+    delay : float
+        Delay factor ``d`` (sampling periods).
+    n : int
+        Number of samples; >= 0.
+    gamma, delta : float
+        As in :func:`closed_loop_matrices`.
+
+    Returns
+    -------
+    ndarray, shape broadcast(alpha, beta).shape + (n,)
+        ``chi_k`` of the unit step response (Fig. 2 scaling).
     """
     alpha, beta = _check_gains(alpha, beta)
     if n < 0:
         raise ValueError(f'n must be >= 0, got {n!r}')
-    simulator = LoopSimulator(alpha.ravel(), beta.ravel(), delay, gamma, delta)
+    simulator = LoopSimulator(alpha.ravel(), beta.ravel(), delay, gamma=gamma, delta=delta)
     samples = np.empty((alpha.size, n))
     for k in range(n):
         samples[:, k] = simulator.chi
@@ -236,14 +320,28 @@ class Segments:
     force: NDArray[np.float64]
 
 
-def hold_segments(alpha: float, beta: float, delay: float, periods: int, gamma: float = 0.0,
-                  delta: float = 0.0) -> Segments:
+def hold_segments(alpha: float, beta: float, delay: float, periods: int, *,
+                  gamma: float = 0.0, delta: float = 0.0) -> Segments:
     """Return the holds of the first ``periods`` sampling periods, in time order.
 
     Iterates :func:`closed_loop_matrices` (one matrix-vector product per period) and
     maps the states to the start of every hold with the sub-step ZOH.
+
+    Parameters
+    ----------
+    alpha, beta, delay : float
+        The gains and the delay factor, as in :func:`closed_loop_matrices`.
+    periods : int
+        Number of sampling periods.
+    gamma, delta : float
+        As in :func:`closed_loop_matrices`.
+
+    Returns
+    -------
+    Segments
+        Start (periods), length, plant state and held force of every hold.
     """
-    a, b = closed_loop_matrices(alpha, beta, delay, gamma, delta)
+    a, b = closed_loop_matrices(alpha, beta, delay, gamma=gamma, delta=delta)
     states = np.empty((periods, b.size))
     z = np.zeros(b.size)
     for k in range(periods):
@@ -267,37 +365,67 @@ def hold_segments(alpha: float, beta: float, delay: float, periods: int, gamma: 
                                                         for q in (chi, velocity, force)))
 
 
-def step_response(alpha: float, beta: float, delay: float, t: ArrayLike, gamma: float = 0.0,
-                  delta: float = 0.0) -> NDArray[np.float64]:
+def step_response(alpha: float, beta: float, delay: float, t: ArrayLike, *,
+                  gamma: float = 0.0, delta: float = 0.0) -> NDArray[np.float64]:
     """Return the continuous unit step response ``chi(t)`` at times ``t >= 0`` (periods).
 
     Exact between the samples: the plant's analytic solution under the held force
     (:func:`.plant.free_response`) on every hold of :func:`hold_segments`.
+
+    Parameters
+    ----------
+    alpha, beta, delay : float
+        The gains and the delay factor, as in :func:`closed_loop_matrices`.
+    t : array_like
+        Times in sampling periods (``t/T``); >= 0.
+    gamma, delta : float
+        As in :func:`closed_loop_matrices`.
+
+    Returns
+    -------
+    ndarray
+        ``chi(t)``, the shape of ``t``.
     """
     t = np.asarray(t, dtype=float)
     if np.any(~np.isfinite(t)) or np.any(t < 0.0):
         raise ValueError('times must be finite and >= 0')
     periods = int(np.floor(t.max())) + 1 if t.size else 0
-    segments = hold_segments(alpha, beta, delay, periods, gamma, delta)
+    segments = hold_segments(alpha, beta, delay, periods, gamma=gamma, delta=delta)
     index = np.searchsorted(segments.start, t, side='right') - 1
-    basis = free_response(gamma, delta, t - segments.start[index])
+    basis = free_response(t - segments.start[index], gamma=gamma, delta=delta)
     return (basis.p11 * segments.chi[index] + basis.p12 * segments.velocity[index]
             + basis.g1 * segments.force[index])
 
 
-def extrema(alpha: float, beta: float, delay: float, periods: int, gamma: float = 0.0,
+def extrema(alpha: float, beta: float, delay: float, periods: int, *, gamma: float = 0.0,
             delta: float = 0.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Return times and values of all local extrema of ``chi(t)`` in the first periods.
 
     Exact: the zeros of the velocity inside every hold in closed form
     (:func:`.plant.velocity_zero`), e.g. the band-touching points of Fig. 6.
+
+    Parameters
+    ----------
+    alpha, beta, delay : float
+        The gains and the delay factor, as in :func:`closed_loop_matrices`.
+    periods : int
+        Number of sampling periods searched.
+    gamma, delta : float
+        As in :func:`closed_loop_matrices`.
+
+    Returns
+    -------
+    times : ndarray
+        Times of the extrema in sampling periods, increasing.
+    values : ndarray
+        ``chi`` at those times.
     """
-    segments = hold_segments(alpha, beta, delay, periods, gamma, delta)
+    segments = hold_segments(alpha, beta, delay, periods, gamma=gamma, delta=delta)
     acceleration = segments.force - delta * segments.velocity - gamma * segments.chi
-    peak = velocity_zero(gamma, delta, segments.velocity, acceleration)
+    peak = velocity_zero(segments.velocity, acceleration, gamma=gamma, delta=delta)
     inside = peak < segments.length
     s = peak[inside]
-    basis = free_response(gamma, delta, s)
+    basis = free_response(s, gamma=gamma, delta=delta)
     chi = (basis.p11 * segments.chi[inside] + basis.p12 * segments.velocity[inside]
            + basis.g1 * segments.force[inside])
     return segments.start[inside] + s, chi

@@ -83,13 +83,36 @@ class LoopPolynomials:
     plant_poles: NDArray[np.complex128]
 
     def coefficients(self, alpha: ArrayLike, beta: ArrayLike) -> NDArray[np.float64]:
-        """Return the coefficients of ``P``, shape ``broadcast(alpha, beta).shape + (len(a),)``."""
+        """Return the coefficients of ``P``, shape ``broadcast(alpha, beta).shape + (len(a),)``.
+
+        Parameters
+        ----------
+        alpha, beta : array_like
+            Normalized virtual stiffness ``K T^2 / m`` and damping ``B T / m`` (Table I);
+            broadcast together.
+
+        Returns
+        -------
+        ndarray
+            Coefficients of ``P(z)``, highest power first.
+        """
         alpha = np.asarray(alpha, dtype=float)[..., None]
         beta = np.asarray(beta, dtype=float)[..., None]
         return self.a + alpha * self.b1 + beta * self.b2
 
     def a_at(self, z: NDArray[np.complex128]) -> NDArray[np.complex128]:
-        """Evaluate ``a(z)`` in factored form (accurate next to the plant poles at ``z = 1``)."""
+        """Evaluate ``a(z)`` in factored form (accurate next to the plant poles at ``z = 1``).
+
+        Parameters
+        ----------
+        z : ndarray, complex
+            Points of the z-plane.
+
+        Returns
+        -------
+        ndarray, complex
+            ``a(z)``, the shape of ``z``.
+        """
         zero_poles = len(self.a) - 1 - len(self.plant_poles)
         return z ** zero_poles * np.prod(z[..., None] - self.plant_poles, axis=-1)
 
@@ -129,7 +152,7 @@ def _delayed_plant(delay: float, gamma: float, delta: float
     """Return ``num``, ``den`` of :func:`delayed_plant` and ``Phi(1)``."""
     whole, fraction = split_delay(delay)
     # Closed-form ZOH of the two sub-steps (no expm), [early f, late 1 - f].
-    hold = free_response(gamma, delta, [fraction, 1.0 - fraction])
+    hold = free_response([fraction, 1.0 - fraction], gamma=gamma, delta=delta)
     phis = np.array([[hold.p11, hold.p12], [hold.p21, hold.p22]]).transpose(2, 0, 1)
     (phi_early, phi_late), (gamma_early, gamma_late) = phis, np.column_stack([hold.g1, hold.g2])
     phi = phi_late @ phi_early
@@ -144,7 +167,7 @@ def _delayed_plant(delay: float, gamma: float, delta: float
     return num, den, phi
 
 
-def delayed_plant(delay: float, gamma: float = 0.0, delta: float = 0.0
+def delayed_plant(delay: float, *, gamma: float = 0.0, delta: float = 0.0
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Pulse transfer function ``chi(z) / u(z) = num(z) / den(z)`` of the delayed plant.
 
@@ -170,10 +193,17 @@ def delayed_plant(delay: float, gamma: float = 0.0, delta: float = 0.0
     return num, den
 
 
-def loop_polynomials(delay: float, gamma: float = 0.0, delta: float = 0.0) -> LoopPolynomials:
+def loop_polynomials(delay: float, *, gamma: float = 0.0, delta: float = 0.0
+                     ) -> LoopPolynomials:
     """Return the characteristic polynomial of the loop, linear in ``alpha`` and ``beta``.
 
     Parameters are those of :func:`delayed_plant`.
+
+    Returns
+    -------
+    LoopPolynomials
+        ``a``, ``b1``, ``b2`` of ``P(z) = a + alpha b1 + beta b2``, the plant's ``num``,
+        ``den`` and poles.
     """
     num, den, phi = _delayed_plant(delay, gamma, delta)
     a = np.polymul(den, [1.0, 0.0])
@@ -186,8 +216,8 @@ def loop_polynomials(delay: float, gamma: float = 0.0, delta: float = 0.0) -> Lo
                            plant_poles=np.linalg.eigvals(phi).astype(complex))
 
 
-def closed_loop_poles(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.0,
-                      delta: float = 0.0) -> NDArray[np.complex128]:
+def closed_loop_poles(alpha: ArrayLike, beta: ArrayLike, delay: float, *,
+                      gamma: float = 0.0, delta: float = 0.0) -> NDArray[np.complex128]:
     """Closed-loop poles of the loop of Fig. 2 (roots of ``P(z)``, eigenvalues of its companion).
 
     Parameters
@@ -202,7 +232,7 @@ def closed_loop_poles(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: fl
     ndarray, complex, shape ``broadcast(alpha, beta).shape + (n + 3 + [f > 0],)``
         The poles in the z-plane (z per sampling period ``T``).
     """
-    coefficients = loop_polynomials(delay, gamma, delta).coefficients(alpha, beta)
+    coefficients = loop_polynomials(delay, gamma=gamma, delta=delta).coefficients(alpha, beta)
     return np.linalg.eigvals(companion(coefficients))
 
 
@@ -223,7 +253,7 @@ def _schur_cohn(coefficients: NDArray[np.float64]) -> NDArray[np.bool_]:
     return stable
 
 
-def is_stable(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.0,
+def is_stable(alpha: ArrayLike, beta: ArrayLike, delay: float, *, gamma: float = 0.0,
               delta: float = 0.0) -> NDArray[np.bool_]:
     """Whether all closed-loop poles lie strictly inside the unit circle.
 
@@ -237,7 +267,7 @@ def is_stable(alpha: ArrayLike, beta: ArrayLike, delay: float, gamma: float = 0.
     -------
     ndarray of bool, shape ``broadcast(alpha, beta).shape``
     """
-    coefficients = loop_polynomials(delay, gamma, delta).coefficients(alpha, beta)
+    coefficients = loop_polynomials(delay, gamma=gamma, delta=delta).coefficients(alpha, beta)
     return (np.asarray(alpha) > -gamma) & _schur_cohn(coefficients)
 
 
@@ -252,7 +282,7 @@ def _curve(polynomials: LoopPolynomials, omega: NDArray[np.float64]
     return total - beta, beta
 
 
-def d_decomposition(omega: ArrayLike, delay: float, gamma: float = 0.0, delta: float = 0.0
+def d_decomposition(omega: ArrayLike, delay: float, *, gamma: float = 0.0, delta: float = 0.0
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Gains ``(alpha(omega), beta(omega))`` that place a closed-loop pole at ``exp(j omega)``.
 
@@ -274,7 +304,7 @@ def d_decomposition(omega: ArrayLike, delay: float, gamma: float = 0.0, delta: f
     omega = np.asarray(omega, dtype=float)
     if np.any(~((omega > 0.0) & (omega < np.pi))):
         raise ValueError('omega must lie in (0, pi)')
-    return _curve(loop_polynomials(delay, gamma, delta), omega)
+    return _curve(loop_polynomials(delay, gamma=gamma, delta=delta), omega)
 
 
 def _limit(polynomials: LoopPolynomials, z0: float) -> tuple[float, float]:
@@ -522,7 +552,7 @@ def _boundary_loops(polynomials: LoopPolynomials, gamma: float) -> list[list[_Pi
     return _chain(pieces, tolerance)
 
 
-def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
+def stability_region(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
                      n_points: int = 512) -> StabilityRegion:
     """Boundary curve, ``alpha_max`` and bounding box of the stable region (Figs. 3 and 4).
 
@@ -558,45 +588,67 @@ def stability_region(delay: float, gamma: float = 0.0, delta: float = 0.0,
     """
     if n_points < 8:
         raise ValueError(f'n_points must be >= 8, got {n_points!r}')
-    polynomials = loop_polynomials(delay, gamma, delta)
+    polynomials = loop_polynomials(delay, gamma=gamma, delta=delta)
     try:
         loops = _boundary_loops(polynomials, gamma)
     except ValueError as error:
         raise ValueError(f'{error} (d={delay:g}, gamma={gamma:g}, delta={delta:g})') from None
     region = max(loops, key=lambda loop: _winding(np.vstack([p.points for p in loop])))
+    alpha_max, beta_at_alpha_max, box = _extremes(polynomials, region)
+    return StabilityRegion(delay=float(delay), gamma=float(gamma), delta=float(delta),
+                           boundary=_boundary_points(polynomials, region, n_points),
+                           alpha_max=alpha_max, beta_at_alpha_max=beta_at_alpha_max,
+                           bounding_box=box)
 
-    def extreme(values_at: Callable[[float], float], column: int, sign: float
-                ) -> tuple[float, float]:
-        """Return ``(sign * extreme value, omega or nan)`` over the region's pieces."""
-        best = (-np.inf, np.nan)
-        for piece in region:
-            values = sign * piece.points[:, column]
-            if piece.omega is None:
-                best = max(best, (float(values.max()), np.nan))
-            else:
-                w, value = _refined_maximum(lambda w: sign * values_at(w), piece.omega,
-                                            values)
-                best = max(best, (value, w))
-        return best
 
-    alpha_max, omega_star = extreme(lambda w: _curve_point(polynomials, w)[0], 0, 1.0)
-    alpha_min = -extreme(lambda w: _curve_point(polynomials, w)[0], 0, -1.0)[0] + 0.0
-    beta_max = extreme(lambda w: _curve_point(polynomials, w)[1], 1, 1.0)[0]
-    beta_min = -extreme(lambda w: _curve_point(polynomials, w)[1], 1, -1.0)[0]
+def _extreme(polynomials: LoopPolynomials, region: list[_Piece], column: int, sign: float
+             ) -> tuple[float, float]:
+    """Return ``(sign * extreme value, omega or nan)`` of a gain over the region's pieces.
+
+    ``column`` 0 is ``alpha``, 1 is ``beta``; ``sign`` +1 finds the maximum, -1 the
+    minimum.  Along a curve piece the sampled extreme is refined by bounded
+    minimization; on a line piece it is at a corner (``omega`` nan).
+    """
+    def values_at(w: float) -> float:
+        return _curve_point(polynomials, w)[column]
+
+    best = (-np.inf, np.nan)
+    for piece in region:
+        values = sign * piece.points[:, column]
+        if piece.omega is None:
+            best = max(best, (float(values.max()), np.nan))
+        else:
+            w, value = _refined_maximum(lambda w: sign * values_at(w), piece.omega, values)
+            best = max(best, (value, w))
+    return best
+
+
+def _extremes(polynomials: LoopPolynomials, region: list[_Piece]
+              ) -> tuple[float, float, tuple[float, float, float, float]]:
+    """Return ``alpha_max``, ``beta`` there and the bounding box of the region (Fig. 4)."""
+    alpha_max, omega_star = _extreme(polynomials, region, 0, 1.0)
+    alpha_min = -_extreme(polynomials, region, 0, -1.0)[0] + 0.0
+    beta_max = _extreme(polynomials, region, 1, 1.0)[0]
+    beta_min = -_extreme(polynomials, region, 1, -1.0)[0]
     if np.isnan(omega_star):  # the rightmost point is a corner on a line
         points = np.vstack([p.points for p in region])
         beta_at_alpha_max = float(points[np.argmax(points[:, 0]), 1])
     else:
         beta_at_alpha_max = _curve_point(polynomials, omega_star)[1]
+    return alpha_max, beta_at_alpha_max, (alpha_min, alpha_max, beta_min, beta_max)
 
+
+def _boundary_points(polynomials: LoopPolynomials, region: list[_Piece], n_points: int
+                     ) -> NDArray[np.float64]:
+    """Return the closed boundary curve, about ``n_points`` points equally spaced in arc length.
+
+    The points go to the curve pieces in proportion to their length; a line piece
+    needs only its two ends.
+    """
     lengths = [np.hypot(*np.diff(p.points, axis=0).T).sum() if p.omega is not None else 0.0
-               for p in region]  # points go to the curve pieces; a line needs its two ends
+               for p in region]
     total = sum(lengths) or 1.0
     boundary = np.vstack([
         _resampled(polynomials, piece, max(2, round(n_points * length / total)))[:-1]
         for piece, length in zip(region, lengths, strict=True)])
-    boundary = np.vstack([boundary, boundary[:1]])
-    return StabilityRegion(delay=float(delay), gamma=float(gamma), delta=float(delta),
-                           boundary=boundary, alpha_max=alpha_max,
-                           beta_at_alpha_max=beta_at_alpha_max,
-                           bounding_box=(alpha_min, alpha_max, beta_min, beta_max))
+    return np.vstack([boundary, boundary[:1]])
