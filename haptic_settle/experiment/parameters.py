@@ -78,6 +78,7 @@ PARAMETERS = (
     _P('park_stiffness', 0.0, 'parking K, Nm/rad (0: fastest-decay gains of the model)',
        0.0, _INF),
     _P('park_damping', 0.0, 'parking B, Nms/rad (0: from the model)', 0.0, _INF),
+    _P('joint_name', '', "joint of joint_states the wall renders on ('': the only one)"),
     _P('bag', 'experiment_bag', 'bag directory (rosbag2, MCAP)'),
     _P('resume', False, 'continue the bag after its last finished trial'),
     _P('record_delayed_states', False, 'also record delayed_joint_states'),

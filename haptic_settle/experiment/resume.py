@@ -28,10 +28,12 @@ class OpenedBag:
     after_ns: int
     """Stamp (ns) of the end of the last finished trial; messages up to it are not
     recorded again (-1: a new bag, or no trial recorded)."""
+    config: dict | None = None
+    """The ``config`` record written to a new bag (None: a resumed bag)."""
 
 
 def open_bag(path: Path, resume: bool, runner: Runner, node: str,
-             config: Mapping) -> OpenedBag:
+             config: Mapping, topics: Mapping[str, str] | None = None) -> OpenedBag:
     """Open the bag at ``path``: continue it (``resume`` and it exists), else a new one.
 
     Parameters
@@ -46,6 +48,10 @@ def open_bag(path: Path, resume: bool, runner: Runner, node: str,
         The node's fully qualified name (for the ``config`` record of a new bag).
     config : mapping
         The node's parameter values (the ``config`` record of a new bag).
+    topics : mapping, optional
+        The graph names (remapped, namespaced) of the topics the node reads and writes,
+        by their relative names (the record's ``topics``; the analysis picks the
+        recorded topics of a bag by them).
 
     Raises
     ------
@@ -56,23 +62,28 @@ def open_bag(path: Path, resume: bool, runner: Runner, node: str,
     """
     if resume and path.exists():
         bag = BagWriter.resume(path)
-        _, trials = read_trials(path)
-        replayed = runner.resume(trials, measurements(path) if runner.schedule.measures
+        recorded, trials = read_trials(path)
+        joint = (recorded or {}).get('joint_name') or None
+        replayed = runner.resume(trials, measurements(path, joint) if runner.schedule.measures
                                  else [])
         after_ns = max((t['end_ns'] or 0) for t in trials) if trials else -1
         return OpenedBag(bag, replayed, after_ns)
     bag = BagWriter(path)
     record = {'event': 'config', 'node': node,
-              'started': time.strftime('%Y-%m-%dT%H:%M:%S%z'), **config}
+              'started': time.strftime('%Y-%m-%dT%H:%M:%S%z'), 'topics': dict(topics or {}),
+              **config}
     bag.write_json('/trials', 0, record)
     bag.checkpoint()
-    return OpenedBag(bag, None, -1)
+    return OpenedBag(bag, None, -1, record)
 
 
-def measurements(path: Path) -> list[TrialMeasurement]:
-    """Return the bag's trials measured by the offline analysis (what a schedule learnt)."""
+def measurements(path: Path, joint: str | None = None) -> list[TrialMeasurement]:
+    """Return the bag's trials measured by the offline analysis (what a schedule learnt).
+
+    ``joint``: the joint the bag's run rendered on (its config's ``joint_name``).
+    """
     found = []
     cutter = TrialCutter(on_trial=lambda data: found.append(measure_trial(data)))
-    stream_bag(path, cutter)
+    stream_bag(path, cutter, joint=joint)
     cutter.finish()
     return found

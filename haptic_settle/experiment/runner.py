@@ -335,6 +335,20 @@ class Runner:
             return actions
         return []
 
+    def on_applied(self, stamp_ns: int, effort: float) -> list:
+        """Take the torque a state says was applied, for loops whose commands carry no stamp.
+
+        A ``Float64MultiArray`` command (ros2_control) has no stamp; the state stamped
+        ``j`` reports in ``effort`` the torque applied over ``[j, j + 1)``, which is the
+        command stamped ``j - d`` (docs/CONTRACT.md, Stamps): taken as that command, the
+        first one carrying the excitation puts the onset at ``n0 = j``.
+        """
+        trial = self.trial
+        if trial is None or not math.isfinite(effort):
+            return []
+        delay = self.total_delay(trial.spec.added_delay_ticks)
+        return self.on_command(stamp_ns - delay * self._period_ns, effort)
+
     def on_state(self, stamp_ns: int, position: float, velocity: float,
                  effort: float = math.nan) -> list:
         """Take one joint state (stamp in ns, position rad, velocity rad/s, applied Nm)."""

@@ -51,6 +51,8 @@ class Session:
         self.last_stamp = 0
         """Stamp (ns) of the latest joint state."""
         self.driver_braked = False
+        self.commands = 0
+        """Stamped wall commands received; none: the onset is read from the states' effort."""
         self.closed = False
         self._info, self._warning, self._clock = info, warning, clock
         self._started_at = 0.0
@@ -82,12 +84,18 @@ class Session:
                     f'({self.after_ns / 1e9:.3f} s): waiting until it passes it')
             return []
         self.bag.write('/joint_states', stamp_ns, raw)
-        return self.runner.on_state(*fields) if self.started else []
+        if not self.started:
+            return []
+        actions = self.runner.on_state(*fields)
+        if not self.commands:  # unstamped commands (ros2_control): the applied torque
+            actions += self.runner.on_applied(stamp_ns, fields[3])
+        return actions
 
     def command(self, raw: bytes, stamp_ns: int, effort: float) -> list:
         """Take a wall command: ``raw`` CDR, its stamp (ns) and torque (Nm)."""
         if stamp_ns <= self.after_ns:
             return []
+        self.commands += 1
         self.bag.write('/joint_command', stamp_ns, raw)
         return self.runner.on_command(stamp_ns, effort) if self.started else []
 

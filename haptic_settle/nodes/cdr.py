@@ -50,37 +50,107 @@ def _skip_string(raw: bytes, offset: int, u32: struct.Struct) -> int:
     return (offset + 3) & ~3
 
 
-def joint_state_fields(raw: bytes) -> tuple[int, float, float, float]:
-    """Return the stamp and the first joint's values of a serialized JointState.
+def _joint_state_walk(raw: bytes, index: int | None) -> tuple[int, list, list[float]]:
+    """Walk a serialized JointState: stamp (ns), ``name`` (raw bytes), values at ``index``.
 
-    A walk over the CDR layout (see the module docstring); an empty array reads as NaN.
-
-    Parameters
-    ----------
-    raw : bytes
-        A serialized ``sensor_msgs/JointState``.
-
-    Returns
-    -------
-    tuple of (int, float, float, float)
-        Stamp (ns), ``position[0]`` (rad), ``velocity[0]`` (rad/s), ``effort[0]`` (Nm).
+    ``index`` None reads no values (an empty list); an array too short reads NaN.
     """
     stamp_struct, u32, f64 = _formats(raw)
     sec, nanosec = stamp_struct.unpack_from(raw, HEADER_BYTES)
     offset = _skip_string(raw, HEADER_BYTES + 8, u32)        # frame_id
-    names = u32.unpack_from(raw, offset)[0]
+    count = u32.unpack_from(raw, offset)[0]
     offset += 4
-    for _ in range(names):
-        offset = _skip_string(raw, offset, u32)
+    names = []
+    for _ in range(count):
+        end = _skip_string(raw, offset, u32)
+        length = u32.unpack_from(raw, offset)[0]
+        names.append(raw[offset + 4:offset + 3 + length])     # without the NUL
+        offset = end
     values = []
-    for _ in range(3):                                         # position, velocity, effort
+    for _ in range(0 if index is None else 3):                 # position, velocity, effort
         offset = (offset + 3) & ~3
         count = u32.unpack_from(raw, offset)[0]
         offset += 4
         if count:
             offset += (HEADER_BYTES - offset) % 8              # 8-aligned in the payload
-            values.append(f64.unpack_from(raw, offset)[0])
+            values.append(f64.unpack_from(raw, offset + 8 * index)[0] if index < count
+                          else math.nan)
             offset += 8 * count
         else:
             values.append(math.nan)
-    return sec * NS_PER_S + nanosec, values[0], values[1], values[2]
+    return sec * NS_PER_S + nanosec, names, values
+
+
+def joint_state_fields(raw: bytes, index: int = 0) -> tuple[int, float, float, float]:
+    """Return the stamp and one joint's values of a serialized JointState.
+
+    A walk over the CDR layout (see the module docstring); an array without entry
+    ``index`` reads as NaN.
+
+    Parameters
+    ----------
+    raw : bytes
+        A serialized ``sensor_msgs/JointState``.
+    index : int
+        The joint's index in the arrays (0: the first).
+
+    Returns
+    -------
+    tuple of (int, float, float, float)
+        Stamp (ns), ``position[index]`` (rad), ``velocity[index]`` (rad/s),
+        ``effort[index]`` (Nm).
+    """
+    stamp, _, values = _joint_state_walk(raw, index)
+    return stamp, values[0], values[1], values[2]
+
+
+def joint_state_names(raw: bytes) -> list[str]:
+    """Return the ``name`` list of a serialized JointState."""
+    return [name.decode('utf-8', 'replace') for name in _joint_state_walk(raw, None)[1]]
+
+
+class NamedJoint:
+    """Reads one joint, picked by name, out of serialized JointStates.
+
+    ``joint_name`` ``''`` takes the only joint of the states; several joints and no
+    name is refused (as is a name that is not in the states), since which one moves
+    cannot be told.  The index is looked up again whenever the ``name`` list changes.
+
+    Parameters
+    ----------
+    joint_name : str
+        The joint to read (``''``: the only one).
+    """
+
+    def __init__(self, joint_name: str = '') -> None:
+        self.joint_name = joint_name
+        self._names: list | None = None
+        self._index: int | None = None
+        self._why = ''
+
+    def fields(self, raw: bytes) -> tuple[int, float, float, float]:
+        """Return stamp (ns), position (rad), velocity (rad/s), effort (Nm) of the joint.
+
+        Raises
+        ------
+        ValueError
+            The joint cannot be picked from this state (one line: why, and the joints).
+        """
+        stamp, names, _ = _joint_state_walk(raw, None)
+        if names != self._names:
+            self._names = names
+            self._index, self._why = self._pick([n.decode('utf-8', 'replace') for n in names])
+        if self._index is None:
+            raise ValueError(self._why)
+        return (stamp, *_joint_state_walk(raw, self._index)[2])
+
+    def _pick(self, names: list[str]) -> tuple[int | None, str]:
+        """Return the index of the joint in ``names`` (None: refused) and why refused."""
+        if self.joint_name:
+            if self.joint_name in names:
+                return names.index(self.joint_name), ''
+            return None, f'joint_name {self.joint_name!r} is not in joint_states {names}'
+        if len(names) > 1:
+            return None, (f'joint_states has {len(names)} joints {names} and joint_name is '
+                          "'': set joint_name to the one the wall renders on")
+        return 0, ''

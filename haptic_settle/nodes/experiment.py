@@ -27,6 +27,7 @@ experiment's parameters are read-only: each shapes the schedule, the trials or t
 that the run's ``config`` record describes, and a resume replays; set them at start.
 """
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -58,6 +59,8 @@ EXCITATION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                             reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
 NODES = {WALL: 'wall_node', DELAY: 'delay_node', DRIVER: 'driver_node'}
+TOPICS = ('joint_states', 'joint_command', 'trials')
+"""The topics of the run (relative names) whose graph names the ``config`` record holds."""
 
 
 class Experiment(Node):
@@ -69,7 +72,8 @@ class Experiment(Node):
         self.config = p = {spec.name: self._declare(spec) for spec in PARAMETERS}
         self.runner = runner = make_runner(p)
         path = Path(p['bag'])
-        opened = open_bag(path, p['resume'], runner, self.get_fully_qualified_name(), p)
+        topics = {name: self.resolve_topic_name(name) for name in TOPICS}
+        opened = open_bag(path, p['resume'], runner, self.get_fully_qualified_name(), p, topics)
         log = self.get_logger()
         log.info(f'recording to {path}' if opened.replayed is None else
                  f'resuming {path}: {opened.replayed} trials done, going on with trial '
@@ -83,6 +87,9 @@ class Experiment(Node):
         self.finished = Future()
         self._excitation_pub = self.create_publisher(Float64, 'excitation', EXCITATION_QOS)
         self._trials_pub = self.create_publisher(String, 'trials', STATUS_QOS)
+        if opened.config is not None:  # latched: a recorder of the topics gets it too
+            self._trials_pub.publish(String(data=json.dumps(opened.config)))
+        self._joint = cdr.NamedJoint(p['joint_name'])
         subscriptions = [(JointState, 'joint_states', self._on_state, RECORD_QOS),
                          (JointState, 'joint_command', self._on_command, RECORD_QOS),
                          (String, 'driver_status', self._on_driver_status, STATUS_QOS)]
@@ -105,7 +112,13 @@ class Experiment(Node):
         return list(self.declare_parameter(spec.name, spec.default, descriptor).value)
 
     def _on_state(self, raw):
-        self._execute(self.session.state(raw, cdr.joint_state_fields(raw)))
+        try:
+            fields = self._joint.fields(raw)
+        except ValueError as error:  # no joint to run on: end the run, say why
+            if not self.finished.done():
+                self.finished.set_exception(error)
+            return
+        self._execute(self.session.state(raw, fields))
 
     def _on_command(self, raw):
         stamp_ns, _, _, effort = cdr.joint_state_fields(raw)
@@ -173,7 +186,10 @@ def main(args=None):
     """Run the experiment (console script ``experiment``); exit code 0 when done."""
     def experiment(runtime):
         node = runtime.add(Experiment, on_exit=Experiment.close)
-        return runtime.spin(node.finished, stay=not node.config['exit_when_done'])
+        code = runtime.spin(node.finished, stay=not node.config['exit_when_done'])
+        if node.finished.done():
+            node.finished.result()  # raises why the run could not go on (one line, exit 2)
+        return code
     return run(experiment, args, prog='experiment')
 
 
