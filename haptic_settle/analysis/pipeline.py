@@ -25,6 +25,7 @@ import numpy as np
 from haptic_settle.analysis.compare import DelayComparison, compare_delays, jsonable
 from haptic_settle.analysis.estimate import PlantEstimate, estimate_plant
 from haptic_settle.analysis.measure import TrialMeasurement, measure_trial
+from haptic_settle.analysis.selection import select
 from haptic_settle.analysis.trials import TrialCutter, TrialData
 from haptic_settle.bag.reader import BagError, StreamReport, stream_bag
 
@@ -70,7 +71,8 @@ class _Progress:
 
 def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
                 threshold: float | None = None, *, figures: bool = True,
-                topics: dict[str, str] | None = None, joint: str | None = None,
+                topics: dict[str, str] | None = None, namespace: str | None = None,
+                joint: str | None = None,
                 progress: Callable[[str], None] | None = None) -> dict:
     """Analyze an experiment bag; return the results (the content of ``results.json``).
 
@@ -85,9 +87,10 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
         Settling band in (0, 1); default: the bag's (trial events), else 2 %.
     figures : bool
         Draw Figs. 8, 9, 10 (only with ``out_dir``).
-    topics, joint
-        Other topic names / the joint to use (see
-        :func:`~haptic_settle.bag.reader.stream_bag`).
+    topics, namespace, joint
+        The topic names (``{'joint_states': '/lwr/joint_states', ...}``), their
+        namespace (``'/lwr'``), the joint; default: what the bag's ``config`` record
+        names, else the only candidate (:func:`~haptic_settle.analysis.selection.select`).
     progress : callable, optional
         Receives a progress line (messages read, trials, time left) every 2 s.
 
@@ -99,17 +102,21 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
         ``stable_trials``, ``Cstar_opt``, ``K_opt``, ``B_opt``,
         ``theory_grid_Cstar_opt``, ``theory_Cstar_opt``, ...), ``trials`` (one entry
         per trial), ``adaptive`` (the adaptive schedule's reports, one per delay),
-        ``problems`` (one sentence per problem found in the bag), counts.
+        ``problems`` (one sentence per problem found in the bag), ``topics`` and
+        ``joint`` (what was read), counts.
 
     Raises
     ------
     BagError
-        Nothing could be analyzed (no bag, unreadable, no topics, no complete trial).
+        Nothing could be analyzed (no bag, unreadable, no topics, no complete trial), or
+        the topics or the joint cannot be told (the message lists the candidates).
     """
     if threshold is not None and not 0.0 < threshold < 1.0:
         raise ValueError(f'threshold must be in (0, 1), got {threshold}')
     path = Path(path)
-    read = _read_trials(path, threshold, topics=topics, joint=joint, progress=progress)
+    chosen = select(path, topics, namespace, joint)
+    read = _read_trials(path, threshold, topics=chosen.topics, joint=chosen.joint,
+                        progress=progress)
     problems = _problems(read)
     if not read.measurements:
         what = '; '.join(problems) or 'no trial events'
@@ -191,6 +198,7 @@ def _results(path: Path, read: _Read, problems: list[str], threshold: float,
             trials.append(_trial_dict(m, float(cost)))
     return jsonable({
         'bag': str(path), 'storage': stream.storage, 'topics': stream.topics,
+        'joint': stream.joint,
         'messages': stream.messages, 'problems': problems, 'threshold': threshold,
         'config': cutter.config, 'trials_analyzed': len(read.measurements),
         'trials_incomplete': len(read.incomplete),

@@ -42,7 +42,9 @@ __all__ = [
     'MessageSink',
     'StreamReport',
     'TOPICS',
+    'peek',
     'stream_bag',
+    'topic_matches',
 ]
 
 #: Relative topic names the analysis reads (docs/CONTRACT.md, Topics), and their types.
@@ -81,6 +83,8 @@ class StreamReport:
     expected_messages: int = 0
     skipped_messages: int = 0
     stopped_at_ns: int | None = None
+    joint: str | None = None
+    """Name of the joint read out of ``joint_states`` (None: unnamed or none read)."""
     problems: list[str] = field(default_factory=list)
 
 
@@ -148,15 +152,32 @@ def _one_line(error: BaseException) -> str:
     return text if len(text) <= 200 else text[:197] + '...'
 
 
+def topic_matches(topic: str, name: str) -> bool:
+    """Whether bag topic ``topic`` is ``name``.
+
+    An absolute name matches exactly, a relative one as the last components
+    (``'lwr/joint_states'`` and ``'joint_states'`` both match ``'/lwr/joint_states'``).
+    """
+    if name.startswith('/'):
+        return topic == name
+    return topic == '/' + name or topic.endswith('/' + name)
+
+
 def _find_connections(reader: AnyReader, names: dict[str, str], report: StreamReport
                       ) -> dict[str, list[Connection]]:
-    """Map each relative topic name to the bag's connections of that topic and type."""
+    """Map each topic name to the bag's connections of that topic and type.
+
+    A relative name that matches several topics is refused, with the candidates.
+    """
     found: dict[str, list[Connection]] = {}
-    for key, relative in names.items():
+    for key, name in names.items():
         msgtype = TOPICS[key]
         matches = [c for c in reader.connections
-                   if c.msgtype == msgtype and (c.topic == relative
-                                                or c.topic.rsplit('/', 1)[-1] == relative)]
+                   if c.msgtype == msgtype and topic_matches(c.topic, name)]
+        if len(candidates := sorted({c.topic for c in matches})) > 1:
+            raise BagError(f'{report.path}: {name!r} is ambiguous, the bag has '
+                           f'{", ".join(candidates)}: choose one (analyze --topics or '
+                           '--namespace)')
         if matches:
             found[key] = [c for c in matches if c.topic == matches[0].topic]
             report.topics[key] = matches[0].topic
@@ -172,15 +193,28 @@ def _find_connections(reader: AnyReader, names: dict[str, str], report: StreamRe
 
 
 def _joint_index(names, joint: str | None) -> int:
-    if joint is None or not len(names):
+    """Index of ``joint`` in ``names``; no joint: the only one (several are refused)."""
+    names = list(names)
+    if not joint:
+        if len(names) > 1:
+            raise BagError(f'joint_states has {len(names)} joints {names} and the bag does not '
+                           'say which one the experiment ran on: choose one (analyze --joint)')
         return 0
     try:
-        return list(names).index(joint)
+        return names.index(joint)
     except ValueError:
-        raise BagError(f'joint {joint!r} not in joint_states (joints: {list(names)})') from None
+        raise BagError(f'joint {joint!r} not in joint_states (joints: {names})') from None
 
 
-def _handlers(sink: MessageSink, joint: str | None) -> dict[str, Callable]:
+def _command_index(names, count: int, joint: str | None, state_index: int) -> int:
+    """Index of the joint's effort in a command (by name, its only entry, or as in the states)."""
+    if joint and joint in names:
+        return list(names).index(joint)
+    return 0 if count == 1 else state_index
+
+
+def _handlers(sink: MessageSink, joint: str | None, report: StreamReport
+              ) -> dict[str, Callable]:
     """Build the per-topic handlers that turn a deserialized message into sink calls."""
     nan = math.nan
     index: list[int] = []
@@ -188,6 +222,7 @@ def _handlers(sink: MessageSink, joint: str | None) -> dict[str, Callable]:
     def joint_states(msg) -> None:
         if not index:
             index.append(_joint_index(msg.name, joint))
+            report.joint = msg.name[index[0]] if len(msg.name) else None
         i = index[0]
         stamp = msg.header.stamp
         velocity = msg.velocity
@@ -199,9 +234,9 @@ def _handlers(sink: MessageSink, joint: str | None) -> dict[str, Callable]:
     def joint_command(msg) -> None:
         stamp = msg.header.stamp
         effort = msg.effort
-        if len(effort):
-            sink.command(stamp.sec * 1_000_000_000 + stamp.nanosec,
-                         effort[index[0] if index else 0])
+        i = _command_index(msg.name, len(effort), joint, index[0] if index else 0)
+        if len(effort) > i:
+            sink.command(stamp.sec * 1_000_000_000 + stamp.nanosec, effort[i])
 
     def trials(msg) -> None:
         sink.event(msg.data)
@@ -264,11 +299,13 @@ def stream_bag(path: str | Path, sink: MessageSink, *, topics: dict[str, str] | 
         Receives every message, decoded, in log-time order (file order for a
         truncated MCAP).
     topics : dict, optional
-        Relative topic names to read instead of :data:`TOPICS`' keys
-        (``{'joint_states': 'robot/joint_states', ...}``); a topic matches by full
-        name or by its last path component.
+        Topic names to read instead of :data:`TOPICS`' keys (``{'joint_states':
+        '/lwr/joint_states', ...}``); an absolute name matches exactly, a relative one
+        (``'lwr/joint_states'``, ``'joint_states'``) as the last components of a topic
+        (:func:`topic_matches`), and must match one topic only.
     joint : str, optional
-        Joint name to pick out of multi-joint ``JointState`` messages (default: the first).
+        Joint name to pick out of multi-joint ``JointState`` messages (default: the
+        only joint; several joints and none named is refused).
     progress : callable, optional
         Called as ``progress(messages_read, messages_expected)`` now and then.
 
@@ -280,7 +317,8 @@ def stream_bag(path: str | Path, sink: MessageSink, *, topics: dict[str, str] | 
     Raises
     ------
     BagError
-        The bag is missing, cannot be opened or lacks ``joint_states`` or ``trials``.
+        The bag is missing, cannot be opened or lacks ``joint_states`` or ``trials``; a
+        topic name is ambiguous; the joint is not in the states or cannot be told.
     """
     path = Path(path)
     report = StreamReport(path=path)
@@ -290,7 +328,7 @@ def stream_bag(path: str | Path, sink: MessageSink, *, topics: dict[str, str] | 
         files = _storage_files(path) if path.is_dir() else [path]
         report.storage = 'sqlite3' if files[0].suffix == '.db3' else 'mcap'
         found = _find_connections(reader, names, report)
-        handlers = _handlers(sink, joint)
+        handlers = _handlers(sink, joint, report)
         by_id = {}
         for key, conns in found.items():
             for conn in conns:
@@ -306,3 +344,47 @@ def stream_bag(path: str | Path, sink: MessageSink, *, topics: dict[str, str] | 
         if progress is not None:
             progress(count, report.expected_messages)
     return report
+
+
+def peek(path: str | Path, count: int = 4) -> tuple[dict[str, str], dict[str, list[str]]]:
+    """Return the bag's topics and the first messages of its ``std_msgs/String`` topics.
+
+    What the analysis needs to choose its topics before reading the bag: the ``config``
+    record is the first message of the experiment's ``trials``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The bag (as for :func:`stream_bag`).
+    count : int
+        Messages to read at most per String topic.
+
+    Returns
+    -------
+    topics : dict
+        Topic name -> message type.
+    texts : dict
+        String topic name -> the text of its first ``count`` messages.
+
+    Raises
+    ------
+    BagError
+        The bag is missing or cannot be opened.
+    """
+    path = Path(path)
+    with ExitStack() as stack:
+        reader, scan = _open_reader(path, StreamReport(path=path), stack)
+        topics = {c.topic: c.msgtype for c in reader.connections}
+        texts: dict[str, list[str]] = {}
+        for connection in reader.connections:
+            if connection.msgtype != TOPICS['trials']:
+                continue
+            found = texts.setdefault(connection.topic, [])
+            try:
+                for _, _, raw in _raw_messages(reader, [connection], scan):
+                    found.append(reader.typestore.deserialize_cdr(raw, connection.msgtype).data)
+                    if len(found) >= count:
+                        break
+            except Exception:  # damaged data: stream_bag reports it
+                continue
+    return topics, texts

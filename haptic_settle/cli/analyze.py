@@ -1,9 +1,13 @@
-"""``haptic-settle analyze BAG [--out DIR] [--threshold P] [--json]``.
+"""``haptic-settle analyze BAG [--out DIR] [--threshold P] [--joint NAME] [...] [--json]``.
+
+Options ``--joint NAME``, ``--namespace NS``, ``--topics KEY=TOPIC,...`` choose what to
+read (default: what the bag's ``config`` record names).
 
 Prints the estimated plant and one line per total delay (or the whole results as
 JSON with ``--json``); with ``--out`` writes ``report.md``, ``results.json`` and the
 figures there.  Problems found in the bag go to stderr as one line; the exit code is
-non-zero only when nothing could be analyzed.
+non-zero only when nothing could be analyzed, or when the joint or the topics cannot
+be told (several candidates, listed, and the bag's ``config`` record names none).
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import json
 import sys
 
 from haptic_settle.analysis.pipeline import analyze_bag
+from haptic_settle.bag.reader import TOPICS
 
 __all__ = ['register']
 
@@ -23,6 +28,16 @@ def _threshold(text: str) -> float:
     if not 0.0 < value < 1.0:
         raise argparse.ArgumentTypeError(f'must be in (0, 1), got {text}')
     return value
+
+
+def _topics(text: str) -> dict[str, str]:
+    """Parse ``--topics``: ``KEY=TOPIC`` pairs separated by commas."""
+    pairs = [item.partition('=') for item in text.split(',') if item]
+    unknown = [key for key, _, _ in pairs if key not in TOPICS]
+    if unknown or any(not topic for _, _, topic in pairs):
+        raise argparse.ArgumentTypeError(f'expected KEY=TOPIC pairs with KEY in '
+                                         f'{", ".join(TOPICS)}, got {text!r}')
+    return {key: topic for key, _, topic in pairs}
 
 
 def register(subparsers) -> None:
@@ -44,6 +59,15 @@ def register(subparsers) -> None:
     parser.add_argument('--threshold', metavar='P', type=_threshold,
                         help="settling band, fraction of the step (default: the bag's, else "
                              '0.02)')
+    parser.add_argument('--joint', metavar='NAME',
+                        help="joint of joint_states to analyze (default: the bag's config "
+                             'record, else the only joint)')
+    parser.add_argument('--namespace', metavar='NS',
+                        help='read NS/joint_states, NS/joint_command, NS/trials (default: '
+                             "the bag's config record, else the only trials topic)")
+    parser.add_argument('--topics', metavar='KEY=TOPIC,...', type=_topics,
+                        help='topic names, e.g. joint_states=/lwr/joint_states,'
+                             'trials=/lwr/trials (override --namespace)')
     parser.add_argument('--json', action='store_true', help='print results.json to stdout')
     parser.set_defaults(func=run)
 
@@ -57,7 +81,8 @@ def _print_summary(results: dict) -> None:
     """Print the plant and the optimal costs per delay as a text table."""
     plant = results['plant']
     print(f'{results["trials_analyzed"]} trials from {results["bag"]} '
-          f'(band {results["threshold"]:.0%})')
+          f'(band {results["threshold"]:.0%}; joint {results["joint"] or "-"} of '
+          f'{results["topics"].get("joint_states")})')
     spread = plant['inertia_spread']['std']
     print(f'plant: intrinsic delay {_value(plant["delay_ticks"])} ticks, inertia '
           f'{_value(plant["inertia"], 5)} kg m^2 (std {_value(spread, 2)}), '
@@ -88,7 +113,8 @@ def run(args: argparse.Namespace) -> int:
     def progress(line: str) -> None:
         print(f'haptic-settle analyze: {line}', file=sys.stderr, flush=True)
 
-    results = analyze_bag(args.bag, args.out, args.threshold, progress=progress)
+    results = analyze_bag(args.bag, args.out, args.threshold, topics=args.topics,
+                          namespace=args.namespace, joint=args.joint, progress=progress)
     if results['problems']:
         print(f'haptic-settle analyze: warning: {args.bag}: ' + '; '.join(results['problems']),
               file=sys.stderr)
