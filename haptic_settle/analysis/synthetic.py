@@ -16,6 +16,11 @@ until it has stayed in the band for ``hold_ticks`` (``settled``), leaves a wide 
 ``style='record'`` imitates ``ros2 bag record``: sqlite3 storage is typical, topics are
 registered in another order, log times are receive times (a little after the stamps)
 and the trial events are logged when they are received.
+
+:class:`Layout` makes the robot's side: multi-joint states (the simulated joint among
+others held at 0, as ``joint_state_broadcaster`` lists them), topics in a namespace, a
+second ``/joint_states`` broadcaster at a tenth of the rate, and whether the config
+record names the joint and the topics (as the experiment's does).
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.loop.wall import VirtualWall
 from haptic_settle.theory.settling import discrete_settling_cost
 
-__all__ = ['MockPlant', 'Protocol', 'write_bag']
+__all__ = ['Layout', 'MockPlant', 'Protocol', 'write_bag']
 
 
 @dataclass(frozen=True)
@@ -80,10 +85,37 @@ class Protocol:
     extra: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class Layout:
+    """The robot's joints and topics (see the module docstring)."""
+
+    joints: tuple[str, ...] = ('joint',)
+    active: str = 'joint'
+    """The simulated joint (the others are at rest at 0)."""
+    namespace: str = ''
+    """Prefix of the loop's topics, e.g. ``'/lwr'``."""
+    broadcaster: bool = False
+    """Also a ``/joint_states`` of every 10th state, all joints at 0."""
+    recorded: bool = True
+    """The config record has ``joint_name`` and ``topics``."""
+
+    def topic(self, name: str) -> str:
+        """Return the bag topic of relative ``name``."""
+        return f'{self.namespace}/{name}'
+
+    def config(self) -> dict:
+        """Return the config record's ``joint_name`` and ``topics`` (``recorded``)."""
+        if not self.recorded:
+            return {}
+        return {'joint_name': self.active if len(self.joints) > 1 else '',
+                'topics': {name: self.topic(name)
+                           for name in ('joint_states', 'joint_command', 'trials')}}
+
+
 class _Recorder:
     """Serialize and write the loop's messages to a rosbag2 bag."""
 
-    def __init__(self, writer: Writer, style: str) -> None:
+    def __init__(self, writer: Writer, style: str, layout: Layout = Layout()) -> None:
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         types = self.typestore.types
         self._joint_state = types['sensor_msgs/msg/JointState']
@@ -93,10 +125,14 @@ class _Recorder:
         self._float = types['std_msgs/msg/Float64']
         self.writer = writer
         self.style = style
-        names = [('/joint_states', 'sensor_msgs/msg/JointState'),
-                 ('/joint_command', 'sensor_msgs/msg/JointState'),
-                 ('/excitation', 'std_msgs/msg/Float64'),
-                 ('/trials', 'std_msgs/msg/String')]
+        self.layout = layout
+        self._ticks = 0
+        names = [(layout.topic('joint_states'), 'sensor_msgs/msg/JointState'),
+                 (layout.topic('joint_command'), 'sensor_msgs/msg/JointState'),
+                 (layout.topic('excitation'), 'std_msgs/msg/Float64'),
+                 (layout.topic('trials'), 'std_msgs/msg/String')]
+        if layout.broadcaster:
+            names.append(('/joint_states', 'sensor_msgs/msg/JointState'))
         if style == 'record':
             names = names[::-1]
         self.connections = {topic: writer.add_connection(topic, msgtype, typestore=self.typestore)
@@ -112,21 +148,35 @@ class _Recorder:
               velocity: float = 0.0) -> None:
         header = self._header(stamp=self._time(sec=stamp_ns // 1_000_000_000,
                                                nanosec=stamp_ns % 1_000_000_000), frame_id='')
-        state = position is not None
-        msg = self._joint_state(header=header, name=['joint'],
-                                position=np.array([position] if state else [], dtype=float),
-                                velocity=np.array([velocity] if state else [], dtype=float),
-                                effort=np.array([effort]))
-        latency = 300_000 if self.style == 'record' and topic == '/joint_command' else 0
-        self._write(topic, stamp_ns + latency, msg, 'sensor_msgs/msg/JointState')
+        layout = self.layout
+        if position is None:                          # a wall command: the active joint only
+            msg = self._joint_state(header=header, name=[layout.active], position=np.array([]),
+                                    velocity=np.array([]), effort=np.array([effort]))
+        else:
+            rest = np.zeros(len(layout.joints))
+            at = list(layout.joints).index(layout.active)
+            values = [rest.copy() for _ in range(3)]
+            for array, value in zip(values, (position, velocity, effort), strict=True):
+                array[at] = value
+            msg = self._joint_state(header=header, name=list(layout.joints), position=values[0],
+                                    velocity=values[1], effort=values[2])
+            self._ticks += 1
+            if layout.broadcaster and self._ticks % 10 == 0:
+                other = self._joint_state(header=header, name=list(layout.joints),
+                                          position=rest, velocity=rest, effort=rest)
+                self._write('/joint_states', stamp_ns, other, 'sensor_msgs/msg/JointState')
+        latency = 300_000 if self.style == 'record' and position is None else 0
+        self._write(layout.topic(topic.lstrip('/')), stamp_ns + latency, msg,
+                    'sensor_msgs/msg/JointState')
 
     def excitation(self, log_ns: int, torque: float) -> None:
-        self._write('/excitation', log_ns, self._float(data=torque), 'std_msgs/msg/Float64')
+        self._write(self.layout.topic('excitation'), log_ns, self._float(data=torque),
+                    'std_msgs/msg/Float64')
 
     def event(self, log_ns: int, event: dict) -> None:
         latency = 2_000_000 if self.style == 'record' else 0
-        self._write('/trials', log_ns + latency, self._string(data=json.dumps(event)),
-                    'std_msgs/msg/String')
+        self._write(self.layout.topic('trials'), log_ns + latency,
+                    self._string(data=json.dumps(event)), 'std_msgs/msg/String')
 
 
 class _Loop:
@@ -228,15 +278,16 @@ class _Loop:
 
 
 def write_bag(path: str | Path, plant: MockPlant = MockPlant(), protocol: Protocol = Protocol(),
-              storage: str = 'mcap', style: str = 'experiment') -> int:
+              storage: str = 'mcap', style: str = 'experiment', layout: Layout = Layout()) -> int:
     """Simulate ``protocol`` on ``plant`` and write the bag to ``path``; return the trial count.
 
     ``storage``: ``'mcap'`` or ``'sqlite3'``; ``style``: ``'experiment'`` (log time =
-    header stamp, docs/CONTRACT.md, Bag layout) or ``'record'`` (see the module docstring).
+    header stamp, docs/CONTRACT.md, Bag layout) or ``'record'`` (see the module docstring);
+    ``layout``: the joints and topics (:class:`Layout`).
     """
     plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
     with Writer(Path(path), version=9, storage_plugin=plugin) as writer:
-        recorder = _Recorder(writer, style)
-        config = {'event': 'config', **asdict(plant), **asdict(protocol)}
+        recorder = _Recorder(writer, style, layout)
+        config = {'event': 'config', **asdict(plant), **asdict(protocol), **layout.config()}
         recorder.event(0, config)
         return _Loop(plant, protocol, recorder).run()

@@ -64,7 +64,7 @@ def _joint_state_walk(raw: bytes, index: int | None) -> tuple[int, list, list[fl
     for _ in range(count):
         end = _skip_string(raw, offset, u32)
         length = u32.unpack_from(raw, offset)[0]
-        names.append(raw[offset + 4:offset + 3 + length])     # without the NUL
+        names.append(bytes(raw[offset + 4:offset + 3 + length]))  # without the NUL
         offset = end
     values = []
     for _ in range(0 if index is None else 3):                 # position, velocity, effort
