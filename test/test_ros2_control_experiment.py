@@ -56,4 +56,8 @@ def test_several_joints_and_no_joint_name_ends_the_experiment_with_the_joints(ro
     start_bringup(ros_graph)
     experiment = start_experiment(ros_graph, tmp_path / 'bag', grid_K_list=[1000.0])
     assert experiment.wait(60) == 2, experiment.tail()
+    ros_graph.processes.remove(experiment)                # exit code 2 on purpose
     assert "['shoulder', 'joint5', 'wrist']" in experiment.stderr(), experiment.tail()
+    assert 'Traceback' not in experiment.stderr(), experiment.tail()
+    config, trials = read_trials(tmp_path / 'bag')        # the bag is closed, readable
+    assert config['joint_name'] == '' and trials == []
