@@ -279,9 +279,13 @@ def _bringup(args) -> int:
 def register(subparsers) -> None:
     """Add the ``bringup`` sub-command."""
     from haptic_settle.nodes.common import executor_names
+    from haptic_settle.nodes.help import ParametersHelp
 
     parser = subparsers.add_parser('bringup', help='start the haptic loop nodes',
-                                   description=__doc__.split('\n\n')[0])
+                                   description=__doc__.split('\n\n')[0], add_help=False)
+    parser.add_argument('-h', '--help', action=ParametersHelp,
+                        nodes=[f'{module}:{"".join(map(str.title, name.split("_")))}'
+                               for name, module in NODE_MODULES.items()])
     parser.add_argument('--config', default=None,
                         help='parameters YAML (default: the packaged config/mock.yaml)')
     parser.add_argument('--layout', choices=LAYOUTS, default='processes',

@@ -149,7 +149,7 @@ def main(args=None) -> int:
     def analysis(runtime):
         node = runtime.add(Analysis)
         return node.run_offline() if node.bag else runtime.spin()
-    return run(analysis, args, prog='analysis', executor=EXECUTOR)
+    return run(analysis, args, prog='analysis', executor=EXECUTOR, nodes=[Analysis])
 
 
 if __name__ == '__main__':

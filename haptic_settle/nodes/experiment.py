@@ -174,7 +174,7 @@ def main(args=None):
     def experiment(runtime):
         node = runtime.add(Experiment, on_exit=Experiment.close)
         return runtime.spin(node.finished, stay=not node.config['exit_when_done'])
-    return run(experiment, args, prog='experiment')
+    return run(experiment, args, prog='experiment', nodes=[Experiment])
 
 
 if __name__ == '__main__':

@@ -46,6 +46,7 @@ from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
 from haptic_settle.nodes.common import executor_names, make_executor
+from haptic_settle.nodes.help import ParametersHelp
 
 STOP_CHECK_S = 0.1
 """How often a spinning process checks for SIGINT/SIGTERM (s)."""
@@ -209,10 +210,13 @@ class Runtime:
         return 0 if until is None or until.done() else INTERRUPTED
 
 
-def run(body, args=None, *, prog, executor=None, errors=(ValueError, ParameterException)):
+def run(body, args=None, *, prog, executor=None, errors=(ValueError, ParameterException),
+        nodes=()):
     """Run ``body(runtime)`` in a :class:`Runtime`; return its exit code.
 
-    The command line may hold ``--executor events|single`` before ``--ros-args``.
+    The command line may hold ``--executor events|single`` before ``--ros-args``;
+    ``-h``/``--help`` prints the usage and the parameters of ``nodes`` and exits 0
+    before anything starts (:class:`~haptic_settle.nodes.help.ParametersHelp`).
 
     Parameters
     ----------
@@ -227,6 +231,8 @@ def run(body, args=None, *, prog, executor=None, errors=(ValueError, ParameterEx
     errors : tuple of type
         Exceptions reported as one line ``prog: error: ...`` with exit code 2 (the
         default: refused parameters; ``BagError`` is a ``ValueError``).
+    nodes : sequence of type
+        The node classes ``body`` runs, whose parameters ``--help`` lists.
 
     Returns
     -------
@@ -234,7 +240,10 @@ def run(body, args=None, *, prog, executor=None, errors=(ValueError, ParameterEx
         The exit code (see the module docstring).
     """
     args = sys.argv if args is None else list(args)
-    parser = argparse.ArgumentParser(prog=prog, description=f'haptic_settle {prog}')
+    parser = argparse.ArgumentParser(prog=prog, description=_description(prog, nodes),
+                                     add_help=False,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('-h', '--help', action=ParametersHelp, nodes=nodes)
     parser.add_argument('--executor', choices=executor_names(), default=executor,
                         help='executor (default: events where available)')
     options = parser.parse_args(remove_ros_args(args)[1:])
@@ -271,4 +280,13 @@ def run_nodes(node_classes, args=None, *, prog):
                 return 0
             runtime.add(node_class)
         return runtime.spin()
-    return run(spin_all, args, prog=prog)
+    return run(spin_all, args, prog=prog, nodes=node_classes)
+
+
+def _description(prog, nodes) -> str:
+    """Return the help's description: the first line of each node module's docstring."""
+    lines = [(sys.modules[node.__module__].__doc__ or '').strip().splitlines()[:1]
+             for node in nodes]
+    summary = '\n'.join(line[0] for line in lines if line) or f'haptic_settle {prog}'
+    return (f'{summary}\n\nusage of the node: {prog} [options] [--ros-args '
+            f'[-p NAME:=VALUE ...] [--params-file FILE] [-r FROM:=TO ...]]')
