@@ -55,7 +55,7 @@ class ParameterRow:
     description: str
 
 
-class _AllDeclared(Exception):
+class _BeyondParametersError(Exception):
     """The recorded constructor called rclpy beyond declaring parameters: all are in."""
 
 
@@ -67,7 +67,7 @@ class _Recorder(Node):
 
     def __getattribute__(self, name):
         if name in _NODE_API:
-            raise _AllDeclared(name)
+            raise _BeyondParametersError(name)
         return object.__getattribute__(self, name)
 
     def declare_parameter(self, name, value=None, descriptor=None, ignore_override=False):
@@ -117,7 +117,7 @@ def parameter_rows(node_class) -> list[ParameterRow]:
     instance = recorder.__new__(recorder)
     try:
         instance.__init__()
-    except _AllDeclared:
+    except _BeyondParametersError:
         pass
     declared = object.__getattribute__(instance, '_declared')
     if not declared:
