@@ -8,10 +8,16 @@ physical units, plus the excitation torque of the experiment)::
 
 ``K`` in Nm/rad, ``B`` in Nms/rad, ``T`` the sampling period in s, torques in Nm.  The
 result is saturated to ``+-torque_limit``.  The first sample has no predecessor; its
-damper term is zero (the joint is taken to be at rest).  Pure Python, no rclpy.
+damper term is zero (the joint is taken to be at rest).
+
+A stale excitation is zeroed: one not set again within ``excitation_timeout`` seconds
+(wall time, the ``clock`` given) is dropped at the next torque computed, so a killed
+experiment leaves no torque step in force (the experiment re-sends the one in force,
+docs/CONTRACT.md, Leaving the loop as found).  Pure Python, no rclpy.
 """
 
 import math
+import time
 from dataclasses import dataclass
 
 
@@ -70,15 +76,25 @@ class VirtualWall:
     :param setpoint: wall equilibrium in rad.
     :param period: sampling period T in s (the damper's difference quotient).
     :param limits: :class:`WallLimits`.
+    :param excitation_timeout: an excitation not set again within this many seconds of
+        ``clock`` is zeroed (0: kept until the next one).
+    :param clock: monotonic time in s.
     :raises ValueError: with the reason, if any value is refused.
     """
 
     def __init__(self, stiffness: float, damping: float, setpoint: float = 0.0,
-                 period: float = 1e-3, limits: WallLimits = WallLimits()):
+                 period: float = 1e-3, limits: WallLimits = WallLimits(),
+                 excitation_timeout: float = 0.0, clock=time.monotonic):
         reason = check_wall_limits(limits)
         if reason:
             raise ValueError(reason)
+        if not (math.isfinite(excitation_timeout) and excitation_timeout >= 0.0):
+            raise ValueError(f'excitation_timeout must be finite and >= 0 s, '
+                             f'got {excitation_timeout}')
         self.limits = limits
+        self.excitation_timeout = excitation_timeout
+        self._clock = clock
+        self._excited_at = clock()
         self.stiffness = self.damping = self.setpoint = 0.0
         self.period = 1.0
         self.excitation = 0.0
@@ -98,13 +114,22 @@ class VirtualWall:
                 raise ValueError(reason)
         for name, value in values.items():
             setattr(self, name, float(value))
+        if 'excitation' in values:
+            self._excited_at = self._clock()
         self._gain_damper = self.damping / self.period
+
+    def _stale(self) -> bool:
+        """Whether the excitation in force was set longer than ``excitation_timeout`` ago."""
+        return (self.excitation_timeout > 0.0
+                and self._clock() - self._excited_at > self.excitation_timeout)
 
     def torque(self, theta: float) -> float:
         """Return the wall torque in Nm for the joint angle ``theta`` (rad) of the next tick."""
         previous = self._previous
         self._previous = theta
         velocity_term = 0.0 if previous is None else self._gain_damper * (theta - previous)
+        if self.excitation and self._stale():
+            self.excitation = 0.0
         tau = -self.stiffness * (theta - self.setpoint) - velocity_term + self.excitation
         limit = self.limits.torque_limit
         return limit if tau > limit else -limit if tau < -limit else tau

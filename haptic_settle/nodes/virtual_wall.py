@@ -15,7 +15,8 @@ Read-only: ``period`` T (s), ``torque_limit`` (Nm), ``stiffness_limit``,
 ``damping_limit`` and the interop parameters below.  A NaN, a negative gain, a wrong
 type or a gain above its limit is refused with a reason and the old values stay in
 force.  An integer given for a double parameter is taken as that double.  The
-excitation in force is the last one received (0 at start).
+excitation in force is the last one received (0 at start); one not re-sent within the
+read-only ``excitation_timeout`` (s of wall time, default 2; 0: kept) is zeroed.
 
 ros2_control interop (defaults = the single-joint loop):
 
@@ -82,7 +83,9 @@ class VirtualWall(Node):
             setpoint=declare(self, 'setpoint', 0.0, 'wall equilibrium, rad'),
             period=declare(self, 'period', 0.001, 'sampling period T, s', 1e-6, 1.0,
                            read_only=True),
-            limits=limits)
+            limits=limits, excitation_timeout=declare(
+                self, 'excitation_timeout', 2.0, 'an excitation not re-sent within this is '
+                'zeroed, s of wall time (0: kept)', 0.0, 3600.0, read_only=True))
         self.add_pre_set_parameters_callback(integers_as_doubles(self))
         self.add_on_set_parameters_callback(validating_callback(
             lambda name, value: check_wall_parameter(name, value, limits)

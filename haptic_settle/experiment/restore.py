@@ -1,0 +1,105 @@
+"""What the experiment found on the loop, kept next to the bag, put back on every way out.
+
+An experiment changes the wall's gains and setpoint and the delay node's
+``delay_ticks`` for every trial and applies an excitation torque.  Before its first
+trial it reads the values it found (:data:`FOUND`, through the nodes' GetParameters
+services) and writes them to a sidecar file next to the bag
+(:func:`sidecar_path`: ``<bag>.restore.json``, written atomically).  On every way out
+(done, SIGINT, SIGTERM, an error) it sets the excitation to 0 and sets those values
+back (:func:`restore_actions`); once both nodes confirmed, it deletes the sidecar.  A
+sidecar that is still there at the next start (or ``resume:=true``) is the mark of an
+experiment that could not restore (SIGKILL, a node that did not answer): that start
+restores the sidecar's values first and keeps them as the values to restore at its
+own end.  (docs/CONTRACT.md, Leaving the loop as found.)
+
+Free of rclpy: the node turns :func:`restore_actions` into SetParameters requests.
+"""
+
+import json
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+from haptic_settle.experiment.actions import DELAY, WALL, SetParameters
+
+#: The parameters an experiment changes and restores, per loop node.
+FOUND = {WALL: ('stiffness', 'damping', 'setpoint'), DELAY: ('delay_ticks',)}
+SUFFIX = '.restore.json'
+
+
+def sidecar_path(bag) -> Path:
+    """Return the sidecar file of the bag directory ``bag``: ``<bag>.restore.json``."""
+    bag = Path(bag)
+    return bag.with_name(bag.name + SUFFIX)
+
+
+def check_found(found: Mapping) -> dict:
+    """Return ``found`` as ``{node: {name: value}}`` with exactly :data:`FOUND`'s names.
+
+    Raises
+    ------
+    ValueError
+        A node or a parameter missing, or a value of the wrong type (the message names it).
+    """
+    checked = {}
+    for node, names in FOUND.items():
+        values = found.get(node) if isinstance(found, Mapping) else None
+        if not isinstance(values, Mapping):
+            raise ValueError(f'no values of {node}')
+        checked[node] = {}
+        for name in names:
+            value = values.get(name)
+            number = int if name == 'delay_ticks' else float
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                    number is int and not isinstance(value, int)) or not math.isfinite(value):
+                raise ValueError(f'{node} {name} must be a finite {number.__name__}, '
+                                 f'got {value!r}')
+            checked[node][name] = number(value)
+    return checked
+
+
+def save(path: Path, found: Mapping) -> None:
+    """Write ``found`` (:func:`check_found`) to ``path`` atomically (a crash leaves old or new)."""
+    text = json.dumps(check_found(found), indent=2, allow_nan=False)
+    temporary = path.with_name(path.name + '.tmp')
+    with open(temporary, 'w', encoding='utf-8') as file:
+        file.write(text + '\n')
+        file.flush()
+        os.fsync(file.fileno())
+    os.replace(temporary, path)
+
+
+def load(path: Path) -> dict | None:
+    """Return the values in the sidecar ``path``, or None if there is none.
+
+    Raises
+    ------
+    ValueError
+        The file is not a sidecar of this package (the message names the file and why).
+    """
+    try:
+        text = path.read_text(encoding='utf-8')
+    except FileNotFoundError:
+        return None
+    try:
+        return check_found(json.loads(text))
+    except ValueError as error:
+        raise ValueError(f'{path}: not a loop restore file ({error}); delete it after '
+                         f'checking the wall and delay parameters by hand') from None
+
+
+def remove(path: Path) -> None:
+    """Delete the sidecar ``path`` (the loop is as it was found)."""
+    path.unlink(missing_ok=True)
+
+
+def restore_actions(found: Mapping) -> list[SetParameters]:
+    """Return the requests that set the loop back to ``found`` (wall first, then delay)."""
+    return [SetParameters(node, dict(values)) for node, values in check_found(found).items()]
+
+
+def describe(found: Mapping) -> str:
+    """Return ``found`` as one log phrase, e.g. ``'virtual_wall stiffness=0.0 ...'``."""
+    return '; '.join(f'{node} ' + ', '.join(f'{k}={v}' for k, v in values.items())
+                     for node, values in found.items())
