@@ -103,3 +103,76 @@ def describe(found: Mapping) -> str:
     """Return ``found`` as one log phrase, e.g. ``'virtual_wall stiffness=0.0 ...'``."""
     return '; '.join(f'{node} ' + ', '.join(f'{k}={v}' for k, v in values.items())
                      for node, values in found.items())
+
+
+class LoopGuard:
+    """The experiment's steps before its first trial and after its last (free of rclpy).
+
+    Before the first trial: if the sidecar holds values an earlier experiment left
+    unrestored, restore them (:meth:`begin` returns the SetParameters requests);
+    else read the values found (it returns the names to read per node, answered by
+    :meth:`read`) and save them.  :attr:`ready` tells when the trials may start.  On the
+    way out :meth:`exit_actions` returns the requests that set the loop back; answer each
+    with :meth:`answered`, which deletes the sidecar once every one succeeded.
+
+    Parameters
+    ----------
+    sidecar : Path
+        The sidecar file (:func:`sidecar_path`).
+
+    Raises
+    ------
+    ValueError
+        The sidecar exists but cannot be read (the message names it).
+    """
+
+    def __init__(self, sidecar: Path):
+        self.sidecar = sidecar
+        self.found = load(sidecar)
+        self.left_unrestored = self.found is not None
+        """Whether an earlier experiment left the loop unrestored (the sidecar was there)."""
+        self.ready = False
+        self.restored = False
+        self.refusals: list[str] = []
+        self._exiting = False
+        self._pending: list[SetParameters] = []
+        self._read: dict = {}
+
+    def begin(self) -> list[SetParameters] | dict:
+        """Return the restoring requests (sidecar found), else ``{node: names}`` to read."""
+        if self.found is not None:
+            self._pending = restore_actions(self.found)
+            return list(self._pending)
+        return {node: list(names) for node, names in FOUND.items()}
+
+    def read(self, node: str, values: Mapping) -> None:
+        """Take the values read from ``node``; once all are in, save them, be ready."""
+        self._read[node] = dict(values)
+        if set(self._read) == set(FOUND):
+            self.found = check_found(self._read)
+            save(self.sidecar, self.found)
+            self.ready = True
+
+    def exit_actions(self) -> list[SetParameters]:
+        """Return the requests that set the loop back as found (none while unknown)."""
+        self._exiting = True
+        self._pending = [] if self.found is None else restore_actions(self.found)
+        return list(self._pending)
+
+    def answered(self, action: SetParameters, ok: bool, reason: str = '') -> bool:
+        """Take the answer to a restoring request; return whether all are answered.
+
+        When every request succeeded the loop is as found: at start the guard is then
+        :attr:`ready` (the sidecar stays, for this run's own way out); on the way out the
+        sidecar is deleted.
+        """
+        self._pending = [pending for pending in self._pending if pending is not action]
+        if not ok:
+            self.refusals.append(f'{action.node} refused {action.values}: {reason}')
+        if self._pending:
+            return False
+        if not self.refusals:
+            self.restored = self.ready = True
+            if self._exiting:
+                remove(self.sidecar)
+        return True
