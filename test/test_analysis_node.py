@@ -118,3 +118,48 @@ def test_online_node_stops_cleanly_on_ctrl_c(ros_graph):
     assert ros_graph.stop(process) == 0
     assert 'Traceback' not in process.output()
     assert 'RuntimeError' not in process.output()
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_a_trial_whose_samples_did_not_all_arrive_is_incomplete_not_judged(ros_graph, bag):
+    """As when the node starts after the experiment: never a verdict on samples it missed."""
+    messages = list(bag_messages(bag))
+    trials = [json.loads(m.data) for t, m in messages if t == '/trials']
+    trials = [t for t in trials if 'trial' in t]
+    first = trials[0]
+    period_ns = round(first['period'] * 1e9)
+    lost = range(first['start_ns'], first['start_ns'] + 81 * period_ns)
+
+    def stamp(msg):
+        return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+    node = ros_graph.start('analysis', params={'threshold': 0.02})
+    results = ros_graph.subscribe('trial_results', String, LATCHED)
+    publishers = {'/joint_states': ros_graph.publisher('joint_states', JointState, RELIABLE),
+                  '/joint_command': ros_graph.publisher('joint_command', JointState, RELIABLE),
+                  '/trials': ros_graph.publisher('trials', String, LATCHED)}
+    for topic in ('joint_states', 'joint_command', 'trials'):
+        ros_graph.wait_for_subscribers(topic)
+    for count, (topic, msg) in enumerate(messages):
+        if topic == '/joint_states' and stamp(msg) in lost:
+            continue
+        publishers[topic].publish(msg)
+        if topic == '/trials' and 'trial' in json.loads(msg.data):
+            wanted = len(results) + 1
+            ros_graph.spin_until(lambda n=wanted: len(results) >= n, timeout=60.0)
+        elif not count % 200:
+            ros_graph.spin_for(0.01)
+    got = {r['trial']: r for r in (json.loads(m.data) for m in results)}
+    assert first['verdict'] == 'settled'                     # the experiment's verdict
+    incomplete = got[first['trial']]
+    assert incomplete['verdict'] == 'incomplete' and incomplete['missing'] == 81
+    assert incomplete['verdict_recorded'] == 'settled'
+    assert incomplete['stable'] is None and incomplete['Cstar'] is None
+    for trial in trials[1:]:                                 # the others are judged
+        result = got[trial['trial']]
+        assert result['missing'] == 0 and result['verdict'] == trial['verdict']
+        assert result['Cstar'] == trial['Cstar']
+    ros_graph.spin_until(lambda: '81 response samples not received, not judged'
+                         in node.output(), timeout=10.0)
+    assert ros_graph.stop(node) == 0

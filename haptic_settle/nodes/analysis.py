@@ -5,7 +5,10 @@ Online (default): subscribes ``joint_states`` and ``joint_command`` (JointState)
 samples are in, it computes the trial's ``C*`` and its loop delay
 (:mod:`haptic_settle.analysis.measure`), publishes one JSON object on
 ``trial_results`` (std_msgs/String; reliable, transient local, depth 100) and logs one
-line.  The segmentation is the offline one (:class:`~haptic_settle.analysis.trials.
+line.  A trial some of whose response samples never arrived (e.g. the node started
+after the experiment, and the latched ``trials`` topic brings it trials it saw no samples
+of) is reported ``incomplete`` with the count, never judged.  The segmentation is the
+offline one (:class:`~haptic_settle.analysis.trials.
 TrialCutter`), fed from the subscriptions.
 
 Offline: with the ``bag`` parameter set it runs ``haptic-settle analyze`` on that bag
@@ -47,6 +50,9 @@ IDLE_FLUSH = 1.0
 #: ``spin()``, delivered none of this node's messages in our tests (``spin_once`` did), so
 #: the analysis, which needs no 1 kHz latency, uses the SingleThreadedExecutor.
 EXECUTOR = 'single'
+#: The ``verdict`` of a trial some of whose response samples did not arrive (the node
+#: started late, or lost them): reported with their count, never judged.
+INCOMPLETE = 'incomplete'
 
 
 class Analysis(Node):
@@ -101,19 +107,24 @@ class Analysis(Node):
 
     def _on_trial(self, data) -> None:
         m = measure_trial(data, self.threshold)
+        judged = not m.missing      # a trial is judged only on all of its samples
         result = {
             'trial': m.trial, 'K': m.stiffness, 'B': m.damping,
             'added_delay_ticks': m.added_delay_ticks, 'delay_ticks': m.delay_ticks,
-            'verdict': m.verdict, 'stable': m.stable,
-            'Cstar': m.cstar if math.isfinite(m.cstar) else None,
+            'verdict': m.verdict if judged else INCOMPLETE, 'verdict_recorded': m.verdict,
+            'stable': m.stable if judged else None,
+            'Cstar': m.cstar if judged and math.isfinite(m.cstar) else None,
             'Cstar_recorded': m.cstar_recorded, 'threshold': m.threshold,
             'missing': m.missing,
         }
-        cost = 'not settled' if result['Cstar'] is None else f'C* = {m.cstar:g}'
+        if not judged:
+            cost = f'{INCOMPLETE}: {m.missing} response samples not received, not judged'
+        else:
+            cost = 'not settled' if result['Cstar'] is None else f'C* = {m.cstar:g}'
         self.get_logger().info(
             f'trial {m.trial}: K = {m.stiffness:g} Nm/rad, B = {m.damping:g} Nms/rad, '
             f'd = {m.delay_ticks} ticks, {cost} (experiment: {m.cstar_recorded}, '
-            f'{m.verdict}){f", {m.missing} samples missing" if m.missing else ""}')
+            f'{m.verdict})')
         self.results.publish(String(data=json.dumps(result)))
 
     def run_offline(self) -> int:
