@@ -74,6 +74,7 @@ def test_online_results_one_per_trial(ros_graph, bag):
         assert result['delay_ticks'] == 2 and result['missing'] == 0
         assert result['Cstar'] == event['Cstar'] and result['verdict'] == event['verdict']
     assert any(r['stable'] for r in got.values()) and not all(r['stable'] for r in got.values())
+
     def logged():
         return [line for line in node.output().splitlines()
                 if 'trial ' in line and ('C* = ' in line or 'not settled' in line)]

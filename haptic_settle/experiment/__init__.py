@@ -14,4 +14,6 @@
 - :mod:`.parameters`: the experiment node's parameters, and the schedule, settings and
   parking gains made from them.
 - :mod:`.resume`: continuing a bag after its last finished trial.
+- :mod:`.restore`: the loop values found at start, kept next to the bag and put back on
+  every way out.
 """

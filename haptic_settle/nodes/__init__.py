@@ -8,6 +8,8 @@
 - :mod:`.runtime`: the one way every node process (and the demo) spins and stops.
 - :mod:`.common`: QoS profiles, stamps, executor choice, parameter declaration.
 - :mod:`.cdr`: stamps and joint values read from serialized messages.
+- :mod:`.help`: ``--help`` of every node: the usage and the parameters it declares.
+- :mod:`.loop_keeper`: the experiment leaves the loop as it found it (parameter services).
 
 Each node is a console script and also constructible in-process, so several can share
 one executor (``haptic-settle bringup --layout single``), as composition would.  Every

@@ -41,11 +41,10 @@ import time
 from pathlib import Path
 
 from rcl_interfaces.msg import ParameterDescriptor
-from rcl_interfaces.srv import GetParameters
 from rcl_interfaces.srv import SetParameters as SetParametersService
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
@@ -54,11 +53,12 @@ from std_msgs.msg import Float64, String
 
 from haptic_settle.experiment.actions import DELAY, DRIVER, WALL, Excite, SetParameters
 from haptic_settle.experiment.parameters import PARAMETERS, make_runner
-from haptic_settle.experiment.restore import LoopGuard, describe, sidecar_path
+from haptic_settle.experiment.restore import sidecar_path
 from haptic_settle.experiment.resume import open_bag
 from haptic_settle.experiment.session import Session
 from haptic_settle.nodes import cdr
 from haptic_settle.nodes.common import STATUS_QOS, declare
+from haptic_settle.nodes.loop_keeper import LoopKeeper, set_request
 from haptic_settle.nodes.runtime import run
 
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100000,
@@ -72,8 +72,6 @@ EXCITATION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 NODES = {WALL: 'wall_node', DELAY: 'delay_node', DRIVER: 'driver_node'}
 EXCITATION_REFRESH_S = 0.25
 """The excitation in force, if not 0, is re-sent this often (s of wall time)."""
-EXIT_TIMEOUT_S = 5.0
-"""On the way out, the loop nodes have this long (at most) to confirm the restore (s)."""
 
 
 class Experiment(Node):
@@ -87,11 +85,10 @@ class Experiment(Node):
         self._parameter_clients = {
             target: self.create_client(SetParametersService, f'{p[name]}/set_parameters')
             for target, name in NODES.items()}
-        self._get_clients = {target: self.create_client(GetParameters,
-                                                        f'{p[NODES[target]]}/get_parameters')
-                             for target in (WALL, DELAY)}
         path = Path(p['bag'])
-        self.guard = LoopGuard(sidecar_path(path))
+        self.keeper = LoopKeeper(self, self._parameter_clients,
+                                 {target: p[name] for target, name in NODES.items()},
+                                 sidecar_path(path), p['service_timeout'], self._fail)
         opened = open_bag(path, p['resume'], runner, self.get_fully_qualified_name(), p)
         log = self.get_logger()
         log.info(f'recording to {path}' if opened.replayed is None else
@@ -100,7 +97,6 @@ class Experiment(Node):
         self.session = Session(runner, opened, log.info, log.warning)
         self._calls = {}
         self._excitation = 0.0
-        self._guard_since = None
         self.failure = None
         """Why the run could not start (the loop could not be read or restored)."""
         self.finished = Future()
@@ -146,13 +142,11 @@ class Experiment(Node):
     def _housekeeping(self):
         """Start once the services answer; time out unanswered parameter calls."""
         if self.session.started is not True:
-            clients = [*self._parameter_clients.values(), *self._get_clients.values()]
-            if self.failure is not None or not all(c.service_is_ready() for c in clients):
-                return
-            if not self.guard.ready:
-                self._guard_loop()
-            elif (self._excitation_pub.get_subscription_count() > 0
-                  and self.session.ready):
+            ready = all(c.service_is_ready() for c in self._parameter_clients.values())
+            if (self.failure is None and ready and self.keeper.services_ready
+                    and self.keeper.prepare()
+                    and self._excitation_pub.get_subscription_count() > 0
+                    and self.session.ready):
                 self._execute(self.session.start())
             return
         timeout = self.config['service_timeout']
@@ -179,10 +173,7 @@ class Experiment(Node):
             self.finished.set_result(True)
 
     def _set_parameters(self, action):
-        request = SetParametersService.Request(parameters=[
-            Parameter(name, value=value).to_parameter_msg()
-            for name, value in action.values.items()])
-        future = self._parameter_clients[action.node].call_async(request)
+        future = self._parameter_clients[action.node].call_async(set_request(action.values))
         self._calls[action] = (future, time.monotonic())
         future.add_done_callback(lambda f, a=action: self._answered(a, f))
 
@@ -191,59 +182,6 @@ class Experiment(Node):
             return
         refused = [r.reason for r in future.result().results if not r.successful]
         self._execute(self.runner.on_parameters(action, not refused, '; '.join(refused)))
-
-    def _guard_loop(self):
-        """Before the first trial: restore what an earlier run left, or read the loop."""
-        timeout = self.config['service_timeout']
-        if self._guard_since is None:
-            self._guard_since = time.monotonic()
-            steps = self.guard.begin()
-            if isinstance(steps, dict):
-                for node, names in steps.items():
-                    future = self._get_clients[node].call_async(
-                        GetParameters.Request(names=names))
-                    future.add_done_callback(lambda f, n=node, k=names: self._read(n, k, f))
-                return
-            self.get_logger().warning(f'{self.guard.sidecar} says an earlier experiment did '
-                                      f'not restore the loop: restoring '
-                                      f'{describe(self.guard.found)} first')
-            self._excitation_pub.publish(Float64(data=0.0))
-            for action in steps:
-                self._restore(action, self._restored_at_start)
-        elif time.monotonic() - self._guard_since > timeout:
-            self._fail(f'the loop nodes did not answer within {timeout} s')
-
-    def _read(self, node, names, future):
-        values = [parameter_value_to_python(v) for v in future.result().values]
-        try:
-            self.guard.read(node, dict(zip(names, values, strict=True)))
-        except (ValueError, OSError) as error:
-            self._fail(f'cannot keep the loop values found: {error}')
-            return
-        if self.guard.ready:
-            self.get_logger().info(f'loop values found: {describe(self.guard.found)} (restored on '
-                                   f'every way out; kept in {self.guard.sidecar})')
-
-    def _restored_at_start(self, all_answered):
-        if all_answered and self.guard.refusals:
-            self._fail('; '.join(self.guard.refusals))
-
-    def _fail(self, why):
-        self.failure = why
-        self.get_logger().error(f'not started: {why}')
-        if not self.finished.done():
-            self.finished.set_result(False)
-
-    def _restore(self, action, then):
-        """Send a restoring request; ``then(all_answered)`` after the guard took the answer."""
-        request = SetParametersService.Request(parameters=[
-            Parameter(name, value=value).to_parameter_msg()
-            for name, value in action.values.items()])
-
-        def answered(future):
-            refused = [r.reason for r in future.result().results if not r.successful]
-            then(self.guard.answered(action, not refused, '; '.join(refused)))
-        self._parameter_clients[action.node].call_async(request).add_done_callback(answered)
 
     def _refresh_excitation(self):
         if self._excitation:
@@ -255,21 +193,15 @@ class Experiment(Node):
             self.destroy_subscription(subscription)
         self._excitation = 0.0
         self._excitation_pub.publish(Float64(data=0.0))
-        actions = self.guard.exit_actions()
-        done = Future()
-        for action in actions:
-            self._restore(action, lambda all_answered: all_answered and done.set_result(1))
-        deadline = time.monotonic() + min(EXIT_TIMEOUT_S, self.config['service_timeout'])
-        while actions and not done.done() and time.monotonic() < deadline:
-            self.executor.spin_until_future_complete(done, timeout_sec=0.1)
+        self.keeper.restore()
         self._excitation_pub.wait_for_all_acked(Duration(seconds=1.0))
-        log = self.get_logger()
-        if self.guard.restored:
-            log.info(f'loop restored as found: {describe(self.guard.found)}')
-        elif actions:
-            log.error(f'loop NOT restored ({"; ".join(self.guard.refusals) or "no answer"}): '
-                      f'the next start restores {self.guard.sidecar}')
         self.session.close()
+
+    def _fail(self, why):
+        self.failure = why
+        self.get_logger().error(f'not started: {why}')
+        if not self.finished.done():
+            self.finished.set_result(False)
 
 
 def main(args=None):

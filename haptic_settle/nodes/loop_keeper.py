@@ -1,0 +1,119 @@
+"""The experiment node's ROS side of leaving the loop as found (docs/CONTRACT.md).
+
+:class:`LoopKeeper` runs a :class:`~haptic_settle.experiment.restore.LoopGuard` over the
+loop nodes' parameter services: before the first trial it reads the values found
+(GetParameters) or restores those an earlier run left in the sidecar (SetParameters);
+on the way out it restores them, spinning the node's executor until both nodes answered
+or ``EXIT_TIMEOUT_S`` passed.
+"""
+
+import time
+
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.task import Future
+
+from haptic_settle.experiment.restore import FOUND, LoopGuard, describe
+
+EXIT_TIMEOUT_S = 5.0
+"""On the way out, the loop nodes have this long (at most) to confirm the restore (s)."""
+
+
+def set_request(values):
+    """Return the SetParameters request of ``{name: value}``."""
+    return SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()
+                                             for name, value in values.items()])
+
+
+class LoopKeeper:
+    """Read or restore the loop before the first trial; restore it on the way out.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The experiment node (its logger, clients and executor).
+    set_clients : dict
+        SetParameters clients by loop node (:data:`~haptic_settle.experiment.actions.WALL`,
+        ...), shared with the trials.
+    names : dict
+        The loop nodes' ROS names by loop node.
+    sidecar : Path
+        :func:`~haptic_settle.experiment.restore.sidecar_path` of the bag.
+    timeout : float
+        Seconds the loop nodes have to answer at start.
+    fail : callable
+        ``fail(why)``: the run cannot start.
+    """
+
+    def __init__(self, node, set_clients, names, sidecar, timeout, fail):
+        self.guard = LoopGuard(sidecar)
+        self._node, self._set, self._timeout, self._fail = node, set_clients, timeout, fail
+        self._get = {target: node.create_client(GetParameters, f'{names[target]}/get_parameters')
+                     for target in FOUND}
+        self._since = None
+
+    @property
+    def services_ready(self) -> bool:
+        """Whether the loop nodes' GetParameters services answer."""
+        return all(client.service_is_ready() for client in self._get.values())
+
+    def prepare(self) -> bool:
+        """Call periodically until the trials may start; return whether they may."""
+        guard, log = self.guard, self._node.get_logger()
+        if guard.ready:
+            return True
+        if self._since is None:
+            self._since = time.monotonic()
+            steps = guard.begin()
+            if isinstance(steps, dict):
+                for target, names in steps.items():
+                    future = self._get[target].call_async(GetParameters.Request(names=names))
+                    future.add_done_callback(lambda f, t=target, k=names: self._read(t, k, f))
+                return False
+            log.warning(f'{guard.sidecar} says an earlier experiment did not restore the '
+                        f'loop: restoring {describe(guard.found)} first')
+            for action in steps:
+                self._restore(action, self._restored_at_start)
+        elif time.monotonic() - self._since > self._timeout:
+            self._fail(f'the loop nodes did not answer within {self._timeout} s')
+        return False
+
+    def _read(self, target, names, future):
+        values = [parameter_value_to_python(v) for v in future.result().values]
+        try:
+            self.guard.read(target, dict(zip(names, values, strict=True)))
+        except (ValueError, OSError) as error:
+            self._fail(f'cannot keep the loop values found: {error}')
+            return
+        if self.guard.ready:
+            self._node.get_logger().info(
+                f'loop values found: {describe(self.guard.found)} (restored on every way '
+                f'out; kept in {self.guard.sidecar})')
+
+    def _restored_at_start(self, all_answered):
+        if all_answered and self.guard.refusals:
+            self._fail('; '.join(self.guard.refusals))
+
+    def _restore(self, action, then):
+        """Send a restoring request; ``then(all_answered)`` after the guard took the answer."""
+        def answered(future):
+            refused = [r.reason for r in future.result().results if not r.successful]
+            then(self.guard.answered(action, not refused, '; '.join(refused)))
+        self._set[action.node].call_async(set_request(action.values)).add_done_callback(
+            answered)
+
+    def restore(self) -> None:
+        """Set the loop back as found, waiting for the answers (the way out; logged)."""
+        actions = self.guard.exit_actions()
+        done = Future()
+        for action in actions:
+            self._restore(action, lambda all_answered: all_answered and done.set_result(1))
+        deadline = time.monotonic() + min(EXIT_TIMEOUT_S, self._timeout)
+        while actions and not done.done() and time.monotonic() < deadline:
+            self._node.executor.spin_until_future_complete(done, timeout_sec=0.1)
+        log = self._node.get_logger()
+        if self.guard.restored:
+            log.info(f'loop restored as found: {describe(self.guard.found)}')
+        elif actions:
+            log.error(f'loop NOT restored ({"; ".join(self.guard.refusals) or "no answer"}): '
+                      f'the next start restores {self.guard.sidecar}')
