@@ -19,6 +19,15 @@ docs/CONTRACT.md, The trials topic), logging progress.  The bag starts with a
 SIGTERM or SIGKILL leaves a readable bag of every finished trial, which
 ``resume:=true`` continues.
 
+Leaving the loop as found (:mod:`haptic_settle.experiment.restore`, docs/CONTRACT.md):
+before the first trial the node reads the wall's ``stiffness``, ``damping``,
+``setpoint`` and the delay node's ``delay_ticks`` (GetParameters) into
+``<bag>.restore.json``; on every way out (done, SIGINT, SIGTERM, an error) it publishes
+the excitation 0 and sets those values back, then deletes the file.  A file left by a
+killed experiment is restored first at the next start.  While a step is applied the
+excitation in force is re-sent every ``EXCITATION_REFRESH_S`` (the wall zeroes one not
+re-sent within its ``excitation_timeout``).
+
 Parameters (:data:`haptic_settle.experiment.parameters.PARAMETERS`) follow the rule of
 every node of this package: a parameter is *live* when changing it mid-run has a
 defined effect that the node applies at once; every other one is declared read-only,
@@ -34,6 +43,7 @@ from pathlib import Path
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import SetParameters as SetParametersService
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -44,10 +54,12 @@ from std_msgs.msg import Float64, String
 
 from haptic_settle.experiment.actions import DELAY, DRIVER, WALL, Excite, SetParameters
 from haptic_settle.experiment.parameters import PARAMETERS, make_runner
+from haptic_settle.experiment.restore import sidecar_path
 from haptic_settle.experiment.resume import open_bag
 from haptic_settle.experiment.session import Session
 from haptic_settle.nodes import cdr
 from haptic_settle.nodes.common import STATUS_QOS, declare
+from haptic_settle.nodes.loop_keeper import LoopKeeper, set_request
 from haptic_settle.nodes.runtime import run
 
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100000,
@@ -61,6 +73,8 @@ EXCITATION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 NODES = {WALL: 'wall_node', DELAY: 'delay_node', DRIVER: 'driver_node'}
 TOPICS = ('joint_states', 'joint_command', 'trials')
 """The topics of the run (relative names) whose graph names the ``config`` record holds."""
+EXCITATION_REFRESH_S = 0.25
+"""The excitation in force, if not 0, is re-sent this often (s of wall time)."""
 
 
 class Experiment(Node):
@@ -71,7 +85,13 @@ class Experiment(Node):
         super().__init__(node_name, **kwargs)
         self.config = p = {spec.name: self._declare(spec) for spec in PARAMETERS}
         self.runner = runner = make_runner(p)
+        self._parameter_clients = {
+            target: self.create_client(SetParametersService, f'{p[name]}/set_parameters')
+            for target, name in NODES.items()}
         path = Path(p['bag'])
+        self.keeper = LoopKeeper(self, self._parameter_clients,
+                                 {target: p[name] for target, name in NODES.items()},
+                                 sidecar_path(path), p['service_timeout'], self._fail)
         topics = {name: self.resolve_topic_name(name) for name in TOPICS}
         opened = open_bag(path, p['resume'], runner, self.get_fully_qualified_name(), p, topics)
         log = self.get_logger()
@@ -79,11 +99,10 @@ class Experiment(Node):
                  f'resuming {path}: {opened.replayed} trials done, going on with trial '
                  f'{opened.replayed}')
         self.session = Session(runner, opened, log.info, log.warning)
-        self._parameter_clients = {
-            target: self.create_client(SetParametersService, f'{p[name]}/set_parameters')
-            for target, name in NODES.items()}
         self._calls = {}
         self._excitation = 0.0
+        self.failure = None
+        """Why the run could not start (the loop could not be read or restored)."""
         self.finished = Future()
         self._excitation_pub = self.create_publisher(Float64, 'excitation', EXCITATION_QOS)
         self._trials_pub = self.create_publisher(String, 'trials', STATUS_QOS)
@@ -96,9 +115,12 @@ class Experiment(Node):
         if p['record_delayed_states']:
             subscriptions.append((JointState, 'delayed_joint_states', self._on_delayed,
                                   RECORD_QOS))
-        for kind, topic, callback, qos in subscriptions:
-            self.create_subscription(kind, topic, callback, qos, raw=True)
+        self._recording = [  # none is taken once the bag is closed
+            self.create_subscription(kind, topic, lambda raw, take=callback: None
+                                     if self.session.closed else take(raw), qos, raw=True)
+            for kind, topic, callback, qos in subscriptions]
         self.create_timer(0.05, self._housekeeping)
+        self.create_timer(EXCITATION_REFRESH_S, self._refresh_excitation)
 
     def _declare(self, spec):
         """Declare one parameter, read-only (see the module docstring); return its value."""
@@ -133,7 +155,9 @@ class Experiment(Node):
     def _housekeeping(self):
         """Start once the services answer; time out unanswered parameter calls."""
         if self.session.started is not True:
-            if (all(c.service_is_ready() for c in self._parameter_clients.values())
+            ready = all(c.service_is_ready() for c in self._parameter_clients.values())
+            if (self.failure is None and ready and self.keeper.services_ready
+                    and self.keeper.prepare()
                     and self._excitation_pub.get_subscription_count() > 0
                     and self.session.ready):
                 self._execute(self.session.start())
@@ -162,10 +186,7 @@ class Experiment(Node):
             self.finished.set_result(True)
 
     def _set_parameters(self, action):
-        request = SetParametersService.Request(parameters=[
-            Parameter(name, value=value).to_parameter_msg()
-            for name, value in action.values.items()])
-        future = self._parameter_clients[action.node].call_async(request)
+        future = self._parameter_clients[action.node].call_async(set_request(action.values))
         self._calls[action] = (future, time.monotonic())
         future.add_done_callback(lambda f, a=action: self._answered(a, f))
 
@@ -175,11 +196,25 @@ class Experiment(Node):
         refused = [r.reason for r in future.result().results if not r.successful]
         self._execute(self.runner.on_parameters(action, not refused, '; '.join(refused)))
 
-    def close(self):
-        """Remove the excitation and close the bag (also after an interruption)."""
+    def _refresh_excitation(self):
         if self._excitation:
-            self._excitation_pub.publish(Float64(data=0.0))
+            self._excitation_pub.publish(Float64(data=float(self._excitation)))
+
+    def close(self):
+        """Remove the excitation, restore the loop as found, close the bag (every way out)."""
+        for subscription in self._recording:
+            self.destroy_subscription(subscription)
+        self._excitation = 0.0
+        self._excitation_pub.publish(Float64(data=0.0))
+        self.keeper.restore()
+        self._excitation_pub.wait_for_all_acked(Duration(seconds=1.0))
         self.session.close()
+
+    def _fail(self, why):
+        self.failure = why
+        self.get_logger().error(f'not started: {why}')
+        if not self.finished.done():
+            self.finished.set_result(False)
 
 
 def main(args=None):
@@ -187,10 +222,12 @@ def main(args=None):
     def experiment(runtime):
         node = runtime.add(Experiment, on_exit=Experiment.close)
         code = runtime.spin(node.finished, stay=not node.config['exit_when_done'])
+        if node.failure:
+            return 1
         if node.finished.done():
             node.finished.result()  # raises why the run could not go on (one line, exit 2)
         return code
-    return run(experiment, args, prog='experiment')
+    return run(experiment, args, prog='experiment', nodes=[Experiment])
 
 
 if __name__ == '__main__':
