@@ -8,8 +8,11 @@ leaves a zero opcode where an interrupted checkpoint stopped.
 
 import io
 import struct
+import zlib
+from dataclasses import dataclass, field
 from functools import lru_cache
 
+from rosbags.rosbag2.storage_mcap import decompress
 from rosbags.typesys import Stores, get_typestore
 
 MAGIC = b'\x89MCAP0\r\n'
@@ -68,3 +71,99 @@ def has_footer(bio) -> bool:
         return False
     bio.seek(-len(MAGIC), io.SEEK_END)
     return bio.read(len(MAGIC)) == MAGIC
+
+
+@dataclass
+class Integrity:
+    """What the CRC32s of an MCAP file say (MCAP specification: a CRC of 0 is not computed).
+
+    ``bad_chunks`` maps the offset of each chunk record that fails its
+    ``uncompressed_crc`` (or does not decompress) to why; ``data_crc`` and
+    ``summary_crc`` are True (matches), False (does not) or None (not written, or not
+    reached); ``broken_at`` is the offset of a record that runs past the file or an
+    interrupted write, before the data end.
+    """
+
+    bad_chunks: dict[int, str] = field(default_factory=dict)
+    data_crc: bool | None = None
+    summary_crc: bool | None = None
+    broken_at: int | None = None
+
+    @property
+    def damaged(self) -> bool:
+        """Some CRC failed: the index or some chunks cannot be trusted."""
+        return bool(self.bad_chunks) or self.data_crc is False or self.summary_crc is False
+
+
+def check_integrity(bio, size: int) -> Integrity:
+    """Walk the data records of an MCAP file and check every CRC32 that was written.
+
+    One sequential read of the file: the data section's CRC (Data End), each chunk's
+    ``uncompressed_crc`` (the chunk is decompressed only when it has one) and the
+    summary's CRC (Footer).
+
+    Parameters
+    ----------
+    bio : binary file
+        The MCAP file, seekable, magic already checked.
+    size : int
+        Length of the file, bytes.
+
+    Returns
+    -------
+    Integrity
+        The result of every check.
+    """
+    result = Integrity()
+    bio.seek(0)
+    crc = zlib.crc32(bio.read(len(MAGIC)))
+    position = len(MAGIC)
+    while True:
+        head = bio.read(_RECORD_HEADER.size)
+        if len(head) < _RECORD_HEADER.size:
+            result.broken_at = position
+            break
+        opcode, length = _RECORD_HEADER.unpack(head)
+        if opcode == 0x00 or position + _RECORD_HEADER.size + length > size:
+            result.broken_at = position
+            break
+        body = bio.read(length)
+        if opcode == 0x0F:
+            written = struct.unpack_from('<I', body)[0] if length >= 4 else 0
+            result.data_crc = None if not written else written == crc
+            break
+        if opcode == 0x06:
+            why = _chunk_problem(body)
+            if why:
+                result.bad_chunks[position] = why
+        crc = zlib.crc32(body, zlib.crc32(head, crc))
+        position += _RECORD_HEADER.size + length
+    if has_footer(bio):
+        bio.seek(size - FOOTER_BYTES)
+        footer = bio.read(FOOTER_BYTES)
+        summary_start, _, written = struct.unpack_from('<QQI', footer, _RECORD_HEADER.size)
+        if written and 0 < summary_start < size - FOOTER_BYTES:
+            bio.seek(summary_start)
+            summary = bio.read(size - len(MAGIC) - 4 - summary_start)
+            result.summary_crc = zlib.crc32(summary) == written
+        elif written:
+            result.summary_crc = False
+    return result
+
+
+def _chunk_problem(body: bytes) -> str:
+    """Why a chunk record's body fails its CRC (empty when it passes or has none)."""
+    try:
+        _, _, uncompressed_size, crc = struct.unpack_from('<QQQI', body)
+        if not crc:
+            return ''
+        (name_length,) = struct.unpack_from('<I', body, 28)
+        compression = body[32:32 + name_length].decode()
+        (compressed_size,) = struct.unpack_from('<Q', body, 32 + name_length)
+        start = 40 + name_length
+        if start + compressed_size > len(body):
+            return 'its data runs past the record'
+        decompress(body[start:start + compressed_size], compression, uncompressed_size, crc)
+    except Exception as error:  # struct, unicode, zstd and rosbags' own errors
+        return ' '.join(str(error).split()) or type(error).__name__
+    return ''

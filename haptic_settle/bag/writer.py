@@ -24,7 +24,9 @@ MCAP file that then atomically replaces the old one, and recording continues in 
 import json
 import os
 import shutil
+import struct
 import time
+import zlib
 from collections.abc import Mapping
 from io import BytesIO
 from pathlib import Path
@@ -33,7 +35,7 @@ from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2.storage_mcap import McapWriter
 
-from haptic_settle.bag.mcap import BagError, jazzy_typestore
+from haptic_settle.bag.mcap import FOOTER_BYTES, BagError, jazzy_typestore
 from haptic_settle.bag.recovery import mcap_path, readable_messages
 
 TYPESTORE = jazzy_typestore()
@@ -56,16 +58,25 @@ TRIALS_TOPIC = '/trials'
 METADATA_INTERVAL = 2.0
 
 
+_RECORD = struct.Struct('<BQ')
+#: Offset of ``uncompressed_crc`` in a chunk record (opcode, length, 3 x uint64).
+_CHUNK_CRC = _RECORD.size + 24
+
+
 class _FileTail:
     """The bytes that will extend an MCAP file at ``offset``, kept in memory.
 
     It is the ``bio`` that ``rosbags``' :class:`McapWriter` writes its chunks and its
-    summary to: ``tell()`` is the position in the file, ``close()`` writes the block.
+    summary to: ``tell()`` is the position in the file, ``close()`` fills in the
+    data-end and footer CRCs and writes the block.  ``crc`` is the CRC32 of the file's
+    bytes before ``offset`` (MCAP specification, Data End: the data section's CRC
+    runs from the magic on).
     """
 
-    def __init__(self, fd: int, offset: int):
+    def __init__(self, fd: int, offset: int, crc: int):
         self.fd = fd
         self.offset = offset
+        self.crc = crc
         self.block = BytesIO()
 
     def write(self, data) -> int:
@@ -74,11 +85,36 @@ class _FileTail:
     def tell(self) -> int:
         return self.offset + self.block.tell()
 
+    def crc_to(self, offset: int) -> int:
+        """Return the CRC32 of the file's bytes before ``offset`` (>= ``self.offset``)."""
+        with self.block.getbuffer() as block:
+            return zlib.crc32(block[:offset - self.offset], self.crc)
+
+    def _seal(self, block: memoryview) -> None:
+        """Fill in the data section CRC (Data End) and the summary CRC (Footer)."""
+        position = 0
+        while position < len(block):
+            opcode, length = _RECORD.unpack_from(block, position)
+            if opcode == 0x0F:
+                struct.pack_into('<I', block, position + _RECORD.size,
+                                 zlib.crc32(block[:position], self.crc))
+                break
+            position += _RECORD.size + length
+        footer = len(block) - FOOTER_BYTES
+        if position >= len(block) or block[footer] != 0x02:
+            return
+        summary_start = struct.unpack_from('<Q', block, footer + _RECORD.size)[0]
+        if summary_start:
+            crc_field = footer + _RECORD.size + 16
+            struct.pack_into('<I', block, crc_field,
+                             zlib.crc32(block[summary_start - self.offset:crc_field]))
+
     def close(self) -> None:
         """Write the block over the old summary: opcode 0 first, the rest, the opcode."""
         block = self.block.getbuffer()
         if not block:
             return
+        self._seal(block)
         os.pwrite(self.fd, b'\x00', self.offset)
         done = 1
         while done < len(block):
@@ -101,14 +137,23 @@ class _CheckpointMcapWriter(McapWriter):
         self.fd = os.dup(self.bio.fileno())
         data_end = self.bio.tell()
         self.bio.close()
-        self.bio = _FileTail(self.fd, data_end)
+        self.bio = _FileTail(self.fd, data_end, zlib.crc32(self.path.read_bytes()[:data_end]))
+
+    def close_chunk(self) -> None:
+        """Write the pending chunk with its ``uncompressed_crc`` (MCAP specification, Chunk)."""
+        crc = zlib.crc32(self.chunk.bio.getbuffer())
+        start = self.bio.tell() - self.bio.offset
+        super().close_chunk()
+        with self.bio.block.getbuffer() as block:
+            struct.pack_into('<I', block, start + _CHUNK_CRC, crc)
 
     def close(self, version: int, metadata: str) -> None:
         if self.chunk.bio.tell():
             self.close_chunk()
         data_end = self.bio.tell()
+        tail = self.bio
         super().close(version, metadata)
-        self.bio = _FileTail(self.fd, data_end)
+        self.bio = _FileTail(self.fd, data_end, tail.crc_to(data_end))
         self.version, self.metadata = version, metadata
 
     def release(self) -> None:
