@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Protocol
 
 from rosbags.highlevel import AnyReader, AnyReaderError
 
-from haptic_settle.bag.mcap import BagError, jazzy_typestore
+from haptic_settle.bag.mcap import MAGIC, BagError, Integrity, check_integrity, jazzy_typestore
 from haptic_settle.bag.recovery import has_footer, scan_view
 
 if TYPE_CHECKING:
@@ -55,6 +55,8 @@ TOPICS = {
 REQUIRED = ('joint_states', 'trials')
 
 _PROGRESS_EVERY = 1 << 14
+#: Corrupt chunks named one by one in the problems; the rest are counted.
+_LISTED = 5
 
 
 class MessageSink(Protocol):
@@ -120,10 +122,13 @@ def _open_reader(path: Path, report: StreamReport, stack: ExitStack) -> tuple[An
     elif path.is_dir():
         report.problems.append(
             f'no metadata.yaml (the recording was not closed): read {storage.name} directly')
+    integrity = _integrity(storage, report) if storage.suffix == '.mcap' else None
     if storage.suffix == '.mcap' and not has_footer(storage):
         report.problems.append(f'{storage.name} is truncated (no MCAP footer): '
                                'read its complete records')
-        candidates = [(scan_view(storage), True, '')]
+        candidates = [(scan_view(storage, integrity.bad_chunks if integrity else ()), True, '')]
+    elif integrity is not None and (integrity.damaged or integrity.broken_at is not None):
+        candidates = [(scan_view(storage, integrity.bad_chunks), True, '')]
     else:
         candidates.append((storage, False, f'read {storage.name} directly'))
         if storage.suffix == '.mcap':
@@ -141,6 +146,33 @@ def _open_reader(path: Path, report: StreamReport, stack: ExitStack) -> tuple[An
             report.problems.append(f'bag not readable as it is ({errors[0]}): {note}')
         return reader, scan
     raise BagError(f'{path}: not a readable bag ({errors[0]}), nothing to analyze')
+
+
+def _integrity(storage: Path, report: StreamReport) -> Integrity | None:
+    """Check the CRC32s of an MCAP file; one problem per failed check (None: not MCAP)."""
+    size = storage.stat().st_size
+    with storage.open('rb') as bio:
+        if bio.read(len(MAGIC)) != MAGIC:
+            return None
+        integrity = check_integrity(bio, size)
+        footer = has_footer(storage)
+    name = storage.name
+    for offset, why in list(integrity.bad_chunks.items())[:_LISTED]:
+        report.problems.append(f'{name}: the chunk at byte {offset} fails its CRC ({why}): '
+                               'its messages are left out')
+    if len(integrity.bad_chunks) > _LISTED:
+        report.problems.append(f'{name}: {len(integrity.bad_chunks) - _LISTED} more chunks '
+                               'fail their CRC and are left out')
+    if integrity.broken_at is not None and footer:
+        report.problems.append(f'{name}: damaged record at byte {integrity.broken_at}: read the '
+                               'records before it, without the index')
+    elif integrity.data_crc is False and not integrity.bad_chunks:
+        report.problems.append(f'{name}: the data section fails its CRC (a damaged record '
+                               'outside the chunks): read its records without the index')
+    if integrity.summary_crc is False:
+        report.problems.append(f'{name}: the summary fails its CRC: read the records without '
+                               'the index')
+    return integrity
 
 
 def _one_line(error: BaseException) -> str:

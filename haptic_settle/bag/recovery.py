@@ -23,27 +23,35 @@ from haptic_settle.bag.mcap import has_footer as _ends_with_footer
 
 # Footer record (op 0x02) with summary_start = summary_offset_start = crc = 0, then magic.
 EMPTY_FOOTER = b'\x02' + struct.pack('<QQQI', 20, 0, 0, 0) + MAGIC
+#: An opcode of the range reserved for user records (MCAP specification): readers skip it.
+MASK_OPCODE = 0x80
 
 
 class McapView(type(Path())):
     """Path of a truncated MCAP file that opens as the readable part plus an empty footer."""
 
     cut: int = 0
+    masked: frozenset[int] = frozenset()
 
     def open(self, mode='r', buffering=-1, encoding=None, errors=None, newline=None):
         """Open the view (binary read only, the only way rosbags opens storage files)."""
         if mode != 'rb':
             raise OSError(f'{self} is a read-only view')
-        return io.BufferedReader(TruncatedMcap(Path(self), self.cut))
+        return io.BufferedReader(TruncatedMcap(Path(self), self.cut, self.masked))
 
 
 class TruncatedMcap(io.RawIOBase):
-    """Bytes ``[0, cut)`` of an MCAP file followed by :data:`EMPTY_FOOTER`."""
+    """Bytes ``[0, cut)`` of an MCAP file followed by :data:`EMPTY_FOOTER`.
 
-    def __init__(self, path: Path, cut: int) -> None:
+    The opcode of each record at an offset in ``masked`` (a corrupt chunk) reads as
+    :data:`MASK_OPCODE`, a record type that readers skip.
+    """
+
+    def __init__(self, path: Path, cut: int, masked: frozenset[int] = frozenset()) -> None:
         super().__init__()
         self._file = path.open('rb')
         self._cut = cut
+        self._masked = masked
         self._size = cut + len(EMPTY_FOOTER)
         self._position = 0
 
@@ -71,6 +79,9 @@ class TruncatedMcap(io.RawIOBase):
         if self._position < self._cut:
             self._file.seek(self._position)
             count = self._file.readinto(view[:min(len(view), self._cut - self._position)])
+            for offset in self._masked:
+                if self._position <= offset < self._position + count:
+                    view[offset - self._position] = MASK_OPCODE
         else:
             tail = EMPTY_FOOTER[self._position - self._cut:][:len(view)]
             count = len(tail)
@@ -99,10 +110,14 @@ def has_footer(path: Path) -> bool:
         return _ends_with_footer(bio)
 
 
-def scan_view(mcap: Path) -> McapView:
-    """Return a view of the complete records of ``mcap`` followed by an empty footer."""
+def scan_view(mcap: Path, masked=()) -> McapView:
+    """Return a view of the complete records of ``mcap`` followed by an empty footer.
+
+    The records at the offsets ``masked`` (corrupt chunks) are skipped by readers.
+    """
     view = McapView(mcap)
     view.cut = _records_end(mcap)
+    view.masked = frozenset(masked)
     return view
 
 
