@@ -32,6 +32,8 @@ __all__ = ['DEFAULT_THRESHOLD', 'analyze_bag']
 
 #: Settling band when neither the caller nor the bag gives one (2 %, Sect. IV).
 DEFAULT_THRESHOLD = 0.02
+#: Trials left out that are named one by one in the problems.
+_LISTED = 10
 
 
 def _trial_dict(m: TrialMeasurement, theory_cost: float) -> dict:
@@ -112,7 +114,7 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
     read = _read_trials(path, threshold, topics=topics, joint=joint, progress=progress)
     problems = _problems(read)
     if not read.measurements:
-        what = '; '.join(problems) or 'no trial events'
+        what = '; '.join(problems + _events_seen(read.cutter))
         raise BagError(f'{path}: no complete trial to analyze ({what})')
     if problems:
         problems.append(f'analyzed the {len(read.measurements)} complete trials')
@@ -174,11 +176,26 @@ def _problems(read: _Read) -> list[str]:
     if gaps := [m for m in read.measurements if m.missing]:
         problems.append(f'{len(gaps)} trials miss {sum(m.missing for m in gaps)} samples of '
                         'their response; a missing sample counts as outside the band')
+    for number, why in cutter.skipped[:_LISTED]:
+        problems.append(f'trial {number} left out: {why}')
+    if len(cutter.skipped) > _LISTED:
+        problems.append(f'{len(cutter.skipped) - _LISTED} more trials left out (trials '
+                        f'{[n for n, _ in cutter.skipped[_LISTED:]][:10]})')
     if cutter.bad_events:
         problems.append(f'{cutter.bad_events} unreadable trial events skipped')
     if cutter.dropped_samples:
         problems.append(f'{cutter.dropped_samples} samples outside any trial window dropped')
     return problems
+
+
+def _events_seen(cutter: TrialCutter) -> list[str]:
+    """Say what the trials topic held when no trial could be analyzed."""
+    verdicts = Counter(str(e.get('verdict')) for e in cutter.without_response)
+    seen = [f'{count} {verdict} trials without a response' for verdict, count in
+            sorted(verdicts.items())]
+    if cutter.notes:
+        seen.append(f'{len(cutter.notes)} schedule reports')
+    return seen or ['no trial events' + ('' if cutter.config else ' and no config event')]
 
 
 def _results(path: Path, read: _Read, problems: list[str], threshold: float,
@@ -194,6 +211,7 @@ def _results(path: Path, read: _Read, problems: list[str], threshold: float,
         'messages': stream.messages, 'problems': problems, 'threshold': threshold,
         'config': cutter.config, 'trials_analyzed': len(read.measurements),
         'trials_incomplete': len(read.incomplete),
+        'trials_left_out': [{'trial': number, 'why': why} for number, why in cutter.skipped],
         'trials_without_response': [
             {k: e.get(k) for k in ('trial', 'K', 'B', 'added_delay_ticks', 'verdict', 'reason')}
             for e in cutter.without_response],

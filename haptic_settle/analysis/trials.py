@@ -25,13 +25,59 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['PRE_TICKS', 'TrialCutter', 'TrialData', 'parse_event']
+__all__ = ['MAX_ADDED_DELAY', 'PRE_TICKS', 'TrialCutter', 'TrialData', 'event_problem',
+           'parse_event']
 
 #: Ticks kept before each onset ``n0``: they hold the excitation command at ``n0 - d``
 #: (so delays up to ``PRE_TICKS - 4`` ticks are measurable) and the rest before it.
 PRE_TICKS = 64
-#: Samples buffered at most while no trial event arrives (about 5 min at 1 kHz).
+#: Samples buffered at most while no trial event arrives (about 5 min at 1 kHz); also the
+#: longest trial window cut (a longer one is left out: its arrays would be mostly empty).
 MAX_BUFFER = 300_000
+#: Largest added delay a trial's samples can show (ticks; see PRE_TICKS).
+MAX_ADDED_DELAY = PRE_TICKS - 4
+
+
+def event_problem(event: dict) -> str:
+    """Why a trial event with a response cannot be analyzed; empty when it can.
+
+    Checks the fields the analysis reads (docs/CONTRACT.md, The trials topic): integer
+    stamps with ``start_ns <= onset_ns <= end_ns``, ``K > 0``, finite ``tau0 != 0``,
+    finite ``setpoint`` and ``B``, ``added_delay_ticks`` an integer the trial's
+    samples can show (``0 .. MAX_ADDED_DELAY``), ``threshold`` in (0, 1).
+
+    Parameters
+    ----------
+    event : dict
+        The decoded trial event.
+
+    Returns
+    -------
+    str
+        One clause saying what is wrong, or ``''``.
+    """
+    start, end = event.get('start_ns'), event.get('end_ns')
+    onset = event.get('onset_ns')
+    onset = start if onset is None else onset
+    for key, value in (('start_ns', start), ('end_ns', end), ('onset_ns', onset)):
+        if not _integral(value):
+            return f'{key} {value!r} is not an integer stamp'
+    if not int(start) <= int(onset) <= int(end):
+        return f'its stamps are out of order (start_ns {start}, onset_ns {onset}, end_ns {end})'
+    checks = (('K', _positive, 'a positive stiffness', False),
+              ('tau0', lambda v: _finite(v) and v != 0, 'a non-zero torque step', False),
+              ('setpoint', _finite, 'a finite setpoint', True),
+              ('B', _finite, 'a finite damping', True),
+              ('added_delay_ticks', lambda v: _integral(v) and 0 <= v <= MAX_ADDED_DELAY,
+               f'an added delay of 0 .. {MAX_ADDED_DELAY} ticks', True),
+              ('intrinsic_delay_ticks', lambda v: v is None or (
+                  _integral(v) and 0 <= v <= MAX_ADDED_DELAY), 'a delay in ticks or null', True),
+              ('threshold', lambda v: _finite(v) and 0 < v < 1, 'a band in (0, 1)', True))
+    for key, valid, meaning, optional in checks:
+        if (optional and key not in event) or valid(event.get(key)):
+            continue
+        return f'{key} {event.get(key)!r} is not {meaning}'
+    return ''
 
 
 def parse_event(data: str) -> dict | None:
@@ -103,6 +149,9 @@ class TrialCutter:
         self.dropped_samples = 0
         self.bad_events = 0
         self.without_response: list[dict] = []
+        self.skipped: list[tuple[object, str]] = []
+        """(trial number, why) of each trial event left out."""
+        self._seen: set = set()
         self.notes: list[dict] = []
         self._t0: int | None = None
         self._stamps: list[int] = []
@@ -184,15 +233,23 @@ class TrialCutter:
         if 'event' in event:
             self.notes.append(event)  # a report of the schedule (e.g. adaptive), no trial
             return
+        number = event.get('trial')
+        if _integral(number) and number in self._seen:
+            self.skipped.append((number, 'a second event with the same number (duplicated '
+                                         'trials message)'))
+            return
+        if _integral(number):
+            self._seen.add(number)
         if 'trial' in event and event.get('start_ns') is None and event.get('end_ns') is None:
             self.without_response.append(event)  # refused, or no onset: nothing recorded
             return
-        try:
-            end_ns = int(event['end_ns'])
-            int(event['start_ns'])
-        except (KeyError, TypeError, ValueError):
+        if 'start_ns' not in event or 'end_ns' not in event:
             self.bad_events += 1
             return
+        if why := event_problem(event):
+            self.skipped.append((number, why))
+            return
+        end_ns = int(event['end_ns'])
         if self.period is None and _positive(event.get('period')):
             self.period = float(event['period'])
         self._pending.append(event)
@@ -243,6 +300,8 @@ class TrialCutter:
             if int(event['end_ns']) <= horizon and period:
                 data = self._cut(event, period)
                 self._last_end = int(event['end_ns'])
+                if data is None:
+                    continue
                 if self.on_trial is None:
                     self._ready.append(data)
                 else:
@@ -252,7 +311,7 @@ class TrialCutter:
         self._pending = keep
         self._due = min((int(e['end_ns']) for e in keep), default=math.inf)
         if period and self._last_end is not None:
-            oldest = min([int(e.get('onset_ns', e['start_ns'])) for e in keep]
+            oldest = min([_onset_ns(e) for e in keep]
                          + [self._last_end])
             self._forget_before(oldest - round(self.pre_ticks * period * 1e9))
 
@@ -263,14 +322,23 @@ class TrialCutter:
         step = float(np.median(np.diff(np.asarray(self._stamps[:1000], dtype=np.int64)))) * 1e-9
         return step if step > 0 else None
 
-    def _cut(self, event: dict, period: float) -> TrialData:
-        """Return the trial's samples on its tick grid (NaN where a tick has no sample)."""
+    def _cut(self, event: dict, period: float) -> TrialData | None:
+        """Return the trial's samples on its tick grid (NaN where a tick has no sample).
+
+        None (the trial is listed in :attr:`skipped`): a window longer than
+        ``max_buffer`` ticks, or an infinite sample.
+        """
         t0 = self._t0 or 0
         period_ns = period * 1e9
-        onset_tick = round((int(event.get('onset_ns', event['start_ns'])) - t0) / period_ns)
+        onset_tick = round((_onset_ns(event) - t0) / period_ns)
         end_tick = round((int(event['end_ns']) - t0) / period_ns)
         first_tick = onset_tick - self.pre_ticks
         length = max(end_tick - first_tick + 1, self.pre_ticks + 1)
+        if length > self.max_buffer:
+            self.skipped.append((event.get('trial'), f'its window of {length} ticks '
+                                 f'({(int(event["end_ns"]) - _onset_ns(event)) / 1e9:.6g} s) is '
+                                 f'longer than {self.max_buffer} ticks'))
+            return None
         low = t0 + round((first_tick - 0.5) * period_ns)
         high = t0 + round((first_tick + length - 0.5) * period_ns)
         arrays = []
@@ -284,6 +352,9 @@ class TrialCutter:
                 column = np.full(length, np.nan)
                 column[index[inside]] = np.asarray(series[i:j], dtype=np.float64)[inside]
                 arrays.append(column)
+        if infinite := sum(int(np.count_nonzero(np.isinf(column))) for column in arrays):
+            self.skipped.append((event.get('trial'), f'{infinite} infinite samples'))
+            return None
         position, velocity, effort, command = arrays
         return TrialData(event=event, period=period, first_tick=first_tick,
                          onset=self.pre_ticks, position=position, velocity=velocity,
@@ -306,6 +377,23 @@ class TrialCutter:
         self._forget_before(self._stamps[half])
 
 
+def _onset_ns(event: dict) -> int:
+    """Return the stamp of the step onset ``n0`` (ns): ``onset_ns``, else ``start_ns``."""
+    onset = event.get('onset_ns')
+    return int(event['start_ns'] if onset is None else onset)
+
+
+def _finite(value) -> bool:
+    """Whether ``value`` is a finite number (not a bool)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) \
+        and math.isfinite(value)
+
+
+def _integral(value) -> bool:
+    """Whether ``value`` is an integer (or a float with an integer value), not a bool."""
+    return _finite(value) and float(value).is_integer()
+
+
 def _positive(value) -> bool:
     """Whether ``value`` is a finite number > 0."""
-    return isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+    return _finite(value) and value > 0
