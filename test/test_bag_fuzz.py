@@ -55,7 +55,7 @@ def transform_bag(source: Path, target: Path, change=None) -> None:
 
 
 def trial_events(change_event):
-    """A change that rewrites the JSON of the trial events through ``change_event``."""
+    """Return a change that rewrites the JSON of the trial events with ``change_event``."""
     def change(topic, log_ns, data):
         if topic != '/trials':
             return [(topic, log_ns, data)]
@@ -87,7 +87,7 @@ def garbage(event):
 
 
 def infinite_positions(topic, log_ns, data):
-    if topic == '/joint_states' and 1_200_000_000 < log_ns < 1_210_000_000:
+    if topic == '/joint_states' and 300_000_000 < log_ns < 310_000_000:  # in trial 1
         msg = TYPESTORE.deserialize_cdr(data, JOINT_STATE)
         msg.position = np.array([math.inf])
         data = bytes(TYPESTORE.serialize_cdr(msg, JOINT_STATE))
@@ -161,7 +161,7 @@ def analyze(bag: Path) -> tuple[int, str, str, float]:
 
 @pytest.fixture(scope='module')
 def base(tmp_path_factory):
-    """The undamaged bag (BagWriter, one chunk per trial) and its clean analysis."""
+    """Write the undamaged bag (BagWriter, one chunk per trial); return it, its analysis."""
     root = tmp_path_factory.mktemp('fuzz')
     write_bag(root / 'synthetic', MockPlant(), PROTOCOL)
     transform_bag(root / 'synthetic', root / 'base')
