@@ -267,6 +267,13 @@ def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasu
     if excitation is not None:
         delay_stamps = delay_from_stamps(data.effort, data.command, excitation)
         delay_onset = delay_from_onset(data.position, excitation)
+    elif not np.any(np.isfinite(data.command)):
+        # No stamped commands (none recorded, or Float64MultiArray): the excitation is the
+        # onset minus the delay the event names (docs/CONTRACT.md, The trials topic,
+        # intrinsic_delay_ticks), and the positions tell where the step really began.
+        nominal = _nominal_delay(event)
+        if nominal is not None and data.onset >= nominal:
+            delay_onset = delay_from_onset(data.position, data.onset - nominal)
     gram, rhs = np.zeros((2, 2)), np.zeros(2)
     inertia = physical_damping = None
     if verdict == Verdict.SETTLED and math.isfinite(cstar):
@@ -298,11 +305,8 @@ def trial_timing(data: TrialData, excitation: int | None, delay_stamps: int | No
     the delay from the stamps when the intrinsic one is unknown; the excitation is the
     command jump, else the onset minus that delay.  None: nothing to audit.
     """
-    event = data.event
-    intrinsic = event.get('intrinsic_delay_ticks')
-    if isinstance(intrinsic, int) and not isinstance(intrinsic, bool):
-        nominal = intrinsic + int(_number(event.get('added_delay_ticks'), 0))
-    else:
+    nominal = _nominal_delay(data.event)
+    if nominal is None or type(data.event.get('intrinsic_delay_ticks')) is not int:
         nominal = delay_stamps
     start = excitation if excitation is not None else (
         None if nominal is None else data.onset - nominal)
@@ -310,3 +314,18 @@ def trial_timing(data: TrialData, excitation: int | None, delay_stamps: int | No
         return None
     return audit_ticks(data.position, data.velocity, data.effort, data.command, start=start,
                        delay_ticks=nominal, period=data.period)
+
+
+def _nominal_delay(event: dict) -> int | None:
+    """Return ``intrinsic_delay_ticks + added_delay_ticks`` of a trial event (intrinsic 0 if null).
+
+    docs/CONTRACT.md, The trials topic: with ``intrinsic_delay_ticks`` null the onset is
+    ``s_e + added_delay_ticks``.  None when the added delay is not a finite number.
+    """
+    added = _number(event.get('added_delay_ticks'), 0.0)
+    intrinsic = event.get('intrinsic_delay_ticks')
+    if not math.isfinite(added):
+        return None
+    if isinstance(intrinsic, int) and not isinstance(intrinsic, bool):
+        return intrinsic + int(added)
+    return int(added)

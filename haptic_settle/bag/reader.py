@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
 from rosbags.highlevel import AnyReader, AnyReaderError
+from ruamel.yaml import YAML
 
 from haptic_settle.bag.mcap import MAGIC, BagError, Integrity, check_integrity, jazzy_typestore
 from haptic_settle.bag.recovery import has_footer, scan_view
@@ -86,8 +87,21 @@ class StreamReport:
     problems: list[str] = field(default_factory=list)
 
 
+def _listed_files(directory: Path) -> list[Path]:
+    """Return the storage files ``metadata.yaml`` names that exist (none without one)."""
+    try:
+        info = YAML(typ='safe').load((directory / 'metadata.yaml').read_text())
+        names = info['rosbag2_bagfile_information']['relative_file_paths']
+        return [directory / name for name in names if (directory / name).is_file()]
+    except Exception:  # missing or damaged metadata.yaml: the directory decides
+        return []
+
+
 def _storage_files(directory: Path) -> list[Path]:
-    return sorted([*directory.glob('*.mcap'), *directory.glob('*.db3')])
+    """Return the storage files of a bag directory, those ``metadata.yaml`` names first."""
+    found = sorted([*directory.glob('*.mcap'), *directory.glob('*.db3')])
+    listed = [file for file in _listed_files(directory) if file in found]
+    return listed + [file for file in found if file not in listed]
 
 
 def _any_reader(source: Path) -> AnyReader:
@@ -116,6 +130,9 @@ def _open_reader(path: Path, report: StreamReport, stack: ExitStack) -> tuple[An
     if not files:
         raise BagError(f'{path}: not a bag (no .mcap or .db3 file), nothing to analyze')
     storage = files[0]
+    if path.is_dir() and (listed := _listed_files(path)) and len(files) > len(listed):
+        report.problems.append(f'ignored {", ".join(f.name for f in files[len(listed):])}: '
+                               'not in metadata.yaml')
     candidates: list[tuple[Path, bool, str]] = []
     if path.is_dir() and (path / 'metadata.yaml').exists():
         candidates.append((path, False, ''))
