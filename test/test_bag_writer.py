@@ -203,3 +203,29 @@ def test_bad_paths_give_one_line_errors(tmp_path):
     (junk / 'junk.mcap').write_bytes(b'not an mcap file at all')
     with pytest.raises(BagError, match='not an MCAP file'):
         recover(junk)
+
+
+def test_chunks_carry_crcs_and_recover_leaves_out_only_a_corrupt_chunk(tmp_path):
+    bag = tmp_path / 'bag'
+    with BagWriter(bag) as writer:
+        for trial in range(4):
+            write_trial(writer, trial)
+    mcap = bag / 'bag.mcap'
+    data = bytearray(mcap.read_bytes())
+    complete = messages(bag)
+    chunks, position = [], 8
+    while data[position] != 0x0F:
+        length = int.from_bytes(data[position + 1:position + 9], 'little')
+        if data[position] == 0x06:
+            chunks.append(position)
+            assert int.from_bytes(data[position + 33:position + 37], 'little') != 0
+        position += 9 + length
+    data[chunks[2] + 200] ^= 0x08  # inside the third chunk's compressed records
+    mcap.write_bytes(data)
+    with pytest.raises(ReaderError, match='checksum|[Dd]ecompress|zstd|[Ee]rror'):
+        messages(bag)
+    kept = recover(bag)
+    recovered = messages(bag)
+    assert kept == len(recovered)
+    assert 0 < len(complete) - len(recovered) <= 2 * TICKS + 1
+    assert set(recovered) < set(complete)

@@ -18,7 +18,7 @@ from pathlib import Path
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.storage_mcap import McapReader
 
-from haptic_settle.bag.mcap import MAGIC, BagError, records_end
+from haptic_settle.bag.mcap import MAGIC, BagError, check_integrity, records_end
 from haptic_settle.bag.mcap import has_footer as _ends_with_footer
 
 # Footer record (op 0x02) with summary_start = summary_offset_start = crc = 0, then magic.
@@ -132,7 +132,13 @@ def mcap_path(path: Path) -> Path:
 
 
 def readable_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
-    """Yield (topic, log time, data) of every message of the bag that can be read."""
+    """Yield (topic, log time, data) of every message of the bag that can be read.
+
+    A bag whose CRCs fail is read by :func:`salvage`, without the index and the bad chunks.
+    """
+    if _damaged(mcap_path(path)):
+        yield from salvage(mcap_path(path))
+        return
     try:
         reader = Reader(path)
         reader.open()
@@ -146,19 +152,31 @@ def readable_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
         reader.close()
 
 
+def _damaged(mcap: Path) -> bool:
+    """Return whether an MCAP file with a footer fails one of its CRCs."""
+    with mcap.open('rb') as bio:
+        if bio.read(len(MAGIC)) != MAGIC or not _ends_with_footer(bio):
+            return False
+        return check_integrity(bio, os.fstat(bio.fileno()).st_size).damaged
+
+
 def salvage(mcap: Path) -> Iterator[tuple[str, int, bytes]]:
     """Yield the messages of the complete records of an MCAP file cut short.
 
     The records are scanned with ``rosbags``' own record parser (``meta_scan`` and
-    ``messages_scan`` of :class:`McapReader`), stopped at the last complete record.
+    ``messages_scan`` of :class:`McapReader`), stopped at the last complete record; a
+    chunk that fails its CRC is left out.
     """
-    with mcap.open('rb') as bio:
-        size = os.fstat(bio.fileno()).st_size
-        if bio.read(9) != MAGIC + b'\x01':
+    with mcap.open('rb') as raw:
+        size = os.fstat(raw.fileno()).st_size
+        if raw.read(9) != MAGIC + b'\x01':
             raise BagError(f'{mcap}: not an MCAP file (bad magic or header)')
-        header_end = 17 + int.from_bytes(bio.read(8), 'little')
+        header_end = 17 + int.from_bytes(raw.read(8), 'little')
         if header_end > size:
             raise BagError(f'{mcap}: the MCAP header is cut short')
+        bad_chunks = check_integrity(raw, size).bad_chunks
+    with scan_view(mcap, bad_chunks).open('rb') as bio:
+        size = bio.seek(0, io.SEEK_END) - len(EMPTY_FOOTER)
         reader = McapReader(mcap)
         reader.bio = bio
         reader.data_start = header_end
