@@ -229,3 +229,17 @@ def test_chunks_carry_crcs_and_recover_leaves_out_only_a_corrupt_chunk(tmp_path)
     assert kept == len(recovered)
     assert 0 < len(complete) - len(recovered) <= 2 * TICKS + 1
     assert set(recovered) < set(complete)
+
+
+def test_a_recovered_bag_lists_what_it_holds(tmp_path, monkeypatch):
+    monkeypatch.setattr(bag_writer, 'METADATA_INTERVAL', 1e9)  # metadata.yaml lags behind
+    bag = tmp_path / 'bag'
+    writer = BagWriter(bag)
+    for trial in range(3):
+        write_trial(writer, trial)
+    with Reader(bag) as reader:  # as a SIGKILL leaves it: the MCAP is current, the YAML not
+        assert reader.message_count < len(messages(bag))
+    writer._writer.storage.release()
+    kept = recover(bag)
+    with Reader(bag) as reader:
+        assert reader.message_count == kept == len(messages(bag)) == 3 * (2 * TICKS + 1)
