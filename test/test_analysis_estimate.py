@@ -128,7 +128,8 @@ def test_bad_events_are_counted_not_fatal():
     cutter.event('not json')
     cutter.event('{"trial": 1, "start_ns": "soon", "end_ns": 5}')
     cutter.event('[1, 2]')
-    assert cutter.bad_events == 3 and cutter.pending == 0
+    assert cutter.bad_events == 2 and cutter.pending == 0
+    assert [(n, 'start_ns' in why) for n, why in cutter.skipped] == [(1, True)]  # named
 
 
 def test_trials_without_a_response_are_kept_apart():
