@@ -61,8 +61,9 @@ def trial_events(change_event):
             return [(topic, log_ns, data)]
         event = json.loads(TYPESTORE.deserialize_cdr(data, STRING).data)
         texts = change_event(event) if 'event' not in event else [json.dumps(event)]
-        return [(topic, log_ns, bytes(TYPESTORE.serialize_cdr(TYPESTORE.types[STRING](data=t),
-                                                               STRING))) for t in texts]
+        string = TYPESTORE.types[STRING]
+        return [(topic, log_ns, bytes(TYPESTORE.serialize_cdr(string(data=t), STRING)))
+                for t in texts]
     return change
 
 
