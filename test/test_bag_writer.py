@@ -203,3 +203,43 @@ def test_bad_paths_give_one_line_errors(tmp_path):
     (junk / 'junk.mcap').write_bytes(b'not an mcap file at all')
     with pytest.raises(BagError, match='not an MCAP file'):
         recover(junk)
+
+
+def test_chunks_carry_crcs_and_recover_leaves_out_only_a_corrupt_chunk(tmp_path):
+    bag = tmp_path / 'bag'
+    with BagWriter(bag) as writer:
+        for trial in range(4):
+            write_trial(writer, trial)
+    mcap = bag / 'bag.mcap'
+    data = bytearray(mcap.read_bytes())
+    complete = messages(bag)
+    chunks, position = [], 8
+    while data[position] != 0x0F:
+        length = int.from_bytes(data[position + 1:position + 9], 'little')
+        if data[position] == 0x06:
+            chunks.append(position)
+            assert int.from_bytes(data[position + 33:position + 37], 'little') != 0
+        position += 9 + length
+    data[chunks[2] + 200] ^= 0x08  # inside the third chunk's compressed records
+    mcap.write_bytes(data)
+    with pytest.raises(ReaderError, match='checksum|[Dd]ecompress|zstd|[Ee]rror'):
+        messages(bag)
+    kept = recover(bag)
+    recovered = messages(bag)
+    assert kept == len(recovered)
+    assert 0 < len(complete) - len(recovered) <= 2 * TICKS + 1
+    assert set(recovered) < set(complete)
+
+
+def test_a_recovered_bag_lists_what_it_holds(tmp_path, monkeypatch):
+    monkeypatch.setattr(bag_writer, 'METADATA_INTERVAL', 1e9)  # metadata.yaml lags behind
+    bag = tmp_path / 'bag'
+    writer = BagWriter(bag)
+    for trial in range(3):
+        write_trial(writer, trial)
+    with Reader(bag) as reader:  # as a SIGKILL leaves it: the MCAP is current, the YAML not
+        assert reader.message_count < len(messages(bag))
+    writer._writer.storage.release()
+    kept = recover(bag)
+    with Reader(bag) as reader:
+        assert reader.message_count == kept == len(messages(bag)) == 3 * (2 * TICKS + 1)
