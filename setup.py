@@ -28,6 +28,7 @@ setup(
             'joint_driver = haptic_settle.nodes.joint_driver:main',
             'virtual_wall = haptic_settle.nodes.virtual_wall:main',
             'delay_injection = haptic_settle.nodes.delay_injection:main',
+            'controller = haptic_settle.nodes.controller:main',
             'experiment = haptic_settle.nodes.experiment:main',
             'analysis = haptic_settle.nodes.analysis:main',
             'haptic-settle = haptic_settle.cli.main:main',

@@ -2,12 +2,14 @@
 
 Command line::
 
-    haptic-settle bringup --config config/mock.yaml [--layout processes|single]
+    haptic-settle bringup --config config/mock.yaml [--layout processes|single|robot]
                           [--executor events|single] [--set NODE.PARAM=VALUE ...]
                           [--ros-args ...]
 
 ``processes`` starts each node as its own process; ``single`` runs all three on one
-executor in this process (as composition would).  Ctrl-C (or SIGTERM) ends every node
+executor in this process (as composition would); ``robot`` is the shape of a robot:
+``joint_driver`` in its own process and ``controller`` (delay injection and the wall on
+one executor, :mod:`haptic_settle.nodes.controller`) in another.  Ctrl-C (or SIGTERM) ends every node
 cleanly; a node that dies ends the bring-up with its exit code.
 
 Python API (used by the experiment demo and tests)::
@@ -28,7 +30,8 @@ Python API (used by the experiment demo and tests)::
 - :func:`write_params_file` writes them as a ``ros__parameters`` YAML file.
 - :func:`loop_commands` returns ``[(node_name, argv), ...]``: the command lines of the
   loop processes for a parameters file, e.g. for ``ros_harness.RosGraph.start(argv[0],
-  *argv[1:], node=node_name)``; ``single`` gives one process (node ``joint_driver``).
+  *argv[1:], node=node_name)``; ``single`` gives one process (node ``joint_driver``),
+  ``robot`` two (``joint_driver``, ``controller``).
 - :class:`Loop` starts those processes (each in its own process group, output to
   ``log_dir/<node>.log`` or inherited), ``stop()`` ends them and returns their exit
   codes, ``poll()`` returns the exit codes of those that already ended.
@@ -47,8 +50,10 @@ from pathlib import Path
 import yaml
 
 LOOP_NODES = ('joint_driver', 'delay_injection', 'virtual_wall')
-NODE_MODULES = {name: f'haptic_settle.nodes.{name}' for name in LOOP_NODES}
-LAYOUTS = ('processes', 'single')
+OPTIONAL_NODES = ('controller',)
+"""Sections taken when the config or the overrides have them (the robot layout's process)."""
+NODE_MODULES = {name: f'haptic_settle.nodes.{name}' for name in LOOP_NODES + OPTIONAL_NODES}
+LAYOUTS = ('processes', 'single', 'robot')
 PACKAGE_CONFIG = Path(__file__).resolve().parents[2] / 'config'
 PR_SET_PDEATHSIG = 1  # <sys/prctl.h>
 
@@ -89,16 +94,17 @@ def loop_parameters(config=None, overrides=None) -> dict:
     if not isinstance(document, dict):
         raise ValueError(f'{path}: expected a mapping of node names')
     parameters = {}
-    for node in LOOP_NODES:
+    for node in LOOP_NODES + tuple(n for n in OPTIONAL_NODES if n in document):
         section = document.get(node) or {}
         values = section.get('ros__parameters', {}) if isinstance(section, dict) else None
         if not isinstance(values, dict):
             raise ValueError(f'{path}: section {node!r} needs a ros__parameters mapping')
         parameters[node] = dict(values)
     for node, values in (overrides or {}).items():
-        if node not in parameters:
-            raise ValueError(f'unknown loop node {node!r} (one of {", ".join(LOOP_NODES)})')
-        parameters[node].update(values)
+        if node not in LOOP_NODES + OPTIONAL_NODES:
+            raise ValueError(f'unknown loop node {node!r} (one of '
+                             f'{", ".join(LOOP_NODES + OPTIONAL_NODES)})')
+        parameters.setdefault(node, {}).update(values)
     return parameters
 
 
@@ -128,8 +134,9 @@ def loop_commands(params_file, layout='processes', executor=None, ros_args=()) -
     ros_args = ['--ros-args', '--params-file', str(params_file), *ros_args]
     if layout == 'single':
         return [('joint_driver', [sys.executable, '-m', __name__, *options, *ros_args])]
+    names = ('joint_driver', 'controller') if layout == 'robot' else LOOP_NODES
     return [(name, [sys.executable, '-m', NODE_MODULES[name], *options, *ros_args])
-            for name in LOOP_NODES]
+            for name in names]
 
 
 def _die_with_parent():
@@ -144,7 +151,7 @@ class Loop:
     """The loop node processes (see the module docstring); a context manager.
 
     :param parameters: ``{node: {param: value}}`` (see :func:`loop_parameters`).
-    :param layout: ``'processes'`` or ``'single'``.
+    :param layout: one of :data:`LAYOUTS`.
     :param executor: ``'events'``, ``'single'`` or None (default executor).
     :param env: extra environment (e.g. ``ROS_DOMAIN_ID``) on top of ``os.environ``.
     :param log_dir: where ``<node>.log`` files go (also the parameters file); None: a
@@ -252,7 +259,7 @@ def _bringup(args) -> int:
         if args.layout == 'single':
             _, argv = loop_commands(params_file, 'single', args.executor, ros_args)[0]
             return run_single(['bringup', *argv[3:]])
-        loop = Loop(parameters, 'processes', args.executor, log_dir=None, ros_args=ros_args)
+        loop = Loop(parameters, args.layout, args.executor, log_dir=None, ros_args=ros_args)
         # SIGTERM ends the bring-up like Ctrl-C does.
         previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
         try:
@@ -285,7 +292,7 @@ def register(subparsers) -> None:
     parser.add_argument('--config', default=None,
                         help='parameters YAML (default: the packaged config/mock.yaml)')
     parser.add_argument('--layout', choices=LAYOUTS, default='processes',
-                        help='one process per node, or all in one process')
+                        help='one process per node, all in one process, or driver | controller')
     parser.add_argument('--executor', choices=executor_names(), default=None,
                         help='rclpy executor (default: events where available)')
     parser.add_argument('--set', action='append', metavar='NODE.PARAM=VALUE',

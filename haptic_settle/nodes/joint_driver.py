@@ -40,7 +40,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from haptic_settle.loop.driver_clock import (
@@ -51,6 +51,7 @@ from haptic_settle.loop.driver_clock import (
 )
 from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.nodes.common import (
+    EVENT_QOS,
     LATCHED_QOS,
     RESEND_S,
     STATE_QOS,
@@ -64,6 +65,7 @@ from haptic_settle.nodes.common import (
     stamp_ns,
     validating_callback,
 )
+from haptic_settle.nodes.hygiene import HYGIENE_PARAMETERS, Hygiene
 from haptic_settle.nodes.runtime import run_nodes
 
 INF = math.inf
@@ -89,6 +91,7 @@ PARAMETERS = (  # name, default, description, low, high
     ('joint_name', 'joint', 'name in joint_states', None, None),
     ('active_joint', '', "the simulated joint of joint_names ('': the first)", None, None),
     ('command_interface', 'joint_state', 'joint_state | float64_multi_array', None, None),
+    *HYGIENE_PARAMETERS,
 )
 LIMITS = ('position_limit', 'velocity_limit', 'torque_limit')
 LIVE = (*LIMITS, 'command_timeout', 'brake_reset')
@@ -128,6 +131,10 @@ class JointDriver(Node):
         self.create_service(Trigger, '~/reset_brake', self._reset_service)
         self.create_timer(p['stats_interval'], self._report_stats)
         self._connect(lockstep, p['command_timeout'])
+        cores = declare_list(self, 'cpu_affinity', Parameter.Type.INTEGER_ARRAY,
+                             'cores the process runs on (empty: all)')
+        self.hygiene = Hygiene(self, cores, p)  # nodes.hygiene: affinity, priority, idle GC
+        self.create_subscription(Float64, 'excitation', self.hygiene.on_excitation, EVENT_QOS)
         self._publish_status('start')
         self.get_logger().info(
             f"{self.clock_mode} joint driver: I={p['inertia']} kg m^2, b={p['damping']}, "

@@ -1,0 +1,162 @@
+"""Real-time hygiene of a loop process: CPU affinity, SCHED_FIFO priority, idle-only GC.
+
+Pure Python (no rclpy): the nodes declare the parameters and call these
+(:mod:`haptic_settle.nodes.hygiene`).
+
+- :func:`set_cpu_affinity` pins every thread of the process to a set of cores (Linux
+  ``sched_setaffinity`` acts on one thread: the DDS threads rclpy started before the node
+  are pinned one by one through ``/proc/self/task``).
+- :func:`set_realtime_priority` puts every thread under ``SCHED_FIFO`` at a priority
+  (needs root, ``CAP_SYS_NICE`` or an ``rtprio`` limit, ``ulimit -r``).
+- :class:`IdleCollector`: the garbage collector frozen after start-up (``gc.freeze``: the
+  start-up heap is never scanned again), automatic collection off, and a collection only
+  while no excitation is in force, at most every ``interval_s`` (a trial's step response
+  runs without a collector pause; reference counting still frees acyclic garbage at once).
+
+Each setter returns ``(ok, message)``: whether the process now runs as asked (also when
+the setting is off), and one line saying what was done or why the OS refused it; a
+refusal changes nothing and the process runs on as before.
+"""
+
+import gc
+import os
+import time
+from pathlib import Path
+
+RT_HINT = 'needs root, CAP_SYS_NICE or an rtprio limit (ulimit -r, /etc/security/limits.conf)'
+
+
+def _threads() -> list[int]:
+    """Thread ids of this process (Linux), else ``[0]`` (the calling thread)."""
+    try:
+        return sorted(int(task.name) for task in Path('/proc/self/task').iterdir())
+    except OSError:
+        return [0]
+
+
+def _each_thread(apply) -> None:
+    """Apply ``apply(tid)`` to every thread; a thread that ended meanwhile is skipped."""
+    for tid in _threads():
+        try:
+            apply(tid)
+        except ProcessLookupError:
+            pass
+
+
+def set_cpu_affinity(cores) -> tuple[bool, str]:
+    """Pin every thread of this process to ``cores``.
+
+    Parameters
+    ----------
+    cores : sequence of int
+        CPU numbers; empty: leave the affinity alone.
+
+    Returns
+    -------
+    tuple of (bool, str)
+        Whether the process runs as asked, and one line saying so or why the OS refused.
+    """
+    cores = sorted({int(core) for core in cores})
+    if not cores:
+        return True, 'cpu_affinity: off (all cores)'
+    before = sorted(os.sched_getaffinity(0))
+    try:
+        _each_thread(lambda tid: os.sched_setaffinity(tid, cores))
+    except (OSError, ValueError) as error:
+        _each_thread(lambda tid: os.sched_setaffinity(tid, before))
+        return False, (f'cpu_affinity {cores} refused by the OS ({error}); running on cores '
+                       f'{before}')
+    return True, f'cpu_affinity: pinned to cores {cores} (of {before})'
+
+
+def set_realtime_priority(priority: int) -> tuple[bool, str]:
+    """Run every thread of this process under ``SCHED_FIFO`` at ``priority``.
+
+    Parameters
+    ----------
+    priority : int
+        1..99 (``sched_get_priority_max``); 0: leave the scheduling alone.
+
+    Returns
+    -------
+    tuple of (bool, str)
+        Whether the process runs as asked, and one line saying so or why the OS refused.
+    """
+    if priority <= 0:
+        return True, 'realtime_priority: off (SCHED_OTHER)'
+    if not hasattr(os, 'SCHED_FIFO'):
+        return False, f'realtime_priority {priority} refused: no SCHED_FIFO on this OS'
+    highest = os.sched_get_priority_max(os.SCHED_FIFO)
+    if priority > highest:
+        return False, f'realtime_priority {priority} refused: the highest is {highest}'
+    param = os.sched_param(priority)
+    try:
+        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, param))
+    except OSError as error:
+        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_OTHER,
+                                                        os.sched_param(0)))
+        return False, (f'realtime_priority {priority} refused by the OS ({error.strerror}): '
+                       f'{RT_HINT}; running under SCHED_OTHER')
+    return True, f'realtime_priority: SCHED_FIFO {priority}'
+
+
+class IdleCollector:
+    """Garbage collection only while the loop is idle (no excitation in force).
+
+    Parameters
+    ----------
+    interval_s : float
+        Collect at most this often while idle (s).
+    clock : callable, optional
+        Monotonic time in s (default ``time.monotonic``).
+
+    Attributes
+    ----------
+    collections : int
+        Collections run since :meth:`start`.
+    longest_s : float
+        The longest of them (s).
+    """
+
+    def __init__(self, interval_s: float, clock=time.monotonic):
+        self.interval_s = interval_s
+        self.clock = clock
+        self.started = False
+        self.active = False
+        self.collections = 0
+        self.longest_s = 0.0
+        self._last = -float('inf')
+
+    def start(self) -> None:
+        """Collect once, freeze the surviving start-up heap, stop automatic collection."""
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        self.started = True
+        self._last = self.clock()
+
+    def excitation(self, torque: float) -> None:
+        """Take the excitation in force (Nm): non-zero means a trial's step is running."""
+        self.active = torque != 0.0
+
+    def poll(self) -> float | None:
+        """Start on the first call; later collect if idle and due; return its duration (s)."""
+        if not self.started:
+            self.start()
+            return None
+        now = self.clock()
+        if self.active or now - self._last < self.interval_s:
+            return None
+        gc.collect()
+        self._last = self.clock()
+        took = self._last - now
+        self.collections += 1
+        self.longest_s = max(self.longest_s, took)
+        return took
+
+    def stop(self) -> None:
+        """Give the process its automatic collector back (e.g. at shutdown)."""
+        if self.started:
+            gc.unfreeze()
+            gc.enable()
+            self.started = False

@@ -1,0 +1,48 @@
+"""Controller: delay injection and the virtual wall in one process on one executor.
+
+The shape a robot uses: the robot's driver is its own process (``joint_driver`` here,
+the fieldbus driver there), and the control law runs in one controller process (as
+ros2_control's ``controller_manager`` does), so a state goes from the delay line to the
+wall without crossing a process boundary.  ``haptic-settle bringup --layout robot``
+starts ``joint_driver`` and ``controller``.
+
+The process runs three nodes: ``delay_injection``
+(:mod:`haptic_settle.nodes.delay_injection`), ``virtual_wall``
+(:mod:`haptic_settle.nodes.virtual_wall`), with their names, topics and parameters
+unchanged (the experiment talks to them as in any layout), and ``controller``, which owns
+the process's real-time hygiene (:mod:`haptic_settle.nodes.hygiene`): read-only
+parameters ``cpu_affinity``, ``realtime_priority`` and ``gc_idle_interval``; it subscribes
+``excitation`` to collect garbage only while no trial's step is running.
+"""
+
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64
+
+from haptic_settle.nodes.common import EVENT_QOS, declare_list, declare_table
+from haptic_settle.nodes.delay_injection import DelayInjection
+from haptic_settle.nodes.hygiene import HYGIENE_PARAMETERS, Hygiene
+from haptic_settle.nodes.runtime import run_nodes
+from haptic_settle.nodes.virtual_wall import VirtualWall
+
+
+class Controller(Node):
+    """The controller process's own node: its real-time hygiene (module docstring)."""
+
+    def __init__(self, node_name='controller', **kwargs):
+        """Declare the parameters, apply affinity and priority, start the idle collector."""
+        super().__init__(node_name, **kwargs)
+        cores = declare_list(self, 'cpu_affinity', Parameter.Type.INTEGER_ARRAY,
+                             'cores the process runs on (empty: all)')
+        self.hygiene = Hygiene(self, cores, declare_table(self, HYGIENE_PARAMETERS))
+        self.create_subscription(Float64, 'excitation', self.hygiene.on_excitation,
+                                 EVENT_QOS)
+
+
+def main(args=None):
+    """Run the controller process (console script ``controller``)."""
+    return run_nodes([Controller, DelayInjection, VirtualWall], args, prog='controller')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,55 @@
+"""Real-time hygiene of a loop process, for the node that owns the process's settings.
+
+The controller (:mod:`haptic_settle.nodes.controller`) and the mock driver
+(:mod:`haptic_settle.nodes.joint_driver`) declare the parameters (all read-only)
+
+- ``cpu_affinity`` (integer[], default ``[]``: off): the cores every thread of the process
+  runs on;
+- ``realtime_priority`` (integer, ``0..99``, default 0: off): ``SCHED_FIFO`` priority;
+- ``gc_idle_interval`` (s): the garbage collector is frozen after start-up, automatic
+  collection is off, and it collects only while no excitation is in force, at most this
+  often (:class:`haptic_settle.loop.realtime.IdleCollector`),
+
+and subscribe ``excitation`` into :meth:`Hygiene.on_excitation`.  A setting the OS refuses
+is logged as one warning line and the node runs on without it.
+"""
+
+from haptic_settle.loop.realtime import IdleCollector, set_cpu_affinity, set_realtime_priority
+
+HYGIENE_PARAMETERS = (  # name, default, description, low, high (nodes.common.declare_table)
+    ('realtime_priority', 0, 'SCHED_FIFO priority of the process (0: off)', 0, 99),
+    ('gc_idle_interval', 1.0,
+     'garbage collection at most this often, only while no excitation is in force, s',
+     0.01, 3600.0),
+)
+GC_POLL_S = 0.05
+"""How often the collector checks whether it may collect (s)."""
+
+
+class Hygiene:
+    """Apply affinity and priority now; collect garbage only while idle.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node that logs and owns the collector's timer.
+    cores : list of int
+        ``cpu_affinity``.
+    values : dict
+        ``realtime_priority`` and ``gc_idle_interval`` (:data:`HYGIENE_PARAMETERS`).
+    """
+
+    def __init__(self, node, cores, values):
+        logger = node.get_logger()
+        for ok, message in (set_cpu_affinity(cores),
+                            set_realtime_priority(values['realtime_priority'])):
+            if ok:
+                logger.info(message)
+            else:  # one line; the node runs on without the setting
+                logger.warning(message)
+        self.collector = IdleCollector(values['gc_idle_interval'])
+        node.create_timer(GC_POLL_S, self.collector.poll)
+
+    def on_excitation(self, msg):
+        """Take an ``excitation`` message: collection pauses while it is non-zero."""
+        self.collector.excitation(msg.data)
