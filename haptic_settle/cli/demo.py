@@ -4,9 +4,12 @@
 
     haptic-settle demo [--out DIR] [--full | --adaptive] [--dampings B,B,..]
                        [--delays D,D,..] [--K-step K] [--domain-id N]
+                       [--clock lockstep|realtime] [--layout single|processes|robot]
 
 1. starts the mock loop (``config/mock.yaml``: the LWR joint 5 of Sect. VI, I = 0.19 kg
-   m^2, T = 1 ms, intrinsic delay 2 ms, lockstep clock) as one process;
+   m^2, T = 1 ms, intrinsic delay 2 ms) with the driver's ``--clock`` (default lockstep)
+   in the bring-up ``--layout`` (default single: one process;
+   :mod:`haptic_settle.cli.bringup`);
 2. runs the experiment node in this process (Sect. VI.A protocol, K steps of 200 Nm/rad
    refined by 20 %), recording to ``DIR/bag``, with a progress bar;
 3. analyzes the bag (:func:`haptic_settle.analysis.analyze_bag`) into ``DIR/analysis``
@@ -19,6 +22,11 @@ the theory-guided search (:mod:`haptic_settle.experiment.adaptive`) at added del
 ``--dampings``, ``--delays`` and ``--K-step`` choose others.  ``make demo``
 runs it.  The loop talks on ROS_DOMAIN_ID ``--domain-id`` (default: the environment's,
 else 77), localhost only.
+
+Cores (``robot`` layout only, :func:`robot_cores`): the driver and the controller run on
+the last core, the experiment (which records every state and command) on the others, so
+the recording never takes the loop's core (``bench/loop.py --recorder`` measures what it
+costs the loop otherwise); other layouts keep today's scheduling.
 """
 
 import math
@@ -28,7 +36,7 @@ import sys
 import time
 from pathlib import Path
 
-from haptic_settle.cli.bringup import Loop, loop_parameters
+from haptic_settle.cli.bringup import LAYOUTS, Loop, loop_parameters
 
 REDUCED = {'added_delays_ticks': [0, 2], 'damping_list': [15.0, 25.0, 35.0]}
 FULL = {'added_delays_ticks': list(range(7)), 'damping_list': [float(b) for b in range(41)]}
@@ -39,6 +47,13 @@ ADAPTIVE = {'mode': 'adaptive', 'added_delays_ticks': list(range(7))}
 #: and trips the mock's 10 rad/s velocity limit, again after every brake reset.
 MOCK_PARKING = {'park_stiffness': 300.0, 'park_damping': 15.0}
 DEFAULT_DOMAIN = 77
+CLOCKS = ('lockstep', 'realtime')
+
+
+def robot_cores(count: int | None = None) -> tuple[list, list]:
+    """Return ``(loop_cores, experiment_cores)``: the last core, and the others (all on one)."""
+    cores = sorted(os.sched_getaffinity(0)) if count is None else list(range(count))
+    return cores[-1:], cores[:-1] or cores
 
 
 def progress_bar(done: int, total: int, elapsed_s: float, width: int = 30) -> str:
@@ -52,7 +67,7 @@ def progress_bar(done: int, total: int, elapsed_s: float, width: int = 30) -> st
 
 
 def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
-                   progress=None, environment=None) -> dict:
+                   progress=None, environment=None, cores=()) -> dict:
     """Run the experiment node in this process until its schedule is done.
 
     Parameters
@@ -68,6 +83,8 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
     environment : dict, optional
         ``ROS_AUTOMATIC_DISCOVERY_RANGE`` / ``ROS_LOG_DIR`` for rcl
         (:func:`haptic_settle.nodes.runtime.rcl_environment`).
+    cores : sequence of int
+        Pin this process (the experiment and its recording) to these cores (empty: off).
 
     Returns
     -------
@@ -82,6 +99,7 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
     from rclpy.logging import LoggingSeverity, set_logger_level
     from rclpy.parameter import Parameter
 
+    from haptic_settle.loop.realtime import set_cpu_affinity
     from haptic_settle.nodes.experiment import Experiment
     from haptic_settle.nodes.runtime import Runtime
 
@@ -99,17 +117,24 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
                  environment=environment) as runtime:
         node = runtime.add(experiment, on_exit=lambda node: node.close())
         set_logger_level(node.get_logger().name, LoggingSeverity.WARN)
+        ok, message = set_cpu_affinity(cores)  # after init: the DDS threads exist
+        if cores and not ok:
+            node.get_logger().warning(message)
         if runtime.spin(node.finished, tick=show if progress else None):
             raise KeyboardInterrupt
         return dict(node.runner.counts)
 
 
 def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys.stderr,
-         adaptive: bool = False, **overrides) -> dict:
+         adaptive: bool = False, clock: str = 'lockstep', layout: str = 'single',
+         pin: bool = True, realtime_priority: int = 0, **overrides) -> dict:
     """Run loop, experiment and analysis; return the analysis results (``results.json``).
 
     ``overrides``: experiment parameters on top of the reduced (or ``full``, or
-    ``adaptive``) experiment.
+    ``adaptive``) experiment; ``clock``: the driver's clock; ``layout``: the bring-up's
+    (:data:`haptic_settle.cli.bringup.LAYOUTS`); ``pin``: in the robot layout, the
+    loop and the experiment on separate cores (:func:`robot_cores`);
+    ``realtime_priority``: ``SCHED_FIFO`` priority of the loop processes (0: off).
     """
     from haptic_settle.analysis import analyze_bag
 
@@ -127,12 +152,21 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
                    'ROS_LOG_DIR': str(out / 'ros_log')}
     if full and adaptive:
         raise ValueError('choose --full or --adaptive, not both')
+    if clock not in CLOCKS or layout not in LAYOUTS:
+        raise ValueError(f'clock must be one of {CLOCKS} and layout one of {LAYOUTS}')
+    hygiene = {'realtime_priority': realtime_priority}
+    experiment_cores = []
+    if layout == 'robot' and pin:
+        hygiene['cpu_affinity'], experiment_cores = robot_cores()
+    loop = {'joint_driver': {'clock': clock, **hygiene}}
+    if layout == 'robot':
+        loop['controller'] = hygiene
     overrides = {**(ADAPTIVE if adaptive else FULL if full else REDUCED), **MOCK_PARKING,
                  **overrides}
     what = ('adaptive search' if adaptive else
             f'dampings {overrides["damping_list"][0]:g}..{overrides["damping_list"][-1]:g} '
             'Nms/rad')
-    print(f'demo: mock LWR joint 5 (lockstep), {what}, added delays '
+    print(f'demo: mock LWR joint 5 ({clock}, layout {layout}), {what}, added delays '
           f'{overrides["added_delays_ticks"]} ticks; bag {bag}', file=stream)
     started = time.monotonic()
 
@@ -140,10 +174,10 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         stream.write('\r' + progress_bar(done, total, time.monotonic() - started))
         stream.flush()
 
-    with Loop(loop_parameters('mock.yaml'), layout='single',
+    with Loop(loop_parameters('mock.yaml', loop), layout=layout,
               env={**environment, 'ROS_DOMAIN_ID': str(domain_id)},
               log_dir=out / 'loop_log') as loop:
-        counts = run_experiment(overrides, bag, domain_id, show, environment)
+        counts = run_experiment(overrides, bag, domain_id, show, environment, experiment_cores)
         ended = loop.poll()
     stream.write('\n')
     if ended:
@@ -179,7 +213,9 @@ def _run(args) -> int:
         overrides['added_delays_ticks'] = _numbers(args.delays, int)
     if args.K_step:
         overrides['K_coarse_step'] = float(args.K_step)
-    demo(Path(args.out), args.full, args.domain_id, adaptive=args.adaptive, **overrides)
+    demo(Path(args.out), args.full, args.domain_id, adaptive=args.adaptive, clock=args.clock,
+         layout=args.layout, pin=not args.no_pin, realtime_priority=args.realtime_priority,
+         **overrides)
     return 0
 
 
@@ -197,4 +233,12 @@ def register(subparsers) -> None:
     parser.add_argument('--K-step', type=float, help='coarse stiffness step, Nm/rad (200)')
     parser.add_argument('--domain-id', type=int, default=None,
                         help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else {DEFAULT_DOMAIN})')
+    parser.add_argument('--clock', choices=CLOCKS, default='lockstep',
+                        help="the mock driver's clock (default lockstep: reproducible)")
+    parser.add_argument('--layout', choices=LAYOUTS, default='single',
+                        help='bring-up layout of the loop (default single: one process)')
+    parser.add_argument('--realtime-priority', type=int, default=0, metavar='P',
+                        help='SCHED_FIFO priority 1..99 of the loop processes (default 0: off)')
+    parser.add_argument('--no-pin', action='store_true',
+                        help='robot layout: leave the loop and the experiment on every core')
     parser.set_defaults(func=_run)
