@@ -27,7 +27,8 @@ from haptic_settle.experiment.verdict import Verdict
 ROOT = Path(__file__).resolve().parents[1]
 CONTRACT_PATH = ROOT / 'docs' / 'CONTRACT.md'
 NODES = ROOT / 'haptic_settle' / 'nodes'
-NODE_FILES = ('joint_driver', 'virtual_wall', 'delay_injection', 'experiment', 'analysis')
+NODE_FILES = ('joint_driver', 'virtual_wall', 'delay_injection', 'controller', 'experiment',
+              'analysis')
 #: Names an expression in a parameter declaration may use (defaults and ranges).
 _EVAL_NAMES = {'float': float, 'range': range, 'math': math, 'inf': math.inf}
 _ARRAY_TYPES = {'STRING_ARRAY': 'string[]', 'DOUBLE_ARRAY': 'double[]',

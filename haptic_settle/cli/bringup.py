@@ -10,8 +10,7 @@ Command line::
 executor in this process (as composition would); ``robot`` is the shape of a robot:
 ``joint_driver`` in its own process and ``controller`` (delay injection and the wall on
 one executor, :mod:`haptic_settle.nodes.controller`) in another.  Ctrl-C (or SIGTERM)
-ends every node
-cleanly; a node that dies ends the bring-up with its exit code.
+ends every node cleanly; a node that dies ends the bring-up with its exit code.
 
 Python API (used by the experiment demo and tests)::
 

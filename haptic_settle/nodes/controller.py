@@ -25,6 +25,9 @@ from haptic_settle.nodes.hygiene import HYGIENE_PARAMETERS, Hygiene
 from haptic_settle.nodes.runtime import run_nodes
 from haptic_settle.nodes.virtual_wall import VirtualWall
 
+LIVE = ()
+"""The controller's own parameters are all read-only (the process settings apply at start)."""
+
 
 class Controller(Node):
     """The controller process's own node: its real-time hygiene (module docstring)."""
@@ -34,7 +37,7 @@ class Controller(Node):
         super().__init__(node_name, **kwargs)
         cores = declare_list(self, 'cpu_affinity', Parameter.Type.INTEGER_ARRAY,
                              'cores the process runs on (empty: all)')
-        self.hygiene = Hygiene(self, cores, declare_table(self, HYGIENE_PARAMETERS))
+        self.hygiene = Hygiene(self, cores, declare_table(self, HYGIENE_PARAMETERS, LIVE))
         self.create_subscription(Float64, 'excitation', self.hygiene.on_excitation,
                                  EVENT_QOS)
 

@@ -1,0 +1,138 @@
+"""The controller process (delay injection + wall on one executor) and the robot layout."""
+
+import os
+import shutil
+import sys
+
+import pytest
+from ros_harness import executable_path
+from test_loop_nodes import (
+    INERTIA,
+    PERIOD,
+    TAU0,
+    Recorder,
+    excite,
+    replay_loop,
+    wait_recording,
+)
+
+from haptic_settle.cli.bringup import loop_commands, loop_parameters, write_params_file
+from haptic_settle.theory.response import discrete_step_response
+
+CONTROLLER_NODES = ('controller', 'delay_injection', 'virtual_wall')
+
+
+def start_robot(graph, tmp_path, **overrides):
+    """Start ``joint_driver`` and ``controller`` (the robot layout) from config/mock.yaml."""
+    params_file = write_params_file(loop_parameters('mock', overrides), tmp_path / 'loop.yaml')
+    driver = graph.start('joint_driver', params_file=params_file)
+    controller = graph.start('controller', params_file=params_file, node='controller')
+    for name in CONTROLLER_NODES:
+        graph.wait_for_spinning(name)
+    return driver, controller
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize('stiffness, damping, intrinsic, added', [
+    (2000.0, 20.0, 2, 0),    # d = 2: the LWR's own delay
+    (1000.0, 12.0, 2, 3),    # d = 5: intrinsic 2 + injected 3
+])
+def test_lockstep_response_is_the_separate_nodes_bit_for_bit(ros_graph, tmp_path, stiffness,
+                                                             damping, intrinsic, added):
+    states = Recorder(ros_graph, 'joint_states')
+    commands = Recorder(ros_graph, 'joint_command')
+    driver, controller = start_robot(
+        ros_graph, tmp_path, joint_driver={'intrinsic_delay_ticks': intrinsic},
+        delay_injection={'delay_ticks': added},
+        virtual_wall={'stiffness': stiffness, 'damping': damping})
+    wait_recording(ros_graph, states, commands)
+    excite(ros_graph)
+    d, n = intrinsic + added, 400
+    ros_graph.spin_until(lambda: commands.first_nonzero_effort is not None, 20, 'the onset')
+    n0 = commands.first_nonzero_effort + d
+    ros_graph.spin_until(lambda: states.last >= n0 + n, 25, 'the step response')
+    measured = [states.by_tick[k].position[0] for k in range(n0, n0 + n)]
+    # replay_loop is the loop's pure modules, equal bit for bit to the three separate node
+    # processes (test_loop_nodes.test_lockstep_response_equals_theory).
+    assert measured == replay_loop(stiffness, damping, intrinsic, added,
+                                   commands.first_nonzero_effort, n0 + n)[n0:]
+    expected = discrete_step_response(stiffness * PERIOD ** 2 / INERTIA,
+                                      damping * PERIOD / INERTIA, d, n)
+    assert abs(measured[-1] - expected[-1] * TAU0 * PERIOD ** 2 / INERTIA) < 1e-9
+    assert ros_graph.stop(controller) == 0 and ros_graph.stop(driver) == 0
+    assert 'Traceback' not in controller.output()
+
+
+def _refusals(output):
+    return [line for line in output.splitlines() if 'refused' in line]
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_refused_hygiene_is_one_line_each_and_the_node_runs(ros_graph, tmp_path):
+    # As root (this sandbox) SCHED_FIFO is granted; without CAP_SYS_NICE it is refused as
+    # for a normal user: drop the capability for the controller when running as root.
+    prefix = []
+    if os.geteuid() == 0:
+        setpriv = shutil.which('setpriv')
+        assert setpriv, 'setpriv (util-linux) is needed to drop CAP_SYS_NICE as root'
+        prefix = [setpriv, '--inh-caps=-sys_nice', '--bounding-set=-sys_nice']
+    argv = [*prefix, executable_path('controller')]  # setpriv execs the controller
+    controller = ros_graph.start(argv[0], *argv[1:], node='controller',
+                                 params={'realtime_priority': 50, 'cpu_affinity': [4096]})
+    for name in CONTROLLER_NODES:
+        ros_graph.wait_for_spinning(name)
+    assert ros_graph.get_parameters('virtual_wall', ['stiffness']) == {'stiffness': 0.0}
+    assert ros_graph.stop(controller) == 0
+    refusals = _refusals(controller.output())
+    assert len(refusals) == 2, controller.output()
+    assert any('cpu_affinity [4096] refused by the OS' in line for line in refusals)
+    assert any('realtime_priority 50 refused by the OS' in line and 'CAP_SYS_NICE' in line
+               for line in refusals)
+    assert 'Traceback' not in controller.output()
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO granted only with privileges')
+def test_granted_priority_and_affinity_apply_to_every_thread(ros_graph):
+    core = max(os.sched_getaffinity(0))
+    controller = ros_graph.start('controller', params={'realtime_priority': 10,
+                                                       'cpu_affinity': [core]},
+                                 node='controller')
+    ros_graph.wait_for_spinning('virtual_wall')
+    pid = controller.popen.pid
+    threads = [int(t) for t in os.listdir(f'/proc/{pid}/task')]
+    assert len(threads) > 1  # the DDS threads rclpy started before the node
+    assert all(os.sched_getscheduler(t) == os.SCHED_FIFO for t in threads)
+    assert all(os.sched_getaffinity(t) == {core} for t in threads)
+    assert ros_graph.stop(controller) == 0
+    assert not _refusals(controller.output())
+    assert 'realtime_priority: SCHED_FIFO 10' in controller.output()
+
+
+def test_robot_layout_is_driver_and_controller():
+    (driver, driver_argv), (controller, argv) = loop_commands('/p.yaml', 'robot', 'single')
+    assert (driver, controller) == ('joint_driver', 'controller')
+    assert driver_argv[1:3] == ['-m', 'haptic_settle.nodes.joint_driver']
+    assert argv[:3] == [sys.executable, '-m', 'haptic_settle.nodes.controller']
+    assert argv[-3:] == ['--ros-args', '--params-file', '/p.yaml'] and 'single' in argv
+    parameters = loop_parameters('mock', {'controller': {'cpu_affinity': [1]}})
+    assert parameters['controller'] == {'cpu_affinity': [1]}
+    assert 'controller' not in loop_parameters('mock')  # only when asked for
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_bringup_robot_layout_stops_every_node_on_ctrl_c(ros_graph):
+    bringup = ros_graph.start('haptic-settle', 'bringup', '--config', 'mock', '--layout',
+                              'robot', '--set', 'virtual_wall.stiffness=800.0',
+                              '--set', 'controller.gc_idle_interval=0.5', node='joint_driver')
+    for name in ('joint_driver', *CONTROLLER_NODES):
+        ros_graph.wait_for_spinning(name)
+    assert ros_graph.get_parameters('virtual_wall', ['stiffness']) == {'stiffness': 800.0}
+    assert ros_graph.get_parameters('controller', ['gc_idle_interval']) == {
+        'gc_idle_interval': 0.5}
+    assert ros_graph.stop(bringup) == 0
+    assert 'Traceback' not in bringup.output()

@@ -1,0 +1,65 @@
+"""``haptic-settle demo --clock realtime --layout robot``: the flags and a tiny run."""
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from ros_harness import DomainLease
+
+from haptic_settle.cli import demo
+
+
+def parse(*argv):
+    parser = argparse.ArgumentParser()
+    demo.register(parser.add_subparsers())
+    return parser.parse_args(['demo', *argv])
+
+
+def test_demo_flags_default_to_todays_loop_and_parse():
+    args = parse()
+    assert (args.clock, args.layout, args.realtime_priority, args.no_pin) == (
+        'lockstep', 'single', 0, False)
+    args = parse('--clock', 'realtime', '--layout', 'robot', '--realtime-priority', '20')
+    assert (args.clock, args.layout, args.realtime_priority) == ('realtime', 'robot', 20)
+    for layout in ('processes', 'robot', 'single'):
+        assert parse('--layout', layout).layout == layout
+
+
+@pytest.mark.parametrize('argv', [['--clock', 'sim'], ['--layout', 'threads']])
+def test_demo_refuses_an_unknown_clock_or_layout(argv, capsys):
+    with pytest.raises(SystemExit) as stop:
+        parse(*argv)
+    assert stop.value.code == 2 and 'invalid choice' in capsys.readouterr().err
+
+
+def test_robot_cores_keep_the_loop_off_the_experiments_cores():
+    assert demo.robot_cores(2) == ([1], [0])
+    assert demo.robot_cores(4) == ([3], [0, 1, 2])
+    assert demo.robot_cores(1) == ([0], [0])  # one core: nothing to separate
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(300)
+def test_tiny_realtime_robot_demo_runs_end_to_end(tmp_path):
+    lease = DomainLease()
+    try:
+        done = subprocess.run(
+            [str(Path(sys.executable).parent / 'haptic-settle'), 'demo', '--out',
+             str(tmp_path / 'out'), '--clock', 'realtime', '--layout', 'robot',
+             '--dampings', '30', '--delays', '0', '--K-step', '2500',
+             '--domain-id', str(lease.domain_id)],
+            capture_output=True, text=True, timeout=280)
+    finally:
+        lease.release()
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert 'mock LWR joint 5 (realtime, layout robot)' in done.stderr
+    out = tmp_path / 'out'
+    logs = {p.stem: p.read_text() for p in (out / 'loop_log').glob('*.log')}
+    assert set(logs) == {'joint_driver', 'controller'}
+    assert all('cpu_affinity: pinned to cores' in text for text in logs.values())
+    results = json.loads((out / 'analysis' / 'results.json').read_text())
+    assert results['trials'] and all('disturbed' in t for t in results['trials'])
+    assert 'Traceback' not in done.stderr

@@ -1,0 +1,73 @@
+"""Real-time hygiene without ROS: affinity, SCHED_FIFO refusals, the idle-only collector."""
+
+import gc
+import os
+
+import pytest
+
+from haptic_settle.loop.realtime import IdleCollector, set_cpu_affinity, set_realtime_priority
+
+
+@pytest.fixture
+def gc_state():
+    """Restore the collector of the test process whatever the test did."""
+    enabled = gc.isenabled()
+    yield
+    gc.unfreeze()
+    if enabled:
+        gc.enable()
+
+
+def test_affinity_off_leaves_the_cores_alone():
+    before = os.sched_getaffinity(0)
+    assert set_cpu_affinity([]) == (True, 'cpu_affinity: off (all cores)')
+    assert os.sched_getaffinity(0) == before
+
+
+def test_affinity_to_the_cores_already_allowed_is_applied():
+    cores = sorted(os.sched_getaffinity(0))
+    ok, message = set_cpu_affinity(cores)
+    assert ok and message.startswith(f'cpu_affinity: pinned to cores {cores}')
+    assert sorted(os.sched_getaffinity(0)) == cores
+
+
+def test_affinity_to_a_missing_core_is_refused_in_one_line_and_changes_nothing():
+    before = os.sched_getaffinity(0)
+    ok, message = set_cpu_affinity([4096])
+    assert not ok
+    assert '\n' not in message and 'refused by the OS' in message and '[4096]' in message
+    assert os.sched_getaffinity(0) == before
+
+
+def test_priority_off_and_out_of_range():
+    assert set_realtime_priority(0) == (True, 'realtime_priority: off (SCHED_OTHER)')
+    ok, message = set_realtime_priority(1000)
+    assert not ok and 'refused' in message and '\n' not in message
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+class FakeClock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_collector_freezes_at_start_and_collects_only_while_idle(gc_state):
+    clock = FakeClock()
+    collector = IdleCollector(1.0, clock)
+    assert collector.poll() is None and collector.started      # the first poll: start-up done
+    assert not gc.isenabled() and gc.get_freeze_count() > 0
+    collector.excitation(15.0)                                 # a trial's step is running
+    clock.now = 5.0
+    assert collector.poll() is None and collector.collections == 0
+    collector.excitation(0.0)                                  # parked again
+    assert collector.poll() is not None and collector.collections == 1
+    clock.now = 5.5                                            # not due yet
+    assert collector.poll() is None and collector.collections == 1
+    clock.now = 6.6
+    assert collector.poll() is not None and collector.collections == 2
+    assert not gc.isenabled()                                  # a collection does not re-enable
+    collector.stop()
+    assert gc.isenabled() and gc.get_freeze_count() == 0
