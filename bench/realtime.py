@@ -1,0 +1,120 @@
+"""Benchmark: the experiment's schedules in lockstep and in realtime, per bring-up layout.
+
+For each configuration (clock x layout; ``robot+fifo`` is the robot layout with the loop
+processes under ``SCHED_FIFO``) it runs ``haptic-settle demo`` (:func:`haptic_settle.cli.
+demo.demo`: the mock loop, the experiment recording a bag, the analysis) twice:
+
+- grid: K in ``--grid-K`` x B in ``--grid-B`` at d = 2 and 5 (added 0 and 3 ticks);
+- adaptive: the theory-guided search at d = 2..8 (added 0..6),
+
+and prints, from ``results.json`` (the per-tick timing audit, ``haptic_settle.loop.
+timing_audit``): the share of trials clean at the first attempt (not ``disturbed``), the
+disturbed trials found, the settled trials whose C* differs from the theory without a
+flag (must be 0), the adaptive optimum C* per delay against the theory's, and the wall
+time.  Usage::
+
+    python bench/realtime.py [--configs lockstep/single realtime/robot ...] [--out DIR]
+"""
+
+import argparse
+import io
+import json
+import os
+import time
+from pathlib import Path
+
+from haptic_settle.cli.demo import demo
+
+CONFIGS = ('lockstep/processes', 'lockstep/robot', 'lockstep/single', 'realtime/processes',
+           'realtime/robot', 'realtime/single', 'realtime/robot+fifo')
+FIFO_PRIORITY = 40
+"""SCHED_FIFO priority of the loop processes in ``robot+fifo``."""
+
+
+def run(config: str, schedule: str, args) -> dict:
+    """Run one schedule in one configuration; return the analysis results."""
+    clock, layout = config.split('/')
+    priority = FIFO_PRIORITY if layout.endswith('+fifo') else 0
+    out = args.out / config.replace('/', '_') / schedule
+    if schedule == 'grid':
+        experiment = {'mode': 'grid', 'added_delays_ticks': [0, 3],
+                      'grid_K_list': args.grid_K, 'grid_B_list': args.grid_B}
+    else:
+        experiment = {'added_delays_ticks': list(range(7))}
+    log = io.StringIO()
+    results = demo(out, domain_id=args.domain_id, stream=log, adaptive=schedule == 'adaptive',
+                   clock=clock, layout=layout.removesuffix('+fifo'),
+                   realtime_priority=priority, **experiment)
+    (out / 'demo.log').write_text(log.getvalue())
+    return results
+
+
+def silent(trial: dict) -> bool:
+    """A settled trial not flagged ``disturbed`` whose C* is not the theory's."""
+    return (trial.get('verdict') == 'settled' and not trial.get('disturbed')
+            and trial.get('theory_Cstar') is not None
+            and abs(trial['Cstar'] - trial['theory_Cstar']) > 1e-6)
+
+
+def figures(results: list) -> dict:
+    """The table's figures over the runs of one configuration."""
+    trials = [t for r in results for t in r['trials']]
+    disturbed = sum(bool(t.get('disturbed')) for t in trials)
+    optimum = {}
+    for report in (a for r in results for a in r.get('adaptive', [])):
+        predicted, measured = report.get('predicted') or {}, report.get('measured') or {}
+        optimum[predicted.get('total_delay_ticks')] = (measured.get('Cstar'),
+                                                       predicted.get('Cstar'))
+    return {'trials': len(trials), 'disturbed': disturbed,
+            'clean': 1 - disturbed / len(trials) if trials else None,
+            'silent': sum(silent(t) for t in trials), 'optimum': optimum}
+
+
+def table(rows: dict) -> str:
+    """Markdown table of the figures per configuration."""
+    lines = ['| clock / layout | trials | clean at first attempt | disturbed found | '
+             'silent (C* != theory, no flag) | adaptive C* = theory (d = 2..8) | wall time |',
+             '|---|---|---|---|---|---|---|']
+    for config, row in rows.items():
+        if 'error' in row:
+            lines.append(f'| {config} | {row["error"]} | | | | | |')
+            continue
+        hits = [f'{d}: {m:g}' + ('' if m == p else f' (theory {p:g})')
+                for d, (m, p) in sorted(row['optimum'].items()) if m is not None]
+        equal = sum(m == p for m, p in row['optimum'].values())
+        clean = '-' if row['clean'] is None else f'{100 * row["clean"]:.1f} %'
+        lines.append(f'| {config} | {row["trials"]} | {clean} | {row["disturbed"]} | '
+                     f'{row["silent"]} | {equal} of {len(row["optimum"])} ({", ".join(hits)}) | '
+                     f'{row["wall_s"]:.0f} s |')
+    return '\n'.join(lines)
+
+
+def main():
+    """Run every configuration and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--configs', nargs='+', choices=CONFIGS, default=CONFIGS)
+    parser.add_argument('--schedules', nargs='+', choices=('grid', 'adaptive'),
+                        default=('grid', 'adaptive'))
+    parser.add_argument('--grid-K', type=float, nargs='+', default=[1500.0, 3500.0, 5500.0])
+    parser.add_argument('--grid-B', type=float, nargs='+', default=[20.0, 30.0, 40.0])
+    parser.add_argument('--domain-id', type=int,
+                        default=int(os.environ.get('ROS_DOMAIN_ID', 45)))
+    parser.add_argument('--out', type=Path, default=Path('/tmp/haptic_bench_realtime'))
+    args = parser.parse_args()
+    rows = {}
+    started = time.monotonic()
+    for number, config in enumerate(args.configs, 1):
+        print(f'{config} ({number} of {len(args.configs)}, {time.monotonic() - started:.0f} s '
+              'elapsed)', flush=True)
+        begun = time.monotonic()
+        try:
+            rows[config] = figures([run(config, s, args) for s in args.schedules])
+        except (OSError, RuntimeError, ValueError) as error:
+            rows[config] = {'error': str(error).splitlines()[0]}
+        rows[config]['wall_s'] = time.monotonic() - begun
+        print(f'  {json.dumps(rows[config], default=str)}', flush=True)
+    print(table(rows))
+
+
+if __name__ == '__main__':
+    main()
