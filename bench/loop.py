@@ -10,14 +10,23 @@ processes, one process) it starts the loop with config/mock.yaml and prints
   received, includes no injected delay here), and CPU per node process.
 
 Figures are taken between two of the driver's ``tick_stats`` reports after a warm-up
-(latency percentiles are the driver's cumulative ones).  Usage::
+(latency percentiles are the driver's cumulative ones).
+
+``--recorders`` measures what the experiment's recording costs the loop: ``off`` (no
+recorder), ``on`` (a recorder process subscribed to ``joint_states`` and ``joint_command``
+with the experiment's ``RECORD_QOS``, writing a bag with its ``BagWriter``, scheduled by
+the OS anywhere) and ``pinned`` (the driver and the controller on the last core, the
+recorder on the others: what ``haptic-settle demo --layout robot`` does).  Usage::
 
     python bench/loop.py [--duration 30] [--lockstep-duration 10] [--domain-id 42]
+                         [--recorders off on pinned]
 """
 
 import argparse
 import json
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -28,11 +37,45 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from haptic_settle.cli.bringup import LAYOUTS, Loop, loop_parameters
+from haptic_settle.cli.demo import robot_cores
 from haptic_settle.nodes.common import STATS_QOS, executor_names
 
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 WARM_UP_S = 3.0
 CLOCKS = ('lockstep', 'realtime')
+RECORDERS = ('off', 'on', 'pinned')
+RECORDED = ('joint_states', 'joint_command')
+
+
+def record(bag: Path, cores) -> int:
+    """Record ``joint_states`` and ``joint_command`` into ``bag`` until SIGINT (a process)."""
+    from sensor_msgs.msg import JointState
+
+    from haptic_settle.bag.writer import BagWriter
+    from haptic_settle.loop.realtime import set_cpu_affinity
+    from haptic_settle.nodes.experiment import RECORD_QOS
+    from haptic_settle.nodes.runtime import Runtime
+
+    with Runtime(['bench_recorder']) as runtime, BagWriter(bag) as writer:
+        node = runtime.add(lambda: rclpy.create_node('bench_recorder'))
+        print(set_cpu_affinity(cores)[1], flush=True)
+        for topic in RECORDED:
+            node.create_subscription(
+                JointState, topic,
+                lambda raw, name=f'/{topic}': writer.write(name, time.time_ns(), raw),
+                RECORD_QOS, raw=True)
+        return runtime.spin()
+
+
+def start_recorder(args, env, name, cores):
+    """Start the recorder process (this script, ``--record-to``); return its Popen."""
+    bag = args.log_dir / f'{name}_bag'
+    subprocess.run(['rm', '-rf', str(bag)], check=True)
+    log = open(args.log_dir / f'{name}_recorder.log', 'wb')  # noqa: SIM115
+    with log:
+        return subprocess.Popen(
+            [sys.executable, __file__, '--record-to', str(bag), '--record-cores',
+             *map(str, cores)], env={**os.environ, **env}, stdout=log, stderr=subprocess.STDOUT)
 
 
 def cpu_seconds(pid):
@@ -75,18 +118,27 @@ class StatsProbe:
         rclpy.try_shutdown(context=self.context)
 
 
-def measure(args, clock, layout, executor):
+def measure(args, clock, layout, executor, recorder='off'):
     """Run one configuration; return a dict of figures (or an error)."""
     overrides = {'joint_driver': {'clock': clock, 'stats_interval': 0.5,
                                   'intrinsic_delay_ticks': 2, 'command_timeout': 5.0}}
+    loop_cores, recorder_cores = robot_cores() if recorder == 'pinned' else ([], [])
+    if loop_cores:
+        overrides['joint_driver']['cpu_affinity'] = loop_cores
+        if layout == 'robot':
+            overrides['controller'] = {'cpu_affinity': loop_cores}
     env = {'ROS_DOMAIN_ID': str(args.domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_LOG_DIR': str(args.log_dir / 'ros')}
     os.environ.update(env)
     probe = StatsProbe(args.domain_id)
     duration = args.duration if clock == 'realtime' else args.lockstep_duration
+    name = f'{clock}_{layout}_{executor}_{recorder}'
     loop = Loop(loop_parameters(args.config, overrides), layout, executor, env=env,
-                log_dir=args.log_dir / f'{clock}_{layout}_{executor}')
+                log_dir=args.log_dir / name)
+    recording = None
     try:
+        if recorder != 'off':
+            recording = start_recorder(args, env, name, recorder_cores)
         loop.start()
         first = probe.wait_report(60, lambda r: r.get('answered_ticks', r['ticks']) > 0)
         if first is None:
@@ -105,6 +157,9 @@ def measure(args, clock, layout, executor):
     finally:
         loop.stop()
         probe.close()
+        if recording is not None:
+            recording.send_signal(2)  # SIGINT: the recorder closes its bag
+            recording.wait(30)
     elapsed = last['elapsed_s'] - first['elapsed_s']
     figures = {'rate': (last['ticks'] - first['ticks']) / elapsed, 'cpu_percent': cpu,
                'braked': last['braked']}
@@ -133,10 +188,18 @@ def main():
                         help='layouts to measure (default: both)')
     parser.add_argument('--executors', nargs='+', choices=executor_names(),
                         default=executor_names(), help='executors (default: all here)')
+    parser.add_argument('--recorders', nargs='+', choices=RECORDERS, default=('off',),
+                        help='without / with a recorder subscribed (default: off)')
+    parser.add_argument('--record-to', type=Path, help=argparse.SUPPRESS)
+    parser.add_argument('--record-cores', type=int, nargs='*', default=[],
+                        help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.record_to:
+        raise SystemExit(record(args.record_to, args.record_cores))
     args.log_dir.mkdir(parents=True, exist_ok=True)
-    runs = [(clock, layout, executor) for clock in args.clocks
-            for layout in args.layouts for executor in args.executors]
+    runs = [(clock, layout, executor, recorder) for clock in args.clocks
+            for layout in args.layouts for executor in args.executors
+            for recorder in args.recorders]
     results = {}
     started = time.monotonic()
     for number, run in enumerate(runs, 1):
@@ -154,10 +217,10 @@ def main():
 def print_lockstep(args, results):
     """Print the lockstep table."""
     print('\nlockstep (config/mock.yaml, d = 2): ticks per second')
-    for layout in args.layouts:
+    for layout, recorder in ((lay, rec) for lay in args.layouts for rec in args.recorders):
         cells = []
         for executor in args.executors:
-            figures = results[('lockstep', layout, executor)]
+            figures = results[('lockstep', layout, executor, recorder)]
             if 'rate' not in figures:
                 cells.append(f'{executor}: {figures["error"]}')
                 continue
@@ -165,26 +228,27 @@ def print_lockstep(args, results):
             # the rate, which also counts the time the loop waits for a core.
             cpu_us = sum(figures['cpu_percent'].values()) / 100 / figures['rate'] * 1e6
             cells.append(f"{executor}: {figures['rate']:7.0f} ticks/s, {cpu_us:5.0f} us CPU/tick")
-        print(f'  {layout:9s}  ' + '   '.join(cells))
+        print(f'  {layout:9s}  recorder {recorder:6s}  ' + '   '.join(cells))
 
 
 def print_realtime(args, results):
     """Print the realtime table."""
     print(f'\nrealtime 1 kHz, {args.duration:g} s per configuration')
-    print('  layout     executor  rate/Hz  within 1 tick  latency p50/p99/max ms  CPU % per node')
-    for layout in args.layouts:
-        for executor in args.executors:
-            figures = results[('realtime', layout, executor)]
-            if 'error' in figures:
-                print(f'  {layout:9s}  {executor:8s}  {figures["error"]}')
-                continue
-            latency = figures['latency'] or {}
-            within = figures['within']
-            print(f"  {layout:9s}  {executor:8s}  {figures['rate']:7.1f}  "
-                  f"{'-' if within is None else f'{100 * within:11.2f} %'}  "
-                  f"{latency.get('p50')}/{latency.get('p99')}/{latency.get('max')}"
-                  f"{'':>10s}{figures['cpu_percent']}"
-                  + ('  (braked)' if figures['braked'] else ''))
+    print('  layout     executor  recorder  rate/Hz  within 1 tick  latency p50/p99/max ms  '
+          'CPU % per node')
+    for layout, executor, recorder in ((lay, ex, rec) for lay in args.layouts
+                                       for ex in args.executors for rec in args.recorders):
+        figures = results[('realtime', layout, executor, recorder)]
+        if 'error' in figures:
+            print(f'  {layout:9s}  {executor:8s}  {recorder:8s}  {figures["error"]}')
+            continue
+        latency = figures['latency'] or {}
+        within = figures['within']
+        print(f"  {layout:9s}  {executor:8s}  {recorder:8s}  {figures['rate']:7.1f}  "
+              f"{'-' if within is None else f'{100 * within:11.2f} %'}  "
+              f"{latency.get('p50')}/{latency.get('p99')}/{latency.get('max')}"
+              f"{'':>10s}{figures['cpu_percent']}"
+              + ('  (braked)' if figures['braked'] else ''))
 
 
 if __name__ == '__main__':

@@ -50,14 +50,14 @@ def run(config: str, schedule: str, args) -> dict:
 
 
 def silent(trial: dict) -> bool:
-    """A settled trial not flagged ``disturbed`` whose C* is not the theory's."""
+    """Return whether a settled trial not flagged ``disturbed`` has a C* not the theory's."""
     return (trial.get('verdict') == 'settled' and not trial.get('disturbed')
             and trial.get('theory_Cstar') is not None
             and abs(trial['Cstar'] - trial['theory_Cstar']) > 1e-6)
 
 
 def figures(results: list) -> dict:
-    """The table's figures over the runs of one configuration."""
+    """Return the table's figures over the runs of one configuration."""
     trials = [t for r in results for t in r['trials']]
     disturbed = sum(bool(t.get('disturbed')) for t in trials)
     optimum = {}
