@@ -47,6 +47,7 @@ def test_priority_off_and_out_of_range():
 
 
 class FakeClock:
+
     def __init__(self):
         self.now = 0.0
 

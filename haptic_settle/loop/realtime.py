@@ -93,8 +93,8 @@ def set_realtime_priority(priority: int) -> tuple[bool, str]:
     try:
         _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, param))
     except OSError as error:
-        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_OTHER,
-                                                        os.sched_param(0)))
+        other = os.sched_param(0)
+        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_OTHER, other))
         return False, (f'realtime_priority {priority} refused by the OS ({error.strerror}): '
                        f'{RT_HINT}; running under SCHED_OTHER')
     return True, f'realtime_priority: SCHED_FIFO {priority}'
