@@ -39,7 +39,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.signals import SignalHandlerOptions
 
-NODE_EXECUTABLES = ('joint_driver', 'virtual_wall', 'delay_injection', 'experiment', 'analysis')
+NODE_EXECUTABLES = ('joint_driver', 'virtual_wall', 'delay_injection', 'controller', 'experiment',
+                    'analysis')
 DOMAIN_IDS = range(100, 231)
 DOMAIN_LOCK_DIR = Path('/tmp/haptic_settle_domains')
 TRACEBACK = 'Traceback (most recent call last)'

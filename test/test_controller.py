@@ -62,6 +62,7 @@ def test_lockstep_response_is_the_separate_nodes_bit_for_bit(ros_graph, tmp_path
     assert abs(measured[-1] - expected[-1] * TAU0 * PERIOD ** 2 / INERTIA) < 1e-9
     assert ros_graph.stop(controller) == 0 and ros_graph.stop(driver) == 0
     assert 'Traceback' not in controller.output()
+    assert 'garbage collections while idle' in controller.output()  # logged at shutdown
 
 
 def _refusals(output):

@@ -41,6 +41,11 @@ class Controller(Node):
         self.create_subscription(Float64, 'excitation', self.hygiene.on_excitation,
                                  EVENT_QOS)
 
+    def destroy_node(self):
+        """Log what the idle collector did, then destroy the node."""
+        self.get_logger().info(self.hygiene.report())
+        return super().destroy_node()
+
 
 def main(args=None):
     """Run the controller process (console script ``controller``)."""

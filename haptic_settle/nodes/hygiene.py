@@ -50,6 +50,12 @@ class Hygiene:
         self.collector = IdleCollector(values['gc_idle_interval'])
         node.create_timer(GC_POLL_S, self.collector.poll)
 
+    def report(self) -> str:
+        """Return one line: the collections run while idle and the longest of them."""
+        collector = self.collector
+        return (f'garbage collections while idle: {collector.collections}, longest '
+                f'{collector.longest_s * 1e3:.2f} ms')
+
     def on_excitation(self, msg):
         """Take an ``excitation`` message: collection pauses while it is non-zero."""
         self.collector.excitation(msg.data)
