@@ -40,7 +40,7 @@ def run(config: str, schedule: str, args) -> dict:
         experiment = {'mode': 'grid', 'added_delays_ticks': [0, 3],
                       'grid_K_list': args.grid_K, 'grid_B_list': args.grid_B}
     else:
-        experiment = {'added_delays_ticks': list(range(7))}
+        experiment = {'added_delays_ticks': args.adaptive_added}
     log = io.StringIO()
     results = demo(out, domain_id=args.domain_id, stream=log, adaptive=schedule == 'adaptive',
                    clock=clock, layout=layout.removesuffix('+fifo'),
@@ -73,7 +73,7 @@ def figures(results: list) -> dict:
 def table(rows: dict) -> str:
     """Markdown table of the figures per configuration."""
     lines = ['| clock / layout | trials | clean at first attempt | disturbed found | '
-             'silent (C* != theory, no flag) | adaptive C* = theory (d = 2..8) | wall time |',
+             'silent (C* != theory, no flag) | adaptive C* = theory (per d) | wall time |',
              '|---|---|---|---|---|---|---|']
     for config, row in rows.items():
         if 'error' in row:
@@ -97,6 +97,8 @@ def main():
                         default=('grid', 'adaptive'))
     parser.add_argument('--grid-K', type=float, nargs='+', default=[1500.0, 3500.0, 5500.0])
     parser.add_argument('--grid-B', type=float, nargs='+', default=[20.0, 30.0, 40.0])
+    parser.add_argument('--adaptive-added', type=int, nargs='+', default=list(range(7)),
+                        help='adaptive: added delays, ticks (default 0..6: d = 2..8)')
     parser.add_argument('--domain-id', type=int,
                         default=int(os.environ.get('ROS_DOMAIN_ID', 45)))
     parser.add_argument('--out', type=Path, default=Path('/tmp/haptic_bench_realtime'))
