@@ -28,7 +28,9 @@ it mid-run has a defined effect the node applies at once; every other one is rea
 ``velocity_limit``, ``torque_limit`` (the next tick's check), ``command_timeout``
 and ``brake_reset``.  Read-only: the physics (``inertia``, ``damping``, ``stiffness``,
 ``period``, ``intrinsic_delay_ticks``, ``initial_position``, the realism parameters),
-``clock``, the joint layout and ``stats_interval``.
+``clock``, the joint layout and ``stats_interval``.  Real-time hygiene of the process
+(read-only ``cpu_affinity``, ``realtime_priority``, ``gc_idle_interval``; ``excitation``
+is subscribed for the idle-only collector): :mod:`haptic_settle.nodes.hygiene`.
 """
 
 import json
