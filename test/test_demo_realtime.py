@@ -59,7 +59,7 @@ def test_tiny_realtime_robot_demo_runs_end_to_end(tmp_path):
     out = tmp_path / 'out'
     logs = {p.stem: p.read_text() for p in (out / 'loop_log').glob('*.log')}
     assert set(logs) == {'joint_driver', 'controller'}
-    assert all('cpu_affinity: pinned to cores' in text for text in logs.values())
+    assert all('cpu_affinity: off' in text for text in logs.values())  # no priority: no pin
     results = json.loads((out / 'analysis' / 'results.json').read_text())
     assert results['trials'] and all('disturbed' in t for t in results['trials'])
     assert 'Traceback' not in done.stderr

@@ -23,10 +23,14 @@ the theory-guided search (:mod:`haptic_settle.experiment.adaptive`) at added del
 runs it.  The loop talks on ROS_DOMAIN_ID ``--domain-id`` (default: the environment's,
 else 77), localhost only.
 
-Cores (``robot`` layout only, :func:`robot_cores`): the driver and the controller run on
-the last core, the experiment (which records every state and command) on the others, so
-the recording never takes the loop's core (``bench/loop.py --recorder`` measures what it
-costs the loop otherwise); other layouts keep today's scheduling.
+Real time (``--realtime-priority P``): the loop processes run under ``SCHED_FIFO`` at
+``P`` (:mod:`haptic_settle.nodes.hygiene`; refused without privileges, one warning line).
+In the ``robot`` layout the driver and the controller then also run on the last core and
+the experiment (which records every state and command) on the others
+(:func:`robot_cores`), so the recording never takes the loop's core (``bench/loop.py
+--recorders`` measures what it costs the loop).  Without a real-time priority nothing is
+pinned: on a shared machine a pinned loop under ``SCHED_OTHER`` waits for its one core
+(measured: more late ticks, and lockstep command timeouts under load; bench/realtime.py).
 """
 
 import math
@@ -132,8 +136,9 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
 
     ``overrides``: experiment parameters on top of the reduced (or ``full``, or
     ``adaptive``) experiment; ``clock``: the driver's clock; ``layout``: the bring-up's
-    (:data:`haptic_settle.cli.bringup.LAYOUTS`); ``pin``: in the robot layout, the
-    loop and the experiment on separate cores (:func:`robot_cores`);
+    (:data:`haptic_settle.cli.bringup.LAYOUTS`); ``pin``: in the robot layout with a
+    ``realtime_priority``, the loop and the experiment on separate cores
+    (:func:`robot_cores`);
     ``realtime_priority``: ``SCHED_FIFO`` priority of the loop processes (0: off).
     """
     from haptic_settle.analysis import analyze_bag
@@ -156,7 +161,7 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         raise ValueError(f'clock must be one of {CLOCKS} and layout one of {LAYOUTS}')
     hygiene = {'realtime_priority': realtime_priority}
     experiment_cores = []
-    if layout == 'robot' and pin:
+    if layout == 'robot' and pin and realtime_priority > 0:
         hygiene['cpu_affinity'], experiment_cores = robot_cores()
     loop = {'joint_driver': {'clock': clock, **hygiene}}
     if layout == 'robot':
@@ -240,5 +245,6 @@ def register(subparsers) -> None:
     parser.add_argument('--realtime-priority', type=int, default=0, metavar='P',
                         help='SCHED_FIFO priority 1..99 of the loop processes (default 0: off)')
     parser.add_argument('--no-pin', action='store_true',
-                        help='robot layout: leave the loop and the experiment on every core')
+                        help='robot layout with a priority: keep the loop and the experiment '
+                        'on every core')
     parser.set_defaults(func=_run)
