@@ -140,7 +140,8 @@ def measure(args, clock, layout, executor, recorder='off'):
         if recorder != 'off':
             recording = start_recorder(args, env, name, recorder_cores)
         loop.start()
-        first = probe.wait_report(60, lambda r: r.get('answered_ticks', r['ticks']) > 0)
+        answered = 'answered_ticks' if clock == 'realtime' else 'ticks'  # realtime: a command
+        first = probe.wait_report(60, lambda r: r.get(answered, 0) > 0)
         if first is None:
             return {'error': 'no tick report within 60 s'}
         probe.wait_report(WARM_UP_S + 1)
