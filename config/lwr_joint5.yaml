@@ -1,7 +1,7 @@
 # The paper's hardware setup (Sect. VI): DLR/KUKA LWR joint 5 at 1 kHz, I = 0.19 kg m^2,
 # b ~ 0, intrinsic closed-loop delay 2 ms, up to 6 ms of added delay.  Realtime clock:
 # the driver ticks on the wall clock like the fieldbus does.
-joint_driver:
+/**/joint_driver:
   ros__parameters:
     clock: realtime
     inertia: 0.19
@@ -16,7 +16,7 @@ joint_driver:
     torque_limit: 100.0
     command_timeout: 0.05
     stats_interval: 5.0
-virtual_wall:
+/**/virtual_wall:
   ros__parameters:
     stiffness: 2000.0
     damping: 20.0
@@ -25,17 +25,17 @@ virtual_wall:
     torque_limit: 60.0
     stiffness_limit: 20000.0
     damping_limit: 40.0         # stable behaviour needs B < 40 Nms/rad (Sect. VI.A)
-delay_injection:
+/**/delay_injection:
   ros__parameters:
     delay_ticks: 0
     max_delay_ticks: 6          # the paper adds up to 6 ms
-analysis:
+/**/analysis:
   ros__parameters:
     threshold: 0.02             # 2 % settling band (Sect. IV); 0 = each trial's own
     joint: joint5               # joint picked out of joint_states ("" = the first)
 # The step-excitation experiment on the robot (Sect. VI.A): dampings 0..40 Nms/rad,
 # K steps of 200 Nm/rad refined by 20 %, 15 Nm steps, added delays 0..6 ms.
-experiment:
+/**/experiment:
   ros__parameters:
     mode: protocol
     added_delays_ticks: [0, 1, 2, 3, 4, 5, 6]

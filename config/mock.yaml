@@ -1,6 +1,7 @@
 # The built-in mock of the paper's setup (LWR joint 5, Sect. VI): lockstep clock, so runs
-# are reproducible bit for bit and faster than real time.  One section per node name.
-joint_driver:
+# are reproducible bit for bit and faster than real time.  One section per node name,
+# keyed /**/<node>: it applies in any namespace (-r __ns:=/left, the launch files' namespace).
+/**/joint_driver:
   ros__parameters:
     clock: lockstep
     inertia: 0.19               # I, kg m^2 (Sect. VI.B)
@@ -15,7 +16,7 @@ joint_driver:
     torque_limit: 200.0         # Nm
     command_timeout: 0.5        # s of wall time
     stats_interval: 1.0
-virtual_wall:
+/**/virtual_wall:
   ros__parameters:
     stiffness: 2000.0           # K, Nm/rad
     damping: 20.0               # B, Nms/rad
@@ -24,16 +25,16 @@ virtual_wall:
     torque_limit: 100.0         # the command saturates here (below the driver's brake)
     stiffness_limit: 100000.0
     damping_limit: 100.0
-delay_injection:
+/**/delay_injection:
   ros__parameters:
     delay_ticks: 0
     max_delay_ticks: 20
-analysis:
+/**/analysis:
   ros__parameters:
     threshold: 0.02             # 2 % settling band (Sect. IV); 0 = each trial's own
     joint: joint5               # joint picked out of joint_states ("" = the first)
 # The step-excitation experiment (haptic_settle.nodes.experiment), Sect. VI.A protocol.
-experiment:
+/**/experiment:
   ros__parameters:
     mode: protocol
     added_delays_ticks: [0]     # paper: 0..6

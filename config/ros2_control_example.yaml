@@ -19,7 +19,7 @@
 # The wall must answer every state; a real controller applies the newest command each
 # cycle, so the loop delay is the robot's own plus delay_ticks (measure it with the
 # experiment + analysis; the mock's intrinsic_delay_ticks plays that role here).
-joint_driver:
+/**/joint_driver:
   ros__parameters:
     clock: lockstep
     joint_names: [shoulder, joint5, wrist]   # as joint_state_broadcaster lists them
@@ -36,7 +36,7 @@ joint_driver:
     torque_limit: 200.0
     command_timeout: 0.5
     stats_interval: 1.0
-virtual_wall:
+/**/virtual_wall:
   ros__parameters:
     joint_name: joint5                        # picked by name out of /joint_states
     command_interface: float64_multi_array    # for the forward_command_controller
@@ -49,11 +49,11 @@ virtual_wall:
     torque_limit: 60.0
     stiffness_limit: 20000.0
     damping_limit: 40.0
-delay_injection:
+/**/delay_injection:
   ros__parameters:
     delay_ticks: 0
     max_delay_ticks: 6
-analysis:
+/**/analysis:
   ros__parameters:
     threshold: 0.02
     joint: joint5

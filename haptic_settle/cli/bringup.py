@@ -46,6 +46,8 @@ from pathlib import Path
 
 import yaml
 
+from haptic_settle.nodes.params_file import parameters_for, read_sections
+
 LOOP_NODES = ('joint_driver', 'delay_injection', 'virtual_wall')
 NODE_MODULES = {name: f'haptic_settle.nodes.{name}' for name in LOOP_NODES}
 LAYOUTS = ('processes', 'single')
@@ -75,26 +77,21 @@ def resolve_config(config) -> Path:
     raise FileNotFoundError(f'config file {config!r} not found')
 
 
-def loop_parameters(config=None, overrides=None) -> dict:
+def loop_parameters(config=None, overrides=None, namespace='/') -> dict:
     """Return ``{node: {param: value}}`` of the loop nodes from ``config`` plus ``overrides``.
 
-    :raises ValueError: if the file is not a mapping of ``node: {ros__parameters: ...}``
-        or an override names an unknown node.
+    The file's sections are matched against each node's fully qualified name
+    ``namespace/node`` by rcl's rules (:func:`~haptic_settle.nodes.params_file.node_key_matches`:
+    ``/**/virtual_wall``, ``/**``, ``left/virtual_wall``, a bare ``virtual_wall`` only in
+    the root namespace), so the parameters are those each node would get from
+    ``--params-file config`` in that namespace.
+
+    :raises ValueError: if the file is not a parameters file or an override names an
+        unknown node.
     """
-    path = resolve_config(config)
-    try:
-        document = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as error:
-        raise ValueError(f'{path}: not valid YAML ({error})') from None
-    if not isinstance(document, dict):
-        raise ValueError(f'{path}: expected a mapping of node names')
-    parameters = {}
-    for node in LOOP_NODES:
-        section = document.get(node) or {}
-        values = section.get('ros__parameters', {}) if isinstance(section, dict) else None
-        if not isinstance(values, dict):
-            raise ValueError(f'{path}: section {node!r} needs a ros__parameters mapping')
-        parameters[node] = dict(values)
+    found = read_sections(resolve_config(config))
+    prefix = namespace.rstrip('/')
+    parameters = {node: parameters_for(found, f'{prefix}/{node}') for node in LOOP_NODES}
     for node, values in (overrides or {}).items():
         if node not in parameters:
             raise ValueError(f'unknown loop node {node!r} (one of {", ".join(LOOP_NODES)})')
@@ -102,10 +99,23 @@ def loop_parameters(config=None, overrides=None) -> dict:
     return parameters
 
 
+def ros_namespace(ros_args) -> str:
+    """Return the namespace a ``-r __ns:=/left`` among ``ros_args`` gives (default ``/``)."""
+    namespace = '/'
+    for arg in ros_args:
+        if arg.startswith('__ns:='):
+            namespace = arg[len('__ns:='):]
+    return namespace if namespace.startswith('/') else '/' + namespace
+
+
 def write_params_file(parameters: dict, path) -> Path:
-    """Write ``{node: {param: value}}`` as a ROS 2 parameters file; return its path."""
+    """Write ``{node: {param: value}}`` as a ROS 2 parameters file; return its path.
+
+    The sections are ``/**/<node>``: they apply to the node in any namespace.
+    """
     path = Path(path)
-    document = {node: {'ros__parameters': values} for node, values in parameters.items()}
+    document = {f'/**/{node}': {'ros__parameters': values}
+                for node, values in parameters.items()}
     path.write_text(yaml.dump(document, Dumper=_NoAliasDumper, sort_keys=False))
     return path
 
@@ -245,8 +255,8 @@ def parse_overrides(settings) -> dict:
 
 
 def _bringup(args) -> int:
-    parameters = loop_parameters(args.config, parse_overrides(args.set))
     ros_args = [a for a in args.ros_args if a not in ('--ros-args', '--')]
+    parameters = loop_parameters(args.config, parse_overrides(args.set), ros_namespace(ros_args))
     with tempfile.TemporaryDirectory(prefix='haptic_bringup_') as directory:
         params_file = write_params_file(parameters, Path(directory) / 'loop_params.yaml')
         if args.layout == 'single':

@@ -28,7 +28,13 @@ future.
 
 Exit codes: 0 (a node without an end stopped by a signal, or a node with an end done),
 130 (a node with an end stopped before it was done), 2 (a refused start-up parameter,
-a bad option or a bad bag: one line on stderr).
+a bad option, a missing or malformed ``--params-file`` (checked before ``rclpy.init``),
+bad ROS arguments or a bad bag: one line on stderr).
+
+Parameters files: once a node is constructed, each ``--params-file`` that sets none of
+its parameters (no section matching its fully qualified name,
+:mod:`haptic_settle.nodes.params_file`) is named in one warning line with the file's
+sections: the node runs on its defaults.
 """
 
 import argparse
@@ -40,12 +46,14 @@ from contextlib import contextmanager
 
 import rclpy
 from rclpy.exceptions import ParameterException
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
 from haptic_settle.nodes.common import executor_names, make_executor
+from haptic_settle.nodes.params_file import params_files, read_sections, unmatched_warning
 
 STOP_CHECK_S = 0.1
 """How often a spinning process checks for SIGINT/SIGTERM (s)."""
@@ -81,6 +89,18 @@ def rcl_environment(environment):
                 os.environ[name] = value
 
 
+def read_params_files(args) -> dict:
+    """Read every ``--params-file`` of the command line ``args``: ``{path: sections}``.
+
+    Raises
+    ------
+    ValueError
+        For a missing, unreadable or malformed file: one line naming it (rcl's own
+        error, in ``rclpy.init`` or ``remove_ros_args``, is a traceback).
+    """
+    return {path: read_sections(path) for path in params_files(args)}
+
+
 class Runtime:
     """A context manager owning rclpy's context, one executor and the nodes on it.
 
@@ -107,6 +127,7 @@ class Runtime:
         self.stop_signals = []
         self._on_exit = []
         self._previous_handlers = {}
+        self.params_files = read_params_files(sys.argv if args is None else args)
 
     def __enter__(self):
         """Install the stop-signal handlers, initialize rclpy and make the executor."""
@@ -137,6 +158,15 @@ class Runtime:
             signal.signal(number, handler)
         return False
 
+    def _check_parameters(self, node):
+        """Warn (one line per file) if a ``--params-file`` set none of ``node``'s parameters."""
+        declared = set(node.list_parameters([], 0).names) - {'use_sim_time'}
+        fqn = node.get_fully_qualified_name()
+        for path, found in self.params_files.items():
+            warning = unmatched_warning(path, found, fqn, declared)
+            if warning:
+                node.get_logger().warning(warning)
+
     @property
     def stopped(self) -> bool:
         """Whether SIGINT or SIGTERM arrived."""
@@ -160,6 +190,7 @@ class Runtime:
         """
         node = factory()
         self.nodes.append(node)
+        self._check_parameters(node)
         if on_exit is not None:
             self._on_exit.append((on_exit, node))
         self.executor.add_node(node)
@@ -237,12 +268,16 @@ def run(body, args=None, *, prog, executor=None, errors=(ValueError, ParameterEx
     parser = argparse.ArgumentParser(prog=prog, description=f'haptic_settle {prog}')
     parser.add_argument('--executor', choices=executor_names(), default=executor,
                         help='executor (default: events where available)')
-    options = parser.parse_args(remove_ros_args(args)[1:])
     try:
+        read_params_files(args)  # before rcl parses them
+        options = parser.parse_args(remove_ros_args(args)[1:])
         with Runtime(args, executor=options.executor) as runtime:
             return body(runtime)
     except errors as error:
         print(f'{prog}: error: {error}', file=sys.stderr)
+        return USAGE_ERROR
+    except rclpy_implementation.RCLInvalidROSArgsError as error:
+        print(f'{prog}: error: {str(error).splitlines()[0]}', file=sys.stderr)
         return USAGE_ERROR
     except KeyboardInterrupt:  # Ctrl-C before the handlers were installed
         return INTERRUPTED
