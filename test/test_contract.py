@@ -156,8 +156,8 @@ def declared_parameters(module: str) -> dict[str, dict]:
             entry = {'type': _SCALAR_TYPES[type(default)], 'default': default,
                      'range': (_argument(call, 4, 'low'), _argument(call, 5, 'high')),
                      'read_only': bool(_argument(call, 6, 'read_only', False))}
-        elif kind == 'declare_list':       # declare_list(node, name, Parameter.Type.X, ...)
-            entry = {'type': _ARRAY_TYPES[call.args[2].attr], 'default': [],
+        elif kind == 'declare_list':       # declare_list(node, name, Type.X, default, ...)
+            entry = {'type': _ARRAY_TYPES[call.args[2].attr], 'default': _value(call.args[3]),
                      'range': (None, None), 'read_only': True}
         elif kind == 'array':              # the experiment's array(name, default, description)
             default = _value(call.args[1])

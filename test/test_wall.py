@@ -86,7 +86,7 @@ def test_joint_picker_refuses_with_a_reason(joint_name, command_joints, names, w
     ('float64_multi_array', 'j', [], [], 'needs command_joints'),
     ('float64_multi_array', 'j', ['a', 'a', 'j'], [], 'repeated'),
     ('float64_multi_array', 'j', ['a', 'b'], [], "joint_name 'j' is not in command_joints"),
-    ('float64_multi_array', 'j', ['a', 'j'], [1.0], 'one value per command joint'),
+    ('float64_multi_array', 'j', ['a', 'j'], [1.0, 0.0, 2.0], 'one value per command joint'),
     ('float64_multi_array', 'j', ['a', 'j'], [math.nan, 0.0], 'finite'),
 ])
 def test_command_layout_refusals(interface, joint_name, command_joints, hold, words):
@@ -97,3 +97,4 @@ def test_command_layout_accepted():
     assert check_command_layout('joint_state', '', [], []) is None
     assert check_command_layout('float64_multi_array', 'j', ['a', 'j'], [2.0, 0.0]) is None
     assert check_command_layout('float64_multi_array', '', ['a', 'j'], []) is None
+    assert check_command_layout('float64_multi_array', '', ['a', 'j'], [1.5]) is None

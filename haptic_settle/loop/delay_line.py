@@ -15,6 +15,11 @@ joint had rested there forever.  Resizing at run time follows the same rule:
   ``delay_ticks`` ahead of it; afterwards every output is exactly ``delay_ticks`` behind.
 
 Every input is emitted at most once after the pre-fill, and never out of order.
+
+:class:`StateStream` tells, from the stamps and the driver's start events, a new state
+from a lockstep re-send and from the first state of a restarted driver (docs/CONTRACT.md,
+Stamps): the delay node drops re-sends and restarts its line on a new driver run, the
+wall forgets the damper's previous sample there.
 """
 
 from collections import deque
@@ -65,6 +70,12 @@ class DelayLine:
             raise ValueError(reason)
         self._delay_ticks = delay_ticks
 
+    def restart(self) -> None:
+        """Forget every item: the next :meth:`push` pre-fills the line as at the start."""
+        self._pending.clear()
+        self._held = None
+        self._started = False
+
     def push(self, item):
         """Add the newest item; return the item to emit now (``delay_ticks`` items older)."""
         pending = self._pending
@@ -75,3 +86,63 @@ class DelayLine:
         while len(pending) > self._delay_ticks:
             self._held = pending.popleft()
         return self._held
+
+
+NEW, RESEND, RESTART = 'new', 'resend', 'restart'
+"""What :meth:`StateStream.take` makes of a state."""
+STREAM_GAP_TICKS = 100
+"""The wall takes stamps that jump ahead by more than this many ticks as a new run (a
+restarted realtime driver; within a run a delay decrease skips at most
+``max_delay_ticks`` states, and a wall that lost 100 states has no damper estimate)."""
+
+
+class StateStream:
+    """The stamps of one driver run: new states, re-sends, and where a new run starts.
+
+    Within a run the stamps increase by one period per tick, and a lockstep driver
+    re-sends the state it waits an answer for (the same stamp).  A state older than the
+    last one (a restarted lockstep driver counts from 0 again) or, with ``gap_ns``, newer
+    by more than that, starts a new run; so does a ``driver_status`` start event of
+    another driver session (:meth:`new_session`; a restarted realtime driver's stamps
+    jump forward), unless the stamps already showed that restart.
+
+    Parameters
+    ----------
+    gap_ns : int, optional
+        A forward jump of the stamps larger than this (ns) is a new run too (None: never).
+    """
+
+    def __init__(self, gap_ns: int | None = None):
+        self.gap_ns = gap_ns
+        self.last_stamp = None
+        self.session = None
+        self._restart_unannounced = False
+
+    def take(self, stamp_ns: int) -> str:
+        """Classify the state stamped ``stamp_ns``: NEW, RESEND or RESTART."""
+        last = self.last_stamp
+        if last is not None and stamp_ns == last:
+            return RESEND
+        self.last_stamp = stamp_ns
+        if last is None:
+            return NEW
+        if stamp_ns < last or (self.gap_ns is not None and stamp_ns - last > self.gap_ns):
+            self._restart_unannounced = True
+            return RESTART
+        return NEW
+
+    def new_session(self, session) -> bool:
+        """Take a driver start event of ``session``; return whether a new run starts here.
+
+        The first session seen is the running driver's; another one restarts the run,
+        unless the stamps went back already (:meth:`take` returned :data:`RESTART`).
+        The next state is then taken as new, whatever its stamp.
+        """
+        known, self.session = self.session, session
+        if known is None or known == session:
+            return False
+        if self._restart_unannounced:
+            self._restart_unannounced = False
+            return False
+        self.last_stamp = None
+        return True

@@ -21,8 +21,12 @@ FIFO for the intrinsic part.
   ``intrinsic_delay_ticks >= 1`` is required.
 
 A command timeout (lockstep: the answer to a state takes longer than
-``command_timeout_ns``; realtime: no fresh command for that long; armed by the first
-command) brakes the joint.  A reset (:meth:`DriverClock.reset`) releases the brake,
+``command_timeout_ns``; realtime: no fresh command for that long) brakes the joint.  It is
+armed (:meth:`DriverClock.arm`) by the first command, or earlier by the node once a
+``joint_command`` publisher is matched (a wall is up: a driver restarted into a running
+loop that does not answer brakes instead of waiting silently); the time counts from the
+later of the wait's start and the arming.  Realtime commands stamped before the driver's
+start (a previous run's) are ignored.  A reset (:meth:`DriverClock.reset`) releases the brake,
 puts the joint at rest, clears the FIFO and re-arms the timeout; commands answering
 states from before the reset are not applied (zero torque), so the wall takes over
 without a kick from stale states (the first clean command arrives ``d + 1`` ticks
@@ -33,6 +37,7 @@ those the loop delay is not measured and the reset filter does not apply.
 """
 
 import math
+import sys
 import time
 from collections import deque
 
@@ -185,6 +190,16 @@ class JointLayout:
         return data[self.index], None
 
 
+def physical(value: float) -> float:
+    """Return ``value`` with a subnormal residue (below 2.2e-308) as the 0.0 it stands for.
+
+    The exact ZOH decay of a joint settled at its wall ends in the subnormal range, where
+    rounding stops it (the position of a settled mock joint stays at values like
+    ``5e-324`` rad instead of reaching 0).
+    """
+    return 0.0 if abs(value) < sys.float_info.min else value
+
+
 def summary(report: dict) -> str:
     """Return the one log line of a tick statistics report (:meth:`TickStatistics.report`)."""
     line = (f"tick stats: {report['ticks']} ticks, {report['rate_hz']} ticks/s, "
@@ -237,7 +252,7 @@ class DriverClock:
         self.tick = 0
         self.reset_tick = -1
         self.stats = TickStatistics()
-        self.armed = False
+        self.armed_ns = None
         self.torque = 0.0
         self.waiting_since = None
         self.resent_at = None
@@ -245,6 +260,16 @@ class DriverClock:
         self.newest_arrival = None
         self.previous_stamp_tick = None
         self.published_ns = [0] * PUBLISHED_RING
+
+    @property
+    def armed(self) -> bool:
+        """Whether the command timeout is armed."""
+        return self.armed_ns is not None
+
+    def arm(self, now_ns: int) -> None:
+        """Arm the command timeout now (no-op if armed): the loop is connected."""
+        if self.armed_ns is None:
+            self.armed_ns = now_ns
 
     def _clear_fifo(self):
         self.fifo.clear()
@@ -310,8 +335,8 @@ class DriverClock:
             stamp_tick = self.tick  # counted: the answer to the outstanding state
         elif stamp_tick > self.tick:
             return False  # from another run
+        self.arm(self.waiting_since)
         self.waiting_since = self.resent_at = None
-        self.armed = True
         self.fifo.append((torque, stamp_tick))
         if not self.fifo_length:
             self.torque = self._apply(*self.fifo.popleft())
@@ -327,7 +352,7 @@ class DriverClock:
         if resend:
             self.resent_at = now_ns
         if (self.armed and not self.joint.braked
-                and now_ns - since > self.command_timeout_s * NS_PER_S):
+                and now_ns - max(since, self.armed_ns) > self.command_timeout_s * NS_PER_S):
             self.joint.brake(f'no command within command_timeout {self.command_timeout_s:g} s '
                              f'(lockstep, waiting for the answer to tick {self.tick})')
         return resend
@@ -335,7 +360,12 @@ class DriverClock:
     # -- realtime -------------------------------------------------------------------------
 
     def receive(self, torque: float, stamp_tick: int, now_ns: int) -> None:
-        """Realtime: a command arrived at ``now_ns``; it is applied from the next tick."""
+        """Realtime: a command arrived at ``now_ns``; it is applied from the next tick.
+
+        A command stamped before this driver's start answers a previous run: ignored.
+        """
+        if stamp_tick < 0:
+            return
         self.newest = (torque, stamp_tick)
         self.newest_arrival = now_ns
         if 0 <= self.tick - stamp_tick < PUBLISHED_RING:
@@ -345,19 +375,22 @@ class DriverClock:
         """Realtime: return the torque over ``[tick, tick + 1)`` (the state's effort, Nm)."""
         stats = self.stats
         command = self.newest or (0.0, None)
+        fresh = False
         if self.newest is not None:
             stamp_tick = command[1]
             stats.answered_ticks += 1
             previous = self.previous_stamp_tick
-            if stamp_tick != previous:
+            fresh = stamp_tick != previous
+            if fresh:
                 if previous is None or stamp_tick == previous + 1:
                     stats.in_sequence_ticks += 1
                 self.previous_stamp_tick = stamp_tick
-                self.armed = True
-            elif (self.armed and not self.joint.braked and
-                  now_ns - self.newest_arrival > self.command_timeout_s * NS_PER_S):
-                self.joint.brake(f'no fresh command within command_timeout '
-                                 f'{self.command_timeout_s:g} s (realtime)')
+                self.arm(now_ns)
+        if (not fresh and self.armed and not self.joint.braked and
+                now_ns - max(self.newest_arrival or 0, self.armed_ns)
+                > self.command_timeout_s * NS_PER_S):
+            self.joint.brake(f'no fresh command within command_timeout '
+                             f'{self.command_timeout_s:g} s (realtime)')
         self.fifo.append(command)
         return self._apply(*self.fifo.popleft())
 
@@ -370,8 +403,8 @@ class DriverClock:
         """Return a ``driver_status`` record (JSON-ready) of ``event`` at the current tick."""
         joint = self.joint
         return {'event': event, 'braked': joint.braked, 'why': joint.why, 'tick': self.tick,
-                'stamp': self.stamp_ns() / NS_PER_S, 'position': joint.position,
-                'velocity': joint.velocity, 'clock': self.clock, **extra}
+                'stamp': self.stamp_ns() / NS_PER_S, 'position': physical(joint.position),
+                'velocity': physical(joint.velocity), 'clock': self.clock, **extra}
 
     # -- reset ----------------------------------------------------------------------------
 
@@ -392,5 +425,5 @@ class DriverClock:
         if waiting:
             self.waiting_since = now_ns
         elif not self.lockstep:
-            self.armed = False
+            self.armed_ns = None
         return why

@@ -100,6 +100,10 @@ class VirtualWall:
             setattr(self, name, float(value))
         self._gain_damper = self.damping / self.period
 
+    def restart(self) -> None:
+        """Forget the previous sample (a new driver run): the next damper term is 0."""
+        self._previous = None
+
     def torque(self, theta: float) -> float:
         """Return the wall torque in Nm for the joint angle ``theta`` (rad) of the next tick."""
         previous = self._previous
@@ -121,8 +125,8 @@ def check_command_layout(interface: str, joint_name: str, command_joints, hold_e
 
     ``float64_multi_array`` needs ``command_joints`` (the controller's joints, in its
     order, no repeats) containing ``joint_name`` (unless that is ``''``: the first joint
-    of the states, checked when they arrive), and ``hold_efforts`` empty (zeros) or one
-    finite value per command joint.
+    of the states, checked when they arrive), and ``hold_efforts`` one finite value per
+    command joint, or one for all, or none (zeros).
     """
     if interface not in COMMAND_INTERFACES:
         return f'command_interface must be one of {COMMAND_INTERFACES}, got {interface!r}'
@@ -135,9 +139,9 @@ def check_command_layout(interface: str, joint_name: str, command_joints, hold_e
         return f'command_joints has repeated names: {list(command_joints)}'
     if joint_name and joint_name not in command_joints:
         return f'joint_name {joint_name!r} is not in command_joints {list(command_joints)}'
-    if hold_efforts and len(hold_efforts) != len(command_joints):
-        return (f'hold_efforts needs one value per command joint ({len(command_joints)}), '
-                f'got {len(hold_efforts)}')
+    if len(hold_efforts) not in (0, 1, len(command_joints)):
+        return (f'hold_efforts needs one value per command joint ({len(command_joints)}) '
+                f'or one for all, got {len(hold_efforts)}')
     if not all(math.isfinite(value) for value in hold_efforts):
         return f'hold_efforts must be finite, got {list(hold_efforts)}'
     return None

@@ -172,14 +172,21 @@ def declare_table(node, table, live=()) -> dict:
             for name, default, description, low, high in table}
 
 
-def declare_list(node, name, kind, description) -> list:
+def declare_list(node, name, kind, default, description) -> list:
     """Declare a read-only array parameter of ``kind`` (e.g. ``Parameter.Type.STRING_ARRAY``).
 
-    Returns its value, ``[]`` when not set (rclpy cannot type an empty default).
+    ``default`` is a non-empty list: a parameter declared with a type but no value is
+    *not set*, and rclpy then answers a whole ``get_parameters`` request (``ros2 param
+    dump``, ``ros2 param get``) with nothing; an empty list has no type (rclpy takes it as
+    a byte array, and ``ros2 param dump`` writes ``[]``, which no parameters file can
+    type back).  Returns its value.
     """
+    if not default:
+        raise ValueError(f'{name}: an array parameter needs a non-empty default')
     descriptor = ParameterDescriptor(description=description, read_only=True,
                                      type=kind.value)
-    return list(node.declare_parameter(name, kind, descriptor).value or [])
+    return list(node.declare_parameter(name, Parameter(name, kind, list(default)).value,
+                                       descriptor).value)
 
 
 def integers_as_doubles(node):

@@ -14,16 +14,29 @@ it mid-run has a defined effect the node applies at once; every other one is rea
 ``0..max_delay_ticks``; the next state received is the first one delayed by the new
 value).  Read-only: ``max_delay_ticks`` (int).
 
-A state whose stamp is not newer than the last one taken is a re-send (see
-:mod:`haptic_settle.nodes.common`) and is ignored.
+Restarts (:class:`haptic_settle.loop.delay_line.StateStream`): a state with the stamp of
+the last one taken is a lockstep re-send (see :mod:`haptic_settle.nodes.common`) and is
+ignored; a state older than the last one (a restarted lockstep driver) or a
+``driver_status`` start event of a new driver session (a restarted realtime driver)
+restarts the delay line: it pre-fills with the next state, as at the start, and the loop
+goes on.  A restarted delay node takes the driver's next re-send as its first state.
 """
+
+import json
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
-from haptic_settle.loop.delay_line import DelayLine
+from haptic_settle.loop.delay_line import RESEND, RESTART, DelayLine, StateStream
 from haptic_settle.nodes.cdr import stamp_ns
-from haptic_settle.nodes.common import INPUT_QOS, LATCHED_QOS, declare, validating_callback
+from haptic_settle.nodes.common import (
+    INPUT_QOS,
+    LATCHED_QOS,
+    STATUS_QOS,
+    declare,
+    validating_callback,
+)
 from haptic_settle.nodes.runtime import run_nodes
 
 
@@ -43,7 +56,8 @@ class DelayInjection(Node):
                                                 LATCHED_QOS)
         self.create_subscription(JointState, 'joint_states', self._on_state, INPUT_QOS,
                                  raw=True)
-        self._last_stamp = None
+        self.create_subscription(String, 'driver_status', self._on_status, STATUS_QOS)
+        self.stream = StateStream()
         self.get_logger().info(f'delay injection: {delay} ticks (max {maximum})')
 
     def _parameters_set(self, parameters):
@@ -56,10 +70,25 @@ class DelayInjection(Node):
         # Serialized pass-through (raw=True): the states are re-published byte for byte,
         # never deserialized; only the stamp is read.
         stamp = stamp_ns(raw)
-        if self._last_stamp is not None and stamp <= self._last_stamp:
+        kind = self.stream.take(stamp)
+        if kind == RESEND:
             return  # a re-send of a state already taken (lockstep driver waiting)
-        self._last_stamp = stamp
+        if kind == RESTART:
+            self._restart(f'the stamps went back to {stamp / 1e9:.3f} s')
         self._publisher.publish(self.line.push(raw))
+
+    def _on_status(self, msg):
+        try:
+            status = json.loads(msg.data)
+        except ValueError:
+            return
+        if status.get('event') == 'start' and 'session' in status:
+            if self.stream.new_session(status['session']):
+                self._restart(f"a new driver session {status['session']} started")
+
+    def _restart(self, why):
+        self.line.restart()
+        self.get_logger().info(f'new driver run ({why}): delay line restarted')
 
 
 def main(args=None):

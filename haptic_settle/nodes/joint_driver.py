@@ -2,7 +2,9 @@
 
 Publishes ``joint_states`` (sensor_msgs/JointState) once per tick ``j``: stamp
 ``t0 + j * period``, ``position=[theta_j]``, ``velocity=[theta_dot_j]``,
-``effort=[torque applied over [j, j+1)]``, and in lockstep ``/clock``; subscribes
+``effort=[torque applied over [j, j+1)]``, and in lockstep ``clock`` (relative: ``/clock``
+in the root namespace, ``/left/clock`` under ``/left``, so namespaced mocks side by side do
+not share one; remap ``clock:=/clock`` for sim time of a namespaced loop); subscribes
 ``joint_command`` (JointState, ``effort[0]`` = torque in Nm, stamp = stamp of the
 state it answers).  The physics is :class:`haptic_settle.loop.mock_joint.MockJoint`
 (exact ZOH of ``I theta'' + b theta' + k theta = tau``); which command is applied when,
@@ -13,8 +15,16 @@ Safety: ``|theta| > position_limit``, ``|theta_dot| > velocity_limit``,
 ``|tau| > torque_limit`` or a command timeout brake the joint: zero torque, held still.
 The driver logs why and publishes it on ``driver_status`` (std_msgs/String, JSON
 ``{"event": "brake", "braked": true, "why": ..., "tick": j, ...}``; also ``"start"``
-and ``"reset"`` events).  It stays braked until the service ``~/reset_brake``
-(std_srvs/Trigger) or ``brake_reset := true`` (it flips back to false) resets it.
+and ``"reset"`` events, each with this run's ``session``: its wall-clock start in ns).
+
+Restarts: a restarted driver starts at tick 0 (lockstep: stamps from 0 again; realtime:
+from its new start time) and announces its new ``session`` in its start event; the delay
+node and the wall take that as a new run (:class:`haptic_settle.loop.delay_line.StateStream`).
+The command timeout is armed as soon as a ``joint_command`` publisher is matched (or by
+the first command): a driver started into a loop that does not answer brakes within
+``command_timeout`` with the reason, instead of waiting silently.  It stays braked until
+the service ``~/reset_brake`` (std_srvs/Trigger) or ``brake_reset := true`` (it flips back
+to false) resets it.
 
 ``joint_names``/``active_joint`` and ``command_interface`` give the ros2_control-like
 layout (:class:`~haptic_settle.loop.driver_clock.JointLayout`; ``float64_multi_array``
@@ -79,7 +89,8 @@ PARAMETERS = (  # name, default, description, low, high
     ('velocity_limit', 20.0, 'brake beyond |theta_dot|, rad/s', 1e-9, INF),
     ('torque_limit', 200.0, 'brake beyond |tau|, Nm', 1e-9, INF),
     ('command_timeout', 0.5,
-     'brake if no command for this long (wall time, s; armed by the first command)', 1e-3, 3600.0),
+     'brake if no command for this long (wall time, s; armed once a wall is matched)',
+     1e-3, 3600.0),
     ('brake_reset', False, 'set true to release the brake (flips back)', None, None),
     ('position_noise', 0.0, 'std dev of measured-position noise, rad', 0.0, 1.0),
     ('encoder_resolution', 0.0, 'position quantization, rad (0: off)', 0.0, 1.0),
@@ -115,9 +126,11 @@ class JointDriver(Node):
         self.intrinsic, self.clock_mode = p['intrinsic_delay_ticks'], p['clock']
         self._declare_layout(p)
         lockstep = self.clock_mode == 'lockstep'
+        self.session = time.time_ns()
         self.clock = DriverClock(joint, period_ns(joint.period), self.intrinsic, self.clock_mode,
                                  p['command_timeout'], self._counted,
-                                 0 if lockstep else time.time_ns(), period_ns(RESEND_S))
+                                 0 if lockstep else self.session, period_ns(RESEND_S))
+        # Registered after every declaration: rclpy runs the callbacks on each one.
         self.add_pre_set_parameters_callback(integers_as_doubles(self))
         self.add_on_set_parameters_callback(validating_callback(lambda name, value: None))
         self.add_post_set_parameters_callback(self._parameters_set)
@@ -137,9 +150,10 @@ class JointDriver(Node):
 
     def _declare_layout(self, p):
         """Take the joint layout and command interface; check them."""
-        names = declare_list(self, 'joint_names', Parameter.Type.STRING_ARRAY,
+        joint_name = p['joint_name']
+        names = declare_list(self, 'joint_names', Parameter.Type.STRING_ARRAY, [joint_name],
                              'joints in joint_states (default: [joint_name])')
-        self.layout = JointLayout(names or [p['joint_name']], p['active_joint'])
+        self.layout = JointLayout(names, p['active_joint'])
         reason = check_driver_options(self.clock_mode, self.intrinsic, p['command_interface'])
         if reason:
             raise ValueError(reason)
@@ -151,20 +165,27 @@ class JointDriver(Node):
 
     def _connect(self, lockstep, timeout):
         """Subscribe ``joint_command`` and start the clock's timers."""
+        watchdog_s = min(max(timeout / 4, 1e-3), RESEND_S)
         if not lockstep:
-            self.create_subscription(JointState, 'joint_command', self._on_command_realtime,
-                                     LATCHED_QOS)
+            self._command_sub = self.create_subscription(
+                JointState, 'joint_command', self._on_command_realtime, LATCHED_QOS)
             self.create_timer(self.joint.period, self._tick_realtime)
+            self.create_timer(watchdog_s, self._arm)
             return
         self._clock_msg = Clock()
-        self._clock_pub = self.create_publisher(Clock, '/clock', LATCHED_QOS)
+        self._clock_pub = self.create_publisher(Clock, 'clock', LATCHED_QOS)
         if self._counted:
-            self.create_subscription(Float64MultiArray, 'joint_command', self._on_array,
-                                     LATCHED_QOS)
+            self._command_sub = self.create_subscription(
+                Float64MultiArray, 'joint_command', self._on_array, LATCHED_QOS)
         else:
-            self.create_subscription(JointState, 'joint_command', self._on_command_lockstep,
-                                     LATCHED_QOS)
-        self.create_timer(min(max(timeout / 4, 1e-3), RESEND_S), self._watchdog)
+            self._command_sub = self.create_subscription(
+                JointState, 'joint_command', self._on_command_lockstep, LATCHED_QOS)
+        self.create_timer(watchdog_s, self._watchdog)
+
+    def _arm(self):
+        """Arm the command timeout once a command publisher (a wall) is matched."""
+        if not self.clock.armed and self.count_publishers(self._command_sub.topic_name):
+            self.clock.arm(time.monotonic_ns() if self.clock.lockstep else time.time_ns())
 
     # -- shared -------------------------------------------------------------------------
 
@@ -182,7 +203,7 @@ class JointDriver(Node):
             self._publish_status('brake')
 
     def _publish_status(self, event, **extra):
-        status = self.clock.status(event, **extra)
+        status = self.clock.status(event, session=self.session, **extra)
         self._status_pub.publish(String(data=json.dumps(status)))
 
     def reset_brake(self) -> str:
@@ -249,6 +270,7 @@ class JointDriver(Node):
         self._answered(torque)
 
     def _watchdog(self):
+        self._arm()
         if self.clock.watchdog(time.monotonic_ns()):
             self._state_pub.publish(self._state)  # harmless: the delay node drops re-sends
         self._check_braked()

@@ -11,7 +11,8 @@ The rules are those of Jazzy's ``rcl_yaml_param_parser`` and rclpy (``node.cpp``
 - A section is a node key whose mapping holds ``ros__parameters``; nested mappings above it
   are namespaces, joined with ``/`` (``left: {virtual_wall: {ros__parameters: ...}}`` is
   the key ``left/virtual_wall``).  Nested parameter mappings are joined with ``.``.
-- A key without a leading ``/`` gets one.  ``/*`` matches one name token (``/\\w+``),
+- A key without a leading ``/`` gets one.  ``/*`` matches one name token (a ``/`` and
+  letters, digits, underscores),
   ``/**`` any number of them (none included), and the key must match the node's whole
   fully qualified name: ``/**/virtual_wall`` matches ``/virtual_wall`` and
   ``/left/virtual_wall``, ``/**`` matches every node, a bare ``virtual_wall`` only the root

@@ -17,6 +17,10 @@ type or a gain above its limit is refused with a reason and the old values stay 
 force.  An integer given for a double parameter is taken as that double.  The
 excitation in force is the last one received (0 at start).
 
+A new driver run (:class:`haptic_settle.loop.delay_line.StateStream`: stamps that go back,
+or jump ahead by more than ``STREAM_GAP_TICKS`` ticks) is answered without a damper term
+for its first state, so a restart of the driver or the delay node gives no kick.
+
 ros2_control interop (defaults = the single-joint loop):
 
 - ``joint_name`` (default ``''``: the first/only joint): the joint picked by name out of
@@ -28,7 +32,9 @@ ros2_control interop (defaults = the single-joint loop):
   ``effort=[tau]``, stamped) or ``float64_multi_array``: ``std_msgs/Float64MultiArray``
   for a ``forward_command_controller`` with the effort interface, ``data`` = one effort
   per ``command_joints`` entry (the controller's joints in its order), the wall's joint
-  getting ``tau`` and every other joint its ``hold_efforts`` value (default 0 Nm).
+  getting ``tau`` and every other joint its ``hold_efforts`` value (one per
+  ``command_joints`` entry, or one for all: default ``[0.0]``, 0 Nm).  ``command_joints``
+  defaults to ``[joint_name]`` (``['joint']``, the mock driver's joint, for ``''``).
   Such a command has no header: a lockstep driver takes it as the answer to the state
   it is waiting for (the wall sends one command per state it receives).  Remap
   ``joint_command`` to the controller's topic (e.g. ``/effort_controller/commands``).
@@ -39,6 +45,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
+from haptic_settle.loop.delay_line import RESTART, STREAM_GAP_TICKS, StateStream
 from haptic_settle.loop.wall import (
     JointPicker,
     WallLimits,
@@ -53,6 +60,8 @@ from haptic_settle.nodes.common import (
     declare,
     declare_list,
     integers_as_doubles,
+    period_ns,
+    stamp_ns,
     validating_callback,
 )
 from haptic_settle.nodes.runtime import run_nodes
@@ -83,21 +92,33 @@ class VirtualWall(Node):
             period=declare(self, 'period', 0.001, 'sampling period T, s', 1e-6, 1.0,
                            read_only=True),
             limits=limits)
+        self._declare_interface()
+        # Registered after every declaration: rclpy runs the callbacks on each one.
         self.add_pre_set_parameters_callback(integers_as_doubles(self))
         self.add_on_set_parameters_callback(validating_callback(
             lambda name, value: check_wall_parameter(name, value, limits)
             if name in ('stiffness', 'damping', 'setpoint') else None))
         self.add_post_set_parameters_callback(self._parameters_set)
+        self.stream = StateStream(gap_ns=STREAM_GAP_TICKS * period_ns(self.wall.period))
+        self.create_subscription(JointState, 'delayed_joint_states', self._on_state,
+                                 LATCHED_QOS)
+        self.create_subscription(Float64, 'excitation', self._on_excitation, EVENT_QOS)
+        self.get_logger().info(f'virtual wall: K={self.wall.stiffness} Nm/rad, '
+                               f'B={self.wall.damping} Nms/rad, setpoint {self.wall.setpoint}')
+
+    def _declare_interface(self):
+        """Declare the ros2_control interop parameters; make the command publisher."""
         joint_name = declare(self, 'joint_name', '',
                              "joint picked from the states by name ('': the first)",
                              read_only=True)
         interface = declare(self, 'command_interface', 'joint_state',
                             'joint_state | float64_multi_array', read_only=True)
         command_joints = declare_list(self, 'command_joints', Parameter.Type.STRING_ARRAY,
+                                      [joint_name or 'joint'],
                                       "float64_multi_array: the controller's joints, in order")
-        hold_efforts = declare_list(self, 'hold_efforts', Parameter.Type.DOUBLE_ARRAY,
+        hold_efforts = declare_list(self, 'hold_efforts', Parameter.Type.DOUBLE_ARRAY, [0.0],
                                     'float64_multi_array: efforts of the other joints, Nm '
-                                    '(one per command joint; default 0)')
+                                    '(one per command joint, or one for all)')
         reason = check_command_layout(interface, joint_name, command_joints, hold_efforts)
         if reason:
             raise ValueError(reason)
@@ -105,22 +126,21 @@ class VirtualWall(Node):
         self._picker = JointPicker(joint_name, command_joints if self._array else None)
         self._refused_names = self._named_for = None
         if self._array:
-            self._command = Float64MultiArray(
-                data=[float(v) for v in hold_efforts] or [0.0] * len(command_joints))
+            if len(hold_efforts) == 1:
+                hold_efforts = hold_efforts * len(command_joints)
+            self._command = Float64MultiArray(data=[float(v) for v in hold_efforts])
             command_type = Float64MultiArray
         else:
             self._command = JointState(effort=[0.0])
             command_type = JointState
         self._publisher = self.create_publisher(command_type, 'joint_command', COMMAND_QOS)
-        self.create_subscription(JointState, 'delayed_joint_states', self._on_state,
-                                 LATCHED_QOS)
-        self.create_subscription(Float64, 'excitation', self._on_excitation, EVENT_QOS)
-        self.get_logger().info(f'virtual wall: K={self.wall.stiffness} Nm/rad, '
-                               f'B={self.wall.damping} Nms/rad, setpoint {self.wall.setpoint}')
 
     def _parameters_set(self, parameters):
-        self.wall.update(**{p.name: p.value for p in parameters
-                            if p.name in ('stiffness', 'damping', 'setpoint')})
+        gains = {p.name: p.value for p in parameters
+                 if p.name in ('stiffness', 'damping', 'setpoint')}
+        if not gains:
+            return
+        self.wall.update(**gains)
         self.get_logger().info(f'K={self.wall.stiffness} Nm/rad, B={self.wall.damping} Nms/rad, '
                                f'setpoint {self.wall.setpoint} rad')
 
@@ -137,6 +157,8 @@ class VirtualWall(Node):
                 self._refused_names = picker.names
                 self.get_logger().error(picker.why)
             return
+        if self.stream.take(stamp_ns(msg.header.stamp)) == RESTART:
+            self.wall.restart()  # a new driver run: no damper term across it
         command = self._command
         torque = self.wall.torque(msg.position[picker.index])
         if self._array:
