@@ -23,9 +23,10 @@ FIFO for the intrinsic part.
 A command timeout (lockstep: the answer to a state takes longer than
 ``command_timeout_ns``; realtime: no fresh command for that long) brakes the joint.  It is
 armed (:meth:`DriverClock.arm`) by the first command, or earlier by the node once a
-``joint_command`` publisher is matched (a wall is up: a driver restarted into a running
-loop that does not answer brakes instead of waiting silently); the time counts from the
-later of the wait's start and the arming.  Realtime commands stamped before the driver's
+``joint_command`` publisher is matched (a wall is up: a driver restarted into a loop that
+does not answer brakes instead of waiting silently; the first answer then gets
+``FIRST_ANSWER_GRACE_S`` more, the discovery of the other endpoints); the time counts from
+the later of the wait's start and the arming.  Realtime commands stamped before the driver's
 start (a previous run's) are ignored.  A reset (:meth:`DriverClock.reset`) releases the brake,
 puts the joint at rest, clears the FIFO and re-arms the timeout; commands answering
 states from before the reset are not applied (zero torque), so the wall takes over
@@ -50,6 +51,8 @@ CLOCKS = ('lockstep', 'realtime')
 NS_PER_S = 1_000_000_000
 LATENCY_BIN_NS = 10_000
 """Resolution of the latency histogram (10 us)."""
+FIRST_ANSWER_GRACE_S = 5.0
+"""Time the loop gets for its first answer after a wall's publisher is matched (s)."""
 PUBLISHED_RING = 4096
 """Ticks whose publication time is kept for the realtime latency (a power of two)."""
 
@@ -266,10 +269,15 @@ class DriverClock:
         """Whether the command timeout is armed."""
         return self.armed_ns is not None
 
-    def arm(self, now_ns: int) -> None:
-        """Arm the command timeout now (no-op if armed): the loop is connected."""
+    def arm(self, now_ns: int, grace_ns: int = 0) -> None:
+        """Arm the command timeout (no-op if armed), counting from ``now_ns + grace_ns``.
+
+        ``grace_ns``: time the rest of the loop gets to connect (the node arms with
+        ``FIRST_ANSWER_GRACE_S`` when it sees a wall's publisher: its other endpoints are
+        discovered later).
+        """
         if self.armed_ns is None:
-            self.armed_ns = now_ns
+            self.armed_ns = now_ns + grace_ns
 
     def _clear_fifo(self):
         self.fifo.clear()

@@ -21,8 +21,9 @@ Restarts: a restarted driver starts at tick 0 (lockstep: stamps from 0 again; re
 from its new start time) and announces its new ``session`` in its start event; the delay
 node and the wall take that as a new run (:class:`haptic_settle.loop.delay_line.StateStream`).
 The command timeout is armed as soon as a ``joint_command`` publisher is matched (or by
-the first command): a driver started into a loop that does not answer brakes within
-``command_timeout`` with the reason, instead of waiting silently.  It stays braked until
+the first command): a driver started into a loop that does not answer brakes with the
+reason (after ``command_timeout`` plus ``FIRST_ANSWER_GRACE_S`` for the first answer),
+instead of waiting silently.  It stays braked until
 the service ``~/reset_brake`` (std_srvs/Trigger) or ``brake_reset := true`` (it flips back
 to false) resets it.
 
@@ -54,6 +55,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from haptic_settle.loop.driver_clock import (
+    FIRST_ANSWER_GRACE_S,
     DriverClock,
     JointLayout,
     check_driver_options,
@@ -62,6 +64,7 @@ from haptic_settle.loop.driver_clock import (
 from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.nodes.common import (
     LATCHED_QOS,
+    NS_PER_S,
     RESEND_S,
     STATE_QOS,
     STATS_QOS,
@@ -185,7 +188,8 @@ class JointDriver(Node):
     def _arm(self):
         """Arm the command timeout once a command publisher (a wall) is matched."""
         if not self.clock.armed and self.count_publishers(self._command_sub.topic_name):
-            self.clock.arm(time.monotonic_ns() if self.clock.lockstep else time.time_ns())
+            now = time.monotonic_ns() if self.clock.lockstep else time.time_ns()
+            self.clock.arm(now, round(FIRST_ANSWER_GRACE_S * NS_PER_S))
 
     # -- shared -------------------------------------------------------------------------
 
