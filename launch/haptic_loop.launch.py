@@ -5,7 +5,13 @@ For ROS 2 installations with ``launch``/``launch_ros``; without them use
 
 - ``config``: parameters YAML with a ``ros__parameters`` section per node
   (default: the package's ``config/mock.yaml``; ``config/lwr_joint5.yaml`` for the LWR).
-- ``namespace``: namespace of all three nodes (default: none).
+- ``namespace``: namespace of all three nodes (default: none).  The packaged configs key
+  each node ``/**/<node>``, so they apply in any namespace; a file of your own with bare
+  ``virtual_wall:`` keys applies only without one (each node then warns that the file set
+  none of its parameters).  Two loops side by side::
+
+      ros2 launch haptic_settle haptic_loop.launch.py namespace:=left
+      ros2 launch haptic_settle haptic_loop.launch.py namespace:=right
 
     ros2 launch haptic_settle haptic_loop.launch.py config:=/path/to/lwr_joint5.yaml
 """

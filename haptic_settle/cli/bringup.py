@@ -23,9 +23,13 @@ Python API (used by the experiment demo and tests)::
     # leaving the block stops every process (SIGINT, then SIGTERM, then SIGKILL)
 
 - :func:`loop_parameters` (config path, or None for the packaged ``mock.yaml``; nested
-  overrides ``{node: {param: value}}``) returns the parameters of the three loop nodes;
-  other sections of the file (``experiment:``, ``analysis:``) are ignored.
-- :func:`write_params_file` writes them as a ``ros__parameters`` YAML file.
+  overrides ``{node: {param: value}}``; the namespace, default ``/``) returns the
+  parameters of the three loop nodes, matched as rcl matches them
+  (:mod:`haptic_settle.nodes.params_file`); other sections of the file (``experiment``,
+  ``analysis``) are ignored.  ``bringup --ros-args -r __ns:=/left`` reads the config for
+  ``/left``.
+- :func:`write_params_file` writes them as a ``ros__parameters`` YAML file, keyed
+  ``/**/<node>`` (any namespace).
 - :func:`loop_commands` returns ``[(node_name, argv), ...]``: the command lines of the
   loop processes for a parameters file, e.g. for ``ros_harness.RosGraph.start(argv[0],
   *argv[1:], node=node_name)``; ``single`` gives one process (node ``joint_driver``).
