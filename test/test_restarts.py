@@ -10,6 +10,7 @@ import time
 import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 from test_loop_nodes import RECORD_QOS, excite, statuses
 
 from haptic_settle.cli.bringup import loop_parameters, write_params_file
@@ -120,11 +121,14 @@ class Ticks:
     def __init__(self, graph):
         self.state = self.command = -1
         self.states = self.commands = 0
+        self.went_back = 0  # states older than the one before (a new driver run)
         graph.probe.create_subscription(JointState, 'joint_states', self._state, RECORD_QOS)
         graph.probe.create_subscription(JointState, 'joint_command', self._command, RECORD_QOS)
 
     def _state(self, msg):
-        self.state = stamp_ns(msg.header.stamp) // PERIOD_NS
+        tick = stamp_ns(msg.header.stamp) // PERIOD_NS
+        self.went_back += tick < self.state
+        self.state = tick
         self.states += 1
 
     def _command(self, msg):
@@ -171,14 +175,23 @@ def test_restarting_a_node_resumes_the_loop(ros_graph, loop_file, restarted):
     took = time.monotonic() - began
     events = statuses(status)
     if restarted == 'joint_driver':
-        assert ticks.state < before                     # a new run from tick 0
+        assert ticks.went_back == 1                     # a new run from tick 0
         sessions = {s['session'] for s in events if s['event'] == 'start'}
         assert len(sessions) == 2, events
     else:
         assert ticks.state > before
-    # resumed, not braked: the driver that runs now has no brake event
+    # The driver that runs now braked only for the time its loop was down (longer than
+    # command_timeout), with that reason; after a reset the loop runs unbraked.
     current = [s for s in events if s['session'] == events[-1]['session']]
-    assert not any(s['event'] == 'brake' for s in current), current
+    brakes = [s['why'] for s in current if s['event'] == 'brake']
+    assert all('command_timeout 0.5 s' in why for why in brakes), brakes
+    if restarted == 'joint_driver':
+        assert not brakes
+    if brakes:
+        assert ros_graph.call(Trigger, 'joint_driver/reset_brake', Trigger.Request()).success
+        ros_graph.spin_until(lambda: statuses(status)[-1]['event'] == 'reset', 10, 'the reset')
+        resumes(ros_graph, ticks, 'the loop after the reset', advance=300)
+        assert not statuses(status)[-1]['braked'], statuses(status)[-1]
     print(f'{restarted}: loop resumed {took:.1f} s after the restart began')
 
 
