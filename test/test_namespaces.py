@@ -47,6 +47,8 @@ def test_two_loops_side_by_side_with_the_packaged_config(ros_graph):
     assert not ros_graph.probe.get_publishers_info_by_topic('/clock')
     for process in ros_graph.processes:
         assert 'sets no parameter' not in process.output(), process.label
+        if process.label.endswith('virtual_wall'):  # the start-up gains, logged once
+            assert process.output().count('K=2000.0') == 1, process.output()
 
 
 @pytest.mark.ros

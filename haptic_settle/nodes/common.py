@@ -11,9 +11,10 @@ QoS of the 1 kHz loop topics (all reliable; see bench/loop.py and docs/CONTRACT.
 - ``joint_states``: published volatile, keep last 1000 (``STATE_QOS``), so a recorder
   that falls behind for up to a second loses nothing; the delay node reads it keep
   last 1 (``INPUT_QOS``).  A lockstep driver that waits for an answer re-sends the
-  outstanding state every ``RESEND_S``; the delay node ignores a state whose stamp is
-  not newer than the last one it took, so re-sends are harmless, start-up order does
-  not matter, and a restarted delay node picks the loop up again.
+  outstanding state every ``RESEND_S``; the delay node ignores a state with the stamp of
+  the last one it took, so re-sends are harmless, start-up order does not matter, and a
+  restarted delay node picks the loop up again (a restarted driver: docs/CONTRACT.md,
+  Stamps).
 - ``delayed_joint_states``: transient local, keep last 1 (``LATCHED_QOS``): a wall
   that joins late (or is restarted) gets the last state and answers it.
 - ``joint_command``: published transient local, keep last 1000 (``COMMAND_QOS``, lossless
@@ -53,7 +54,7 @@ STATE_QOS = _reliable(1000)
 INPUT_QOS = _reliable(1)
 """The delay node's ``joint_states`` subscription."""
 LATCHED_QOS = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
-"""``delayed_joint_states`` (both ends), the driver's ``joint_command`` reader, ``/clock``."""
+"""``delayed_joint_states`` (both ends), the driver's ``joint_command`` reader, ``clock``."""
 COMMAND_QOS = _reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
 """The wall's ``joint_command`` publisher."""
 RESEND_S = 0.05
