@@ -95,7 +95,34 @@ def _subsection_fields(contract, section, subsection) -> set[str]:
 # -- the code ----------------------------------------------------------------------------
 
 def _module(name: str) -> ast.Module:
-    return ast.parse((NODES / f'{name}.py').read_text())
+    """Parse ``nodes/<name>.py``, or ``haptic_settle/<name>.py`` for a name with a ``/``."""
+    path = ROOT / 'haptic_settle' / f'{name}.py' if '/' in name else NODES / f'{name}.py'
+    return ast.parse(path.read_text())
+
+
+def _table_parameters(tree: ast.Module) -> dict[str, dict]:
+    """The parameters of a ``declare_table(node, PARAMETERS, LIVE)`` call.
+
+    ``PARAMETERS`` (``(name, default, description, low, high)`` tuples) and ``LIVE`` are
+    evaluated from the module's top-level assignments; the others are read-only.
+    """
+    if not any(isinstance(call, ast.Call) and _call_name(call) == 'declare_table'
+               for call in ast.walk(tree)):
+        return {}
+    names = {'math': math, '__builtins__': {}}
+    for statement in tree.body:
+        if (isinstance(statement, ast.Assign) and isinstance(statement.targets[0], ast.Name)
+                and statement.targets[0].id.isupper()):
+            try:
+                names[statement.targets[0].id] = eval(  # noqa: S307
+                    compile(ast.Expression(statement.value), '<table>', 'eval'), names)
+            except (NameError, AttributeError, TypeError):
+                continue
+    live = set(names['LIVE'])
+    return {name: {'type': _SCALAR_TYPES[type(default)], 'default': default,
+                   'range': (low, high), 'read_only': name not in live,
+                   'status': 'live' if name in live else 'read-only'}
+            for name, default, _, low, high in names['PARAMETERS']}
 
 
 def _node_name(tree: ast.Module) -> str:
@@ -146,7 +173,7 @@ def declared_parameters(module: str) -> dict[str, dict]:
     """Every parameter a node module declares: type, default, range, status."""
     tree = _module(module)
     live = _live_names(tree)
-    found = {}
+    found = _table_parameters(tree)
     for call in ast.walk(tree):
         if not isinstance(call, ast.Call):
             continue
@@ -311,14 +338,34 @@ def test_every_topic_a_node_creates_is_in_the_topic_table_with_its_type_and_role
 
 # -- JSON payloads -----------------------------------------------------------------------
 
+def returned_keys(module: str, function: str) -> set[str]:
+    """Return the string keys of the dictionary literal ``function`` returns."""
+    for node in ast.walk(_module(module)):
+        if isinstance(node, ast.FunctionDef) and node.name == function:
+            for ret in ast.walk(node):
+                if isinstance(ret, ast.Return) and isinstance(ret.value, ast.Dict):
+                    return {k.value for k in ret.value.keys if isinstance(k, ast.Constant)}
+    raise AssertionError(f'no return {{...}} in {module}.{function}')
+
+
+def call_keywords(module: str, function: str, called: str) -> set[str]:
+    """Return the keyword names ``function`` passes to its calls of ``called``."""
+    return {keyword.arg for node in ast.walk(_module(module))
+            if isinstance(node, ast.FunctionDef) and node.name == function
+            for call in ast.walk(node)
+            if isinstance(call, ast.Call) and _call_name(call) == called
+            for keyword in call.keywords if keyword.arg}
+
+
 def test_driver_status_fields_are_documented(contract):
-    keys = dict_keys('joint_driver', '_publish_status', 'status') | {'previous_why'}
+    keys = (returned_keys('loop/driver_clock', 'status')
+            | call_keywords('joint_driver', '_publish_status', 'status') | {'previous_why'})
     assert set(_field_names(contract['driver_status'])) == keys
 
 
 def test_tick_stats_fields_are_documented(contract):
     keys = (dict_keys('joint_driver', '_report_stats', 'report')
-            | dict_keys('joint_driver', 'report', 'report'))
+            | dict_keys('loop/driver_clock', 'report', 'report'))
     assert set(_field_names(contract['tick_stats'])) == keys
 
 
