@@ -101,7 +101,7 @@ def _module(name: str) -> ast.Module:
 
 
 def _table_parameters(tree: ast.Module) -> dict[str, dict]:
-    """The parameters of a ``declare_table(node, PARAMETERS, LIVE)`` call.
+    """Return the parameters of a ``declare_table(node, PARAMETERS, LIVE)`` call.
 
     ``PARAMETERS`` (``(name, default, description, low, high)`` tuples) and ``LIVE`` are
     evaluated from the module's top-level assignments; the others are read-only.
