@@ -10,6 +10,7 @@ after the code dropped it.
 """
 
 import ast
+import importlib
 import math
 import re
 from pathlib import Path
@@ -18,7 +19,10 @@ import pytest
 from sim_loop import PERIOD, SimLoop
 
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
-from haptic_settle.experiment.protocol import VERDICTS, GridSchedule, Runner, TrialSettings
+from haptic_settle.experiment.parameters import PARAMETERS
+from haptic_settle.experiment.runner import Runner, TrialSettings
+from haptic_settle.experiment.schedules import GridSchedule
+from haptic_settle.experiment.verdict import Verdict
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTRACT_PATH = ROOT / 'docs' / 'CONTRACT.md'
@@ -95,34 +99,9 @@ def _subsection_fields(contract, section, subsection) -> set[str]:
 # -- the code ----------------------------------------------------------------------------
 
 def _module(name: str) -> ast.Module:
-    """Parse ``nodes/<name>.py``, or ``haptic_settle/<name>.py`` for a name with a ``/``."""
-    path = ROOT / 'haptic_settle' / f'{name}.py' if '/' in name else NODES / f'{name}.py'
+    """Parse ``nodes/<name>.py``, or ``haptic_settle/<name>.py`` for a name with a slash."""
+    path = NODES.parent / f'{name}.py' if '/' in name else NODES / f'{name}.py'
     return ast.parse(path.read_text())
-
-
-def _table_parameters(tree: ast.Module) -> dict[str, dict]:
-    """Return the parameters of a ``declare_table(node, PARAMETERS, LIVE)`` call.
-
-    ``PARAMETERS`` (``(name, default, description, low, high)`` tuples) and ``LIVE`` are
-    evaluated from the module's top-level assignments; the others are read-only.
-    """
-    if not any(isinstance(call, ast.Call) and _call_name(call) == 'declare_table'
-               for call in ast.walk(tree)):
-        return {}
-    names = {'math': math, '__builtins__': {}}
-    for statement in tree.body:
-        if (isinstance(statement, ast.Assign) and isinstance(statement.targets[0], ast.Name)
-                and statement.targets[0].id.isupper()):
-            try:
-                names[statement.targets[0].id] = eval(  # noqa: S307
-                    compile(ast.Expression(statement.value), '<table>', 'eval'), names)
-            except (NameError, AttributeError, TypeError):
-                continue
-    live = set(names['LIVE'])
-    return {name: {'type': _SCALAR_TYPES[type(default)], 'default': default,
-                   'range': (low, high), 'read_only': name not in live,
-                   'status': 'live' if name in live else 'read-only'}
-            for name, default, _, low, high in names['PARAMETERS']}
 
 
 def _node_name(tree: ast.Module) -> str:
@@ -169,11 +148,37 @@ def _argument(call: ast.Call, index: int, keyword: str, default=None):
     return _value(keywords[keyword]) if keyword in keywords else default
 
 
+def _experiment_parameters() -> dict[str, dict]:
+    """Return the experiment node's table (experiment.parameters), all read-only."""
+    found = {}
+    for spec in PARAMETERS:
+        kind = (('integer[]' if isinstance(spec.default[0], int) else 'double[]')
+                if isinstance(spec.default, list) else _SCALAR_TYPES[type(spec.default)])
+        found[spec.name] = {'type': kind, 'default': spec.default,
+                            'range': (spec.low, spec.high), 'read_only': True,
+                            'status': 'read-only'}
+    return found
+
+
+def _table_parameters(module: str, table: str, live: str) -> dict[str, dict]:
+    """Return the parameters of a ``declare_table(node, table, live)`` call of a node."""
+    namespace = vars(importlib.import_module(f'haptic_settle.nodes.{module}'))
+    found = {}
+    for name, default, _, low, high in namespace[table]:
+        read_only = name not in namespace[live]
+        found[name] = {'type': _SCALAR_TYPES[type(default)], 'default': default,
+                       'range': (low, high), 'read_only': read_only,
+                       'status': 'read-only' if read_only else 'live'}
+    return found
+
+
 def declared_parameters(module: str) -> dict[str, dict]:
     """Every parameter a node module declares: type, default, range, status."""
+    if module == 'experiment':
+        return _experiment_parameters()
     tree = _module(module)
     live = _live_names(tree)
-    found = _table_parameters(tree)
+    found = {}
     for call in ast.walk(tree):
         if not isinstance(call, ast.Call):
             continue
@@ -190,6 +195,9 @@ def declared_parameters(module: str) -> dict[str, dict]:
             default = _value(call.args[1])
             entry = {'type': 'integer[]' if isinstance(default[0], int) else 'double[]',
                      'default': default, 'range': (None, None), 'read_only': False}
+        elif kind == 'declare_table':      # declare_table(node, PARAMETERS, LIVE)
+            found.update(_table_parameters(module, *(ast.unparse(a) for a in call.args[1:3])))
+            continue
         else:
             continue
         args = call.args if kind == 'array' else call.args[1:]
@@ -202,12 +210,19 @@ def declared_parameters(module: str) -> dict[str, dict]:
 
 def created_topics(module: str) -> set[tuple[str, str, str]]:
     """(topic, message type, 'pub' | 'sub') of every publisher and subscription."""
-    found = set()
-    for call in ast.walk(_module(module)):
+    found, tree = set(), _module(module)
+    for call in ast.walk(tree):
         if isinstance(call, ast.Call) and _call_name(call) in ('create_publisher',
                                                                 'create_subscription'):
             msgtype, topic = ast.unparse(call.args[0]), call.args[1]
             role = 'pub' if _call_name(call) == 'create_publisher' else 'sub'
+            if not isinstance(topic, ast.Constant):   # a loop over (type, topic, ...) tuples
+                found |= {(row.elts[1].value, ast.unparse(row.elts[0]), role)
+                          for row in ast.walk(tree) if isinstance(row, ast.Tuple)
+                          and len(row.elts) > 2 and isinstance(row.elts[1], ast.Constant)
+                          and isinstance(row.elts[1].value, str)
+                          and isinstance(row.elts[0], ast.Name)}
+                continue
             # The wall picks its command type by command_interface.
             for kind in (('JointState', 'Float64MultiArray') if msgtype == 'command_type'
                          else (msgtype,)):
@@ -224,6 +239,8 @@ def dict_keys(module: str, function: str, variable: str) -> set[str]:
     for node in ast.walk(_module(module)):
         if isinstance(node, ast.FunctionDef) and node.name == function:
             for assign in ast.walk(node):
+                if isinstance(assign, ast.Return) and isinstance(assign.value, ast.Dict):
+                    keys |= {k.value for k in assign.value.keys if isinstance(k, ast.Constant)}
                 if not isinstance(assign, ast.Assign):
                     continue
                 target = assign.targets[0]
@@ -248,7 +265,7 @@ def _parse_cell(cell: str):
     except (ValueError, SyntaxError):
         pass
     try:
-        return eval(text, {'__builtins__': {}}, dict(_EVAL_NAMES))  # noqa: S307
+        return eval(text, {'__builtins__': {}, **_EVAL_NAMES})  # noqa: S307
     except (NameError, SyntaxError, TypeError):
         return text
 
@@ -338,28 +355,8 @@ def test_every_topic_a_node_creates_is_in_the_topic_table_with_its_type_and_role
 
 # -- JSON payloads -----------------------------------------------------------------------
 
-def returned_keys(module: str, function: str) -> set[str]:
-    """Return the string keys of the dictionary literal ``function`` returns."""
-    for node in ast.walk(_module(module)):
-        if isinstance(node, ast.FunctionDef) and node.name == function:
-            for ret in ast.walk(node):
-                if isinstance(ret, ast.Return) and isinstance(ret.value, ast.Dict):
-                    return {k.value for k in ret.value.keys if isinstance(k, ast.Constant)}
-    raise AssertionError(f'no return {{...}} in {module}.{function}')
-
-
-def call_keywords(module: str, function: str, called: str) -> set[str]:
-    """Return the keyword names ``function`` passes to its calls of ``called``."""
-    return {keyword.arg for node in ast.walk(_module(module))
-            if isinstance(node, ast.FunctionDef) and node.name == function
-            for call in ast.walk(node)
-            if isinstance(call, ast.Call) and _call_name(call) == called
-            for keyword in call.keywords if keyword.arg}
-
-
 def test_driver_status_fields_are_documented(contract):
-    keys = (returned_keys('loop/driver_clock', 'status')
-            | call_keywords('joint_driver', '_publish_status', 'status') | {'previous_why'})
+    keys = dict_keys('loop/driver_clock', 'status', 'status') | {'previous_why'}
     assert set(_field_names(contract['driver_status'])) == keys
 
 
@@ -375,8 +372,10 @@ def test_trial_results_fields_are_documented(contract):
 
 
 def test_config_event_fields_are_documented(contract):
-    keys = dict_keys('experiment', '_open_bag', 'config')
-    assert keys <= _subsection_fields(contract, 'The trials topic', 'config')
+    documented = _subsection_fields(contract, 'The trials topic', 'config')
+    assert {'event', 'node', 'started'} <= documented
+    parameters = _documented_parameters(contract, 'experiment')
+    assert {spec.name for spec in PARAMETERS} <= set(parameters) | documented
 
 
 @pytest.fixture(scope='module')
@@ -402,7 +401,7 @@ def test_trial_records_of_a_run_have_exactly_the_documented_fields(contract, gri
 
 def test_every_verdict_is_documented(contract):
     section = contract['The trials topic']
-    for verdict in VERDICTS:
+    for verdict in Verdict:
         assert f'`{verdict}`' in section, verdict
 
 

@@ -65,13 +65,30 @@ class DelayComparison:
     theory_trial_costs: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
     def as_dict(self) -> dict:
-        """JSON-ready entry of ``results.json``'s ``delays`` list."""
+        """JSON-ready entry of ``results.json``'s ``delays`` list.
+
+        Returns
+        -------
+        dict
+            Every field but the trials and their predicted costs.
+        """
         return jsonable({k: v for k, v in self.__dict__.items()
                          if k not in ('measurements', 'theory_trial_costs')})
 
 
 def jsonable(value):
-    """``value`` with numpy scalars made plain and inf/NaN replaced by ``None`` (JSON null)."""
+    """``value`` with numpy scalars made plain and inf/NaN replaced by ``None`` (JSON null).
+
+    Parameters
+    ----------
+    value : object
+        A number, list, tuple or dict (nested).
+
+    Returns
+    -------
+    object
+        The same structure, JSON-ready.
+    """
     if isinstance(value, (np.floating, np.integer)):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
@@ -84,17 +101,47 @@ def jsonable(value):
 
 
 def normalized(plant: PlantEstimate, stiffness, damping):
-    """``(alpha, beta)`` of gains ``K`` (Nm/rad), ``B`` (Nms/rad) for the plant (Table I)."""
+    """``(alpha, beta)`` of gains ``K`` (Nm/rad), ``B`` (Nms/rad) for the plant (Table I).
+
+    Parameters
+    ----------
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    stiffness, damping : array_like
+        Virtual wall gains ``K`` (Nm/rad) and ``B`` (Nms/rad).
+
+    Returns
+    -------
+    alpha, beta : ndarray
+        ``K T^2 / I`` and ``B T / I``.
+    """
     period, inertia = plant.period, plant.inertia
     return (np.asarray(stiffness, float) * period ** 2 / inertia,
             np.asarray(damping, float) * period / inertia)
 
 
 def theory_costs(plant: PlantEstimate, delay: float, threshold: float, stiffness, damping):
-    """Discrete costs ``C*`` the theory predicts for gains ``(K, B)`` on the estimated plant."""
+    """Discrete costs ``C*`` the theory predicts for gains ``(K, B)`` on the estimated plant.
+
+    Parameters
+    ----------
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    delay : float
+        Total delay factor ``d`` (ticks).
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+    stiffness, damping : array_like
+        Virtual wall gains ``K`` (Nm/rad) and ``B`` (Nms/rad).
+
+    Returns
+    -------
+    ndarray
+        ``C*`` in samples (inf where unstable), the shape of the gains.
+    """
     alpha, beta = normalized(plant, stiffness, damping)
-    return np.asarray(costmap.settling_costs(alpha, beta, delay, threshold=threshold,
-                                             gamma=0.0, delta=plant.delta, discrete=True),
+    return np.asarray(costmap.settling_costs(alpha, beta, delay, delta=plant.delta,
+                                             threshold=threshold, discrete=True),
                       dtype=float)
 
 
@@ -119,15 +166,37 @@ def _best(costs: np.ndarray, stiffness: np.ndarray, damping: np.ndarray):
     return float(costs[i]), float(stiffness[i]), float(damping[i])
 
 
-def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
-                  threshold: float) -> DelayComparison:
-    """Compare the trials of one added delay with the theory for the estimated plant."""
-    added = measurements[0].added_delay_ticks
+def _total_delay(measurements: list[TrialMeasurement], plant: PlantEstimate) -> int:
+    """Return the total delay (ticks) of one added delay's trials: the most frequent measured.
+
+    Without a measured one: the plant's intrinsic delay plus the added delay.
+    """
     measured = [m.delay_ticks for m in measurements if m.delay_ticks is not None]
     if measured:
-        total = max(set(measured), key=measured.count)
-    else:
-        total = (plant.delay_ticks or 0) + added
+        return max(set(measured), key=measured.count)
+    return (plant.delay_ticks or 0) + measurements[0].added_delay_ticks
+
+
+def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
+                  threshold: float) -> DelayComparison:
+    """Compare the trials of one added delay with the theory for the estimated plant.
+
+    Parameters
+    ----------
+    measurements : list of TrialMeasurement
+        The measured trials of one added delay.
+    plant : PlantEstimate
+        The estimated plant (period in s, inertia in kg m^2, damping in Nms/rad).
+    threshold : float
+        Settling band as a fraction of the step, in (0, 1).
+
+    Returns
+    -------
+    DelayComparison
+        Experiment and theory side by side (Sect. VI.D-E, Figs. 9 and 10).
+    """
+    added = measurements[0].added_delay_ticks
+    total = _total_delay(measurements, plant)
     stiffness = np.array([m.stiffness for m in measurements])
     damping = np.array([m.damping for m in measurements])
     disturbed = np.array([m.disturbed for m in measurements])
@@ -143,7 +212,7 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
         predicted = theory_costs(plant, total, threshold, stiffness, damping)
         grid = _best(predicted, stiffness, damping)
         matching = int(np.count_nonzero(stable & (predicted == cstar)))
-        discrete = optimum.discrete_optimum(total, threshold, 0.0, plant.delta)
+        discrete = optimum.discrete_optimum(total, delta=plant.delta, threshold=threshold)
         theory_k = discrete.alpha * plant.inertia / plant.period ** 2
         theory_b = discrete.beta * plant.inertia / plant.period
         theory_cost = float(discrete.discrete_cost)
@@ -152,16 +221,16 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
         grid, matching = (None, None, None), 0
         theory_k = theory_b = None
         theory_cost = math.nan
-    undamped = optimum.discrete_optimum(total, threshold, 0.0, 0.0)
+    undamped = optimum.discrete_optimum(total, threshold=threshold)
     return DelayComparison(
         added_delay_ticks=added, total_delay_ticks=int(total), trials=len(measurements),
         stable_trials=int(stable.sum()), Cstar_opt=best[0], K_opt=best[1], B_opt=best[2],
         theory_grid_Cstar_opt=grid[0], theory_grid_K_opt=grid[1], theory_grid_B_opt=grid[2],
         theory_Cstar_opt=theory_cost, theory_K_opt=theory_k, theory_B_opt=theory_b,
         theory_Cstar_opt_undamped=float(undamped.discrete_cost),
-        theory_C_opt=rule.optimal_cost(total, threshold, 0.0, plant.delta),
-        theory_C_opt_undamped=rule.optimal_cost(total, threshold),
-        rule_of_thumb=rule.slope(threshold) * (total + 1), matching_trials=matching,
+        theory_C_opt=rule.optimal_cost(total, delta=plant.delta, threshold=threshold),
+        theory_C_opt_undamped=rule.optimal_cost(total, threshold=threshold),
+        rule_of_thumb=rule.slope(threshold=threshold) * (total + 1), matching_trials=matching,
         disturbed_trials=int(disturbed.sum()),
         boundary=_boundary(stable_by_b, unstable_by_b), measurements=measurements,
         theory_trial_costs=predicted)
@@ -169,7 +238,20 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
 
 def compare_delays(measurements: list[TrialMeasurement], plant: PlantEstimate,
                    threshold: float) -> list[DelayComparison]:
-    """One :class:`DelayComparison` per added delay, in increasing order of delay."""
+    """One :class:`DelayComparison` per added delay, in increasing order of delay.
+
+    Parameters
+    ----------
+    measurements : list of TrialMeasurement
+        The measured trials, of any added delays.
+    plant, threshold
+        As in :func:`compare_delay`.
+
+    Returns
+    -------
+    list of DelayComparison
+        One per added delay.
+    """
     groups: dict[int, list[TrialMeasurement]] = defaultdict(list)
     for m in measurements:
         groups[m.added_delay_ticks].append(m)

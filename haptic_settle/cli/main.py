@@ -12,6 +12,7 @@ import sys
 
 COMMAND_MODULES = (
     'haptic_settle.cli.theory',
+    'haptic_settle.cli.plant',
     'haptic_settle.cli.analyze',
     'haptic_settle.cli.bringup',
     'haptic_settle.cli.demo',
@@ -19,7 +20,13 @@ COMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Return the parser with every sub-command registered."""
+    """Return the parser with every sub-command registered.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        ``haptic-settle`` with every sub-command.
+    """
     parser = argparse.ArgumentParser(
         prog='haptic-settle',
         description='Optimal settling time of a delayed haptic virtual wall (Hulin).',
@@ -31,7 +38,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Run the command line; return the exit code."""
+    """Run the command line; return the exit code.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit status.
+    """
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -1,4 +1,4 @@
-"""The parts of the haptic loop, free of rclpy (the nodes in :mod:`haptic_settle.nodes` wrap them).
+"""The parts of the haptic loop, free of rclpy (:mod:`haptic_settle.nodes` wraps them).
 
 - :mod:`.wall`: the virtual wall, the paper's discrete spring-damper (eq. (1)) plus the
   excitation torque, with gain validation.
@@ -6,4 +6,8 @@
 - :mod:`.mock_joint`: the mock joint's physics (exact ZOH step), realism and safety limits.
 - :mod:`.driver_clock`: the joint driver's clock (lockstep/realtime), command FIFO,
   command timeout, brake reset, joint layout and tick statistics.
+- :mod:`.flexible_joint`: the flexible mock joint (motor, elastic joint, link, inner
+  torque loop, exact substeps) and ``make_joint`` for either plant.
+- :mod:`.timing_audit`: which command the joint applied at each tick of a trial
+  (late, skipped, held commands), from the reported effort or the momentum balance.
 """

@@ -236,11 +236,14 @@ class DriverClock:
         Stamp of tick 0 (0 in lockstep; the wall-clock start in realtime), ns.
     resend_ns : int
         Lockstep: re-send the outstanding state this often while waiting, ns.
+    session : int
+        This run of the driver (its wall-clock start, ns), reported in every status.
     """
 
     def __init__(self, joint: MockJoint, period_ns: int, intrinsic_delay_ticks: int,
                  clock: str = 'lockstep', command_timeout_s: float = 0.5,
-                 counted: bool = False, t0_ns: int = 0, resend_ns: int = 50_000_000):
+                 counted: bool = False, t0_ns: int = 0, resend_ns: int = 50_000_000,
+                 session: int = 0):
         self.joint = joint
         self.period_ns = period_ns
         self.clock = clock
@@ -249,6 +252,7 @@ class DriverClock:
         self.counted = counted
         self.t0_ns = t0_ns
         self.resend_ns = resend_ns
+        self.session = session
         self.fifo_length = intrinsic_delay_ticks - (not self.lockstep)
         self.fifo = deque()
         self._clear_fifo()
@@ -412,7 +416,8 @@ class DriverClock:
         joint = self.joint
         return {'event': event, 'braked': joint.braked, 'why': joint.why, 'tick': self.tick,
                 'stamp': self.stamp_ns() / NS_PER_S, 'position': physical(joint.position),
-                'velocity': physical(joint.velocity), 'clock': self.clock, **extra}
+                'velocity': physical(joint.velocity), 'clock': self.clock,
+                'session': self.session, **extra}
 
     # -- reset ----------------------------------------------------------------------------
 

@@ -132,7 +132,8 @@ class JointDriver(Node):
         self.session = time.time_ns()
         self.clock = DriverClock(joint, period_ns(joint.period), self.intrinsic, self.clock_mode,
                                  p['command_timeout'], self._counted,
-                                 0 if lockstep else self.session, period_ns(RESEND_S))
+                                 0 if lockstep else self.session, period_ns(RESEND_S),
+                                 self.session)
         # Registered after every declaration: rclpy runs the callbacks on each one.
         self.add_pre_set_parameters_callback(integers_as_doubles(self))
         self.add_on_set_parameters_callback(validating_callback(lambda name, value: None))
@@ -207,7 +208,7 @@ class JointDriver(Node):
             self._publish_status('brake')
 
     def _publish_status(self, event, **extra):
-        status = self.clock.status(event, session=self.session, **extra)
+        status = self.clock.status(event, **extra)
         self._status_pub.publish(String(data=json.dumps(status)))
 
     def reset_brake(self) -> str:

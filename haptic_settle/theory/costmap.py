@@ -20,8 +20,8 @@ __all__ = ['CostMap', 'OptimalCurves', 'RESOLUTION', 'cost_map', 'settling_costs
 RESOLUTION = 251
 
 
-def settling_costs(alpha: ArrayLike, beta: ArrayLike, delay: float, threshold: float = 0.02,
-                   gamma: float = 0.0, delta: float = 0.0, discrete: bool = False
+def settling_costs(alpha: ArrayLike, beta: ArrayLike, delay: float, *, gamma: float = 0.0,
+                   delta: float = 0.0, threshold: float = 0.02, discrete: bool = False
                    ) -> NDArray[np.float64]:
     """Exact settling costs ``C`` (eq. (4)) or ``C*`` for arrays of gains (broadcasting).
 
@@ -31,10 +31,10 @@ def settling_costs(alpha: ArrayLike, beta: ArrayLike, delay: float, threshold: f
         Normalized virtual stiffness and damping (Table I), broadcast together.
     delay : float
         Delay factor ``d = t_d / T`` (rational or real, >= 0).
+    gamma, delta : float
+        Normalized physical stiffness and damping (Table I); >= 0.
     threshold : float
         Band as a fraction of the step, in (0, 1).
-    gamma, delta : float
-        Normalized physical stiffness and damping.
     discrete : bool
         ``C*`` from the samples instead of the continuous ``C``.
 
@@ -46,8 +46,8 @@ def settling_costs(alpha: ArrayLike, beta: ArrayLike, delay: float, threshold: f
     """
     alpha, beta = np.broadcast_arrays(np.asarray(alpha, dtype=float),
                                       np.asarray(beta, dtype=float))
-    costs = settling_costs_flat(alpha.ravel(), beta.ravel(), delay, threshold, gamma, delta,
-                                discrete)
+    costs = settling_costs_flat(alpha.ravel(), beta.ravel(), delay, gamma=gamma, delta=delta,
+                                threshold=threshold, discrete=discrete)
     return costs.reshape(alpha.shape)
 
 
@@ -77,20 +77,32 @@ class CostMap:
     beta: NDArray[np.float64]
     costs: NDArray[np.float64]
     delay: float
-    threshold: float
     gamma: float
     delta: float
+    threshold: float
     discrete: bool
 
     def best(self) -> tuple[float, float, float]:
-        """Return ``(alpha, beta, cost)`` of the lowest cost on the grid (inf if none)."""
+        """Return ``(alpha, beta, cost)`` of the lowest cost on the grid (inf if none).
+
+        Returns
+        -------
+        alpha, beta, cost : float
+            The grid point of least cost (periods); nan, nan, inf if none settles.
+        """
         if not np.isfinite(self.costs).any():
             return float('nan'), float('nan'), float('inf')
         j, i = np.unravel_index(np.argmin(self.costs), self.costs.shape)
         return float(self.alpha[i]), float(self.beta[j]), float(self.costs[j, i])
 
     def optimal_curves(self) -> OptimalCurves:
-        """Best beta for each alpha and best alpha for each beta (Fig. 5)."""
+        """Best beta for each alpha and best alpha for each beta (Fig. 5).
+
+        Returns
+        -------
+        OptimalCurves
+            Solid and dashed curves of Fig. 5 with their costs.
+        """
         finite = np.isfinite(self.costs)
 
         def along(axis, values):
@@ -106,28 +118,33 @@ class CostMap:
                              alpha_of_beta, cost_of_beta)
 
 
-def cost_map(delay: float, threshold: float = 0.02, gamma: float = 0.0, delta: float = 0.0,
+def cost_map(delay: float, *, gamma: float = 0.0, delta: float = 0.0, threshold: float = 0.02,
              discrete: bool = False, resolution: int = RESOLUTION,
              box: tuple[float, float, float, float] | None = None) -> CostMap:
     """Cost map of Fig. 5 (or Fig. 9 with ``discrete``) on the stable region's box.
 
     Parameters
     ----------
-    delay, threshold, gamma, delta, discrete
+    delay, gamma, delta, threshold, discrete
         As in :func:`settling_costs`.
     resolution : int
         Grid points per axis, edges included (footnote 1: 251).
     box : (alpha_min, alpha_max, beta_min, beta_max), optional
         Grid extent; default the bounding box of
         :func:`.stability.stability_region`.
+
+    Returns
+    -------
+    CostMap
+        ``costs[j, i]`` at ``(alpha[i], beta[j])``, in sampling periods.
     """
     if resolution < 2:
         raise ValueError(f'resolution must be >= 2, got {resolution!r}')
     if box is None:
-        box = stability_region(delay, gamma, delta).bounding_box
+        box = stability_region(delay, gamma=gamma, delta=delta).bounding_box
     alpha = np.linspace(box[0], box[1], resolution)
     beta = np.linspace(box[2], box[3], resolution)
-    costs = settling_costs(alpha[None, :], beta[:, None], delay, threshold, gamma, delta,
-                           discrete)
-    return CostMap(alpha, beta, costs, float(delay), float(threshold), float(gamma),
-                   float(delta), bool(discrete))
+    costs = settling_costs(alpha[None, :], beta[:, None], delay, gamma=gamma, delta=delta,
+                           threshold=threshold, discrete=discrete)
+    return CostMap(alpha, beta, costs, delay=float(delay), gamma=float(gamma),
+                   delta=float(delta), threshold=float(threshold), discrete=bool(discrete))
