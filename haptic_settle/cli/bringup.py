@@ -25,9 +25,13 @@ Python API (used by the experiment demo and tests)::
     # leaving the block stops every process (SIGINT, then SIGTERM, then SIGKILL)
 
 - :func:`loop_parameters` (config path, or None for the packaged ``mock.yaml``; nested
-  overrides ``{node: {param: value}}``) returns the parameters of the three loop nodes;
-  other sections of the file (``experiment:``, ``analysis:``) are ignored.
-- :func:`write_params_file` writes them as a ``ros__parameters`` YAML file.
+  overrides ``{node: {param: value}}``; the namespace, default ``/``) returns the
+  parameters of the three loop nodes, matched as rcl matches them
+  (:mod:`haptic_settle.nodes.params_file`); other sections of the file (``experiment``,
+  ``analysis``) are ignored.  ``bringup --ros-args -r __ns:=/left`` reads the config for
+  ``/left``.
+- :func:`write_params_file` writes them as a ``ros__parameters`` YAML file, keyed
+  ``/**/<node>`` (any namespace).
 - :func:`loop_commands` returns ``[(node_name, argv), ...]``: the command lines of the
   loop processes for a parameters file, e.g. for ``ros_harness.RosGraph.start(argv[0],
   *argv[1:], node=node_name)``; ``single`` gives one process (node ``joint_driver``),
@@ -48,6 +52,8 @@ import time
 from pathlib import Path
 
 import yaml
+
+from haptic_settle.nodes.params_file import parameters_for, read_sections
 
 LOOP_NODES = ('joint_driver', 'delay_injection', 'virtual_wall')
 OPTIONAL_NODES = ('controller',)
@@ -80,26 +86,25 @@ def resolve_config(config) -> Path:
     raise FileNotFoundError(f'config file {config!r} not found')
 
 
-def loop_parameters(config=None, overrides=None) -> dict:
+def loop_parameters(config=None, overrides=None, namespace='/') -> dict:
     """Return ``{node: {param: value}}`` of the loop nodes from ``config`` plus ``overrides``.
 
-    :raises ValueError: if the file is not a mapping of ``node: {ros__parameters: ...}``
-        or an override names an unknown node.
+    The file's sections are matched against each node's fully qualified name
+    ``namespace/node`` by rcl's rules (:func:`~haptic_settle.nodes.params_file.node_key_matches`:
+    ``/**/virtual_wall``, ``/**``, ``left/virtual_wall``, a bare ``virtual_wall`` only in
+    the root namespace), so the parameters are those each node would get from
+    ``--params-file config`` in that namespace.
+
+    :raises ValueError: if the file is not a parameters file or an override names an
+        unknown node.
     """
-    path = resolve_config(config)
-    try:
-        document = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as error:
-        raise ValueError(f'{path}: not valid YAML ({error})') from None
-    if not isinstance(document, dict):
-        raise ValueError(f'{path}: expected a mapping of node names')
-    parameters = {}
-    for node in LOOP_NODES + tuple(n for n in OPTIONAL_NODES if n in document):
-        section = document.get(node) or {}
-        values = section.get('ros__parameters', {}) if isinstance(section, dict) else None
-        if not isinstance(values, dict):
-            raise ValueError(f'{path}: section {node!r} needs a ros__parameters mapping')
-        parameters[node] = dict(values)
+    found = read_sections(resolve_config(config))
+    prefix = namespace.rstrip('/')
+    parameters = {node: parameters_for(found, f'{prefix}/{node}') for node in LOOP_NODES}
+    for node in OPTIONAL_NODES:
+        values = parameters_for(found, f'{prefix}/{node}')
+        if values:
+            parameters[node] = values
     for node, values in (overrides or {}).items():
         if node not in LOOP_NODES + OPTIONAL_NODES:
             raise ValueError(f'unknown loop node {node!r} (one of '
@@ -108,10 +113,23 @@ def loop_parameters(config=None, overrides=None) -> dict:
     return parameters
 
 
+def ros_namespace(ros_args) -> str:
+    """Return the namespace a ``-r __ns:=/left`` among ``ros_args`` gives (default ``/``)."""
+    namespace = '/'
+    for arg in ros_args:
+        if arg.startswith('__ns:='):
+            namespace = arg[len('__ns:='):]
+    return namespace if namespace.startswith('/') else '/' + namespace
+
+
 def write_params_file(parameters: dict, path) -> Path:
-    """Write ``{node: {param: value}}`` as a ROS 2 parameters file; return its path."""
+    """Write ``{node: {param: value}}`` as a ROS 2 parameters file; return its path.
+
+    The sections are ``/**/<node>``: they apply to the node in any namespace.
+    """
     path = Path(path)
-    document = {node: {'ros__parameters': values} for node, values in parameters.items()}
+    document = {f'/**/{node}': {'ros__parameters': values}
+                for node, values in parameters.items()}
     path.write_text(yaml.dump(document, Dumper=_NoAliasDumper, sort_keys=False))
     return path
 
@@ -252,8 +270,8 @@ def parse_overrides(settings) -> dict:
 
 
 def _bringup(args) -> int:
-    parameters = loop_parameters(args.config, parse_overrides(args.set))
     ros_args = [a for a in args.ros_args if a not in ('--ros-args', '--')]
+    parameters = loop_parameters(args.config, parse_overrides(args.set), ros_namespace(ros_args))
     with tempfile.TemporaryDirectory(prefix='haptic_bringup_') as directory:
         params_file = write_params_file(parameters, Path(directory) / 'loop_params.yaml')
         if args.layout == 'single':
