@@ -34,7 +34,8 @@ def test_verdicts_serialize_as_their_strings_and_say_what_they_mean():
     assert json.dumps({'verdict': Verdict.SAFETY_STOP}) == '{"verdict": "safety_stop"}'
     assert f'{Verdict.SETTLED}' == 'settled' and Verdict('refused') is Verdict.REFUSED
     assert [v for v in Verdict if v.stable] == [Verdict.SETTLED]
-    assert [v for v in Verdict if not v.is_evidence] == [Verdict.REFUSED]
+    assert [v for v in Verdict if not v.is_evidence] == [Verdict.REFUSED, Verdict.DISTURBED,
+                                                         Verdict.INCOMPLETE]
     assert {'settled': 1}[Verdict.SETTLED] == 1          # counts keyed either way
     with pytest.raises(ValueError, match="unknown verdict 'settle'"):
         Verdict.parse('settle')
@@ -52,7 +53,7 @@ def test_a_trial_goes_through_the_phases_of_the_table():
     setpoint = runner.trial.setpoint
     assert setpoint == pytest.approx(-15.0 / 2000.0)
     armed = []
-    for tick in range(10):                               # at rest at the setpoint
+    for tick in range(20):                               # at rest at the setpoint
         armed += runner.on_state(tick * 1_000_000, setpoint, 0.0)
     assert runner.trial.phase is Phase.ARM
     assert [(a.node, a.values) for a in armed] == [(WALL, {'stiffness': 2000.0,

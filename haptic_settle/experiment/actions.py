@@ -11,7 +11,7 @@ The runner never talks to ROS: it returns these, and the experiment node
 - :class:`Report`: a schedule's report (a ``/trials`` event).
 """
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 from haptic_settle.experiment.verdict import Verdict
 
@@ -19,6 +19,13 @@ from haptic_settle.experiment.verdict import Verdict
 WALL = 'virtual_wall'
 DELAY = 'delay_injection'
 DRIVER = 'joint_driver'
+#: The timing fields of a ``/trials`` record
+#: (:meth:`haptic_settle.loop.timing_audit.TrialTiming.as_dict`); all null for a trial
+#: not audited (no response recorded, or the intrinsic delay unknown).
+TIMING_FIELDS = ('disturbed', 'late_ticks', 'early_ticks', 'skipped_commands',
+                 'unmatched_ticks', 'braked_ticks', 'unknown_ticks', 'applied_delay_ticks',
+                 'applied_delay_histogram', 'timing_source', 'timing_tolerance',
+                 'audited_ticks')
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,11 +79,23 @@ class TrialResult:
     samples: int = 0
     """Samples of the recorded response."""
     missing_samples: int = 0
-    """Samples of the response that never arrived (0 when the recording is complete)."""
+    """Joint states of the trial window (from the rest before the excitation to the end)
+    that never arrived (0 when the recording is complete)."""
+    missing_commands: int = 0
+    """Wall commands of the trial window that never arrived."""
+    attempt: int = 0
+    """0-based attempt of this trial (a disturbed, incomplete or degenerate attempt is
+    run again, up to ``disturbed_retries`` times)."""
+    repeated: bool = False
+    """This attempt is run again: it is no outcome of the trial (the last attempt is)."""
+    timing: dict = field(default_factory=dict)
+    """The timing audit's fields (:data:`TIMING_FIELDS`; empty: not audited)."""
 
     def record(self) -> dict:
-        """Return the JSON-ready ``/trials`` record."""
-        return asdict(self)
+        """Return the JSON-ready ``/trials`` record (the timing fields flattened in)."""
+        record = asdict(self)
+        timing = record.pop('timing')
+        return {**record, **{name: timing.get(name) for name in TIMING_FIELDS}}
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,16 @@ paper), wait until it is at rest, switch to the trial's gains, apply the torque 
 window (``settled``) or is judged unstable (its deviation exceeds ``divergence`` times
 the step, or no settling within the trial window), or the driver braked
 (``safety_stop``); a gain the wall refuses gives ``refused`` (:class:`Verdict`).  Then
-the excitation is removed, the joint parked again for the next trial, and the driver's
-brake reset if it tripped.  The phases of a trial and their transitions are one table,
+the excitation is removed and the joint parked again; once the wall's commands up to
+the trial's end have arrived the trial is checked (:meth:`Runner._check`): every joint
+state and wall command of the trial window present, the response's step not degenerate,
+every tick on time by the per-tick timing audit
+(:func:`haptic_settle.loop.timing_audit.audit_trial`, the analysis' own).  A trial that
+fails the check, whose onset never showed, or that a command timeout braked, is run
+again, up to ``disturbed_retries`` times; after that it is ``incomplete``,
+``disturbed``, ``refused`` (degenerate) or ``safety_stop``, and a trial never judged
+(incomplete, disturbed) stops the run (:attr:`Runner.stopped`).  The driver's brake is
+reset if it tripped.  The phases of a trial and their transitions are one table,
 :data:`TRANSITIONS`.  Time is counted in samples of the recorded joint states, never in
 wall time, so the runner has no sleeps and a lockstep run is reproducible.
 
@@ -40,6 +48,7 @@ from haptic_settle.experiment.actions import (
 )
 from haptic_settle.experiment.schedules import Schedule, TrialSpec
 from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.loop.timing_audit import EXTRA_LAG_TICKS, audit_trial
 from haptic_settle.theory.settling import discrete_settling_cost
 
 #: Brakes while parking for one trial after which it ends as ``safety_stop``.
@@ -47,6 +56,12 @@ MAX_PARKING_BRAKES = 3
 #: A schedule waiting for measurements gets them within this many samples, or the
 #: trials not yet cut are cut with the samples there are.
 MEASUREMENT_TIMEOUT_TICKS = 2000
+#: The check of a finished trial waits this many samples at most for the wall's commands
+#: up to the trial's end (the missing ones then count as missing).
+CHECK_TIMEOUT_TICKS = 2000
+#: A response whose step ``|theta_{n0} - final|`` is below this share of ``tau0/K`` is
+#: degenerate (the joint was not at the setpoint, or the onset is not the step's).
+DEGENERATE_STEP_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -81,6 +96,9 @@ class TrialSettings:
     """Sampling period T, s."""
     intrinsic_delay_ticks: int | None = None
     """The loop's own delay, ticks (None: unknown, the onset is then ``s_e + added``)."""
+    disturbed_retries: int = 3
+    """Repeats of a trial that was disturbed, incomplete, degenerate, braked by a command
+    timeout or whose excitation never showed, before its verdict says so."""
 
     def check(self) -> None:
         """Raise ValueError naming the first unusable setting."""
@@ -93,6 +111,8 @@ class TrialSettings:
             raise ValueError(f'threshold must be in (0, 1), got {self.threshold}')
         if not (math.isfinite(self.hold_fraction) and self.hold_fraction >= 0.0):
             raise ValueError(f'hold_fraction must be finite and >= 0, got {self.hold_fraction}')
+        if self.disturbed_retries < 0:
+            raise ValueError(f'disturbed_retries must be >= 0, got {self.disturbed_retries}')
         for name in ('hold_ticks', 'trial_ticks', 'rest_ticks', 'rest_timeout_ticks',
                      'onset_timeout_ticks'):
             if getattr(self, name) < 1:
@@ -114,6 +134,9 @@ class Phase(enum.Enum):
     """The trial's gains were sent; their answer is awaited."""
     STEP = 'step'
     """The torque step is applied; the response is recorded."""
+    CHECK = 'check'
+    """The response is judged and the excitation off; the trial's record is checked once
+    the wall's commands up to its end have arrived."""
 
     @property
     def excited(self) -> bool:
@@ -162,9 +185,11 @@ class _Trial:
     """(stamp ns, position) of every state from ``excited_ns`` on while the onset is
     unknown: the command fixing it may arrive any number of states later."""
     samples: list = field(default_factory=list)
-    missing: int = 0
     in_band: int = 0
     last_ns: int | None = None
+    attempt: int = 0
+    judged: tuple = ()
+    """(verdict, reason, cost) of the response, while its record is checked."""
 
 
 class Runner:
@@ -175,7 +200,8 @@ class Runner:
     reports a brake) and :meth:`on_parameters` (the answer to each :class:`SetParameters`
     action, in any order).  Each returns a list of actions (:class:`SetParameters`,
     :class:`Excite`, :class:`Finished`, :class:`Report`) to execute in order.
-    :attr:`finished` tells when the schedule is exhausted and the last trial recovered.
+    :attr:`finished` tells when the schedule is exhausted and the last trial recovered,
+    or the run stopped early (:attr:`stopped` says why).
 
     For a schedule that :attr:`~Schedule.measures`, the runner cuts every trial out of
     the messages it is fed (:class:`~haptic_settle.analysis.trials.TrialCutter`, the
@@ -208,9 +234,19 @@ class Runner:
         self.braked = False
         self.finished = False
         self.counts = dict.fromkeys(Verdict, 0)
+        """Finished trials per verdict (their last attempts)."""
+        self.repeats = 0
+        """Attempts run again (disturbed, incomplete, degenerate, ...)."""
+        self.stopped = ''
+        """Why the run stopped before the schedule was done ('' while it was not)."""
         self._parking_brakes = 0
         self._period_ns = round(settings.period * 1e9)
         self._latest = (0, math.nan)
+        self._history = (settings.trial_ticks + settings.onset_timeout_ticks
+                         + CHECK_TIMEOUT_TICKS + 4 * EXTRA_LAG_TICKS)
+        self._states: deque = deque(maxlen=self._history)
+        self._commands: deque = deque(maxlen=self._history)
+        self._last_command_ns = -1
         self._waited = 0
         self._cutter = (TrialCutter(settings.period, on_trial=self._measured)
                         if schedule.measures else None)
@@ -227,13 +263,22 @@ class Runner:
         """Return the actions that start the first trial."""
         return self._begin_next()
 
-    def _begin_next(self) -> list:
-        """Park for the schedule's next trial (or at 0 when it is done or waiting)."""
-        spec = self.schedule.next_trial()
+    def stop(self, why: str) -> None:
+        """End the run before the schedule is done (e.g. the loop is lost): :attr:`stopped`."""
+        self.stopped = self.stopped or why
+        self.trial = None
+        self.finished = True
+
+    def _begin_next(self, attempt: int = 0) -> list:
+        """Park for the schedule's next trial (or at 0 when it is done, waiting or stopped).
+
+        ``attempt``: of the same trial again (the schedule's next trial until recorded).
+        """
+        spec = None if self.stopped else self.schedule.next_trial()
         if spec is None:
             # Done, or waiting for measurements: park the joint (at 0), release the brake.
             self.trial = None
-            self.finished = not self.schedule.waiting
+            self.finished = bool(self.stopped) or not self.schedule.waiting
             self._waited = 0
             stiffness, damping = self.park_gains(self.total_delay(self.delay_ticks or 0))
             actions = [SetParameters(WALL, {'stiffness': float(stiffness),
@@ -243,7 +288,12 @@ class Runner:
                 self.braked = False
             return actions
         setpoint = -self.settings.tau0 / spec.K
-        self.trial = _Trial(spec, setpoint)
+        self.trial = _Trial(spec, setpoint, attempt=attempt)
+        needed = (self.total_delay(spec.added_delay_ticks) + EXTRA_LAG_TICKS
+                  + self.settings.rest_ticks + self._history)
+        if needed > self._states.maxlen:   # the trial window must fit in the history
+            self._states = deque(self._states, maxlen=needed)
+            self._commands = deque(self._commands, maxlen=needed)
         actions = []
         if spec.added_delay_ticks != self.delay_ticks:
             actions.append(SetParameters(DELAY, {'delay_ticks': spec.added_delay_ticks}))
@@ -303,10 +353,13 @@ class Runner:
         """
         self.braked = True
         trial = self.trial
-        if trial is None:
+        if trial is None or trial.phase is Phase.CHECK:
             return []
         if trial.phase.excited:
-            return self._finish(Verdict.SAFETY_STOP, f'driver braked: {why}')
+            # A command timeout is the loop's fault (e.g. while it starts up), not the
+            # plant's: the trial is run again.
+            return self._finish(Verdict.SAFETY_STOP, f'driver braked: {why}',
+                                fault='command_timeout' in why)
         self._parking_brakes += 1
         if self._parking_brakes >= MAX_PARKING_BRAKES:
             # The move to this trial's setpoint itself trips a limit, and a brake reset
@@ -319,7 +372,11 @@ class Runner:
         """Take one wall command; the first carrying the excitation fixes the onset."""
         if self._cutter is not None:
             self._cutter.command(stamp_ns, effort)
+        self._commands.append((stamp_ns, effort))
+        self._last_command_ns = max(self._last_command_ns, stamp_ns)
         trial = self.trial
+        if trial is not None and trial.phase is Phase.CHECK:
+            return self._try_check(trial)
         if trial is None or trial.phase is not Phase.STEP or trial.onset_ns is not None:
             return []
         if stamp_ns >= trial.excited_ns and abs(effort) >= 0.5 * self.settings.tau0:
@@ -329,7 +386,7 @@ class Runner:
             actions = []
             unanswered, trial.unanswered = trial.unanswered, []
             for state_ns, position in unanswered:
-                if self.trial is not trial:
+                if self.trial is not trial or trial.phase is not Phase.STEP:
                     break                     # the buffered samples already ended it
                 actions += self._record(state_ns, position)
             return actions
@@ -341,13 +398,19 @@ class Runner:
         self._latest = (stamp_ns, position)
         if self._cutter is not None:
             self._cutter.state(stamp_ns, position, velocity, effort)
+        self._states.append((stamp_ns, position, velocity, effort))
         trial = self.trial
         if trial is None and not self.finished:
             return self._wait()
-        if trial is None or trial.pending:
+        if trial is None:
+            return []
+        if trial.phase is Phase.CHECK:
+            trial.waited += 1
+            return self._try_check(trial)
+        if trial.pending:
             return []
         if trial.phase is Phase.REST:
-            return self._rest(trial, position, velocity)
+            return self._rest(trial, stamp_ns, position, velocity)
         if trial.phase is Phase.STEP:
             return self._step(trial, stamp_ns, position)
         return []
@@ -359,7 +422,8 @@ class Runner:
         trial.unanswered.append((stamp_ns, position))
         trial.waited += 1
         if trial.waited > self.settings.onset_timeout_ticks:
-            return self._finish(Verdict.SAFETY_STOP, 'the excitation never reached the wall')
+            return self._finish(Verdict.SAFETY_STOP, 'the excitation never reached the wall',
+                                fault=True)
         if trial.waited % _RESEND_TICKS == 0:
             return [Excite(self.settings.tau0)]
         return []
@@ -382,17 +446,24 @@ class Runner:
         """Return the schedule's new reports as actions."""
         return [Report(event) for event in self.schedule.pop_events()]
 
-    def _rest(self, trial: _Trial, position: float, velocity: float) -> list:
-        """Take a state while parked; at rest at the setpoint, arm the trial's gains."""
+    def _rest(self, trial: _Trial, stamp_ns: int, position: float, velocity: float) -> list:
+        """Take a state while parked; at rest at the setpoint, arm the trial's gains.
+
+        The rest samples must be consecutive ticks, and as many as the loop delay plus the
+        lags the timing audit searches (the trial window starts with them).
+        """
         settings = self.settings
         trial.waited += 1
         if trial.waited > settings.rest_timeout_ticks:
             return self._finish(Verdict.SAFETY_STOP, 'the joint did not come to rest')
         resend = [Excite(0.0)] if trial.waited % _RESEND_TICKS == 0 else []
-        needed = max(settings.rest_ticks, self.total_delay(trial.spec.added_delay_ticks) + 2)
+        delay = self.total_delay(trial.spec.added_delay_ticks)
+        needed = max(settings.rest_ticks, delay + 2 + EXTRA_LAG_TICKS)
         tolerance = settings.rest_tolerance * settings.tau0 / trial.spec.K
         rest = trial.rest
-        if abs(velocity) * settings.period > tolerance:
+        consecutive = trial.last_ns is None or stamp_ns - trial.last_ns == self._period_ns
+        trial.last_ns = stamp_ns
+        if not consecutive or abs(velocity) * settings.period > tolerance:
             rest.clear()
             return resend
         rest.append(position)
@@ -412,12 +483,15 @@ class Runner:
         trial = self.trial
         if stamp_ns < trial.onset_ns or stamp_ns <= trial.last_ns:
             return []
-        trial.missing += round((stamp_ns - trial.last_ns) / self._period_ns) - 1
         trial.last_ns = stamp_ns
         settings = self.settings
         samples = trial.samples
         samples.append(position)
         step = abs(samples[0])
+        expected = settings.tau0 / trial.spec.K
+        if len(samples) == 1 and not step >= DEGENERATE_STEP_SHARE * expected:
+            return self._finish(Verdict.REFUSED, f'degenerate response: its step {step:.3g} rad '
+                                f'is not near tau0/K = {expected:.3g} rad', fault=True)
         deviation = abs(position)
         if deviation > settings.divergence * step:
             return self._finish(Verdict.UNSTABLE, f'deviation {deviation:.3g} rad exceeds '
@@ -431,17 +505,103 @@ class Runner:
                                 f'not settled within {settings.trial_ticks} samples')
         return []
 
-    def _finish(self, verdict: Verdict, reason: str = '') -> list:
-        """End the trial with ``verdict``: its result, the excitation off, the next trial."""
+    def _finish(self, verdict: Verdict, reason: str = '', fault: bool = False) -> list:
+        """End the trial's response with ``verdict``: the excitation off, then the check.
+
+        ``fault``: the attempt says nothing of the plant (the loop's fault, a degenerate
+        step); it is run again while retries are left.  A recorded response is parked at
+        the trial's setpoint and checked once the commands up to its end have arrived.
+        """
         trial = self.trial
-        settings = self.settings
-        spec = trial.spec
+        actions = [Excite(0.0)] if trial.phase.excited else []
         cost = None
         if verdict.stable:
             cost = int(discrete_settling_cost(trial.samples, trial.samples[0], 0.0,
-                                              settings.threshold))
+                                              self.settings.threshold))
+        trial.judged = (verdict, reason, cost, fault)
+        if trial.onset_ns is None or not trial.samples:
+            return actions + self._conclude(trial, {})
+        trial.phase, trial.waited = Phase.CHECK, 0
+        stiffness, damping = self._park
+        actions.append(SetParameters(WALL, {'stiffness': float(stiffness),
+                                            'damping': float(damping),
+                                            'setpoint': trial.setpoint}))
+        return actions + self._try_check(trial)
+
+    def _try_check(self, trial: _Trial) -> list:
+        """Check the trial once the commands up to its end are in (or after a timeout)."""
+        if self._last_command_ns < trial.last_ns and trial.waited <= CHECK_TIMEOUT_TICKS:
+            return []
+        return self._conclude(trial, self._check(trial))
+
+    def _check(self, trial: _Trial) -> dict:
+        """Return the trial window's missing samples, its timing and what is wrong with it.
+
+        The window runs from ``delay + EXTRA_LAG_TICKS`` ticks before the excitation
+        command ``s_e`` (the rest samples) to the end of the response.  The timing audit
+        needs the nominal delay: without a known intrinsic delay it is not run.
+        """
+        period = self._period_ns
+        delay = self.total_delay(trial.spec.added_delay_ticks)
+        excitation_ns = trial.onset_ns - delay * period
+        first_ns = excitation_ns - (delay + EXTRA_LAG_TICKS) * period
+        size = (trial.last_ns - first_ns) // period + 1
+        states = [s for s in self._states if first_ns <= s[0] <= trial.last_ns]
+        commands = [c for c in self._commands if first_ns <= c[0] <= trial.last_ns]
+        checked = {
+            'missing_samples': size - len({round((s[0] - first_ns) / period) for s in states}),
+            'missing_commands': size - len({round((c[0] - first_ns) / period)
+                                            for c in commands})}
+        missing = checked['missing_samples'] + checked['missing_commands']
+        if missing:
+            checked['problem'] = (Verdict.INCOMPLETE, (
+                f"{checked['missing_samples']} joint states and {checked['missing_commands']} "
+                f'wall commands of the {size} ticks of the trial window are missing'))
+            return checked
+        if self.settings.intrinsic_delay_ticks is None:
+            return checked
+        state_columns = list(zip(*states, strict=True))
+        command_columns = list(zip(*commands, strict=True))
+        timing = audit_trial(*state_columns, *command_columns, excitation_ns=excitation_ns,
+                             delay_ticks=delay, period=self.settings.period)
+        checked['timing'] = timing.as_dict()
+        if timing.disturbed:
+            checked['problem'] = (Verdict.DISTURBED, (
+                f'{timing.late_ticks} late, {timing.early_ticks} early and '
+                f'{timing.unmatched_ticks} unmatched ticks (applied delay '
+                f'{timing.applied_delay_ticks}, nominal {delay})'))
+        return checked
+
+    def _conclude(self, trial: _Trial, checked: dict) -> list:
+        """Record the attempt; run the trial again, or give its outcome to the schedule."""
+        verdict, reason, cost, fault = trial.judged
+        problem = checked.get('problem') or ((verdict, reason) if fault else None)
+        if problem is not None:
+            verdict, why = problem
+            cost = None
+            if trial.attempt < self.settings.disturbed_retries:
+                self.repeats += 1
+                result = self._result(trial, verdict, f'{why}; run again', cost, checked,
+                                      repeated=True)
+                return ([Finished(result)] + self._reports()
+                        + self._begin_next(attempt=trial.attempt + 1))
+            reason = f'{why} (at each of {trial.attempt + 1} attempts)'
+            if not verdict.is_evidence and verdict is not Verdict.REFUSED:
+                self.stopped = f'trial {trial.spec.trial}: {verdict}: {reason}'
+        result = self._result(trial, verdict, reason, cost, checked)
+        self.counts[verdict] += 1
+        self.schedule.record(verdict, cost)
+        if self._cutter is not None:
+            self._cutter.record(result.record())
+        self._parking_brakes = 0
+        return [Finished(result)] + self._reports() + self._begin_next()
+
+    def _result(self, trial: _Trial, verdict: Verdict, reason: str, cost: int | None,
+                checked: dict, repeated: bool = False) -> TrialResult:
+        """Return the ``/trials`` record of an attempt."""
+        settings, spec = self.settings, trial.spec
         recorded = trial.onset_ns is not None and bool(trial.samples)
-        result = TrialResult(
+        return TrialResult(
             trial=spec.trial, K=spec.K, B=spec.B, added_delay_ticks=spec.added_delay_ticks,
             intrinsic_delay_ticks=settings.intrinsic_delay_ticks, tau0=settings.tau0,
             setpoint=trial.setpoint, period=settings.period,
@@ -449,16 +609,9 @@ class Runner:
             end_ns=trial.last_ns if recorded else None,
             onset_ns=trial.onset_ns, verdict=verdict, Cstar=cost,
             threshold=settings.threshold, mode=self.schedule.mode, reason=reason,
-            samples=len(trial.samples), missing_samples=trial.missing)
-        self.counts[verdict] += 1
-        self.schedule.record(verdict, cost)
-        if self._cutter is not None:
-            self._cutter.record(result.record())
-        self._parking_brakes = 0
-        actions = [Finished(result)]
-        if trial.phase.excited:
-            actions.append(Excite(0.0))
-        return actions + self._reports() + self._begin_next()
+            samples=len(trial.samples), missing_samples=checked.get('missing_samples', 0),
+            missing_commands=checked.get('missing_commands', 0), attempt=trial.attempt,
+            repeated=repeated, timing=checked.get('timing', {}))
 
     def resume(self, trials: Iterable[Mapping],
                measurements: Iterable[TrialMeasurement] = ()) -> int:
@@ -467,7 +620,7 @@ class Runner:
         ``measurements``: the bag's trials measured by the analysis (for a schedule that
         :attr:`~Schedule.measures`).
         """
-        trials = list(trials)
+        trials = [record for record in trials if not record.get('repeated')]
         replayed = self.schedule.replay(trials, measurements)
         for record in trials:
             self.counts[record['verdict']] += 1

@@ -23,13 +23,22 @@ class Verdict(enum.StrEnum):
         The driver braked, the joint did not come to rest, or the excitation never
         reached the wall.
     REFUSED
-        The loop refused the trial's gains (or another parameter of the trial).
+        The loop refused the trial's gains (or another parameter of the trial), or the
+        response was degenerate (its step far from ``tau0/K``) at every attempt.
+    DISTURBED
+        At every attempt the loop applied some command at another than the nominal delay
+        (the per-tick timing audit, :mod:`haptic_settle.loop.timing_audit`).
+    INCOMPLETE
+        At every attempt joint states or wall commands of the trial window were missing
+        from the record.
     """
 
     SETTLED = 'settled'
     UNSTABLE = 'unstable'
     SAFETY_STOP = 'safety_stop'
     REFUSED = 'refused'
+    DISTURBED = 'disturbed'
+    INCOMPLETE = 'incomplete'
 
     @property
     def stable(self) -> bool:
@@ -42,8 +51,12 @@ class Verdict(enum.StrEnum):
 
     @property
     def is_evidence(self) -> bool:
-        """Whether the verdict says something about the plant (a refusal does not)."""
-        return self is not Verdict.REFUSED
+        """Whether the verdict says something about the plant.
+
+        A refusal does not, nor a trial the loop did not run as specified (disturbed) or
+        the record does not hold whole (incomplete).
+        """
+        return self not in (Verdict.REFUSED, Verdict.DISTURBED, Verdict.INCOMPLETE)
 
     @classmethod
     def parse(cls, value: str) -> 'Verdict':

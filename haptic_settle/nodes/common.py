@@ -48,7 +48,8 @@ def _reliable(depth, durability=DurabilityPolicy.VOLATILE):
                       reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
-STATE_QOS = _reliable(1000)
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
 """The driver's ``joint_states`` publisher."""
 INPUT_QOS = _reliable(1)
 """The delay node's ``joint_states`` subscription."""
