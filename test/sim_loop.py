@@ -47,12 +47,21 @@ class SimLoop:
     go through it, as CDR, to the bag and the runner (as in the experiment node), and
     the run starts once the clock is past the session's bag; ``start_tick``: the clock's
     first tick.
+
+    Faults to inject: ``drop_states`` (ticks whose joint state never reaches the runner: a
+    recording gap), ``hold_commands`` (ticks at which the driver holds the torque of the
+    tick before instead of applying the command due: a late tick), ``ignore_setpoints``
+    (this many setpoint changes the wall ignores: the joint parks away from the setpoint,
+    so the response's step is degenerate).
     """
 
     def __init__(self, runner, damping=0.0, intrinsic=2, stiffness_limit=1e5,
                  position_limit=1.0, command_lag=0, inertia=INERTIA, session=None,
-                 start_tick=0):
+                 start_tick=0, drop_states=(), hold_commands=(), ignore_setpoints=0):
         self.runner = runner
+        self.drop_states, self.hold_commands = set(drop_states), set(hold_commands)
+        self.ignore_setpoints = ignore_setpoints
+        self.applied = 0.0
         self.session = session
         self.command_lag = command_lag    # the runner sees each command this many ticks late
         self.lagging = deque()
@@ -76,7 +85,11 @@ class SimLoop:
                 ok, reason = True, ''
                 try:
                     if action.node == WALL:
-                        self.wall.update(**action.values)
+                        values = dict(action.values)
+                        if self.ignore_setpoints and 'setpoint' in values:
+                            self.ignore_setpoints -= 1
+                            del values['setpoint']
+                        self.wall.update(**values)
                     elif action.node == DELAY:
                         self.line.resize(action.values['delay_ticks'])
                     elif action.node == DRIVER and action.values.get('brake_reset'):
@@ -105,12 +118,16 @@ class SimLoop:
             if self.session is not None and self.session.started is not True and \
                     self.session.ready:
                 self.execute(self.session.start())
-            torque = self.joint.check_torque(self.fifo.popleft())
+            due = self.fifo.popleft()
+            torque = self.joint.check_torque(self.applied if self.tick in self.hold_commands
+                                             else due)
+            self.applied = torque
             stamp = self.tick * 1_000_000
             if self.joint.braked and not self.reported:
                 self.reported = True
                 self.execute(self.runner.on_brake(self.joint.why))
-            self.state((stamp, self.joint.measured_position(), self.joint.velocity, torque))
+            if self.tick not in self.drop_states:
+                self.state((stamp, self.joint.measured_position(), self.joint.velocity, torque))
             delayed_stamp, delayed_position = self.line.push((stamp, self.joint.position))
             command = self.wall.torque(delayed_position)
             self.lagging.append((delayed_stamp, command))

@@ -1,5 +1,6 @@
-"""The experiment node in lockstep under a CPU load the test makes: nothing lost, nothing judged
-from a trial with a gap (docs/CONTRACT.md, The trials topic).
+"""The experiment node in lockstep under a CPU load the test makes: nothing lost.
+
+Nothing is judged from a trial with a gap (docs/CONTRACT.md, The trials topic).
 
 Two busy processes (one per core of the 2-core machine) run for the test's duration and are
 killed after it.  The loop may slow down but the record must stay complete: every trial
@@ -76,8 +77,8 @@ def test_lockstep_under_cpu_load_every_tick_of_every_trial_is_in_the_bag(ros_gra
     bag = tmp_path / 'bag'
     experiment = ros_graph.start(
         sys.executable, '-m', 'haptic_settle.nodes.experiment', node=None, expect_exit=True,
-        params={'bag': str(bag), 'damping_list': [25.0], 'K_coarse_step': 1000.0,
-                'refine_fraction': 0.5, 'added_delays_ticks': [0]})
+        params={'bag': str(bag), 'trial_ticks': 20000, 'damping_list': [25.0],
+                'K_coarse_step': 1000.0, 'refine_fraction': 0.5, 'added_delays_ticks': [0]})
     assert all(process.poll() is None for process in cpu_load)     # loaded throughout
     assert experiment.wait(200) == 0, experiment.tail()
     assert all(process.poll() is None for process in cpu_load)
@@ -102,5 +103,7 @@ def test_lockstep_under_cpu_load_every_tick_of_every_trial_is_in_the_bag(ros_gra
         if record['verdict'] == 'settled':
             assert is_stable(alpha, beta, d), record
             assert record['Cstar'] == float(settling_costs(alpha, beta, d, discrete=True)), record
-        else:
-            assert not is_stable(alpha, beta, d), record
+        else:   # unstable, or too slow for the trial window (hold included)
+            assert not is_stable(alpha, beta, d) or (
+                'not settled' in record['reason'] and float(
+                    settling_costs(alpha, beta, d, discrete=True)) > 15000), record

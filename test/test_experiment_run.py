@@ -65,7 +65,7 @@ def test_a_trial_goes_through_the_phases_of_the_table():
 
 def test_parameters_defaults_make_the_papers_protocol():
     names = [spec.name for spec in PARAMETERS]
-    assert len(names) == len(set(names)) == 39
+    assert len(names) == len(set(names)) == 41
     for spec in PARAMETERS:
         if spec.low is not None:
             assert spec.low <= spec.default <= spec.high, spec

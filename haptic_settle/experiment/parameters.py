@@ -70,6 +70,8 @@ PARAMETERS = (
        'tau0/K', 1e-12, 1.0),
     _P('rest_timeout_ticks', 20000, 'no rest within this: safety_stop', 1, 10**8),
     _P('onset_timeout_ticks', 2000, 'excitation not seen within this: safety_stop', 1, 10**8),
+    _P('disturbed_retries', 3, 'repeats of a disturbed, incomplete or degenerate trial before '
+       'its verdict says so', 0, 1000),
     _P('period', 0.001, 'sampling period T, s', 1e-6, 1.0),
     _P('intrinsic_delay_ticks', 2, "the loop's own delay, ticks (-1: unknown)", -1, 10**6),
     _P('inertia', 0.19, 'model inertia for the parking gains, kg m^2', 1e-12, _INF),
@@ -85,6 +87,8 @@ PARAMETERS = (
     _P('delay_node', 'delay_injection', 'delay node name'),
     _P('driver_node', 'joint_driver', 'driver node name'),
     _P('service_timeout', 30.0, 'answer to a parameter change within, s', 0.01, 3600.0),
+    _P('loop_timeout', 30.0, 'no joint state for this long once started: the loop is lost, '
+       'the run stops, s', 0.1, 3600.0),
     _P('exit_when_done', True, 'end the node after the last trial'),
 )
 
@@ -99,6 +103,7 @@ def trial_settings(config: Mapping) -> TrialSettings:
         rest_tolerance=config['rest_tolerance'],
         rest_timeout_ticks=config['rest_timeout_ticks'],
         onset_timeout_ticks=config['onset_timeout_ticks'], period=config['period'],
+        disturbed_retries=config['disturbed_retries'],
         intrinsic_delay_ticks=None if intrinsic < 0 else intrinsic)
 
 

@@ -10,7 +10,9 @@ The experiment node parses each message it receives and hands it to a
   (:meth:`Session.start`), and returns the runner's actions;
 - writes each finished trial and each schedule report to the bag's ``/trials`` topic,
   checkpointed (:meth:`Session.write`), and logs it with the progress;
-- closes the bag once the schedule is done and no parameter change is pending.
+- closes the bag once the schedule is done and no parameter change is pending, or at
+  once when the run stops early (:meth:`Session.lose`, :attr:`Runner.stopped`), and says
+  why; :attr:`Session.exit_code` is the node's exit code.
 
 The node executes the actions that need ROS (parameter services, the ``excitation``
 and ``trials`` topics).
@@ -24,6 +26,16 @@ from haptic_settle.experiment.actions import Excite, Finished, Report
 from haptic_settle.experiment.progress import adaptive_line, progress_line, trial_line
 from haptic_settle.experiment.resume import OpenedBag
 from haptic_settle.experiment.runner import Runner
+from haptic_settle.experiment.verdict import Verdict
+
+DONE = 0
+"""Exit code: every trial of the schedule ran and was judged."""
+STOPPED_EARLY = 3
+"""Exit code: the run stopped before the schedule was done (a trial disturbed or
+incomplete at every attempt, or the loop lost)."""
+SAFETY_STOPS = 4
+"""Exit code: the schedule is done, but trials ended ``safety_stop`` (their stiffness
+columns ended there, not at the stability boundary)."""
 
 
 class Session:
@@ -52,6 +64,8 @@ class Session:
         """Stamp (ns) of the latest joint state."""
         self.driver_braked = False
         self.closed = False
+        self.safety_stops: list[str] = []
+        """'trial N: reason' of each trial that ended ``safety_stop``."""
         self._info, self._warning, self._clock = info, warning, clock
         self._started_at = 0.0
 
@@ -125,6 +139,8 @@ class Session:
         if isinstance(action, Finished):
             record = action.result.record()
             line = trial_line(record, self.progress())
+            if record['verdict'] == Verdict.SAFETY_STOP:
+                self.safety_stops.append(f"trial {record['trial']}: {record['reason']}")
         else:
             record = action.event
             line = adaptive_line(record)
@@ -141,12 +157,36 @@ class Session:
                              self.runner.counts)
 
     def finish(self, pending: bool, bag: str) -> bool:
-        """Close the bag once the schedule is done and nothing is ``pending``; say if closed."""
-        if self.closed or pending or not self.runner.finished:
+        """Close the bag once the schedule is done and nothing is ``pending``; say if closed.
+
+        A run that stopped early closes at once, ``pending`` or not, and says why.
+        """
+        stopped = self.runner.stopped
+        if self.closed or (pending and not stopped) or not self.runner.finished:
             return False
         self.close()
-        self._info(f'experiment done: {self.progress(final=True)}; bag {bag}')
+        if stopped:
+            self._warning(f'experiment stopped early: {stopped}; {self.progress(final=True)}; '
+                          f'bag {bag}')
+        elif self.safety_stops:
+            self._warning(f'experiment done, but {len(self.safety_stops)} trials ended '
+                          f'safety_stop ({"; ".join(self.safety_stops)}): '
+                          f'{self.progress(final=True)}; bag {bag}')
+        else:
+            self._info(f'experiment done: {self.progress(final=True)}; bag {bag}')
         return True
+
+    def lose(self, seconds: float, bag: str) -> None:
+        """Stop the run, the loop being lost (no joint state for ``seconds``); close the bag."""
+        self.runner.stop(f'lost the loop: no joint_states for {seconds:g} s')
+        self.finish(True, bag)
+
+    @property
+    def exit_code(self) -> int:
+        """:data:`DONE`, :data:`STOPPED_EARLY` or :data:`SAFETY_STOPS`."""
+        if self.runner.stopped:
+            return STOPPED_EARLY
+        return SAFETY_STOPS if self.safety_stops else DONE
 
     def close(self) -> None:
         """Close the bag (also after an interruption; once)."""

@@ -8,12 +8,15 @@ else ``SingleThreadedExecutor``; ``--executor events|single`` on a node's comman
 
 QoS of the 1 kHz loop topics (all reliable; see bench/loop.py and docs/CONTRACT.md, Topics):
 
-- ``joint_states``: published volatile, keep last 1000 (``STATE_QOS``), so a recorder
-  that falls behind for up to a second loses nothing; the delay node reads it keep
-  last 1 (``INPUT_QOS``).  A lockstep driver that waits for an answer re-sends the
-  outstanding state every ``RESEND_S``; the delay node ignores a state whose stamp is
-  not newer than the last one it took, so re-sends are harmless, start-up order does
-  not matter, and a restarted delay node picks the loop up again.
+- ``joint_states``: published volatile, keep last 100000 (``STATE_QOS``), so a recorder
+  that falls behind by up to 100000 ticks loses nothing (keep last 1000 lost thousands of
+  ticks per run in lockstep under CPU load: a sample a starved reader had not yet
+  acknowledged was overwritten; keep all blocks the driver's publish until it fails);
+  the delay node reads it keep last 1 (``INPUT_QOS``).  A lockstep driver that waits
+  for an answer re-sends the outstanding state every ``RESEND_S``; the delay node
+  ignores a state whose stamp is not newer than the last one it took, so re-sends are
+  harmless, start-up order does not matter, and a restarted delay node picks the loop
+  up again.
 - ``delayed_joint_states``: transient local, keep last 1 (``LATCHED_QOS``): a wall
   that joins late (or is restarted) gets the last state and answers it.
 - ``joint_command``: published transient local, keep last 1000 (``COMMAND_QOS``, lossless
@@ -48,8 +51,7 @@ def _reliable(depth, durability=DurabilityPolicy.VOLATILE):
                       reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+STATE_QOS = _reliable(100000)
 """The driver's ``joint_states`` publisher."""
 INPUT_QOS = _reliable(1)
 """The delay node's ``joint_states`` subscription."""

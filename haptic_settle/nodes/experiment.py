@@ -25,6 +25,13 @@ defined effect that the node applies at once; every other one is declared read-o
 so ``ros2 param set`` is refused with a reason and the value stays.  All of the
 experiment's parameters are read-only: each shapes the schedule, the trials or the bag
 that the run's ``config`` record describes, and a resume replays; set them at start.
+
+Exit codes (:mod:`haptic_settle.experiment.session`): 0 every trial of the schedule ran
+and was judged; 3 the run stopped early and says why (a trial disturbed or incomplete at
+each of its ``disturbed_retries`` + 1 attempts, or no joint state for ``loop_timeout``
+s: the loop is lost); 4 done, but trials ended ``safety_stop`` (listed in the last log
+line); 130 stopped by SIGINT/SIGTERM before it was done; 2 a refused start-up parameter
+or a bad bag.
 """
 
 import sys
@@ -79,6 +86,7 @@ class Experiment(Node):
             target: self.create_client(SetParametersService, f'{p[name]}/set_parameters')
             for target, name in NODES.items()}
         self._calls = {}
+        self._state_seen = time.monotonic()
         self._excitation = 0.0
         self.finished = Future()
         self._excitation_pub = self.create_publisher(Float64, 'excitation', EXCITATION_QOS)
@@ -105,6 +113,7 @@ class Experiment(Node):
         return list(self.declare_parameter(spec.name, spec.default, descriptor).value)
 
     def _on_state(self, raw):
+        self._state_seen = time.monotonic()
         self._execute(self.session.state(raw, cdr.joint_state_fields(raw)))
 
     def _on_command(self, raw):
@@ -124,6 +133,12 @@ class Experiment(Node):
                     and self._excitation_pub.get_subscription_count() > 0
                     and self.session.ready):
                 self._execute(self.session.start())
+                self._state_seen = time.monotonic()
+            return
+        silent = time.monotonic() - self._state_seen
+        if silent > self.config['loop_timeout'] and not self.finished.done():
+            self.session.lose(round(silent, 1), self.config['bag'])
+            self.finished.set_result(True)
             return
         timeout = self.config['service_timeout']
         for action, (future, since) in list(self._calls.items()):
@@ -145,7 +160,8 @@ class Experiment(Node):
                 self.session.excitation(serialize_message(message))
             else:
                 self._trials_pub.publish(String(data=self.session.write(action)))
-        if self.session.finish(bool(self._calls), self.config['bag']):
+        if self.session.finish(bool(self._calls), self.config['bag']) and \
+                not self.finished.done():
             self.finished.set_result(True)
 
     def _set_parameters(self, action):
@@ -170,10 +186,11 @@ class Experiment(Node):
 
 
 def main(args=None):
-    """Run the experiment (console script ``experiment``); exit code 0 when done."""
+    """Run the experiment (console script ``experiment``); the exit codes: module docstring."""
     def experiment(runtime):
         node = runtime.add(Experiment, on_exit=Experiment.close)
-        return runtime.spin(node.finished, stay=not node.config['exit_when_done'])
+        code = runtime.spin(node.finished, stay=not node.config['exit_when_done'])
+        return code or node.session.exit_code
     return run(experiment, args, prog='experiment')
 
 

@@ -1,0 +1,122 @@
+"""Every judged trial is complete and is the loop the joint ran.
+
+docs/CONTRACT.md, The trials topic.  The in-process lockstep loop (``sim_loop.SimLoop``)
+with injected faults: a joint state that never reaches the recorder (a gap), a tick at
+which the driver holds the previous torque (a late command), a wall that ignores the
+parking setpoint (a degenerate step).  Each faulty attempt is recorded ``repeated`` with
+the fault's verdict and run again; the last attempt is the clean one, with the theory's
+C*.  Out of retries, the verdict says so and the run stops.
+"""
+
+import json
+
+from sim_loop import INERTIA, PERIOD, SimLoop
+
+from haptic_settle.experiment.actions import TIMING_FIELDS
+from haptic_settle.experiment.parking import park_gains
+from haptic_settle.experiment.runner import Runner, TrialSettings
+from haptic_settle.experiment.schedules import GridSchedule
+from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.theory.costmap import settling_costs
+from haptic_settle.theory.general import delayed_loop, discrete_cost
+from haptic_settle.theory.plants import RigidPlant
+
+INTRINSIC = 2
+GRID = ([0], [1500.0, 3000.0], [25.0])
+
+
+def make_runner(retries=3, park=None):
+    settings = TrialSettings(period=PERIOD, intrinsic_delay_ticks=INTRINSIC,
+                             trial_ticks=20000, disturbed_retries=retries)
+    gains = (lambda d: park) if park else (lambda d: park_gains(INERTIA, PERIOD, d))
+    return Runner(GridSchedule(*GRID), settings, gains)
+
+
+def theory_cost(result):
+    alpha, beta = result.K * PERIOD ** 2 / INERTIA, result.B * PERIOD / INERTIA
+    return float(settling_costs(alpha, beta, INTRINSIC + result.added_delay_ticks,
+                                discrete=True))
+
+
+def clean_run():
+    loop = SimLoop(make_runner())
+    return loop.run(), loop.tick
+
+
+def finals(results):
+    return [r for r in results if not r.repeated]
+
+
+def assert_same_outcomes(results, clean):
+    got = finals(results)
+    assert [(r.trial, r.K, r.verdict, r.Cstar) for r in got] == [
+        (r.trial, r.K, r.verdict, r.Cstar) for r in clean]
+    for result in got:
+        assert result.verdict == Verdict.SETTLED and result.Cstar == theory_cost(result)
+        assert not result.repeated and result.missing_samples == result.missing_commands == 0
+        assert result.timing['disturbed'] is False and result.timing['late_ticks'] == 0
+
+
+def test_a_clean_lockstep_run_is_audited_and_never_repeated():
+    results, _ = clean_run()
+    assert len(results) == 2 and all(r.attempt == 0 and not r.repeated for r in results)
+    assert_same_outcomes(results, results)
+    record = results[0].record()
+    assert set(TIMING_FIELDS) <= record.keys() and 'timing' not in record
+    assert record['applied_delay_ticks'] == [INTRINSIC, INTRINSIC]
+    assert record['timing_source'] == 'effort'
+    assert record['audited_ticks'] == record['samples'] + INTRINSIC  # from s_e = n0 - d
+    json.dumps(record)                                    # JSON-ready
+    # The theory engine for any ZOH plant agrees with the cost map for the rigid joint.
+    loop = delayed_loop(RigidPlant(INERTIA), INTRINSIC, PERIOD)
+    assert discrete_cost(loop, results[0].K, results[0].B) == results[0].Cstar
+
+
+def test_a_gap_in_the_record_repeats_the_trial_then_it_is_judged():
+    clean, _ = clean_run()
+    gap = clean[0].onset_ns // 1_000_000 + 40             # inside the first response
+    loop = SimLoop(make_runner(), drop_states={gap})
+    results = loop.run()
+    first = results[0]
+    assert first.repeated and first.attempt == 0 and first.verdict == Verdict.INCOMPLETE
+    assert first.missing_samples == 1 and first.Cstar is None
+    assert 'joint states' in first.reason and first.reason.endswith('run again')
+    assert results[1].attempt == 1 and not results[1].repeated
+    assert_same_outcomes(results, clean)
+    assert loop.runner.repeats == 1 and loop.runner.counts[Verdict.INCOMPLETE] == 0
+
+
+def test_a_late_tick_makes_the_attempt_disturbed_then_the_repeat_is_judged():
+    clean, _ = clean_run()
+    late = clean[0].onset_ns // 1_000_000 + 5             # the driver holds the old torque
+    results = SimLoop(make_runner(), hold_commands={late}).run()
+    first = results[0]
+    assert first.repeated and first.verdict == Verdict.DISTURBED
+    assert first.timing['disturbed'] is True and first.timing['late_ticks'] >= 1
+    assert first.timing['applied_delay_ticks'][1] > INTRINSIC
+    assert 'late' in first.reason
+    assert_same_outcomes(results, clean)
+
+
+def test_a_degenerate_step_is_never_judged_the_trial_is_run_again():
+    # Soft parking gains (tau0/K_park > 2 tau0/K): a joint parked at 0 instead of at the
+    # setpoint passes for at rest at the setpoint, and its step from 0 is ~0.
+    clean, _ = clean_run()
+    results = SimLoop(make_runner(park=(300.0, 15.0)), ignore_setpoints=1).run()
+    first = results[0]
+    assert first.repeated and first.verdict == Verdict.REFUSED and first.Cstar is None
+    assert first.reason.startswith('degenerate response: its step')
+    assert_same_outcomes(results, clean)
+
+
+def test_out_of_retries_the_verdict_says_so_and_the_run_stops():
+    clean, ticks = clean_run()
+    every = set(range(0, 3 * ticks, 97))                  # a gap in every trial window
+    loop = SimLoop(make_runner(retries=1), drop_states=every)
+    results = loop.run()
+    assert [(r.attempt, r.repeated, r.verdict) for r in results] == [
+        (0, True, Verdict.INCOMPLETE), (1, False, Verdict.INCOMPLETE)]
+    assert 'at each of 2 attempts' in results[1].reason
+    runner = loop.runner
+    assert runner.finished and runner.stopped.startswith('trial 0: incomplete: ')
+    assert runner.schedule.done == 1 and runner.trial is None    # never goes on to trial 1
