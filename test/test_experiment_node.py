@@ -208,6 +208,26 @@ def test_adaptive_resume_relearns_the_plant_from_the_bag(ros_graph, tmp_path):
 
 
 @pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_a_lost_loop_stops_the_run_says_why_and_exits_3(ros_graph, tmp_path):
+    start_loop(ros_graph, tmp_path)
+    bag = tmp_path / 'bag'
+    experiment = start_experiment(ros_graph, bag, damping_list=[20.0, 30.0],
+                                  K_coarse_step=1000.0, loop_timeout=2.0)
+    wait_for_trials(bag, 1, experiment)
+    driver = ros_graph.processes[0]                       # the loop's clock: joint_driver
+    os.killpg(driver.pid, signal.SIGKILL)
+    driver.popen.wait(10)
+    ros_graph.processes.remove(driver)                    # killed on purpose
+    assert experiment.wait(60) == 3, experiment.tail()
+    ros_graph.processes.remove(experiment)               # exit code 3 is the point
+    assert 'experiment stopped early: lost the loop: no joint_states for' in (
+        experiment.stderr())
+    _, trials = read_trials(bag)                          # the bag is closed and readable
+    assert trials and all(t['verdict'] in ('settled', 'unstable') for t in trials), trials
+
+
+@pytest.mark.ros
 @pytest.mark.timeout(60)
 def test_parameters_are_read_only_a_set_is_refused_and_the_value_stays(ros_graph, tmp_path):
     # No loop: the node waits for its services, its parameters answer meanwhile.

@@ -19,9 +19,9 @@ QoS of the 1 kHz loop topics (all reliable; see bench/loop.py and docs/CONTRACT.
   up again.
 - ``delayed_joint_states``: transient local, keep last 1 (``LATCHED_QOS``): a wall
   that joins late (or is restarted) gets the last state and answers it.
-- ``joint_command``: published transient local, keep last 1000 (``COMMAND_QOS``, lossless
-  for recorders); the driver reads it ``LATCHED_QOS``, so the answer to the first state
-  is never lost to discovery.
+- ``joint_command``: published transient local, keep last 100000 (``COMMAND_QOS``,
+  lossless for recorders, as ``joint_states``); the driver reads it ``LATCHED_QOS``, so
+  the answer to the first state is never lost to discovery.
 
 ``driver_status``: reliable, transient local, depth 100 (docs/CONTRACT.md, Topics). ``excitation``
 is subscribed reliable, volatile, depth 10 (the ROS default): publish it reliably.
@@ -57,7 +57,7 @@ INPUT_QOS = _reliable(1)
 """The delay node's ``joint_states`` subscription."""
 LATCHED_QOS = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 """``delayed_joint_states`` (both ends), the driver's ``joint_command`` reader, ``/clock``."""
-COMMAND_QOS = _reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
+COMMAND_QOS = _reliable(100000, DurabilityPolicy.TRANSIENT_LOCAL)
 """The wall's ``joint_command`` publisher."""
 RESEND_S = 0.05
 """A lockstep driver re-sends the state it waits an answer for this often (s)."""
