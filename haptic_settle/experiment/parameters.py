@@ -69,7 +69,8 @@ PARAMETERS = (
     _P('rest_tolerance', 1e-6, 'at rest: spread and |v| T below this fraction of the step '
        'tau0/K', 1e-12, 1.0),
     _P('rest_timeout_ticks', 20000, 'no rest within this: safety_stop', 1, 10**8),
-    _P('onset_timeout_ticks', 2000, 'excitation not seen within this: safety_stop', 1, 10**8),
+    _P('onset_timeout_ticks', 100000, 'excitation not seen within this: run again, then '
+       'safety_stop (at least the recording queue depth)', 1, 10**8),
     _P('disturbed_retries', 3, 'repeats of a disturbed, incomplete or degenerate trial before '
        'its verdict says so', 0, 1000),
     _P('period', 0.001, 'sampling period T, s', 1e-6, 1.0),

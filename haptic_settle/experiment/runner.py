@@ -57,8 +57,9 @@ MAX_PARKING_BRAKES = 3
 #: trials not yet cut are cut with the samples there are.
 MEASUREMENT_TIMEOUT_TICKS = 2000
 #: The check of a finished trial waits this many samples at most for the wall's commands
-#: up to the trial's end (the missing ones then count as missing).
-CHECK_TIMEOUT_TICKS = 2000
+#: up to the trial's end (the missing ones then count as missing); as many as the
+#: recording queues hold (the commands may lag the states that much).
+CHECK_TIMEOUT_TICKS = 100000
 #: A response whose step ``|theta_{n0} - final|`` is below this share of ``tau0/K`` is
 #: degenerate (the joint was not at the setpoint, or the onset is not the step's).
 DEGENERATE_STEP_SHARE = 0.5
@@ -89,9 +90,11 @@ class TrialSettings:
     this fraction of the step ``tau0/K``."""
     rest_timeout_ticks: int = 20000
     """No rest within this many samples: ``safety_stop``."""
-    onset_timeout_ticks: int = 2000
-    """The excitation not seen in the wall's commands within this many samples:
-    ``safety_stop``."""
+    onset_timeout_ticks: int = 100000
+    """The excitation not seen in the wall's commands within this many samples: the
+    trial is run again, then ``safety_stop``.  Samples are counted as they are received:
+    a recorder lagging behind a lockstep loop sees the onset that many samples late, so
+    this is at least the depth of the recording queues (docs/CONTRACT.md, Topics)."""
     period: float = 1e-3
     """Sampling period T, s."""
     intrinsic_delay_ticks: int | None = None

@@ -139,7 +139,7 @@ class Session:
         if isinstance(action, Finished):
             record = action.result.record()
             line = trial_line(record, self.progress())
-            if record['verdict'] == Verdict.SAFETY_STOP:
+            if record['verdict'] == Verdict.SAFETY_STOP and not record['repeated']:
                 self.safety_stops.append(f"trial {record['trial']}: {record['reason']}")
         else:
             record = action.event
