@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from haptic_settle.analysis import analyze_bag
-from haptic_settle.bag.writer import read_trials
+from haptic_settle.bag import writer
 from haptic_settle.cli.bringup import loop_parameters, write_params_file
 from haptic_settle.experiment.schedules import StaircaseSchedule
 from haptic_settle.theory.costmap import settling_costs
@@ -25,6 +25,12 @@ from haptic_settle.theory.stability import is_stable
 INERTIA = 0.19
 PERIOD = 1e-3
 INTRINSIC = 2
+
+
+def read_trials(bag):
+    """Return the bag's config and trial outcomes (a repeated attempt is none)."""
+    config, records = writer.read_trials(bag)
+    return config, [record for record in records if not record['repeated']]
 
 
 def start_loop(graph, tmp_path, **overrides):

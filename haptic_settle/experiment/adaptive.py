@@ -282,7 +282,9 @@ class AdaptiveSchedule(Schedule):
             if outcome.stable:
                 self._awaited.add(self._count - 1)
         yield WAIT
-        probes = [self.measurements[t] for t in sorted(self._awaited)]
+        # A disturbed probe (the loop applied another delay) is no evidence of the plant.
+        probes = [self.measurements[t] for t in sorted(self._awaited)
+                  if not self.measurements[t].disturbed]
         self.plant = estimate_plant(probes, self.period)
         intrinsic = self.plant.delay_ticks
         if intrinsic is None:
