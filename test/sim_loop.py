@@ -52,15 +52,18 @@ class SimLoop:
     recording gap), ``hold_commands`` (ticks at which the driver holds the torque of the
     tick before instead of applying the command due: a late tick), ``ignore_setpoints``
     (this many setpoint changes the wall ignores: the joint parks away from the setpoint,
-    so the response's step is degenerate).
+    so the response's step is degenerate), ``brakes`` (tick -> why: the driver brakes
+    then, e.g. on a command timeout).
     """
 
     def __init__(self, runner, damping=0.0, intrinsic=2, stiffness_limit=1e5,
                  position_limit=1.0, command_lag=0, inertia=INERTIA, session=None,
-                 start_tick=0, drop_states=(), hold_commands=(), ignore_setpoints=0):
+                 start_tick=0, drop_states=(), hold_commands=(), ignore_setpoints=0,
+                 brakes=None):
         self.runner = runner
         self.drop_states, self.hold_commands = set(drop_states), set(hold_commands)
         self.ignore_setpoints = ignore_setpoints
+        self.brakes = dict(brakes or {})
         self.applied = 0.0
         self.session = session
         self.command_lag = command_lag    # the runner sees each command this many ticks late
@@ -118,6 +121,8 @@ class SimLoop:
             if self.session is not None and self.session.started is not True and \
                     self.session.ready:
                 self.execute(self.session.start())
+            if self.tick in self.brakes:
+                self.joint.brake(self.brakes[self.tick])
             due = self.fifo.popleft()
             torque = self.joint.check_torque(self.applied if self.tick in self.hold_commands
                                              else due)

@@ -120,3 +120,17 @@ def test_out_of_retries_the_verdict_says_so_and_the_run_stops():
     runner = loop.runner
     assert runner.finished and runner.stopped.startswith('trial 0: incomplete: ')
     assert runner.schedule.done == 1 and runner.trial is None    # never goes on to trial 1
+
+
+def test_a_command_timeout_brake_during_the_step_is_retried_not_read_as_instability():
+    clean, _ = clean_run()
+    tick = clean[0].onset_ns // 1_000_000 + 10
+    why = 'no command within command_timeout 0.5 s (lockstep, waiting for the answer)'
+    results = SimLoop(make_runner(), brakes={tick: why}).run()
+    first = results[0]
+    assert first.repeated and first.verdict == Verdict.SAFETY_STOP
+    assert first.reason == f'driver braked: {why}; run again'
+    assert_same_outcomes(results, clean)
+    # A brake of a safety limit is the plant's: the trial ends safety_stop at once.
+    results = SimLoop(make_runner(), brakes={tick: 'velocity exceeds velocity_limit'}).run()
+    assert not results[0].repeated and results[0].verdict == Verdict.SAFETY_STOP
