@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from haptic_settle.analysis import analyze_bag
-from haptic_settle.bag.writer import read_trials
+from haptic_settle.bag import writer
 from haptic_settle.cli.bringup import loop_parameters, write_params_file
 from haptic_settle.experiment.schedules import StaircaseSchedule
 from haptic_settle.theory.costmap import settling_costs
@@ -25,6 +25,12 @@ from haptic_settle.theory.stability import is_stable
 INERTIA = 0.19
 PERIOD = 1e-3
 INTRINSIC = 2
+
+
+def read_trials(bag):
+    """Return the bag's config and trial outcomes (a repeated attempt is none)."""
+    config, records = writer.read_trials(bag)
+    return config, [record for record in records if not record['repeated']]
 
 
 def start_loop(graph, tmp_path, **overrides):
@@ -205,6 +211,26 @@ def test_adaptive_resume_relearns_the_plant_from_the_bag(ros_graph, tmp_path):
     assert [t['trial'] for t in trials] == list(range(len(trials)))   # none twice
     assert_trials_match_theory(trials)
     assert_adaptive_found_the_optimum(bag)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_a_lost_loop_stops_the_run_says_why_and_exits_3(ros_graph, tmp_path):
+    start_loop(ros_graph, tmp_path)
+    bag = tmp_path / 'bag'
+    experiment = start_experiment(ros_graph, bag, damping_list=[20.0, 30.0],
+                                  K_coarse_step=1000.0, loop_timeout=2.0)
+    wait_for_trials(bag, 1, experiment)
+    driver = ros_graph.processes[0]                       # the loop's clock: joint_driver
+    os.killpg(driver.pid, signal.SIGKILL)
+    driver.popen.wait(10)
+    ros_graph.processes.remove(driver)                    # killed on purpose
+    assert experiment.wait(60) == 3, experiment.tail()
+    ros_graph.processes.remove(experiment)               # exit code 3 is the point
+    assert 'experiment stopped early: lost the loop: no joint_states for' in (
+        experiment.stderr())
+    _, trials = read_trials(bag)                          # the bag is closed and readable
+    assert trials and all(t['verdict'] in ('settled', 'unstable') for t in trials), trials
 
 
 @pytest.mark.ros

@@ -8,18 +8,20 @@ else ``SingleThreadedExecutor``; ``--executor events|single`` on a node's comman
 
 QoS of the 1 kHz loop topics (all reliable; see bench/loop.py and docs/CONTRACT.md, Topics):
 
-- ``joint_states``: published volatile, keep last 1000 (``STATE_QOS``), so a recorder
-  that falls behind for up to a second loses nothing; the delay node reads it keep
-  last 1 (``INPUT_QOS``).  A lockstep driver that waits for an answer re-sends the
-  outstanding state every ``RESEND_S``; the delay node ignores a state with the stamp of
-  the last one it took, so re-sends are harmless, start-up order does not matter, and a
-  restarted delay node picks the loop up again (a restarted driver: docs/CONTRACT.md,
-  Stamps).
+- ``joint_states``: published volatile, keep last 100000 (``STATE_QOS``), so a recorder
+  that falls behind by up to 100000 ticks loses nothing (keep last 1000 lost thousands of
+  ticks per run in lockstep under CPU load: a sample a starved reader had not yet
+  acknowledged was overwritten; keep all blocks the driver's publish until it fails);
+  the delay node reads it keep last 1 (``INPUT_QOS``).  A lockstep driver that waits
+  for an answer re-sends the outstanding state every ``RESEND_S``; the delay node
+  ignores a state with the stamp of the last one it took, so re-sends are harmless,
+  start-up order does not matter, and a restarted delay node picks the loop up again
+  (a restarted driver: docs/CONTRACT.md, Stamps).
 - ``delayed_joint_states``: transient local, keep last 1 (``LATCHED_QOS``): a wall
   that joins late (or is restarted) gets the last state and answers it.
-- ``joint_command``: published transient local, keep last 1000 (``COMMAND_QOS``, lossless
-  for recorders); the driver reads it ``LATCHED_QOS``, so the answer to the first state
-  is never lost to discovery.
+- ``joint_command``: published transient local, keep last 100000 (``COMMAND_QOS``,
+  lossless for recorders, as ``joint_states``); the driver reads it ``LATCHED_QOS``, so
+  the answer to the first state is never lost to discovery.
 
 ``driver_status``: reliable, transient local, depth 100 (docs/CONTRACT.md, Topics). ``excitation``
 is subscribed reliable, volatile, depth 10 (the ROS default): publish it reliably.
@@ -49,13 +51,13 @@ def _reliable(depth, durability=DurabilityPolicy.VOLATILE):
                       reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
-STATE_QOS = _reliable(1000)
+STATE_QOS = _reliable(100000)
 """The driver's ``joint_states`` publisher."""
 INPUT_QOS = _reliable(1)
 """The delay node's ``joint_states`` subscription."""
 LATCHED_QOS = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 """``delayed_joint_states`` (both ends), the driver's ``joint_command`` reader, ``clock``."""
-COMMAND_QOS = _reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
+COMMAND_QOS = _reliable(100000, DurabilityPolicy.TRANSIENT_LOCAL)
 """The wall's ``joint_command`` publisher."""
 RESEND_S = 0.05
 """A lockstep driver re-sends the state it waits an answer for this often (s)."""
