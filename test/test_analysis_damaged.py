@@ -6,6 +6,7 @@ import pytest
 
 from haptic_settle.analysis.pipeline import analyze_bag
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
+from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.recovery import readable_messages
 from haptic_settle.bag.writer import BagWriter
 
@@ -44,3 +45,16 @@ def test_a_stray_storage_file_is_ignored_for_the_one_metadata_names(bags, tmp_pa
     results = analyze_bag(bag)
     assert any('ignored aaa_stray.mcap' in p for p in results['problems'])
     assert results['trials'] == analyze_bag(bags / 'full')['trials']
+
+
+def test_an_attempt_the_experiment_ran_again_is_not_a_trial_nor_a_duplicate():
+    cutter = TrialCutter(period=1e-3)
+    first = {'trial': 4, 'attempt': 0, 'repeated': True, 'verdict': 'incomplete',
+             'reason': '3 joint states missing; run again', 'start_ns': None, 'end_ns': None}
+    final = {'trial': 4, 'attempt': 1, 'verdict': 'refused', 'reason': 'refused by the wall',
+             'start_ns': None, 'end_ns': None}
+    cutter.record(first)
+    cutter.record(final)
+    assert cutter.repeated == [first]
+    assert cutter.skipped == []                 # the final attempt is not a duplicate
+    assert cutter.without_response == [final]

@@ -220,6 +220,8 @@ def _results(path: Path, read: _Read, problems: list[str], threshold: float,
         'config': cutter.config, 'trials_analyzed': len(read.measurements),
         'trials_incomplete': len(read.incomplete),
         'trials_left_out': [{'trial': number, 'why': why} for number, why in cutter.skipped],
+        'attempts_repeated': [{k: e.get(k) for k in ('trial', 'attempt', 'verdict', 'reason')}
+                              for e in cutter.repeated],
         'trials_without_response': [
             {k: e.get(k) for k in ('trial', 'K', 'B', 'added_delay_ticks', 'verdict', 'reason')}
             for e in cutter.without_response],

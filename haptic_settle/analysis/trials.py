@@ -153,6 +153,8 @@ class TrialCutter:
         """(trial number, why) of each trial event left out."""
         self._seen: set = set()
         self.notes: list[dict] = []
+        self.repeated: list[dict] = []
+        """Attempts the experiment ran again (``repeated``: a gap, a late tick, ...)."""
         self._t0: int | None = None
         self._stamps: list[int] = []
         self._position: list[float] = []
@@ -232,6 +234,9 @@ class TrialCutter:
             return
         if 'event' in event:
             self.notes.append(event)  # a report of the schedule (e.g. adaptive), no trial
+            return
+        if event.get('repeated') is True:
+            self.repeated.append(event)  # the experiment ran it again: not a trial
             return
         number = event.get('trial')
         if _integral(number) and number in self._seen:
