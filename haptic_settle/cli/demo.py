@@ -93,7 +93,8 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
     Returns
     -------
     dict
-        The verdict counts.
+        The verdict counts, and ``exit_code`` and ``stopped`` of the run
+        (:attr:`haptic_settle.experiment.session.Session.exit_code`, why it stopped early).
 
     Raises
     ------
@@ -126,7 +127,9 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
             node.get_logger().warning(message)
         if runtime.spin(node.finished, tick=show if progress else None):
             raise KeyboardInterrupt
-        return dict(node.runner.counts)
+        counts = dict(node.runner.counts)
+        counts['exit_code'], counts['stopped'] = node.session.exit_code, node.runner.stopped
+        return counts
 
 
 def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys.stderr,
@@ -184,6 +187,7 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
               log_dir=out / 'loop_log') as loop:
         counts = run_experiment(overrides, bag, domain_id, show, environment, experiment_cores)
         ended = loop.poll()
+    exit_code, stopped = counts.pop('exit_code'), counts.pop('stopped')
     stream.write('\n')
     if ended:
         raise OSError(f'the loop ended early (exit codes {ended}); see {out / "loop_log"}')
@@ -200,6 +204,11 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         print(f'demo: figure {name}: {path}', file=stream)
     print(f'demo: report {analysis / "report.md"}, numbers {analysis / "results.json"}',
           file=stream)
+    if exit_code:
+        why = stopped or 'some trials ended in a safety stop'
+        print(f'demo: the experiment did not run cleanly (exit code {exit_code}): {why}',
+              file=stream)
+    results['exit_code'] = exit_code
     return results
 
 
@@ -218,10 +227,10 @@ def _run(args) -> int:
         overrides['added_delays_ticks'] = _numbers(args.delays, int)
     if args.K_step:
         overrides['K_coarse_step'] = float(args.K_step)
-    demo(Path(args.out), args.full, args.domain_id, adaptive=args.adaptive, clock=args.clock,
-         layout=args.layout, pin=not args.no_pin, realtime_priority=args.realtime_priority,
-         **overrides)
-    return 0
+    results = demo(Path(args.out), args.full, args.domain_id, adaptive=args.adaptive,
+                   clock=args.clock, layout=args.layout, pin=not args.no_pin,
+                   realtime_priority=args.realtime_priority, **overrides)
+    return results['exit_code']
 
 
 def register(subparsers) -> None:
