@@ -26,8 +26,10 @@ Parameters (the rule of every haptic_settle node): a parameter is *live* when ch
 it mid-run has a defined effect the node applies at once; every other one is read-only
 (``ros2 param set`` is refused with a reason).  Live here: ``position_limit``,
 ``velocity_limit``, ``torque_limit`` (the next tick's check), ``command_timeout``
-and ``brake_reset``.  Read-only: the physics (``inertia``, ``damping``, ``stiffness``,
-``period``, ``intrinsic_delay_ticks``, ``initial_position``, the realism parameters),
+and ``brake_reset``.  Read-only: the physics (``plant_model``: ``rigid`` with
+``inertia``, ``damping``, ``stiffness``, or ``flexible`` with the parameters of
+:data:`haptic_settle.theory.plants.PLANT_PARAMETERS`; ``period``,
+``intrinsic_delay_ticks``, ``initial_position``, the realism parameters),
 ``clock``, the joint layout and ``stats_interval``.
 """
 
@@ -49,6 +51,7 @@ from haptic_settle.loop.driver_clock import (
     check_driver_options,
     summary,
 )
+from haptic_settle.loop.flexible_joint import make_joint
 from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.nodes.common import (
     LATCHED_QOS,
@@ -65,12 +68,12 @@ from haptic_settle.nodes.common import (
     validating_callback,
 )
 from haptic_settle.nodes.runtime import run_nodes
+from haptic_settle.theory.plants import PLANT_PARAMETERS, check_plant, plant_from_parameters
 
 INF = math.inf
-PARAMETERS = (  # name, default, description, low, high
-    ('inertia', 0.19, 'joint inertia I, kg m^2', 1e-9, 1e6),
-    ('damping', 0.0, 'physical damping b, Nms/rad', 0.0, 1e6),
-    ('stiffness', 0.0, 'physical stiffness k, Nm/rad', 0.0, 1e9),
+PARAMETERS = (  # name, default, description, low, high; the plant's from PLANT_PARAMETERS
+    *((s.name, s.default, f'{s.description}, {s.unit}' if s.unit else s.description, s.low,
+       s.high) for s in PLANT_PARAMETERS),
     ('period', 0.001, 'sampling period T, s', 1e-6, 1.0),
     ('intrinsic_delay_ticks', 0, "the robot's own loop delay, ticks", 0, 1000),
     ('initial_position', 0.0, 'start (and reset) angle, rad', None, None),
@@ -96,12 +99,20 @@ LIVE = (*LIMITS, 'command_timeout', 'brake_reset')
 
 
 def build_joint(p: dict) -> MockJoint:
-    """Return the joint of the declared parameters ``p`` (:data:`PARAMETERS`)."""
+    """Return the joint of the declared parameters ``p`` (:data:`PARAMETERS`).
+
+    ``plant_model`` picks the rigid or the flexible joint; raises ValueError (one line)
+    on a bad plant (e.g. ``torque_rate * period`` not an integer).
+    """
+    plant = plant_from_parameters(p)
+    reason = check_plant(plant, p['period'])
+    if reason:
+        raise ValueError(reason)
     realism = Realism(position_noise=p['position_noise'],
                       encoder_resolution=p['encoder_resolution'],
                       coulomb_friction=p['coulomb_friction'], seed=p['noise_seed'])
-    return MockJoint(p['inertia'], p['damping'], p['stiffness'], p['period'],
-                     p['initial_position'], SafetyLimits(**{k: p[k] for k in LIMITS}), realism)
+    return make_joint(plant, p['period'], p['initial_position'],
+                      SafetyLimits(**{k: p[k] for k in LIMITS}), realism)
 
 
 class JointDriver(Node):
@@ -130,8 +141,9 @@ class JointDriver(Node):
         self._connect(lockstep, p['command_timeout'])
         self._publish_status('start')
         self.get_logger().info(
-            f"{self.clock_mode} joint driver: I={p['inertia']} kg m^2, b={p['damping']}, "
-            f"k={p['stiffness']}, T={joint.period} s, intrinsic delay {self.intrinsic} ticks")
+            f"{self.clock_mode} joint driver: {p['plant_model']} plant "
+            f"{plant_from_parameters(p)}, T={joint.period} s, "
+            f"intrinsic delay {self.intrinsic} ticks")
         if lockstep:
             self._publish_lockstep()
 
