@@ -24,6 +24,7 @@ import numpy as np
 
 from haptic_settle.analysis.compare import DelayComparison, compare_delays, jsonable
 from haptic_settle.analysis.estimate import PlantEstimate, estimate_plant
+from haptic_settle.analysis.identify import ResponseRecorder, identification_dict, identify
 from haptic_settle.analysis.measure import TrialMeasurement, measure_trial
 from haptic_settle.analysis.trials import TrialCutter, TrialData
 from haptic_settle.bag.reader import BagError, StreamReport, stream_bag
@@ -123,6 +124,7 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
     plant = estimate_plant(read.measurements, period)
     comparisons = compare_delays(read.measurements, plant, threshold)
     results = _results(path, read, problems, threshold, plant, comparisons)
+    results['identification'] = _identification(read, plant, comparisons, threshold)
     if out_dir is not None:
         from haptic_settle.analysis.report import write_outputs  # matplotlib only when drawing
         write_outputs(results, plant, comparisons, threshold, Path(out_dir), figures=figures)
@@ -138,6 +140,8 @@ class _Read:
     measurements: list[TrialMeasurement]
     incomplete: list[int]
     """Numbers of the trials whose samples end before the trial (truncated bag)."""
+    responses: ResponseRecorder
+    """The first samples of the usable trials, for :mod:`~haptic_settle.analysis.identify`."""
 
 
 def _read_trials(path: Path, threshold: float | None, *, topics: dict[str, str] | None,
@@ -149,6 +153,7 @@ def _read_trials(path: Path, threshold: float | None, *, topics: dict[str, str] 
     """
     measurements: list[TrialMeasurement] = []
     incomplete: list[int] = []
+    responses = ResponseRecorder()
 
     def on_trial(data: TrialData) -> None:
         # The recording ended inside the trial (truncated bag): its response is cut short.
@@ -156,12 +161,23 @@ def _read_trials(path: Path, threshold: float | None, *, topics: dict[str, str] 
             incomplete.append(int(data.event.get('trial', -1)))
         else:
             measurements.append(measure_trial(data, threshold))
+            responses.add(data, measurements[-1])
 
     cutter = TrialCutter(on_trial=on_trial)
     reporter = _Progress(progress, lambda: len(measurements)) if progress else None
     stream = stream_bag(path, cutter, topics=topics, joint=joint, progress=reporter)
     cutter.finish()
-    return _Read(stream, cutter, measurements, incomplete)
+    return _Read(stream, cutter, measurements, incomplete, responses)
+
+
+def _identification(read: _Read, plant: PlantEstimate, comparisons: list[DelayComparison],
+                    threshold: float) -> dict | None:
+    """Fit the rigid and the flexible model to the responses (:mod:`.identify`)."""
+    config = read.cutter.config
+    known = {**config, **(config.get('model') or {})}
+    found = identify(read.responses, plant.period, plant.inertia, plant.damping, known)
+    return identification_dict(found, read.responses, plant.period,
+                               [c.total_delay_ticks for c in comparisons], threshold)
 
 
 def _problems(read: _Read) -> list[str]:

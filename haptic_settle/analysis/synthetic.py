@@ -1,7 +1,8 @@
 """Write bags exactly as the lockstep mock loop and the experiment would, without ROS.
 
 For tests and benchmarks of the analysis: the joint is :class:`haptic_settle.loop.mock_joint.
-MockJoint` (exact ZOH physics, ``theory.plant.zoh``), the controller is
+MockJoint` (exact ZOH physics, ``theory.plant.zoh``) or the plant ``MockPlant.model``
+(:func:`haptic_settle.loop.flexible_joint.make_joint`), the controller is
 :class:`haptic_settle.loop.wall.VirtualWall`; per docs/CONTRACT.md, Stamps, state ``j`` is
 stamped ``j T``, the wall answers it with a command stamped ``j``, and the command
 stamped ``s`` is applied over ``[s + d, s + d + 1)`` with ``d = intrinsic + added``.
@@ -31,8 +32,10 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from haptic_settle.experiment.verdict import Verdict
-from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
+from haptic_settle.loop.flexible_joint import make_joint
+from haptic_settle.loop.mock_joint import Realism, SafetyLimits
 from haptic_settle.loop.wall import VirtualWall
+from haptic_settle.theory.plants import Plant, RigidPlant
 from haptic_settle.theory.settling import discrete_settling_cost
 
 __all__ = ['MockPlant', 'Protocol', 'write_bag']
@@ -52,6 +55,10 @@ class MockPlant:
     held_ticks: tuple[tuple[int, int], ...] = ()
     """``(trial, n)`` pairs: in that trial the driver applies at tick ``n0 + n`` the command
     it applied the tick before (a late command, as in real time; the nominal one is skipped)."""
+    model: Plant | None = None
+    """Another plant (e.g. a :class:`~haptic_settle.theory.plants.FlexiblePlant`) run by
+    :func:`~haptic_settle.loop.flexible_joint.make_joint`; None: the rigid ``inertia``,
+    ``damping``."""
 
 
 @dataclass(frozen=True)
@@ -145,9 +152,10 @@ class _Loop:
         period_ns = round(plant.period * 1e9)
         delay = plant.intrinsic_delay_ticks + added
         setpoint = -protocol.tau0 / stiffness
-        joint = MockJoint(plant.inertia, plant.damping, 0.0, plant.period, setpoint,
-                          SafetyLimits(position_limit=plant.position_limit),
-                          Realism(position_noise=plant.position_noise, seed=self.trial))
+        model = plant.model or RigidPlant(plant.inertia, plant.damping)
+        joint = make_joint(model, plant.period, setpoint,
+                           SafetyLimits(position_limit=plant.position_limit),
+                           Realism(position_noise=plant.position_noise, seed=self.trial))
         wall = VirtualWall(stiffness, damping, setpoint, plant.period)
         fifo = deque([0.0] * delay)
         held = {n for trial, n in plant.held_ticks if trial == self.trial}
