@@ -100,6 +100,9 @@ class RecordedResponse:
     stable: bool
     cstar: float
     threshold: float
+    length: int
+    """Samples the trial recorded from the onset (a trial that had not settled by then
+    is ``unstable``, whether it diverged or settles later)."""
 
     @property
     def step(self) -> float:
@@ -133,7 +136,7 @@ class ResponseRecorder:
         self.responses.append(RecordedResponse(
             measurement.trial, measurement.stiffness, measurement.damping,
             int(measurement.delay_ticks), float(tau0), samples, measurement.stable,
-            measurement.cstar, measurement.threshold))
+            measurement.cstar, measurement.threshold, int(data.response.size)))
 
 
 def simulate(plant: Plant, period: float, responses: list[RecordedResponse]) -> list[Array]:
@@ -330,11 +333,13 @@ def _fit_flexible(rigid: RigidPlant, known: dict, period: float,
 
 
 def predictions(identification: Identification, recorder: ResponseRecorder, period: float,
-                delays: list[int], threshold: float) -> dict:
+                delays: list[int], threshold: float, hold: int = 0) -> dict:
     """Return what the identified plant predicts: per trial verdict and ``C*``, the theory.
 
-    Returns a JSON-ready dict: ``trials`` (trial, stable measured/predicted, ``C*``
-    measured/predicted), counts of matching verdicts and ``C*`` (exact, and within one
+    A trial is predicted to settle when the loop is stable and ``C* + hold`` fits in the
+    samples it recorded (``hold``: the experiment's ``hold_ticks``).  Returns a
+    JSON-ready dict: ``trials`` (trial, settled measured, stable and settled predicted,
+    ``C*`` measured/predicted), counts of matching verdicts and ``C*`` (exact, and within one
     sample), and ``theory`` per total delay (``K_max``, ``B_max``, the optimum, the
     boundary) of the identified plant.
     """
@@ -346,9 +351,12 @@ def predictions(identification: Identification, recorder: ResponseRecorder, peri
         loop = loops[r.delay_ticks]
         stable = bool(is_stable(loop, r.stiffness, r.damping))
         cost = discrete_cost(loop, r.stiffness, r.damping, r.threshold) if stable else math.inf
+        # The experiment's verdict: settled within the window it recorded (hold included).
+        settles = stable and cost + hold <= r.length
         trials.append({'trial': r.trial, 'K': r.stiffness, 'B': r.damping,
                        'delay_ticks': r.delay_ticks, 'stable': r.stable,
-                       'predicted_stable': stable, 'Cstar': r.cstar, 'predicted_Cstar': cost})
+                       'predicted_stable': stable, 'predicted_settled': settles,
+                       'Cstar': r.cstar, 'predicted_Cstar': cost})
     settled = [t for t in trials if t['stable']]
     theory = []
     for d in delays:
@@ -364,7 +372,7 @@ def predictions(identification: Identification, recorder: ResponseRecorder, peri
                        'boundary': region.boundary[::4].tolist()})
     return {
         'trials': trials,
-        'verdicts_matching': sum(t['stable'] == t['predicted_stable'] for t in trials),
+        'verdicts_matching': sum(t['stable'] == t['predicted_settled'] for t in trials),
         'Cstar_exact': sum(t['Cstar'] == t['predicted_Cstar'] for t in settled),
         'Cstar_within_one': sum(abs(t['Cstar'] - t['predicted_Cstar']) <= 1.0
                                 for t in settled),
@@ -372,7 +380,8 @@ def predictions(identification: Identification, recorder: ResponseRecorder, peri
 
 
 def identification_dict(identification: Identification | None, recorder: ResponseRecorder,
-                        period: float, delays: list[int], threshold: float) -> dict | None:
+                        period: float, delays: list[int], threshold: float, hold: int = 0
+                        ) -> dict | None:
     """``results.json``'s ``identification``: both fits, the choice, the predictions."""
     if identification is None:
         return None
@@ -381,4 +390,5 @@ def identification_dict(identification: Identification | None, recorder: Respons
             'chosen': identification.chosen, 'criterion': identification.criterion,
             'known': identification.known, 'trials_used': identification.trials_used,
             'trials_skipped': identification.trials_skipped,
-            'predictions': predictions(identification, recorder, period, delays, threshold)}
+            'predictions': predictions(identification, recorder, period, delays, threshold,
+                                       hold)}

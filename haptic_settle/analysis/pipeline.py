@@ -176,8 +176,10 @@ def _identification(read: _Read, plant: PlantEstimate, comparisons: list[DelayCo
     config = read.cutter.config
     known = {**config, **(config.get('model') or {})}
     found = identify(read.responses, plant.period, plant.inertia, plant.damping, known)
+    hold = config.get('hold_ticks')
     return identification_dict(found, read.responses, plant.period,
-                               [c.total_delay_ticks for c in comparisons], threshold)
+                               [c.total_delay_ticks for c in comparisons], threshold,
+                               hold if isinstance(hold, int) else 0)
 
 
 def _problems(read: _Read) -> list[str]:

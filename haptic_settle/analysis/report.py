@@ -55,6 +55,8 @@ def render_report(results: dict) -> str:
         lines += ['**Problems found in the bag:**', '']
         lines += [f'- {p}' for p in results['problems']] + ['']
     lines += _plant_lines(results['plant']) + _delay_lines(results['delays'])
+    if results.get('identification'):
+        lines += _identification_lines(results['identification'])
     lines += _timing_section(results)
     if results.get('adaptive'):
         lines += _adaptive_lines(results['adaptive'])
@@ -101,6 +103,32 @@ def _delay_lines(delays: list[dict]) -> list[str]:
             f'{_fmt(d["theory_B_opt"])}) | {_fmt(d["theory_Cstar_opt_undamped"])} | '
             f'{_fmt(d["theory_C_opt"])} | {_fmt(d["rule_of_thumb"])} | '
             f'{d["matching_trials"]} of {d["stable_trials"]} |')
+    return lines
+
+
+def _identification_lines(found: dict) -> list[str]:
+    """Return the fits of the rigid and the flexible model, the choice and its predictions."""
+    lines = ['', '## Identified plant (rigid and flexible model, step responses)', '',
+             f'Least squares over {found["trials_used"]} settled trials '
+             f'({found["trials_skipped"]} not used); residuals as a share of each step. '
+             f'{found["criterion"]}. Known (not fitted): '
+             + ', '.join(f'{k} = {_fmt(v)}' for k, v in found['known'].items()) + '.', '',
+             '| model | parameters | rms residual | BIC |', '|---|---|---|---|']
+    for fit in (found['rigid'], found['flexible']):
+        if fit:
+            values = ', '.join(f'{k} = {_fmt(fit["parameters"][k], 5)}' for k in fit['fitted'])
+            lines.append(f'| {fit["model"]} | {values} | {_fmt(fit["rms_residual"], 3)} | '
+                         f'{_fmt(fit["bic"], 6)} |')
+    p = found['predictions']
+    lines += ['', f'The identified ({found["chosen"]}) plant predicts {p["verdicts_matching"]} of '
+              f'{len(p["trials"])} verdicts (stable or not) and the C* of '
+              f'{p["Cstar_exact"]} of {p["settled_trials"]} settled trials exactly '
+              f'({p["Cstar_within_one"]} within one sample).', '',
+              '| total delay d | K_max | B_max | C*_opt (K, B) |', '|---|---|---|---|']
+    for t in p['theory']:
+        lines.append(f'| {t["total_delay_ticks"]} | {_fmt(t.get("K_max"))} | '
+                     f'{_fmt(t.get("B_max"))} | {_fmt(t.get("Cstar_opt"))} '
+                     f'({_fmt(t.get("K_opt"))}, {_fmt(t.get("B_opt"))}) |')
     return lines
 
 
@@ -192,7 +220,8 @@ def write_outputs(results: dict, plant: PlantEstimate, comparisons: list[DelayCo
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     if figures and plant.inertia:
-        results['figures'] = write_figures(plant, comparisons, threshold, out_dir)
+        results['figures'] = write_figures(plant, comparisons, threshold, out_dir,
+                                           identified=results.get('identification'))
     results['report'] = 'report.md'
     (out_dir / 'report.md').write_text(render_report(results))
     (out_dir / 'results.json').write_text(json.dumps(results, indent=1, allow_nan=False))

@@ -105,9 +105,11 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
 
 
 def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys.stderr,
-         adaptive: bool = False, **overrides) -> dict:
+         adaptive: bool = False, config: str = 'mock.yaml', **overrides) -> dict:
     """Run loop, experiment and analysis; return the analysis results (``results.json``).
 
+    ``config``: the loop's parameters file (default the built-in ``mock.yaml``; e.g.
+    ``config/lwr_joint5_flexible.yaml`` for the flexible joint).
     ``overrides``: experiment parameters on top of the reduced (or ``full``, or
     ``adaptive``) experiment.
     """
@@ -140,7 +142,7 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         stream.write('\r' + progress_bar(done, total, time.monotonic() - started))
         stream.flush()
 
-    with Loop(loop_parameters('mock.yaml'), layout='single',
+    with Loop(loop_parameters(config), layout='single',
               env={**environment, 'ROS_DOMAIN_ID': str(domain_id)},
               log_dir=out / 'loop_log') as loop:
         counts = run_experiment(overrides, bag, domain_id, show, environment)
@@ -179,7 +181,8 @@ def _run(args) -> int:
         overrides['added_delays_ticks'] = _numbers(args.delays, int)
     if args.K_step:
         overrides['K_coarse_step'] = float(args.K_step)
-    demo(Path(args.out), args.full, args.domain_id, adaptive=args.adaptive, **overrides)
+    demo(Path(args.out), args.full, args.domain_id, adaptive=args.adaptive, config=args.config,
+         **overrides)
     return 0
 
 
@@ -195,6 +198,8 @@ def register(subparsers) -> None:
     parser.add_argument('--dampings', help='dampings B, Nms/rad, e.g. 15,25,35')
     parser.add_argument('--delays', help='added delays, ticks, e.g. 0,2')
     parser.add_argument('--K-step', type=float, help='coarse stiffness step, Nm/rad (200)')
+    parser.add_argument('--config', default='mock.yaml',
+                        help='loop parameters file (default the built-in mock.yaml)')
     parser.add_argument('--domain-id', type=int, default=None,
                         help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else {DEFAULT_DOMAIN})')
     parser.set_defaults(func=_run)

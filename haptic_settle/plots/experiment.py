@@ -52,7 +52,16 @@ def _colors(count: int):
     return plt.cm.viridis(np.linspace(0.0, 0.9, max(count, 1)))
 
 
-def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Path) -> Path:
+def _identified_theory(identified: dict | None) -> dict[int, dict]:
+    """Per total delay, the theory of the identified plant (``results['identification']``)."""
+    if not identified:
+        return {}
+    return {t['total_delay_ticks']: t for t in identified['predictions']['theory']
+            if 'boundary' in t}
+
+
+def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Path,
+             identified: dict | None = None) -> Path:
     """Stability boundaries, theory (left) and experiment (right), per total delay.
 
     Parameters
@@ -75,6 +84,11 @@ def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Pat
             region = stability.stability_region(comparison.total_delay_ticks, delta=plant.delta)
             stiffness, damping = _gains(plant, region.boundary[:, 0], region.boundary[:, 1])
             left.plot(stiffness, damping, color=color, label=label)
+        theory = _identified_theory(identified).get(comparison.total_delay_ticks)
+        if theory:
+            boundary = np.asarray(theory['boundary'])
+            left.plot(boundary[:, 0], boundary[:, 1], '--', color=color,
+                      label=f'{label}, identified {identified["chosen"]}')
         # A B whose largest tested K was stable has no boundary in the data: left out.
         rows = [r for r in comparison.boundary
                 if r['K_max_stable'] is not None and r['K_min_unstable'] is not None]
@@ -148,7 +162,7 @@ def _trial_mesh(stiffness: np.ndarray, damping: np.ndarray) -> Triangulation:
 
 
 def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float,
-             path: Path) -> Path:
+             path: Path, identified: dict | None = None) -> Path:
     """Theoretical and experimental cost maps at one total delay, with front views (Fig. 9).
 
     Parameters
@@ -161,6 +175,9 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
         Settling band as a fraction of the step.
     path : Path
         Where the PNG goes (overwritten).
+    identified : dict, optional
+        The identified plant's theory at this delay (boundary, optimum), drawn on the
+        experiment's map (red: boundary, x: optimum).
 
     Returns
     -------
@@ -175,6 +192,13 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
     if plant.inertia:
         k_limit, b_limit = _draw_theory_map(plant, delay, threshold, theory_map, theory_front)
     _draw_trials(comparison, experiment_map, experiment_front)
+    if identified:
+        boundary = np.asarray(identified['boundary'])
+        experiment_map.plot(boundary[:, 0], boundary[:, 1], '--', color='tab:red',
+                            label='identified plant: boundary')
+        experiment_map.plot(identified['K_opt'], identified['B_opt'], 'x', color='tab:red',
+                            markersize=11, mew=2,
+                            label=f'identified C*_opt = {identified["Cstar_opt"]:.0f}')
     measurements = comparison.measurements
     k_limit = max(k_limit, max(m.stiffness for m in measurements))
     b_limit = max(b_limit, max(m.damping for m in measurements))
@@ -247,7 +271,7 @@ def _draw_trials(comparison: DelayComparison, top, bottom) -> None:
 
 
 def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshold: float,
-              path: Path) -> Path:
+              path: Path, identified: dict | None = None) -> Path:
     """Optimal costs over the total delay: experiment against theory and the linear rule.
 
     Parameters
@@ -282,6 +306,10 @@ def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshol
     axes.plot(delays, stars, '*', color='tab:green', markersize=9, label='theory C*_opt, δ = 0')
     axes.plot(delays, rule.slope(threshold=threshold) * (delays + 1), ':',
               color='0.4', label='rule of thumb C0 (d + 1)')
+    theory = _identified_theory(identified)
+    if theory:
+        axes.plot(list(theory), [t['Cstar_opt'] for t in theory.values()], 'x', color='tab:red',
+                  markersize=9, mew=2, label=f'identified {identified["chosen"]} plant C*_opt')
     found = [c for c in comparisons if c.Cstar_opt is not None]
     axes.plot([c.total_delay_ticks for c in found], [c.Cstar_opt for c in found], 'b+',
               markersize=13, mew=2, label='experiment C*_opt')
@@ -299,7 +327,7 @@ def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshol
 
 
 def write_figures(plant: PlantEstimate, comparisons: list[DelayComparison], threshold: float,
-                  out_dir: Path) -> dict[str, str]:
+                  out_dir: Path, identified: dict | None = None) -> dict[str, str]:
     """Write all figures into ``out_dir``; return ``{name: file name}``.
 
     Parameters
@@ -315,9 +343,12 @@ def write_figures(plant: PlantEstimate, comparisons: list[DelayComparison], thre
         Figure name (``fig8``, ``fig9_d<d>``, ``fig10``) to file name.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {'fig8': figure_8(plant, comparisons, out_dir / 'fig8_stability.png')}
+    paths = {'fig8': figure_8(plant, comparisons, out_dir / 'fig8_stability.png', identified)}
+    theory = _identified_theory(identified)
     for comparison in comparisons:
         name = f'fig9_d{comparison.total_delay_ticks}'
-        paths[name] = figure_9(plant, comparison, threshold, out_dir / f'{name}_costmap.png')
-    paths['fig10'] = figure_10(plant, comparisons, threshold, out_dir / 'fig10_optimal_costs.png')
+        paths[name] = figure_9(plant, comparison, threshold, out_dir / f'{name}_costmap.png',
+                               theory.get(comparison.total_delay_ticks))
+    paths['fig10'] = figure_10(plant, comparisons, threshold, out_dir / 'fig10_optimal_costs.png',
+                               identified)
     return {name: path.name for name, path in paths.items()}

@@ -1,0 +1,78 @@
+"""Identification of the rigid and the flexible model from bags (analysis.identify)."""
+
+import math
+
+import pytest
+
+from haptic_settle.analysis import pipeline
+from haptic_settle.analysis.identify import FLEXIBLE_FITTED, identify, predictions
+from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
+from haptic_settle.theory.plants import FlexiblePlant
+
+FLEXIBLE = FlexiblePlant(motor_inertia=0.2, link_inertia=0.12, joint_stiffness=2000.0,
+                         joint_damping=1.0, motor_damping=0.5, torque_gain=2.0,
+                         torque_damping=0.002, torque_rate=3000.0)
+PROTOCOL = Protocol(dampings=(5.0,), added_delays_ticks=(0, 2), max_ticks=1500)
+
+
+def _read(path, model):
+    write_bag(path, MockPlant(model=model), PROTOCOL)
+    read = pipeline._read_trials(path, None, topics=None, joint=None, progress=None)
+    known = {**read.cutter.config, **(read.cutter.config.get('model') or {})}
+    return read, known
+
+
+@pytest.fixture(scope='module')
+def flexible_bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp('flexible') / 'bag'
+    read, known = _read(path, FLEXIBLE)
+    return read, identify(read.responses, 1e-3, 0.19, 0.0, known)
+
+
+def test_flexible_bag_recovers_the_plant_and_picks_flexible(flexible_bag):
+    read, found = flexible_bag
+    assert found.chosen == 'flexible'
+    assert found.flexible.bic < found.rigid.bic
+    for name in FLEXIBLE_FITTED:
+        assert getattr(found.plant, name) == pytest.approx(getattr(FLEXIBLE, name), rel=0.05)
+    assert found.flexible.rms < 1e-6 < found.rigid.rms
+
+
+def test_identified_flexible_plant_predicts_verdicts_and_costs(flexible_bag):
+    read, found = flexible_bag
+    result = predictions(found, read.responses, 1e-3, [], 0.02, hold=PROTOCOL.hold_ticks)
+    trials = result['trials']
+    assert any(not t['stable'] for t in trials) and any(t['stable'] for t in trials)
+    assert result['verdicts_matching'] == len(trials)
+    assert result['Cstar_exact'] == result['settled_trials'] > 0
+
+
+def test_rigid_bag_picks_rigid(tmp_path):
+    read, known = _read(tmp_path / 'bag', None)
+    found = identify(read.responses, 1e-3, 0.19, 0.0, known)
+    assert found.chosen == 'rigid'
+    assert found.rigid.plant.inertia == pytest.approx(0.19, rel=1e-6)
+    result = predictions(found, read.responses, 1e-3, [], 0.02, hold=PROTOCOL.hold_ticks)
+    assert result['verdicts_matching'] == len(result['trials'])
+    assert result['Cstar_exact'] == result['settled_trials'] > 0
+
+
+def test_no_settled_trial_identifies_nothing(tmp_path):
+    read, _ = _read(tmp_path / 'bag', None)
+    for response in read.responses.responses:
+        object.__setattr__(response, 'stable', False)
+    assert identify(read.responses, 1e-3, 0.19, 0.0) is None
+
+
+@pytest.mark.slow
+def test_analyze_reports_and_draws_the_identified_plant(tmp_path):
+    write_bag(tmp_path / 'bag', MockPlant(model=FLEXIBLE),
+              Protocol(dampings=(5.0,), added_delays_ticks=(0,), max_ticks=1500))
+    results = pipeline.analyze_bag(tmp_path / 'bag', tmp_path / 'out')
+    found = results['identification']
+    assert found['chosen'] == 'flexible'
+    theory = found['predictions']['theory'][0]
+    assert theory['total_delay_ticks'] == 2 and math.isfinite(theory['Cstar_opt'])
+    report = (tmp_path / 'out' / 'report.md').read_text()
+    assert '## Identified plant' in report and 'lower wins: flexible' in report
+    assert (tmp_path / 'out' / 'fig8_stability.png').stat().st_size > 0
