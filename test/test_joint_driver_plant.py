@@ -1,0 +1,49 @@
+"""The joint driver's plant parameters: plant_model rigid | flexible, refused bad values."""
+
+import re
+
+import pytest
+from ros_harness import RosGraph
+
+from haptic_settle.loop.flexible_joint import FlexibleMockJoint
+from haptic_settle.loop.mock_joint import MockJoint
+from haptic_settle.nodes.joint_driver import PARAMETERS, build_joint
+from haptic_settle.theory.plants import PLANT_PARAMETERS
+
+DEFAULTS = {name: default for name, default, *_ in PARAMETERS}
+
+
+def test_every_plant_parameter_is_declared_with_its_range():
+    declared = {name: (low, high) for name, _, _, low, high in PARAMETERS}
+    for spec in PLANT_PARAMETERS:
+        assert declared[spec.name] == (spec.low, spec.high)
+
+
+def test_build_joint_picks_the_model():
+    assert type(build_joint(DEFAULTS)) is MockJoint
+    joint = build_joint({**DEFAULTS, 'plant_model': 'flexible'})
+    assert isinstance(joint, FlexibleMockJoint) and joint.plant.torque_rate == 3000.0
+
+
+@pytest.mark.parametrize('change, reason', [
+    ({'plant_model': 'elastic'}, 'plant_model must be one of rigid, flexible'),
+    ({'plant_model': 'flexible', 'torque_rate': 2500.0}, 'torque_rate * period must be'),
+])
+def test_build_joint_refuses_a_bad_plant_with_the_reason(change, reason):
+    with pytest.raises(ValueError, match=re.escape(reason)):
+        build_joint({**DEFAULTS, **change})
+
+
+@pytest.mark.ros
+def test_driver_refuses_a_bad_plant_at_start_with_one_line(tmp_path):
+    graph = RosGraph(tmp_path)  # not the fixture: this exit code 2 is the expected outcome
+    try:
+        process = graph.start('joint_driver', node=None, expect_exit=True,
+                              params={'plant_model': 'flexible', 'torque_rate': 2500.0})
+        assert process.wait(60) == 2
+        output = process.output()
+    finally:
+        graph.close()
+    assert 'Traceback' not in output
+    errors = [line for line in output.splitlines() if 'error' in line.lower()]
+    assert len(errors) == 1 and 'torque_rate * period must be an integer' in errors[0]
