@@ -124,7 +124,7 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
     plant = estimate_plant(read.measurements, period)
     comparisons = compare_delays(read.measurements, plant, threshold)
     results = _results(path, read, problems, threshold, plant, comparisons)
-    results['identification'] = _identification(read, plant, comparisons, threshold)
+    results['identification'] = jsonable(_identification(read, plant, comparisons, threshold))
     if out_dir is not None:
         from haptic_settle.analysis.report import write_outputs  # matplotlib only when drawing
         write_outputs(results, plant, comparisons, threshold, Path(out_dir), figures=figures)
