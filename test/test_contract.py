@@ -23,6 +23,7 @@ from haptic_settle.experiment.parameters import PARAMETERS
 from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule
 from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.nodes.hygiene import ALL_CORES
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTRACT_PATH = ROOT / 'docs' / 'CONTRACT.md'
@@ -192,6 +193,11 @@ def declared_parameters(module: str) -> dict[str, dict]:
         elif kind == 'declare_list':       # declare_list(node, name, Type.X, default, ...)
             entry = {'type': _ARRAY_TYPES[call.args[2].attr], 'default': _value(call.args[3]),
                      'range': (None, None), 'read_only': True}
+        elif kind == 'declare_cpu_affinity':   # nodes.hygiene: the process's cores
+            found['cpu_affinity'] = {'type': 'integer[]', 'default': ALL_CORES,
+                                     'range': (None, None), 'read_only': True,
+                                     'status': 'read-only'}
+            continue
         elif kind == 'array':              # the experiment's array(name, default, description)
             default = _value(call.args[1])
             entry = {'type': 'integer[]' if isinstance(default[0], int) else 'double[]',

@@ -133,10 +133,13 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
 
 
 def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys.stderr,
-         adaptive: bool = False, clock: str = 'lockstep', layout: str = 'single',
-         pin: bool = True, realtime_priority: int = 0, **overrides) -> dict:
+         adaptive: bool = False, config: str = 'mock.yaml', clock: str = 'lockstep',
+         layout: str = 'single', pin: bool = True, realtime_priority: int = 0,
+         **overrides) -> dict:
     """Run loop, experiment and analysis; return the analysis results (``results.json``).
 
+    ``config``: the loop's parameters file (default the built-in ``mock.yaml``; e.g.
+    ``config/lwr_joint5_flexible.yaml`` for the flexible joint).
     ``overrides``: experiment parameters on top of the reduced (or ``full``, or
     ``adaptive``) experiment; ``clock``: the driver's clock; ``layout``: the bring-up's
     (:data:`haptic_settle.cli.bringup.LAYOUTS`); ``pin``: in the robot layout with a
@@ -182,7 +185,7 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         stream.write('\r' + progress_bar(done, total, time.monotonic() - started))
         stream.flush()
 
-    with Loop(loop_parameters('mock.yaml', loop), layout=layout,
+    with Loop(loop_parameters(config, loop), layout=layout,
               env={**environment, 'ROS_DOMAIN_ID': str(domain_id)},
               log_dir=out / 'loop_log') as loop:
         counts = run_experiment(overrides, bag, domain_id, show, environment, experiment_cores)
@@ -228,8 +231,8 @@ def _run(args) -> int:
     if args.K_step:
         overrides['K_coarse_step'] = float(args.K_step)
     results = demo(Path(args.out), args.full, args.domain_id, adaptive=args.adaptive,
-                   clock=args.clock, layout=args.layout, pin=not args.no_pin,
-                   realtime_priority=args.realtime_priority, **overrides)
+                   config=args.config, clock=args.clock, layout=args.layout,
+                   pin=not args.no_pin, realtime_priority=args.realtime_priority, **overrides)
     return results['exit_code']
 
 
@@ -245,6 +248,8 @@ def register(subparsers) -> None:
     parser.add_argument('--dampings', help='dampings B, Nms/rad, e.g. 15,25,35')
     parser.add_argument('--delays', help='added delays, ticks, e.g. 0,2')
     parser.add_argument('--K-step', type=float, help='coarse stiffness step, Nm/rad (200)')
+    parser.add_argument('--config', default='mock.yaml',
+                        help='loop parameters file (default the built-in mock.yaml)')
     parser.add_argument('--domain-id', type=int, default=None,
                         help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else {DEFAULT_DOMAIN})')
     parser.add_argument('--clock', choices=CLOCKS, default='lockstep',

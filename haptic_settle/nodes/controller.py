@@ -16,12 +16,11 @@ parameters ``cpu_affinity``, ``realtime_priority`` and ``gc_idle_interval``; it 
 """
 
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
-from haptic_settle.nodes.common import EVENT_QOS, declare_list, declare_table
+from haptic_settle.nodes.common import EVENT_QOS, declare_table
 from haptic_settle.nodes.delay_injection import DelayInjection
-from haptic_settle.nodes.hygiene import HYGIENE_PARAMETERS, Hygiene
+from haptic_settle.nodes.hygiene import HYGIENE_PARAMETERS, Hygiene, declare_cpu_affinity
 from haptic_settle.nodes.runtime import run_nodes
 from haptic_settle.nodes.virtual_wall import VirtualWall
 
@@ -35,8 +34,7 @@ class Controller(Node):
     def __init__(self, node_name='controller', **kwargs):
         """Declare the parameters, apply affinity and priority, start the idle collector."""
         super().__init__(node_name, **kwargs)
-        cores = declare_list(self, 'cpu_affinity', Parameter.Type.INTEGER_ARRAY,
-                             'cores the process runs on (empty: all)')
+        cores = declare_cpu_affinity(self)
         self.hygiene = Hygiene(self, cores, declare_table(self, HYGIENE_PARAMETERS, LIVE))
         self.create_subscription(Float64, 'excitation', self.hygiene.on_excitation,
                                  EVENT_QOS)

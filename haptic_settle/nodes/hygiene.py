@@ -3,8 +3,9 @@
 The controller (:mod:`haptic_settle.nodes.controller`) and the mock driver
 (:mod:`haptic_settle.nodes.joint_driver`) declare the parameters (all read-only)
 
-- ``cpu_affinity`` (integer[], default ``[]``: off): the cores every thread of the process
-  runs on;
+- ``cpu_affinity`` (integer[], default ``[-1]``: off, all cores): the cores every thread of
+  the process runs on (an array parameter needs a non-empty default to be dumped and
+  loaded: :func:`haptic_settle.nodes.common.declare_list`);
 - ``realtime_priority`` (integer, ``0..99``, default 0: off): ``SCHED_FIFO`` priority;
 - ``gc_idle_interval`` (s): the garbage collector is frozen after start-up, automatic
   collection is off, and it collects only while no excitation is in force, at most this
@@ -14,7 +15,13 @@ and subscribe ``excitation`` into :meth:`Hygiene.on_excitation`.  A setting the 
 is logged as one warning line and the node runs on without it.
 """
 
+from rclpy.parameter import Parameter
+
 from haptic_settle.loop.realtime import IdleCollector, set_cpu_affinity, set_realtime_priority
+from haptic_settle.nodes.common import declare_list
+
+ALL_CORES = [-1]
+"""``cpu_affinity`` that pins nothing (the default)."""
 
 HYGIENE_PARAMETERS = (  # name, default, description, low, high (nodes.common.declare_table)
     ('realtime_priority', 0, 'SCHED_FIFO priority of the process (0: off)', 0, 99),
@@ -24,6 +31,13 @@ HYGIENE_PARAMETERS = (  # name, default, description, low, high (nodes.common.de
 )
 GC_POLL_S = 0.05
 """How often the collector checks whether it may collect (s)."""
+
+
+def declare_cpu_affinity(node) -> list[int]:
+    """Declare the read-only ``cpu_affinity``; return its cores (``[]``: all, no pinning)."""
+    cores = declare_list(node, 'cpu_affinity', Parameter.Type.INTEGER_ARRAY, ALL_CORES,
+                         'cores every thread of the process runs on ([-1]: all)')
+    return [] if cores == ALL_CORES else cores
 
 
 class Hygiene:
