@@ -20,13 +20,12 @@ delay: the best C* found / the true optimum, and the trials.
 """
 
 import argparse
+from pathlib import Path
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 from experiment import run  # bench/experiment.py: one experiment on a fresh mock loop
-
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.cli.demo import MOCK_PARKING
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, dry_run
@@ -119,7 +118,7 @@ def main(argv=None) -> int:
             print('  ' + ', '.join(f'{h} {v}' for h, v in zip(header, rows[-1], strict=True)),
                   file=sys.stderr)
     widths = [max(len(str(x)) for x in column) for column in zip(header, *rows, strict=True)]
-    print(f'adaptive vs the paper\'s protocol (B = 0..{dampings[-1]:g}, K step 200), mock LWR '
+    print(f"adaptive vs the paper's protocol (B = 0..{dampings[-1]:g}, K step 200), mock LWR "
           'joint 5, lockstep, one fresh loop per run:')
     for row in (header, *rows):
         print('  ' + ' | '.join(str(x).rjust(w) for x, w in zip(row, widths, strict=True)))

@@ -20,20 +20,19 @@ with the bag.  Usage: ``python bench/analysis.py [BAG] [--cache DIR]``.
 
 import argparse
 import json
+from pathlib import Path
 import resource
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
-
-from rosbags.highlevel import AnyReader
 
 from haptic_settle.analysis import analyze_bag
 from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
+from rosbags.highlevel import AnyReader
 
 TOPICS = ('/joint_states', '/joint_command', '/trials')
 

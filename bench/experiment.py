@@ -13,10 +13,10 @@
 """
 
 import argparse
+from pathlib import Path
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.cli.bringup import Loop, loop_parameters

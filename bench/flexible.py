@@ -17,14 +17,13 @@ this process: on a shared machine the wall time includes waiting for a core.
 
 import time
 
-import numpy as np
-
 from haptic_settle.theory.costmap import cost_map as rigid_cost_map
 from haptic_settle.theory.general import cost_map, delayed_loop, discrete_optimum
 from haptic_settle.theory.general import stability_region as general_region
 from haptic_settle.theory.optimum import discrete_optimum as rigid_discrete_optimum
 from haptic_settle.theory.plants import FlexiblePlant, RigidPlant
 from haptic_settle.theory.stability import stability_region
+import numpy as np
 
 PERIOD = 1e-3
 INERTIA = 0.19
@@ -47,7 +46,7 @@ def row(what: str, wall: float, cpu: float, baseline: tuple[float, float],
 
 
 def main() -> None:
-    print('time per task; ratios = wall and CPU time / the rigid engine\'s in this run')
+    print("time per task; ratios = wall and CPU time / the rigid engine's in this run")
     for delay in (2, 7):
         print(f'd = {delay}')
         rigid_loop = delayed_loop(RigidPlant(INERTIA), delay, PERIOD)

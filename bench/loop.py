@@ -25,20 +25,19 @@ recorder on the others: what ``haptic-settle demo --layout robot`` does).  Usage
 import argparse
 import json
 import os
+from pathlib import Path
 import subprocess
 import sys
 import time
-from pathlib import Path
 
+from haptic_settle.cli.bringup import LAYOUTS, Loop, loop_parameters
+from haptic_settle.cli.demo import robot_cores
+from haptic_settle.nodes.common import executor_names, STATS_QOS
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
-
-from haptic_settle.cli.bringup import LAYOUTS, Loop, loop_parameters
-from haptic_settle.cli.demo import robot_cores
-from haptic_settle.nodes.common import STATS_QOS, executor_names
 
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 WARM_UP_S = 3.0
@@ -49,12 +48,11 @@ RECORDED = ('joint_states', 'joint_command')
 
 def record(bag: Path, cores) -> int:
     """Record ``joint_states`` and ``joint_command`` into ``bag`` until SIGINT (a process)."""
-    from sensor_msgs.msg import JointState
-
     from haptic_settle.bag.writer import BagWriter
     from haptic_settle.loop.realtime import set_cpu_affinity
     from haptic_settle.nodes.experiment import RECORD_QOS
     from haptic_settle.nodes.runtime import Runtime
+    from sensor_msgs.msg import JointState
 
     with Runtime(['bench_recorder']) as runtime, BagWriter(bag) as writer:
         node = runtime.add(lambda: rclpy.create_node('bench_recorder'))
@@ -179,8 +177,8 @@ def main():
                         help='realtime measurement per configuration, s')
     parser.add_argument('--lockstep-duration', type=float, default=10.0,
                         help='lockstep measurement per configuration, s')
-    parser.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID',
-                                                                             42)))
+    parser.add_argument('--domain-id', type=int,
+                        default=int(os.environ.get('ROS_DOMAIN_ID', 42)))
     parser.add_argument('--config', default='mock')
     parser.add_argument('--log-dir', type=Path, default=Path('/tmp/haptic_bench_loop'))
     parser.add_argument('--clocks', nargs='+', choices=CLOCKS, default=CLOCKS,

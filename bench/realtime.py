@@ -20,8 +20,8 @@ import argparse
 import io
 import json
 import os
-import time
 from pathlib import Path
+import time
 
 from haptic_settle.cli.demo import demo
 

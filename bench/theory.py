@@ -20,12 +20,11 @@ time includes waiting for a core.
 import time
 
 import control
-import numpy as np
-
 from haptic_settle.theory.costmap import RESOLUTION, settling_costs
 from haptic_settle.theory.optimum import continuous_optimum
 from haptic_settle.theory.rule import linear_rule
 from haptic_settle.theory.stability import stability_region
+import numpy as np
 
 THRESHOLDS = (0.01, 0.02, 0.05)
 #: Samples simulated by the baseline (the costs on the map stay far below).

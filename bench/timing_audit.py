@@ -15,17 +15,16 @@ flagged / trials with a held command that changes the applied torque).  Usage:
 """
 
 import argparse
-import tempfile
-import time
 from dataclasses import replace
 from pathlib import Path
-
-import numpy as np
+import tempfile
+import time
 
 from haptic_settle.analysis import measure
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
+import numpy as np
 
 
 def best_time(function, repeat: int) -> float:

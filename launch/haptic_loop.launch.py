@@ -19,11 +19,10 @@ For ROS 2 installations with ``launch``/``launch_ros``; without them use
 import os
 
 from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-
-from launch import LaunchDescription
 
 LOOP_NODES = ('joint_driver', 'delay_injection', 'virtual_wall')
 

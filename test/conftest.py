@@ -1,7 +1,7 @@
 """Shared pytest fixtures: ``ros_graph``, a :class:`ros_harness.RosGraph` per test."""
 
-import sys
 from pathlib import Path
+import sys
 
 import pytest
 

@@ -25,15 +25,15 @@ any of them.
 import ctypes
 import fcntl
 import os
+from pathlib import Path
 import random
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
-import rclpy
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+import rclpy
 from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python

@@ -7,21 +7,20 @@ can be checked against the theory engine quickly.
 
 from collections import deque
 
-import numpy as np
-
 from haptic_settle.bag.writer import JOINT_STATE, TYPESTORE
 from haptic_settle.experiment.actions import (
     DELAY,
     DRIVER,
-    WALL,
     Excite,
     Finished,
     Report,
     SetParameters,
+    WALL,
 )
 from haptic_settle.loop.delay_line import DelayLine
 from haptic_settle.loop.mock_joint import MockJoint, SafetyLimits
 from haptic_settle.loop.wall import VirtualWall, WallLimits
+import numpy as np
 
 INERTIA = 0.19
 PERIOD = 1e-3
@@ -144,14 +143,14 @@ class SimLoop:
         return self.results
 
     def state(self, fields):
-        """Hand a joint state (stamp ns, position, velocity, effort) to the runner."""
+        """Hand a joint state to the runner: stamp ns, position, velocity, effort."""
         if self.session is None:
             self.execute(self.runner.on_state(*fields))
         else:
             self.execute(self.session.state(joint_state_cdr(*fields), fields))
 
     def command(self, stamp_ns, effort):
-        """Hand a wall command (stamp ns, torque Nm) to the runner."""
+        """Hand a wall command to the runner: stamp ns, torque Nm."""
         if self.session is None:
             self.execute(self.runner.on_command(stamp_ns, effort))
         else:

@@ -7,13 +7,12 @@ measured ``C*`` must find it anyway.
 """
 
 
-import pytest
-from sim_loop import INERTIA, PERIOD, SimLoop
-
-from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings, dry_run
+from haptic_settle.experiment.adaptive import AdaptiveSchedule, dry_run, SearchSettings
 from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.optimum import discrete_optimum
+import pytest
+from sim_loop import INERTIA, PERIOD, SimLoop
 
 PARK = (300.0, 15.0)
 

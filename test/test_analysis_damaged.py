@@ -2,13 +2,12 @@
 
 import shutil
 
-import pytest
-
 from haptic_settle.analysis.pipeline import analyze_bag
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.recovery import readable_messages
 from haptic_settle.bag.writer import BagWriter
+import pytest
 
 PLANT = MockPlant(intrinsic_delay_ticks=2)
 PROTOCOL = Protocol(mode='grid', stiffnesses=(2000.0, 3000.0), dampings=(20.0,),

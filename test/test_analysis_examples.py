@@ -7,9 +7,8 @@ exactly, inertia within 2 %) and find what the theory predicts for the pairs tes
 
 from pathlib import Path
 
-import pytest
-
 from haptic_settle.analysis import analyze_bag
+import pytest
 
 BAGS = Path(__file__).resolve().parent.parent / 'bags'
 

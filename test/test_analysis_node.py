@@ -2,14 +2,13 @@
 
 import json
 
+from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import RosGraph
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 
 PLANT = MockPlant(inertia=0.19, damping=0.0, intrinsic_delay_ticks=2)
 GRID = Protocol(mode='grid', stiffnesses=(3000.0, 3400.0, 12500.0), dampings=(37.0,),
@@ -67,7 +66,7 @@ def test_online_results_one_per_trial(ros_graph, bag):
     trials = [e for e in events if 'trial' in e]
     ros_graph.spin_until(lambda: len(results) >= len(trials), timeout=30.0,
                          what=f'{len(trials)} trial results')
-    got = {r['trial']: r for r in map(lambda m: json.loads(m.data), results)}
+    got = {r['trial']: r for r in (json.loads(m.data) for m in results)}
     assert sorted(got) == [e['trial'] for e in trials]
     for event in trials:
         result = got[event['trial']]

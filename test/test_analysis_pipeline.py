@@ -8,17 +8,16 @@ tested; with the mock's damping at 3.8 Nms/rad (delta = 0.02) the grid reaches 1
 """
 
 import json
+from pathlib import Path
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
-import numpy as np
-import pytest
-
-from haptic_settle.analysis import BagError, analyze_bag
+from haptic_settle.analysis import analyze_bag, BagError
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.theory.stability import is_stable
+import numpy as np
+import pytest
 
 LWR = MockPlant(inertia=0.19, damping=0.0, period=1e-3, intrinsic_delay_ticks=2)
 NEAR_OPTIMUM = Protocol(mode='grid', stiffnesses=tuple(np.arange(3000.0, 4801.0, 200.0)),

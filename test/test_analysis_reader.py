@@ -7,12 +7,11 @@ and the wall law, the stamps, topics and trial events of docs/CONTRACT.md).
 import os
 import shutil
 
-import numpy as np
-import pytest
-
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import BagError, stream_bag
+import numpy as np
+import pytest
 
 PLANT = MockPlant(inertia=0.19, damping=0.0, intrinsic_delay_ticks=2)
 # 30 trials, about 3.5 MB: a few MCAP chunks of 1 MiB, so a cut leaves complete chunks.

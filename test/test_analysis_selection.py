@@ -8,18 +8,17 @@ or the command line, and refuse what it cannot tell with the candidates (one lin
 non-zero).
 """
 
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
-import numpy as np
-import pytest
-from rosbags.typesys import Stores, get_typestore
-
-from haptic_settle.analysis import BagError, analyze_bag
+from haptic_settle.analysis import analyze_bag, BagError
 from haptic_settle.analysis.synthetic import Layout, MockPlant, Protocol, write_bag
 from haptic_settle.bag.reader import topic_matches
-from haptic_settle.nodes.cdr import NamedJoint, joint_state_fields, joint_state_names
+from haptic_settle.nodes.cdr import joint_state_fields, joint_state_names, NamedJoint
+import numpy as np
+import pytest
+from rosbags.typesys import get_typestore, Stores
 
 PLANT = MockPlant(inertia=0.19, period=1e-3, intrinsic_delay_ticks=2)
 GRID = Protocol(mode='grid', stiffnesses=(1000.0, 3000.0, 9000.0), dampings=(20.0,),

@@ -1,17 +1,16 @@
 """The loop timing in the analysis: disturbed trials are found, left out and reported."""
 
-import json
 from dataclasses import replace
+import json
 from pathlib import Path
-
-import numpy as np
-import pytest
 
 from haptic_settle.analysis.measure import excitation_index, trial_timing
 from haptic_settle.analysis.pipeline import analyze_bag
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
+import numpy as np
+import pytest
 
 BAGS = Path(__file__).resolve().parents[1] / 'bags'
 GRID = Protocol(mode='grid', stiffnesses=(3000.0, 4000.0, 5000.0), dampings=(30.0, 40.0))

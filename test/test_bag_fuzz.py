@@ -12,21 +12,20 @@ import hashlib
 import io
 import json
 import math
+from pathlib import Path
 import random
 import shutil
 import signal
 import struct
 import time
-from pathlib import Path
-
-import numpy as np
-import pytest
 
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.bag.mcap import check_integrity
 from haptic_settle.bag.recovery import readable_messages
-from haptic_settle.bag.writer import JOINT_STATE, STRING, TYPESTORE, BagWriter
+from haptic_settle.bag.writer import BagWriter, JOINT_STATE, STRING, TYPESTORE
 from haptic_settle.cli.main import main
+import numpy as np
+import pytest
 
 SEED = 15
 #: Longest an analysis of one damaged bag may take (s): longer is a hang.

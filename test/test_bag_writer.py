@@ -6,25 +6,24 @@ recovered), and resumable without losing a message.
 
 import json
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
-
-import numpy as np
-import pytest
-from rosbags.rosbag2 import Reader, ReaderError
 
 from haptic_settle.bag import writer as bag_writer
 from haptic_settle.bag.writer import (
-    JOINT_STATE,
-    TYPESTORE,
     BagError,
     BagWriter,
+    JOINT_STATE,
     read_trials,
     recover,
+    TYPESTORE,
 )
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader, ReaderError
 
 JointState = TYPESTORE.types[JOINT_STATE]
 Time = TYPESTORE.types['builtin_interfaces/msg/Time']

@@ -7,13 +7,13 @@
 """
 
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
-import pytest
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
+import pytest
 from ros_harness import CLEAN_EXIT_CODES
 from ros_harness import NODE_EXECUTABLES as NODES
 

@@ -12,11 +12,8 @@ after the code dropped it.
 import ast
 import importlib
 import math
-import re
 from pathlib import Path
-
-import pytest
-from sim_loop import PERIOD, SimLoop
+import re
 
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
 from haptic_settle.experiment.parameters import PARAMETERS
@@ -24,6 +21,8 @@ from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule
 from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.nodes.hygiene import ALL_CORES
+import pytest
+from sim_loop import PERIOD, SimLoop
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTRACT_PATH = ROOT / 'docs' / 'CONTRACT.md'
@@ -220,7 +219,7 @@ def created_topics(module: str) -> set[tuple[str, str, str]]:
     found, tree = set(), _module(module)
     for call in ast.walk(tree):
         if isinstance(call, ast.Call) and _call_name(call) in ('create_publisher',
-                                                                'create_subscription'):
+                                                               'create_subscription'):
             msgtype, topic = ast.unparse(call.args[0]), call.args[1]
             role = 'pub' if _call_name(call) == 'create_publisher' else 'sub'
             if not isinstance(topic, ast.Constant):   # a loop over (type, topic, ...) tuples
@@ -294,8 +293,8 @@ def _documented_range(cell: str) -> tuple:
 
 
 @pytest.mark.parametrize('module', NODE_FILES)
-def test_every_declared_parameter_is_in_the_table_with_its_default_and_status(contract,
-                                                                                 module):
+def test_every_declared_parameter_is_in_the_table_with_its_default_and_status(
+        contract, module):
     declared = declared_parameters(module)
     assert declared, f'no parameters found in nodes/{module}.py (parser out of date?)'
     documented = _documented_parameters(contract, _node_name(_module(module)))

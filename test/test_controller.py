@@ -4,20 +4,19 @@ import os
 import shutil
 import sys
 
+from haptic_settle.cli.bringup import loop_commands, loop_parameters, write_params_file
+from haptic_settle.theory.response import discrete_step_response
 import pytest
 from ros_harness import executable_path
 from test_loop_nodes import (
+    excite,
     INERTIA,
     PERIOD,
-    TAU0,
     Recorder,
-    excite,
     replay_loop,
+    TAU0,
     wait_recording,
 )
-
-from haptic_settle.cli.bringup import loop_commands, loop_parameters, write_params_file
-from haptic_settle.theory.response import discrete_step_response
 
 CONTROLLER_NODES = ('controller', 'delay_injection', 'virtual_wall')
 

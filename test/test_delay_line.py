@@ -1,10 +1,9 @@
 """Tests of haptic_settle.loop.delay_line: exact tick-counted delay, pre-fill, resizing."""
 
-import pytest
+from haptic_settle.loop.delay_line import DelayLine
 from hypothesis import given
 from hypothesis import strategies as st
-
-from haptic_settle.loop.delay_line import DelayLine
+import pytest
 
 
 def run(line, items):

@@ -1,15 +1,14 @@
 """``haptic-settle demo``: loop, experiment and analysis end to end (a small sweep)."""
 
 import json
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
-
-import pytest
-from ros_harness import DomainLease
 
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.cli.demo import progress_bar
+import pytest
+from ros_harness import DomainLease
 
 MOCK_DELAY_TICKS = 2      # config/mock.yaml: joint_driver intrinsic_delay_ticks
 MOCK_INERTIA = 0.19       # config/mock.yaml: joint_driver inertia, kg m^2

@@ -2,14 +2,13 @@
 
 import argparse
 import json
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
-
-import pytest
-from ros_harness import DomainLease
 
 from haptic_settle.cli import demo
+import pytest
+from ros_harness import DomainLease
 
 
 def parse(*argv):

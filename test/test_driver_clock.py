@@ -2,15 +2,14 @@
 
 import math
 
-import pytest
-
 from haptic_settle.loop.driver_clock import (
+    check_driver_options,
     DriverClock,
     JointLayout,
-    check_driver_options,
     summary,
 )
 from haptic_settle.loop.mock_joint import MockJoint, SafetyLimits
+import pytest
 
 PERIOD_NS = 1_000_000
 MS = 1_000_000
@@ -38,8 +37,8 @@ def test_lockstep_applies_the_answer_to_state_j_at_j_plus_intrinsic(intrinsic):
     reference = joint()
     for torque in applied:
         reference.step(torque)
-    assert (clock.joint.position, clock.joint.velocity) == (reference.position,
-                                                             reference.velocity)
+    assert (clock.joint.position, clock.joint.velocity) == (
+        reference.position, reference.velocity)
     assert clock.tick == clock.stats.ticks == len(torques)
     if intrinsic:
         assert efforts[:len(applied)] == applied       # the effort of state j is known

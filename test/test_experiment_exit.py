@@ -13,14 +13,13 @@ import signal
 import sys
 import time
 
+from haptic_settle.bag.writer import read_trials
+from haptic_settle.cli.bringup import loop_parameters, write_params_file
+from haptic_settle.experiment.restore import load, sidecar_path
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
-
-from haptic_settle.bag.writer import read_trials
-from haptic_settle.cli.bringup import loop_parameters, write_params_file
-from haptic_settle.experiment.restore import load, sidecar_path
 
 WALL = {'stiffness': 50.0, 'damping': 3.0, 'setpoint': 0.01}
 DELAY = {'delay_ticks': 1}

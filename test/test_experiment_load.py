@@ -11,14 +11,13 @@ settled trial's C* is the theory's.
 import subprocess
 import sys
 
-import numpy as np
-import pytest
-
 from haptic_settle.bag.reader import stream_bag
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.cli.bringup import loop_parameters, write_params_file
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.stability import is_stable
+import numpy as np
+import pytest
 
 INERTIA = 0.19
 PERIOD = 1e-3

@@ -11,9 +11,6 @@ import signal
 import sys
 import time
 
-import numpy as np
-import pytest
-
 from haptic_settle.analysis import analyze_bag
 from haptic_settle.bag import writer
 from haptic_settle.cli.bringup import loop_parameters, write_params_file
@@ -21,6 +18,8 @@ from haptic_settle.experiment.schedules import StaircaseSchedule
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.optimum import discrete_optimum
 from haptic_settle.theory.stability import is_stable
+import numpy as np
+import pytest
 
 INERTIA = 0.19
 PERIOD = 1e-3

@@ -8,26 +8,25 @@ import json
 import math
 import re
 
-import pytest
-from sim_loop import INERTIA, PERIOD, SimLoop
-
 from haptic_settle.bag.writer import read_trials
-from haptic_settle.experiment.actions import DELAY, WALL, Excite
+from haptic_settle.experiment.actions import DELAY, Excite, WALL
 from haptic_settle.experiment.adaptive import AdaptiveSchedule
 from haptic_settle.experiment.parameters import (
-    MODES,
-    PARAMETERS,
     defaults,
     make_runner,
+    MODES,
+    PARAMETERS,
     parking,
 )
 from haptic_settle.experiment.parking import park_gains
 from haptic_settle.experiment.progress import adaptive_line, trial_line
 from haptic_settle.experiment.resume import open_bag
-from haptic_settle.experiment.runner import TRANSITIONS, Event, Phase, Runner, TrialSettings
+from haptic_settle.experiment.runner import Event, Phase, Runner, TRANSITIONS, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule, StaircaseSchedule
 from haptic_settle.experiment.session import Session
 from haptic_settle.experiment.verdict import Verdict
+import pytest
+from sim_loop import INERTIA, PERIOD, SimLoop
 
 
 def test_verdicts_serialize_as_their_strings_and_say_what_they_mean():

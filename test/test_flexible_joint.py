@@ -2,20 +2,17 @@
 
 import math
 
-import numpy as np
-import pytest
-
+from example_plants import FLEXIBLE
 from haptic_settle.loop.delay_line import DelayLine
 from haptic_settle.loop.flexible_joint import FlexibleMockJoint, make_joint
 from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.loop.wall import VirtualWall
 from haptic_settle.theory.general import delayed_loop, is_stable, sampled_response
 from haptic_settle.theory.plants import FlexiblePlant, RigidPlant
+import numpy as np
+import pytest
 
 PERIOD = 1e-3
-FLEXIBLE = dict(motor_inertia=0.1, link_inertia=0.09, joint_stiffness=1e4, joint_damping=2.0,
-                motor_damping=0.3, link_damping=0.1, torque_gain=1.5, torque_damping=0.002,
-                torque_rate=3000.0)
 
 
 def run_lockstep(joint, stiffness, damping, delay, tau0, ticks):

@@ -1,21 +1,21 @@
 """Tests of the ROS test harness itself, with the tiny node test/harness_node.py."""
 
+from pathlib import Path
 import re
 import subprocess
 import sys
 import textwrap
 import time
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import pytest
 from ros_harness import (
     DOMAIN_IDS,
     DomainLease,
-    HarnessError,
-    RosGraph,
     format_parameter,
+    HarnessError,
     live_group_members,
+    RosGraph,
 )
 from std_msgs.msg import String
 
@@ -162,14 +162,14 @@ def test_processes_run_in_their_domain_and_tmp_dirs(ros_graph, tmp_path):
 
 def test_domain_ids_are_unique_across_processes():
     holders = [subprocess.Popen(
-        [sys.executable, '-c', textwrap.dedent(f'''
+        [sys.executable, '-c', textwrap.dedent(f"""
             import sys
             sys.path.insert(0, {str(TEST_DIR)!r})
             from ros_harness import DomainLease
             lease = DomainLease()
             print(lease.domain_id, flush=True)
             sys.stdin.read()
-        ''')], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True) for _ in range(8)]
+        """)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True) for _ in range(8)]
     try:
         own = [DomainLease() for _ in range(3)]
         ids = [int(h.stdout.readline()) for h in holders] + [lease.domain_id for lease in own]
@@ -207,7 +207,7 @@ def test_a_node_process_keeps_the_domain_until_it_ends(bare_graph):
 
 @pytest.mark.ros
 def test_nodes_die_with_a_test_process_that_is_killed(tmp_path):
-    script = textwrap.dedent(f'''
+    script = textwrap.dedent(f"""
         import os, sys
         sys.path.insert(0, {str(TEST_DIR)!r})
         from ros_harness import RosGraph
@@ -215,7 +215,7 @@ def test_nodes_die_with_a_test_process_that_is_killed(tmp_path):
         process = graph.start(sys.executable, {NODE!r}, node='harness_node')
         print(process.pid, flush=True)
         os._exit(0)  # no teardown at all
-    ''')
+    """)
     result = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
                             timeout=120)
     pid = int(result.stdout)
@@ -237,7 +237,7 @@ def test_fixture_fails_tests_of_misbehaving_nodes(tmp_path):
         f'import sys\nsys.path.insert(0, {str(TEST_DIR)!r})\n'
         + (TEST_DIR / 'conftest.py').read_text())
     (tmp_path / 'pytest.ini').write_text('[pytest]\nmarkers =\n    ros: ROS\n')
-    (tmp_path / 'test_inner.py').write_text(textwrap.dedent(f'''
+    (tmp_path / 'test_inner.py').write_text(textwrap.dedent(f"""
         import sys
         import time
 
@@ -254,7 +254,7 @@ def test_fixture_fails_tests_of_misbehaving_nodes(tmp_path):
 
         def test_unmarked(ros_graph):
             pass
-    '''))
+    """))
     result = subprocess.run(
         [sys.executable, '-m', 'pytest', '-p', 'no:cacheprovider', '--junitxml=out.xml',
          'test_inner.py'], cwd=tmp_path, capture_output=True, text=True, timeout=300)

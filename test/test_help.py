@@ -5,12 +5,9 @@ the ROS test compares it with what the running node answers on its parameter ser
 """
 
 import os
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
-
-import pytest
-from rcl_interfaces.srv import DescribeParameters, ListParameters
 
 from haptic_settle.cli.main import build_parser
 from haptic_settle.nodes.analysis import Analysis
@@ -19,6 +16,8 @@ from haptic_settle.nodes.experiment import Experiment
 from haptic_settle.nodes.help import parameter_rows
 from haptic_settle.nodes.joint_driver import JointDriver
 from haptic_settle.nodes.virtual_wall import VirtualWall
+import pytest
+from rcl_interfaces.srv import DescribeParameters, ListParameters
 
 BIN = Path(sys.executable).parent
 NODES = {'joint_driver': JointDriver, 'virtual_wall': VirtualWall,

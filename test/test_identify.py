@@ -2,12 +2,11 @@
 
 import math
 
-import pytest
-
 from haptic_settle.analysis import pipeline
 from haptic_settle.analysis.identify import FLEXIBLE_FITTED, identify, predictions
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.theory.plants import FlexiblePlant
+import pytest
 
 FLEXIBLE = FlexiblePlant(motor_inertia=0.2, link_inertia=0.12, joint_stiffness=2000.0,
                          joint_damping=1.0, motor_damping=0.5, torque_gain=2.0,

@@ -2,13 +2,12 @@
 
 import re
 
-import pytest
-from ros_harness import RosGraph
-
 from haptic_settle.loop.flexible_joint import FlexibleMockJoint
 from haptic_settle.loop.mock_joint import MockJoint
-from haptic_settle.nodes.joint_driver import PARAMETERS, build_joint
+from haptic_settle.nodes.joint_driver import build_joint, PARAMETERS
 from haptic_settle.theory.plants import PLANT_PARAMETERS
+import pytest
+from ros_harness import RosGraph
 
 DEFAULTS = {name: default for name, default, *_ in PARAMETERS}
 

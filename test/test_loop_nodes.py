@@ -5,20 +5,12 @@ response; the rest checks braking, resets, run-time delay changes, refused param
 and the realtime clock's statistics.
 """
 
+from collections import deque
 import json
 import math
+from pathlib import Path
 import struct
 import sys
-from collections import deque
-from pathlib import Path
-
-import numpy as np
-import pytest
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray, String
-from std_srvs.srv import Trigger
 
 from haptic_settle.cli.bringup import (
     loop_commands,
@@ -32,9 +24,16 @@ from haptic_settle.loop.mock_joint import MockJoint
 from haptic_settle.loop.wall import VirtualWall as WallLaw
 from haptic_settle.loop.wall import WallLimits
 from haptic_settle.nodes import cdr
-from haptic_settle.nodes.common import NS_PER_S, STATS_QOS, STATUS_QOS, stamp_ns
+from haptic_settle.nodes.common import NS_PER_S, stamp_ns, STATS_QOS, STATUS_QOS
 from haptic_settle.theory.response import discrete_step_response
 from haptic_settle.theory.stability import is_stable
+import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray, String
+from std_srvs.srv import Trigger
 
 INERTIA = 0.19
 PERIOD = 1e-3

@@ -2,11 +2,10 @@
 
 import math
 
-import numpy as np
-import pytest
-
 from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.theory.plant import zoh
+import numpy as np
+import pytest
 
 
 def test_free_mass_under_constant_torque_is_exact():

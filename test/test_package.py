@@ -3,11 +3,11 @@
 import configparser
 import importlib
 import os
-import re
 from pathlib import Path
+import re
 
-import pytest
 from catkin_pkg.package import parse_package
+import pytest
 from ros_harness import NODE_EXECUTABLES as NODES
 from setuptools._distutils.core import run_setup
 

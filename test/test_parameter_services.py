@@ -7,13 +7,12 @@ read-only ones are refused with the reason, the live ones set); and the dump use
 ``--params-file`` starts a node with the same values.
 """
 
+from haptic_settle.cli.bringup import loop_parameters, write_params_file
 import pytest
-import yaml
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy.parameter import Parameter, parameter_value_to_python
-
-from haptic_settle.cli.bringup import loop_parameters, write_params_file
+import yaml
 
 NODES = ('joint_driver', 'delay_injection', 'virtual_wall', 'analysis', 'experiment')
 

@@ -4,15 +4,13 @@ The matcher is checked against rclpy itself: for each key and node, a node built
 that file gets the parameter exactly when :func:`node_key_matches` says so.
 """
 
-import sys
 from pathlib import Path
-
-import pytest
+import sys
 
 from haptic_settle.cli.bringup import (
     LOOP_NODES,
-    PACKAGE_CONFIG,
     loop_parameters,
+    PACKAGE_CONFIG,
     ros_namespace,
     write_params_file,
 )
@@ -24,6 +22,7 @@ from haptic_settle.nodes.params_file import (
     sections,
     unmatched_warning,
 )
+import pytest
 
 KEYS = ['virtual_wall', '/virtual_wall', '/**/virtual_wall', '/*/virtual_wall', '/**',
         '/*', 'left/virtual_wall', '/left/*', '/**/wall', '/left/**/virtual_wall']

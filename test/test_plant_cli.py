@@ -1,13 +1,11 @@
 """The plant-file sub-commands of ``haptic-settle`` (stability, cost, design --plant)."""
 
 import json
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
-import numpy as np
-import pytest
-
+from example_plants import FLEXIBLE
 from haptic_settle.theory.general import (
     closed_loop_poles,
     delayed_loop,
@@ -15,11 +13,10 @@ from haptic_settle.theory.general import (
     stability_region,
 )
 from haptic_settle.theory.plants import FlexiblePlant, RigidPlant
+import numpy as np
+import pytest
 
 SCRIPT = Path(sys.executable).with_name('haptic-settle')
-FLEXIBLE = dict(motor_inertia=0.1, link_inertia=0.09, joint_stiffness=1e4, joint_damping=2.0,
-                motor_damping=0.3, link_damping=0.1, torque_gain=1.5, torque_damping=0.002,
-                torque_rate=3000.0)
 
 
 def run(*args, timeout=120):

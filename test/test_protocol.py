@@ -6,16 +6,15 @@ verdicts and C* can be checked against the theory engine quickly.
 
 import math
 
-import numpy as np
-import pytest
-from sim_loop import INERTIA, PERIOD, SimLoop
-
 from haptic_settle.experiment.parking import park_gains
 from haptic_settle.experiment.progress import progress_line
 from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule, StaircaseSchedule
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.stability import is_stable
+import numpy as np
+import pytest
+from sim_loop import INERTIA, PERIOD, SimLoop
 
 
 def run_schedule(schedule, stable):
@@ -83,11 +82,11 @@ def test_grid_ascends_k_per_column_and_skips_beyond_the_first_unstable():
 
 
 @pytest.mark.parametrize('bad', [
-    dict(added_delays_ticks=[], dampings=[1.0], coarse_step=200.0),
-    dict(added_delays_ticks=[0], dampings=[-1.0], coarse_step=200.0),
-    dict(added_delays_ticks=[0], dampings=[math.nan], coarse_step=200.0),
-    dict(added_delays_ticks=[0], dampings=[1.0], coarse_step=0.0),
-    dict(added_delays_ticks=[0], dampings=[1.0], coarse_step=200.0, refine_fraction=1.0),
+    {'added_delays_ticks': [], 'dampings': [1.0], 'coarse_step': 200.0},
+    {'added_delays_ticks': [0], 'dampings': [-1.0], 'coarse_step': 200.0},
+    {'added_delays_ticks': [0], 'dampings': [math.nan], 'coarse_step': 200.0},
+    {'added_delays_ticks': [0], 'dampings': [1.0], 'coarse_step': 0.0},
+    {'added_delays_ticks': [0], 'dampings': [1.0], 'coarse_step': 200.0, 'refine_fraction': 1.0},
 ])
 def test_staircase_refuses_bad_parameters(bad):
     with pytest.raises(ValueError):

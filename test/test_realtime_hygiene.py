@@ -3,9 +3,8 @@
 import gc
 import os
 
-import pytest
-
 from haptic_settle.loop.realtime import IdleCollector, set_cpu_affinity, set_realtime_priority
+import pytest
 
 
 @pytest.fixture

@@ -7,18 +7,17 @@ restart), then each restart with real processes over DDS (docs/CONTRACT.md, Stam
 import json
 import time
 
+from haptic_settle.cli.bringup import loop_parameters, write_params_file
+from haptic_settle.loop.delay_line import DelayLine, NEW, RESEND, RESTART, StateStream
+from haptic_settle.loop.driver_clock import DriverClock, physical
+from haptic_settle.loop.mock_joint import MockJoint
+from haptic_settle.loop.wall import VirtualWall
+from haptic_settle.nodes.common import NS_PER_S, stamp_ns, STATUS_QOS
 import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
-from test_loop_nodes import RECORD_QOS, excite, statuses
-
-from haptic_settle.cli.bringup import loop_parameters, write_params_file
-from haptic_settle.loop.delay_line import NEW, RESEND, RESTART, DelayLine, StateStream
-from haptic_settle.loop.driver_clock import DriverClock, physical
-from haptic_settle.loop.mock_joint import MockJoint
-from haptic_settle.loop.wall import VirtualWall
-from haptic_settle.nodes.common import NS_PER_S, STATUS_QOS, stamp_ns
+from test_loop_nodes import excite, RECORD_QOS, statuses
 
 MS = 1_000_000
 PERIOD_NS = MS

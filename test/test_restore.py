@@ -2,17 +2,16 @@
 
 import json
 
-import pytest
-
 from haptic_settle.experiment.actions import DELAY, WALL
 from haptic_settle.experiment.restore import (
-    LoopGuard,
     load,
+    LoopGuard,
     restore_actions,
     save,
     sidecar_path,
 )
 from haptic_settle.loop.wall import VirtualWall
+import pytest
 
 FOUND = {WALL: {'stiffness': 50.0, 'damping': 3.0, 'setpoint': 0.01}, DELAY: {'delay_ticks': 1}}
 
@@ -91,6 +90,7 @@ def test_restore_actions_are_one_request_per_node():
 
 
 class Clock:
+
     def __init__(self):
         self.now = 100.0
 

@@ -9,11 +9,10 @@ analysis must take the joint from it.
 
 import sys
 
-import pytest
-
 from haptic_settle.analysis import analyze_bag
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.theory.costmap import settling_costs
+import pytest
 
 INERTIA = 0.19
 PERIOD = 1e-3
@@ -51,8 +50,8 @@ def test_grid_on_the_ros2_control_layout_settles_with_the_theory_cost(ros_graph,
 
 
 @pytest.mark.ros
-def test_several_joints_and_no_joint_name_ends_the_experiment_with_the_joints(ros_graph,
-                                                                            tmp_path):
+def test_several_joints_and_no_joint_name_ends_the_experiment_with_the_joints(
+        ros_graph, tmp_path):
     start_bringup(ros_graph)
     experiment = start_experiment(ros_graph, tmp_path / 'bag', grid_K_list=[1000.0])
     assert experiment.wait(60) == 2, experiment.tail()

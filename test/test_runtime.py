@@ -5,20 +5,19 @@ import os
 import signal
 import struct
 
+from haptic_settle.nodes import cdr
+from haptic_settle.nodes.runtime import (
+    INTERRUPTED,
+    rcl_environment,
+    run,
+    Runtime,
+)
 import pytest
 import rclpy
 from rclpy.serialization import serialize_message
 from rclpy.task import Future
 from ros_harness import DomainLease
 from sensor_msgs.msg import JointState
-
-from haptic_settle.nodes import cdr
-from haptic_settle.nodes.runtime import (
-    INTERRUPTED,
-    Runtime,
-    rcl_environment,
-    run,
-)
 
 LOCALHOST = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
 
@@ -32,11 +31,11 @@ def joint_state(sec, nanosec, names=(), position=(), velocity=(), effort=(), fra
 
 
 @pytest.mark.parametrize('fields', [
-    dict(names=['joint5'], position=[0.25], velocity=[-1.5], effort=[3.0]),
-    dict(names=['a', 'bc', 'def'], position=[1.0, 2.0, 3.0], velocity=[4.0, 5.0, 6.0],
-         effort=[7.0, 8.0, 9.0], frame_id='world'),
-    dict(names=['j'], position=[0.5], frame_id='xy'),
-    dict(),
+    {'names': ['joint5'], 'position': [0.25], 'velocity': [-1.5], 'effort': [3.0]},
+    {'names': ['a', 'bc', 'def'], 'position': [1.0, 2.0, 3.0], 'velocity': [4.0, 5.0, 6.0],
+     'effort': [7.0, 8.0, 9.0], 'frame_id': 'world'},
+    {'names': ['j'], 'position': [0.5], 'frame_id': 'xy'},
+    {},
 ])
 def test_joint_state_fields_equal_the_deserialized_message(fields):
     raw = joint_state(12, 345_678_901, **fields)

@@ -1,8 +1,8 @@
 """Style as a test, the ROS way: ``ruff check`` (pycodestyle, pyflakes, pep257, ...)."""
 
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 CHECKED = ('haptic_settle', 'test', 'bench', 'launch', 'setup.py')

@@ -2,18 +2,17 @@
 
 import json
 import math
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
-
-import numpy as np
-import pytest
 
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.design import design
 from haptic_settle.theory.optimum import continuous_optimum, discrete_optimum
 from haptic_settle.theory.rule import optimal_cost, slope
 from haptic_settle.theory.stability import stability_region
+import numpy as np
+import pytest
 
 SCRIPT = Path(sys.executable).with_name('haptic-settle')
 

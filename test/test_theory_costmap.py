@@ -2,10 +2,9 @@
 
 import math
 
-import numpy as np
-
-from haptic_settle.theory.costmap import RESOLUTION, cost_map, settling_costs
+from haptic_settle.theory.costmap import cost_map, RESOLUTION, settling_costs
 from haptic_settle.theory.stability import is_stable, stability_region
+import numpy as np
 
 
 def test_map_covers_the_bounding_box_and_marks_unstable_points():

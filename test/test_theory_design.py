@@ -2,11 +2,10 @@
 
 import json
 
-import pytest
-
 from haptic_settle.theory.design import design
 from haptic_settle.theory.optimum import continuous_optimum
 from haptic_settle.theory.stability import stability_region
+import pytest
 
 
 def test_lwr_joint_design():

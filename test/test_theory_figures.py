@@ -1,11 +1,6 @@
 """Figures 3-7 of the paper: what they draw comes from the theory, and they render to PNG."""
 
-import numpy as np
-import pytest
-from matplotlib.collections import PolyCollection
-
 from haptic_settle.plots.theory import (
-    RuleCurves,
     figure_alpha_max,
     figure_cost_map,
     figure_optimal_costs,
@@ -13,12 +8,16 @@ from haptic_settle.plots.theory import (
     figure_relative_error,
     figure_stability_boundaries,
     rule_curves,
+    RuleCurves,
 )
 from haptic_settle.theory import rule as rule_module
 from haptic_settle.theory.costmap import cost_map
 from haptic_settle.theory.optimum import continuous_optimum
-from haptic_settle.theory.rule import Rule, optimal_cost
+from haptic_settle.theory.rule import optimal_cost, Rule
 from haptic_settle.theory.stability import stability_region
+from matplotlib.collections import PolyCollection
+import numpy as np
+import pytest
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 

@@ -1,8 +1,6 @@
 """Tests of haptic_settle.theory.general: the theory of any sampled plant."""
 
-import numpy as np
-import pytest
-
+from example_plants import FLEXIBLE
 from haptic_settle.theory.general import (
     closed_loop_matrix,
     closed_loop_poles,
@@ -18,12 +16,11 @@ from haptic_settle.theory.optimum import discrete_optimum as rigid_discrete_opti
 from haptic_settle.theory.plants import FlexiblePlant, RigidPlant
 from haptic_settle.theory.settling import discrete_settling_cost, settling_costs_flat
 from haptic_settle.theory.stability import stability_region as rigid_region
+import numpy as np
+import pytest
 
 PERIOD = 1e-3
 INERTIA = 0.19
-FLEXIBLE = dict(motor_inertia=0.1, link_inertia=0.09, joint_stiffness=1e4, joint_damping=2.0,
-                motor_damping=0.3, link_damping=0.1, torque_gain=1.5, torque_damping=0.002,
-                torque_rate=3000.0)
 PLANTS = [FlexiblePlant(**FLEXIBLE),
           FlexiblePlant(**{**FLEXIBLE, 'torque_gain': 0.0, 'torque_damping': 0.0,
                            'motor_damping': 0.0, 'link_damping': 0.0})]

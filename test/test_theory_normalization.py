@@ -2,19 +2,18 @@
 
 import math
 
-import pytest
-from hypothesis import given
-from hypothesis import strategies as st
-
 from haptic_settle.theory.normalization import (
-    DELTA_MAX,
-    GAMMA_MAX,
     chi_to_position,
+    DELTA_MAX,
     denormalize,
+    GAMMA_MAX,
     normalize,
     position_to_chi,
     validate_threshold,
 )
+from hypothesis import given
+from hypothesis import strategies as st
+import pytest
 
 positive = st.floats(min_value=1e-4, max_value=1e4)
 nonneg = st.floats(min_value=0.0, max_value=1e5)

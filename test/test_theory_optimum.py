@@ -2,9 +2,6 @@
 
 import math
 
-import numpy as np
-import pytest
-
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.optimum import (
     centered_optimum,
@@ -14,6 +11,8 @@ from haptic_settle.theory.optimum import (
 )
 from haptic_settle.theory.response import extrema, steady_state
 from haptic_settle.theory.settling import settling_cost
+import numpy as np
+import pytest
 
 TABLE_II = {  # threshold: (alpha_opt, beta_opt, C_opt) as printed
     0.01: (0.1521, 0.5304, 6.159),

@@ -1,12 +1,11 @@
 """Exact ZOH of the plant (paper Sect. III step 1) against scipy.signal.cont2discrete."""
 
+from haptic_settle.theory.costmap import settling_costs
+from haptic_settle.theory.plant import continuous_matrices, free_response, zoh, zoh_normalized
 import numpy as np
 import pytest
 from scipy.linalg import expm
 from scipy.signal import cont2discrete
-
-from haptic_settle.theory.costmap import settling_costs
-from haptic_settle.theory.plant import continuous_matrices, free_response, zoh, zoh_normalized
 
 
 @pytest.mark.parametrize(('mass', 'damping', 'stiffness', 'dt'), [

@@ -2,33 +2,29 @@
 
 import math
 
+from example_plants import FLEXIBLE
+from haptic_settle.theory.plant import zoh
+from haptic_settle.theory.plants import (
+    check_plant,
+    flexible_matrices,
+    FlexiblePlant,
+    plant_from_parameters,
+    PLANT_PARAMETERS,
+    read_plant_file,
+    RigidPlant,
+    sampled_plant,
+    substeps,
+)
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from haptic_settle.theory.plant import zoh
-from haptic_settle.theory.plants import (
-    PLANT_PARAMETERS,
-    FlexiblePlant,
-    RigidPlant,
-    check_plant,
-    flexible_matrices,
-    plant_from_parameters,
-    read_plant_file,
-    sampled_plant,
-    substeps,
-)
-
-FLEXIBLE = dict(motor_inertia=0.1, link_inertia=0.09, joint_stiffness=1e4, joint_damping=2.0,
-                motor_damping=0.3, link_damping=0.1, torque_gain=1.5, torque_damping=0.002,
-                torque_rate=3000.0)
-
 
 @pytest.mark.parametrize('kind, values, words', [
-    (RigidPlant, dict(inertia=-1.0), 'inertia must lie in'),
-    (RigidPlant, dict(inertia=0.19, damping=math.nan), 'damping must be finite'),
-    (RigidPlant, dict(inertia='heavy'), 'inertia must be a number'),
-    (RigidPlant, dict(inertia=True), 'inertia must be a number'),
+    (RigidPlant, {'inertia': -1.0}, 'inertia must lie in'),
+    (RigidPlant, {'inertia': 0.19, 'damping': math.nan}, 'damping must be finite'),
+    (RigidPlant, {'inertia': 'heavy'}, 'inertia must be a number'),
+    (RigidPlant, {'inertia': True}, 'inertia must be a number'),
     (FlexiblePlant, {**FLEXIBLE, 'joint_stiffness': 0.0}, 'joint_stiffness must lie in'),
     (FlexiblePlant, {**FLEXIBLE, 'torque_gain': -0.5}, 'torque_gain must lie in'),
     (FlexiblePlant, {**FLEXIBLE, 'torque_rate': math.inf}, 'torque_rate must be finite'),

@@ -1,9 +1,5 @@
 """Exact hybrid step response (Sect. II): samples, intersample solution, rational delay."""
 
-import numpy as np
-import pytest
-from scipy.integrate import solve_ivp
-
 from haptic_settle.theory.response import (
     closed_loop_matrices,
     discrete_step_response,
@@ -12,6 +8,9 @@ from haptic_settle.theory.response import (
     split_delay,
     step_response,
 )
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
 
 CASES = [  # alpha, beta, delay, gamma, delta
     (0.17705, 0.56865, 0.0, 0.0, 0.0),

@@ -2,9 +2,8 @@
 
 import math
 
-import pytest
-
 from haptic_settle.theory.rule import linear_rule, max_delay, optimal_cost, slope, t_total
+import pytest
 
 C0_TABLE_II = {0.01: 5.812, 0.02: 4.896, 0.05: 3.772}
 

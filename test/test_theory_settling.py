@@ -2,15 +2,14 @@
 
 import math
 
-import numpy as np
-import pytest
-from hypothesis import HealthCheck, assume, given, settings
-from hypothesis import strategies as st
-
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.response import discrete_step_response, step_response
 from haptic_settle.theory.settling import discrete_settling_cost, settling_cost
 from haptic_settle.theory.stability import is_stable, stability_region
+from hypothesis import assume, given, HealthCheck, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
 
 
 def brute_force_cost(alpha, beta, delay, threshold, gamma=0.0, delta=0.0):

@@ -1,9 +1,5 @@
 """Closed-loop poles and D-decomposition stability boundary (paper Sect. III, Figs. 3 and 4)."""
 
-import numpy as np
-import pytest
-from scipy.signal import cont2discrete
-
 from haptic_settle.theory.plant import zoh
 from haptic_settle.theory.response import closed_loop_matrices
 from haptic_settle.theory.stability import (
@@ -14,6 +10,9 @@ from haptic_settle.theory.stability import (
     loop_polynomials,
     stability_region,
 )
+import numpy as np
+import pytest
+from scipy.signal import cont2discrete
 
 DELAYS = [0.0, 0.25, 0.5, 1.0, 2.0, 3.75, 8.0]
 PHYSICAL = [(0.0, 0.0), (0.001, 0.0), (0.0, 0.02), (0.001, 0.02)]

@@ -1,11 +1,10 @@
 """Tests of haptic_settle.loop.timing_audit: which command the joint applied at each tick."""
 
+from haptic_settle.loop.mock_joint import MockJoint, Realism
+from haptic_settle.loop.timing_audit import audit_ticks, audit_trial, BRAKED
+from haptic_settle.loop.wall import VirtualWall
 import numpy as np
 import pytest
-
-from haptic_settle.loop.mock_joint import MockJoint, Realism
-from haptic_settle.loop.timing_audit import BRAKED, audit_ticks, audit_trial
-from haptic_settle.loop.wall import VirtualWall
 
 PERIOD = 1e-3
 DELAY = 2
@@ -68,7 +67,7 @@ def audit(arrays, **kwargs):
 CASES = {
     'late': ({EXCITE + 7: DELAY + 1}, 1, 1, (2, 3)),
     'burst': ({EXCITE + 14: 3, EXCITE + 15: 4, EXCITE + 16: 5}, 3, 3, (2, 5)),
-    'held': ({j: DELAY + 1 for j in range(EXCITE + 10, EXCITE + 80)}, 70, 1, (2, 3)),
+    'held': (dict.fromkeys(range(EXCITE + 10, EXCITE + 80), DELAY + 1), 70, 1, (2, 3)),
     'early': ({EXCITE + 12: DELAY - 1}, 0, 1, (1, 2)),
     'late in the tail': ({EXCITE + 150: DELAY + 1}, 1, 1, (2, 3)),
 }

@@ -10,8 +10,6 @@ C*.  Out of retries, the verdict says so and the run stops.
 
 import json
 
-from sim_loop import INERTIA, PERIOD, SimLoop
-
 from haptic_settle.experiment.actions import TIMING_FIELDS
 from haptic_settle.experiment.parking import park_gains
 from haptic_settle.experiment.runner import Runner, TrialSettings
@@ -20,6 +18,7 @@ from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.general import delayed_loop, discrete_cost
 from haptic_settle.theory.plants import RigidPlant
+from sim_loop import INERTIA, PERIOD, SimLoop
 
 INTRINSIC = 2
 GRID = ([0], [1500.0, 3000.0], [25.0])

@@ -2,15 +2,14 @@
 
 import math
 
-import pytest
-
 from haptic_settle.loop.wall import (
+    check_command_layout,
+    check_wall_parameter,
     JointPicker,
     VirtualWall,
     WallLimits,
-    check_command_layout,
-    check_wall_parameter,
 )
+import pytest
 
 
 def test_spring_damper_law():

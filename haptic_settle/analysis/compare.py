@@ -21,15 +21,14 @@ at the measured total delay ``d``:
 
 from __future__ import annotations
 
-import math
 from collections import defaultdict
 from dataclasses import dataclass, field
-
-import numpy as np
+import math
 
 from haptic_settle.analysis.estimate import PlantEstimate
 from haptic_settle.analysis.measure import TrialMeasurement
 from haptic_settle.theory import costmap, optimum, rule
+import numpy as np
 
 __all__ = ['DelayComparison', 'compare_delays', 'jsonable', 'theory_costs']
 

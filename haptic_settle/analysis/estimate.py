@@ -11,14 +11,13 @@
 
 from __future__ import annotations
 
-import math
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
-
-import numpy as np
+import math
 
 from haptic_settle.analysis.measure import TrialMeasurement
+import numpy as np
 
 __all__ = ['DELTA_RESOLUTION', 'PlantEstimate', 'Spread', 'estimate_plant']
 
@@ -33,8 +32,8 @@ class Spread:
 
     value: float | None
     std: float | None
-    min: float | None
-    max: float | None
+    min: float | None  # noqa: A003 (the names of the spread in results.json)
+    max: float | None  # noqa: A003
     count: int
 
     @classmethod

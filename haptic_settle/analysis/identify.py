@@ -32,13 +32,9 @@ of exact data), so that two fits both at the rounding floor keep the simpler mod
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
-
-import numpy as np
-from numpy.typing import NDArray
-from scipy.optimize import least_squares
+import math
 
 from haptic_settle.analysis.measure import TrialMeasurement
 from haptic_settle.analysis.trials import TrialData
@@ -52,12 +48,15 @@ from haptic_settle.theory.general import (
     stability_region,
 )
 from haptic_settle.theory.plants import (
-    PLANT_PARAMETERS,
     FlexiblePlant,
     Plant,
+    PLANT_PARAMETERS,
     RigidPlant,
     substeps,
 )
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
 
 __all__ = ['FLEXIBLE_FITTED', 'FLEXIBLE_KNOWN', 'Fit', 'Identification', 'RecordedResponse',
            'ResponseRecorder', 'fit_model', 'identify', 'predictions', 'simulate']
@@ -265,7 +264,7 @@ class Identification:
 
     @property
     def plant(self) -> Plant:
-        """The identified plant (of the chosen model)."""
+        """The identified plant, of the chosen model."""
         return self.flexible.plant if self.chosen == 'flexible' else self.rigid.plant
 
 

@@ -21,16 +21,15 @@ For one :class:`~haptic_settle.analysis.trials.TrialData` (Sect. VI.B, VI.D):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-
-import numpy as np
-from numpy.typing import NDArray
+import math
 
 from haptic_settle.analysis.trials import TrialData
 from haptic_settle.experiment.verdict import Verdict
-from haptic_settle.loop.timing_audit import TrialTiming, audit_ticks
+from haptic_settle.loop.timing_audit import audit_ticks, TrialTiming
 from haptic_settle.theory.settling import discrete_settling_cost
+import numpy as np
+from numpy.typing import NDArray
 
 __all__ = ['MOMENTUM_WINDOW', 'TrialMeasurement', 'measure_trial']
 

@@ -12,23 +12,22 @@ theory (:mod:`~haptic_settle.analysis.compare`), and figures, ``report.md`` and
 
 from __future__ import annotations
 
-import json
-import math
-import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
+import json
+import math
 from pathlib import Path
+import time
 
-import numpy as np
-
-from haptic_settle.analysis.compare import DelayComparison, compare_delays, jsonable
-from haptic_settle.analysis.estimate import PlantEstimate, estimate_plant
-from haptic_settle.analysis.identify import ResponseRecorder, identification_dict, identify
-from haptic_settle.analysis.measure import TrialMeasurement, measure_trial
+from haptic_settle.analysis.compare import compare_delays, DelayComparison, jsonable
+from haptic_settle.analysis.estimate import estimate_plant, PlantEstimate
+from haptic_settle.analysis.identify import identification_dict, identify, ResponseRecorder
+from haptic_settle.analysis.measure import measure_trial, TrialMeasurement
 from haptic_settle.analysis.selection import select
 from haptic_settle.analysis.trials import TrialCutter, TrialData
-from haptic_settle.bag.reader import BagError, StreamReport, stream_bag
+from haptic_settle.bag.reader import BagError, stream_bag, StreamReport
+import numpy as np
 
 __all__ = ['DEFAULT_THRESHOLD', 'analyze_bag']
 

@@ -88,7 +88,7 @@ def _delay_lines(delays: list[dict]) -> list[str]:
     lines = ['## Optimal costs per total delay (Sect. VI.D-E)', '',
              'Costs are discrete settling costs C* in sampling periods. "theory, tested pairs" '
              'is the theory\'s best over the (K, B) pairs the experiment tried; "theory" is its '
-             'best over all gains, for the estimated plant and for δ = 0 (the paper\'s '
+             "best over all gains, for the estimated plant and for δ = 0 (the paper's "
              'assumption); the rule of thumb is C0 (d + 1) (eq. 6).', '',
              '| total delay d | added | trials | stable | experiment C*_opt (K, B) | '
              'theory, tested pairs | theory C*_opt (K, B) | theory δ = 0 | continuous C_opt | '

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from haptic_settle.analysis.trials import parse_event
-from haptic_settle.bag.reader import REQUIRED, TOPICS, BagError, peek, topic_matches
+from haptic_settle.bag.reader import BagError, peek, REQUIRED, topic_matches, TOPICS
 
 __all__ = ['Selection', 'select']
 

@@ -26,15 +26,11 @@ record names the joint and the topics (as the experiment's does).
 
 from __future__ import annotations
 
-import json
-import math
 from collections import deque
 from dataclasses import asdict, dataclass, field
+import json
+import math
 from pathlib import Path
-
-import numpy as np
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 
 from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.loop.flexible_joint import make_joint
@@ -42,6 +38,9 @@ from haptic_settle.loop.mock_joint import Realism, SafetyLimits
 from haptic_settle.loop.wall import VirtualWall
 from haptic_settle.theory.plants import Plant, RigidPlant
 from haptic_settle.theory.settling import discrete_settling_cost
+import numpy as np
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
 
 __all__ = ['Layout', 'MockPlant', 'Protocol', 'write_bag']
 

@@ -16,11 +16,11 @@ two trial events (and by ``max_buffer``), never by the length of the bag.
 
 from __future__ import annotations
 
-import json
-import math
 from bisect import bisect_left
 from collections.abc import Callable
 from dataclasses import dataclass
+import json
+import math
 
 import numpy as np
 from numpy.typing import NDArray

@@ -6,14 +6,14 @@ footer (``0x02``) record.  The experiment's crash-safe writer (:mod:`.writer`) a
 leaves a zero opcode where an interrupted checkpoint stopped.
 """
 
+from dataclasses import dataclass, field
+from functools import lru_cache
 import io
 import struct
 import zlib
-from dataclasses import dataclass, field
-from functools import lru_cache
 
 from rosbags.rosbag2.storage_mcap import decompress
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 
 MAGIC = b'\x89MCAP0\r\n'
 """The first and the last 8 bytes of an MCAP file."""

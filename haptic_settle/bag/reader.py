@@ -21,17 +21,16 @@ A bag that cannot be opened at all, or lacks the topics needed, raises
 
 from __future__ import annotations
 
-import math
 from contextlib import ExitStack
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol, TYPE_CHECKING
 
+from haptic_settle.bag.mcap import BagError, check_integrity, Integrity, jazzy_typestore, MAGIC
+from haptic_settle.bag.recovery import has_footer, scan_view
 from rosbags.highlevel import AnyReader, AnyReaderError
 from ruamel.yaml import YAML
-
-from haptic_settle.bag.mcap import MAGIC, BagError, Integrity, check_integrity, jazzy_typestore
-from haptic_settle.bag.recovery import has_footer, scan_view
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -153,8 +152,8 @@ def _open_reader(path: Path, report: StreamReport, stack: ExitStack) -> tuple[An
     else:
         candidates.append((storage, False, f'read {storage.name} directly'))
         if storage.suffix == '.mcap':
-            candidates.append((scan_view(storage), True, f'read the complete records of '
-                                                          f'{storage.name} without its index'))
+            candidates.append((scan_view(storage), True,
+                               f'read the complete records of {storage.name} without its index'))
     errors = []
     for source, scan, note in candidates:
         try:

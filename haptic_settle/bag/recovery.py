@@ -9,17 +9,16 @@ Two ways, both stopping after the last complete record
   MCAP record parser (the writer's :meth:`~haptic_settle.bag.writer.BagWriter.resume`).
 """
 
+from collections.abc import Iterator
 import io
 import os
-import struct
-from collections.abc import Iterator
 from pathlib import Path
+import struct
 
+from haptic_settle.bag.mcap import BagError, check_integrity, MAGIC, records_end
+from haptic_settle.bag.mcap import has_footer as _ends_with_footer
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.storage_mcap import McapReader
-
-from haptic_settle.bag.mcap import MAGIC, BagError, check_integrity, records_end
-from haptic_settle.bag.mcap import has_footer as _ends_with_footer
 
 # Footer record (op 0x02) with summary_start = summary_offset_start = crc = 0, then magic.
 EMPTY_FOOTER = b'\x02' + struct.pack('<QQQI', 20, 0, 0, 0) + MAGIC
@@ -33,7 +32,8 @@ class McapView(type(Path())):
     cut: int = 0
     masked: frozenset[int] = frozenset()
 
-    def open(self, mode='r', buffering=-1, encoding=None, errors=None, newline=None):
+    def open(self, mode='r', buffering=-1, encoding=None, errors=None,  # noqa: A003
+             newline=None):
         """Open the view (binary read only, the only way rosbags opens storage files)."""
         if mode != 'rb':
             raise OSError(f'{self} is a read-only view')

@@ -21,22 +21,21 @@ Resuming rewrites the bag: every readable message of the old bag is copied into 
 MCAP file that then atomically replaces the old one, and recording continues in it.
 """
 
+from collections.abc import Mapping
+from io import BytesIO
 import json
 import os
+from pathlib import Path
 import shutil
 import struct
 import time
 import zlib
-from collections.abc import Mapping
-from io import BytesIO
-from pathlib import Path
 
+from haptic_settle.bag.mcap import BagError, FOOTER_BYTES, jazzy_typestore
+from haptic_settle.bag.recovery import mcap_path, readable_messages
 from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2.storage_mcap import McapWriter
-
-from haptic_settle.bag.mcap import FOOTER_BYTES, BagError, jazzy_typestore
-from haptic_settle.bag.recovery import mcap_path, readable_messages
 
 TYPESTORE = jazzy_typestore()
 

@@ -44,16 +44,15 @@ Python API (used by the experiment demo and tests)::
 import argparse
 import ctypes
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
-
-import yaml
 
 from haptic_settle.nodes.params_file import parameters_for, read_sections
+import yaml
 
 LOOP_NODES = ('joint_driver', 'delay_injection', 'virtual_wall')
 OPTIONAL_NODES = ('controller',)

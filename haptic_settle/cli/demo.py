@@ -35,10 +35,10 @@ pinned: on a shared machine a pinned loop under ``SCHED_OTHER`` waits for its on
 
 import math
 import os
+from pathlib import Path
 import shutil
 import sys
 import time
-from pathlib import Path
 
 from haptic_settle.cli.bringup import LAYOUTS, Loop, loop_parameters
 
@@ -101,12 +101,11 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
     KeyboardInterrupt
         On SIGINT or SIGTERM (the bag is closed with every finished trial).
     """
-    from rclpy.logging import LoggingSeverity, set_logger_level
-    from rclpy.parameter import Parameter
-
     from haptic_settle.loop.realtime import set_cpu_affinity
     from haptic_settle.nodes.experiment import Experiment
     from haptic_settle.nodes.runtime import Runtime
+    from rclpy.logging import LoggingSeverity, set_logger_level
+    from rclpy.parameter import Parameter
 
     parameters = {**overrides, 'bag': str(bag)}
 

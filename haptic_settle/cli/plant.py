@@ -11,9 +11,9 @@ one object with fixed keys: ``K_max``, ``B_max``, ``boundary`` (stability); ``K_
 """
 
 import argparse
-import math
 from collections.abc import Callable
 from dataclasses import asdict
+import math
 
 from haptic_settle.theory.general import (
     delayed_loop,
@@ -22,9 +22,9 @@ from haptic_settle.theory.general import (
     is_stable,
     stability_region,
 )
-from haptic_settle.theory.plants import RigidPlant, read_plant_file
+from haptic_settle.theory.plants import read_plant_file, RigidPlant
 
-from .theory import THRESHOLD_HELP, _emit, _number, _table, _threshold
+from .theory import _emit, _number, _table, _threshold, THRESHOLD_HELP
 
 __all__ = ['register']
 

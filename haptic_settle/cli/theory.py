@@ -8,18 +8,18 @@ report their progress on stderr.
 """
 
 import argparse
+from collections.abc import Callable, Iterable, Sequence
 import json
 import math
+from pathlib import Path
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
-from pathlib import Path
 from typing import TextIO
 
-from haptic_settle.theory.design import DelayBudget, delay_budget, design, robust_gains
+from haptic_settle.theory.design import delay_budget, DelayBudget, design, robust_gains
 from haptic_settle.theory.normalization import validate_threshold
 from haptic_settle.theory.optimum import optimum
-from haptic_settle.theory.rule import REFERENCE_DELAY, linear_rule, optimal_cost
+from haptic_settle.theory.rule import linear_rule, optimal_cost, REFERENCE_DELAY
 from haptic_settle.theory.stability import stability_region
 
 __all__ = ['Progress', 'register']

@@ -92,7 +92,7 @@ class TrialResult:
     """The timing audit's fields (:data:`TIMING_FIELDS`; empty: not audited)."""
 
     def record(self) -> dict:
-        """Return the JSON-ready ``/trials`` record (the timing fields flattened in)."""
+        """Return the JSON-ready ``/trials`` record, the timing fields flattened in."""
         record = asdict(self)
         timing = record.pop('timing')
         return {**record, **{name: timing.get(name) for name in TIMING_FIELDS}}
@@ -110,4 +110,3 @@ class Report:
     """Action: record and log a report of the schedule (a ``/trials`` event)."""
 
     event: dict
-

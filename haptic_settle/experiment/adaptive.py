@@ -39,21 +39,20 @@ measured optimum, the predicted one, the plant, the trials it took and why it st
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+import math
 
-import numpy as np
-
-from haptic_settle.analysis.estimate import PlantEstimate, estimate_plant
+from haptic_settle.analysis.estimate import estimate_plant, PlantEstimate
 from haptic_settle.analysis.measure import TrialMeasurement
-from haptic_settle.experiment.schedules import WAIT, Schedule, check_list
+from haptic_settle.experiment.schedules import check_list, Schedule, WAIT
 from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.normalization import denormalize
 from haptic_settle.theory.optimum import centered_optimum, continuous_optimum
 from haptic_settle.theory.settling import settling_costs_flat
 from haptic_settle.theory.stability import is_stable, stability_region
+import numpy as np
 
 __all__ = ['PROBE_SCALES', 'AdaptiveSchedule', 'Prediction', 'SearchSettings', 'dry_run',
            'predict']

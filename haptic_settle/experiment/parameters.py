@@ -8,9 +8,9 @@ their values into the trial :class:`~haptic_settle.experiment.runner.Runner`: it
 schedule of ``mode``.
 """
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+import math
 
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
 from haptic_settle.experiment.parking import park_gains

@@ -6,10 +6,9 @@ the gains with the smallest spectral radius of the closed loop.
 
 from functools import lru_cache
 
-import numpy as np
-
 from haptic_settle.theory.normalization import denormalize, normalize
 from haptic_settle.theory.stability import closed_loop_poles, stability_region
+import numpy as np
 
 
 @lru_cache(maxsize=64)

@@ -5,8 +5,8 @@ trial, its verdict and :func:`progress_line`: trial N of about M, elapsed, estim
 time left, verdict counts).
 """
 
-import math
 from collections.abc import Mapping
+import math
 
 from haptic_settle.experiment.verdict import Verdict
 

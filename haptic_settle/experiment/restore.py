@@ -15,13 +15,13 @@ own end.  (docs/CONTRACT.md, Leaving the loop as found.)
 Free of rclpy: the node turns :func:`restore_actions` into SetParameters requests.
 """
 
+from collections.abc import Mapping
 import json
 import math
 import os
-from collections.abc import Mapping
 from pathlib import Path
 
-from haptic_settle.experiment.actions import DELAY, WALL, SetParameters
+from haptic_settle.experiment.actions import DELAY, SetParameters, WALL
 
 #: The parameters an experiment changes and restores, per loop node.
 FOUND = {WALL: ('stiffness', 'damping', 'setpoint'), DELAY: ('delay_ticks',)}

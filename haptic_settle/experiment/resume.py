@@ -6,12 +6,12 @@ from measurements, the offline analysis' measurement of each), so the run goes o
 the last finished trial without repeating one.
 """
 
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+import time
 
-from haptic_settle.analysis.measure import TrialMeasurement, measure_trial
+from haptic_settle.analysis.measure import measure_trial, TrialMeasurement
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
 from haptic_settle.bag.writer import BagWriter, read_trials

@@ -28,27 +28,27 @@ cost ``C*`` is :func:`haptic_settle.theory.settling.discrete_settling_cost` with
 ``initial`` the position at ``n0`` and ``final = setpoint + tau0/K = 0``.
 """
 
-import enum
-import math
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
+import enum
+import math
 
-from haptic_settle.analysis.measure import TrialMeasurement, measure_trial
+from haptic_settle.analysis.measure import measure_trial, TrialMeasurement
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.experiment.actions import (
     DELAY,
     DRIVER,
-    WALL,
     Excite,
     Finished,
     Report,
     SetParameters,
     TrialResult,
+    WALL,
 )
 from haptic_settle.experiment.schedules import Schedule, TrialSpec
 from haptic_settle.experiment.verdict import Verdict
-from haptic_settle.loop.timing_audit import EXTRA_LAG_TICKS, audit_trial
+from haptic_settle.loop.timing_audit import audit_trial, EXTRA_LAG_TICKS
 from haptic_settle.theory.settling import discrete_settling_cost
 
 #: Brakes while parking for one trial after which it ends as ``safety_stop``.
@@ -642,4 +642,3 @@ class Runner:
         for record in trials:
             self.counts[record['verdict']] += 1
         return replayed
-

@@ -11,9 +11,9 @@
 The theory-guided schedule is :class:`haptic_settle.experiment.adaptive.AdaptiveSchedule`.
 """
 
-import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+import math
 
 from haptic_settle.analysis.measure import TrialMeasurement
 from haptic_settle.experiment.verdict import Verdict
@@ -46,7 +46,7 @@ class Outcome:
 
     @property
     def stable(self) -> bool:
-        """Whether the trial counts as stable (:attr:`Verdict.stable`)."""
+        """Whether the trial counts as stable, as :attr:`Verdict.stable` says."""
         return self.verdict.stable
 
 
@@ -357,4 +357,3 @@ class GridSchedule(Schedule):
     def estimated_total(self) -> int:
         """Return the number of grid points less the skipped ones."""
         return len(self.delays) * len(self.stiffnesses) * len(self.dampings) - self._skipped
-

@@ -18,9 +18,9 @@ The node executes the actions that need ROS (parameter services, the ``excitatio
 and ``trials`` topics).
 """
 
+from collections.abc import Callable
 import json
 import time
-from collections.abc import Callable
 
 from haptic_settle.experiment.actions import Excite, Finished, Report
 from haptic_settle.experiment.progress import adaptive_line, progress_line, trial_line
@@ -131,7 +131,7 @@ class Session:
         return []
 
     def excitation(self, raw: bytes) -> None:
-        """Record a published excitation (``raw`` CDR std_msgs/Float64)."""
+        """Record a published excitation, ``raw`` CDR std_msgs/Float64."""
         self.bag.write('/excitation', max(self.last_stamp, 0), raw)
 
     # -- records ------------------------------------------------------------------------

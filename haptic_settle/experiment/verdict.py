@@ -42,7 +42,7 @@ class Verdict(enum.StrEnum):
 
     @property
     def stable(self) -> bool:
-        """Whether the trial counts as stable (only ``settled``).
+        """Whether the trial counts as stable: only ``settled`` does.
 
         The schedules go on up the stiffness column of a damping only after a stable
         trial.

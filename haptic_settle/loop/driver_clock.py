@@ -37,15 +37,14 @@ braked.  A *counted* command (no stamp, e.g.
 those the loop delay is not measured and the reset filter does not apply.
 """
 
+from collections import deque
 import math
 import sys
 import time
-from collections import deque
-
-import numpy as np
 
 from haptic_settle.loop.mock_joint import MockJoint
 from haptic_settle.loop.wall import COMMAND_INTERFACES
+import numpy as np
 
 CLOCKS = ('lockstep', 'realtime')
 NS_PER_S = 1_000_000_000

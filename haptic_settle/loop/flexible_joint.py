@@ -23,13 +23,12 @@ the motor at a reversal within a substep, it cannot reverse it.  Pure Python, no
 
 import math
 
+from haptic_settle.theory.plant import zoh
+from haptic_settle.theory.plants import FlexiblePlant, Plant, RigidPlant, substeps
 import numpy as np
 from scipy.linalg import expm
 
-from haptic_settle.theory.plant import zoh
-from haptic_settle.theory.plants import FlexiblePlant, Plant, RigidPlant, substeps
-
-from .mock_joint import MockJoint, Realism, SafetyLimits, check_joint
+from .mock_joint import check_joint, MockJoint, Realism, SafetyLimits
 
 __all__ = ['FlexibleMockJoint', 'make_joint']
 
@@ -90,7 +89,7 @@ class FlexibleMockJoint(MockJoint):
         self.motor_velocity = 0.0
 
     def brake(self, why: str) -> None:
-        """Engage the brake (zero torque, both bodies hold still); keep the first reason."""
+        """Engage the brake: zero torque, both bodies hold still; keep the first reason."""
         super().brake(why)
         self.motor_velocity = 0.0
 
@@ -153,6 +152,7 @@ class FlexibleMockJoint(MockJoint):
             state = self._substep(self._motor_torque(torque, state), state)
         self.motor_position, self.position, self.motor_velocity, self.velocity = state
         self._check_limits()
+
 
 def make_joint(plant: Plant, period: float = 1e-3, initial_position: float = 0.0,
                limits: SafetyLimits = _NO_LIMITS, realism: Realism = _IDEAL

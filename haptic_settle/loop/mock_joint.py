@@ -19,12 +19,11 @@ The flexible joint (motor, elastic joint, link, inner torque loop) is
 :class:`.flexible_joint.FlexibleMockJoint`.  Pure Python, no rclpy.
 """
 
-import math
 from dataclasses import dataclass
-
-import numpy as np
+import math
 
 from haptic_settle.theory.plant import zoh
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -116,7 +115,7 @@ class MockJoint:
         self.why = None
 
     def brake(self, why: str) -> None:
-        """Engage the brake (zero torque, hold still); keep the first reason if already on."""
+        """Engage the brake: zero torque, hold still; keep the first reason if already on."""
         if not self.braked:
             self.braked = True
             self.why = why

@@ -20,8 +20,8 @@ refusal changes nothing and the process runs on as before.
 
 import gc
 import os
-import time
 from pathlib import Path
+import time
 
 RT_HINT = 'needs root, CAP_SYS_NICE or an rtprio limit (ulimit -r, /etc/security/limits.conf)'
 

@@ -32,9 +32,9 @@ Pure numpy; used online (the experiment, when a trial ends) and offline (the ana
 
 from __future__ import annotations
 
-import math
 from collections import Counter
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray

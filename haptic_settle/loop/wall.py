@@ -16,9 +16,9 @@ experiment leaves no torque step in force (the experiment re-sends the one in fo
 docs/CONTRACT.md, Leaving the loop as found).  Pure Python, no rclpy.
 """
 
+from dataclasses import dataclass
 import math
 import time
-from dataclasses import dataclass
 
 
 @dataclass(frozen=True)
@@ -158,8 +158,8 @@ def check_command_layout(interface: str, joint_name: str, command_joints, hold_e
     if interface == 'joint_state':
         return None
     if not command_joints:
-        return "command_interface 'float64_multi_array' needs command_joints (the joints " \
-               "of the effort controller, in its order)"
+        return ("command_interface 'float64_multi_array' needs command_joints (the joints "
+                'of the effort controller, in its order)')
     if len(set(command_joints)) != len(command_joints):
         return f'command_joints has repeated names: {list(command_joints)}'
     if joint_name and joint_name not in command_joints:

@@ -28,17 +28,16 @@ import math
 import sys
 import time
 
-from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
-from std_msgs.msg import String
-
 from haptic_settle.analysis import analyze_bag
 from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import BagError
-from haptic_settle.nodes.common import STATUS_QOS, declare, stamp_ns
+from haptic_settle.nodes.common import declare, stamp_ns, STATUS_QOS
 from haptic_settle.nodes.runtime import run
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 #: Subscriber QoS of the 1 kHz topics: reliable with a deep queue, so that a busy
 #: analysis does not lose samples (compatible with the loop's publishers).
@@ -66,7 +65,7 @@ class Analysis(Node):
         self.out_dir = declare(self, 'out_dir', '', 'output directory of the offline analysis',
                                read_only=True)
         threshold = declare(self, 'threshold', 0.0,
-                            'settling band in (0, 1); 0 = the trials\' own', 0.0, 0.999,
+                            "settling band in (0, 1); 0 = the trials' own", 0.0, 0.999,
                             read_only=True)
         self.threshold = threshold or None
         joint = declare(self, 'joint', '', 'joint name ("" = the first)', read_only=True)

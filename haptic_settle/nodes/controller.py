@@ -15,14 +15,13 @@ parameters ``cpu_affinity``, ``realtime_priority`` and ``gc_idle_interval``; it 
 ``excitation`` to collect garbage only while no trial's step is running.
 """
 
-from rclpy.node import Node
-from std_msgs.msg import Float64
-
-from haptic_settle.nodes.common import EVENT_QOS, declare_table
+from haptic_settle.nodes.common import declare_table, EVENT_QOS
 from haptic_settle.nodes.delay_injection import DelayInjection
-from haptic_settle.nodes.hygiene import HYGIENE_PARAMETERS, Hygiene, declare_cpu_affinity
+from haptic_settle.nodes.hygiene import declare_cpu_affinity, Hygiene, HYGIENE_PARAMETERS
 from haptic_settle.nodes.runtime import run_nodes
 from haptic_settle.nodes.virtual_wall import VirtualWall
+from rclpy.node import Node
+from std_msgs.msg import Float64
 
 LIVE = ()
 """The controller's own parameters are all read-only (the process settings apply at start)."""

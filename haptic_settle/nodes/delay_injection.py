@@ -24,20 +24,19 @@ goes on.  A restarted delay node takes the driver's next re-send as its first st
 
 import json
 
-from rclpy.node import Node
-from sensor_msgs.msg import JointState
-from std_msgs.msg import String
-
-from haptic_settle.loop.delay_line import RESEND, RESTART, DelayLine, StateStream
+from haptic_settle.loop.delay_line import DelayLine, RESEND, RESTART, StateStream
 from haptic_settle.nodes.cdr import stamp_ns
 from haptic_settle.nodes.common import (
+    declare,
     INPUT_QOS,
     LATCHED_QOS,
     STATUS_QOS,
-    declare,
     validating_callback,
 )
 from haptic_settle.nodes.runtime import run_nodes
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 
 class DelayInjection(Node):

@@ -44,10 +44,19 @@ or a bad bag.
 """
 
 import json
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
+from haptic_settle.experiment.actions import DELAY, DRIVER, Excite, SetParameters, WALL
+from haptic_settle.experiment.parameters import make_runner, PARAMETERS
+from haptic_settle.experiment.restore import sidecar_path
+from haptic_settle.experiment.resume import open_bag
+from haptic_settle.experiment.session import Session
+from haptic_settle.nodes import cdr
+from haptic_settle.nodes.common import declare, STATUS_QOS
+from haptic_settle.nodes.loop_keeper import LoopKeeper, set_request
+from haptic_settle.nodes.runtime import run
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import SetParameters as SetParametersService
 from rclpy.duration import Duration
@@ -58,16 +67,6 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
-
-from haptic_settle.experiment.actions import DELAY, DRIVER, WALL, Excite, SetParameters
-from haptic_settle.experiment.parameters import PARAMETERS, make_runner
-from haptic_settle.experiment.restore import sidecar_path
-from haptic_settle.experiment.resume import open_bag
-from haptic_settle.experiment.session import Session
-from haptic_settle.nodes import cdr
-from haptic_settle.nodes.common import STATUS_QOS, declare
-from haptic_settle.nodes.loop_keeper import LoopKeeper, set_request
-from haptic_settle.nodes.runtime import run
 
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100000,
                         reliability=ReliabilityPolicy.RELIABLE,

@@ -16,11 +16,11 @@ prints the parser's help, then the parameters of the given nodes, and exits 0.
 """
 
 import argparse
+from dataclasses import dataclass
 import importlib
 import inspect
 import math
 import sys
-from dataclasses import dataclass
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
@@ -47,9 +47,9 @@ class ParameterRow:
     """One declared parameter, as ``--help`` shows it."""
 
     name: str
-    type: str
+    type: str  # noqa: A003 (the column names of --help)
     default: str
-    range: str
+    range: str  # noqa: A003
     status: str
     """``live`` or ``read-only`` (docs/CONTRACT.md, Parameters)."""
     description: str

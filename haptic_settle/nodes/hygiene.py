@@ -15,10 +15,9 @@ and subscribe ``excitation`` into :meth:`Hygiene.on_excitation`.  A setting the 
 is logged as one warning line and the node runs on without it.
 """
 
-from rclpy.parameter import Parameter
-
 from haptic_settle.loop.realtime import IdleCollector, set_cpu_affinity, set_realtime_priority
 from haptic_settle.nodes.common import declare_list
+from rclpy.parameter import Parameter
 
 ALL_CORES = [-1]
 """``cpu_affinity`` that pins nothing (the default)."""

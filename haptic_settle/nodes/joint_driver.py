@@ -46,46 +46,45 @@ and ``brake_reset``.  Read-only: the physics (``plant_model``: ``rigid`` with
 is subscribed for the idle-only collector): :mod:`haptic_settle.nodes.hygiene`.
 """
 
+from dataclasses import replace
 import json
 import math
 import time
-from dataclasses import replace
 
+from haptic_settle.loop.driver_clock import (
+    check_driver_options,
+    DriverClock,
+    FIRST_ANSWER_GRACE_S,
+    JointLayout,
+    summary,
+)
+from haptic_settle.loop.flexible_joint import make_joint
+from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
+from haptic_settle.nodes.common import (
+    declare_list,
+    declare_table,
+    EVENT_QOS,
+    integers_as_doubles,
+    LATCHED_QOS,
+    NS_PER_S,
+    period_ns,
+    RESEND_S,
+    set_stamp,
+    stamp_ns,
+    STATE_QOS,
+    STATS_QOS,
+    STATUS_QOS,
+    validating_callback,
+)
+from haptic_settle.nodes.hygiene import declare_cpu_affinity, Hygiene, HYGIENE_PARAMETERS
+from haptic_settle.nodes.runtime import run_nodes
+from haptic_settle.theory.plants import check_plant, plant_from_parameters, PLANT_PARAMETERS
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
-
-from haptic_settle.loop.driver_clock import (
-    FIRST_ANSWER_GRACE_S,
-    DriverClock,
-    JointLayout,
-    check_driver_options,
-    summary,
-)
-from haptic_settle.loop.flexible_joint import make_joint
-from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
-from haptic_settle.nodes.common import (
-    EVENT_QOS,
-    LATCHED_QOS,
-    NS_PER_S,
-    RESEND_S,
-    STATE_QOS,
-    STATS_QOS,
-    STATUS_QOS,
-    declare_list,
-    declare_table,
-    integers_as_doubles,
-    period_ns,
-    set_stamp,
-    stamp_ns,
-    validating_callback,
-)
-from haptic_settle.nodes.hygiene import HYGIENE_PARAMETERS, Hygiene, declare_cpu_affinity
-from haptic_settle.nodes.runtime import run_nodes
-from haptic_settle.theory.plants import PLANT_PARAMETERS, check_plant, plant_from_parameters
 
 INF = math.inf
 PARAMETERS = (  # name, default, description, low, high; the plant's from PLANT_PARAMETERS
@@ -165,10 +164,10 @@ class JointDriver(Node):
         self.hygiene = Hygiene(self, cores, p)  # nodes.hygiene: affinity, priority, idle GC
         self.create_subscription(Float64, 'excitation', self.hygiene.on_excitation, EVENT_QOS)
         self._publish_status('start')
+        model = p['plant_model']
         self.get_logger().info(
-            f"{self.clock_mode} joint driver: {p['plant_model']} plant "
-            f"{plant_from_parameters(p)}, T={joint.period} s, "
-            f"intrinsic delay {self.intrinsic} ticks")
+            f'{self.clock_mode} joint driver: {model} plant {plant_from_parameters(p)}, '
+            f'T={joint.period} s, intrinsic delay {self.intrinsic} ticks')
         if lockstep:
             self._publish_lockstep()
 

@@ -9,11 +9,10 @@ or ``EXIT_TIMEOUT_S`` passed.
 
 import time
 
+from haptic_settle.experiment.restore import describe, FOUND, LoopGuard
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.task import Future
-
-from haptic_settle.experiment.restore import FOUND, LoopGuard, describe
 
 EXIT_TIMEOUT_S = 5.0
 """On the way out, the loop nodes have this long (at most) to confirm the restore (s)."""

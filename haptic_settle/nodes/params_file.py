@@ -21,8 +21,8 @@ The rules are those of Jazzy's ``rcl_yaml_param_parser`` and rclpy (``node.cpp``
   command-line order.
 """
 
-import re
 from pathlib import Path
+import re
 
 import yaml
 

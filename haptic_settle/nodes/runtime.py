@@ -38,12 +38,15 @@ sections: the node runs on its defaults.
 """
 
 import argparse
+from contextlib import contextmanager
 import os
 import signal
 import sys
 import threading
-from contextlib import contextmanager
 
+from haptic_settle.nodes.common import executor_names, make_executor
+from haptic_settle.nodes.help import ParametersHelp
+from haptic_settle.nodes.params_file import params_files, read_sections, unmatched_warning
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -51,10 +54,6 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
-
-from haptic_settle.nodes.common import executor_names, make_executor
-from haptic_settle.nodes.help import ParametersHelp
-from haptic_settle.nodes.params_file import params_files, read_sections, unmatched_warning
 
 STOP_CHECK_S = 0.1
 """How often a spinning process checks for SIGINT/SIGTERM (s)."""

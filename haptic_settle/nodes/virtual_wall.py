@@ -41,31 +41,30 @@ ros2_control interop (defaults = the single-joint loop):
   ``joint_command`` to the controller's topic (e.g. ``/effort_controller/commands``).
 """
 
-from rclpy.node import Node
-from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray
-
-from haptic_settle.loop.delay_line import RESTART, STREAM_GAP_TICKS, StateStream
+from haptic_settle.loop.delay_line import RESTART, StateStream, STREAM_GAP_TICKS
 from haptic_settle.loop.wall import (
-    JointPicker,
-    WallLimits,
     check_command_layout,
     check_wall_parameter,
+    JointPicker,
+    WallLimits,
 )
 from haptic_settle.loop.wall import VirtualWall as WallLaw
 from haptic_settle.nodes.common import (
     COMMAND_QOS,
-    EVENT_QOS,
-    LATCHED_QOS,
     declare,
     declare_list,
+    EVENT_QOS,
     integers_as_doubles,
+    LATCHED_QOS,
     period_ns,
     stamp_ns,
     validating_callback,
 )
 from haptic_settle.nodes.runtime import run_nodes
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
 
 
 class VirtualWall(Node):

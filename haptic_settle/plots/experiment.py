@@ -19,17 +19,16 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from haptic_settle.analysis.compare import DelayComparison
+from haptic_settle.analysis.estimate import PlantEstimate
+from haptic_settle.theory import costmap, optimum, rule, stability
 import matplotlib
 
 matplotlib.use('Agg')
 
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 from matplotlib.tri import Triangulation  # noqa: E402
-
-from haptic_settle.analysis.compare import DelayComparison  # noqa: E402
-from haptic_settle.analysis.estimate import PlantEstimate  # noqa: E402
-from haptic_settle.theory import costmap, optimum, rule, stability  # noqa: E402
+import numpy as np  # noqa: E402
 
 __all__ = ['CONTOUR_STEP', 'figure_8', 'figure_9', 'figure_10', 'write_figures']
 

@@ -10,15 +10,14 @@ from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
-import numpy as np
-from matplotlib.figure import Figure
-
 from haptic_settle.theory.costmap import cost_map
 from haptic_settle.theory.normalization import DELTA_MAX, GAMMA_MAX
 from haptic_settle.theory.optimum import continuous_optimum
 from haptic_settle.theory.response import discrete_step_response, steady_state, step_response
-from haptic_settle.theory.rule import REFERENCE_DELAY, Rule, linear_rule, optimal_cost
+from haptic_settle.theory.rule import linear_rule, optimal_cost, REFERENCE_DELAY, Rule
 from haptic_settle.theory.stability import stability_region
+from matplotlib.figure import Figure
+import numpy as np
 
 __all__ = [
     'ProgressCallback', 'RuleCurves', 'figure_alpha_max', 'figure_cost_map',

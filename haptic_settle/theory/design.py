@@ -12,10 +12,10 @@ oscillation); :func:`delay_budget` the delay that may still be added before the
 optimal settling time exceeds a target, by the rule of thumb (eqs. (6), (8)) and exactly.
 """
 
-import math
 from dataclasses import dataclass
+import math
 
-from .normalization import Record, denormalize, normalize, validate_threshold
+from .normalization import denormalize, normalize, Record, validate_threshold
 from .optimum import centered_optimum, continuous_optimum
 from .rule import max_delay, slope
 from .settling import settling_cost

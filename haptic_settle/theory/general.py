@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import settling, stability
 from .normalization import Record, validate_threshold
-from .plants import Plant, SampledPlant, sampled_plant
+from .plants import Plant, sampled_plant, SampledPlant
 from .response import split_delay
 
 __all__ = [
@@ -125,8 +125,8 @@ class DelayedLoop:
         den_one = polys.a_at(np.array(1.0 + 0j)).real  # factored: exact 0 at an integrator
         num_one = np.polyval(polys.num, 1.0)
         with np.errstate(divide='ignore'):
-            return tau0 * self.period ** 2 / self.inertia * num_one / (den_one
-                                                                        + alpha * num_one)
+            gain = tau0 * self.period ** 2 / self.inertia
+            return gain * num_one / (den_one + alpha * num_one)
 
 
 def _plant_poles(phi: Array) -> NDArray[np.complex128]:
@@ -473,8 +473,8 @@ def discrete_costs(loop: DelayedLoop, stiffness: ArrayLike, damping: ArrayLike,
         costs[todo[hopeless]] = bound[hopeless]
         todo, a, b = todo[~hopeless], a[~hopeless], b[~hopeless]
     dim = a.shape[-1]
-    for chunk in np.array_split(np.arange(todo.size), max(1, -(-todo.size * dim ** 2
-                                                             // _CHUNK))):
+    chunks = max(1, -(-todo.size * dim ** 2 // _CHUNK))
+    for chunk in np.array_split(np.arange(todo.size), chunks):
         if chunk.size:
             rows = todo[chunk]
             costs[rows] = _exact(a[chunk], b[chunk], final[rows], band[rows])

@@ -22,15 +22,15 @@ A joint-driver parameters YAML (``joint_driver: ros__parameters:``) is a plant f
 and ranges a node declares, :func:`plant_from_parameters` builds the plant from them.
 """
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+import math
 from pathlib import Path
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 from scipy.linalg import expm
+import yaml
 
 from .plant import zoh
 

@@ -38,11 +38,11 @@ from scipy.special import gammaln
 from .normalization import validate_threshold
 from .plant import free_response, velocity_zero
 from .response import (
-    LoopSimulator,
-    SubInterval,
     closed_loop_matrices,
     hold_schedule,
+    LoopSimulator,
     steady_state,
+    SubInterval,
 )
 from .stability import is_stable, loop_polynomials
 

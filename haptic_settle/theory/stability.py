@@ -376,7 +376,7 @@ class _Piece:
     points: NDArray[np.float64]
     omega: NDArray[np.float64] | None = None
 
-    def reversed(self) -> '_Piece':
+    def flipped(self) -> '_Piece':
         """Return the piece traversed the other way (a copy)."""
         return _Piece(self.points[::-1].copy(),
                       None if self.omega is None else self.omega[::-1].copy())
@@ -468,7 +468,7 @@ def _chain(pieces: list[_Piece], tolerance: float) -> list[list[_Piece]]:
                 raise ValueError('the stability boundary does not close')
             _, k, end = min(gaps)
             piece = unused.pop(k)
-            loop.append(piece if end == 0 else piece.reversed())
+            loop.append(piece if end == 0 else piece.flipped())
             _join(loop[-2], loop[-1])
         _join(loop[-1], loop[0])
         loops.append(loop)
