@@ -1,12 +1,13 @@
 """``haptic-settle demo``: loop, experiment and analysis end to end (a small sweep)."""
 
+import io
 import json
 from pathlib import Path
 import subprocess
 import sys
 
 from haptic_settle.bag.writer import read_trials
-from haptic_settle.cli.demo import progress_bar
+from haptic_settle.cli.demo import LOG_PROGRESS_S, progress_bar, progress_writer
 import pytest
 from ros_harness import DomainLease
 
@@ -18,6 +19,32 @@ def test_progress_bar():
     assert progress_bar(5, 10, 10.0, width=10) == (
         '[#####.....] trial 5 of ~10, 10 s elapsed, ~10 s left')
     assert progress_bar(0, 0, 0.0, width=4) == '[....] trial 0 of ~1, 0 s elapsed, ~? left'
+
+
+class _Stream(io.StringIO):
+    def __init__(self, terminal):
+        super().__init__()
+        self.terminal = terminal
+
+    def isatty(self):
+        return self.terminal
+
+
+@pytest.mark.parametrize('terminal', [True, False])
+def test_progress_redraws_on_a_terminal_and_writes_lines_every_few_seconds_elsewhere(terminal):
+    now = [0.0]
+    stream = _Stream(terminal)
+    show = progress_writer(stream, clock=lambda: now[0])
+    for step in range(12):           # a call every second for 12 s
+        now[0] = float(step)
+        show(step, 12)
+    text = stream.getvalue()
+    if terminal:
+        assert text.count('\r') == 12 and '\n' not in text
+    else:
+        lines = text.splitlines()
+        assert '\r' not in text and len(lines) == 1 + int(11 // LOG_PROGRESS_S)
+        assert lines[0].startswith('[') and 'trial 0 of ~12' in lines[0]
 
 
 @pytest.mark.ros

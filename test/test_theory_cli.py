@@ -208,3 +208,11 @@ def test_design_budget_for_a_target_and_from_bag_errors(tmp_path):
         result = run('design', *args)
         assert result.returncode == 2 and message in result.stderr, result.stderr
         assert result.stderr.count('\n') == 1 and 'Traceback' not in result.stderr
+
+
+def test_a_fractional_delay_may_be_written_as_a_fraction():
+    as_fraction = run_json('stability', '--delay', '1/3')
+    assert as_fraction['delay'] == 1 / 3
+    assert as_fraction['alpha_max'] == run_json('stability', '--delay', str(1 / 3))['alpha_max']
+    refused = run('stability', '--delay', '1/0')
+    assert refused.returncode == 2 and 'must be a number' in refused.stderr

@@ -51,6 +51,8 @@ ADAPTIVE = {'mode': 'adaptive', 'added_delays_ticks': list(range(7))}
 #: and trips the mock's 10 rad/s velocity limit, again after every brake reset.
 MOCK_PARKING = {'park_stiffness': 300.0, 'park_damping': 15.0}
 DEFAULT_DOMAIN = 77
+LOG_PROGRESS_S = 5.0
+"""Progress goes to a log (not a terminal) as one line this often, s."""
 CLOCKS = ('lockstep', 'realtime')
 
 
@@ -58,6 +60,12 @@ def robot_cores(count: int | None = None) -> tuple[list, list]:
     """Return ``(loop_cores, experiment_cores)``: the last core, and the others (all on one)."""
     cores = sorted(os.sched_getaffinity(0)) if count is None else list(range(count))
     return cores[-1:], cores[:-1] or cores
+
+
+def _is_terminal(stream) -> bool:
+    """Whether ``stream`` is a terminal (a progress bar may redraw itself there)."""
+    isatty = getattr(stream, 'isatty', None)
+    return bool(isatty and isatty())
 
 
 def progress_bar(done: int, total: int, elapsed_s: float, width: int = 30) -> str:
@@ -68,6 +76,25 @@ def progress_bar(done: int, total: int, elapsed_s: float, width: int = 30) -> st
     left_text = '?' if math.isnan(left) else f'{left:.0f} s'
     return (f'[{"#" * filled}{"." * (width - filled)}] trial {done} of ~{total}, '
             f'{elapsed_s:.0f} s elapsed, ~{left_text} left')
+
+
+def progress_writer(stream, clock=time.monotonic):
+    """Return ``show(done, total)``, which reports progress on ``stream``.
+
+    On a terminal it redraws a progress bar in place; elsewhere (a log file, a pipe) it
+    writes one whole line every :data:`LOG_PROGRESS_S` seconds, no carriage returns.
+    """
+    started, shown = clock(), [-math.inf]
+
+    def show(done: int, total: int) -> None:
+        elapsed = clock() - started
+        if _is_terminal(stream):
+            stream.write('\r' + progress_bar(done, total, elapsed))
+        elif elapsed - shown[0] >= LOG_PROGRESS_S:
+            shown[0] = elapsed
+            stream.write(progress_bar(done, total, elapsed) + '\n')
+        stream.flush()
+    return show
 
 
 def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
@@ -180,9 +207,7 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
           f'{overrides["added_delays_ticks"]} ticks; bag {bag}', file=stream)
     started = time.monotonic()
 
-    def show(done, total):
-        stream.write('\r' + progress_bar(done, total, time.monotonic() - started))
-        stream.flush()
+    show = progress_writer(stream)
 
     with Loop(loop_parameters(config, loop), layout=layout,
               env={**environment, 'ROS_DOMAIN_ID': str(domain_id)},
@@ -190,7 +215,8 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         counts = run_experiment(overrides, bag, domain_id, show, environment, experiment_cores)
         ended = loop.poll()
     exit_code, stopped = counts.pop('exit_code'), counts.pop('stopped')
-    stream.write('\n')
+    if _is_terminal(stream):
+        stream.write('\n')
     if ended:
         raise OSError(f'the loop ended early (exit codes {ended}); see {out / "loop_log"}')
     print(f'demo: {sum(counts.values())} trials ('

@@ -9,6 +9,7 @@ report their progress on stderr.
 
 import argparse
 from collections.abc import Callable, Iterable, Sequence
+from fractions import Fraction
 import json
 import math
 from pathlib import Path
@@ -52,11 +53,14 @@ class Progress:
 
 def _number(text: str, option: str, *, minimum: float | None = None,
             positive: bool = False) -> float:
-    """Parse a finite number given on the command line, with a one-line error."""
+    """Parse a finite number (``0.5``, ``2e-3`` or a fraction ``1/3``), with a one-line error."""
     try:
         value = float(text)
     except ValueError:
-        raise ValueError(f'{option} must be a number, got {text!r}') from None
+        try:
+            value = float(Fraction(text))
+        except (ValueError, ZeroDivisionError):
+            raise ValueError(f'{option} must be a number, got {text!r}') from None
     if not math.isfinite(value):
         raise ValueError(f'{option} must be finite, got {text!r}')
     if positive and value <= 0.0:
@@ -338,7 +342,8 @@ def _command(subparsers: argparse._SubParsersAction, name: str,
     parser = subparsers.add_parser(name, help=summary, description=description)
     if delay:
         parser.add_argument('--delay', required=True, metavar='D',
-                            help='delay factor d = t_d / T in sampling periods (rational ok)')
+                            help='delay factor d = t_d / T in sampling periods '
+                                 '(a fraction such as 1/3 is fine)')
     parser.set_defaults(func=func)
     return parser
 

@@ -4,6 +4,7 @@
   excitation torque, with gain validation.
 - :mod:`.delay_line`: the delay injection, a FIFO of ``delay_ticks`` samples.
 - :mod:`.mock_joint`: the mock joint's physics (exact ZOH step), realism and safety limits.
+- :mod:`.driver_parameters`: the mock driver's parameter table and the joint it builds.
 - :mod:`.driver_clock`: the joint driver's clock (lockstep/realtime), command FIFO,
   command timeout, brake reset, joint layout and tick statistics.
 - :mod:`.flexible_joint`: the flexible mock joint (motor, elastic joint, link, inner
