@@ -11,7 +11,7 @@
 # 0.0086; the paper's "much lower" is not reached); C*_opt 14 near the paper's 15.
 # Does not match: stable up to B = 49.7 Nms/rad, not "only below about 40".
 # Lockstep clock as config/mock.yaml: runs are reproducible and faster than real time.
-joint_driver:
+/**/joint_driver:
   ros__parameters:
     clock: lockstep
     plant_model: flexible
@@ -33,7 +33,7 @@ joint_driver:
     torque_limit: 200.0         # Nm
     command_timeout: 0.5        # s of wall time
     stats_interval: 1.0
-virtual_wall:
+/**/virtual_wall:
   ros__parameters:
     stiffness: 2000.0           # K, Nm/rad
     damping: 20.0               # B, Nms/rad
@@ -42,16 +42,16 @@ virtual_wall:
     torque_limit: 100.0         # the command saturates here (below the driver's brake)
     stiffness_limit: 100000.0
     damping_limit: 100.0
-delay_injection:
+/**/delay_injection:
   ros__parameters:
     delay_ticks: 0
     max_delay_ticks: 20
-analysis:
+/**/analysis:
   ros__parameters:
     threshold: 0.02             # 2 % settling band (Sect. IV); 0 = each trial's own
     joint: joint5               # joint picked out of joint_states ("" = the first)
 # The step-excitation experiment (haptic_settle.nodes.experiment), Sect. VI.A protocol.
-experiment:
+/**/experiment:
   ros__parameters:
     mode: protocol
     added_delays_ticks: [0]     # paper: 0..6

@@ -14,6 +14,8 @@ from haptic_settle.theory.optimum import discrete_optimum
 import pytest
 from sim_loop import INERTIA, PERIOD, SimLoop
 
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
+
 PARK = (300.0, 15.0)
 
 

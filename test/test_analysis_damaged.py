@@ -9,6 +9,8 @@ from haptic_settle.bag.recovery import readable_messages
 from haptic_settle.bag.writer import BagWriter
 import pytest
 
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
+
 PLANT = MockPlant(intrinsic_delay_ticks=2)
 PROTOCOL = Protocol(mode='grid', stiffnesses=(2000.0, 3000.0), dampings=(20.0,),
                     added_delays_ticks=(0, 3), max_ticks=500)

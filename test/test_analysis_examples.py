@@ -10,6 +10,8 @@ from pathlib import Path
 from haptic_settle.analysis import analyze_bag
 import pytest
 
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
+
 BAGS = Path(__file__).resolve().parent.parent / 'bags'
 
 

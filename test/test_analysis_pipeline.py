@@ -19,6 +19,8 @@ from haptic_settle.theory.stability import is_stable
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
+
 LWR = MockPlant(inertia=0.19, damping=0.0, period=1e-3, intrinsic_delay_ticks=2)
 NEAR_OPTIMUM = Protocol(mode='grid', stiffnesses=tuple(np.arange(3000.0, 4801.0, 200.0)),
                         dampings=(36.0, 37.0, 38.0, 39.0, 40.0), max_ticks=600)

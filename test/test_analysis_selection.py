@@ -20,6 +20,8 @@ import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
 
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
+
 PLANT = MockPlant(inertia=0.19, period=1e-3, intrinsic_delay_ticks=2)
 GRID = Protocol(mode='grid', stiffnesses=(1000.0, 3000.0, 9000.0), dampings=(20.0,),
                 max_ticks=800)

@@ -12,6 +12,8 @@ from haptic_settle.bag.reader import stream_bag
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
+
 BAGS = Path(__file__).resolve().parents[1] / 'bags'
 GRID = Protocol(mode='grid', stiffnesses=(3000.0, 4000.0, 5000.0), dampings=(30.0, 40.0))
 #: Trial 1 holds one command, trial 4 two (ticks after the onset n0; d = 2).

@@ -27,6 +27,8 @@ from haptic_settle.cli.main import main
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
+
 SEED = 15
 #: Longest an analysis of one damaged bag may take (s): longer is a hang.
 CASE_SECONDS = 120

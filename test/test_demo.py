@@ -22,6 +22,7 @@ def test_progress_bar():
 
 
 class _Stream(io.StringIO):
+
     def __init__(self, terminal):
         super().__init__()
         self.terminal = terminal

@@ -8,6 +8,8 @@ from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.theory.plants import FlexiblePlant
 import pytest
 
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
+
 FLEXIBLE = FlexiblePlant(motor_inertia=0.2, link_inertia=0.12, joint_stiffness=2000.0,
                          joint_damping=1.0, motor_damping=0.5, torque_gain=2.0,
                          torque_damping=0.002, torque_rate=3000.0)

@@ -14,6 +14,8 @@ from haptic_settle.theory.stability import stability_region
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
+
 SCRIPT = Path(sys.executable).with_name('haptic-settle')
 
 

@@ -19,6 +19,8 @@ from matplotlib.collections import PolyCollection
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
+
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 
 

@@ -19,6 +19,8 @@ from haptic_settle.theory.stability import stability_region as rigid_region
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
+
 PERIOD = 1e-3
 INERTIA = 0.19
 PLANTS = [FlexiblePlant(**FLEXIBLE),

@@ -18,7 +18,10 @@ from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.general import delayed_loop, discrete_cost
 from haptic_settle.theory.plants import RigidPlant
+import pytest
 from sim_loop import INERTIA, PERIOD, SimLoop
+
+pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
 
 INTRINSIC = 2
 GRID = ([0], [1500.0, 3000.0], [25.0])
