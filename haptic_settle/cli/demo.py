@@ -191,13 +191,7 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         raise ValueError('choose --full or --adaptive, not both')
     if clock not in CLOCKS or layout not in LAYOUTS:
         raise ValueError(f'clock must be one of {CLOCKS} and layout one of {LAYOUTS}')
-    hygiene = {'realtime_priority': realtime_priority}
-    experiment_cores = []
-    if layout == 'robot' and pin and realtime_priority > 0:
-        hygiene['cpu_affinity'], experiment_cores = robot_cores()
-    loop = {'joint_driver': {'clock': clock, **hygiene}}
-    if layout == 'robot':
-        loop['controller'] = hygiene
+    loop, experiment_cores = _loop_overrides(clock, layout, pin, realtime_priority)
     overrides = {**(ADAPTIVE if adaptive else FULL if full else REDUCED), **MOCK_PARKING,
                  **overrides}
     what = ('adaptive search' if adaptive else
@@ -206,7 +200,6 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
     print(f'demo: mock LWR joint 5 ({clock}, layout {layout}), {what}, added delays '
           f'{overrides["added_delays_ticks"]} ticks; bag {bag}', file=stream)
     started = time.monotonic()
-
     show = progress_writer(stream)
 
     with Loop(loop_parameters(config, loop), layout=layout,
@@ -223,6 +216,30 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
           + ', '.join(f'{n} {v}' for v, n in counts.items() if n)
           + f') in {time.monotonic() - started:.0f} s; analyzing', file=stream)
     results = analyze_bag(bag, analysis)
+    _summary(results, analysis, stream)
+    if exit_code:
+        why = stopped or 'some trials ended in a safety stop'
+        print(f'demo: the experiment did not run cleanly (exit code {exit_code}): {why}',
+              file=stream)
+    results['exit_code'] = exit_code
+    return results
+
+
+def _loop_overrides(clock: str, layout: str, pin: bool, realtime_priority: int
+                    ) -> tuple[dict, list[int]]:
+    """Return the loop's parameter overrides and the experiment's cores (see :func:`demo`)."""
+    hygiene = {'realtime_priority': realtime_priority}
+    experiment_cores = []
+    if layout == 'robot' and pin and realtime_priority > 0:
+        hygiene['cpu_affinity'], experiment_cores = robot_cores()
+    loop = {'joint_driver': {'clock': clock, **hygiene}}
+    if layout == 'robot':
+        loop['controller'] = hygiene
+    return loop, experiment_cores
+
+
+def _summary(results: dict, analysis: Path, stream) -> None:
+    """Print the adaptive reports and where the figures, report and numbers are."""
     for report in results.get('adaptive', []):
         predicted, measured = report.get('predicted') or {}, report.get('measured') or {}
         print(f'demo: adaptive, d = {predicted.get("total_delay_ticks")}: measured C* = '
@@ -232,12 +249,6 @@ def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys
         print(f'demo: figure {name}: {path}', file=stream)
     print(f'demo: report {analysis / "report.md"}, numbers {analysis / "results.json"}',
           file=stream)
-    if exit_code:
-        why = stopped or 'some trials ended in a safety stop'
-        print(f'demo: the experiment did not run cleanly (exit code {exit_code}): {why}',
-              file=stream)
-    results['exit_code'] = exit_code
-    return results
 
 
 def _numbers(text: str, kind=float) -> list:
