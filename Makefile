@@ -34,14 +34,16 @@ test-fast: $(STAMP)
 	$(BIN)/python -m pytest -m 'not ros and not slow'
 
 # Rewrite requirements.lock from requirements.txt: what pip resolves for it, every
-# distribution pip installs (not the ones bundled inside the ros-* wheels), pinned.
+# distribution pip installs (not the ones bundled inside the ros-* wheels), pinned; pip and
+# setuptools stay the venv's own (setuptools 79 breaks distutils' run_setup, test_package).
 lock: $(STAMP)
 	$(BIN)/python -m pip install --dry-run --ignore-installed --quiet --disable-pip-version-check \
 	  --report $(VENV)/lock-report.json -r requirements.txt 2>&1 | { grep -v 'is ignored' || true; }
 	$(BIN)/python -c "import json, sys; r = json.load(open('$(VENV)/lock-report.json')); \
 	  print('# Every package make installs, pinned (make lock writes it from requirements.txt).'); \
 	  print(*sorted(f\"{i['metadata']['name']}=={i['metadata']['version']}\" \
-	              for i in r['install']), sep='\\n')" > requirements.lock
+	              for i in r['install'] if i['metadata']['name'] not in ('pip', 'setuptools')), \
+	        sep='\\n')" > requirements.lock
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) build *.egg-info

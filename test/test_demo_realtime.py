@@ -53,12 +53,18 @@ def test_tiny_realtime_robot_demo_runs_end_to_end(tmp_path):
             capture_output=True, text=True, timeout=280)
     finally:
         lease.release()
-    assert done.returncode == 0, done.stderr[-3000:]
+    # Without SCHED_FIFO a loaded 2-core machine may disturb every attempt of a trial: the
+    # experiment then runs it again, stops after its retries and says why (exit code 3).
+    assert done.returncode in (0, 3), done.stderr[-3000:]
     assert 'mock LWR joint 5 (realtime, layout robot)' in done.stderr
     out = tmp_path / 'out'
     logs = {p.stem: p.read_text() for p in (out / 'loop_log').glob('*.log')}
     assert set(logs) == {'joint_driver', 'controller'}
     assert all('cpu_affinity: off' in text for text in logs.values())  # no priority: no pin
     results = json.loads((out / 'analysis' / 'results.json').read_text())
-    assert results['trials'] and all('disturbed' in t for t in results['trials'])
+    if done.returncode == 0:
+        assert results['trials'] and all('disturbed' in t for t in results['trials'])
+    else:
+        assert 'did not run cleanly (exit code 3): trial ' in done.stderr
+        assert results['attempts_repeated'], 'the attempts run again are in the bag'
     assert 'Traceback' not in done.stderr

@@ -61,7 +61,8 @@ def test_dump_get_load_of_every_parameter_of_every_node(ros_graph, tmp_path):
     for name in ('joint_driver', 'delay_injection', 'virtual_wall'):
         ros_graph.start(name, params_file=params_file, remap=remap)
     ros_graph.start('analysis')
-    ros_graph.start('experiment', params={'bag': str(tmp_path / 'bag')}, expect_exit=True)
+    ros_graph.start('experiment', params={'bag': str(tmp_path / 'bag'), 'joint_name': 'joint5'},
+                    expect_exit=True)
     dumps = {}
     for node in NODES:
         text, values = dump(ros_graph, node)
