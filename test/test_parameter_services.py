@@ -61,8 +61,10 @@ def test_dump_get_load_of_every_parameter_of_every_node(ros_graph, tmp_path):
     for name in ('joint_driver', 'delay_injection', 'virtual_wall'):
         ros_graph.start(name, params_file=params_file, remap=remap)
     ros_graph.start('analysis')
-    ros_graph.start('experiment', params={'bag': str(tmp_path / 'bag'), 'joint_name': 'joint5'},
-                    expect_exit=True)
+    # The experiment idles (it waits for a wall that never comes), so no trial changes the
+    # wall's gains between the dump and the load.
+    ros_graph.start('experiment', params={'bag': str(tmp_path / 'bag'), 'joint_name': 'joint5',
+                                          'wall_node': 'absent_wall'}, expect_exit=True)
     dumps = {}
     for node in NODES:
         text, values = dump(ros_graph, node)
