@@ -174,7 +174,10 @@ def test_restarting_a_node_resumes_the_loop(ros_graph, loop_file, restarted):
     took = time.monotonic() - began
     events = statuses(status)
     if restarted == 'joint_driver':
-        assert ticks.went_back == 1                     # a new run from tick 0
+        # A new run from tick 0: the probe sees the stamps go back once, unless it matches
+        # the new driver's publisher only after that run has passed the old one's last tick
+        # (a lockstep loop runs thousands of ticks a second); the start events tell for sure.
+        assert ticks.went_back <= 1
         sessions = {s['session'] for s in events if s['event'] == 'start'}
         assert len(sessions) == 2, events
     else:
