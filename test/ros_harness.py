@@ -48,6 +48,8 @@ TRACEBACK = 'Traceback (most recent call last)'
 # Ctrl-C; the experiment node uses it for an experiment cut short with its bag intact).
 CLEAN_EXIT_CODES = (0, 128 + signal.SIGINT)
 PR_SET_PDEATHSIG = 1  # <sys/prctl.h>
+CALL_RESEND_S = 2.0
+"""An unanswered idempotent service request is sent again after this (s)."""
 
 
 class HarnessError(AssertionError):
@@ -406,14 +408,28 @@ class RosGraph:
         """Create a probe publisher on ``topic``."""
         return self.probe.create_publisher(msg_type, topic, qos)
 
-    def call(self, srv_type, service, request, timeout=10.0):
-        """Call ``service`` once it is available; return the response."""
+    def call(self, srv_type, service, request, timeout=10.0, idempotent=True):
+        """Call ``service`` once it is available; return the response.
+
+        An ``idempotent`` request (the parameter services) is sent again every
+        ``CALL_RESEND_S`` until one is answered: Fast DDS drops the response to a client
+        whose response reader the server has not matched yet ("failed to send response
+        (timeout)"), which a loaded machine makes likely for a client just created.
+        """
         client = self.probe.create_client(srv_type, service)
         try:
             self.spin_until(client.service_is_ready, timeout, f'service {service}')
-            future = client.call_async(request)
-            self.spin_until(future.done, timeout, f'response of {service}')
-            return future.result()
+            futures = [client.call_async(request)]
+            sent = [time.monotonic()]
+
+            def answered():
+                done = next((f for f in futures if f.done()), None)
+                if done is None and idempotent and time.monotonic() - sent[0] > CALL_RESEND_S:
+                    futures.append(client.call_async(request))
+                    sent[0] = time.monotonic()
+                return done
+
+            return self.spin_until(answered, timeout, f'response of {service}').result()
         finally:
             self.probe.destroy_client(client)
 

@@ -118,7 +118,7 @@ class SimLoop:
         while not self.runner.finished and (trials is None or len(self.results) < trials):
             assert self.tick < max_ticks, 'the runner never finished'
             if self.session is not None and self.session.started is not True and \
-                    self.session.ready:
+                    self.session.ready(command_publishers=1):
                 self.execute(self.session.start())
             if self.tick in self.brakes:
                 self.joint.brake(self.brakes[self.tick])

@@ -171,3 +171,17 @@ def test_a_new_bag_replaces_nothing_it_is_not_asked_to_resume(tmp_path):
     config, trials = read_trials(bag)
     assert trials == [] and config['node'] == '/experiment'
     assert not math.isnan(config['tau0'])
+
+
+def test_a_session_with_a_command_publisher_waits_for_its_first_command(tmp_path):
+    logged = []
+    opened = open_bag(tmp_path / 'bag', False, make_runner(CONFIG), '/experiment', CONFIG)
+    session = Session(make_runner(CONFIG), opened, logged.append, logged.append)
+    session.state(b'', (1_000_000, 0.0, 0.0, 0.0))
+    assert session.ready(command_publishers=0)       # an unstamped loop: the states suffice
+    assert not session.ready(command_publishers=1) and not session.ready(command_publishers=1)
+    assert logged == ['joint_command has 1 publisher(s) and no command has arrived yet: '
+                      'waiting for it before the first trial']           # said once
+    session.command(b'', 1_000_000, 0.0)
+    assert session.ready(command_publishers=1) and session.started is None
+    session.close()

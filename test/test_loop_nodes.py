@@ -372,7 +372,8 @@ def test_killing_the_wall_brakes_on_command_timeout(ros_graph, tmp_path):
     brake = next(s for s in statuses(status) if s['event'] == 'brake')
     assert 'command_timeout 0.3 s' in brake['why']
 
-    response = ros_graph.call(Trigger, 'joint_driver/reset_brake', Trigger.Request())
+    response = ros_graph.call(Trigger, 'joint_driver/reset_brake', Trigger.Request(),
+                              idempotent=False)
     assert response.success and 'brake released' in response.message
     # still no wall: the re-armed timeout brakes again; a new wall resumes the loop
     ros_graph.spin_until(lambda: sum(s['event'] == 'brake' for s in statuses(status)) == 2,
@@ -380,7 +381,8 @@ def test_killing_the_wall_brakes_on_command_timeout(ros_graph, tmp_path):
     ros_graph.start('virtual_wall', params_file=params_file)
     ros_graph.wait_for_spinning('virtual_wall')
     wait_ticks(ros_graph, states, 100)  # the new wall answers: the loop runs on, braked
-    response = ros_graph.call(Trigger, 'joint_driver/reset_brake', Trigger.Request())
+    response = ros_graph.call(Trigger, 'joint_driver/reset_brake', Trigger.Request(),
+                              idempotent=False)
     assert response.success
     ros_graph.spin_until(lambda: sum(s['event'] == 'reset' for s in statuses(status)) == 2,
                          10, 'the second reset')

@@ -70,11 +70,26 @@ class Session:
         """'trial N: reason' of each trial that ended ``safety_stop``."""
         self._info, self._warning, self._clock = info, warning, clock
         self._started_at = 0.0
+        self._said_waiting = False
 
-    @property
-    def ready(self) -> bool:
-        """Whether the loop clock is past the end of the bag (the run may start)."""
-        return self.last_stamp > self.after_ns
+    def ready(self, command_publishers: int = 0) -> bool:
+        """Tell whether the run may start (the loop clock is past the end of the bag).
+
+        When ``command_publishers`` (of ``joint_command``) exist, their commands must be
+        recorded too: a command publisher seen before its first command reaches the
+        recorder (a deep history delays a late reader by seconds) would otherwise run the
+        trials as on an unstamped loop (the onset read from the states' effort) and leave
+        the bag without the commands of those trials.
+        """
+        if self.last_stamp <= self.after_ns:
+            return False
+        if command_publishers and not self.commands:
+            if not self._said_waiting:
+                self._said_waiting = True
+                self._info(f'joint_command has {command_publishers} publisher(s) and no '
+                           'command has arrived yet: waiting for it before the first trial')
+            return False
+        return True
 
     def start(self) -> list:
         """Start the run; return the first actions (no excitation, then the first trial's)."""

@@ -81,6 +81,10 @@ TOPICS = ('joint_states', 'joint_command', 'trials')
 """The topics of the run (relative names) whose graph names the ``config`` record holds."""
 EXCITATION_REFRESH_S = 0.25
 """The excitation in force, if not 0, is re-sent this often (s of wall time)."""
+CALL_RESEND_S = 2.0
+"""An unanswered parameter change is asked again this often (s): Fast DDS drops a service
+response to a client whose response reader the server has not matched yet; a parameter
+change is idempotent."""
 
 
 class Experiment(Node):
@@ -98,7 +102,7 @@ class Experiment(Node):
         self.keeper = LoopKeeper(self, self._parameter_clients,
                                  {target: p[name] for target, name in NODES.items()},
                                  sidecar_path(path), p['service_timeout'], self._fail)
-        topics = {name: self.resolve_topic_name(name) for name in TOPICS}
+        topics = self._topics = {name: self.resolve_topic_name(name) for name in TOPICS}
         opened = open_bag(path, p['resume'], runner, self.get_fully_qualified_name(), p, topics)
         log = self.get_logger()
         log.info(f'recording to {path}' if opened.replayed is None else
@@ -106,6 +110,8 @@ class Experiment(Node):
                  f'{opened.replayed}')
         self.session = Session(runner, opened, log.info, log.warning)
         self._calls = {}
+        self._sent = {}
+        """When the request of each pending call was last sent (monotonic s)."""
         self._state_seen = time.monotonic()
         self._excitation = 0.0
         self.failure = None
@@ -167,7 +173,7 @@ class Experiment(Node):
             if (self.failure is None and ready and self.keeper.services_ready
                     and self.keeper.prepare()
                     and self._excitation_pub.get_subscription_count() > 0
-                    and self.session.ready):
+                    and self.session.ready(self._command_publishers())):
                 self._execute(self.session.start())
                 self._state_seen = time.monotonic()
             return
@@ -183,6 +189,13 @@ class Experiment(Node):
                 future.cancel()
                 self._execute(self.runner.on_parameters(
                     action, False, f'no answer within {timeout} s'))
+            elif time.monotonic() - self._sent[action] > CALL_RESEND_S:
+                self._send(action, since)  # an answer lost to discovery: ask again
+
+    def _command_publishers(self) -> int:
+        """Count the publishers of stamped commands (``JointState``) on the command topic."""
+        return sum(info.topic_type == 'sensor_msgs/msg/JointState' for info in
+                   self.get_publishers_info_by_topic(self._topics['joint_command']))
 
     def _execute(self, actions):
         """Execute the runner's actions in order; end the run once it is done."""
@@ -201,13 +214,19 @@ class Experiment(Node):
             self.finished.set_result(True)
 
     def _set_parameters(self, action):
+        self._send(action, time.monotonic())
+
+    def _send(self, action, since):
+        """Send (again) the request of a call pending ``since``; the first answer counts."""
         future = self._parameter_clients[action.node].call_async(set_request(action.values))
-        self._calls[action] = (future, time.monotonic())
+        self._calls[action] = (future, since)
+        self._sent[action] = time.monotonic()
         future.add_done_callback(lambda f, a=action: self._answered(a, f))
 
     def _answered(self, action, future):
         if self._calls.pop(action, None) is None or future.cancelled():
             return
+        self._sent.pop(action, None)
         refused = [r.reason for r in future.result().results if not r.successful]
         self._execute(self.runner.on_parameters(action, not refused, '; '.join(refused)))
 
