@@ -23,7 +23,7 @@ import os
 from pathlib import Path
 import time
 
-from haptic_settle.cli.demo import demo
+from haptic_settle.cli.demo import ADAPTIVE, demo
 
 CONFIGS = ('lockstep/processes', 'lockstep/robot', 'lockstep/single', 'realtime/processes',
            'realtime/robot', 'realtime/single', 'realtime/robot+fifo')
@@ -40,11 +40,11 @@ def run(config: str, schedule: str, args) -> dict:
         experiment = {'mode': 'grid', 'added_delays_ticks': [0, 3],
                       'grid_K_list': args.grid_K, 'grid_B_list': args.grid_B}
     else:
-        experiment = {'added_delays_ticks': args.adaptive_added}
+        experiment = {**ADAPTIVE, 'added_delays_ticks': args.adaptive_added}
     log = io.StringIO()
-    results = demo(out, domain_id=args.domain_id, stream=log, adaptive=schedule == 'adaptive',
+    results = demo(out, {schedule: experiment}, domain_id=args.domain_id, stream=log,
                    clock=clock, layout=layout.removesuffix('+fifo'),
-                   realtime_priority=priority, **experiment)
+                   realtime_priority=priority)[schedule]
     (out / 'demo.log').write_text(log.getvalue())
     return results
 

@@ -60,7 +60,7 @@ def test_demo_runs_the_experiment_and_the_analysis(tmp_path):
     finally:
         lease.release()
     assert done.returncode == 0, done.stderr[-3000:]
-    out = tmp_path / 'out'
+    out = tmp_path / 'out' / 'protocol'
     _, trials = read_trials(out / 'bag')
     assert len(trials) >= 4 and {t['verdict'] for t in trials} == {'settled', 'unstable'}
     assert 'trial' in done.stderr and 'of ~' in done.stderr            # the progress bar
@@ -77,7 +77,13 @@ def test_demo_runs_the_experiment_and_the_analysis(tmp_path):
     for trial in results['trials']:
         assert trial['delay_stamps'] == trial['delay_onset'] == (
             MOCK_DELAY_TICKS + trial['added_delay_ticks']), trial
-    assert f'report {out / "analysis" / "report.md"}' in done.stderr
+    summary = done.stderr[done.stderr.index('demo: done in '):]
+    assert f'protocol: {out / "analysis" / "report.md"}, results.json' in summary
+    for delay in results['delays']:           # one line per delay, every settled C* exact
+        assert delay['matching_trials'] == delay['stable_trials'] > 0, delay
+        assert (f'protocol, d = {delay["total_delay_ticks"]}: {delay["trials"]} trials, '
+                f'{delay["stable_trials"]} stable, {delay["stable_trials"]} with the theory') \
+            in summary
     assert (out / 'analysis' / 'report.md').is_file()
     assert 'Traceback' not in done.stderr
 
@@ -93,12 +99,12 @@ def test_demo_adaptive_finds_the_optimum_and_reports_it(tmp_path):
     finally:
         lease.release()
     assert done.returncode == 0, done.stderr[-3000:]
-    out = tmp_path / 'out' / 'analysis'
+    out = tmp_path / 'out' / 'adaptive' / 'analysis'
     results = json.loads((out / 'results.json').read_text())
     (report,) = results['adaptive']
     assert report['measured']['Cstar'] == report['predicted']['Cstar'] == 20, (   # d = 3
         report, done.stderr[-3000:])
-    assert 'demo: adaptive, d = 3: measured C* = 20 (theory 20.0)' in done.stderr, \
-        done.stderr[-3000:]
+    assert 'adaptive (Fig. 10): d, measured C*_opt, theory C*_opt, trials: 3: 20 / 20 (' in \
+        done.stderr, done.stderr[-3000:]
     assert '## Adaptive search' in (out / 'report.md').read_text()
     assert 'Traceback' not in done.stderr

@@ -61,7 +61,7 @@ def test_tiny_realtime_robot_demo_runs_end_to_end(tmp_path):
     logs = {p.stem: p.read_text() for p in (out / 'loop_log').glob('*.log')}
     assert set(logs) == {'joint_driver', 'controller'}
     assert all('cpu_affinity: off' in text for text in logs.values())  # no priority: no pin
-    results = json.loads((out / 'analysis' / 'results.json').read_text())
+    results = json.loads((out / 'protocol' / 'analysis' / 'results.json').read_text())
     if done.returncode == 0:
         assert results['trials'] and all('disturbed' in t for t in results['trials'])
     else:

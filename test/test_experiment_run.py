@@ -26,7 +26,9 @@ from haptic_settle.experiment.schedules import GridSchedule, StaircaseSchedule
 from haptic_settle.experiment.session import Session
 from haptic_settle.experiment.verdict import Verdict
 import pytest
+from rosbags.highlevel import AnyReader
 from sim_loop import INERTIA, PERIOD, SimLoop
+import yaml
 
 
 def test_verdicts_serialize_as_their_strings_and_say_what_they_mean():
@@ -166,11 +168,27 @@ def test_resume_refuses_a_bag_of_other_parameters(tmp_path):
 def test_a_new_bag_replaces_nothing_it_is_not_asked_to_resume(tmp_path):
     bag = tmp_path / 'bag'
     opened = open_bag(bag, True, make_runner(CONFIG), '/experiment', CONFIG)  # none yet
-    opened.bag.close()
+    Session(make_runner(CONFIG), opened, print, print).close()    # no state ever came
     assert opened.replayed is None and opened.after_ns == -1
     config, trials = read_trials(bag)
     assert trials == [] and config['node'] == '/experiment'
     assert not math.isnan(config['tau0'])
+
+
+def test_the_bag_starts_at_its_first_state_not_at_the_loop_clocks_zero(tmp_path):
+    bag = tmp_path / 'bag'
+    run_session(bag, trials=1, start_tick=5000)          # the loop ran 5 s before
+    metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    first_ns = 5000 * 1_000_000
+    assert metadata['starting_time']['nanoseconds_since_epoch'] == first_ns
+    _, trials = read_trials(bag)
+    assert first_ns + metadata['duration']['nanoseconds'] >= trials[0]['end_ns']
+    assert metadata['duration']['nanoseconds'] < trials[0]['end_ns'] - first_ns + 10**9
+    with AnyReader([bag]) as reader:                      # the config event comes first
+        (connection,) = [c for c in reader.connections if c.topic == '/trials']
+        _, log_ns, raw = next(reader.messages(connections=[connection]))
+        first = json.loads(reader.deserialize(raw, connection.msgtype).data)
+    assert log_ns == first_ns and first['event'] == 'config'
 
 
 def test_a_session_with_a_command_publisher_waits_for_its_first_command(tmp_path):

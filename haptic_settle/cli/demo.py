@@ -10,15 +10,19 @@
    m^2, T = 1 ms, intrinsic delay 2 ms) with the driver's ``--clock`` (default lockstep)
    in the bring-up ``--layout`` (default single: one process;
    :mod:`haptic_settle.cli.bringup`);
-2. runs the experiment node in this process (Sect. VI.A protocol, K steps of 200 Nm/rad
-   refined by 20 %), recording to ``DIR/bag``, with a progress bar;
-3. analyzes the bag (:func:`haptic_settle.analysis.analyze_bag`) into ``DIR/analysis``
-   and prints where the figures and the report are.
+2. runs the experiment node in this process, one run after the other on the same loop,
+   each recording to ``DIR/NAME/bag``, with a progress bar (a line every few seconds when
+   the output is not a terminal);
+3. analyzes each bag (:func:`haptic_settle.analysis.analyze_bag`) into
+   ``DIR/NAME/analysis`` and prints a one-screen summary: each delay against the theory,
+   and where the figures and reports are.
 
-Default: dampings 15, 25, 35 Nms/rad at added delays 0 and 2 ticks (a few minutes);
-``--full``: the paper's protocol, dampings 0..40 at added delays 0..6; ``--adaptive``:
-the theory-guided search (:mod:`haptic_settle.experiment.adaptive`) at added delays
-0..6 (d = 2..8);
+Default, the main job (:data:`MAIN_JOB`, about two minutes): ``protocol``, the Sect. VI.A
+protocol (K steps of 200 Nm/rad refined by 20 %) for dampings 0..40 Nms/rad in steps of 5
+at d = 2 (Figs. 8 and 9), then ``adaptive``, the theory-guided search
+(:mod:`haptic_settle.experiment.adaptive`) at d = 2..8 (Fig. 10: the experimental
+optima on the theory's line).  ``--full``: the paper's whole protocol, dampings 0..40 at
+added delays 0..6; ``--adaptive``: the adaptive search alone;
 ``--dampings``, ``--delays`` and ``--K-step`` choose others.  ``make demo``
 runs it.  The loop talks on ROS_DOMAIN_ID ``--domain-id`` (default: the environment's,
 else 77), localhost only.
@@ -42,9 +46,17 @@ import time
 
 from haptic_settle.cli.bringup import LAYOUTS, Loop, loop_parameters
 
-REDUCED = {'added_delays_ticks': [0, 2], 'damping_list': [15.0, 25.0, 35.0]}
 FULL = {'added_delays_ticks': list(range(7)), 'damping_list': [float(b) for b in range(41)]}
+"""``--full``: the paper's protocol (Sect. VI.A), dampings 0..40 at added delays 0..6."""
 ADAPTIVE = {'mode': 'adaptive', 'added_delays_ticks': list(range(7))}
+"""``--adaptive``: the theory-guided search at added delays 0..6 (d = 2..8 on the mock)."""
+CUSTOM = {'added_delays_ticks': [0, 2], 'damping_list': [15.0, 25.0, 35.0]}
+"""What ``--dampings``, ``--delays`` and ``--K-step`` change (the others stay these)."""
+MAIN_JOB = (('protocol', {'added_delays_ticks': [0],
+                          'damping_list': [float(b) for b in range(0, 41, 5)]}),
+            ('adaptive', ADAPTIVE))
+"""The main job: the protocol at d = 2 (Figs. 8 and 9; dampings 0..40 in steps of 5), then
+the adaptive search at d = 2..8 (the experimental optima on the theory's line, Fig. 10)."""
 #: Parking gains of the mock (config/mock.yaml's experiment section): critically damped
 #: (B = 2 sqrt(K I)), stable up to d = 10.  The default fastest-decay gains are deadbeat:
 #: parking 0.1 rad or more away (setpoint -tau0/K at small K) saturates the wall's 100 Nm
@@ -158,71 +170,129 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
         return counts
 
 
-def demo(out: Path, full: bool = False, domain_id: int | None = None, stream=sys.stderr,
-         adaptive: bool = False, config: str = 'mock.yaml', clock: str = 'lockstep',
-         layout: str = 'single', pin: bool = True, realtime_priority: int = 0,
-         **overrides) -> dict:
-    """Run loop, experiment and analysis; return the analysis results (``results.json``).
+def experiment_runs(full: bool = False, adaptive: bool = False, **overrides) -> dict:
+    """Return the demo's experiment runs, ``{name: experiment parameters}``, in order.
 
-    ``config``: the loop's parameters file (default the built-in ``mock.yaml``; e.g.
-    ``config/lwr_joint5_flexible.yaml`` for the flexible joint).
-    ``overrides``: experiment parameters on top of the reduced (or ``full``, or
-    ``adaptive``) experiment; ``clock``: the driver's clock; ``layout``: the bring-up's
-    (:data:`haptic_settle.cli.bringup.LAYOUTS`); ``pin``: in the robot layout with a
-    ``realtime_priority``, the loop and the experiment on separate cores
-    (:func:`robot_cores`);
-    ``realtime_priority``: ``SCHED_FIFO`` priority of the loop processes (0: off).
+    Nothing chosen: the main job (:data:`MAIN_JOB`); ``full``: the paper's protocol;
+    ``adaptive``: the adaptive search (``overrides`` on top); ``overrides`` alone: the
+    protocol of :data:`CUSTOM` with them.
     """
-    from haptic_settle.analysis import analyze_bag
+    if full and adaptive:
+        raise ValueError('choose --full or --adaptive, not both')
+    if full:
+        return {'protocol': {**FULL, **overrides}}
+    if adaptive:
+        return {'adaptive': {**ADAPTIVE, **overrides}}
+    if overrides:
+        return {'protocol': {**CUSTOM, **overrides}}
+    return dict(MAIN_JOB)
 
+
+def demo(out: Path, runs: dict | None = None, domain_id: int | None = None,
+         stream=sys.stderr, config: str = 'mock.yaml', clock: str = 'lockstep',
+         layout: str = 'single', pin: bool = True, realtime_priority: int = 0) -> dict:
+    """Run the loop, each experiment of ``runs`` and its analysis; return their results.
+
+    Parameters
+    ----------
+    out : Path
+        Output directory: ``out/NAME/bag`` and ``out/NAME/analysis`` for each run, the
+        loop's logs in ``out/loop_log``.
+    runs : dict, optional
+        ``{name: experiment parameters}`` run one after the other on the same loop
+        (default the main job, :func:`experiment_runs`).
+    domain_id : int, optional
+        ``ROS_DOMAIN_ID`` (default: the environment's, else 77).
+    stream : file
+        Where the progress and the summary go.
+    config : str
+        The loop's parameters file (default the built-in ``mock.yaml``; e.g.
+        ``config/lwr_joint5_flexible.yaml`` for the flexible joint).
+    clock, layout : str
+        The driver's clock; the bring-up's layout (:data:`LAYOUTS`).
+    pin : bool
+        In the robot layout with a ``realtime_priority``, the loop and the experiment on
+        separate cores (:func:`robot_cores`).
+    realtime_priority : int
+        ``SCHED_FIFO`` priority of the loop processes (0: off).
+
+    Returns
+    -------
+    dict
+        ``{name: results}`` (each ``results.json``, with the run's ``exit_code``).
+    """
+    runs = experiment_runs() if runs is None else runs
     out = Path(out)
-    bag = out / 'bag'
-    analysis = out / 'analysis'
-    for previous in (bag, analysis):
-        if previous.exists():
-            print(f'demo: replacing the previous {previous}', file=stream)
-            shutil.rmtree(previous)
-    out.mkdir(parents=True, exist_ok=True)
     if domain_id is None:
         domain_id = int(os.environ.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN))
     environment = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
                    'ROS_LOG_DIR': str(out / 'ros_log')}
-    if full and adaptive:
-        raise ValueError('choose --full or --adaptive, not both')
     if clock not in CLOCKS or layout not in LAYOUTS:
         raise ValueError(f'clock must be one of {CLOCKS} and layout one of {LAYOUTS}')
     loop, experiment_cores = _loop_overrides(clock, layout, pin, realtime_priority)
-    overrides = {**(ADAPTIVE if adaptive else FULL if full else REDUCED), **MOCK_PARKING,
-                 **overrides}
-    what = ('adaptive search' if adaptive else
-            f'dampings {overrides["damping_list"][0]:g}..{overrides["damping_list"][-1]:g} '
-            'Nms/rad')
-    print(f'demo: mock LWR joint 5 ({clock}, layout {layout}), {what}, added delays '
-          f'{overrides["added_delays_ticks"]} ticks; bag {bag}', file=stream)
+    for name in runs:
+        if (out / name).exists():
+            print(f'demo: replacing the previous {out / name}', file=stream)
+            shutil.rmtree(out / name)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f'demo: mock LWR joint 5 ({clock}, layout {layout}); '
+          + '; '.join(f'{name}: {_what(parameters)}' for name, parameters in runs.items()),
+          file=stream)
     started = time.monotonic()
-    show = progress_writer(stream)
-
+    all_results = {}
     with Loop(loop_parameters(config, loop), layout=layout,
               env={**environment, 'ROS_DOMAIN_ID': str(domain_id)},
-              log_dir=out / 'loop_log') as loop:
-        counts = run_experiment(overrides, bag, domain_id, show, environment, experiment_cores)
-        ended = loop.poll()
+              log_dir=out / 'loop_log') as running:
+        for number, (name, parameters) in enumerate(runs.items(), 1):
+            print(f'demo: run {number} of {len(runs)}, {name}, recording to {out / name / "bag"}',
+                  file=stream)
+            all_results[name] = _one_run(name, {**MOCK_PARKING, **parameters}, out / name,
+                                         domain_id, stream, environment, experiment_cores,
+                                         running)
+    _summary(all_results, out, time.monotonic() - started, stream)
+    return all_results
+
+
+def _what(parameters: dict) -> str:
+    """Say in a few words what an experiment run does."""
+    delays = parameters['added_delays_ticks']
+    if parameters.get('mode') == 'adaptive':
+        return f'adaptive search at added delays {delays}'
+    dampings = parameters['damping_list']
+    return (f'protocol, dampings {dampings[0]:g}..{dampings[-1]:g} Nms/rad '
+            f'({len(dampings)}) at added delays {delays}')
+
+
+def _one_run(name: str, parameters: dict, out: Path, domain_id: int, stream, environment,
+             cores, running: Loop) -> dict:
+    """Run one experiment into ``out/bag`` and analyze it into ``out/analysis``."""
+    from haptic_settle.analysis import analyze_bag
+
+    started = time.monotonic()
+    counts = run_experiment(parameters, out / 'bag', domain_id, progress_writer(stream),
+                            environment, cores)
+    ended = running.poll()
     exit_code, stopped = counts.pop('exit_code'), counts.pop('stopped')
     if _is_terminal(stream):
         stream.write('\n')
     if ended:
-        raise OSError(f'the loop ended early (exit codes {ended}); see {out / "loop_log"}')
-    print(f'demo: {sum(counts.values())} trials ('
+        raise OSError(f'the loop ended early (exit codes {ended}); see '
+                      f'{out.parent / "loop_log"}')
+    print(f'demo: {name}: {sum(counts.values())} trials ('
           + ', '.join(f'{n} {v}' for v, n in counts.items() if n)
           + f') in {time.monotonic() - started:.0f} s; analyzing', file=stream)
-    results = analyze_bag(bag, analysis)
-    _summary(results, analysis, stream)
+    results = analyze_bag(out / 'bag', out / 'analysis')
     if exit_code:
         why = stopped or 'some trials ended in a safety stop'
-        print(f'demo: the experiment did not run cleanly (exit code {exit_code}): {why}',
-              file=stream)
+        print(f'demo: {name}: the experiment did not run cleanly (exit code {exit_code}): '
+              f'{why}', file=stream)
     results['exit_code'] = exit_code
     return results
+
+
+def exit_code(all_results: dict) -> int:
+    """Return the demo's exit code: the first run's that is not 0 (0: all ran cleanly)."""
+    return next((r['exit_code'] for r in all_results.values() if r['exit_code']), 0)
 
 
 def _loop_overrides(clock: str, layout: str, pin: bool, realtime_priority: int
@@ -238,17 +308,40 @@ def _loop_overrides(clock: str, layout: str, pin: bool, realtime_priority: int
     return loop, experiment_cores
 
 
-def _summary(results: dict, analysis: Path, stream) -> None:
-    """Print the adaptive reports and where the figures, report and numbers are."""
-    for report in results.get('adaptive', []):
-        predicted, measured = report.get('predicted') or {}, report.get('measured') or {}
-        print(f'demo: adaptive, d = {predicted.get("total_delay_ticks")}: measured C* = '
-              f'{measured.get("Cstar")} (theory {predicted.get("Cstar")}) in '
-              f'{report["trials"]} trials', file=stream)
-    for name, path in sorted(results.get('figures', {}).items()):
-        print(f'demo: figure {name}: {path}', file=stream)
-    print(f'demo: report {analysis / "report.md"}, numbers {analysis / "results.json"}',
-          file=stream)
+def _summary(all_results: dict, out: Path, elapsed_s: float, stream) -> None:
+    """Print the one-screen summary: each delay of each run against the theory, the files."""
+    lines = [f'demo: done in {elapsed_s:.0f} s; experiment against theory (C* in samples):']
+    for name, results in all_results.items():
+        for delay in results.get('delays', []):
+            lines.append(
+                f'  {name}, d = {delay["total_delay_ticks"]}: {delay["trials"]} trials, '
+                f'{delay["stable_trials"]} stable, {delay["matching_trials"]} with the '
+                f'theory\'s C*; best C* = {_number(delay["Cstar_opt"])} at K = '
+                f'{_number(delay["K_opt"])}, B = {_number(delay["B_opt"])} (theory: '
+                f'{_number(delay["theory_grid_Cstar_opt"])} over these gains, '
+                f'{_number(delay["theory_Cstar_opt"])} over all)')
+        reports = results.get('adaptive', [])
+        if reports:
+            lines.append(f'  {name} (Fig. 10): d, measured C*_opt, theory C*_opt, trials: '
+                         + '; '.join(_adaptive_cell(report) for report in reports))
+    for name, results in all_results.items():
+        analysis = out / name / 'analysis'
+        figures = ', '.join(Path(path).name for _, path in
+                            sorted(results.get('figures', {}).items()))
+        lines.append(f'  {name}: {analysis / "report.md"}, results.json, {figures}')
+    print('\n'.join(lines), file=stream)
+
+
+def _adaptive_cell(report: dict) -> str:
+    """Format one adaptive report as ``d: measured / theory (trials)``."""
+    predicted, measured = report.get('predicted') or {}, report.get('measured') or {}
+    return (f'{predicted.get("total_delay_ticks")}: {_number(measured.get("Cstar"))} / '
+            f'{_number(predicted.get("Cstar"))} ({report["trials"]})')
+
+
+def _number(value) -> str:
+    """Format a figure of the summary: ``-`` for none, else without trailing zeros."""
+    return '-' if value is None else f'{value:g}'
 
 
 def _numbers(text: str, kind=float) -> list:
@@ -266,10 +359,10 @@ def _run(args) -> int:
         overrides['added_delays_ticks'] = _numbers(args.delays, int)
     if args.K_step:
         overrides['K_coarse_step'] = float(args.K_step)
-    results = demo(Path(args.out), args.full, args.domain_id, adaptive=args.adaptive,
-                   config=args.config, clock=args.clock, layout=args.layout,
-                   pin=not args.no_pin, realtime_priority=args.realtime_priority, **overrides)
-    return results['exit_code']
+    runs = experiment_runs(args.full, args.adaptive, **overrides)
+    return exit_code(demo(Path(args.out), runs, args.domain_id, config=args.config,
+                          clock=args.clock, layout=args.layout, pin=not args.no_pin,
+                          realtime_priority=args.realtime_priority))
 
 
 def register(subparsers) -> None:

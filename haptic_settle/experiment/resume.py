@@ -1,6 +1,6 @@
 """Opening the experiment's bag: a new one, or an old one to continue (free of rclpy).
 
-:func:`open_bag` starts a new bag with its ``config`` record, or, to resume, replays
+:func:`open_bag` starts a new bag (its ``config`` record to write), or, to resume, replays
 the finished trials of an existing bag into the runner (and, for a schedule that learns
 from measurements, the offline analysis' measurement of each), so the run goes on after
 the last finished trial without repeating one.
@@ -29,7 +29,8 @@ class OpenedBag:
     """Stamp (ns) of the end of the last finished trial; messages up to it are not
     recorded again (-1: a new bag, or no trial recorded)."""
     config: dict | None = None
-    """The ``config`` record written to a new bag (None: a resumed bag)."""
+    """The ``config`` record to write (None: the resumed bag has one); the session logs it
+    at the stamp of the first recorded state (docs/CONTRACT.md, Bag layout)."""
 
 
 def open_bag(path: Path, resume: bool, runner: Runner, node: str,
@@ -67,14 +68,16 @@ def open_bag(path: Path, resume: bool, runner: Runner, node: str,
         replayed = runner.resume(trials, measurements(path, joint) if runner.schedule.measures
                                  else [])
         after_ns = max((t['end_ns'] or 0) for t in trials) if trials else -1
-        return OpenedBag(bag, replayed, after_ns)
-    bag = BagWriter(path)
-    record = {'event': 'config', 'node': node,
-              'started': time.strftime('%Y-%m-%dT%H:%M:%S%z'), 'topics': dict(topics or {}),
-              **config}
-    bag.write_json('/trials', 0, record)
-    bag.checkpoint()
-    return OpenedBag(bag, None, -1, record)
+        # A bag killed before its first state has no config record yet: this run writes it.
+        return OpenedBag(bag, replayed, after_ns,
+                         None if recorded else _config_record(node, config, topics))
+    return OpenedBag(BagWriter(path), None, -1, _config_record(node, config, topics))
+
+
+def _config_record(node: str, config: Mapping, topics: Mapping[str, str] | None) -> dict:
+    """Return the bag's ``config`` event: node, start, topics and parameters."""
+    return {'event': 'config', 'node': node, 'started': time.strftime('%Y-%m-%dT%H:%M:%S%z'),
+            'topics': dict(topics or {}), **config}
 
 
 def measurements(path: Path, joint: str | None = None) -> list[TrialMeasurement]:

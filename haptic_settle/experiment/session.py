@@ -71,6 +71,11 @@ class Session:
         self._info, self._warning, self._clock = info, warning, clock
         self._started_at = 0.0
         self._said_waiting = False
+        self._unstamped: list[Callable[[int], None]] | None = []
+        """Writes waiting for the first recorded state's stamp, their log time (None: done)."""
+        if opened.config is not None:
+            self._unstamped.append(lambda log_ns: self.bag.write_json('/trials', log_ns,
+                                                                      opened.config))
 
     def ready(self, command_publishers: int = 0) -> bool:
         """Tell whether the run may start (the loop clock is past the end of the bag).
@@ -112,6 +117,8 @@ class Session:
                     f'the loop clock ({stamp_ns / 1e9:.3f} s) is behind the end of the bag '
                     f'({self.after_ns / 1e9:.3f} s): waiting until it passes it')
             return []
+        if self._unstamped is not None:
+            self._write_unstamped(stamp_ns)
         self.bag.write('/joint_states', stamp_ns, raw)
         if not self.started:
             return []
@@ -135,7 +142,10 @@ class Session:
 
     def driver_status(self, raw: bytes, text: str) -> list:
         """Take a driver status: ``raw`` CDR and its JSON ``text``; a brake goes to the runner."""
-        self.bag.write('/driver_status', max(self.last_stamp, 0), raw)
+        if self._unstamped is None:
+            self.bag.write('/driver_status', self.last_stamp, raw)
+        else:
+            self._unstamped.append(lambda log_ns: self.bag.write('/driver_status', log_ns, raw))
         try:
             status = json.loads(text)
         except ValueError:
@@ -211,8 +221,21 @@ class Session:
             return STOPPED_EARLY
         return SAFETY_STOPS if self.safety_stops else DONE
 
+    def _write_unstamped(self, log_ns: int) -> None:
+        """Write the config record and early driver statuses at ``log_ns`` (then at once).
+
+        Logged at the first recorded state's stamp, the bag's start time (``metadata.yaml``,
+        the MCAP statistics) is its first state's, not 0 of a clock that started earlier.
+        """
+        for write in self._unstamped:
+            write(log_ns)
+        self._unstamped = None
+        self.bag.checkpoint()
+
     def close(self) -> None:
         """Close the bag (also after an interruption; once)."""
         if not self.closed:
             self.closed = True
+            if self._unstamped is not None:    # no state recorded: nothing to time them by
+                self._write_unstamped(0)
             self.bag.close()
