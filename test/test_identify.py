@@ -69,7 +69,7 @@ def test_no_settled_trial_identifies_nothing(tmp_path):
 def test_analyze_reports_and_draws_the_identified_plant(tmp_path):
     write_bag(tmp_path / 'bag', MockPlant(model=FLEXIBLE),
               Protocol(dampings=(5.0,), added_delays_ticks=(0,), max_ticks=1500))
-    results = pipeline.analyze_bag(tmp_path / 'bag', tmp_path / 'out')
+    results = pipeline.analyze_bag(tmp_path / 'bag', tmp_path / 'out', identify_plant=True)
     found = results['identification']
     assert found['chosen'] == 'flexible'
     theory = found['predictions']['theory'][0]

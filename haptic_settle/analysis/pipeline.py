@@ -74,7 +74,7 @@ class _Progress:
 def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
                 threshold: float | None = None, *, figures: bool = True,
                 topics: dict[str, str] | None = None, namespace: str | None = None,
-                joint: str | None = None,
+                joint: str | None = None, identify_plant: bool = False,
                 progress: Callable[[str], None] | None = None) -> dict:
     """Analyze an experiment bag; return the results (the content of ``results.json``).
 
@@ -93,6 +93,10 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
         The topic names (``{'joint_states': '/lwr/joint_states', ...}``), their
         namespace (``'/lwr'``), the joint; default: what the bag's ``config`` record
         names, else the only candidate (:func:`~haptic_settle.analysis.selection.select`).
+    identify_plant : bool
+        Also fit the rigid and the flexible model to the responses
+        (:mod:`~haptic_settle.analysis.identify`, ``results['identification']``; seconds
+        to tens of seconds per bag).
     progress : callable, optional
         Receives a progress line (messages read, trials, time left) every 2 s.
 
@@ -132,7 +136,8 @@ def analyze_bag(path: str | Path, out_dir: str | Path | None = None,
     plant = estimate_plant(read.measurements, period)
     comparisons = compare_delays(read.measurements, plant, threshold)
     results = _results(path, read, problems, threshold, plant, comparisons)
-    results['identification'] = jsonable(_identification(read, plant, comparisons, threshold))
+    results['identification'] = (jsonable(_identification(read, plant, comparisons, threshold))
+                                 if identify_plant else None)
     if out_dir is not None:
         from haptic_settle.analysis.report import write_outputs  # matplotlib only when drawing
         write_outputs(results, plant, comparisons, threshold, Path(out_dir), figures=figures)

@@ -68,6 +68,9 @@ def register(subparsers) -> None:
     parser.add_argument('--topics', metavar='KEY=TOPIC,...', type=_topics,
                         help='topic names, e.g. joint_states=/lwr/joint_states,'
                              'trials=/lwr/trials (override --namespace)')
+    parser.add_argument('--identify', action='store_true',
+                        help='also fit the rigid and the flexible plant model to the responses '
+                             '(report section "Identified plant"; seconds to a minute)')
     parser.add_argument('--json', action='store_true', help='print results.json to stdout')
     parser.set_defaults(func=run)
 
@@ -114,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
         print(f'haptic-settle analyze: {line}', file=sys.stderr, flush=True)
 
     results = analyze_bag(args.bag, args.out, args.threshold, topics=args.topics,
-                          namespace=args.namespace, joint=args.joint, progress=progress)
+                          namespace=args.namespace, joint=args.joint,
+                          identify_plant=args.identify, progress=progress)
     if results['problems']:
         print(f'haptic-settle analyze: warning: {args.bag}: ' + '; '.join(results['problems']),
               file=sys.stderr)

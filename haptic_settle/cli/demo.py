@@ -18,7 +18,7 @@
    and where the figures and reports are.
 
 Default, the main job (:data:`MAIN_JOB`, about two minutes): ``protocol``, the Sect. VI.A
-protocol (K steps of 200 Nm/rad refined by 20 %) for dampings 0..40 Nms/rad in steps of 5
+protocol (K steps of 400 Nm/rad refined by 20 %) for dampings 0..40 Nms/rad in steps of 5
 at d = 2 (Figs. 8 and 9), then ``adaptive``, the theory-guided search
 (:mod:`haptic_settle.experiment.adaptive`) at d = 2..8 (Fig. 10: the experimental
 optima on the theory's line).  ``--full``: the paper's whole protocol, dampings 0..40 at
@@ -52,16 +52,21 @@ ADAPTIVE = {'mode': 'adaptive', 'added_delays_ticks': list(range(7))}
 """``--adaptive``: the theory-guided search at added delays 0..6 (d = 2..8 on the mock)."""
 CUSTOM = {'added_delays_ticks': [0, 2], 'damping_list': [15.0, 25.0, 35.0]}
 """What ``--dampings``, ``--delays`` and ``--K-step`` change (the others stay these)."""
-MAIN_JOB = (('protocol', {'added_delays_ticks': [0],
+MAIN_JOB = (('protocol', {'added_delays_ticks': [0], 'K_coarse_step': 400.0,
                           'damping_list': [float(b) for b in range(0, 41, 5)]}),
             ('adaptive', ADAPTIVE))
-"""The main job: the protocol at d = 2 (Figs. 8 and 9; dampings 0..40 in steps of 5), then
-the adaptive search at d = 2..8 (the experimental optima on the theory's line, Fig. 10)."""
+"""The main job: the protocol at d = 2 (Figs. 8 and 9; dampings 0..40 in steps of 5, K in
+steps of 400 refined by 80), then the adaptive search at d = 2..8 (the experimental optima
+on the theory's line, Fig. 10)."""
 #: Parking gains of the mock (config/mock.yaml's experiment section): critically damped
 #: (B = 2 sqrt(K I)), stable up to d = 10.  The default fastest-decay gains are deadbeat:
 #: parking 0.1 rad or more away (setpoint -tau0/K at small K) saturates the wall's 100 Nm
 #: and trips the mock's 10 rad/s velocity limit, again after every brake reset.
 MOCK_PARKING = {'park_stiffness': 300.0, 'park_damping': 15.0}
+LOCKSTEP_REST_TIMEOUT_TICKS = 200_000
+"""``rest_timeout_ticks`` on the lockstep mock: its loop runs ahead of the experiment (4 to
+5 kHz here), so the 20000 ticks of a real 1 kHz joint's 20 s pass in a few seconds of a
+recorder behind on a loaded machine (measured: a spurious "did not come to rest")."""
 DEFAULT_DOMAIN = 77
 LOG_PROGRESS_S = 5.0
 """Progress goes to a log (not a terminal) as one line this often, s."""
@@ -246,9 +251,12 @@ def demo(out: Path, runs: dict | None = None, domain_id: int | None = None,
         for number, (name, parameters) in enumerate(runs.items(), 1):
             print(f'demo: run {number} of {len(runs)}, {name}, recording to {out / name / "bag"}',
                   file=stream)
-            all_results[name] = _one_run(name, {**MOCK_PARKING, **parameters}, out / name,
-                                         domain_id, stream, environment, experiment_cores,
-                                         running)
+            timeout = {'rest_timeout_ticks': LOCKSTEP_REST_TIMEOUT_TICKS} if \
+                clock == 'lockstep' else {}
+            all_results[name] = _one_run(name, {**MOCK_PARKING, **timeout, **parameters},
+                                         out / name, domain_id, stream, environment,
+                                         experiment_cores, running,
+                                         identify_plant=config != 'mock.yaml')
     _summary(all_results, out, time.monotonic() - started, stream)
     return all_results
 
@@ -264,8 +272,11 @@ def _what(parameters: dict) -> str:
 
 
 def _one_run(name: str, parameters: dict, out: Path, domain_id: int, stream, environment,
-             cores, running: Loop) -> dict:
-    """Run one experiment into ``out/bag`` and analyze it into ``out/analysis``."""
+             cores, running: Loop, identify_plant: bool) -> dict:
+    """Run one experiment into ``out/bag`` and analyze it into ``out/analysis``.
+
+    ``identify_plant``: fit the plant models too (another ``config`` than the rigid mock's).
+    """
     from haptic_settle.analysis import analyze_bag
 
     started = time.monotonic()
@@ -281,7 +292,7 @@ def _one_run(name: str, parameters: dict, out: Path, domain_id: int, stream, env
     print(f'demo: {name}: {sum(counts.values())} trials ('
           + ', '.join(f'{n} {v}' for v, n in counts.items() if n)
           + f') in {time.monotonic() - started:.0f} s; analyzing', file=stream)
-    results = analyze_bag(out / 'bag', out / 'analysis')
+    results = analyze_bag(out / 'bag', out / 'analysis', identify_plant=identify_plant)
     if exit_code:
         why = stopped or 'some trials ended in a safety stop'
         print(f'demo: {name}: the experiment did not run cleanly (exit code {exit_code}): '
