@@ -29,7 +29,7 @@ class Workspace:
     """A built colcon workspace: its root, install prefix and the sourced environment."""
 
     def __init__(self, root, listing, env):
-        """Record the paths and the environment ``install/setup.sh`` produces."""
+        """Record the paths and the environment ``install/setup.bash`` produces."""
         self.root = root
         self.listing = listing
         self.env = env
@@ -58,9 +58,9 @@ def workspace(tmp_path_factory):
     env['COLCON_HOME'] = str(root / '.colcon')  # no user defaults
     listing = colcon(root, 'list', '--base-paths', 'src', env=env)
     colcon(root, 'build', '--base-paths', 'src', env=env)
-    # Source the setup script like a user does (install/setup.bash runs the same hooks).
-    sourced = subprocess.run(['sh', '-c', '. install/setup.sh && env -0'], cwd=root, env=env,
-                             capture_output=True, check=True, timeout=60)
+    # Source the setup script as the README says (colcon-bash writes install/setup.bash).
+    sourced = subprocess.run(['bash', '-c', 'source install/setup.bash && env -0'], cwd=root,
+                             env=env, capture_output=True, check=True, timeout=60)
     sourced_env = dict(item.split('=', 1) for item in
                        sourced.stdout.decode().split('\0') if '=' in item)
     return Workspace(root, listing, sourced_env)
