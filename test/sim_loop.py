@@ -52,14 +52,18 @@ class SimLoop:
     tick before instead of applying the command due: a late tick), ``ignore_setpoints``
     (this many setpoint changes the wall ignores: the joint parks away from the setpoint,
     so the response's step is degenerate), ``brakes`` (tick -> why: the driver brakes
-    then, e.g. on a command timeout).
+    then, e.g. on a command timeout), ``setpoint_lag`` (the wall applies a setpoint this
+    many ticks after confirming it: a runner behind the loop), ``stamped_commands`` False
+    (no commands: the runner takes the torque the states report, as on ros2_control).
     """
 
     def __init__(self, runner, damping=0.0, intrinsic=2, stiffness_limit=1e5,
                  position_limit=1.0, command_lag=0, inertia=INERTIA, session=None,
                  start_tick=0, drop_states=(), hold_commands=(), ignore_setpoints=0,
-                 brakes=None):
+                 brakes=None, setpoint_lag=0, stamped_commands=True):
         self.runner = runner
+        self.setpoint_lag, self.stamped_commands = setpoint_lag, stamped_commands
+        self.setpoints = deque()             # (tick, setpoint) the wall applies late
         self.drop_states, self.hold_commands = set(drop_states), set(hold_commands)
         self.ignore_setpoints = ignore_setpoints
         self.brakes = dict(brakes or {})
@@ -91,6 +95,9 @@ class SimLoop:
                         if self.ignore_setpoints and 'setpoint' in values:
                             self.ignore_setpoints -= 1
                             del values['setpoint']
+                        if self.setpoint_lag and 'setpoint' in values:
+                            self.setpoints.append((self.tick + self.setpoint_lag,
+                                                   values.pop('setpoint')))
                         self.wall.update(**values)
                     elif action.node == DELAY:
                         self.line.resize(action.values['delay_ticks'])
@@ -133,6 +140,8 @@ class SimLoop:
             if self.tick not in self.drop_states:
                 self.state((stamp, self.joint.measured_position(), self.joint.velocity, torque))
             delayed_stamp, delayed_position = self.line.push((stamp, self.joint.position))
+            while self.setpoints and self.setpoints[0][0] <= self.tick:
+                self.wall.update(setpoint=self.setpoints.popleft()[1])
             command = self.wall.torque(delayed_position)
             self.lagging.append((delayed_stamp, command))
             while len(self.lagging) > self.command_lag:
@@ -146,11 +155,15 @@ class SimLoop:
         """Hand a joint state to the runner: stamp ns, position, velocity, effort."""
         if self.session is None:
             self.execute(self.runner.on_state(*fields))
+            if not self.stamped_commands:
+                self.execute(self.runner.on_applied(fields[0], fields[3]))
         else:
             self.execute(self.session.state(joint_state_cdr(*fields), fields))
 
     def command(self, stamp_ns, effort):
         """Hand a wall command to the runner: stamp ns, torque Nm."""
+        if not self.stamped_commands:
+            return                           # the runner reads the torque from the states
         if self.session is None:
             self.execute(self.runner.on_command(stamp_ns, effort))
         else:

@@ -100,14 +100,39 @@ def test_a_late_tick_makes_the_attempt_disturbed_then_the_repeat_is_judged():
     assert_same_outcomes(results, clean)
 
 
-def test_a_degenerate_step_is_never_judged_the_trial_is_run_again():
+def test_a_wall_that_ignored_the_setpoint_is_seen_before_the_step_the_trial_is_run_again():
     # Soft parking gains (tau0/K_park > 2 tau0/K): a joint parked at 0 instead of at the
-    # setpoint passes for at rest at the setpoint, and its step from 0 is ~0.
+    # setpoint looks at rest at the setpoint, and its step from 0 would be ~0; the wall's
+    # commands (at setpoint 0) are not its law at the trial's setpoint.
     clean, _ = clean_run()
     results = SimLoop(make_runner(park=(300.0, 15.0)), ignore_setpoints=1).run()
     first = results[0]
+    assert first.repeated and first.verdict == Verdict.SAFETY_STOP and first.Cstar is None
+    assert first.onset_ns is None                          # no step was taken
+    assert "the wall's commands do not follow its law" in first.reason
+    assert_same_outcomes(results, clean)
+
+
+def test_a_degenerate_step_is_never_judged_the_trial_is_run_again():
+    # Without stamped commands (the torque read from the states, as on ros2_control) the
+    # law cannot be checked: the step from 0 is caught as degenerate.
+    clean, _ = clean_run()
+    results = SimLoop(make_runner(park=(300.0, 15.0)), ignore_setpoints=1,
+                      stamped_commands=False).run()
+    first = results[0]
     assert first.repeated and first.verdict == Verdict.REFUSED and first.Cstar is None
     assert first.reason.startswith('degenerate response: its step')
+    assert_same_outcomes(results, clean)
+
+
+def test_a_runner_behind_the_loop_waits_for_the_parking_law_before_the_step():
+    # The runner gets a setpoint confirmed while the states it reads are 300 ticks older
+    # than the change (its queues behind a fast loop): the rest it sees first is at the
+    # last trial's setpoint, answered by the old law's commands; the soft parking gains of
+    # the demo's mock let that rest pass for one at the new setpoint.
+    clean, _ = clean_run()
+    results = SimLoop(make_runner(park=(300.0, 15.0)), setpoint_lag=300).run()
+    assert [r.verdict for r in results] == [r.verdict for r in clean]
     assert_same_outcomes(results, clean)
 
 

@@ -60,6 +60,13 @@ MEASUREMENT_TIMEOUT_TICKS = 2000
 #: up to the trial's end (the missing ones then count as missing); as many as the
 #: recording queues hold (the commands may lag the states that much).
 CHECK_TIMEOUT_TICKS = 100000
+#: While parked, a stamped wall command further than this share of ``tau0`` from the wall's
+#: law at the parking gains and the trial's setpoint (``-K_p (theta_s - theta_set) - B_p
+#: (theta_s - theta_{s-1}) / T``, the law of Sect. II for the state ``s`` it answers)
+#: shows the wall not yet on the trial's parking parameters: no rest before it counts.
+LAW_TOLERANCE_SHARE = 1e-6
+#: The states of a parking kept for that comparison (the commands may lag them this much).
+LAW_HISTORY = 100000
 #: A response whose step ``|theta_{n0} - final|`` is below this share of ``tau0/K`` is
 #: degenerate (the joint was not at the setpoint, or the onset is not the step's).
 DEGENERATE_STEP_SHARE = 0.5
@@ -193,6 +200,14 @@ class _Trial:
     attempt: int = 0
     judged: tuple = ()
     """(verdict, reason, cost) of the response, while its record is checked."""
+    parked: dict = field(default_factory=dict)
+    """Stamp (ns) -> position of the states while parked, for :meth:`Runner._check_law`."""
+    law_ok_ns: int = -1
+    """Stamp of the latest command of the parking that follows the wall's law (-1: none)."""
+    law_broken_ns: int = -1
+    """Stamp of the latest command of the parking that does not (-1: none)."""
+    law_blocked: bool = False
+    """Whether the joint's latest rest was refused for commands off the wall's law."""
 
 
 class Runner:
@@ -247,6 +262,8 @@ class Runner:
         self._latest = (0, math.nan)
         self._history = (settings.trial_ticks + settings.onset_timeout_ticks
                          + CHECK_TIMEOUT_TICKS + 4 * EXTRA_LAG_TICKS)
+        self._stamped_commands = False
+        """Whether the loop's commands are the wall's, stamped (else: applied torques)."""
         self._states: deque = deque(maxlen=self._history)
         self._commands: deque = deque(maxlen=self._history)
         self._last_command_ns = -1
@@ -371,13 +388,21 @@ class Runner:
                                 f'while parking at {trial.setpoint:g} rad: {why}')
         return self._begin_next()
 
-    def on_command(self, stamp_ns: int, effort: float) -> list:
-        """Take one wall command; the first carrying the excitation fixes the onset."""
+    def on_command(self, stamp_ns: int, effort: float, stamped: bool = True) -> list:
+        """Take one wall command; the first carrying the excitation fixes the onset.
+
+        ``stamped``: a command of the wall (not the torque a state says was applied,
+        :meth:`on_applied`); while parked it is checked against the wall's law.
+        """
         if self._cutter is not None:
             self._cutter.command(stamp_ns, effort)
         self._commands.append((stamp_ns, effort))
         self._last_command_ns = max(self._last_command_ns, stamp_ns)
         trial = self.trial
+        if stamped:
+            self._stamped_commands = True
+            if trial is not None and trial.phase is Phase.REST:
+                self._check_law(trial, stamp_ns, effort)
         if trial is not None and trial.phase is Phase.CHECK:
             return self._try_check(trial)
         if trial is None or trial.phase is not Phase.STEP or trial.onset_ns is not None:
@@ -407,7 +432,26 @@ class Runner:
         if trial is None or not math.isfinite(effort):
             return []
         delay = self.total_delay(trial.spec.added_delay_ticks)
-        return self.on_command(stamp_ns - delay * self._period_ns, effort)
+        return self.on_command(stamp_ns - delay * self._period_ns, effort, stamped=False)
+
+    def _check_law(self, trial: _Trial, stamp_ns: int, effort: float) -> None:
+        """Compare a command of the parking with the wall's law (see :data:`LAW_TOLERANCE_SHARE`).
+
+        A runner behind the loop may see the joint at rest where the wall held it before it
+        took the trial's parking parameters (at the last trial's setpoint): those states
+        answer commands of the old law, and a step from there is not the theory's.
+        """
+        position = trial.parked.get(stamp_ns)
+        previous = trial.parked.get(stamp_ns - self._period_ns)
+        if position is None or previous is None:
+            return
+        stiffness, damping = self._park
+        law = (-stiffness * (position - trial.setpoint)
+               - damping * (position - previous) / self.settings.period)
+        if abs(effort - law) > LAW_TOLERANCE_SHARE * self.settings.tau0:
+            trial.law_broken_ns = max(trial.law_broken_ns, stamp_ns)
+        else:
+            trial.law_ok_ns = max(trial.law_ok_ns, stamp_ns)
 
     def on_state(self, stamp_ns: int, position: float, velocity: float,
                  effort: float = math.nan) -> list:
@@ -471,8 +515,15 @@ class Runner:
         """
         settings = self.settings
         trial.waited += 1
+        if trial.waited > settings.rest_timeout_ticks and trial.law_blocked:
+            return self._finish(Verdict.SAFETY_STOP, "at rest, but the wall's commands do not "
+                                'follow its law at the parking gains and the setpoint (a '
+                                'parameter change not applied?)', fault=True)
         if trial.waited > settings.rest_timeout_ticks:
             return self._finish(Verdict.SAFETY_STOP, 'the joint did not come to rest')
+        trial.parked[stamp_ns] = position
+        if len(trial.parked) > LAW_HISTORY:
+            del trial.parked[next(iter(trial.parked))]
         resend = [Excite(0.0)] if trial.waited % _RESEND_TICKS == 0 else []
         delay = self.total_delay(trial.spec.added_delay_ticks)
         needed = max(settings.rest_ticks, delay + 2 + EXTRA_LAG_TICKS)
@@ -493,6 +544,13 @@ class Runner:
             # still on (the message removing it was lost); send it again, wait.
             rest.clear()
             return [Excite(0.0)]
+        first_ns = stamp_ns - (needed - 1) * self._period_ns
+        # The wall takes new parameters once, between two states it answers: a command on
+        # the law after the last one off it shows every later state under the law.
+        trial.law_blocked = self._stamped_commands and not (
+            trial.law_ok_ns > trial.law_broken_ns and first_ns > trial.law_broken_ns)
+        if trial.law_blocked:
+            return resend  # the rest's commands are not (yet) the parking law's: wait
         return self._advance(trial, Event.AT_REST)
 
     def _record(self, stamp_ns: int, position: float) -> list:
