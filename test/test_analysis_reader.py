@@ -7,6 +7,15 @@ and the wall law, the stamps, topics and trial events of docs/CONTRACT.md).
 import os
 import shutil
 
+from damaged_bags import (
+    BAD_DEFINITIONS,
+    copy_with_bad_definition,
+    cut_last_chunk,
+    EXTRA_COUNT,
+    EXTRA_TOPIC,
+    EXTRA_TYPE,
+    split_bag,
+)
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import BagError, stream_bag
@@ -177,3 +186,54 @@ def _drop_trials_topic(path):
         t for t in info['topics_with_message_count'] if t['topic_metadata']['name'] != '/trials']
     with (path / 'metadata.yaml').open('w') as stream:
         yaml.dump(metadata, stream)
+
+
+def test_split_bag_reads_both_files_in_log_time_order(bags):
+    expected_report, expected = read_trials(bags[0] / 'experiment')
+    bag = bags[0] / 'split'
+    _, chunk_ends = split_bag(bags[0] / 'experiment', bag)
+    report, trials = read_trials(bag)
+    assert report.problems == []
+    assert report.messages == chunk_ends[0][-1] + chunk_ends[1][-1] == expected_report.messages
+    assert_same_trials(trials, expected)   # the trial cut by the split is whole again
+
+
+@pytest.mark.parametrize('metadata', [True, False], ids=['metadata', 'killed_before_metadata'])
+def test_split_bag_with_a_truncated_second_file_keeps_its_complete_chunks(bags, metadata):
+    _, expected = read_trials(bags[0] / 'experiment')
+    bag = bags[0] / f'split_cut_{metadata}'
+    second, chunk_ends = split_bag(bags[0] / 'experiment', bag, metadata)
+    length = cut_last_chunk(second)
+    report, trials = read_trials(bag)
+    # Every message of the first file and of the complete chunks of the second one.
+    assert report.messages == chunk_ends[0][-1] + chunk_ends[1][-2]
+    truncated = [p for p in report.problems if 'truncated' in p]
+    assert len(truncated) == 1
+    assert second.name in truncated[0] and 'partial last chunk' in truncated[0]
+    assert f'{length // 2 + 9} of its {length + 9} bytes' in truncated[0]
+    assert len(trials) == len(expected) - 1   # the last trial was in the lost chunk
+    assert_same_trials(trials, expected[:-1])
+
+
+@pytest.mark.parametrize('bad', sorted(BAD_DEFINITIONS))
+def test_a_bad_definition_of_a_topic_not_needed_is_counted_and_listed(bags, tmp_path, bad):
+    _, expected = read_trials(bags[0] / 'experiment')
+    bag = tmp_path / bad
+    copy_with_bad_definition(bags[0] / 'experiment', bag, EXTRA_TYPE, BAD_DEFINITIONS[bad])
+    report, trials = read_trials(bag)
+    listed = [p for p in report.problems if EXTRA_TOPIC in p]
+    assert len(listed) == 1, report.problems
+    assert f'{EXTRA_COUNT} {EXTRA_TOPIC} messages ({EXTRA_TYPE}) cannot be decoded' in listed[0]
+    assert_same_trials(trials, expected)
+
+
+@pytest.mark.parametrize('bad', sorted(BAD_DEFINITIONS))
+def test_a_bad_joint_states_definition_is_one_clear_error(bags, tmp_path, bad):
+    bag = tmp_path / bad
+    copy_with_bad_definition(bags[0] / 'experiment', bag, 'sensor_msgs/msg/JointState',
+                             BAD_DEFINITIONS[bad])
+    with pytest.raises(BagError) as error:
+        read_trials(bag)
+    message = str(error.value)
+    assert '\n' not in message
+    assert '/joint_states' in message and 'sensor_msgs/msg/JointState' in message, message

@@ -21,14 +21,22 @@ A bag that cannot be opened at all, or lacks the topics needed, raises
 
 from __future__ import annotations
 
+from collections import Counter
 from contextlib import ExitStack
 from dataclasses import dataclass, field
+import heapq
 import math
 from pathlib import Path
 from typing import Protocol, TYPE_CHECKING
 
 from haptic_settle.bag.mcap import BagError, check_integrity, Integrity, jazzy_typestore, MAGIC
-from haptic_settle.bag.recovery import has_footer, scan_view
+from haptic_settle.bag.recovery import (
+    DefinedTypesReader,
+    has_footer,
+    lost_tail,
+    McapView,
+    scan_view,
+)
 from rosbags.highlevel import AnyReader, AnyReaderError
 from ruamel.yaml import YAML
 
@@ -100,71 +108,97 @@ def _listed_files(directory: Path) -> list[Path]:
         return []
 
 
-def _storage_files(directory: Path) -> list[Path]:
-    """Return the storage files of a bag directory, those ``metadata.yaml`` names first."""
-    found = sorted([*directory.glob('*.mcap'), *directory.glob('*.db3')])
-    listed = [file for file in _listed_files(directory) if file in found]
-    return listed + [file for file in found if file not in listed]
+def _bag_files(path: Path, report: StreamReport) -> list[Path]:
+    """Return the storage files to read: those ``metadata.yaml`` names, else the directory's.
+
+    Without a usable ``metadata.yaml`` (a recording that was not closed) every storage
+    file of the first one's kind is read (a split bag: ``*_0.mcap``, ``*_1.mcap``, ...).
+    """
+    if not path.is_dir():
+        return [path]
+    found = sorted([*path.glob('*.mcap'), *path.glob('*.db3')])
+    listed = [file for file in _listed_files(path) if file in found]
+    if listed and len(found) > len(listed):
+        report.problems.append(f'ignored {", ".join(f.name for f in found if f not in listed)}: '
+                               'not in metadata.yaml')
+    return listed or [file for file in found if file.suffix == found[0].suffix]
 
 
-def _any_reader(source: Path) -> AnyReader:
+def _any_reader(sources: list[Path]) -> AnyReader:
     """Open AnyReader; the Jazzy typestore (slow to build) only for bags without types."""
-    reader = AnyReader([source])
+    reader = AnyReader(sources)
     try:
         reader.open()
     except AnyReaderError as error:
         if 'no type definitions' not in str(error):
             raise
-        reader = AnyReader([source], default_typestore=jazzy_typestore())
+        reader = AnyReader(sources, default_typestore=jazzy_typestore())
         reader.open()
     return reader
 
 
-def _open_reader(path: Path, report: StreamReport, stack: ExitStack) -> tuple[AnyReader, bool]:
-    """Open AnyReader on the bag; return it and whether it reads a record scan (no index).
+def _source(storage: Path, report: StreamReport) -> Path:
+    """Return what to open of one storage file: the file, or a view of its complete records.
 
-    Tries, in order: the bag as it is; its storage file directly (when
-    ``metadata.yaml`` is missing or unusable); for MCAP, a scan of its complete records
-    (when the footer or the index is missing or damaged).
+    An MCAP file without its footer (truncated), or whose CRCs fail, is read through
+    :func:`~haptic_settle.bag.recovery.scan_view` (no index, corrupt chunks left out).
+    """
+    if storage.suffix != '.mcap':
+        return storage
+    integrity = _integrity(storage, report)
+    bad_chunks = integrity.bad_chunks if integrity else ()
+    if not has_footer(storage):
+        report.problems.append(f'{storage.name} is truncated (no MCAP footer): read its '
+                               f'complete records; {lost_tail(storage)}')
+        return scan_view(storage, bad_chunks)
+    if integrity is not None and (integrity.damaged or integrity.broken_at is not None):
+        return scan_view(storage, bad_chunks)
+    return storage
+
+
+def _open_reader(path: Path, report: StreamReport, stack: ExitStack) -> AnyReader:
+    """Open AnyReader on the storage files of the bag (log-time order over the files).
+
+    Tries, in order: the bag as it is; its storage files directly (when
+    ``metadata.yaml`` is missing or unusable); for MCAP, a scan of their complete
+    records (when the index is unusable).  A file whose footer is missing or whose CRCs
+    fail is read by a scan of its complete records (:func:`_source`), the others as
+    they are.
     """
     if not path.exists():
         raise BagError(f'{path}: no such bag (file or directory does not exist)')
-    files = _storage_files(path) if path.is_dir() else [path]
+    files = _bag_files(path, report)
     if not files:
         raise BagError(f'{path}: not a bag (no .mcap or .db3 file), nothing to analyze')
-    storage = files[0]
-    if path.is_dir() and (listed := _listed_files(path)) and len(files) > len(listed):
-        report.problems.append(f'ignored {", ".join(f.name for f in files[len(listed):])}: '
-                               'not in metadata.yaml')
-    candidates: list[tuple[Path, bool, str]] = []
-    if path.is_dir() and (path / 'metadata.yaml').exists():
-        candidates.append((path, False, ''))
-    elif path.is_dir():
-        report.problems.append(
-            f'no metadata.yaml (the recording was not closed): read {storage.name} directly')
-    integrity = _integrity(storage, report) if storage.suffix == '.mcap' else None
-    if storage.suffix == '.mcap' and not has_footer(storage):
-        report.problems.append(f'{storage.name} is truncated (no MCAP footer): '
-                               'read its complete records')
-        candidates = [(scan_view(storage, integrity.bad_chunks if integrity else ()), True, '')]
-    elif integrity is not None and (integrity.damaged or integrity.broken_at is not None):
-        candidates = [(scan_view(storage, integrity.bad_chunks), True, '')]
+    report.storage = 'sqlite3' if files[0].suffix == '.db3' else 'mcap'
+    sources = [_source(file, report) for file in files]
+    names = ', '.join(file.name for file in files)
+    candidates: list[tuple[Callable, list[Path], str]] = []
+    if any(isinstance(source, McapView) for source in sources):
+        candidates.append((_any_reader, sources, ''))
     else:
-        candidates.append((storage, False, f'read {storage.name} directly'))
-        if storage.suffix == '.mcap':
-            candidates.append((scan_view(storage), True,
-                               f'read the complete records of {storage.name} without its index'))
+        if path.is_dir() and (path / 'metadata.yaml').exists():
+            candidates.append((_any_reader, [path], ''))
+        elif path.is_dir():
+            report.problems.append(
+                f'no metadata.yaml (the recording was not closed): read {names} directly')
+        candidates.append((_any_reader, sources, f'read {names} directly'))
+        if report.storage == 'mcap':
+            candidates.append((_any_reader, [scan_view(file) for file in files],
+                               f'read the complete records of {names} without the index'))
+    candidates.append((DefinedTypesReader, sources,
+                       'read the topics whose message definitions parse'))
     errors = []
-    for source, scan, note in candidates:
+    for opener, sources, note in candidates:
         try:
-            reader = _any_reader(source)
+            reader = opener(sources)
         except Exception as error:  # rosbags raises many types for damaged files
             errors.append(_one_line(error))
             continue
         stack.callback(reader.close)
         if errors:
             report.problems.append(f'bag not readable as it is ({errors[0]}): {note}')
-        return reader, scan
+        return reader
     raise BagError(f'{path}: not a readable bag ({errors[0]}), nothing to analyze')
 
 
@@ -292,34 +326,46 @@ def _handlers(sink: MessageSink, joint: str | None, report: StreamReport
     return {'joint_states': joint_states, 'joint_command': joint_command, 'trials': trials}
 
 
-def _raw_messages(reader: AnyReader, connections: list[Connection], scan: bool
+def _raw_messages(reader: AnyReader, connections: list[Connection]
                   ) -> Iterator[tuple[Connection, int, bytes]]:
-    """Yield raw messages; a record scan yields them in file order (no index to merge)."""
-    if scan:
-        storage = reader.readers[0].storage
-        yield from storage.messages_scan(connections)
-    else:
-        yield from reader.messages(connections=connections)
+    """Yield raw messages in log-time order over the storage files.
 
-
-def _deliver(messages, by_id: dict, deserialize, report: StreamReport,
-             progress: Callable[[int, int], None] | None) -> tuple[int, int]:
-    """Hand each raw message, deserialized, to its handler; return (delivered, skipped).
-
-    A message that does not deserialize is skipped; an error of the reader itself (corrupt
-    data) stops the reading there, with a problem in ``report``.
+    A file read by a record scan (no index) yields its messages in file order.
     """
-    count = skipped = 0
+    streams = []
+    for file in reader.readers:
+        own = {id(c) for c in file.connections}
+        mine = [c for c in connections if id(c) in own]
+        if mine:
+            scan = isinstance(file.path, McapView)
+            streams.append(file.storage.messages_scan(mine) if scan else file.messages(mine))
+    yield from heapq.merge(*streams, key=lambda message: message[1])
+
+
+def _deliver(messages, handlers: dict, deserialize, report: StreamReport,
+             progress: Callable[[int, int], None] | None
+             ) -> tuple[Counter, dict[tuple[str, str], list]]:
+    """Hand each raw message, deserialized, to its handler; return the counts.
+
+    Returns the messages delivered per topic and the failures: ``(topic, type)`` ->
+    ``[count, first error]`` of the messages that do not deserialize (skipped).  An
+    error of the reader itself (corrupt data) stops the reading there, with a problem in
+    ``report``.
+    """
+    delivered: Counter = Counter()
+    count = 0
     last_ns = None
+    failed: dict[tuple[str, str], list] = {}
     try:
         for connection, timestamp, rawdata in messages:
-            msgtype, handler = by_id[id(connection)]
             try:
-                msg = deserialize(rawdata, msgtype)
-            except Exception:  # a damaged message: skip it, count it
-                skipped += 1
+                msg = deserialize(rawdata, connection.msgtype)
+            except Exception as error:  # a damaged message or a bad schema: skip, count it
+                failed.setdefault((connection.topic, connection.msgtype),
+                                  [0, _one_line(error)])[0] += 1
                 continue
-            handler(msg)
+            handlers[id(connection)](msg)
+            delivered[connection.topic] += 1
             count += 1
             last_ns = timestamp
             if progress is not None and not count % _PROGRESS_EVERY:
@@ -331,7 +377,48 @@ def _deliver(messages, by_id: dict, deserialize, report: StreamReport,
         report.problems.append(
             f'unreadable data after {count} messages (log time {(last_ns or 0) / 1e9:.3f} s): '
             f'{_one_line(error)}; stopped reading there')
-    return count, skipped
+    return delivered, failed
+
+
+def _undecodable(reader: AnyReader) -> dict[int, str]:
+    """Map the id of each connection whose type the bag does not define fully to why."""
+    bad = {}
+    for connection in reader.connections:
+        try:
+            reader.typestore.get_msgdef(connection.msgtype)
+        except KeyError as error:  # rosbags: a type it was not given
+            missing = error.args[0] if error.args else connection.msgtype
+            bad[id(connection)] = ('the bag has no message definition of it that parses'
+                                   if missing == connection.msgtype else
+                                   f'its message definition uses {missing}, which the bag '
+                                   'does not define')
+    return bad
+
+
+def _failures(connections: list[tuple[Connection, str]]) -> dict[tuple[str, str], list]:
+    """Sum the messages of connections that cannot be decoded: (topic, type) -> [count, why]."""
+    failed: dict[tuple[str, str], list] = {}
+    for connection, why in connections:
+        failed.setdefault((connection.topic, connection.msgtype), [0, why])[0] += \
+            connection.msgcount
+    return failed
+
+
+def _refuse_or_list(report: StreamReport, needed: dict[str, str],
+                    failed: dict[tuple[str, str], list], delivered: Counter) -> None:
+    """List each topic whose messages cannot be decoded; refuse a required one without any.
+
+    ``needed`` maps the topics read to their :data:`TOPICS` key; ``failed`` maps
+    ``(topic, type)`` to ``[count, why]``; ``delivered`` counts the messages decoded
+    per topic.
+    """
+    for (topic, msgtype), (count, why) in failed.items():
+        if needed.get(topic) in REQUIRED and not delivered[topic]:
+            raise BagError(f'{report.path}: no {topic} message ({msgtype}) can be decoded '
+                           f'({why}), nothing to analyze')
+        use = 'left out' if topic in needed else 'not needed by the analysis'
+        report.problems.append(f'{count} {topic} messages ({msgtype}) cannot be decoded '
+                               f'({why}): {use}')
 
 
 def stream_bag(path: str | Path, sink: MessageSink, *, topics: dict[str, str] | None = None,
@@ -372,25 +459,24 @@ def stream_bag(path: str | Path, sink: MessageSink, *, topics: dict[str, str] | 
     report = StreamReport(path=path)
     names = {key: (topics or {}).get(key, key) for key in TOPICS}
     with ExitStack() as stack:
-        reader, scan = _open_reader(path, report, stack)
-        files = _storage_files(path) if path.is_dir() else [path]
-        report.storage = 'sqlite3' if files[0].suffix == '.db3' else 'mcap'
+        reader = _open_reader(path, report, stack)
         found = _find_connections(reader, names, report)
         handlers = _handlers(sink, joint, report)
-        by_id = {}
-        for key, conns in found.items():
-            for conn in conns:
-                by_id[id(conn)] = (conn.msgtype, handlers[key])
-        connections = [c for conns in found.values() for c in conns]
+        needed = {c.topic: key for key, conns in found.items() for c in conns}
+        bad = _undecodable(reader)
+        _refuse_or_list(report, needed, _failures(
+            [(c, bad[id(c)]) for c in reader.connections if id(c) in bad]), Counter())
+        by_id = {id(c): handlers[key] for key, conns in found.items() for c in conns
+                 if id(c) not in bad}
+        connections = [c for conns in found.values() for c in conns if id(c) in by_id]
         report.expected_messages = sum(c.msgcount for c in connections)
-        count, skipped = _deliver(_raw_messages(reader, connections, scan), by_id,
-                                  reader.typestore.deserialize_cdr, report, progress)
-        report.messages = count
-        report.skipped_messages = skipped
-        if skipped:
-            report.problems.append(f'{skipped} damaged messages skipped')
+        delivered, failed = _deliver(_raw_messages(reader, connections), by_id,
+                                     reader.typestore.deserialize_cdr, report, progress)
+        report.messages = delivered.total()
+        report.skipped_messages = sum(count for count, _ in failed.values())
+        _refuse_or_list(report, needed, failed, delivered)
         if progress is not None:
-            progress(count, report.expected_messages)
+            progress(report.messages, report.expected_messages)
     return report
 
 
@@ -421,7 +507,7 @@ def peek(path: str | Path, count: int = 4) -> tuple[dict[str, str], dict[str, li
     """
     path = Path(path)
     with ExitStack() as stack:
-        reader, scan = _open_reader(path, StreamReport(path=path), stack)
+        reader = _open_reader(path, StreamReport(path=path), stack)
         topics = {c.topic: c.msgtype for c in reader.connections}
         texts: dict[str, list[str]] = {}
         for connection in reader.connections:
@@ -429,7 +515,7 @@ def peek(path: str | Path, count: int = 4) -> tuple[dict[str, str], dict[str, li
                 continue
             found = texts.setdefault(connection.topic, [])
             try:
-                for _, _, raw in _raw_messages(reader, [connection], scan):
+                for _, _, raw in _raw_messages(reader, [connection]):
                     found.append(reader.typestore.deserialize_cdr(raw, connection.msgtype).data)
                     if len(found) >= count:
                         break

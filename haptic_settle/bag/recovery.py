@@ -7,6 +7,9 @@ Two ways, both stopping after the last complete record
   empty footer, which rosbags' ``AnyReader`` opens and scans (the analysis reader);
 - :func:`salvage` / :func:`readable_messages`: the raw messages through rosbags' own
   MCAP record parser (the writer's :meth:`~haptic_settle.bag.writer.BagWriter.resume`).
+
+And a bag with a message definition that does not parse, which ``AnyReader`` refuses
+as a whole: :class:`DefinedTypesReader` reads it with the definitions that parse.
 """
 
 from collections.abc import Iterator
@@ -17,8 +20,10 @@ import struct
 
 from haptic_settle.bag.mcap import BagError, check_integrity, MAGIC, records_end
 from haptic_settle.bag.mcap import has_footer as _ends_with_footer
+from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.storage_mcap import McapReader
+from rosbags.typesys import get_types_from_idl, get_types_from_msg, get_typestore, Stores
 
 # Footer record (op 0x02) with summary_start = summary_offset_start = crc = 0, then magic.
 EMPTY_FOOTER = b'\x02' + struct.pack('<QQQI', 20, 0, 0, 0) + MAGIC
@@ -110,6 +115,21 @@ def has_footer(path: Path) -> bool:
         return _ends_with_footer(bio)
 
 
+def lost_tail(mcap: Path) -> str:
+    """Say what a truncated MCAP file loses after its complete records (one clause)."""
+    cut = _records_end(mcap)
+    size = mcap.stat().st_size
+    with mcap.open('rb') as bio:
+        bio.seek(cut)
+        head = bio.read(9)
+    if cut >= size:
+        return 'nothing after them is lost'
+    if len(head) == 9 and head[0] == 0x06:
+        whole = 9 + struct.unpack_from('<Q', head, 1)[0]
+        return f'lost a partial last chunk ({size - cut} of its {whole} bytes, from byte {cut})'
+    return f'lost the {size - cut} bytes after byte {cut} (an incomplete record)'
+
+
 def scan_view(mcap: Path, masked=()) -> McapView:
     """Return a view of the complete records of ``mcap`` followed by an empty footer.
 
@@ -187,3 +207,39 @@ def salvage(mcap: Path) -> Iterator[tuple[str, int, bytes]]:
                 yield connection.topic, timestamp, data
         except ReaderError as error:
             raise BagError(f'{mcap}: corrupt record: {error}') from None
+
+
+class DefinedTypesReader:
+    """The storage files ``sources`` opened with rosbags' ``Reader``, one each.
+
+    Offers what the analysis uses of ``AnyReader`` (``readers``, ``connections``,
+    ``typestore``, ``close``), with a typestore of the message definitions that parse:
+    the type of a connection whose definition does not parse is missing from it (its
+    messages cannot be decoded), where ``AnyReader`` refuses the whole bag.
+    """
+
+    def __init__(self, sources: list[Path]) -> None:
+        self.readers = []
+        try:
+            for source in sources:
+                self.readers.append(Reader(source))
+                self.readers[-1].open()
+        except BaseException:
+            self.close()
+            raise
+        self.connections = [c for reader in self.readers for c in reader.connections]
+        self.typestore = get_typestore(Stores.EMPTY)
+        parse = {MessageDefinitionFormat.MSG: get_types_from_msg,
+                 MessageDefinitionFormat.IDL: lambda text, _: get_types_from_idl(text)}
+        for connection in self.connections:
+            try:
+                self.typestore.register(
+                    parse[connection.msgdef.format](connection.msgdef.data, connection.msgtype))
+            except Exception:  # noqa: S112 (rosbags: TypesysError, KeyError; no definition)
+                continue
+
+    def close(self) -> None:
+        """Close the storage files."""
+        for reader in self.readers:
+            if reader.is_open:
+                reader.close()
