@@ -1,12 +1,25 @@
-"""What the analysis makes of a bag that lacks the commands or holds a stray storage file."""
+"""What the analysis makes of damaged bags (haptic_settle.analysis.pipeline, the CLI).
+
+Bags that lack the commands, hold a stray storage file, are split with their last file
+cut short, or hold a bad message definition.
+"""
 
 import shutil
 
-from haptic_settle.analysis.pipeline import analyze_bag
+from damaged_bags import (
+    BAD_DEFINITIONS,
+    copy_with_bad_definition,
+    cut_last_chunk,
+    EXTRA_TOPIC,
+    EXTRA_TYPE,
+    split_bag,
+)
+from haptic_settle.analysis.pipeline import analyze_bag, load_results
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.recovery import readable_messages
 from haptic_settle.bag.writer import BagWriter
+from haptic_settle.cli.main import main
 import pytest
 
 pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
@@ -59,3 +72,46 @@ def test_an_attempt_the_experiment_ran_again_is_not_a_trial_nor_a_duplicate():
     assert cutter.repeated == [first]
     assert cutter.skipped == []                 # the final attempt is not a duplicate
     assert cutter.without_response == [final]
+
+
+def analyze(bag, out, capsys):
+    """Run ``haptic-settle analyze BAG --out OUT``; return the exit code and stderr."""
+    code = main(['analyze', str(bag), '--out', str(out)])
+    return code, capsys.readouterr().err
+
+
+def test_analyze_a_split_bag_cut_short_lists_what_was_lost(bags, tmp_path, capsys):
+    second, chunk_ends = split_bag(bags / 'full', tmp_path / 'split')
+    cut_last_chunk(second)
+    code, err = analyze(tmp_path / 'split', tmp_path / 'out', capsys)
+    assert code == 0 and 'Traceback' not in err
+    results = load_results(tmp_path / 'out')
+    assert results['messages'] == chunk_ends[0][-1] + chunk_ends[1][-2]
+    lost = [p for p in results['problems'] if second.name in p]
+    assert len(lost) == 1 and 'partial last chunk' in lost[0]
+    assert lost[0] in (tmp_path / 'out' / 'report.md').read_text()
+    assert [t['trial'] for t in results['trials']] == \
+        [t['trial'] for t in analyze_bag(bags / 'full')['trials']][:-1]
+
+
+@pytest.mark.parametrize('msgtype', [EXTRA_TYPE, 'sensor_msgs/msg/JointState'])
+def test_analyze_a_bag_with_a_bad_definition(bags, tmp_path, capsys, msgtype):
+    """Not needed: listed in results.json and report.md; joint_states: one error line.
+
+    The definition does not parse, which rosbags' AnyReader refuses at open.
+    """
+    copy_with_bad_definition(bags / 'full', tmp_path / 'bag', msgtype,
+                             BAD_DEFINITIONS['unparseable'])
+    code, err = analyze(tmp_path / 'bag', tmp_path / 'out', capsys)
+    assert 'Traceback' not in err
+    if msgtype == EXTRA_TYPE:
+        assert code == 0
+        results = load_results(tmp_path / 'out')
+        listed = [p for p in results['problems'] if EXTRA_TOPIC in p and EXTRA_TYPE in p]
+        assert len(listed) == 1 and listed[0] in (tmp_path / 'out' / 'report.md').read_text()
+        assert results['trials'] == analyze_bag(bags / 'full')['trials']   # as if not there
+    else:
+        lines = err.strip().splitlines()
+        assert code != 0 and len(lines) == 1 and 'error' in lines[0]
+        assert '/joint_states' in lines[0] and msgtype in lines[0]
+        assert not (tmp_path / 'out' / 'results.json').exists()

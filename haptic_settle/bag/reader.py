@@ -1,22 +1,28 @@
 """Stream the messages the analysis needs out of a rosbag2 bag with rosbags' AnyReader.
 
 Reads bags written by the experiment (MCAP) and by ``ros2 bag record`` (MCAP or
-sqlite3), whatever the order in which the topics were registered.  Never loads the
-bag: messages are deserialized one at a time and handed to a sink.
+sqlite3, one file or split in several by ``--max-bag-size``), whatever the order in
+which the topics were registered.  Never loads the bag: messages are deserialized one
+at a time and handed to a sink, in log-time order over the storage files.
 
 What a crash or a damaged file leaves is read as far as it goes, and every problem
 is reported as one sentence in :attr:`StreamReport.problems`:
 
 - no ``metadata.yaml`` (the writer was killed before closing) or an unreadable one:
-  the storage file in the directory (``*.mcap`` / ``*.db3``) is read directly;
-- an MCAP file without its footer (truncated): it is read through a view that ends
-  after its last complete record, followed by an empty footer, so that rosbags scans
-  the records instead of looking for the index;
+  the storage files in the directory (``*.mcap`` / ``*.db3``) are read directly;
+- an MCAP file without its footer (truncated; any file of a split bag): it is read
+  through a view that ends after its last complete record, followed by an empty
+  footer, so that rosbags scans the records instead of looking for the index; the
+  problem says what was lost (a partial last chunk);
 - a decoding error in the middle (corrupt bytes): reading stops there, everything
-  read before it is kept; a single message that does not deserialize is skipped.
+  read before it is kept; a single message that does not deserialize is skipped;
+- a message definition that does not parse or names a type the bag does not define:
+  the messages of its topic are counted and listed as not decoded (the bag is read
+  with the definitions that parse).
 
-A bag that cannot be opened at all, or lacks the topics needed, raises
-:class:`BagError` (a :class:`ValueError`) with one line saying why.
+A bag that cannot be opened at all, lacks the topics needed or whose ``joint_states``
+or ``trials`` cannot be decoded raises :class:`BagError` (a :class:`ValueError`) with
+one line saying why.
 """
 
 from __future__ import annotations
@@ -361,8 +367,10 @@ def _deliver(messages, handlers: dict, deserialize, report: StreamReport,
             try:
                 msg = deserialize(rawdata, connection.msgtype)
             except Exception as error:  # a damaged message or a bad schema: skip, count it
-                failed.setdefault((connection.topic, connection.msgtype),
-                                  [0, _one_line(error)])[0] += 1
+                key = (connection.topic, connection.msgtype)
+                if key not in failed:
+                    failed[key] = [0, _one_line(error)]
+                failed[key][0] += 1
                 continue
             handlers[id(connection)](msg)
             delivered[connection.topic] += 1
