@@ -42,8 +42,13 @@ def bags(tmp_path_factory):
     return root
 
 
-def test_without_commands_the_delay_comes_from_the_step_onset(bags):
-    full = analyze_bag(bags / 'full')
+@pytest.fixture(scope='module')
+def full(bags):
+    """Return the analysis of the undamaged bag."""
+    return analyze_bag(bags / 'full')
+
+
+def test_without_commands_the_delay_comes_from_the_step_onset(bags, full):
     results = analyze_bag(bags / 'nocommand')
     assert any('step onset' in p for p in results['problems'])
     assert results['plant']['delay_ticks'] == full['plant']['delay_ticks'] == 2
@@ -52,13 +57,13 @@ def test_without_commands_the_delay_comes_from_the_step_onset(bags):
     assert [d['total_delay_ticks'] for d in results['delays']] == [2, 5]
 
 
-def test_a_stray_storage_file_is_ignored_for_the_one_metadata_names(bags, tmp_path):
+def test_a_stray_storage_file_is_ignored_for_the_one_metadata_names(bags, full, tmp_path):
     bag = tmp_path / 'bag'
     shutil.copytree(bags / 'full', bag)
     shutil.copy(bags / 'nocommand' / 'nocommand.mcap', bag / 'aaa_stray.mcap')
     results = analyze_bag(bag)
     assert any('ignored aaa_stray.mcap' in p for p in results['problems'])
-    assert results['trials'] == analyze_bag(bags / 'full')['trials']
+    assert results['trials'] == full['trials']
 
 
 def test_an_attempt_the_experiment_ran_again_is_not_a_trial_nor_a_duplicate():
@@ -80,7 +85,7 @@ def analyze(bag, out, capsys):
     return code, capsys.readouterr().err
 
 
-def test_analyze_a_split_bag_cut_short_lists_what_was_lost(bags, tmp_path, capsys):
+def test_analyze_a_split_bag_cut_short_lists_what_was_lost(bags, full, tmp_path, capsys):
     second, chunk_ends = split_bag(bags / 'full', tmp_path / 'split')
     cut_last_chunk(second)
     code, err = analyze(tmp_path / 'split', tmp_path / 'out', capsys)
@@ -90,12 +95,11 @@ def test_analyze_a_split_bag_cut_short_lists_what_was_lost(bags, tmp_path, capsy
     lost = [p for p in results['problems'] if second.name in p]
     assert len(lost) == 1 and 'partial last chunk' in lost[0]
     assert lost[0] in (tmp_path / 'out' / 'report.md').read_text()
-    assert [t['trial'] for t in results['trials']] == \
-        [t['trial'] for t in analyze_bag(bags / 'full')['trials']][:-1]
+    assert [t['trial'] for t in results['trials']] == [t['trial'] for t in full['trials']][:-1]
 
 
 @pytest.mark.parametrize('msgtype', [EXTRA_TYPE, 'sensor_msgs/msg/JointState'])
-def test_analyze_a_bag_with_a_bad_definition(bags, tmp_path, capsys, msgtype):
+def test_analyze_a_bag_with_a_bad_definition(bags, full, tmp_path, capsys, msgtype):
     """Not needed: listed in results.json and report.md; joint_states: one error line.
 
     The definition does not parse, which rosbags' AnyReader refuses at open.
@@ -109,7 +113,7 @@ def test_analyze_a_bag_with_a_bad_definition(bags, tmp_path, capsys, msgtype):
         results = load_results(tmp_path / 'out')
         listed = [p for p in results['problems'] if EXTRA_TOPIC in p and EXTRA_TYPE in p]
         assert len(listed) == 1 and listed[0] in (tmp_path / 'out' / 'report.md').read_text()
-        assert results['trials'] == analyze_bag(bags / 'full')['trials']   # as if not there
+        assert results['trials'] == full['trials']   # as if the topic were not there
     else:
         lines = err.strip().splitlines()
         assert code != 0 and len(lines) == 1 and 'error' in lines[0]
