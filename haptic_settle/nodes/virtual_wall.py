@@ -39,9 +39,16 @@ ros2_control interop (defaults = the single-joint loop):
   Such a command has no header: a lockstep driver takes it as the answer to the state
   it is waiting for (the wall sends one command per state it receives).  Remap
   ``joint_command`` to the controller's topic (e.g. ``/effort_controller/commands``).
+
+An injected stall (tests, setup checks; :mod:`haptic_settle.loop.stall`), read-only and
+off by default: ``stall_ms`` (ms, 0: none) before the ``stall_after``-th command of every
+``stall_every``-th step (excitation turned on), one warning line per stall.
 """
 
+import time
+
 from haptic_settle.loop.delay_line import RESTART, StateStream, STREAM_GAP_TICKS
+from haptic_settle.loop.stall import StallPlan
 from haptic_settle.loop.wall import (
     check_command_layout,
     check_wall_parameter,
@@ -95,6 +102,13 @@ class VirtualWall(Node):
                 self, 'excitation_timeout', 2.0, 'an excitation not re-sent within this is '
                 'zeroed, s of wall time (0: kept)', 0.0, 3600.0, read_only=True))
         self._declare_interface()
+        self.stall = StallPlan(
+            declare(self, 'stall_ms', 0.0, 'injected stall before one command of a step, ms '
+                    '(tests, setup checks; 0: none)', 0.0, 1000.0, read_only=True),
+            declare(self, 'stall_every', 1, 'the stall comes in every this-many-th step',
+                    1, 1000000, read_only=True),
+            declare(self, 'stall_after', 20, 'the stall comes before this command of the step '
+                    '(1: the one carrying the excitation)', 1, 1000000, read_only=True))
         # Registered after every declaration: rclpy runs the callbacks on each one.
         self.add_pre_set_parameters_callback(integers_as_doubles(self))
         self.add_on_set_parameters_callback(validating_callback(
@@ -151,6 +165,8 @@ class VirtualWall(Node):
             self.wall.update(excitation=msg.data)
         except ValueError as error:
             self.get_logger().warning(f'excitation ignored: {error}')
+            return
+        self.stall.excitation(msg.data)
 
     def _on_state(self, msg):
         picker = self._picker
@@ -161,6 +177,9 @@ class VirtualWall(Node):
             return
         if self.stream.take(stamp_ns(msg.header.stamp)) == RESTART:
             self.wall.restart()  # a new driver run: no damper term across it
+        stall = self.stall.before_command()
+        if stall:
+            time.sleep(stall)
         command = self._command
         torque = self.wall.torque(msg.position[picker.index])
         if self._array:
@@ -172,6 +191,11 @@ class VirtualWall(Node):
             command.header.stamp = msg.header.stamp
             command.effort[0] = torque
         self._publisher.publish(command)
+        if stall:   # logged after the command went out: the line is not part of the stall
+            self.get_logger().warning(
+                f'stall: {self.stall.stall_ms:g} ms before the answer to the state stamped '
+                f'{stamp_ns(msg.header.stamp)} ns (step {self.stall.steps}, command '
+                f'{self.stall.commands})')
 
 
 def main(args=None):

@@ -1,0 +1,62 @@
+"""A stall injected on purpose: the wall answers one chosen state of a step late.
+
+For tests and for checking a setup.  In realtime (docs/CONTRACT.md, Clocks) a command that
+reaches the driver more than about one period late is not there at its tick: the driver
+applies the command it holds (a late tick) and skips the late one, which the per-tick
+timing audit (:mod:`haptic_settle.loop.timing_audit`) must find, so the experiment flags
+that trial and runs it again.  Every hop of the loop keeps only the newest state (depth 1,
+docs/CONTRACT.md, Topics), so a stall of two periods or more also loses the states that
+arrive meanwhile: their commands are never sent and the trial is incomplete as well.  In
+lockstep a stall only slows the loop down.
+
+A *step* is the excitation turning from 0 to non-zero; the commands of a step are counted
+from the first state answered after that (the command carrying the excitation is the first).
+"""
+
+from dataclasses import dataclass
+
+__all__ = ['StallPlan']
+
+
+@dataclass
+class StallPlan:
+    """When to stall: ``stall_ms`` before the ``after``-th command of every ``every``-th step.
+
+    ``stall_ms = 0`` never stalls.  Feed it every excitation received
+    (:meth:`excitation`) and ask it before each command (:meth:`before_command`).
+    """
+
+    stall_ms: float = 0.0
+    """Length of the stall, ms (0: none)."""
+    every: int = 1
+    """The stall comes in steps ``every``, ``2 every``, ... (counted from 1)."""
+    after: int = 20
+    """... before the ``after``-th command of the step (1: the one carrying the excitation)."""
+    steps: int = 0
+    """Steps seen so far."""
+    commands: int | None = None
+    """Commands of the step in force (None: no excitation in force)."""
+
+    def __post_init__(self) -> None:
+        """Refuse a plan that cannot be followed (ValueError naming the value)."""
+        if not 0.0 <= self.stall_ms < float('inf'):
+            raise ValueError(f'stall_ms must be finite and >= 0, got {self.stall_ms}')
+        if self.every < 1 or self.after < 1:
+            raise ValueError(f'every ({self.every}) and after ({self.after}) must be >= 1')
+
+    def excitation(self, torque: float) -> None:
+        """Take an excitation received (Nm); a 0 -> non-zero change begins a step."""
+        if torque == 0.0:
+            self.commands = None
+        elif self.commands is None:
+            self.steps += 1
+            self.commands = 0
+
+    def before_command(self) -> float:
+        """Count the command about to be sent; return how long to stall first, s (0: not)."""
+        if self.commands is None:
+            return 0.0
+        self.commands += 1
+        if self.stall_ms and self.commands == self.after and self.steps % self.every == 0:
+            return self.stall_ms / 1000.0
+        return 0.0

@@ -1,0 +1,49 @@
+"""Tests of haptic_settle.loop.stall: which command of which step the wall answers late."""
+
+from haptic_settle.loop.stall import StallPlan
+import pytest
+
+
+def stalls(plan, steps, commands=30, resends=3):
+    """Run ``steps`` steps of ``commands`` commands; return the (step, command) stalled."""
+    found = []
+    for _ in range(steps):
+        for _ in range(2):
+            assert plan.before_command() == 0.0        # parked: no excitation in force
+        for _ in range(resends):                        # the experiment re-sends the step
+            plan.excitation(15.0)
+        for count in range(1, commands + 1):
+            if plan.before_command():
+                found.append((plan.steps, count))
+            if count == 10:
+                plan.excitation(15.0)                   # a refresh is no new step
+        plan.excitation(0.0)
+    return found
+
+
+def test_off_by_default():
+    assert stalls(StallPlan(), 5) == []
+
+
+def test_every_nth_step_stalls_once_at_the_chosen_command():
+    plan = StallPlan(stall_ms=1.5, every=2, after=20)
+    assert stalls(plan, 7) == [(2, 20), (4, 20), (6, 20)]
+    assert plan.steps == 7
+
+
+def test_the_stall_lasts_stall_ms_and_may_hit_the_excitation_command():
+    plan = StallPlan(stall_ms=2.5, after=1)
+    plan.excitation(-3.0)
+    assert plan.before_command() == pytest.approx(2.5e-3)
+    assert plan.before_command() == 0.0
+
+
+def test_a_step_shorter_than_after_is_not_stalled():
+    assert stalls(StallPlan(stall_ms=1.0, after=40), 3) == []
+
+
+@pytest.mark.parametrize('values', [dict(stall_ms=-1.0), dict(stall_ms=float('nan')),
+                                    dict(every=0), dict(after=0)])
+def test_an_unusable_plan_is_refused(values):
+    with pytest.raises(ValueError):
+        StallPlan(**values)
