@@ -42,8 +42,8 @@ def test_a_step_shorter_than_after_is_not_stalled():
     assert stalls(StallPlan(stall_ms=1.0, after=40), 3) == []
 
 
-@pytest.mark.parametrize('values', [dict(stall_ms=-1.0), dict(stall_ms=float('nan')),
-                                    dict(every=0), dict(after=0)])
+@pytest.mark.parametrize('values', [{'stall_ms': -1.0}, {'stall_ms': float('nan')},
+                                    {'every': 0}, {'after': 0}])
 def test_an_unusable_plan_is_refused(values):
     with pytest.raises(ValueError):
         StallPlan(**values)

@@ -1,10 +1,14 @@
 """Tests of haptic_settle.loop.timing_audit: which command the joint applied at each tick."""
 
+from haptic_settle.experiment.runner import Runner, TrialSettings
+from haptic_settle.experiment.schedules import GridSchedule
 from haptic_settle.loop.mock_joint import MockJoint, Realism
-from haptic_settle.loop.timing_audit import audit_ticks, audit_trial, BRAKED
+from haptic_settle.loop.timing_audit import audit_ticks, audit_trial, BRAKED, EXTRA_LAG_TICKS
 from haptic_settle.loop.wall import VirtualWall
+from haptic_settle.theory.optimum import discrete_optimum
 import numpy as np
 import pytest
+from sim_loop import SimLoop
 
 PERIOD = 1e-3
 DELAY = 2
@@ -156,6 +160,38 @@ def test_a_torque_no_command_explains_is_unmatched():
     timing = audit((position, velocity, effort, command))
     assert timing.unmatched_ticks == 1
     assert timing.disturbed
+
+
+def test_a_late_tick_before_the_excitation_changes_no_cost():
+    """The audit starts at the excitation command ``s_e``: nothing before it moves ``C*``.
+
+    The runner arms a trial only at rest (``rest_ticks`` and ``delay + 2 + EXTRA_LAG_TICKS``
+    samples still, to ``rest_tolerance`` of the step), so the commands before ``s_e`` answer
+    rest states and a tick holding one of them instead of the next applies the same torque
+    to about 1e-9 of the step, while the response samples nearest the band edge are 2e-5 of
+    the step away or more (measured over 50 gains within 10 % of the optima of d = 2, 5).
+    Checked at the optimum of ``d = 2``, where the cost is discontinuous: a held command at
+    each tick before ``s_e`` leaves ``C*`` and the verdict as they are, the attempt clean.
+    """
+    optimum = discrete_optimum(DELAY)
+    stiffness, damping = optimum.alpha * 0.19 / PERIOD ** 2, optimum.beta * 0.19 / PERIOD
+
+    def attempts(hold=()):
+        runner = Runner(GridSchedule([0], [stiffness], [damping]),
+                        TrialSettings(period=PERIOD, intrinsic_delay_ticks=DELAY),
+                        lambda d: (300.0, 15.0))
+        return SimLoop(runner, hold_commands=hold).run()
+
+    def outcomes(hold):
+        return [(r.verdict, r.Cstar, r.timing['disturbed']) for r in attempts(hold)]
+
+    clean = attempts()[0]
+    assert clean.Cstar == optimum.discrete_cost and not clean.timing['disturbed']
+    excitation = clean.onset_ns // 1_000_000 - DELAY
+    for before in range(1, DELAY + 3 + EXTRA_LAG_TICKS):
+        assert outcomes({excitation - before}) == [('settled', clean.Cstar, False)], before
+    # The same hold from the excitation on is a late tick the audit finds.
+    assert outcomes({excitation + DELAY})[0][2] is True
 
 
 def test_raw_streams_give_the_same_audit():

@@ -11,4 +11,6 @@
   torque loop, exact substeps) and ``make_joint`` for either plant.
 - :mod:`.timing_audit`: which command the joint applied at each tick of a trial
   (late, skipped, held commands), from the reported effort or the momentum balance.
+- :mod:`.stall`: a stall injected on purpose (the wall answers one chosen state late), to
+  check that the audit finds it.
 """

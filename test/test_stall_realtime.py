@@ -1,0 +1,134 @@
+"""A stall injected on purpose in a realtime run: flagged, run again, and no result changes.
+
+The mock driver runs in ``clock: realtime`` in the robot layout (driver | controller); the
+wall (``stall_ms``, ``stall_every``, ``stall_after``: docs/CONTRACT.md, Parameters) answers
+the 20th state of every second step 1.5 ms late, so the driver holds the previous command
+for a tick (a late tick) and skips the late one.  Every stalled attempt must be recorded
+``disturbed`` and ``repeated``, the clean attempt after it must have the same gains, and the
+trials' outcomes must be those of the same schedule in lockstep (the in-process loop) and of
+the theory; the offline analysis must leave the disturbed attempts out.
+"""
+
+import re
+import sys
+
+from haptic_settle.analysis import analyze_bag
+from haptic_settle.bag.reader import stream_bag
+from haptic_settle.bag.writer import read_trials
+from haptic_settle.cli.bringup import loop_commands, loop_parameters, write_params_file
+from haptic_settle.experiment.parameters import defaults, make_runner
+from haptic_settle.theory.costmap import settling_costs
+from haptic_settle.theory.stability import is_stable
+import pytest
+from sim_loop import SimLoop
+
+INERTIA = 0.19
+PERIOD = 1e-3
+PERIOD_NS = 1_000_000
+INTRINSIC = 2
+#: One damping, a coarse K step, one delay: 5 trials (3 settled, 1 unstable, 1 settled).
+SCHEDULE = {'damping_list': [30.0], 'K_coarse_step': 2500.0, 'refine_fraction': 0.5,
+            'added_delays_ticks': [0], 'park_stiffness': 300.0, 'park_damping': 15.0,
+            # A natural late tick (the machine is shared) costs an attempt too.
+            'disturbed_retries': 6}
+#: Longer than a period (the command misses its tick), shorter than two (no state is lost).
+STALL = {'stall_ms': 1.5, 'stall_every': 2, 'stall_after': 20}
+STALL_LINE = re.compile(r'stall: [\d.]+ ms before the answer to the state stamped (\d+) ns '
+                        r'\(step (\d+), command (\d+)\)')
+
+
+class Streams:
+    """A bag sink keeping the applied torque of every state and every command, by stamp."""
+
+    def __init__(self):
+        self.effort, self.command = {}, {}
+
+    def state(self, stamp_ns, position, velocity, effort):
+        self.effort[stamp_ns] = effort
+
+    def command(self, stamp_ns, effort):
+        self.command[stamp_ns] = effort
+
+    def event(self, data):
+        pass
+
+
+def applied_lags(streams, first_ns, last_ns, delay):
+    """Tick stamp -> the lags ``L`` (0..delay + 3) whose command ``j - L`` the tick applied."""
+    lags = {}
+    for tick_ns in range(first_ns, last_ns + 1, PERIOD_NS):
+        effort = streams.effort.get(tick_ns)
+        lags[tick_ns] = {lag for lag in range(delay + 4)
+                         if streams.command.get(tick_ns - lag * PERIOD_NS) == effort}
+    return lags
+
+
+def lockstep_outcomes():
+    """(K, B, verdict, C*) of the same schedule on the in-process lockstep loop."""
+    config = {**defaults(), **SCHEDULE}
+    return [(r.K, r.B, str(r.verdict), r.Cstar) for r in SimLoop(make_runner(config)).run()]
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(300)
+def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph, tmp_path):
+    loop = loop_parameters('mock', {'joint_driver': {'clock': 'realtime'}, 'virtual_wall': STALL})
+    params_file = write_params_file(loop, tmp_path / 'loop.yaml')
+    processes = {}
+    for node, argv in loop_commands(params_file, 'robot'):
+        wait_for = 'virtual_wall' if node == 'controller' else node
+        processes[node] = ros_graph.start(argv[0], *argv[1:], node=wait_for)
+    bag = tmp_path / 'bag'
+    experiment = ros_graph.start(sys.executable, '-m', 'haptic_settle.nodes.experiment',
+                                 node=None, expect_exit=True,
+                                 params={'bag': str(bag), **SCHEDULE})
+    assert experiment.wait(240) == 0, experiment.tail()
+    _, records = read_trials(bag)
+    stalls = [(int(stamp), int(step)) for stamp, step, _ in
+              STALL_LINE.findall(processes['controller'].stderr())]
+    finals = [r for r in records if not r['repeated']]
+    print(f'{len(records)} attempts for {len(finals)} trials; {len(stalls)} stalls; '
+          f'disturbed attempts: {[(r["trial"], r["attempt"]) for r in records if r["disturbed"]]}')
+    assert [step for _, step in stalls] == list(range(2, 2 * len(stalls) + 1, 2)), stalls
+
+    # Each stall inside an attempt's audited window (the excitation command on) disturbed it.
+    streams = Streams()
+    stream_bag(bag, streams)
+    delay = INTRINSIC + SCHEDULE['added_delays_ticks'][0]
+    hit = []
+    for stamp, _ in stalls:
+        index = next((i for i, r in enumerate(records) if r['onset_ns'] is not None
+                      and r['onset_ns'] - delay * PERIOD_NS <= stamp
+                      and stamp + delay * PERIOD_NS <= r['end_ns']), None)
+        if index is None:
+            continue                      # the step ended before its 20th command
+        stalled, repeat = records[index], records[index + 1]
+        hit.append((stalled['trial'], stalled['attempt']))
+        assert stalled['disturbed'] is True and stalled['repeated'] is True, stalled
+        assert stalled['verdict'] == 'disturbed' and stalled['late_ticks'] >= 1, stalled
+        assert (repeat['trial'], repeat['attempt']) == (stalled['trial'], stalled['attempt'] + 1)
+        assert (repeat['K'], repeat['B']) == (stalled['K'], stalled['B'])
+        # In the bag: a tick right after the late command's due tick applied an older one.
+        due = stamp + delay * PERIOD_NS
+        lags = applied_lags(streams, due, due + 2 * PERIOD_NS, delay)
+        assert any(delay not in found and delay + 1 in found for found in lags.values()), lags
+    assert len(hit) >= 3, (stalls, hit)
+
+    # The outcomes are lockstep's and the theory's; no final record is disturbed.
+    assert all(r['disturbed'] is False for r in finals), finals
+    assert [(r['K'], r['B'], r['verdict'], r['Cstar']) for r in finals] == lockstep_outcomes()
+    for record in finals:
+        alpha, beta = record['K'] * PERIOD ** 2 / INERTIA, record['B'] * PERIOD / INERTIA
+        if record['verdict'] == 'settled':
+            assert record['Cstar'] == float(settling_costs(alpha, beta, delay, discrete=True))
+        else:
+            assert record['verdict'] == 'unstable' and not is_stable(alpha, beta, delay)
+
+    # The offline analysis takes the clean attempts only.
+    results = analyze_bag(bag, tmp_path / 'analysis')
+    repeated = {(a['trial'], a['attempt']) for a in results['attempts_repeated']}
+    assert set(hit) <= repeated
+    assert [t['trial'] for t in results['trials']] == [r['trial'] for r in finals]
+    assert not any(t['disturbed'] for t in results['trials']), results['trials']
+    assert [t['Cstar'] for t in results['trials'] if t['verdict'] == 'settled'] == [
+        r['Cstar'] for r in finals if r['verdict'] == 'settled']
