@@ -9,11 +9,11 @@ def stalls(plan, steps, commands=30, resends=3):
     found = []
     for _ in range(steps):
         for _ in range(2):
-            assert plan.before_command() == 0.0        # parked: no excitation in force
+            assert plan.before_command(0) == 0.0       # parked: no excitation in force
         for _ in range(resends):                        # the experiment re-sends the step
             plan.excitation(15.0)
         for count in range(1, commands + 1):
-            if plan.before_command():
+            if plan.before_command(1000 * count):
                 found.append((plan.steps, count))
             if count == 10:
                 plan.excitation(15.0)                   # a refresh is no new step
@@ -33,9 +33,13 @@ def test_every_nth_step_stalls_once_at_the_chosen_command():
 
 def test_the_stall_lasts_stall_ms_and_may_hit_the_excitation_command():
     plan = StallPlan(stall_ms=2.5, after=1)
-    plan.excitation(-3.0)
-    assert plan.before_command() == pytest.approx(2.5e-3)
-    assert plan.before_command() == 0.0
+    assert plan.excitation(-3.0) == []
+    assert plan.before_command(7_000) == pytest.approx(2.5e-3)
+    assert plan.before_command(8_000) == 0.0
+    assert plan.excitation(-3.0) == []                  # logged only once the step is over
+    assert plan.excitation(0.0) == [
+        'stall: 2.5 ms before the answer to the state stamped 7000 ns (step 1, command 1)']
+    assert plan.excitation(0.0) == []
 
 
 def test_a_step_shorter_than_after_is_not_stalled():

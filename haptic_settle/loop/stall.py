@@ -13,7 +13,7 @@ A *step* is the excitation turning from 0 to non-zero; the commands of a step ar
 from the first state answered after that (the command carrying the excitation is the first).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 __all__ = ['StallPlan']
 
@@ -23,7 +23,9 @@ class StallPlan:
     """When to stall: ``stall_ms`` before the ``after``-th command of every ``every``-th step.
 
     ``stall_ms = 0`` never stalls.  Feed it every excitation received
-    (:meth:`excitation`) and ask it before each command (:meth:`before_command`).
+    (:meth:`excitation`: it returns the lines to log about the step's stalls once the
+    step is over, so no log line lengthens a stall) and ask it before each command
+    (:meth:`before_command`).
     """
 
     stall_ms: float = 0.0
@@ -36,6 +38,8 @@ class StallPlan:
     """Steps seen so far."""
     commands: int | None = None
     """Commands of the step in force (None: no excitation in force)."""
+    pending: list = field(default_factory=list)
+    """Lines about the stalls of the step in force, not logged yet."""
 
     def __post_init__(self) -> None:
         """Refuse a plan that cannot be followed (ValueError naming the value)."""
@@ -44,19 +48,27 @@ class StallPlan:
         if self.every < 1 or self.after < 1:
             raise ValueError(f'every ({self.every}) and after ({self.after}) must be >= 1')
 
-    def excitation(self, torque: float) -> None:
-        """Take an excitation received (Nm); a 0 -> non-zero change begins a step."""
-        if torque == 0.0:
-            self.commands = None
-        elif self.commands is None:
-            self.steps += 1
-            self.commands = 0
+    def excitation(self, torque: float) -> list[str]:
+        """Take an excitation received (Nm); return the lines to log (the step ended).
 
-    def before_command(self) -> float:
-        """Count the command about to be sent; return how long to stall first, s (0: not)."""
+        A 0 -> non-zero change begins a step, a 0 ends it.
+        """
+        if torque != 0.0:
+            if self.commands is None:
+                self.steps += 1
+                self.commands = 0
+            return []
+        self.commands = None
+        lines, self.pending = self.pending, []
+        return lines
+
+    def before_command(self, stamp_ns: int) -> float:
+        """Count the answer to the state stamped ``stamp_ns``; return the stall before it, s."""
         if self.commands is None:
             return 0.0
         self.commands += 1
-        if self.stall_ms and self.commands == self.after and self.steps % self.every == 0:
-            return self.stall_ms / 1000.0
-        return 0.0
+        if not (self.stall_ms and self.commands == self.after and self.steps % self.every == 0):
+            return 0.0
+        self.pending.append(f'stall: {self.stall_ms:g} ms before the answer to the state '
+                            f'stamped {stamp_ns} ns (step {self.steps}, command {self.commands})')
+        return self.stall_ms / 1000.0

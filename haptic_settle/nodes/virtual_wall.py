@@ -42,7 +42,8 @@ ros2_control interop (defaults = the single-joint loop):
 
 An injected stall (tests, setup checks; :mod:`haptic_settle.loop.stall`), read-only and
 off by default: ``stall_ms`` (ms, 0: none) before the ``stall_after``-th command of every
-``stall_every``-th step (excitation turned on), one warning line per stall.
+``stall_every``-th step (excitation turned on), one warning line per stall once the
+excitation is off again (a log line in the loop would lengthen the stall).
 """
 
 import time
@@ -166,7 +167,8 @@ class VirtualWall(Node):
         except ValueError as error:
             self.get_logger().warning(f'excitation ignored: {error}')
             return
-        self.stall.excitation(msg.data)
+        for line in self.stall.excitation(msg.data):   # the step's stalls, once it is over
+            self.get_logger().warning(line)
 
     def _on_state(self, msg):
         picker = self._picker
@@ -175,9 +177,10 @@ class VirtualWall(Node):
                 self._refused_names = picker.names
                 self.get_logger().error(picker.why)
             return
-        if self.stream.take(stamp_ns(msg.header.stamp)) == RESTART:
+        stamp = stamp_ns(msg.header.stamp)
+        if self.stream.take(stamp) == RESTART:
             self.wall.restart()  # a new driver run: no damper term across it
-        stall = self.stall.before_command()
+        stall = self.stall.before_command(stamp)
         if stall:
             time.sleep(stall)
         command = self._command
@@ -191,11 +194,6 @@ class VirtualWall(Node):
             command.header.stamp = msg.header.stamp
             command.effort[0] = torque
         self._publisher.publish(command)
-        if stall:   # logged after the command went out: the line is not part of the stall
-            self.get_logger().warning(
-                f'stall: {self.stall.stall_ms:g} ms before the answer to the state stamped '
-                f'{stamp_ns(msg.header.stamp)} ns (step {self.stall.steps}, command '
-                f'{self.stall.commands})')
 
 
 def main(args=None):
