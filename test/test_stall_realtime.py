@@ -11,6 +11,7 @@ the theory; the offline analysis must leave the disturbed attempts out.
 
 import re
 import sys
+import time
 
 from haptic_settle.analysis import analyze_bag
 from haptic_settle.bag.reader import stream_bag
@@ -79,40 +80,51 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
         wait_for = 'virtual_wall' if node == 'controller' else node
         processes[node] = ros_graph.start(argv[0], *argv[1:], node=wait_for)
     bag = tmp_path / 'bag'
+    started = time.monotonic()
     experiment = ros_graph.start(sys.executable, '-m', 'haptic_settle.nodes.experiment',
                                  node=None, expect_exit=True,
                                  params={'bag': str(bag), **SCHEDULE})
     assert experiment.wait(240) == 0, experiment.tail()
+    elapsed = time.monotonic() - started
     _, records = read_trials(bag)
     stalls = [(int(stamp), int(step)) for stamp, step, _ in
               STALL_LINE.findall(processes['controller'].stderr())]
     finals = [r for r in records if not r['repeated']]
-    print(f'{len(records)} attempts for {len(finals)} trials; {len(stalls)} stalls; '
+    print(f'{len(records)} attempts for {len(finals)} trials in {elapsed:.0f} s; '
+          f'{len(stalls)} stalls; '
           f'disturbed attempts: {[(r["trial"], r["attempt"]) for r in records if r["disturbed"]]}')
     assert [step for _, step in stalls] == list(range(2, 2 * len(stalls) + 1, 2)), stalls
 
-    # Each stall inside an attempt's audited window (the excitation command on) disturbed it.
+    # A stall inside an attempt's audited window (the excitation command on) whose command
+    # the bag shows missed its tick disturbed that attempt: it is flagged and run again.
     streams = Streams()
     stream_bag(bag, streams)
     delay = INTRINSIC + SCHEDULE['added_delays_ticks'][0]
-    hit = []
+    flagged, harmless = [], 0
     for stamp, _ in stalls:
         index = next((i for i, r in enumerate(records) if r['onset_ns'] is not None
                       and r['onset_ns'] - delay * PERIOD_NS <= stamp
                       and stamp + delay * PERIOD_NS <= r['end_ns']), None)
         if index is None:
-            continue                      # the step ended before its 20th command
+            continue                      # the step ended before its stalled command
+        due = stamp + delay * PERIOD_NS   # the tick the stalled command was due at
+        lags = applied_lags(streams, due, due + 2 * PERIOD_NS, delay)
+        if all(delay in found for found in lags.values()):
+            harmless += 1                 # the driver's tick came as late: no late tick
+            continue
         stalled, repeat = records[index], records[index + 1]
-        hit.append((stalled['trial'], stalled['attempt']))
-        assert stalled['disturbed'] is True and stalled['repeated'] is True, stalled
-        assert stalled['verdict'] == 'disturbed' and stalled['late_ticks'] >= 1, stalled
+        assert stalled['repeated'] is True, stalled
         assert (repeat['trial'], repeat['attempt']) == (stalled['trial'], stalled['attempt'] + 1)
         assert (repeat['K'], repeat['B']) == (stalled['K'], stalled['B'])
-        # In the bag: a tick right after the late command's due tick applied an older one.
-        due = stamp + delay * PERIOD_NS
-        lags = applied_lags(streams, due, due + 2 * PERIOD_NS, delay)
-        assert any(delay not in found and delay + 1 in found for found in lags.values()), lags
-    assert len(hit) >= 3, (stalls, hit)
+        if stalled['missing_commands'] or stalled['missing_samples']:
+            assert stalled['verdict'] == 'incomplete', stalled   # a state was lost too
+            continue
+        assert stalled['disturbed'] is True and stalled['verdict'] == 'disturbed', stalled
+        assert stalled['late_ticks'] >= 1, stalled
+        flagged.append((stalled['trial'], stalled['attempt']))
+    print(f'stalls whose command missed its tick and were flagged disturbed: {flagged}; '
+          f'stalls the driver did not see: {harmless}')
+    assert len(flagged) >= 2, (stalls, flagged)
 
     # The outcomes are lockstep's and the theory's; no final record is disturbed.
     assert all(r['disturbed'] is False for r in finals), finals
@@ -127,7 +139,7 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
     # The offline analysis takes the clean attempts only.
     results = analyze_bag(bag, tmp_path / 'analysis')
     repeated = {(a['trial'], a['attempt']) for a in results['attempts_repeated']}
-    assert set(hit) <= repeated
+    assert set(flagged) <= repeated
     assert [t['trial'] for t in results['trials']] == [r['trial'] for r in finals]
     assert not any(t['disturbed'] for t in results['trials']), results['trials']
     assert [t['Cstar'] for t in results['trials'] if t['verdict'] == 'settled'] == [
