@@ -21,7 +21,15 @@ from haptic_settle.experiment.parameters import (
 from haptic_settle.experiment.parking import park_gains
 from haptic_settle.experiment.progress import adaptive_line, trial_line
 from haptic_settle.experiment.resume import open_bag
-from haptic_settle.experiment.runner import Event, Phase, Runner, TRANSITIONS, TrialSettings
+from haptic_settle.experiment.runner import (
+    ARMED_WINDOWS,
+    Event,
+    EXTRA_LAG_TICKS,
+    Phase,
+    Runner,
+    TRANSITIONS,
+    TrialSettings,
+)
 from haptic_settle.experiment.schedules import GridSchedule, StaircaseSchedule
 from haptic_settle.experiment.session import Session
 from haptic_settle.experiment.verdict import Verdict
@@ -57,9 +65,13 @@ def test_a_trial_goes_through_the_phases_of_the_table():
     assert runner.trial.phase is Phase.ARM
     assert [(a.node, a.values) for a in armed] == [(WALL, {'stiffness': 2000.0,
                                                            'damping': 20.0})]
-    assert runner.on_parameters(armed[0], True) == [Excite(15.0)]
+    assert runner.on_parameters(armed[0], True) == []
+    assert runner.trial.phase is TRANSITIONS[(Phase.ARM, Event.CONFIRMED)] is Phase.ARMED
+    waited = [runner.on_state(tick * 1_000_000, setpoint, 0.0) for tick in range(20, 60)]
+    assert waited.index([Excite(15.0)]) == ARMED_WINDOWS * (3 + EXTRA_LAG_TICKS + 2) - 1
     assert runner.trial.phase is Phase.STEP and Phase.STEP.excited
-    assert not any(phase.excited for phase in (Phase.PREPARE, Phase.REST, Phase.ARM))
+    assert not any(phase.excited for phase in (Phase.PREPARE, Phase.REST, Phase.ARM,
+                                               Phase.ARMED))
 
 
 def test_parameters_defaults_make_the_papers_protocol():

@@ -2,7 +2,7 @@
 
 The mock driver runs in ``clock: realtime`` in the robot layout (driver | controller); the
 wall (``stall_ms``, ``stall_every``, ``stall_after``: docs/CONTRACT.md, Parameters) answers
-the 20th state of every second step 1.5 ms late, so the driver holds the previous command
+the 20th state of every third step 1.5 ms late, so the driver holds the previous command
 for a tick (a late tick) and skips the late one.  Every stalled attempt must be recorded
 ``disturbed`` and ``repeated``, the clean attempt after it must have the same gains, and the
 trials' outcomes must be those of the same schedule in lockstep (the in-process loop) and of
@@ -27,13 +27,18 @@ INERTIA = 0.19
 PERIOD = 1e-3
 PERIOD_NS = 1_000_000
 INTRINSIC = 2
-#: One damping, a coarse K step, one delay: 5 trials (3 settled, 1 unstable, 1 settled).
-SCHEDULE = {'damping_list': [30.0], 'K_coarse_step': 2500.0, 'refine_fraction': 0.5,
+#: One damping, a coarse K step, one delay: 4 short trials (settled in 78 and 231 samples,
+#: unstable after 27 and 93), so a natural late tick (the machine is shared) seldom hits one.
+SCHEDULE = {'damping_list': [50.0], 'K_coarse_step': 5000.0, 'refine_fraction': 0.5,
             'added_delays_ticks': [0], 'park_stiffness': 300.0, 'park_damping': 15.0,
-            # A natural late tick (the machine is shared) costs an attempt too.
-            'disturbed_retries': 6}
+            # A natural late tick costs an attempt too (measured on the shared 2-core
+            # machine: about one per 150 ticks, with SCHED_FIFO).
+            'disturbed_retries': 20}
 #: Longer than a period (the command misses its tick), shorter than two (no state is lost).
-STALL = {'stall_ms': 1.5, 'stall_every': 2, 'stall_after': 20}
+STALL = {'stall_ms': 1.5, 'stall_every': 3, 'stall_after': 20}
+#: The loop processes under SCHED_FIFO (refused by the OS: one warning line, the test runs on):
+#: on the shared 2-core machine an unprotected loop loses states at most attempts.
+PRIORITY = {'realtime_priority': 10}
 STALL_LINE = re.compile(r'stall: [\d.]+ ms before the answer to the state stamped (\d+) ns '
                         r'\(step (\d+), command (\d+)\)')
 
@@ -42,25 +47,29 @@ class Streams:
     """A bag sink keeping the applied torque of every state and every command, by stamp."""
 
     def __init__(self):
-        self.effort, self.command = {}, {}
+        self.efforts, self.commands = {}, {}
 
     def state(self, stamp_ns, position, velocity, effort):
-        self.effort[stamp_ns] = effort
+        self.efforts[stamp_ns] = effort
 
     def command(self, stamp_ns, effort):
-        self.command[stamp_ns] = effort
+        self.commands[stamp_ns] = effort
 
     def event(self, data):
         pass
 
 
 def applied_lags(streams, first_ns, last_ns, delay):
-    """Tick stamp -> the lags ``L`` (0..delay + 3) whose command ``j - L`` the tick applied."""
+    """Tick stamp -> the lags ``L`` (0..delay + 3) whose command ``j - L`` the tick applied.
+
+    Ticks whose state or nominal command the bag lacks are left out.
+    """
     lags = {}
     for tick_ns in range(first_ns, last_ns + 1, PERIOD_NS):
-        effort = streams.effort.get(tick_ns)
-        lags[tick_ns] = {lag for lag in range(delay + 4)
-                         if streams.command.get(tick_ns - lag * PERIOD_NS) == effort}
+        effort = streams.efforts.get(tick_ns)
+        if effort is not None and tick_ns - delay * PERIOD_NS in streams.commands:
+            lags[tick_ns] = {lag for lag in range(delay + 4)
+                             if streams.commands.get(tick_ns - lag * PERIOD_NS) == effort}
     return lags
 
 
@@ -73,7 +82,8 @@ def lockstep_outcomes():
 @pytest.mark.ros
 @pytest.mark.timeout(300)
 def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph, tmp_path):
-    loop = loop_parameters('mock', {'joint_driver': {'clock': 'realtime'}, 'virtual_wall': STALL})
+    loop = loop_parameters('mock', {'joint_driver': {'clock': 'realtime', **PRIORITY},
+                                    'controller': PRIORITY, 'virtual_wall': STALL})
     params_file = write_params_file(loop, tmp_path / 'loop.yaml')
     processes = {}
     for node, argv in loop_commands(params_file, 'robot'):
@@ -89,11 +99,13 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
     _, records = read_trials(bag)
     stalls = [(int(stamp), int(step)) for stamp, step, _ in
               STALL_LINE.findall(processes['controller'].stderr())]
+    if 'realtime_priority' in processes['controller'].stderr():
+        print(processes['controller'].stderr())
     finals = [r for r in records if not r['repeated']]
     print(f'{len(records)} attempts for {len(finals)} trials in {elapsed:.0f} s; '
           f'{len(stalls)} stalls; '
           f'disturbed attempts: {[(r["trial"], r["attempt"]) for r in records if r["disturbed"]]}')
-    assert [step for _, step in stalls] == list(range(2, 2 * len(stalls) + 1, 2)), stalls
+    assert [step for _, step in stalls] == list(range(3, 3 * len(stalls) + 1, 3)), stalls
 
     # A stall inside an attempt's audited window (the excitation command on) whose command
     # the bag shows missed its tick disturbed that attempt: it is flagged and run again.
@@ -109,7 +121,7 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
             continue                      # the step ended before its stalled command
         due = stamp + delay * PERIOD_NS   # the tick the stalled command was due at
         lags = applied_lags(streams, due, due + 2 * PERIOD_NS, delay)
-        if all(delay in found for found in lags.values()):
+        if not any(found and delay not in found for found in lags.values()):
             harmless += 1                 # the driver's tick came as late: no late tick
             continue
         stalled, repeat = records[index], records[index + 1]

@@ -60,6 +60,10 @@ MEASUREMENT_TIMEOUT_TICKS = 2000
 #: up to the trial's end (the missing ones then count as missing); as many as the
 #: recording queues hold (the commands may lag the states that much).
 CHECK_TIMEOUT_TICKS = 100000
+#: The step waits this many times the trial window's ticks before the excitation after the
+#: trial's gains are confirmed (:attr:`Phase.ARMED`; more than once: the states counted may
+#: lag the loop).
+ARMED_WINDOWS = 2
 #: A response whose step ``|theta_{n0} - final|`` is below this share of ``tau0/K`` is
 #: degenerate (the joint was not at the setpoint, or the onset is not the step's).
 DEGENERATE_STEP_SHARE = 0.5
@@ -135,6 +139,12 @@ class Phase(enum.Enum):
     """Parked: waiting until the joint is at rest at the setpoint."""
     ARM = 'arm'
     """The trial's gains were sent; their answer is awaited."""
+    ARMED = 'armed'
+    """The trial's gains are in force; the step waits :data:`ARMED_WINDOWS` times the
+    window before the excitation (``delay + EXTRA_LAG_TICKS + 2`` samples), so the trial
+    window begins after the gain change: a parameter service holds the wall for a tick or
+    more (measured in realtime: about 1 ms in the controller process), and a state it never
+    answers is a command missing from the window."""
     STEP = 'step'
     """The torque step is applied; the response is recorded."""
     CHECK = 'check'
@@ -156,6 +166,7 @@ class Event(enum.Enum):
 
     CONFIRMED = 'the loop accepted every parameter sent'
     AT_REST = 'the joint is at rest at the setpoint'
+    QUIET = "the trial's gains have been in force for the trial window before the step"
 
 
 #: The phase transitions of a trial: ``(phase, event) -> next phase``.  A trial starts
@@ -164,7 +175,8 @@ class Event(enum.Enum):
 TRANSITIONS = {
     (Phase.PREPARE, Event.CONFIRMED): Phase.REST,
     (Phase.REST, Event.AT_REST): Phase.ARM,
-    (Phase.ARM, Event.CONFIRMED): Phase.STEP,
+    (Phase.ARM, Event.CONFIRMED): Phase.ARMED,
+    (Phase.ARMED, Event.QUIET): Phase.STEP,
 }
 #: The excitation topic is best effort at the wall: while waiting for the onset (or for
 #: rest after a trial) the excitation in force is published again every this many samples.
@@ -430,6 +442,11 @@ class Runner:
             return self._rest(trial, stamp_ns, position, velocity)
         if trial.phase is Phase.STEP:
             return self._step(trial, stamp_ns, position)
+        if trial.phase is Phase.ARMED:
+            trial.waited += 1
+            delay = self.total_delay(trial.spec.added_delay_ticks)
+            if trial.waited >= ARMED_WINDOWS * (delay + EXTRA_LAG_TICKS + 2):
+                return self._advance(trial, Event.QUIET)
         return []
 
     def _step(self, trial: _Trial, stamp_ns: int, position: float) -> list:
