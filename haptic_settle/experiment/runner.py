@@ -2,8 +2,9 @@
 
 Every trial: park the joint with well-damped gains at the wall equilibrium
 ``setpoint = -tau0/K`` (the final position of the step response is then 0, as in the
-paper), wait until it is at rest, switch to the trial's gains, apply the torque step
-``tau0``, record until the response has stayed in the threshold band for the hold
+paper), wait until it is at rest, switch to the trial's gains, let the trial window's
+ticks before the step pass (:attr:`Phase.ARMED`), apply the torque step ``tau0``, record
+until the response has stayed in the threshold band for the hold
 window (``settled``) or is judged unstable (its deviation exceeds ``divergence`` times
 the step, or no settling within the trial window), or the driver braked
 (``safety_stop``); a gain the wall refuses gives ``refused`` (:class:`Verdict`).  Then
