@@ -102,7 +102,6 @@ class VirtualWall(Node):
             limits=limits, excitation_timeout=declare(
                 self, 'excitation_timeout', 2.0, 'an excitation not re-sent within this is '
                 'zeroed, s of wall time (0: kept)', 0.0, 3600.0, read_only=True))
-        self._declare_interface()
         self.stall = StallPlan(
             declare(self, 'stall_ms', 0.0, 'injected stall before one command of a step, ms '
                     '(tests, setup checks; 0: none)', 0.0, 1000.0, read_only=True),
@@ -110,6 +109,7 @@ class VirtualWall(Node):
                     1, 1000000, read_only=True),
             declare(self, 'stall_after', 20, 'the stall comes before this command of the step '
                     '(1: the one carrying the excitation)', 1, 1000000, read_only=True))
+        self._declare_interface()   # last: its publisher ends what --help lists
         # Registered after every declaration: rclpy runs the callbacks on each one.
         self.add_pre_set_parameters_callback(integers_as_doubles(self))
         self.add_on_set_parameters_callback(validating_callback(
