@@ -75,8 +75,12 @@ def test_demo_runs_the_experiment_and_the_analysis(tmp_path):
         (added, MOCK_DELAY_TICKS + added) for added in (0, 2)]
     assert {t['added_delay_ticks'] for t in trials} == {0, 2}
     for trial in results['trials']:
-        assert trial['delay_stamps'] == trial['delay_onset'] == (
-            MOCK_DELAY_TICKS + trial['added_delay_ticks']), trial
+        delay = MOCK_DELAY_TICKS + trial['added_delay_ticks']
+        assert trial['delay_stamps'] == delay, trial
+        # Unstable gains diverge from the rest residual between the gain change and the
+        # step (longer on a loaded machine): such an onset is not told, never told wrong.
+        assert trial['delay_onset'] == delay or (trial['delay_onset'] is None
+                                                 and trial['verdict'] == 'unstable'), trial
     summary = done.stderr[done.stderr.index('demo: done in '):]
     assert f'protocol: {out / "analysis" / "report.md"}, results.json' in summary
     for delay in results['delays']:           # one line per delay, every settled C* exact

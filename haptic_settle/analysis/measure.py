@@ -192,7 +192,9 @@ def delay_from_onset(position: NDArray[np.float64], excitation: int) -> int | No
     Returns
     -------
     int or None
-        The loop delay in ticks; None if the change is lost in noise.
+        The loop delay in ticks; None if the acceleration before ``s_e`` varies by
+        ``_ONSET_SHARE`` of the step's or more (noise, or a joint already moving: unstable
+        gains diverge from any rest residual between the gain change and the step).
     """
     acceleration = np.full(position.size, np.nan)
     acceleration[2:] = np.diff(position, 2)  # acceleration[k] uses theta_{k-2..k}
@@ -203,7 +205,7 @@ def delay_from_onset(position: NDArray[np.float64], excitation: int) -> int | No
     after = acceleration[excitation + 1:excitation + MAX_DELAY_TICKS + 3] - np.median(before)
     noise = float(np.max(np.abs(before - np.median(before))))
     scale = float(np.nanmax(np.abs(after))) if np.any(~np.isnan(after)) else 0.0
-    if not scale > 3.0 * noise:
+    if not noise < _ONSET_SHARE * scale:
         return None
     changed = np.flatnonzero(np.abs(after) > max(_ONSET_SHARE * scale, 3.0 * noise))
     return int(changed[0]) if changed.size else None  # (excitation + 1 + i) - 1 - excitation
