@@ -2,7 +2,7 @@
 
 The mock driver runs in ``clock: realtime`` in the robot layout (driver | controller); the
 wall (``stall_ms``, ``stall_every``, ``stall_after``: docs/CONTRACT.md, Parameters) answers
-the 20th state of every third step 1.5 ms late, so the driver holds the previous command
+the 20th state of every second step 1.5 ms late, so the driver holds the previous command
 for a tick (a late tick) and skips the late one.  Every stalled attempt must be recorded
 ``disturbed`` and ``repeated``, the clean attempt after it must have the same gains, and the
 trials' outcomes must be those of the same schedule in lockstep (the in-process loop) and of
@@ -36,7 +36,7 @@ SCHEDULE = {'damping_list': [50.0], 'K_coarse_step': 5000.0, 'refine_fraction': 
             # 231-sample trial).
             'disturbed_retries': 40}
 #: Longer than a period (the command misses its tick), shorter than two (no state is lost).
-STALL = {'stall_ms': 1.5, 'stall_every': 3, 'stall_after': 20}
+STALL = {'stall_ms': 1.5, 'stall_every': 2, 'stall_after': 20}
 #: The loop processes under SCHED_FIFO (refused by the OS: one warning line, the test runs on):
 #: on the shared 2-core machine an unprotected loop loses states at most attempts.
 PRIORITY = {'realtime_priority': 10}
@@ -95,25 +95,40 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
     experiment = ros_graph.start(sys.executable, '-m', 'haptic_settle.nodes.experiment',
                                  node=None, expect_exit=True,
                                  params={'bag': str(bag), **SCHEDULE})
-    assert experiment.wait(240) == 0, experiment.tail()
+    code = experiment.wait(240)
     elapsed = time.monotonic() - started
     _, records = read_trials(bag)
+    finals = [r for r in records if not r['repeated']]
+    if code == 3:
+        # A machine that gives no clean attempt of a trial in ``disturbed_retries + 1``
+        # (a CI machine did: 41 attempts of the 231-sample trial, each disturbed or missing
+        # a command by its own late ticks) must stop the run, say why, and record that
+        # trial as what its attempts were: never as a result.
+        ros_graph.processes.remove(experiment)          # exit code 3 is the point
+        assert re.search(r'experiment stopped early: trial \d+: (disturbed|incomplete): .* '
+                         rf'\(no clean attempt in {SCHEDULE["disturbed_retries"] + 1}: ',
+                         experiment.stderr()), experiment.tail()
+        assert finals[-1]['verdict'] in ('disturbed', 'incomplete'), finals[-1]
+    else:
+        assert code == 0, experiment.tail()
+    ended = finals if code == 0 else finals[:-1]      # the trials with an outcome
     stalls = [(int(stamp), int(step)) for stamp, step, _ in
               STALL_LINE.findall(processes['controller'].stderr())]
     if 'realtime_priority' in processes['controller'].stderr():
         print(processes['controller'].stderr())
-    finals = [r for r in records if not r['repeated']]
     print(f'{len(records)} attempts for {len(finals)} trials in {elapsed:.0f} s; '
           f'{len(stalls)} stalls; '
           f'disturbed attempts: {[(r["trial"], r["attempt"]) for r in records if r["disturbed"]]}')
-    assert [step for _, step in stalls] == list(range(3, 3 * len(stalls) + 1, 3)), stalls
+    # Every second step stalls (a step with fewer than ``stall_after`` commands has none).
+    steps = [step for _, step in stalls]
+    assert steps == sorted(set(steps)) and all(step % 2 == 0 for step in steps), stalls
 
     # A stall inside an attempt's audited window (the excitation command on) whose command
     # the bag shows missed its tick disturbed that attempt: it is flagged and run again.
     streams = Streams()
     stream_bag(bag, streams)
     delay = INTRINSIC + SCHEDULE['added_delays_ticks'][0]
-    flagged, harmless = [], 0
+    flagged, lost, harmless = [], 0, 0
     for stamp, _ in stalls:
         index = next((i for i, r in enumerate(records) if r['onset_ns'] is not None
                       and r['onset_ns'] - delay * PERIOD_NS <= stamp
@@ -125,27 +140,37 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
         if not any(found and delay not in found for found in lags.values()):
             harmless += 1                 # the driver's tick came as late: no late tick
             continue
-        stalled, repeat = records[index], records[index + 1]
-        assert stalled['repeated'] is True, stalled
-        assert (repeat['trial'], repeat['attempt']) == (stalled['trial'], stalled['attempt'] + 1)
-        assert (repeat['K'], repeat['B']) == (stalled['K'], stalled['B'])
+        stalled = records[index]
+        if index + 1 < len(records):
+            repeat = records[index + 1]
+            assert stalled['repeated'] is True, stalled
+            assert (repeat['trial'], repeat['attempt']) == (stalled['trial'],
+                                                            stalled['attempt'] + 1)
+            assert (repeat['K'], repeat['B']) == (stalled['K'], stalled['B'])
+        else:                             # the last attempt of a run out of retries
+            assert code == 3 and stalled['repeated'] is False, stalled
         if stalled['missing_commands'] or stalled['missing_samples']:
             assert stalled['verdict'] == 'incomplete', stalled   # a state was lost too
+            lost += 1
             continue
         assert stalled['disturbed'] is True and stalled['verdict'] == 'disturbed', stalled
         assert stalled['late_ticks'] >= 1, stalled
         flagged.append((stalled['trial'], stalled['attempt']))
     print(f'stalls whose command missed its tick and were flagged disturbed: {flagged}; '
+          f'stalls in an attempt that lost states too: {lost}; '
           f'stalls the driver did not see: {harmless}')
     # Whether a stall makes a late tick depends on the driver's own timing (a tick that
     # came as late hides it): every stall is judged by the bag, and each one that made a
-    # late tick was flagged above (the detection itself: test_trial_integrity.py).
-    assert len(flagged) + harmless >= 2, (stalls, flagged, harmless)
+    # late tick was flagged above (the detection itself: test_trial_integrity.py).  Every
+    # second step stalls and the 4 trials take 4 steps at least: 2 stalls at least.
+    assert len(flagged) + lost + harmless >= 2, (stalls, flagged, lost, harmless)
 
     # The outcomes are lockstep's and the theory's; no final record is disturbed.
-    assert all(r['disturbed'] is False for r in finals), finals
-    assert [(r['K'], r['B'], r['verdict'], r['Cstar']) for r in finals] == lockstep_outcomes()
-    for record in finals:
+    assert all(r['disturbed'] is False for r in ended), ended
+    outcomes = lockstep_outcomes()
+    assert [(r['K'], r['B'], r['verdict'], r['Cstar']) for r in ended] == (
+        outcomes if code == 0 else outcomes[:len(ended)])
+    for record in ended:
         alpha, beta = record['K'] * PERIOD ** 2 / INERTIA, record['B'] * PERIOD / INERTIA
         if record['verdict'] == 'settled':
             assert record['Cstar'] == float(settling_costs(alpha, beta, delay, discrete=True))
@@ -157,6 +182,6 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
     repeated = {(a['trial'], a['attempt']) for a in results['attempts_repeated']}
     assert set(flagged) <= repeated
     assert [t['trial'] for t in results['trials']] == [r['trial'] for r in finals]
-    assert not any(t['disturbed'] for t in results['trials']), results['trials']
+    assert not any(t['disturbed'] for t in results['trials'][:len(ended)]), results['trials']
     assert [t['Cstar'] for t in results['trials'] if t['verdict'] == 'settled'] == [
-        r['Cstar'] for r in finals if r['verdict'] == 'settled']
+        r['Cstar'] for r in ended if r['verdict'] == 'settled']

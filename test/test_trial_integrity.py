@@ -143,7 +143,7 @@ def test_out_of_retries_the_verdict_says_so_and_the_run_stops():
     results = loop.run()
     assert [(r.attempt, r.repeated, r.verdict) for r in results] == [
         (0, True, Verdict.INCOMPLETE), (1, False, Verdict.INCOMPLETE)]
-    assert 'at each of 2 attempts' in results[1].reason
+    assert 'no clean attempt in 2: 2 incomplete' in results[1].reason
     runner = loop.runner
     assert runner.finished and runner.stopped.startswith('trial 0: incomplete: ')
     assert runner.schedule.done == 1 and runner.trial is None    # never goes on to trial 1

@@ -29,7 +29,7 @@ cost ``C*`` is :func:`haptic_settle.theory.settling.discrete_settling_cost` with
 ``initial`` the position at ``n0`` and ``final = setpoint + tau0/K = 0``.
 """
 
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 import enum
@@ -268,6 +268,8 @@ class Runner:
         """Finished trials per verdict (their last attempts)."""
         self.repeats = 0
         """Attempts run again (disturbed, incomplete, degenerate, ...)."""
+        self._failed_attempts: Counter = Counter()
+        """Verdict -> attempts of the current trial that ended with it and were run again."""
         self.stopped = ''
         """Why the run stopped before the schedule was done ('' while it was not)."""
         self._parking_brakes = 0
@@ -672,16 +674,19 @@ class Runner:
         if problem is not None:
             verdict, why = problem
             cost = None
+            self._failed_attempts[verdict] += 1
             if trial.attempt < self.settings.disturbed_retries:
                 self.repeats += 1
                 result = self._result(trial, verdict, f'{why}; run again', cost, checked,
                                       repeated=True)
                 return ([Finished(result)] + self._reports()
                         + self._begin_next(attempt=trial.attempt + 1))
-            reason = f'{why} (at each of {trial.attempt + 1} attempts)'
+            counts = ', '.join(f'{n} {v}' for v, n in self._failed_attempts.most_common())
+            reason = f'{why} (no clean attempt in {trial.attempt + 1}: {counts})'
             if not verdict.is_evidence and verdict is not Verdict.REFUSED:
                 self.stopped = f'trial {trial.spec.trial}: {verdict}: {reason}'
         result = self._result(trial, verdict, reason, cost, checked)
+        self._failed_attempts.clear()
         self.counts[verdict] += 1
         self.schedule.record(verdict, cost)
         if self._cutter is not None:
