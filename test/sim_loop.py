@@ -18,8 +18,10 @@ from haptic_settle.experiment.actions import (
     WALL,
 )
 from haptic_settle.loop.delay_line import DelayLine
-from haptic_settle.loop.mock_joint import MockJoint, SafetyLimits
+from haptic_settle.loop.flexible_joint import make_joint
+from haptic_settle.loop.mock_joint import SafetyLimits
 from haptic_settle.loop.wall import VirtualWall, WallLimits
+from haptic_settle.theory.plants import RigidPlant
 import numpy as np
 
 INERTIA = 0.19
@@ -55,12 +57,14 @@ class SimLoop:
     then, e.g. on a command timeout), ``setpoint_lag`` (the wall applies a setpoint this
     many ticks after confirming it: a runner behind the loop), ``stamped_commands`` False
     (no commands: the runner takes the torque the states report, as on ros2_control).
+    ``plant`` (a :mod:`haptic_settle.theory.plants` plant): the joint instead of the rigid
+    ``inertia``, ``damping``.
     """
 
     def __init__(self, runner, damping=0.0, intrinsic=2, stiffness_limit=1e5,
                  position_limit=1.0, command_lag=0, inertia=INERTIA, session=None,
                  start_tick=0, drop_states=(), hold_commands=(), ignore_setpoints=0,
-                 brakes=None, setpoint_lag=0, stamped_commands=True):
+                 brakes=None, setpoint_lag=0, stamped_commands=True, plant=None):
         self.runner = runner
         self.setpoint_lag, self.stamped_commands = setpoint_lag, stamped_commands
         self.setpoints = deque()             # (tick, setpoint) the wall applies late
@@ -71,9 +75,9 @@ class SimLoop:
         self.session = session
         self.command_lag = command_lag    # the runner sees each command this many ticks late
         self.lagging = deque()
-        self.joint = MockJoint(inertia, damping, 0.0, PERIOD,
-                               limits=SafetyLimits(position_limit=position_limit,
-                                                   velocity_limit=10.0, torque_limit=200.0))
+        limits = SafetyLimits(position_limit=position_limit, velocity_limit=10.0,
+                              torque_limit=200.0)
+        self.joint = make_joint(plant or RigidPlant(inertia, damping), PERIOD, limits=limits)
         self.wall = VirtualWall(0.0, 0.0, period=PERIOD,
                                 limits=WallLimits(stiffness_limit=stiffness_limit,
                                                   damping_limit=100.0, torque_limit=100.0))

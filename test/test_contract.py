@@ -362,7 +362,7 @@ def test_every_topic_a_node_creates_is_in_the_topic_table_with_its_type_and_role
 # -- JSON payloads -----------------------------------------------------------------------
 
 def test_driver_status_fields_are_documented(contract):
-    keys = dict_keys('loop/driver_clock', 'status', 'status') | {'previous_why'}
+    keys = dict_keys('loop/driver_clock', 'status', 'status') | {'previous_why', 'plant'}
     assert set(_field_names(contract['driver_status'])) == keys
 
 

@@ -8,6 +8,9 @@ import json
 import math
 import re
 
+from haptic_settle.analysis.pipeline import declared_plant
+from haptic_settle.analysis.trials import TrialCutter
+from haptic_settle.bag.reader import stream_bag
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.experiment.actions import DELAY, Excite, WALL
 from haptic_settle.experiment.adaptive import AdaptiveSchedule
@@ -215,3 +218,31 @@ def test_a_session_with_a_command_publisher_waits_for_its_first_command(tmp_path
     session.command(b'', 1_000_000, 0.0)
     assert session.ready(command_publishers=1) and session.started is None
     session.close()
+
+
+def test_a_driver_start_status_is_recorded_as_the_bags_declared_plant(tmp_path):
+    plant = {'plant_model': 'flexible', 'torque_gain': 2.0, 'torque_rate': 3000.0}
+    bag = tmp_path / 'bag'
+    runner = make_runner(CONFIG)
+    opened = open_bag(bag, False, runner, '/experiment', CONFIG)
+    session = Session(runner, opened, print, print)
+    start = json.dumps({'event': 'start', 'braked': False, 'session': 7, 'plant': plant})
+    session.driver_status(b'', start)                   # before the first state
+    session.driver_status(b'', json.dumps({'event': 'brake', 'braked': True}))
+    SimLoop(runner, session=session, start_tick=3000).run(trials=1)
+    restarted = json.dumps({'event': 'start', 'session': 8,
+                            'plant': {**plant, 'torque_gain': 3.0}})
+    session.driver_status(b'', restarted)
+    session.close()
+    with AnyReader([bag]) as reader:
+        (connection,) = [c for c in reader.connections if c.topic == '/trials']
+        events = [(log_ns, json.loads(reader.deserialize(raw, connection.msgtype).data))
+                  for _, log_ns, raw in reader.messages(connections=[connection])]
+    drivers = [(log_ns, e) for log_ns, e in events if e.get('event') == 'driver']
+    assert [e['session'] for _, e in drivers] == [7, 8]
+    assert drivers[0][0] == 3000 * 1_000_000            # logged at the first state's stamp
+    cutter = TrialCutter()
+    stream_bag(bag, cutter)
+    assert declared_plant(cutter) == {**plant, 'torque_gain': 3.0}     # the latest
+    _, trials = read_trials(bag)
+    assert len(trials) == 1                             # no trial of its own

@@ -19,8 +19,7 @@ PROTOCOL = Protocol(dampings=(5.0,), added_delays_ticks=(0, 2), max_ticks=1500)
 def _read(path, model):
     write_bag(path, MockPlant(model=model), PROTOCOL)
     read = pipeline._read_trials(path, None, topics=None, joint=None, progress=None)
-    known = {**read.cutter.config, **(read.cutter.config.get('model') or {})}
-    return read, known
+    return read, pipeline.declared_plant(read.cutter)
 
 
 @pytest.fixture(scope='module')

@@ -36,7 +36,7 @@ from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.loop.flexible_joint import make_joint
 from haptic_settle.loop.mock_joint import Realism, SafetyLimits
 from haptic_settle.loop.wall import VirtualWall
-from haptic_settle.theory.plants import Plant, RigidPlant
+from haptic_settle.theory.plants import Plant, plant_parameters, RigidPlant
 from haptic_settle.theory.settling import discrete_settling_cost
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -297,4 +297,6 @@ def write_bag(path: str | Path, plant: MockPlant = MockPlant(), protocol: Protoc
         recorder = _Recorder(writer, style, layout)
         config = {'event': 'config', **asdict(plant), **asdict(protocol), **layout.config()}
         recorder.event(0, config)
+        model = plant.model or RigidPlant(plant.inertia, plant.damping)
+        recorder.event(0, {'event': 'driver', 'session': None, 'plant': plant_parameters(model)})
         return _Loop(plant, protocol, recorder).run()

@@ -150,6 +150,8 @@ class Session:
             status = json.loads(text)
         except ValueError:
             return []
+        if status.get('event') == 'start' and isinstance(status.get('plant'), dict):
+            self._record_driver(status)
         self.driver_braked = bool(status.get('braked'))
         if self.driver_braked and status.get('event') == 'brake' and self.started:
             return self.runner.on_brake(str(status.get('why')))
@@ -220,6 +222,18 @@ class Session:
         if self.runner.stopped:
             return STOPPED_EARLY
         return SAFETY_STOPS if self.safety_stops else DONE
+
+    def _record_driver(self, status: dict) -> None:
+        """Write a ``driver`` event: the plant a (re)started driver declares it runs.
+
+        The offline identification takes the torque loop's settings from it (they cannot
+        be identified from the link position alone: :mod:`haptic_settle.analysis.identify`).
+        """
+        record = {'event': 'driver', 'session': status.get('session'), 'plant': status['plant']}
+        if self._unstamped is None:
+            self.bag.write_json('/trials', self.last_stamp, record)
+        else:
+            self._unstamped.append(lambda log_ns: self.bag.write_json('/trials', log_ns, record))
 
     def _write_unstamped(self, log_ns: int) -> None:
         """Write the config record and early driver statuses at ``log_ns`` (then at once).

@@ -76,7 +76,7 @@ from haptic_settle.nodes.common import (
 )
 from haptic_settle.nodes.hygiene import declare_cpu_affinity, Hygiene, HYGIENE_PARAMETERS
 from haptic_settle.nodes.runtime import run_nodes
-from haptic_settle.theory.plants import plant_from_parameters
+from haptic_settle.theory.plants import plant_from_parameters, plant_parameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -118,10 +118,10 @@ class JointDriver(Node):
         self._connect(lockstep, p['command_timeout'])
         self.hygiene = Hygiene(self, cores, p)  # nodes.hygiene: affinity, priority, idle GC
         self.create_subscription(Float64, 'excitation', self.hygiene.on_excitation, EVENT_QOS)
-        self._publish_status('start')
-        model = p['plant_model']
+        plant = plant_from_parameters(p)
+        self._publish_status('start', plant=plant_parameters(plant))
         self.get_logger().info(
-            f'{self.clock_mode} joint driver: {model} plant {plant_from_parameters(p)}, '
+            f'{self.clock_mode} joint driver: {p["plant_model"]} plant {plant}, '
             f'T={joint.period} s, intrinsic delay {self.intrinsic} ticks')
         if lockstep:
             self._publish_lockstep()

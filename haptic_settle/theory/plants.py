@@ -23,7 +23,7 @@ and ranges a node declares, :func:`plant_from_parameters` builds the plant from 
 """
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields
 import math
 from pathlib import Path
 
@@ -36,8 +36,8 @@ from .plant import zoh
 
 __all__ = [
     'PLANT_MODELS', 'PLANT_PARAMETERS', 'FlexiblePlant', 'ParameterSpec', 'Plant', 'PlantFile',
-    'RigidPlant', 'SampledPlant', 'check_plant', 'plant_from_parameters', 'read_plant_file',
-    'sampled_plant', 'substeps',
+    'RigidPlant', 'SampledPlant', 'check_plant', 'plant_from_parameters', 'plant_parameters',
+    'read_plant_file', 'sampled_plant', 'substeps',
 ]
 
 Array = NDArray[np.float64]
@@ -191,6 +191,12 @@ def plant_from_parameters(parameters: Mapping[str, object]) -> Plant:
     values = {field.name: parameters.get(field.name, _SPECS[field.name].default)
               for field in fields(kind)}
     return kind(**values)
+
+
+def plant_parameters(plant: Plant) -> dict[str, object]:
+    """Return the joint-driver parameters of ``plant`` (:func:`plant_from_parameters` inverted)."""
+    return {'plant_model': 'rigid' if isinstance(plant, RigidPlant) else 'flexible',
+            **asdict(plant)}
 
 
 @dataclass(frozen=True)
