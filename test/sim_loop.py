@@ -6,6 +6,7 @@ can be checked against the theory engine quickly.
 """
 
 from collections import deque
+import json
 
 from haptic_settle.bag.writer import JOINT_STATE, TYPESTORE
 from haptic_settle.experiment.actions import (
@@ -21,7 +22,7 @@ from haptic_settle.loop.delay_line import DelayLine
 from haptic_settle.loop.flexible_joint import make_joint
 from haptic_settle.loop.mock_joint import SafetyLimits
 from haptic_settle.loop.wall import VirtualWall, WallLimits
-from haptic_settle.theory.plants import RigidPlant
+from haptic_settle.theory.plants import plant_parameters, RigidPlant
 import numpy as np
 
 INERTIA = 0.19
@@ -77,7 +78,8 @@ class SimLoop:
         self.lagging = deque()
         limits = SafetyLimits(position_limit=position_limit, velocity_limit=10.0,
                               torque_limit=200.0)
-        self.joint = make_joint(plant or RigidPlant(inertia, damping), PERIOD, limits=limits)
+        self.plant = plant or RigidPlant(inertia, damping)
+        self.joint = make_joint(self.plant, PERIOD, limits=limits)
         self.wall = VirtualWall(0.0, 0.0, period=PERIOD,
                                 limits=WallLimits(stiffness_limit=stiffness_limit,
                                                   damping_limit=100.0, torque_limit=100.0))
@@ -124,8 +126,12 @@ class SimLoop:
 
     def run(self, max_ticks=2_000_000, trials=None):
         """Run until the runner is finished (or ``trials`` finished); return the results."""
+        start = {'event': 'start', 'braked': False, 'plant': plant_parameters(self.plant)}
         if self.session is None:
+            self.runner.schedule.declare(start['plant'])      # as the driver's start status
             self.execute(self.runner.start())
+        else:
+            self.session.driver_status(b'', json.dumps(start))
         while not self.runner.finished and (trials is None or len(self.results) < trials):
             assert self.tick < max_ticks, 'the runner never finished'
             if self.session is not None and self.session.started is not True and \

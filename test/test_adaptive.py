@@ -8,9 +8,13 @@ measured ``C*`` must find it anyway.
 
 
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, dry_run, SearchSettings
+from haptic_settle.experiment.resume import open_bag
 from haptic_settle.experiment.runner import Runner, TrialSettings
+from haptic_settle.experiment.session import Session
+from haptic_settle.theory import general
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.optimum import discrete_optimum
+from haptic_settle.theory.plants import FlexiblePlant, plant_from_parameters
 import pytest
 from sim_loop import INERTIA, PERIOD, SimLoop
 
@@ -19,12 +23,22 @@ pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-
 PARK = (300.0, 15.0)
 
 
-def run_adaptive(added, damping=0.0, **settings):
+#: config/lwr_joint5_flexible.yaml: low-frequency inertia 0.19, optimum 20 % off the rigid one's.
+FLEXIBLE = FlexiblePlant(motor_inertia=0.114, link_inertia=0.152, joint_stiffness=12000.0,
+                         joint_damping=4.0, torque_gain=2.0, torque_damping=0.002,
+                         torque_rate=3000.0)
+
+
+def adaptive_runner(added, **settings):
     schedule = AdaptiveSchedule(added, PARK, PERIOD, 0.02, SearchSettings(**settings))
-    runner = Runner(schedule, TrialSettings(period=PERIOD, intrinsic_delay_ticks=2,
-                                            trial_ticks=20000), lambda d: PARK)
-    loop = SimLoop(runner, damping=damping)
-    return schedule, loop.run(), loop.reports
+    return Runner(schedule, TrialSettings(period=PERIOD, intrinsic_delay_ticks=2,
+                                          trial_ticks=20000), lambda d: PARK)
+
+
+def run_adaptive(added, damping=0.0, plant=None, **settings):
+    runner = adaptive_runner(added, **settings)
+    loop = SimLoop(runner, damping=damping, plant=plant)
+    return runner.schedule, loop.run(), loop.reports
 
 
 @pytest.mark.parametrize('damping', [0.0, 3.8])
@@ -80,7 +94,7 @@ def test_an_unmodelled_damping_is_calibrated_too():
 def test_replay_with_the_measurements_continues_where_the_run_stopped():
     schedule, results, _ = run_adaptive([0, 1])
     records = [r.record() for r in results]
-    measurements = list(schedule.measurements.values())
+    measurements = [(m, None) for m in schedule.measurements.values()]  # rigid: no response
     resumed = AdaptiveSchedule([0, 1], PARK, PERIOD, 0.02)
     assert resumed.replay(records[:20], measurements) == 20
     assert resumed.waiting and resumed.ready   # the runner parks, then resumes
@@ -110,3 +124,51 @@ def test_no_settled_probe_is_reported_and_ends_the_schedule():
 def test_bad_settings_are_refused(settings, match):
     with pytest.raises(ValueError, match=match):
         AdaptiveSchedule([0], PARK, PERIOD, 0.02, SearchSettings(**settings))
+
+
+def test_on_a_flexible_joint_the_identified_plant_predicts_and_the_search_finds_its_optimum():
+    # The rigid theory's optimum at d = 2 (C* 15 at K 3748, B 39.1) is 20 % off the plant's
+    # (C* 14 at K 3019, B 33.3); a search from it found C* 50 before the probes' step
+    # responses identified the plant.
+    schedule, results, reports = run_adaptive([0, 3], plant=FLEXIBLE)
+    found = reports[0]['identified']
+    assert found['chosen'] == 'flexible'
+    identified = plant_from_parameters(found['plant'])
+    for name in ('link_inertia', 'motor_inertia', 'joint_stiffness', 'joint_damping'):
+        assert getattr(identified, name) == pytest.approx(getattr(FLEXIBLE, name), rel=1e-3)
+    assert all(r.verdict == 'settled' for r in results)      # never a safety stop
+    for report in reports:
+        loop = general.delayed_loop(FLEXIBLE, 2 + report['added_delay_ticks'], PERIOD)
+        best = general.discrete_optimum(loop).discrete_cost
+        assert report['predicted']['model'] == 'flexible'
+        assert report['measured']['Cstar'] == report['predicted']['Cstar'] == best
+        assert report['trials'] <= 60
+        measured = results[report['measured']['trial']]
+        assert general.discrete_cost(loop, measured.K, measured.B) == best    # the plant's
+    assert [report['measured']['Cstar'] for report in reports] == [14, 30]
+
+
+def test_a_rigid_joint_is_identified_rigid_and_predicted_as_before():
+    _, _, reports = run_adaptive([0], plant=None, patience=1)
+    assert reports[0]['identified']['chosen'] == 'rigid'
+    assert reports[0]['predicted']['model'] == 'rigid'
+    assert reports[0]['predicted']['radius'] > 0.0
+
+
+def test_a_resumed_flexible_run_replays_its_identification_from_the_bag(tmp_path):
+    config = {'mode': 'adaptive'}
+
+    def run(resume, trials=None):
+        runner = adaptive_runner([0, 1])
+        opened = open_bag(tmp_path / 'bag', resume, runner, '/experiment', config)
+        session = Session(runner, opened, print, print)
+        loop = SimLoop(runner, session=session, plant=FLEXIBLE)
+        loop.run(trials=trials)
+        session.close()
+        return runner, loop
+
+    run(False, trials=6)                     # the probes and 3 trials of the search
+    runner, loop = run(True)
+    uninterrupted = run_adaptive([0, 1], plant=FLEXIBLE)[2]
+    assert [r['measured'] for r in loop.reports] == [r['measured'] for r in uninterrupted]
+    assert runner.schedule.identification.chosen == 'flexible'

@@ -424,7 +424,7 @@ def test_adaptive_reports_of_a_run_have_the_documented_fields(contract):
     documented = {_code(row['field']) for row in rows}
     always = {_code(row['field']) for row in rows if row['present'] == 'always'}
     nested = {key: _subsection_fields(contract, 'The trials topic', f'adaptive.{key}')
-              for key in ('predicted', 'measured', 'plant')}
+              for key in ('predicted', 'measured', 'plant', 'identified')}
     for report in loop.reports:
         assert report['event'] == 'adaptive'
         assert always <= set(report) <= documented, set(report) ^ documented

@@ -8,7 +8,6 @@ import json
 import math
 import re
 
-from haptic_settle.analysis.pipeline import declared_plant
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
 from haptic_settle.bag.writer import read_trials
@@ -243,6 +242,6 @@ def test_a_driver_start_status_is_recorded_as_the_bags_declared_plant(tmp_path):
     assert drivers[0][0] == 3000 * 1_000_000            # logged at the first state's stamp
     cutter = TrialCutter()
     stream_bag(bag, cutter)
-    assert declared_plant(cutter) == {**plant, 'torque_gain': 3.0}     # the latest
+    assert cutter.declared_plant() == {**plant, 'torque_gain': 3.0}     # the latest
     _, trials = read_trials(bag)
     assert len(trials) == 1                             # no trial of its own

@@ -19,7 +19,7 @@ PROTOCOL = Protocol(dampings=(5.0,), added_delays_ticks=(0, 2), max_ticks=1500)
 def _read(path, model):
     write_bag(path, MockPlant(model=model), PROTOCOL)
     read = pipeline._read_trials(path, None, topics=None, joint=None, progress=None)
-    return read, pipeline.declared_plant(read.cutter)
+    return read, read.cutter.declared_plant()
 
 
 @pytest.fixture(scope='module')

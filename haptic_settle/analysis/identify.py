@@ -59,7 +59,8 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 __all__ = ['FLEXIBLE_FITTED', 'FLEXIBLE_KNOWN', 'Fit', 'Identification', 'RecordedResponse',
-           'ResponseRecorder', 'fit_model', 'identify', 'predictions', 'simulate']
+           'ResponseRecorder', 'fit_model', 'identify', 'predictions', 'recorded_response',
+           'simulate']
 
 Array = NDArray[np.float64]
 
@@ -122,20 +123,32 @@ class ResponseRecorder:
 
     def add(self, data: TrialData, measurement: TrialMeasurement) -> None:
         """Keep the trial's response if it is usable (see the class docstring)."""
-        event = data.event
-        tau0, setpoint = event.get('tau0'), event.get('setpoint', 0.0)
-        usable = (measurement.verdict in (Verdict.SETTLED, Verdict.UNSTABLE)
-                  and measurement.delay_ticks is not None and measurement.stiffness > 0.0
-                  and not measurement.disturbed and isinstance(tau0, (int, float))
-                  and isinstance(setpoint, (int, float)))
-        if not usable:
+        self.keep(recorded_response(data, measurement))
+
+    def keep(self, response: RecordedResponse | None) -> None:
+        """Keep a response of :func:`recorded_response` (None: an unusable trial)."""
+        if response is None:
             self.skipped += 1
-            return
-        samples = np.array(data.response[:MAX_SAMPLES], dtype=float) - float(setpoint)
-        self.responses.append(RecordedResponse(
-            measurement.trial, measurement.stiffness, measurement.damping,
-            int(measurement.delay_ticks), float(tau0), samples, measurement.stable,
-            measurement.cstar, measurement.threshold, int(data.response.size)))
+        else:
+            self.responses.append(response)
+
+
+def recorded_response(data: TrialData, measurement: TrialMeasurement
+                      ) -> RecordedResponse | None:
+    """Return what the fit needs of a trial, or None if it is not usable (ResponseRecorder)."""
+    event = data.event
+    tau0, setpoint = event.get('tau0'), event.get('setpoint', 0.0)
+    usable = (measurement.verdict in (Verdict.SETTLED, Verdict.UNSTABLE)
+              and measurement.delay_ticks is not None and measurement.stiffness > 0.0
+              and not measurement.disturbed and isinstance(tau0, (int, float))
+              and isinstance(setpoint, (int, float)))
+    if not usable:
+        return None
+    samples = np.array(data.response[:MAX_SAMPLES], dtype=float) - float(setpoint)
+    return RecordedResponse(
+        measurement.trial, measurement.stiffness, measurement.damping,
+        int(measurement.delay_ticks), float(tau0), samples, measurement.stable,
+        measurement.cstar, measurement.threshold, int(data.response.size))
 
 
 def simulate(plant: Plant, period: float, responses: list[RecordedResponse]) -> list[Array]:

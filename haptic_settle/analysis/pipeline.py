@@ -29,7 +29,7 @@ from haptic_settle.analysis.trials import TrialCutter, TrialData
 from haptic_settle.bag.reader import BagError, stream_bag, StreamReport
 import numpy as np
 
-__all__ = ['DEFAULT_THRESHOLD', 'analyze_bag', 'declared_plant']
+__all__ = ['DEFAULT_THRESHOLD', 'analyze_bag']
 
 #: Settling band when neither the caller nor the bag gives one (2 %, Sect. IV).
 DEFAULT_THRESHOLD = 0.02
@@ -183,24 +183,12 @@ def _read_trials(path: Path, threshold: float | None, *, topics: dict[str, str] 
     return _Read(stream, cutter, measurements, incomplete, responses)
 
 
-def declared_plant(cutter: TrialCutter) -> dict:
-    """Return the plant parameters the bag's latest ``driver`` event declares ({} if none).
-
-    The experiment records the driver's start status as a ``driver`` event
-    (docs/CONTRACT.md, The trials topic): the torque loop's settings the identification
-    cannot fit come from there.
-    """
-    drivers = [note['plant'] for note in cutter.notes
-               if note.get('event') == 'driver' and isinstance(note.get('plant'), dict)]
-    return drivers[-1] if drivers else {}
-
-
 def _identification(read: _Read, plant: PlantEstimate, comparisons: list[DelayComparison],
                     threshold: float) -> dict | None:
     """Fit the rigid and the flexible model to the responses (:mod:`.identify`)."""
     config = read.cutter.config
     found = identify(read.responses, plant.period, plant.inertia, plant.damping,
-                     declared_plant(read.cutter))
+                     read.cutter.declared_plant())
     hold = config.get('hold_ticks')
     return identification_dict(found, read.responses, plant.period,
                                [c.total_delay_ticks for c in comparisons], threshold,

@@ -219,6 +219,17 @@ class TrialCutter:
             return
         self.record(event)
 
+    def declared_plant(self) -> dict:
+        """Return the plant parameters the latest ``driver`` event declares ({} if none).
+
+        The experiment records the driver's start status as a ``driver`` event
+        (docs/CONTRACT.md, The trials topic): the torque loop's settings, which the
+        identification cannot fit, come from there.
+        """
+        drivers = [note['plant'] for note in self.notes
+                   if note.get('event') == 'driver' and isinstance(note.get('plant'), dict)]
+        return drivers[-1] if drivers else {}
+
     def record(self, event: dict) -> None:
         """Take one decoded ``trials`` event (what :meth:`event` parses).
 

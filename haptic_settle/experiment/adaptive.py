@@ -44,18 +44,26 @@ from dataclasses import asdict, dataclass, field
 import math
 
 from haptic_settle.analysis.estimate import estimate_plant, PlantEstimate
+from haptic_settle.analysis.identify import (
+    Identification,
+    identify,
+    RecordedResponse,
+    ResponseRecorder,
+)
 from haptic_settle.analysis.measure import TrialMeasurement
 from haptic_settle.experiment.schedules import check_list, Schedule, WAIT
 from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.theory import general
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.normalization import denormalize
 from haptic_settle.theory.optimum import centered_optimum, continuous_optimum
+from haptic_settle.theory.plants import Plant, plant_parameters
 from haptic_settle.theory.settling import settling_costs_flat
 from haptic_settle.theory.stability import is_stable, stability_region
 import numpy as np
 
 __all__ = ['PROBE_SCALES', 'AdaptiveSchedule', 'Prediction', 'SearchSettings', 'dry_run',
-           'predict']
+           'predict', 'predict_identified']
 
 #: Probing gains as multiples of the parking gains ``(K, B)``: three distinct responses,
 #: each more damped or softer than the parking gains' own.
@@ -128,16 +136,20 @@ class Prediction:
     """Damping there, Nms/rad."""
     Cstar: float  # noqa: N815
     """The least discrete settling cost, samples."""
-    radius: float
-    """Relative gain error the island tolerates around ``(K, B)``."""
-    C: float  # noqa: N815
-    """The least continuous settling cost (eq. (4)), periods."""
+    radius: float | None
+    """Relative gain error the island tolerates around ``(K, B)`` (None: not computed)."""
+    C: float | None  # noqa: N815
+    """The least continuous settling cost (eq. (4)), periods (None: not the rigid model)."""
     K_max: float  # noqa: N815
     """The largest stable stiffness (Fig. 4), Nm/rad."""
+    model: str = 'rigid'
+    """The plant model predicted with: ``rigid`` (normalized, Table I) or ``flexible``."""
+    loop: general.DelayedLoop | None = field(default=None, repr=False, compare=False)
+    """The identified plant's loop (:mod:`haptic_settle.theory.general`); None: rigid."""
 
     def as_dict(self) -> dict:
-        """JSON-ready dictionary."""
-        return asdict(self)
+        """JSON-ready dictionary (without the loop)."""
+        return {name: value for name, value in asdict(self).items() if name != 'loop'}
 
 
 def predict(plant: PlantEstimate, total_delay_ticks: int, threshold: float) -> Prediction:
@@ -167,6 +179,33 @@ def predict(plant: PlantEstimate, total_delay_ticks: int, threshold: float) -> P
     return Prediction(total_delay_ticks, center.alpha, center.beta, gamma, delta,
                       gains.stiffness, gains.damping, center.discrete_cost, center.radius,
                       cost, alpha_max * inertia / period ** 2)
+
+
+def predict_identified(plant: Plant, period: float, total_delay_ticks: int,
+                       threshold: float) -> Prediction:
+    """Return the general theory's optimum for an identified plant at a total delay.
+
+    For a plant that is not the rigid mass (:mod:`haptic_settle.theory.general`: the
+    exact discrete optimum and the D-decomposition region of its sampled loop); the
+    normalized gains are those of its low-frequency inertia.
+
+    Parameters
+    ----------
+    plant : RigidPlant or FlexiblePlant
+        The identified plant (SI units).
+    period : float
+        Sampling period T, s.
+    total_delay_ticks : int
+        The loop delay ``d``, ticks.
+    threshold : float
+        Settling band (fraction of the step).
+    """
+    loop = general.delayed_loop(plant, float(total_delay_ticks), period)
+    best = general.discrete_optimum(loop, threshold)
+    inertia = plant.low_frequency_inertia
+    return Prediction(total_delay_ticks, best.K * period ** 2 / inertia, best.B * period / inertia,
+                      0.0, 0.0, best.K, best.B, best.discrete_cost, None, None,
+                      general.stability_region(loop).K_max, 'flexible', loop)
 
 
 @dataclass
@@ -237,7 +276,12 @@ class AdaptiveSchedule(Schedule):
         self.stiffness_max = stiffness_max
         self.measurements: dict[int, TrialMeasurement] = {}
         self.plant: PlantEstimate | None = None
+        self.declared: dict = {}
+        """The plant parameters the driver declares (:meth:`declare`)."""
+        self.identification: Identification | None = None
+        """The rigid and flexible fits to the probes' responses (None: no responses)."""
         self.predictions: list[Prediction] = []
+        self._responses = ResponseRecorder()
         self.reports: list[dict] = []
         self._awaited: set[int] = set()
         self._delay_trials = 0
@@ -248,9 +292,16 @@ class AdaptiveSchedule(Schedule):
 
     # -- Schedule -----------------------------------------------------------------------
 
-    def observe(self, measurement: TrialMeasurement) -> None:
-        """Keep every trial's measurement (the probes' make the plant estimate)."""
+    def observe(self, measurement: TrialMeasurement,
+                response: RecordedResponse | None = None) -> None:
+        """Keep every trial's measurement and, before the estimate, the probes' responses."""
         self.measurements[measurement.trial] = measurement
+        if self.plant is None:
+            self._responses.keep(response)
+
+    def declare(self, plant: dict) -> None:
+        """Take the driver's plant parameters: the identification's known torque loop."""
+        self.declared = dict(plant)
 
     def _ready(self) -> bool:
         return self._awaited <= self.measurements.keys()
@@ -293,12 +344,36 @@ class AdaptiveSchedule(Schedule):
             self._report({'added_delay_ticks': self.delays[0], 'stopped': problem,
                           'trials': self._count})
             return
-        self.predictions = [predict(self.plant, intrinsic + added, self.threshold)
-                            for added in self.delays]
+        identified = self._identify(probes)
         self._delay_trials = self._count
-        for added, prediction in zip(self.delays, self.predictions, strict=True):
+        for added in self.delays:
+            if identified is None:
+                prediction = predict(self.plant, intrinsic + added, self.threshold)
+            else:
+                yield WAIT                    # the joint parked while the theory computes
+                prediction = predict_identified(identified, self.period, intrinsic + added,
+                                                self.threshold)
+            self.predictions.append(prediction)
             yield from self._search(added, prediction)
             self._delay_trials = 0
+
+    def _identify(self, probes: list[TrialMeasurement]) -> Plant | None:
+        """Return the flexible plant fitted to the probes' responses if chosen, else None.
+
+        Both models are fitted (:func:`haptic_settle.analysis.identify.identify`).  A joint
+        that is not the rigid mass (an elastic joint under a torque loop) moves the optimum
+        away from the rigid theory's by more than the search's steps (20 % at d = 2 for
+        config/lwr_joint5_flexible.yaml): the identified plant's own optimum is then the
+        prediction.  The probes' step responses fix it (exactly on the exact mock).
+        """
+        used = {m.trial for m in probes}
+        self._responses.responses = [r for r in self._responses.responses if r.trial in used]
+        if not self._responses.responses:
+            return None
+        self.identification = identify(self._responses, self.period, self.plant.inertia,
+                                       self.plant.damping, self.declared)
+        found = self.identification
+        return found.plant if found is not None and found.chosen == 'flexible' else None
 
     def _unusable(self, intrinsic: int | None) -> str:
         plant = self.plant
@@ -316,12 +391,17 @@ class AdaptiveSchedule(Schedule):
     def _safe(self, prediction: Prediction, points: np.ndarray) -> np.ndarray:
         """Whether every pair within the safety margin of each ``(u, v)`` is predicted stable."""
         margin = self.settings.safety_margin
-        alpha = prediction.alpha * (1.0 + points[:, None, 0]) * (1.0 + margin * _STENCIL[:, 0])
-        beta = prediction.beta * (1.0 + points[:, None, 1]) * (1.0 + margin * _STENCIL[:, 1])
-        stable = is_stable(alpha, beta, prediction.total_delay_ticks, gamma=prediction.gamma,
-                           delta=prediction.delta)
+        k = (1.0 + points[:, None, 0]) * (1.0 + margin * _STENCIL[:, 0])   # relative gains
+        b = (1.0 + points[:, None, 1]) * (1.0 + margin * _STENCIL[:, 1])
+        if prediction.loop is None:
+            stable = is_stable(prediction.alpha * k, prediction.beta * b,
+                               prediction.total_delay_ticks, gamma=prediction.gamma,
+                               delta=prediction.delta)
+        else:
+            stable = general.is_stable(prediction.loop, (prediction.K * k).ravel(),
+                                       (prediction.B * b).ravel()).reshape(k.shape)
         allowed = prediction.K * (1.0 + points[:, 0]) <= self.stiffness_max
-        return np.all(stable, axis=1) & np.all(beta >= 0.0, axis=1) & allowed
+        return np.all(stable, axis=1) & np.all(prediction.beta * b >= 0.0, axis=1) & allowed
 
     def _ring(self, prediction: Prediction, center: tuple[float, float], step: float,
               tested: dict) -> list[tuple[float, float]]:
@@ -332,10 +412,15 @@ class AdaptiveSchedule(Schedule):
         points = points[keep]
         if not points.size:
             return []
-        costs = settling_costs(prediction.alpha * (1.0 + points[:, 0]),
-                               prediction.beta * (1.0 + points[:, 1]),
-                               prediction.total_delay_ticks, gamma=prediction.gamma,
-                               delta=prediction.delta, threshold=self.threshold, discrete=True)
+        if prediction.loop is None:
+            costs = settling_costs(prediction.alpha * (1.0 + points[:, 0]),
+                                   prediction.beta * (1.0 + points[:, 1]),
+                                   prediction.total_delay_ticks, gamma=prediction.gamma,
+                                   delta=prediction.delta, threshold=self.threshold,
+                                   discrete=True)
+        else:
+            costs = general.discrete_costs(prediction.loop, prediction.K * (1.0 + points[:, 0]),
+                                           prediction.B * (1.0 + points[:, 1]), self.threshold)
         order = np.lexsort((np.hypot(points[:, 0] - center[0], points[:, 1] - center[1]),
                             np.where(np.isnan(costs), np.inf, costs)))
         return [tuple(map(float, points[i])) for i in order]
@@ -444,6 +529,9 @@ class AdaptiveSchedule(Schedule):
         """Return the search state at a new delay: the hypotheses' rows, nothing tested."""
         if self._delta is None:
             self._delta = prediction.delta
+        if prediction.loop is not None:       # the identified plant: its optimum, searched
+            return _Search(prediction, {}, 0.0, step=self.settings.initial_step,
+                           calibrating=False)
         top = max(_DELTA_SPAN, 2.0 * prediction.delta)
         rows = {float(delta): np.zeros(_SCALES.size) for delta in np.append(
             np.linspace(0.0, top, _DELTAS), [prediction.delta, self._delta])}
@@ -488,7 +576,7 @@ class AdaptiveSchedule(Schedule):
         """Take a trial's outcome: score the hypotheses by it, move the best point."""
         cost = outcome.cost if outcome.stable and outcome.cost is not None else math.inf
         search.tested[_key(point)] = cost
-        if outcome.verdict.is_evidence:
+        if outcome.verdict.is_evidence and search.rows:
             search.observations.append((point, cost))
             # A hypothesis a whole clip behind the best is ruled out: charged the clip
             # instead of computed (its mismatch only grows; it stays behind).
@@ -523,11 +611,16 @@ class AdaptiveSchedule(Schedule):
 
     def _report(self, fields: dict) -> None:
         plant = self.plant
+        found = self.identification
         report = {'event': 'adaptive', **fields,
                   'plant': None if plant is None else {
                       'intrinsic_delay_ticks': plant.delay_ticks, 'inertia': plant.inertia,
                       'damping': plant.damping, 'delta': plant.delta,
-                      'probes': len(self._awaited)}}
+                      'probes': len(self._awaited)},
+                  'identified': None if found is None else {
+                      'chosen': found.chosen, 'plant': plant_parameters(found.plant),
+                      'rms_residual': {fit.model: fit.rms for fit in (found.rigid, found.flexible)
+                                       if fit is not None and math.isfinite(fit.rms)}}}
         self.reports.append(report)
         self._events.append(report)
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 import time
 
+from haptic_settle.analysis.identify import recorded_response, RecordedResponse
 from haptic_settle.analysis.measure import measure_trial, TrialMeasurement
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
@@ -65,8 +66,9 @@ def open_bag(path: Path, resume: bool, runner: Runner, node: str,
         bag = BagWriter.resume(path)
         recorded, trials = read_trials(path)
         joint = (recorded or {}).get('joint_name') or None
-        replayed = runner.resume(trials, measurements(path, joint) if runner.schedule.measures
-                                 else [])
+        evidence, declared = (measurements(path, joint) if runner.schedule.measures
+                              else ([], {}))
+        replayed = runner.resume(trials, evidence, declared)
         after_ns = max((t['end_ns'] or 0) for t in trials) if trials else -1
         # A bag killed before its first state has no config record yet: this run writes it.
         return OpenedBag(bag, replayed, after_ns,
@@ -80,13 +82,21 @@ def _config_record(node: str, config: Mapping, topics: Mapping[str, str] | None)
             'topics': dict(topics or {}), **config}
 
 
-def measurements(path: Path, joint: str | None = None) -> list[TrialMeasurement]:
-    """Return the bag's trials measured by the offline analysis (what a schedule learnt).
+def measurements(path: Path, joint: str | None = None
+                 ) -> tuple[list[tuple[TrialMeasurement, RecordedResponse | None]], dict]:
+    """Return what a schedule learnt from the bag: its trials and the driver's plant.
 
+    The trials measured by the offline analysis, each with its response for the
+    identification (None: not usable), and the plant the latest ``driver`` event declares.
     ``joint``: the joint the bag's run rendered on (its config's ``joint_name``).
     """
     found = []
-    cutter = TrialCutter(on_trial=lambda data: found.append(measure_trial(data)))
+
+    def measured(data):
+        measurement = measure_trial(data)
+        found.append((measurement, recorded_response(data, measurement)))
+
+    cutter = TrialCutter(on_trial=measured)
     stream_bag(path, cutter, joint=joint)
     cutter.finish()
-    return found
+    return found, cutter.declared_plant()

@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 import enum
 import math
 
-from haptic_settle.analysis.measure import measure_trial, TrialMeasurement
+from haptic_settle.analysis.identify import recorded_response
+from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.experiment.actions import (
     DELAY,
@@ -288,7 +289,8 @@ class Runner:
 
     def _measured(self, data) -> None:
         """Hand the measurement of a trial the cutter cut out to the schedule."""
-        self.schedule.observe(measure_trial(data))
+        measurement = measure_trial(data)
+        self.schedule.observe(measurement, recorded_response(data, measurement))
 
     def total_delay(self, added: int) -> int:
         """Return the loop delay ``d`` in ticks for an added delay (intrinsic unknown: 0)."""
@@ -711,14 +713,17 @@ class Runner:
             missing_commands=checked.get('missing_commands', 0), attempt=trial.attempt,
             repeated=repeated, timing=checked.get('timing', {}))
 
-    def resume(self, trials: Iterable[Mapping],
-               measurements: Iterable[TrialMeasurement] = ()) -> int:
+    def resume(self, trials: Iterable[Mapping], measurements: Iterable[tuple] = (),
+               declared: Mapping | None = None) -> int:
         """Replay the finished trials of a bag (before :meth:`start`); return their number.
 
-        ``measurements``: the bag's trials measured by the analysis (for a schedule that
-        :attr:`~Schedule.measures`).
+        ``measurements``: the bag's trials measured by the analysis, with their responses
+        (for a schedule that :attr:`~Schedule.measures`); ``declared``: the plant the bag's
+        driver declared (its latest ``driver`` event).
         """
         trials = [record for record in trials if not record.get('repeated')]
+        if declared:
+            self.schedule.declare(dict(declared))
         replayed = self.schedule.replay(trials, measurements)
         for record in trials:
             self.counts[record['verdict']] += 1

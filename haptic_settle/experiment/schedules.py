@@ -15,6 +15,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 import math
 
+from haptic_settle.analysis.identify import RecordedResponse
 from haptic_settle.analysis.measure import TrialMeasurement
 from haptic_settle.experiment.verdict import Verdict
 
@@ -120,8 +121,12 @@ class Schedule:
             self._waiting = False
             self._advance(None)
 
-    def observe(self, measurement: TrialMeasurement) -> None:
-        """Take the measurement of a finished trial (only if :attr:`measures`)."""
+    def observe(self, measurement: TrialMeasurement,
+                response: RecordedResponse | None = None) -> None:
+        """Take the measurement of a finished trial and its response (if :attr:`measures`)."""
+
+    def declare(self, plant: dict) -> None:
+        """Take the plant parameters the driver declares (docs/CONTRACT.md, driver_status)."""
 
     def stop_waiting(self) -> None:
         """Go on without the awaited measurements (they will not come)."""
@@ -169,7 +174,7 @@ class Schedule:
         ----------
         trials : iterable of mapping
             The ``/trials`` records of the finished trials, in order.
-        measurements : iterable of TrialMeasurement
+        measurements : iterable of (TrialMeasurement, RecordedResponse or None)
             For a schedule that :attr:`measures`: observed after the record of their
             trial, as they were in the run.
 
@@ -184,13 +189,13 @@ class Schedule:
             A record does not match what this schedule would have run (the bag was
             recorded with other parameters).
         """
-        by_trial = {m.trial: m for m in measurements}
+        by_trial = {m.trial: (m, r) for m, r in measurements}
         for record in trials:
             self.resume()
             _check_replayed(self.next_trial(), record)
             self.record(record['verdict'], record.get('Cstar'))
             if record['trial'] in by_trial:
-                self.observe(by_trial[record['trial']])
+                self.observe(*by_trial[record['trial']])
         self.pop_events()  # reported in the run that recorded them
         return self._count
 
