@@ -2,15 +2,17 @@
 
 ::
 
-    python bench/adaptive.py [--delays 0,1,..] [--dampings N] [--domain-id N]
+    python bench/adaptive.py [--delays 0,1,..] [--dampings N] [--config FILE] [--domain-id N]
     python bench/adaptive.py --robustness [--delays 0,1,..]
 
 For each added delay (total d = 2 + added on the mock LWR joint 5, lockstep), one fresh
 loop runs ``mode: adaptive`` (3 probes, prediction, search) and another the paper's
 protocol (Sect. VI.A: B = 0..40 Nms/rad, K steps of 200 Nm/rad refined by 20 %).
-Printed per delay: the theory's discrete optimum, the best C* each found, their trials
-and wall times, and the ratios (the protocol is the baseline).  ``--dampings N`` runs
-the protocol over the first N dampings only (quicker, and a coarser baseline).
+Printed per delay: the theory's discrete optimum of the plant the mock runs
+(:mod:`haptic_settle.theory.general`), the best C* each found, their trials and wall
+times, and the ratios (the protocol is the baseline).  ``--dampings N`` runs the protocol
+over the first N dampings only (quicker, and a coarser baseline); ``--config FILE`` runs
+another mock loop, e.g. ``config/lwr_joint5_flexible.yaml`` (the flexible joint).
 
 ``--robustness``: no loop; the adaptive schedule is run against the theory of the mock
 plant while its probes report a wrong plant
@@ -27,10 +29,13 @@ import time
 
 from experiment import run  # bench/experiment.py: one experiment on a fresh mock loop
 from haptic_settle.bag.writer import read_trials
+from haptic_settle.cli.bringup import resolve_config
 from haptic_settle.cli.demo import MOCK_PARKING
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, dry_run
 from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.theory import general
 from haptic_settle.theory.optimum import discrete_optimum
+from haptic_settle.theory.plants import read_plant_file
 
 INTRINSIC = 2
 INERTIA = 0.19
@@ -83,6 +88,8 @@ def main(argv=None) -> int:
                         help='added delays, ticks (default 0..6: d = 2..8)')
     parser.add_argument('--dampings', type=int, default=41,
                         help='protocol: the first N dampings of 0..40 (default all 41)')
+    parser.add_argument('--config', default='mock.yaml',
+                        help='loop parameters file (default the built-in mock.yaml)')
     parser.add_argument('--domain-id', type=int, default=48)
     parser.add_argument('--robustness', action='store_true',
                         help='dry runs against mis-estimated plants instead (no loop)')
@@ -92,6 +99,7 @@ def main(argv=None) -> int:
         robustness(delays)
         return 0
     dampings = [float(b) for b in range(args.dampings)]
+    plant = read_plant_file(resolve_config(args.config)).plant
     header = ('d', 'theory C*', 'adaptive C*', 'trials', 'wall s', 'protocol C*', 'trials',
               'wall s', 'trials ratio', 'time ratio')
     rows = []
@@ -103,14 +111,16 @@ def main(argv=None) -> int:
             print(f'delay {n} of {len(delays)} (d = {d}), {time.monotonic() - started:.0f} s '
                   'elapsed', file=sys.stderr)
             adaptive = run(directory, f'adaptive_{d}', {
-                'mode': 'adaptive', 'added_delays_ticks': [added]}, 'lockstep', args.domain_id)
+                'mode': 'adaptive', 'added_delays_ticks': [added]}, 'lockstep', args.domain_id,
+                args.config)
             protocol = run(directory, f'protocol_{d}', {
                 'mode': 'protocol', 'added_delays_ticks': [added], 'damping_list': dampings,
-                'K_coarse_step': 200.0}, 'lockstep', args.domain_id)
+                'K_coarse_step': 200.0}, 'lockstep', args.domain_id, args.config)
+            best = general.discrete_optimum(general.delayed_loop(plant, d, PERIOD))
             a_cost, a_stops = best_cost(directory / f'adaptive_{d}')
             p_cost, _ = best_cost(directory / f'protocol_{d}')
             found = f'{a_cost} ({a_stops} safety stops)' if a_stops else f'{a_cost}'
-            rows.append((d, f'{discrete_optimum(d).discrete_cost:.0f}', found,
+            rows.append((d, f'{best.discrete_cost:.0f}', found,
                          adaptive['trials'], f'{adaptive["seconds"]:.1f}', p_cost,
                          protocol['trials'], f'{protocol["seconds"]:.1f}',
                          f'{protocol["trials"] / adaptive["trials"]:.1f}x',
@@ -118,8 +128,8 @@ def main(argv=None) -> int:
             print('  ' + ', '.join(f'{h} {v}' for h, v in zip(header, rows[-1], strict=True)),
                   file=sys.stderr)
     widths = [max(len(str(x)) for x in column) for column in zip(header, *rows, strict=True)]
-    print(f"adaptive vs the paper's protocol (B = 0..{dampings[-1]:g}, K step 200), mock LWR "
-          'joint 5, lockstep, one fresh loop per run:')
+    print(f"adaptive vs the paper's protocol (B = 0..{dampings[-1]:g}, K step 200), mock "
+          f'{plant} ({args.config}), lockstep, one fresh loop per run:')
     for row in (header, *rows):
         print('  ' + ' | '.join(str(x).rjust(w) for x, w in zip(row, widths, strict=True)))
     total = [sum(r[i] for r in rows) for i in (3, 6)]

@@ -27,12 +27,13 @@ GRID = {'mode': 'grid', 'grid_K_list': [2000.0, 3000.0, 4000.0, 5000.0, 6000.0],
         'grid_B_list': [20.0, 30.0], 'added_delays_ticks': [0]}
 
 
-def run(directory: Path, name: str, experiment: dict, clock: str, domain_id: int) -> dict:
-    """Run one experiment against a fresh mock loop; return trials, time and ticks."""
+def run(directory: Path, name: str, experiment: dict, clock: str, domain_id: int,
+        config: str = 'mock.yaml') -> dict:
+    """Run one experiment against a fresh mock loop of ``config``; return trials, time, ticks."""
     env = {'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_LOG_DIR': str(directory / 'ros_log')}
     bag = directory / name
-    parameters = loop_parameters('mock.yaml', {'joint_driver': {'clock': clock}})
+    parameters = loop_parameters(config, {'joint_driver': {'clock': clock}})
     started = time.monotonic()
     with Loop(parameters, layout='single', env=env, log_dir=directory / f'{name}_loop'):
         loop_up = time.monotonic()

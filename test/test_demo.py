@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 from haptic_settle.bag.writer import read_trials
+from haptic_settle.cli import demo
 from haptic_settle.cli.demo import LOG_PROGRESS_S, progress_bar, progress_writer
 import pytest
 from ros_harness import DomainLease
@@ -46,6 +47,20 @@ def test_progress_redraws_on_a_terminal_and_writes_lines_every_few_seconds_elsew
         lines = text.splitlines()
         assert '\r' not in text and len(lines) == 1 + int(11 // LOG_PROGRESS_S)
         assert lines[0].startswith('[') and 'trial 0 of ~12' in lines[0]
+
+
+def test_the_summary_says_what_the_identified_plant_predicts(tmp_path):
+    theory = [{'total_delay_ticks': 2, 'K_max': 7204.66, 'B_max': 49.651, 'K_opt': 3018.75,
+               'B_opt': 33.266, 'Cstar_opt': 14.0},
+              {'total_delay_ticks': 9, 'error': 'no settling gains found for delay 9'}]
+    found = {'chosen': 'flexible', 'predictions': {
+        'trials': [{}] * 30, 'verdicts_matching': 29, 'Cstar_exact': 24, 'settled_trials': 25,
+        'theory': theory}}
+    stream = io.StringIO()
+    demo._summary({'protocol': {'identification': found}}, tmp_path, 10.0, stream)
+    assert ('  protocol, identified flexible plant: predicts 29 of 30 verdicts and the C* of 24 '
+            'of 25 settled trials; d = 2: C*_opt 14 at K = 3019, B = 33.3 (K_max 7205, B_max '
+            '49.7); d = 9: no settling gains found for delay 9') in stream.getvalue()
 
 
 @pytest.mark.ros

@@ -331,6 +331,9 @@ def _summary(all_results: dict, out: Path, elapsed_s: float, stream) -> None:
                 f'{_number(delay["K_opt"])}, B = {_number(delay["B_opt"])} (theory: '
                 f'{_number(delay["theory_grid_Cstar_opt"])} over these gains, '
                 f'{_number(delay["theory_Cstar_opt"])} over all)')
+        found = results.get('identification')
+        if found:
+            lines.append(_identified_line(name, found))
         reports = results.get('adaptive', [])
         if reports:
             lines.append(f'  {name} (Fig. 10): d, measured C*_opt, theory C*_opt, trials: '
@@ -341,6 +344,21 @@ def _summary(all_results: dict, out: Path, elapsed_s: float, stream) -> None:
                             sorted(results.get('figures', {}).items()))
         lines.append(f'  {name}: {analysis / "report.md"}, results.json, {figures}')
     print('\n'.join(lines), file=stream)
+
+
+def _identified_line(name: str, found: dict) -> str:
+    """Say how well the identified plant predicts the run, and its theory per delay."""
+    predicted = found['predictions']
+    theory = '; '.join(
+        f'd = {t["total_delay_ticks"]}: {t["error"]}' if 'error' in t else
+        f'd = {t["total_delay_ticks"]}: C*_opt {_number(t["Cstar_opt"])} at K = '
+        f'{_number(round(t["K_opt"]))}, B = {_number(round(t["B_opt"], 1))} (K_max '
+        f'{_number(round(t["K_max"]))}, B_max {_number(round(t["B_max"], 1))})'
+        for t in predicted['theory'])
+    return (f'  {name}, identified {found["chosen"]} plant: predicts '
+            f'{predicted["verdicts_matching"]} of {len(predicted["trials"])} verdicts and the C* '
+            f'of {predicted["Cstar_exact"]} of {predicted["settled_trials"]} settled trials; '
+            f'{theory}')
 
 
 def _adaptive_cell(report: dict) -> str:
