@@ -9,6 +9,8 @@
   which turns the loop's messages into actions.
 - :mod:`.actions`: what the runner asks of the node (set parameters, excite, a finished
   trial, a report).
+- :mod:`.calls`: the parameter changes to each loop node, one at a time, sent again while
+  unanswered.
 - :mod:`.parking`: well-damped gains that bring the joint to rest before each step.
 - :mod:`.progress`: the log lines (progress, finished trials, reports).
 - :mod:`.parameters`: the experiment node's parameters, and the schedule, settings and

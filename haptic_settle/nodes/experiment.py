@@ -49,6 +49,7 @@ import sys
 import time
 
 from haptic_settle.experiment.actions import DELAY, DRIVER, Excite, SetParameters, WALL
+from haptic_settle.experiment.calls import CallQueue
 from haptic_settle.experiment.parameters import make_runner, PARAMETERS
 from haptic_settle.experiment.restore import sidecar_path
 from haptic_settle.experiment.resume import open_bag
@@ -82,9 +83,7 @@ TOPICS = ('joint_states', 'joint_command', 'trials')
 EXCITATION_REFRESH_S = 0.25
 """The excitation in force, if not 0, is re-sent this often (s of wall time)."""
 CALL_RESEND_S = 2.0
-"""An unanswered parameter change is asked again this often (s): Fast DDS drops a service
-response to a client whose response reader the server has not matched yet; a parameter
-change is idempotent."""
+"""An unanswered parameter change is asked again this often (s; haptic_settle.experiment.calls)."""
 
 
 class Experiment(Node):
@@ -109,9 +108,9 @@ class Experiment(Node):
                  f'resuming {path}: {opened.replayed} trials done, going on with trial '
                  f'{opened.replayed}')
         self.session = Session(runner, opened, log.info, log.warning)
-        self._calls = {}
-        self._sent = {}
-        """When the request of each pending call was last sent (monotonic s)."""
+        self._calls = CallQueue(CALL_RESEND_S, p['service_timeout'])
+        self._futures = {}
+        """The parameter change in flight to each node -> the future of its last request."""
         self._state_seen = time.monotonic()
         self._excitation = 0.0
         self.failure = None
@@ -182,15 +181,13 @@ class Experiment(Node):
             self.session.lose(round(silent, 1), self.config['bag'])
             self.finished.set_result(True)
             return
-        timeout = self.config['service_timeout']
-        for action, (future, since) in list(self._calls.items()):
-            if time.monotonic() - since > timeout:
-                self._calls.pop(action, None)
-                future.cancel()
-                self._execute(self.runner.on_parameters(
-                    action, False, f'no answer within {timeout} s'))
-            elif time.monotonic() - self._sent[action] > CALL_RESEND_S:
-                self._send(action, since)  # an answer lost to discovery: ask again
+        given_up, to_send = self._calls.due(time.monotonic())
+        for action in to_send:
+            self._send(action)            # an answer lost to discovery: ask again
+        for action in given_up:
+            self._futures.pop(action).cancel()
+            self._execute(self.runner.on_parameters(
+                action, False, f'no answer within {self.config["service_timeout"]} s'))
 
     def _command_publishers(self) -> int:
         """Count the publishers of stamped commands (``JointState``) on the command topic."""
@@ -209,24 +206,26 @@ class Experiment(Node):
                 self.session.excitation(serialize_message(message))
             else:
                 self._trials_pub.publish(String(data=self.session.write(action)))
-        if self.session.finish(bool(self._calls), self.config['bag']) and \
+        if self.session.finish(self._calls.pending, self.config['bag']) and \
                 not self.finished.done():
             self.finished.set_result(True)
 
     def _set_parameters(self, action):
-        self._send(action, time.monotonic())
+        for call in self._calls.submit(action, time.monotonic()):
+            self._send(call)
 
-    def _send(self, action, since):
-        """Send (again) the request of a call pending ``since``; the first answer counts."""
+    def _send(self, action):
+        """Send (again) the request of the change in flight to a node; the first answer counts."""
         future = self._parameter_clients[action.node].call_async(set_request(action.values))
-        self._calls[action] = (future, since)
-        self._sent[action] = time.monotonic()
+        self._futures[action] = future
         future.add_done_callback(lambda f, a=action: self._answered(a, f))
 
     def _answered(self, action, future):
-        if self._calls.pop(action, None) is None or future.cancelled():
+        if not self._calls.is_flying(action) or future.cancelled():
             return
-        self._sent.pop(action, None)
+        del self._futures[action]
+        for call in self._calls.answered(action, time.monotonic()):
+            self._send(call)
         refused = [r.reason for r in future.result().results if not r.successful]
         self._execute(self.runner.on_parameters(action, not refused, '; '.join(refused)))
 
