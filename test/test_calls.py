@@ -9,7 +9,7 @@ DELAY_2 = SetParameters(DELAY, {'delay_ticks': 2})
 
 
 def arrivals(sent):
-    """The wall's setpoint after the requests arrive in the order sent."""
+    """Return the wall's setpoint after the requests arrive in the order sent."""
     setpoint = None
     for call in sent:
         if call.node == WALL:
