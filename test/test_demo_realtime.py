@@ -34,6 +34,16 @@ def test_demo_refuses_an_unknown_clock_or_layout(argv, capsys):
     assert stop.value.code == 2 and 'invalid choice' in capsys.readouterr().err
 
 
+def test_each_kind_of_run_is_said_in_a_few_words():
+    assert demo._what({'mode': 'grid', 'added_delays_ticks': [0, 3],
+                       'grid_K_list': [1500.0, 3500.0], 'grid_B_list': [20.0]}) == (
+        'grid, K 1500, 3500 Nm/rad x B 20 Nms/rad at added delays [0, 3]')
+    assert demo._what({'mode': 'adaptive', 'added_delays_ticks': [0]}) == (
+        'adaptive search at added delays [0]')
+    assert demo._what({'added_delays_ticks': [0], 'damping_list': [0.0, 5.0, 10.0]}) == (
+        'protocol, dampings 0..10 Nms/rad (3) at added delays [0]')
+
+
 def test_robot_cores_keep_the_loop_off_the_experiments_cores():
     assert demo.robot_cores(2) == ([1], [0])
     assert demo.robot_cores(4) == ([3], [0, 1, 2])

@@ -266,6 +266,9 @@ def _what(parameters: dict) -> str:
     delays = parameters['added_delays_ticks']
     if parameters.get('mode') == 'adaptive':
         return f'adaptive search at added delays {delays}'
+    if parameters.get('mode') == 'grid':
+        return (f"grid, K {_join(parameters['grid_K_list'])} Nm/rad x B "
+                f"{_join(parameters['grid_B_list'])} Nms/rad at added delays {delays}")
     dampings = parameters['damping_list']
     return (f'protocol, dampings {dampings[0]:g}..{dampings[-1]:g} Nms/rad '
             f'({len(dampings)}) at added delays {delays}')
@@ -366,6 +369,10 @@ def _adaptive_cell(report: dict) -> str:
     predicted, measured = report.get('predicted') or {}, report.get('measured') or {}
     return (f'{predicted.get("total_delay_ticks")}: {_number(measured.get("Cstar"))} / '
             f'{_number(predicted.get("Cstar"))} ({report["trials"]})')
+
+
+def _join(values) -> str:
+    return ', '.join(f'{value:g}' for value in values)
 
 
 def _number(value) -> str:
