@@ -238,7 +238,7 @@ def test_a_driver_start_status_is_recorded_as_the_bags_declared_plant(tmp_path):
         events = [(log_ns, json.loads(reader.deserialize(raw, connection.msgtype).data))
                   for _, log_ns, raw in reader.messages(connections=[connection])]
     drivers = [(log_ns, e) for log_ns, e in events if e.get('event') == 'driver']
-    assert [e['session'] for _, e in drivers] == [7, 8]
+    assert [e['session'] for _, e in drivers] == [7, None, 8]     # None: SimLoop's own start
     assert drivers[0][0] == 3000 * 1_000_000            # logged at the first state's stamp
     cutter = TrialCutter()
     stream_bag(bag, cutter)
