@@ -10,10 +10,16 @@ lets the theory choose instead:
    first added delay.
 2. **Estimate** the plant from them with the offline analysis' code
    (:func:`haptic_settle.analysis.estimate.estimate_plant`: intrinsic delay from the
-   stamps, inertia and physical damping from the momentum balance).
+   stamps, inertia and physical damping from the momentum balance), and **identify** it:
+   the rigid and the flexible model fitted to the probes' step responses
+   (:func:`haptic_settle.analysis.identify.identify`; the torque loop's settings from
+   the plant the driver declares, :meth:`AdaptiveSchedule.declare`).
 3. **Predict**, for every added delay, the optimal gains of that plant: the centre of
    the least-``C*`` island (normalized by Table I; ``gamma = 0`` as in the paper) and
-   the stability region (:mod:`haptic_settle.theory.stability`).
+   the stability region (:mod:`haptic_settle.theory.stability`); when the flexible
+   model wins, the identified plant's exact discrete optimum and region
+   (:func:`predict_identified`, :mod:`haptic_settle.theory.general`), searched without
+   the calibration below.
 4. **Search** locally on the measured ``C*``, never testing a pair unless every gain
    pair within ``+-safety_margin`` (relative, both gains) of it is predicted stable:
 
@@ -205,7 +211,8 @@ def predict_identified(plant: Plant, period: float, total_delay_ticks: int,
     inertia = plant.low_frequency_inertia
     return Prediction(total_delay_ticks, best.K * period ** 2 / inertia, best.B * period / inertia,
                       0.0, 0.0, best.K, best.B, best.discrete_cost, None, None,
-                      general.stability_region(loop).K_max, 'flexible', loop)
+                      general.stability_region(loop).K_max,
+                      plant_parameters(plant)['plant_model'], loop)
 
 
 @dataclass
