@@ -16,10 +16,15 @@ Figures are taken between two of the driver's ``tick_stats`` reports after a war
 recorder), ``on`` (a recorder process subscribed to ``joint_states`` and ``joint_command``
 with the experiment's ``RECORD_QOS``, writing a bag with its ``BagWriter``, scheduled by
 the OS anywhere) and ``pinned`` (the driver and the controller on the last core, the
-recorder on the others: what ``haptic-settle demo --layout robot`` does).  Usage::
+recorder on the others: what ``haptic-settle demo --layout robot`` does) and ``blocked``
+(pinned, but the recorder stops taking samples for ``--block`` s out of every
+``3 x --block`` s: what a recorder computing in its executor does, as the experiment did
+before its schedule computed in a worker thread, :mod:`haptic_settle.experiment.worker`).
+``--realtime-priority P`` runs the loop's executor threads under ``SCHED_FIFO``.  Usage::
 
     python bench/loop.py [--duration 30] [--lockstep-duration 10] [--domain-id 42]
-                         [--recorders off on pinned]
+                         [--recorders off on pinned blocked] [--block 1.0]
+                         [--realtime-priority 40]
 """
 
 import argparse
@@ -42,12 +47,16 @@ from std_msgs.msg import String
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 WARM_UP_S = 3.0
 CLOCKS = ('lockstep', 'realtime')
-RECORDERS = ('off', 'on', 'pinned')
+RECORDERS = ('off', 'on', 'pinned', 'blocked')
 RECORDED = ('joint_states', 'joint_command')
 
 
-def record(bag: Path, cores) -> int:
-    """Record ``joint_states`` and ``joint_command`` into ``bag`` until SIGINT (a process)."""
+def record(bag: Path, cores, block_s: float = 0.0) -> int:
+    """Record ``joint_states`` and ``joint_command`` into ``bag`` until SIGINT (a process).
+
+    ``block_s`` > 0: the executor stops taking samples for ``block_s`` out of every
+    ``3 block_s`` s (a timer callback that sleeps).
+    """
     from haptic_settle.bag.writer import BagWriter
     from haptic_settle.loop.realtime import set_cpu_affinity
     from haptic_settle.nodes.experiment import RECORD_QOS
@@ -62,18 +71,21 @@ def record(bag: Path, cores) -> int:
                 JointState, topic,
                 lambda raw, name=f'/{topic}': writer.write(name, time.time_ns(), raw),
                 RECORD_QOS, raw=True)
+        if block_s > 0:
+            node.create_timer(3 * block_s, lambda: time.sleep(block_s))
         return runtime.spin()
 
 
-def start_recorder(args, env, name, cores):
+def start_recorder(args, env, name, cores, block_s=0.0):
     """Start the recorder process (this script, ``--record-to``); return its Popen."""
     bag = args.log_dir / f'{name}_bag'
     subprocess.run(['rm', '-rf', str(bag)], check=True)
     log = open(args.log_dir / f'{name}_recorder.log', 'wb')  # noqa: SIM115
     with log:
         return subprocess.Popen(
-            [sys.executable, __file__, '--record-to', str(bag), '--record-cores',
-             *map(str, cores)], env={**os.environ, **env}, stdout=log, stderr=subprocess.STDOUT)
+            [sys.executable, __file__, '--record-to', str(bag), '--block', str(block_s),
+             '--record-cores', *map(str, cores)],
+            env={**os.environ, **env}, stdout=log, stderr=subprocess.STDOUT)
 
 
 def cpu_seconds(pid):
@@ -120,11 +132,14 @@ def measure(args, clock, layout, executor, recorder='off'):
     """Run one configuration; return a dict of figures (or an error)."""
     overrides = {'joint_driver': {'clock': clock, 'stats_interval': 0.5,
                                   'intrinsic_delay_ticks': 2, 'command_timeout': 5.0}}
-    loop_cores, recorder_cores = robot_cores() if recorder == 'pinned' else ([], [])
+    loop_cores, recorder_cores = (robot_cores() if recorder in ('pinned', 'blocked')
+                                  else ([], []))
+    hygiene = {'realtime_priority': args.realtime_priority}
     if loop_cores:
-        overrides['joint_driver']['cpu_affinity'] = loop_cores
-        if layout == 'robot':
-            overrides['controller'] = {'cpu_affinity': loop_cores}
+        hygiene['cpu_affinity'] = loop_cores
+    overrides['joint_driver'].update(hygiene)
+    if layout == 'robot':
+        overrides['controller'] = hygiene
     env = {'ROS_DOMAIN_ID': str(args.domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_LOG_DIR': str(args.log_dir / 'ros')}
     os.environ.update(env)
@@ -136,7 +151,8 @@ def measure(args, clock, layout, executor, recorder='off'):
     recording = None
     try:
         if recorder != 'off':
-            recording = start_recorder(args, env, name, recorder_cores)
+            recording = start_recorder(args, env, name, recorder_cores,
+                                       args.block if recorder == 'blocked' else 0.0)
         loop.start()
         answered = 'answered_ticks' if clock == 'realtime' else 'ticks'  # realtime: a command
         first = probe.wait_report(60, lambda r: r.get(answered, 0) > 0)
@@ -189,12 +205,16 @@ def main():
                         default=executor_names(), help='executors (default: all here)')
     parser.add_argument('--recorders', nargs='+', choices=RECORDERS, default=('off',),
                         help='without / with a recorder subscribed (default: off)')
+    parser.add_argument('--block', type=float, default=1.0,
+                        help='recorder blocked: s without taking samples, every 3x that')
+    parser.add_argument('--realtime-priority', type=int, default=0,
+                        help='SCHED_FIFO priority of the loop (default 0: off)')
     parser.add_argument('--record-to', type=Path, help=argparse.SUPPRESS)
     parser.add_argument('--record-cores', type=int, nargs='*', default=[],
                         help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.record_to:
-        raise SystemExit(record(args.record_to, args.record_cores))
+        raise SystemExit(record(args.record_to, args.record_cores, args.block))
     args.log_dir.mkdir(parents=True, exist_ok=True)
     runs = [(clock, layout, executor, recorder) for clock in args.clocks
             for layout in args.layouts for executor in args.executors
@@ -232,7 +252,8 @@ def print_lockstep(args, results):
 
 def print_realtime(args, results):
     """Print the realtime table."""
-    print(f'\nrealtime 1 kHz, {args.duration:g} s per configuration')
+    print(f'\nrealtime 1 kHz, {args.duration:g} s per configuration'
+          + (f', SCHED_FIFO {args.realtime_priority}' if args.realtime_priority else ''))
     print('  layout     executor  recorder  rate/Hz  within 1 tick  latency p50/p99/max ms  '
           'CPU % per node')
     for layout, executor, recorder in ((lay, ex, rec) for lay in args.layouts

@@ -128,7 +128,7 @@ class SimLoop:
         """Run until the runner is finished (or ``trials`` finished); return the results."""
         start = {'event': 'start', 'braked': False, 'plant': plant_parameters(self.plant)}
         if self.session is None:
-            self.runner.schedule.declare(start['plant'])      # as the driver's start status
+            self.runner.declare(start['plant'])      # as the driver's start status
             self.execute(self.runner.start())
         else:
             self.session.driver_status(b'', json.dumps(start))

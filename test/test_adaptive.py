@@ -6,11 +6,14 @@ inertia estimate 10 % off, or a damping the probes did not see, the calibration 
 measured ``C*`` must find it anyway.
 """
 
+import threading
+import time
 
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, dry_run, SearchSettings
 from haptic_settle.experiment.resume import open_bag
 from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.experiment.session import Session
+from haptic_settle.experiment.worker import in_worker_thread
 from haptic_settle.theory import general
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.optimum import discrete_optimum
@@ -172,3 +175,59 @@ def test_a_resumed_flexible_run_replays_its_identification_from_the_bag(tmp_path
     uninterrupted = run_adaptive([0, 1], plant=FLEXIBLE)[2]
     assert [r['measured'] for r in loop.reports] == [r['measured'] for r in uninterrupted]
     assert runner.schedule.identification.chosen == 'flexible'
+
+
+def test_the_schedule_computes_in_a_worker_while_the_runner_takes_states():
+    """With ``compute`` the states keep coming while the schedule computes; same trials."""
+    busy = threading.Event()
+    states_while_busy = []
+
+    def slow_worker(function):
+        def work():
+            busy.set()
+            time.sleep(0.05)          # the loop must tick meanwhile
+            try:
+                return function()
+            finally:
+                busy.clear()
+        return in_worker_thread(work)
+
+    def reference():
+        runner = adaptive_runner([0, 3])
+        return SimLoop(runner).run(), runner.schedule.reports
+
+    runner = adaptive_runner([0, 3])
+    runner._compute = slow_worker
+    schedule = runner.schedule
+    for name in ('observe', 'declare'):           # never while it computes
+        method = getattr(schedule, name)
+
+        def guarded(*args, method=method, name=name):
+            assert not busy.is_set(), f'{name} while computing'
+            return method(*args)
+        setattr(schedule, name, guarded)
+    on_state = runner.on_state
+
+    def counting(*args):
+        if busy.is_set():                          # paced like a 1 kHz loop meanwhile
+            states_while_busy.append(args[0])
+            time.sleep(PERIOD)
+        return on_state(*args)
+    runner.on_state = counting
+    results = SimLoop(runner).run()
+    expected, expected_reports = reference()
+    assert [(r.K, r.B, r.verdict, r.Cstar) for r in results] == \
+        [(r.K, r.B, r.verdict, r.Cstar) for r in expected]
+    assert [r['measured'] for r in schedule.reports] == \
+        [r['measured'] for r in expected_reports]
+    assert len(states_while_busy) > 100            # the loop was not held up
+
+
+def test_an_error_of_the_computation_reaches_the_caller():
+    runner = adaptive_runner([0])
+
+    def failing(function):
+        return in_worker_thread(lambda: 1 / 0)
+    runner._compute = failing
+    with pytest.raises(ZeroDivisionError):
+        SimLoop(runner).run(max_ticks=200_000)

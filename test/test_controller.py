@@ -1,10 +1,12 @@
 """The controller process (delay injection + wall on one executor) and the robot layout."""
 
 import os
+from pathlib import Path
 import shutil
 import sys
 
 from haptic_settle.cli.bringup import loop_commands, loop_parameters, write_params_file
+from haptic_settle.loop.realtime import RECEIVERS
 from haptic_settle.theory.response import discrete_step_response
 import pytest
 from ros_harness import executable_path
@@ -96,20 +98,31 @@ def test_refused_hygiene_is_one_line_each_and_the_node_runs(ros_graph, tmp_path)
 @pytest.mark.ros
 @pytest.mark.timeout(60)
 @pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO granted only with privileges')
-def test_granted_priority_and_affinity_apply_to_every_thread(ros_graph):
+def test_granted_priority_runs_the_loop_threads_fifo_and_pins_every_thread(ros_graph):
+    """SCHED_FIFO for the executor and the DDS receive threads only; every thread pinned.
+
+    A DDS thread that is not on the loop's path (events, the asynchronous writer, ones
+    started later) stays under SCHED_OTHER: at the loop's priority it could take the core.
+    """
     core = max(os.sched_getaffinity(0))
     controller = ros_graph.start('controller', params={'realtime_priority': 10,
                                                        'cpu_affinity': [core]},
                                  node='controller')
     ros_graph.wait_for_spinning('virtual_wall')
     pid = controller.popen.pid
-    threads = [int(t) for t in os.listdir(f'/proc/{pid}/task')]
-    assert len(threads) > 1  # the DDS threads rclpy started before the node
-    assert all(os.sched_getscheduler(t) == os.SCHED_FIFO for t in threads)
+    threads = {int(t): Path(f'/proc/{pid}/task/{t}/comm').read_text().strip()
+               for t in os.listdir(f'/proc/{pid}/task')}
+    fifo = {t for t in threads  # the policy carries the SCHED_RESET_ON_FORK flag
+            if os.sched_getscheduler(t) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO}
+    receivers = {t for t, name in threads.items()
+                 if name.startswith(RECEIVERS) and name.rsplit('.', 1)[-1].isdigit()}
+    assert receivers and pid not in receivers
+    assert fifo == {pid} | receivers, threads
+    assert len(threads) > len(fifo)  # the DDS events thread, at least
     assert all(os.sched_getaffinity(t) == {core} for t in threads)
     assert ros_graph.stop(controller) == 0
     assert not _refusals(controller.output())
-    assert 'realtime_priority: SCHED_FIFO 10' in controller.output()
+    assert 'realtime_priority: SCHED_FIFO 10 (the executor thread and ' in controller.output()
 
 
 def test_robot_layout_is_driver_and_controller():

@@ -2,6 +2,7 @@
 
 import gc
 import os
+import threading
 
 from haptic_settle.loop.realtime import IdleCollector, set_cpu_affinity, set_realtime_priority
 import pytest
@@ -71,3 +72,25 @@ def test_collector_freezes_at_start_and_collects_only_while_idle(gc_state):
     assert not gc.isenabled()                                  # a collection does not re-enable
     collector.stop()
     assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO granted only with privileges')
+def test_priority_is_the_calling_threads_and_not_the_threads_it_starts():
+    """Only the caller runs SCHED_FIFO; a thread it starts later begins under SCHED_OTHER."""
+    seen = {}
+
+    def loop_thread():          # stands for the executor thread (the test's stays untouched)
+        seen['result'] = set_realtime_priority(1)
+        seen['caller'] = os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK
+        child = threading.Thread(
+            target=lambda: seen.__setitem__('child', os.sched_getscheduler(0)))
+        child.start()
+        child.join()
+
+    thread = threading.Thread(target=loop_thread)
+    thread.start()
+    thread.join()
+    assert seen['result'][0], seen['result']
+    assert seen['caller'] == os.SCHED_FIFO
+    assert seen['child'] == os.SCHED_OTHER
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER

@@ -7,6 +7,8 @@
 - :mod:`.runner`: the trial state machine
   (:class:`~haptic_settle.experiment.runner.Runner`, its phases and settings),
   which turns the loop's messages into actions.
+- :mod:`.worker`: the schedule's computations in a worker thread, so the node goes on
+  taking the loop's messages meanwhile.
 - :mod:`.actions`: what the runner asks of the node (set parameters, excite, a finished
   trial, a report).
 - :mod:`.calls`: the parameter changes to each loop node, one at a time, sent again while

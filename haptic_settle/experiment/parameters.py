@@ -148,8 +148,10 @@ def make_schedule(config: Mapping, gains: Callable[[int], tuple[float, float]]) 
     raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
 
 
-def make_runner(config: Mapping) -> Runner:
+def make_runner(config: Mapping, compute=None) -> Runner:
     """Return the trial runner of the parameter values ``config`` (see :data:`PARAMETERS`).
+
+    ``compute``: where the schedule computes (:class:`~haptic_settle.experiment.runner.Runner`).
 
     Raises
     ------
@@ -157,7 +159,8 @@ def make_runner(config: Mapping) -> Runner:
         Parameters that cannot be run (the message names the first).
     """
     gains = parking(config)
-    return Runner(make_schedule(config, gains), trial_settings(config), gains)
+    return Runner(make_schedule(config, gains), trial_settings(config), gains,
+                  compute=compute)
 
 
 def defaults() -> dict:

@@ -31,6 +31,7 @@ cost ``C*`` is :func:`haptic_settle.theory.settling.discrete_settling_cost` with
 
 from collections import Counter, deque
 from collections.abc import Callable, Iterable, Mapping
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 import enum
 import math
@@ -253,10 +254,18 @@ class Runner:
         (:func:`haptic_settle.experiment.parking.park_gains`).
     delay_ticks : int or None
         The added delay currently set on the delay node (None: unknown).
+    compute : callable, optional
+        ``compute(function) -> concurrent.futures.Future``: runs the schedule's
+        computations after :data:`~haptic_settle.experiment.schedules.WAIT`
+        (:meth:`Schedule.resume`) away from the caller, which goes on feeding messages
+        meanwhile (:func:`haptic_settle.experiment.worker.in_worker_thread`); the joint
+        stays parked and the schedule hears of nothing (measurements, the declared plant)
+        until it is done.  None (default): at once, in the caller.
     """
 
     def __init__(self, schedule: Schedule, settings: TrialSettings,
-                 park_gains: Callable[[int], tuple[float, float]], delay_ticks: int | None = None):
+                 park_gains: Callable[[int], tuple[float, float]], delay_ticks: int | None = None,
+                 compute: Callable[[Callable[[], object]], Future] | None = None):
         settings.check()
         self.schedule = schedule
         self.settings = settings
@@ -284,13 +293,30 @@ class Runner:
         self._commands: deque = deque(maxlen=self._history)
         self._last_command_ns = -1
         self._waited = 0
+        self._compute = compute
+        self._computing: Future | None = None
+        self._deferred: list = []
+        """Calls to the schedule that arrived while it computed, in order."""
         self._cutter = (TrialCutter(settings.period, on_trial=self._measured)
                         if schedule.measures else None)
+
+    def _to_schedule(self, call: Callable[[], None]) -> None:
+        """Call the schedule now, or once its computation is done."""
+        if self._computing is None:
+            call()
+        else:
+            self._deferred.append(call)
 
     def _measured(self, data) -> None:
         """Hand the measurement of a trial the cutter cut out to the schedule."""
         measurement = measure_trial(data)
-        self.schedule.observe(measurement, recorded_response(data, measurement))
+        response = recorded_response(data, measurement)
+        self._to_schedule(lambda: self.schedule.observe(measurement, response))
+
+    def declare(self, plant: Mapping) -> None:
+        """Hand the plant the driver declares (docs/CONTRACT.md, driver_status) to the schedule."""
+        plant = dict(plant)
+        self._to_schedule(lambda: self.schedule.declare(plant))
 
     def total_delay(self, added: int) -> int:
         """Return the loop delay ``d`` in ticks for an added delay (intrinsic unknown: 0)."""
@@ -513,6 +539,15 @@ class Runner:
 
     def _wait(self) -> list:
         """Parked between trials while the schedule waits (for measurements, to compute)."""
+        if self._computing is not None:
+            if not self._computing.done():
+                return []
+            computing, self._computing = self._computing, None
+            computing.result()                # the computation's error, raised here
+            deferred, self._deferred = self._deferred, []
+            for call in deferred:
+                call()
+            return self._reports() + self._begin_next()
         schedule = self.schedule
         self._waited += 1
         if not schedule.ready and self._waited > MEASUREMENT_TIMEOUT_TICKS:
@@ -521,6 +556,9 @@ class Runner:
             if not schedule.ready:
                 schedule.stop_waiting()
         if not schedule.ready:
+            return []
+        if self._compute is not None:
+            self._computing = self._compute(schedule.resume)
             return []
         schedule.resume()
         return self._reports() + self._begin_next()
@@ -723,7 +761,7 @@ class Runner:
         """
         trials = [record for record in trials if not record.get('repeated')]
         if declared:
-            self.schedule.declare(dict(declared))
+            self.declare(declared)
         replayed = self.schedule.replay(trials, measurements)
         for record in trials:
             self.counts[record['verdict']] += 1

@@ -152,7 +152,7 @@ class Session:
             return []
         if status.get('event') == 'start' and isinstance(status.get('plant'), dict):
             self._record_driver(status)
-            self.runner.schedule.declare(status['plant'])
+            self.runner.declare(status['plant'])
         self.driver_braked = bool(status.get('braked'))
         if self.driver_braked and status.get('event') == 'brake' and self.started:
             return self.runner.on_brake(str(status.get('why')))

@@ -6,7 +6,13 @@ Pure Python (no rclpy): the nodes declare the parameters and call these
 - :func:`set_cpu_affinity` pins every thread of the process to a set of cores (Linux
   ``sched_setaffinity`` acts on one thread: the DDS threads rclpy started before the node
   are pinned one by one through ``/proc/self/task``).
-- :func:`set_realtime_priority` puts every thread under ``SCHED_FIFO`` at a priority
+- :func:`set_realtime_priority` puts the calling thread (the node's executor) and Fast
+  DDS's receive threads (``dds.shm.<port>``, ``dds.udp.<port>``: they hand the loop its
+  messages) under ``SCHED_FIFO`` at a priority, and no other thread: the middleware's
+  events, watchdog and asynchronous writer threads stay under ``SCHED_OTHER``, and so do
+  threads started later (``SCHED_RESET_ON_FORK``).  At the loop's priority on its pinned
+  core, Fast DDS's writer thread, busy with a reader that had stopped taking samples (a
+  recorder computing in its executor), took the core for good: the loop stopped ticking
   (needs root, ``CAP_SYS_NICE`` or an ``rtprio`` limit, ``ulimit -r``).
 - :class:`IdleCollector`: the garbage collector frozen after start-up (``gc.freeze``: the
   start-up heap is never scanned again), automatic collection off, and a collection only
@@ -34,9 +40,27 @@ def _threads() -> list[int]:
         return [0]
 
 
-def _each_thread(apply) -> None:
-    """Apply ``apply(tid)`` to every thread; a thread that ended meanwhile is skipped."""
+RECEIVERS = ('dds.shm.', 'dds.udp.', 'dds.tcp.')
+"""Name prefixes of Fast DDS's receive threads (``dds.shm.<port>``; the watchdog
+``dds.shm.wd`` is left out by :func:`_named_threads`' digits rule)."""
+
+
+def _named_threads() -> list[tuple[int, str]]:
+    """``(tid, name)`` of this process's threads whose name ends with a port number."""
+    threads = []
     for tid in _threads():
+        try:
+            name = Path(f'/proc/self/task/{tid}/comm').read_text().strip()
+        except OSError:
+            continue
+        if name.rsplit('.', 1)[-1].isdigit():
+            threads.append((tid, name))
+    return threads
+
+
+def _each_thread(apply, tids=None) -> None:
+    """Apply ``apply(tid)`` to every thread (or ``tids``); one that ended is skipped."""
+    for tid in _threads() if tids is None else tids:
         try:
             apply(tid)
         except ProcessLookupError:
@@ -70,7 +94,10 @@ def set_cpu_affinity(cores) -> tuple[bool, str]:
 
 
 def set_realtime_priority(priority: int) -> tuple[bool, str]:
-    """Run every thread of this process under ``SCHED_FIFO`` at ``priority``.
+    """Run the calling thread and the DDS receive threads under ``SCHED_FIFO``.
+
+    See the module docstring; threads started afterwards begin under ``SCHED_OTHER``
+    (``SCHED_RESET_ON_FORK``).
 
     Parameters
     ----------
@@ -89,15 +116,19 @@ def set_realtime_priority(priority: int) -> tuple[bool, str]:
     highest = os.sched_get_priority_max(os.SCHED_FIFO)
     if priority > highest:
         return False, f'realtime_priority {priority} refused: the highest is {highest}'
+    policy = os.SCHED_FIFO | getattr(os, 'SCHED_RESET_ON_FORK', 0)
     param = os.sched_param(priority)
+    receivers = [tid for tid, name in _named_threads() if name.startswith(RECEIVERS)]
     try:
-        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, param))
+        _each_thread(lambda tid: os.sched_setscheduler(tid, policy, param), [0, *receivers])
     except OSError as error:
         other = os.sched_param(0)
-        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_OTHER, other))
+        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_OTHER, other),
+                     [0, *receivers])
         return False, (f'realtime_priority {priority} refused by the OS ({error.strerror}): '
                        f'{RT_HINT}; running under SCHED_OTHER')
-    return True, f'realtime_priority: SCHED_FIFO {priority}'
+    return True, (f'realtime_priority: SCHED_FIFO {priority} (the executor thread and '
+                  f'{len(receivers)} DDS receive threads)')
 
 
 class IdleCollector:

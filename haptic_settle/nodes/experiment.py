@@ -54,6 +54,7 @@ from haptic_settle.experiment.parameters import make_runner, PARAMETERS
 from haptic_settle.experiment.restore import sidecar_path
 from haptic_settle.experiment.resume import open_bag
 from haptic_settle.experiment.session import Session
+from haptic_settle.experiment.worker import in_worker_thread
 from haptic_settle.nodes import cdr
 from haptic_settle.nodes.common import declare, STATUS_QOS
 from haptic_settle.nodes.loop_keeper import LoopKeeper, set_request
@@ -93,7 +94,7 @@ class Experiment(Node):
         """Declare the parameters, open the bag and wait for the loop's services."""
         super().__init__(node_name, **kwargs)
         self.config = p = {spec.name: self._declare(spec) for spec in PARAMETERS}
-        self.runner = runner = make_runner(p)
+        self.runner = runner = make_runner(p, compute=in_worker_thread)
         self._parameter_clients = {
             target: self.create_client(SetParametersService, f'{p[name]}/set_parameters')
             for target, name in NODES.items()}

@@ -6,7 +6,9 @@ The controller (:mod:`haptic_settle.nodes.controller`) and the mock driver
 - ``cpu_affinity`` (integer[], default ``[-1]``: off, all cores): the cores every thread of
   the process runs on (an array parameter needs a non-empty default to be dumped and
   loaded: :func:`haptic_settle.nodes.common.declare_list`);
-- ``realtime_priority`` (integer, ``0..99``, default 0: off): ``SCHED_FIFO`` priority;
+- ``realtime_priority`` (integer, ``0..99``, default 0: off): ``SCHED_FIFO`` priority of the
+  executor thread and the DDS receive threads (the middleware's other threads stay under
+  ``SCHED_OTHER``: :func:`haptic_settle.loop.realtime.set_realtime_priority`);
 - ``gc_idle_interval`` (s): the garbage collector is frozen after start-up, automatic
   collection is off, and it collects only while no excitation is in force, at most this
   often (:class:`haptic_settle.loop.realtime.IdleCollector`),
@@ -23,7 +25,8 @@ ALL_CORES = [-1]
 """``cpu_affinity`` that pins nothing (the default)."""
 
 HYGIENE_PARAMETERS = (  # name, default, description, low, high (nodes.common.declare_table)
-    ('realtime_priority', 0, 'SCHED_FIFO priority of the process (0: off)', 0, 99),
+    ('realtime_priority', 0,
+     'SCHED_FIFO priority of the executor and DDS receive threads (0: off)', 0, 99),
     ('gc_idle_interval', 1.0,
      'garbage collection at most this often, only while no excitation is in force, s',
      0.01, 3600.0),
