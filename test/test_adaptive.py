@@ -231,3 +231,20 @@ def test_an_error_of_the_computation_reaches_the_caller():
     runner._compute = failing
     with pytest.raises(ZeroDivisionError):
         SimLoop(runner).run(max_ticks=200_000)
+
+
+def test_an_unjudged_search_trial_is_no_evidence_and_its_pair_is_tried_again():
+    schedule = AdaptiveSchedule([0], PARK, PERIOD, 0.02)
+    record = schedule.record
+    probes = schedule.settings.probes
+
+    def record_first_search_trial_unjudged(verdict, cost=None):
+        if schedule.done == probes:                 # the first trial of the search
+            return record('disturbed')
+        return record(verdict, cost)
+    schedule.record = record_first_search_trial_unjudged
+    trials = dry_run(schedule, INERTIA, 2)
+    first = trials[probes]
+    assert any((t.K, t.B) == (first.K, first.B) for t in trials[probes + 1:])
+    report, = schedule.reports
+    assert report['measured']['Cstar'] == discrete_optimum(2).discrete_cost

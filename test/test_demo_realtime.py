@@ -3,6 +3,7 @@
 import argparse
 import json
 from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -64,8 +65,9 @@ def test_tiny_realtime_robot_demo_runs_end_to_end(tmp_path):
     finally:
         lease.release()
     # Without SCHED_FIFO a loaded 2-core machine may disturb every attempt of a trial: the
-    # experiment then runs it again, stops after its retries and says why (exit code 3).
-    assert done.returncode in (0, 3), done.stderr[-3000:]
+    # experiment runs it again, records it unjudged after its retries and goes on (exit
+    # code 5), or stops once three trials in a row had no clean attempt (3); it says why.
+    assert done.returncode in (0, 3, 5), done.stderr[-3000:]
     assert 'mock LWR joint 5 (realtime, layout robot)' in done.stderr
     out = tmp_path / 'out'
     logs = {p.stem: p.read_text() for p in (out / 'loop_log').glob('*.log')}
@@ -75,6 +77,6 @@ def test_tiny_realtime_robot_demo_runs_end_to_end(tmp_path):
     if done.returncode == 0:
         assert results['trials'] and all('disturbed' in t for t in results['trials'])
     else:
-        assert 'did not run cleanly (exit code 3): trial ' in done.stderr
+        assert re.search(r'did not run cleanly \(exit code [35]\): trials? ', done.stderr)
         assert results['attempts_repeated'], 'the attempts run again are in the bag'
     assert 'Traceback' not in done.stderr

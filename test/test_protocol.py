@@ -62,6 +62,20 @@ def test_refused_and_safety_stop_end_the_coarse_phase_like_unstable():
     assert [t[0] for t in trials] == [100, 200, 120, 140]
 
 
+def test_an_unjudged_trial_says_nothing_of_the_boundary_the_column_goes_on():
+    verdicts = iter(['settled', 'disturbed', 'settled', 'unstable',
+                     'incomplete', 'settled', 'unstable'])
+    trials = run_schedule(StaircaseSchedule([0], [0.0], 100.0),
+                          lambda k, b, d: next(verdicts))
+    # 200 unjudged: on to 300; refined from the last stable 300, past the unjudged 320.
+    assert [t[0] for t in trials] == [100, 200, 300, 400, 320, 340, 360]
+    verdicts = iter(['disturbed', 'settled', 'unstable'])
+    grid = GridSchedule([0], [100.0, 200.0, 300.0, 400.0], [1.0])
+    trials = run_schedule(grid, lambda k, b, d: next(verdicts))
+    assert [t[0] for t in trials] == [100, 200, 300]
+    assert grid.estimated_total() == 3
+
+
 def test_staircase_estimate_uses_finished_columns():
     schedule = StaircaseSchedule([0], [1.0, 2.0, 3.0], 200.0)
     run = iter(['settled'] * 3 + ['unstable'] + ['unstable'])   # column 1: 5 trials

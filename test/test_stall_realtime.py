@@ -99,19 +99,27 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
     elapsed = time.monotonic() - started
     _, records = read_trials(bag)
     finals = [r for r in records if not r['repeated']]
-    if code == 3:
+    unjudged = [r for r in finals if r['verdict'] in ('disturbed', 'incomplete')]
+    ended = [r for r in finals if r not in unjudged]      # the trials with an outcome
+    if unjudged:
         # A machine that gives no clean attempt of a trial in ``disturbed_retries + 1``
         # (a CI machine did: 41 attempts of the 231-sample trial, each disturbed or missing
-        # a command by its own late ticks) must stop the run, say why, and record that
-        # trial as what its attempts were: never as a result.
-        ros_graph.processes.remove(experiment)          # exit code 3 is the point
-        assert re.search(r'experiment stopped early: trial \d+: (disturbed|incomplete): .* '
-                         rf'\(no clean attempt in {SCHEDULE["disturbed_retries"] + 1}: ',
-                         experiment.stderr()), experiment.tail()
-        assert finals[-1]['verdict'] in ('disturbed', 'incomplete'), finals[-1]
+        # a command by its own late ticks) records that trial as what its attempts were,
+        # never as a result, and goes on: exit 5 at the end, or 3 once three trials in a
+        # row had no clean attempt.
+        ros_graph.processes.remove(experiment)          # the exit code is the point
+        attempts = SCHEDULE['disturbed_retries'] + 1
+        assert all(f'(no clean attempt in {attempts}: ' in r['reason'] for r in unjudged)
+        if code == 3:
+            assert re.search(r'experiment stopped early: trial \d+: (disturbed|incomplete): '
+                             r'.* 3 trials in a row without a clean attempt',
+                             experiment.stderr()), experiment.tail()
+        else:
+            assert code == 5, experiment.tail()
+            assert f'experiment done, but {len(unjudged)} trials had no clean attempt' in (
+                experiment.stderr()), experiment.tail()
     else:
         assert code == 0, experiment.tail()
-    ended = finals if code == 0 else finals[:-1]      # the trials with an outcome
     stalls = [(int(stamp), int(step)) for stamp, step, _ in
               STALL_LINE.findall(processes['controller'].stderr())]
     if 'realtime_priority' in processes['controller'].stderr():
@@ -141,14 +149,13 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
             harmless += 1                 # the driver's tick came as late: no late tick
             continue
         stalled = records[index]
-        if index + 1 < len(records):
+        if stalled['repeated']:
             repeat = records[index + 1]
-            assert stalled['repeated'] is True, stalled
             assert (repeat['trial'], repeat['attempt']) == (stalled['trial'],
                                                             stalled['attempt'] + 1)
             assert (repeat['K'], repeat['B']) == (stalled['K'], stalled['B'])
-        else:                             # the last attempt of a run out of retries
-            assert code == 3 and stalled['repeated'] is False, stalled
+        else:                             # the last attempt of a trial out of retries
+            assert stalled in unjudged, stalled
         if stalled['missing_commands'] or stalled['missing_samples']:
             assert stalled['verdict'] == 'incomplete', stalled   # a state was lost too
             lost += 1
@@ -168,8 +175,12 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
     # The outcomes are lockstep's and the theory's; no final record is disturbed.
     assert all(r['disturbed'] is False for r in ended), ended
     outcomes = lockstep_outcomes()
-    assert [(r['K'], r['B'], r['verdict'], r['Cstar']) for r in ended] == (
-        outcomes if code == 0 else outcomes[:len(ended)])
+    if not unjudged:
+        assert [(r['K'], r['B'], r['verdict'], r['Cstar']) for r in ended] == outcomes
+    lockstep = {(k, b): (verdict, cost) for k, b, verdict, cost in outcomes}
+    for r in ended:          # past an unjudged trial the staircase may take other K
+        assert lockstep.get((r['K'], r['B']), (r['verdict'], r['Cstar'])) == (
+            r['verdict'], r['Cstar']), r
     for record in ended:
         alpha, beta = record['K'] * PERIOD ** 2 / INERTIA, record['B'] * PERIOD / INERTIA
         if record['verdict'] == 'settled':
@@ -182,6 +193,8 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
     repeated = {(a['trial'], a['attempt']) for a in results['attempts_repeated']}
     assert set(flagged) <= repeated
     assert [t['trial'] for t in results['trials']] == [r['trial'] for r in finals]
-    assert not any(t['disturbed'] for t in results['trials'][:len(ended)]), results['trials']
+    numbers = {r['trial'] for r in ended}
+    assert not any(t['disturbed'] for t in results['trials'] if t['trial'] in numbers), (
+        results['trials'])
     assert [t['Cstar'] for t in results['trials'] if t['verdict'] == 'settled'] == [
         r['Cstar'] for r in ended if r['verdict'] == 'settled']

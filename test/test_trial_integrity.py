@@ -5,7 +5,8 @@ with injected faults: a joint state that never reaches the recorder (a gap), a t
 which the driver holds the previous torque (a late command), a wall that ignores the
 parking setpoint (a degenerate step).  Each faulty attempt is recorded ``repeated`` with
 the fault's verdict and run again; the last attempt is the clean one, with the theory's
-C*.  Out of retries, the verdict says so and the run stops.
+C*.  Out of retries, the verdict says so and the run goes on; unjudged trials in a row
+stop it.
 """
 
 import json
@@ -136,17 +137,61 @@ def test_a_runner_behind_the_loop_waits_for_the_parking_law_before_the_step():
     assert_same_outcomes(results, clean)
 
 
-def test_out_of_retries_the_verdict_says_so_and_the_run_stops():
-    clean, ticks = clean_run()
-    every = set(range(0, 3 * ticks, 97))                  # a gap in every trial window
-    loop = SimLoop(make_runner(retries=1), drop_states=every)
+def drop_while_excited(loop, trials, every=50):
+    """Lose every ``every``-th joint state of the step responses of ``trials`` (a gap)."""
+    state = loop.state
+
+    def dropping(fields):
+        trial = loop.runner.trial
+        if (trial is not None and trial.spec.trial in trials and trial.phase.excited
+                and fields[0] // 1_000_000 % every == 0):
+            return
+        state(fields)
+    loop.state = dropping
+
+
+def four_trials(retries=1):
+    settings = TrialSettings(period=PERIOD, intrinsic_delay_ticks=INTRINSIC,
+                             trial_ticks=20000, disturbed_retries=retries)
+    return Runner(GridSchedule([0], [1500.0, 2000.0, 2500.0, 3000.0], [25.0]), settings,
+                  lambda d: park_gains(INERTIA, PERIOD, d))
+
+
+def test_out_of_retries_the_trial_is_unjudged_and_the_run_goes_on():
+    clean = SimLoop(four_trials()).run()
+    loop = SimLoop(four_trials())
+    drop_while_excited(loop, {1})
     results = loop.run()
-    assert [(r.attempt, r.repeated, r.verdict) for r in results] == [
-        (0, True, Verdict.INCOMPLETE), (1, False, Verdict.INCOMPLETE)]
-    assert 'no clean attempt in 2: 2 incomplete' in results[1].reason
+    assert [(r.trial, r.attempt, r.repeated, r.verdict) for r in results if r.trial == 1] == [
+        (1, 0, True, Verdict.INCOMPLETE), (1, 1, False, Verdict.INCOMPLETE)]
+    unjudged = finals(results)[1]
+    assert 'no clean attempt in 2: 2 incomplete' in unjudged.reason and unjudged.Cstar is None
+    assert loop.runner.unjudged == [1] and not loop.runner.stopped and loop.runner.finished
+    # The column goes on past it (it says nothing of the boundary); the rest is the clean run's.
+    others = [r for r in finals(results) if r.trial != 1]
+    assert_same_outcomes(others, [r for r in clean if r.trial != 1])
+
+
+def test_unjudged_trials_in_a_row_stop_the_run():
+    loop = SimLoop(four_trials())
+    drop_while_excited(loop, {0, 1, 2, 3})
+    results = loop.run()
     runner = loop.runner
-    assert runner.finished and runner.stopped.startswith('trial 0: incomplete: ')
-    assert runner.schedule.done == 1 and runner.trial is None    # never goes on to trial 1
+    assert [(r.trial, r.verdict) for r in finals(results)] == [
+        (0, Verdict.INCOMPLETE), (1, Verdict.INCOMPLETE), (2, Verdict.INCOMPLETE)]
+    assert runner.unjudged == [0, 1, 2] and runner.finished
+    assert runner.stopped.startswith('trial 2: incomplete: ')
+    assert runner.stopped.endswith('; 3 trials in a row without a clean attempt')
+    assert runner.schedule.done == 3 and runner.trial is None    # never goes on to trial 3
+
+
+def test_a_judged_trial_between_unjudged_ones_keeps_the_run_going():
+    loop = SimLoop(four_trials())
+    drop_while_excited(loop, {0, 1, 3})
+    results = loop.run()
+    assert [r.verdict for r in finals(results)] == [
+        Verdict.INCOMPLETE, Verdict.INCOMPLETE, Verdict.SETTLED, Verdict.INCOMPLETE]
+    assert loop.runner.unjudged == [0, 1, 3] and not loop.runner.stopped
 
 
 def test_a_command_timeout_brake_during_the_step_is_retried_not_read_as_instability():

@@ -137,8 +137,9 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
     Returns
     -------
     dict
-        The verdict counts, and ``exit_code`` and ``stopped`` of the run
-        (:attr:`haptic_settle.experiment.session.Session.exit_code`, why it stopped early).
+        The verdict counts, and ``exit_code``, ``stopped`` and ``unjudged`` of the run
+        (:attr:`haptic_settle.experiment.session.Session.exit_code`, why it stopped early,
+        the trials that had no clean attempt).
 
     Raises
     ------
@@ -172,6 +173,7 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
             raise KeyboardInterrupt
         counts = dict(node.runner.counts)
         counts['exit_code'], counts['stopped'] = node.session.exit_code, node.runner.stopped
+        counts['unjudged'] = list(node.runner.unjudged)
         return counts
 
 
@@ -287,6 +289,7 @@ def _one_run(name: str, parameters: dict, out: Path, domain_id: int, stream, env
                             environment, cores)
     ended = running.poll()
     exit_code, stopped = counts.pop('exit_code'), counts.pop('stopped')
+    unjudged = counts.pop('unjudged')
     if _is_terminal(stream):
         stream.write('\n')
     if ended:
@@ -297,7 +300,8 @@ def _one_run(name: str, parameters: dict, out: Path, domain_id: int, stream, env
           + f') in {time.monotonic() - started:.0f} s; analyzing', file=stream)
     results = analyze_bag(out / 'bag', out / 'analysis', identify_plant=identify_plant)
     if exit_code:
-        why = stopped or 'some trials ended in a safety stop'
+        why = stopped or (f'trials {unjudged} had no clean attempt (left out)' if unjudged
+                          else 'some trials ended in a safety stop')
         print(f'demo: {name}: the experiment did not run cleanly (exit code {exit_code}): '
               f'{why}', file=stream)
     results['exit_code'] = exit_code

@@ -580,7 +580,14 @@ class AdaptiveSchedule(Schedule):
         return point
 
     def _learn(self, search: _Search, point: tuple[float, float], outcome) -> None:
-        """Take a trial's outcome: score the hypotheses by it, move the best point."""
+        """Take a trial's outcome: score the hypotheses by it, move the best point.
+
+        An unjudged trial (:attr:`Verdict.unjudged`) leaves the pair untested: a later
+        ring may try it again.
+        """
+        if outcome.verdict.unjudged:
+            search.since += 1
+            return
         cost = outcome.cost if outcome.stable and outcome.cost is not None else math.inf
         search.tested[_key(point)] = cost
         if outcome.verdict.is_evidence and search.rows:

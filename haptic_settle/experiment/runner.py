@@ -15,8 +15,11 @@ every tick on time by the per-tick timing audit
 (:func:`haptic_settle.loop.timing_audit.audit_trial`, the analysis' own).  A trial that
 fails the check, whose onset never showed, or that a command timeout braked, is run
 again, up to ``disturbed_retries`` times; after that it is ``incomplete``,
-``disturbed``, ``refused`` (degenerate) or ``safety_stop``, and a trial never judged
-(incomplete, disturbed) stops the run (:attr:`Runner.stopped`).  The driver's brake is
+``disturbed``, ``refused`` (degenerate) or ``safety_stop``.  A trial never judged
+(incomplete, disturbed: :attr:`Verdict.unjudged`) is left out of the schedule's evidence
+and the run goes on (:attr:`Runner.unjudged` counts them); :data:`UNJUDGED_IN_A_ROW` of
+them in a row stop the run (:attr:`Runner.stopped`): the loop cannot run a trial as
+specified.  The driver's brake is
 reset if it tripped.  The phases of a trial and their transitions are one table,
 :data:`TRANSITIONS`.  Time is counted in samples of the recorded joint states, never in
 wall time, so the runner has no sleeps and a lockstep run is reproducible.
@@ -56,6 +59,8 @@ from haptic_settle.theory.settling import discrete_settling_cost
 
 #: Brakes while parking for one trial after which it ends as ``safety_stop``.
 MAX_PARKING_BRAKES = 3
+#: Trials in a row without a clean attempt (unjudged) that stop the run.
+UNJUDGED_IN_A_ROW = 3
 #: A schedule waiting for measurements gets them within this many samples, or the
 #: trials not yet cut are cut with the samples there are.
 MEASUREMENT_TIMEOUT_TICKS = 2000
@@ -278,6 +283,9 @@ class Runner:
         """Finished trials per verdict (their last attempts)."""
         self.repeats = 0
         """Attempts run again (disturbed, incomplete, degenerate, ...)."""
+        self.unjudged: list[int] = []
+        """Trials that had no clean attempt (their numbers): never judged, the run went on."""
+        self._unjudged_row = 0
         self._failed_attempts: Counter = Counter()
         """Verdict -> attempts of the current trial that ended with it and were run again."""
         self.stopped = ''
@@ -723,8 +731,7 @@ class Runner:
                         + self._begin_next(attempt=trial.attempt + 1))
             counts = ', '.join(f'{n} {v}' for v, n in self._failed_attempts.most_common())
             reason = f'{why} (no clean attempt in {trial.attempt + 1}: {counts})'
-            if not verdict.is_evidence and verdict is not Verdict.REFUSED:
-                self.stopped = f'trial {trial.spec.trial}: {verdict}: {reason}'
+        self._record_unjudged(trial.spec.trial, verdict, reason)
         result = self._result(trial, verdict, reason, cost, checked)
         self._failed_attempts.clear()
         self.counts[verdict] += 1
@@ -733,6 +740,17 @@ class Runner:
             self._cutter.record(result.record())
         self._parking_brakes = 0
         return [Finished(result)] + self._reports() + self._begin_next()
+
+    def _record_unjudged(self, number: int, verdict: Verdict, reason: str) -> None:
+        """Count a trial that ends unjudged; stop the run at the last of a row of them."""
+        if not verdict.unjudged:
+            self._unjudged_row = 0
+            return
+        self.unjudged.append(number)
+        self._unjudged_row += 1
+        if self._unjudged_row >= UNJUDGED_IN_A_ROW:
+            self.stopped = (f'trial {number}: {verdict}: {reason}; {self._unjudged_row} '
+                            'trials in a row without a clean attempt')
 
     def _result(self, trial: _Trial, verdict: Verdict, reason: str, cost: int | None,
                 checked: dict, repeated: bool = False) -> TrialResult:

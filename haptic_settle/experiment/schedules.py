@@ -50,6 +50,15 @@ class Outcome:
         """Whether the trial counts as stable, as :attr:`Verdict.stable` says."""
         return self.verdict.stable
 
+    @property
+    def ends_column(self) -> bool:
+        """Whether the larger ``K`` of its stiffness column are left untried.
+
+        They are when the trial is not stable and was judged: an unjudged one says nothing
+        of the boundary.
+        """
+        return not self.verdict.stable and not self.verdict.unjudged
+
 
 class Schedule:
     """Base of the schedules: hands out trials one by one and learns their outcomes.
@@ -293,9 +302,10 @@ class StaircaseSchedule(Schedule):
         while n * self.step <= self.stiffness_max:
             self._column_trials += 1
             outcome = yield n * self.step, damping, delay
-            if not outcome.stable:
+            if outcome.ends_column:
                 break
-            last_stable = n * self.step
+            if outcome.stable:
+                last_stable = n * self.step
             n += 1
         else:
             return
@@ -305,7 +315,7 @@ class StaircaseSchedule(Schedule):
                 return
             self._column_trials += 1
             outcome = yield stiffness, damping, delay
-            if not outcome.stable:
+            if outcome.ends_column:
                 return
 
     def estimated_total(self) -> int:
@@ -355,7 +365,7 @@ class GridSchedule(Schedule):
             for damping in self.dampings:
                 for i, stiffness in enumerate(self.stiffnesses):
                     outcome = yield stiffness, damping, delay
-                    if not outcome.stable:
+                    if outcome.ends_column:
                         self._skipped += len(self.stiffnesses) - i - 1
                         break
 

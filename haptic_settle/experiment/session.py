@@ -31,11 +31,14 @@ from haptic_settle.experiment.verdict import Verdict
 DONE = 0
 """Exit code: every trial of the schedule ran and was judged."""
 STOPPED_EARLY = 3
-"""Exit code: the run stopped before the schedule was done (a trial disturbed or
+"""Exit code: the run stopped before the schedule was done (trials in a row disturbed or
 incomplete at every attempt, or the loop lost)."""
 SAFETY_STOPS = 4
 """Exit code: the schedule is done, but trials ended ``safety_stop`` (their stiffness
 columns ended there, not at the stability boundary)."""
+UNJUDGED = 5
+"""Exit code: the schedule is done, but trials had no clean attempt (``disturbed`` or
+``incomplete``: never judged, left out of the results; the last line lists them)."""
 
 
 class Session:
@@ -204,6 +207,11 @@ class Session:
         if stopped:
             self._warning(f'experiment stopped early: {stopped}; {self.progress(final=True)}; '
                           f'bag {bag}')
+        elif self.runner.unjudged:
+            numbers = ', '.join(map(str, self.runner.unjudged))
+            self._warning(f'experiment done, but {len(self.runner.unjudged)} trials had no '
+                          f'clean attempt (trials {numbers}: never judged, left out of the '
+                          f'results): {self.progress(final=True)}; bag {bag}')
         elif self.safety_stops:
             self._warning(f'experiment done, but {len(self.safety_stops)} trials ended '
                           f'safety_stop ({"; ".join(self.safety_stops)}): '
@@ -219,9 +227,11 @@ class Session:
 
     @property
     def exit_code(self) -> int:
-        """:data:`DONE`, :data:`STOPPED_EARLY` or :data:`SAFETY_STOPS`."""
+        """:data:`DONE`, :data:`STOPPED_EARLY`, :data:`UNJUDGED` or :data:`SAFETY_STOPS`."""
         if self.runner.stopped:
             return STOPPED_EARLY
+        if self.runner.unjudged:
+            return UNJUDGED
         return SAFETY_STOPS if self.safety_stops else DONE
 
     def _record_driver(self, status: dict) -> None:

@@ -50,13 +50,22 @@ class Verdict(enum.StrEnum):
         return self is Verdict.SETTLED
 
     @property
+    def unjudged(self) -> bool:
+        """Whether the trial was never judged (disturbed or incomplete at every attempt).
+
+        The loop did not run it as specified, or the record does not hold it whole.
+        Nothing is known of its gains: a schedule goes on as if it had not been run (a
+        stiffness column goes on past it; the adaptive search may try the pair again).
+        """
+        return self in (Verdict.DISTURBED, Verdict.INCOMPLETE)
+
+    @property
     def is_evidence(self) -> bool:
         """Whether the verdict says something about the plant.
 
-        A refusal does not, nor a trial the loop did not run as specified (disturbed) or
-        the record does not hold whole (incomplete).
+        A refusal does not, nor an :attr:`unjudged` trial.
         """
-        return self not in (Verdict.REFUSED, Verdict.DISTURBED, Verdict.INCOMPLETE)
+        return self is not Verdict.REFUSED and not self.unjudged
 
     @classmethod
     def parse(cls, value: str) -> 'Verdict':

@@ -36,11 +36,12 @@ experiment's parameters are read-only: each shapes the schedule, the trials or t
 that the run's ``config`` record describes, and a resume replays; set them at start.
 
 Exit codes (:mod:`haptic_settle.experiment.session`): 0 every trial of the schedule ran
-and was judged; 3 the run stopped early and says why (a trial disturbed or incomplete at
-each of its ``disturbed_retries`` + 1 attempts, or no joint state for ``loop_timeout``
-s: the loop is lost); 4 done, but trials ended ``safety_stop`` (listed in the last log
-line); 130 stopped by SIGINT/SIGTERM before it was done; 2 a refused start-up parameter
-or a bad bag.
+and was judged; 3 the run stopped early and says why (three trials in a row disturbed or
+incomplete at each of their ``disturbed_retries`` + 1 attempts, or no joint state for
+``loop_timeout`` s: the loop is lost); 5 done, but trials had no clean attempt (never
+judged, listed in the last log line); 4 done, but trials ended ``safety_stop`` (listed
+likewise); 130 stopped by SIGINT/SIGTERM before it was done; 2 a refused start-up
+parameter or a bad bag.
 """
 
 import json
