@@ -15,8 +15,11 @@ every tick on time by the per-tick timing audit
 (:func:`haptic_settle.loop.timing_audit.audit_trial`, the analysis' own).  A trial that
 fails the check, whose onset never showed, or that a command timeout braked, is run
 again, up to ``disturbed_retries`` times; after that it is ``incomplete``,
-``disturbed``, ``refused`` (degenerate) or ``safety_stop``, and a trial never judged
-(incomplete, disturbed) stops the run (:attr:`Runner.stopped`).  The driver's brake is
+``disturbed``, ``refused`` (degenerate) or ``safety_stop``.  A trial never judged
+(incomplete, disturbed: :attr:`Verdict.unjudged`) is left out of the schedule's evidence
+and the run goes on (:attr:`Runner.unjudged` counts them); :data:`UNJUDGED_IN_A_ROW` of
+them in a row stop the run (:attr:`Runner.stopped`): the loop cannot run a trial as
+specified.  The driver's brake is
 reset if it tripped.  The phases of a trial and their transitions are one table,
 :data:`TRANSITIONS`.  Time is counted in samples of the recorded joint states, never in
 wall time, so the runner has no sleeps and a lockstep run is reproducible.
@@ -31,6 +34,7 @@ cost ``C*`` is :func:`haptic_settle.theory.settling.discrete_settling_cost` with
 
 from collections import Counter, deque
 from collections.abc import Callable, Iterable, Mapping
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 import enum
 import math
@@ -55,6 +59,8 @@ from haptic_settle.theory.settling import discrete_settling_cost
 
 #: Brakes while parking for one trial after which it ends as ``safety_stop``.
 MAX_PARKING_BRAKES = 3
+#: Trials in a row without a clean attempt (unjudged) that stop the run.
+UNJUDGED_IN_A_ROW = 3
 #: A schedule waiting for measurements gets them within this many samples, or the
 #: trials not yet cut are cut with the samples there are.
 MEASUREMENT_TIMEOUT_TICKS = 2000
@@ -253,10 +259,18 @@ class Runner:
         (:func:`haptic_settle.experiment.parking.park_gains`).
     delay_ticks : int or None
         The added delay currently set on the delay node (None: unknown).
+    compute : callable, optional
+        ``compute(function) -> concurrent.futures.Future``: runs the schedule's
+        computations after :data:`~haptic_settle.experiment.schedules.WAIT`
+        (:meth:`Schedule.resume`) away from the caller, which goes on feeding messages
+        meanwhile (:func:`haptic_settle.experiment.worker.in_worker_thread`); the joint
+        stays parked and the schedule hears of nothing (measurements, the declared plant)
+        until it is done.  None (default): at once, in the caller.
     """
 
     def __init__(self, schedule: Schedule, settings: TrialSettings,
-                 park_gains: Callable[[int], tuple[float, float]], delay_ticks: int | None = None):
+                 park_gains: Callable[[int], tuple[float, float]], delay_ticks: int | None = None,
+                 compute: Callable[[Callable[[], object]], Future] | None = None):
         settings.check()
         self.schedule = schedule
         self.settings = settings
@@ -269,6 +283,9 @@ class Runner:
         """Finished trials per verdict (their last attempts)."""
         self.repeats = 0
         """Attempts run again (disturbed, incomplete, degenerate, ...)."""
+        self.unjudged: list[int] = []
+        """Trials that had no clean attempt (their numbers): never judged, the run went on."""
+        self._unjudged_row = 0
         self._failed_attempts: Counter = Counter()
         """Verdict -> attempts of the current trial that ended with it and were run again."""
         self.stopped = ''
@@ -284,13 +301,30 @@ class Runner:
         self._commands: deque = deque(maxlen=self._history)
         self._last_command_ns = -1
         self._waited = 0
+        self._compute = compute
+        self._computing: Future | None = None
+        self._deferred: list = []
+        """Calls to the schedule that arrived while it computed, in order."""
         self._cutter = (TrialCutter(settings.period, on_trial=self._measured)
                         if schedule.measures else None)
+
+    def _to_schedule(self, call: Callable[[], None]) -> None:
+        """Call the schedule now, or once its computation is done."""
+        if self._computing is None:
+            call()
+        else:
+            self._deferred.append(call)
 
     def _measured(self, data) -> None:
         """Hand the measurement of a trial the cutter cut out to the schedule."""
         measurement = measure_trial(data)
-        self.schedule.observe(measurement, recorded_response(data, measurement))
+        response = recorded_response(data, measurement)
+        self._to_schedule(lambda: self.schedule.observe(measurement, response))
+
+    def declare(self, plant: Mapping) -> None:
+        """Hand the plant the driver declares (docs/CONTRACT.md, driver_status) to the schedule."""
+        plant = dict(plant)
+        self._to_schedule(lambda: self.schedule.declare(plant))
 
     def total_delay(self, added: int) -> int:
         """Return the loop delay ``d`` in ticks for an added delay (intrinsic unknown: 0)."""
@@ -513,6 +547,15 @@ class Runner:
 
     def _wait(self) -> list:
         """Parked between trials while the schedule waits (for measurements, to compute)."""
+        if self._computing is not None:
+            if not self._computing.done():
+                return []
+            computing, self._computing = self._computing, None
+            computing.result()                # the computation's error, raised here
+            deferred, self._deferred = self._deferred, []
+            for call in deferred:
+                call()
+            return self._reports() + self._begin_next()
         schedule = self.schedule
         self._waited += 1
         if not schedule.ready and self._waited > MEASUREMENT_TIMEOUT_TICKS:
@@ -521,6 +564,9 @@ class Runner:
             if not schedule.ready:
                 schedule.stop_waiting()
         if not schedule.ready:
+            return []
+        if self._compute is not None:
+            self._computing = self._compute(schedule.resume)
             return []
         schedule.resume()
         return self._reports() + self._begin_next()
@@ -685,8 +731,7 @@ class Runner:
                         + self._begin_next(attempt=trial.attempt + 1))
             counts = ', '.join(f'{n} {v}' for v, n in self._failed_attempts.most_common())
             reason = f'{why} (no clean attempt in {trial.attempt + 1}: {counts})'
-            if not verdict.is_evidence and verdict is not Verdict.REFUSED:
-                self.stopped = f'trial {trial.spec.trial}: {verdict}: {reason}'
+        self._record_unjudged(trial.spec.trial, verdict, reason)
         result = self._result(trial, verdict, reason, cost, checked)
         self._failed_attempts.clear()
         self.counts[verdict] += 1
@@ -695,6 +740,17 @@ class Runner:
             self._cutter.record(result.record())
         self._parking_brakes = 0
         return [Finished(result)] + self._reports() + self._begin_next()
+
+    def _record_unjudged(self, number: int, verdict: Verdict, reason: str) -> None:
+        """Count a trial that ends unjudged; stop the run at the last of a row of them."""
+        if not verdict.unjudged:
+            self._unjudged_row = 0
+            return
+        self.unjudged.append(number)
+        self._unjudged_row += 1
+        if self._unjudged_row >= UNJUDGED_IN_A_ROW:
+            self.stopped = (f'trial {number}: {verdict}: {reason}; {self._unjudged_row} '
+                            'trials in a row without a clean attempt')
 
     def _result(self, trial: _Trial, verdict: Verdict, reason: str, cost: int | None,
                 checked: dict, repeated: bool = False) -> TrialResult:
@@ -723,7 +779,7 @@ class Runner:
         """
         trials = [record for record in trials if not record.get('repeated')]
         if declared:
-            self.schedule.declare(dict(declared))
+            self.declare(declared)
         replayed = self.schedule.replay(trials, measurements)
         for record in trials:
             self.counts[record['verdict']] += 1

@@ -36,11 +36,12 @@ experiment's parameters are read-only: each shapes the schedule, the trials or t
 that the run's ``config`` record describes, and a resume replays; set them at start.
 
 Exit codes (:mod:`haptic_settle.experiment.session`): 0 every trial of the schedule ran
-and was judged; 3 the run stopped early and says why (a trial disturbed or incomplete at
-each of its ``disturbed_retries`` + 1 attempts, or no joint state for ``loop_timeout``
-s: the loop is lost); 4 done, but trials ended ``safety_stop`` (listed in the last log
-line); 130 stopped by SIGINT/SIGTERM before it was done; 2 a refused start-up parameter
-or a bad bag.
+and was judged; 3 the run stopped early and says why (three trials in a row disturbed or
+incomplete at each of their ``disturbed_retries`` + 1 attempts, or no joint state for
+``loop_timeout`` s: the loop is lost); 5 done, but trials had no clean attempt (never
+judged, listed in the last log line); 4 done, but trials ended ``safety_stop`` (listed
+likewise); 130 stopped by SIGINT/SIGTERM before it was done; 2 a refused start-up
+parameter or a bad bag.
 """
 
 import json
@@ -54,6 +55,7 @@ from haptic_settle.experiment.parameters import make_runner, PARAMETERS
 from haptic_settle.experiment.restore import sidecar_path
 from haptic_settle.experiment.resume import open_bag
 from haptic_settle.experiment.session import Session
+from haptic_settle.experiment.worker import in_worker_thread
 from haptic_settle.nodes import cdr
 from haptic_settle.nodes.common import declare, STATUS_QOS
 from haptic_settle.nodes.loop_keeper import LoopKeeper, set_request
@@ -93,7 +95,7 @@ class Experiment(Node):
         """Declare the parameters, open the bag and wait for the loop's services."""
         super().__init__(node_name, **kwargs)
         self.config = p = {spec.name: self._declare(spec) for spec in PARAMETERS}
-        self.runner = runner = make_runner(p)
+        self.runner = runner = make_runner(p, compute=in_worker_thread)
         self._parameter_clients = {
             target: self.create_client(SetParametersService, f'{p[name]}/set_parameters')
             for target, name in NODES.items()}
