@@ -4,7 +4,8 @@ The experiment node hands it to the runner (:class:`haptic_settle.experiment.run
 ``compute``), so the executor goes on taking the recorded messages while the adaptive
 schedule identifies the plant or predicts a delay (0.1 to 2.5 s each).  A recorder that
 stops taking samples for a second or more makes the loop's reliable DDS writers work on
-its backlog, and the real-time loop then misses ticks (``bench/loop.py --blocked``).
+its backlog, and the real-time loop then misses ticks (``bench/loop.py --recorders
+blocked``).
 """
 
 from collections.abc import Callable
