@@ -137,9 +137,8 @@ def run_experiment(overrides: dict, bag: Path, domain_id: int | None = None,
     Returns
     -------
     dict
-        The verdict counts, and ``exit_code``, ``stopped`` and ``unjudged`` of the run
-        (:attr:`haptic_settle.experiment.session.Session.exit_code`, why it stopped early,
-        the trials that had no clean attempt).
+        The verdict counts, ``exit_code`` (``Session.exit_code``), ``stopped`` (why the run
+        stopped early) and ``unjudged`` (the trials that had no clean attempt).
 
     Raises
     ------
