@@ -170,6 +170,9 @@ def test_out_of_retries_the_trial_is_unjudged_and_the_run_goes_on():
     # The column goes on past it (it says nothing of the boundary); the rest is the clean run's.
     others = [r for r in finals(results) if r.trial != 1]
     assert_same_outcomes(others, [r for r in clean if r.trial != 1])
+    resumed = four_trials()                       # a resume of its bag knows it too
+    assert resumed.resume([r.record() for r in results[:3]]) == 2
+    assert resumed.unjudged == [1] and not resumed.stopped
 
 
 def test_unjudged_trials_in_a_row_stop_the_run():

@@ -783,4 +783,6 @@ class Runner:
         replayed = self.schedule.replay(trials, measurements)
         for record in trials:
             self.counts[record['verdict']] += 1
+            self._record_unjudged(record['trial'], Verdict.parse(record['verdict']),
+                                  record.get('reason', ''))
         return replayed
