@@ -9,11 +9,12 @@ C*.  Out of retries, the verdict says so and the run goes on; unjudged trials in
 stop it.
 """
 
+from itertools import pairwise
 import json
 
 from haptic_settle.experiment.actions import TIMING_FIELDS
 from haptic_settle.experiment.parking import park_gains
-from haptic_settle.experiment.runner import Runner, TrialSettings
+from haptic_settle.experiment.runner import RETRY_PAUSE_TICKS, Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule
 from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.theory.costmap import settling_costs
@@ -170,6 +171,12 @@ def test_out_of_retries_the_trial_is_unjudged_and_the_run_goes_on():
     # The column goes on past it (it says nothing of the boundary); the rest is the clean run's.
     others = [r for r in finals(results) if r.trial != 1]
     assert_same_outcomes(others, [r for r in clean if r.trial != 1])
+    # Each faulty attempt in a row makes the next one rest longer before its step.
+    gaps = [(b.onset_ns - a.end_ns) // 1_000_000 for a, b in pairwise(results)]
+    clean_gaps = [(b.onset_ns - a.end_ns) // 1_000_000 for a, b in pairwise(clean)]
+    assert max(clean_gaps) < RETRY_PAUSE_TICKS
+    assert gaps[1] >= RETRY_PAUSE_TICKS and gaps[2] >= 2 * RETRY_PAUSE_TICKS  # trial 1, 2
+    assert gaps[3] == clean_gaps[2]                                   # after a clean one
     resumed = four_trials()                       # a resume of its bag knows it too
     assert resumed.resume([r.record() for r in results[:3]]) == 2
     assert resumed.unjudged == [1] and not resumed.stopped

@@ -19,7 +19,9 @@ again, up to ``disturbed_retries`` times; after that it is ``incomplete``,
 (incomplete, disturbed: :attr:`Verdict.unjudged`) is left out of the schedule's evidence
 and the run goes on (:attr:`Runner.unjudged` counts them); :data:`UNJUDGED_IN_A_ROW` of
 them in a row stop the run (:attr:`Runner.stopped`): the loop cannot run a trial as
-specified.  The driver's brake is
+specified.  Faulty attempts in a row make the next one rest longer first
+(:data:`RETRY_PAUSE_TICKS`), so a loop disturbed for a while is waited out.  The driver's
+brake is
 reset if it tripped.  The phases of a trial and their transitions are one table,
 :data:`TRANSITIONS`.  Time is counted in samples of the recorded joint states, never in
 wall time, so the runner has no sleeps and a lockstep run is reproducible.
@@ -61,6 +63,12 @@ from haptic_settle.theory.settling import discrete_settling_cost
 MAX_PARKING_BRAKES = 3
 #: Trials in a row without a clean attempt (unjudged) that stop the run.
 UNJUDGED_IN_A_ROW = 3
+#: After ``n`` faulty attempts in a row (any trials) the next one rests, parked, at least
+#: ``min(n * RETRY_PAUSE_TICKS, MAX_RETRY_PAUSE_TICKS)`` samples before its step: a loop
+#: disturbed for a while (a busy machine) is waited out, about 40 s at 1 kHz before
+#: :data:`UNJUDGED_IN_A_ROW` trials of 4 attempts stop the run.
+RETRY_PAUSE_TICKS = 500
+MAX_RETRY_PAUSE_TICKS = 5000
 #: A schedule waiting for measurements gets them within this many samples, or the
 #: trials not yet cut are cut with the samples there are.
 MEASUREMENT_TIMEOUT_TICKS = 2000
@@ -228,6 +236,8 @@ class _Trial:
     """Stamp of the latest command of the parking that does not (-1: none)."""
     law_blocked: bool = False
     """Whether the joint's latest rest was refused for commands off the wall's law."""
+    pause: int = 0
+    """Samples to rest at least before the step (after faulty attempts in a row)."""
 
 
 class Runner:
@@ -286,6 +296,8 @@ class Runner:
         self.unjudged: list[int] = []
         """Trials that had no clean attempt (their numbers): never judged, the run went on."""
         self._unjudged_row = 0
+        self._faulty_row = 0
+        """Faulty attempts in a row, over trials (:data:`RETRY_PAUSE_TICKS`)."""
         self._failed_attempts: Counter = Counter()
         """Verdict -> attempts of the current trial that ended with it and were run again."""
         self.stopped = ''
@@ -359,7 +371,10 @@ class Runner:
                 self.braked = False
             return actions
         setpoint = -self.settings.tau0 / spec.K
-        self.trial = _Trial(spec, setpoint, attempt=attempt)
+        self.trial = _Trial(spec, setpoint, attempt=attempt,
+                            pause=min(self._faulty_row * RETRY_PAUSE_TICKS,
+                                      MAX_RETRY_PAUSE_TICKS,
+                                      self.settings.rest_timeout_ticks // 2))
         needed = (self.total_delay(spec.added_delay_ticks) + EXTRA_LAG_TICKS
                   + self.settings.rest_ticks + self._history)
         if needed > self._states.maxlen:   # the trial window must fit in the history
@@ -605,7 +620,7 @@ class Runner:
         rest.append(position)
         while len(rest) > needed:
             rest.popleft()
-        if len(rest) < needed or max(rest) - min(rest) > tolerance:
+        if len(rest) < needed or max(rest) - min(rest) > tolerance or trial.waited < trial.pause:
             return resend
         if abs(position - trial.setpoint) > 0.5 * settings.tau0 / self._park[0]:
             # At rest, but away from the setpoint by about tau0/K_park: the excitation is
@@ -719,6 +734,7 @@ class Runner:
         """Record the attempt; run the trial again, or give its outcome to the schedule."""
         verdict, reason, cost, fault = trial.judged
         problem = checked.get('problem') or ((verdict, reason) if fault else None)
+        self._faulty_row = 0 if problem is None else self._faulty_row + 1
         if problem is not None:
             verdict, why = problem
             cost = None
