@@ -33,8 +33,8 @@ SCHEDULE = {'damping_list': [50.0], 'K_coarse_step': 5000.0, 'refine_fraction': 
             'added_delays_ticks': [0], 'park_stiffness': 300.0, 'park_damping': 15.0,
             # A natural late tick or lost state costs an attempt too (measured on the
             # shared, loaded 2-core machine with SCHED_FIFO: 16 of the 17 attempts of the
-            # 231-sample trial).
-            'disturbed_retries': 40}
+            # 231-sample trial); each one in a row makes the next rest up to 2 s longer.
+            'disturbed_retries': 12}
 #: Longer than a period (the command misses its tick), shorter than two (no state is lost).
 STALL = {'stall_ms': 1.5, 'stall_every': 2, 'stall_after': 20}
 #: The loop processes under SCHED_FIFO (refused by the OS: one warning line, the test runs on):

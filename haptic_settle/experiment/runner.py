@@ -65,10 +65,10 @@ MAX_PARKING_BRAKES = 3
 UNJUDGED_IN_A_ROW = 3
 #: After ``n`` faulty attempts in a row (any trials) the next one rests, parked, at least
 #: ``min(n * RETRY_PAUSE_TICKS, MAX_RETRY_PAUSE_TICKS)`` samples before its step: a loop
-#: disturbed for a while (a busy machine) is waited out, about 40 s at 1 kHz before
+#: disturbed for a while (a busy machine) is waited out, over 20 s at 1 kHz before
 #: :data:`UNJUDGED_IN_A_ROW` trials of 4 attempts stop the run.
 RETRY_PAUSE_TICKS = 500
-MAX_RETRY_PAUSE_TICKS = 5000
+MAX_RETRY_PAUSE_TICKS = 2000
 #: A schedule waiting for measurements gets them within this many samples, or the
 #: trials not yet cut are cut with the samples there are.
 MEASUREMENT_TIMEOUT_TICKS = 2000
