@@ -191,7 +191,10 @@ def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph,
     # The offline analysis takes the clean attempts only.
     results = analyze_bag(bag, tmp_path / 'analysis')
     repeated = {(a['trial'], a['attempt']) for a in results['attempts_repeated']}
-    assert set(flagged) <= repeated
+    last_attempts = {(r['trial'], r['attempt']) for r in unjudged}   # trials, never judged
+    assert set(flagged) - last_attempts <= repeated
+    assert all(t['verdict'] in ('disturbed', 'incomplete') for t in results['trials']
+               if t['trial'] in {r['trial'] for r in unjudged}), results['trials']
     assert [t['trial'] for t in results['trials']] == [r['trial'] for r in finals]
     numbers = {r['trial'] for r in ended}
     assert not any(t['disturbed'] for t in results['trials'] if t['trial'] in numbers), (
