@@ -4,7 +4,9 @@ from dataclasses import replace
 import json
 from pathlib import Path
 
-from haptic_settle.analysis.measure import excitation_index, trial_timing
+from haptic_settle.analysis.compare import compare_delay
+from haptic_settle.analysis.estimate import estimate_plant
+from haptic_settle.analysis.measure import excitation_index, measure_trial, trial_timing
 from haptic_settle.analysis.pipeline import analyze_bag
 from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
@@ -81,3 +83,23 @@ def test_late_ticks_make_disturbed_trials_that_are_left_out(tmp_path):
     assert '| 2 | 0 | 6 | 2 | 3 | 3 | 0 | 2: ' in report
     assert 'Disturbed trials (2): 1 (K 4000, B 30, applied delay 2..3), 4 (K 4000, B 40' in report
     assert {'fig8', 'fig9_d2'} <= set(results['figures'])
+
+
+def test_a_trial_the_experiment_could_not_judge_is_left_out_of_the_boundary(tmp_path):
+    """A final record ``incomplete`` (no clean attempt) is no unstable point (Fig. 8)."""
+    write_bag(tmp_path / 'bag', MockPlant(), GRID)
+    cutter = TrialCutter()
+    stream_bag(tmp_path / 'bag', cutter)
+    measured = [measure_trial(data) for data in cutter.finish()]
+    plant = estimate_plant(measured, 1e-3)
+    clean = compare_delay(measured, plant, 0.02)
+    assert clean.stable_trials == 6
+    assert [(r['K_max_stable'], r['K_min_unstable']) for r in clean.boundary] == [
+        (5000.0, None)] * 2
+    unjudged = [replace(m, verdict='incomplete')
+                if (m.stiffness, m.damping) == (5000.0, 30.0) else m for m in measured]
+    delay = compare_delay(unjudged, plant, 0.02)
+    assert delay.stable_trials == 5 and delay.trials == 6
+    # Left out, not read as unstable: no boundary at K = 5000 for B = 30.
+    assert [(r['B'], r['K_max_stable'], r['K_min_unstable']) for r in delay.boundary] == [
+        (30.0, 4000.0, None), (40.0, 5000.0, None)]

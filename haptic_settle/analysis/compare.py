@@ -5,7 +5,8 @@ stable ``K`` for each ``B``, Fig. 8) and the experimental optimum (smallest ``C*
 a stable trial, Fig. 9).  A ``disturbed`` trial (a tick at another than the nominal
 delay, :mod:`haptic_settle.loop.timing_audit`) is not the paper's loop: it counts in
 ``trials`` and ``disturbed_trials`` only, never in the boundary, the optimum or
-``stable_trials``.  The theory is evaluated for the estimated plant
+``stable_trials``; so does a trial the experiment could not judge (``incomplete`` or
+``disturbed`` at every attempt).  The theory is evaluated for the estimated plant
 (``alpha = K T^2 / I``, ``beta = B T / I``, ``delta = b T / I``, ``gamma = 0``, Table I)
 at the measured total delay ``d``:
 
@@ -199,12 +200,13 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
     stiffness = np.array([m.stiffness for m in measurements])
     damping = np.array([m.damping for m in measurements])
     disturbed = np.array([m.disturbed for m in measurements])
-    stable = np.array([m.stable for m in measurements]) & ~disturbed
+    left_out = disturbed | np.array([m.unjudged for m in measurements], dtype=bool)
+    stable = np.array([m.stable for m in measurements]) & ~left_out
     cstar = np.array([m.cstar if ok else math.inf
                       for m, ok in zip(measurements, stable, strict=True)])
     stable_by_b, unstable_by_b = defaultdict(list), defaultdict(list)
-    for m, ok, bad in zip(measurements, stable, disturbed, strict=True):
-        if not bad:
+    for m, ok, bad in zip(measurements, stable, left_out, strict=True):
+        if not bad:             # disturbed or unjudged: says nothing of the boundary
             (stable_by_b if ok else unstable_by_b)[m.damping].append(m.stiffness)
     best = _best(cstar, stiffness, damping)
     if plant.inertia and plant.inertia > 0:

@@ -33,6 +33,9 @@ from numpy.typing import NDArray
 
 __all__ = ['MOMENTUM_WINDOW', 'TrialMeasurement', 'measure_trial']
 
+_UNJUDGED = frozenset(verdict for verdict in Verdict if verdict.unjudged)
+"""Verdicts of trials the experiment could not judge (no clean attempt)."""
+
 #: Ticks per window of the momentum balance (Sect. VI.B, conservation of momentum).
 MOMENTUM_WINDOW = 10
 #: Largest loop delay searched, in ticks (the pre-onset part of a trial is longer).
@@ -79,6 +82,11 @@ class TrialMeasurement:
     def disturbed(self) -> bool:
         """Some tick from the excitation on applied another than the nominal delay."""
         return self.timing is not None and self.timing.disturbed
+
+    @property
+    def unjudged(self) -> bool:
+        """The experiment could not judge the trial: no clean attempt (``Verdict.unjudged``)."""
+        return self.verdict in _UNJUDGED
 
     @property
     def delay_ticks(self) -> int | None:

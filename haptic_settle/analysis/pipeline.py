@@ -202,6 +202,10 @@ def _problems(read: _Read) -> list[str]:
     if incomplete:
         problems.append(f'{len(incomplete)} trials whose samples end before the trial left out '
                         f'(trials {incomplete[:5]}{"..." if len(incomplete) > 5 else ""})')
+    if unjudged := [m.trial for m in read.measurements if m.unjudged]:
+        problems.append(f'{len(unjudged)} trials the experiment could not judge (no clean '
+                        f'attempt) left out of the boundary and the optimum (trials '
+                        f'{unjudged[:_LISTED]}{"..." if len(unjudged) > _LISTED else ""})')
     if gaps := [m for m in read.measurements if m.missing]:
         problems.append(f'{len(gaps)} trials miss {sum(m.missing for m in gaps)} samples of '
                         'their response; a missing sample counts as outside the band')
