@@ -8,10 +8,11 @@ demo.demo`: the mock loop, the experiment recording a bag, the analysis) twice:
 - adaptive: the theory-guided search at d = 2..8 (added 0..6),
 
 and prints, from ``results.json`` (the per-tick timing audit, ``haptic_settle.loop.
-timing_audit``): the share of trials clean at the first attempt (not ``disturbed``), the
-disturbed trials found, the settled trials whose C* differs from the theory without a
-flag (must be 0), the adaptive optimum C* per delay against the theory's, and the wall
-time.  Usage::
+timing_audit``): the share of trials clean at the first attempt (no attempt run again,
+not unjudged), the attempts run again and the disturbed ones among them and the final
+trials, the trials never judged (no clean attempt), the settled trials whose C* differs
+from the theory without a flag (must be 0), the adaptive optimum C* per delay against
+the theory's, and the wall time.  Usage::
 
     python bench/realtime.py [--configs lockstep/single realtime/robot ...] [--out DIR]
 """
@@ -29,6 +30,8 @@ CONFIGS = ('lockstep/processes', 'lockstep/robot', 'lockstep/single', 'realtime/
            'realtime/robot', 'realtime/single', 'realtime/robot+fifo')
 FIFO_PRIORITY = 40
 """SCHED_FIFO priority of the loop processes in ``robot+fifo``."""
+UNJUDGED = ('disturbed', 'incomplete')
+"""Final verdicts of trials with no clean attempt (``Verdict.unjudged``)."""
 
 
 def run(config: str, schedule: str, args) -> dict:
@@ -59,32 +62,42 @@ def silent(trial: dict) -> bool:
 def figures(results: list) -> dict:
     """Return the table's figures over the runs of one configuration."""
     trials = [t for r in results for t in r['trials']]
-    disturbed = sum(bool(t.get('disturbed')) for t in trials)
+    repeated = [a for r in results for a in r['attempts_repeated']]
+    unjudged = sum(t.get('verdict') in UNJUDGED for t in trials)
+    # A trial is clean at its first attempt if attempt 0 was not run again and it was judged.
+    first_faulty = sum(len({a['trial'] for a in r['attempts_repeated'] if a['attempt'] == 0}
+                           | {t['trial'] for t in r['trials'] if t.get('verdict') in UNJUDGED})
+                       for r in results)
+    disturbed = (sum(a.get('verdict') == 'disturbed' for a in repeated)
+                 + sum(bool(t.get('disturbed')) for t in trials))
     optimum = {}
     for report in (a for r in results for a in r.get('adaptive', [])):
         predicted, measured = report.get('predicted') or {}, report.get('measured') or {}
         optimum[predicted.get('total_delay_ticks')] = (measured.get('Cstar'),
                                                        predicted.get('Cstar'))
-    return {'trials': len(trials), 'disturbed': disturbed,
-            'clean': 1 - disturbed / len(trials) if trials else None,
+    return {'trials': len(trials), 'disturbed': disturbed, 'repeated': len(repeated),
+            'unjudged': unjudged,
+            'clean': 1 - first_faulty / len(trials) if trials else None,
             'silent': sum(silent(t) for t in trials), 'optimum': optimum}
 
 
 def table(rows: dict) -> str:
     """Markdown table of the figures per configuration."""
-    lines = ['| clock / layout | trials | clean at first attempt | disturbed found | '
-             'silent (C* != theory, no flag) | adaptive C* = theory (per d) | wall time |',
-             '|---|---|---|---|---|---|---|']
+    lines = ['| clock / layout | trials | clean at first attempt | attempts run again '
+             '(disturbed) | unjudged | silent (C* != theory, no flag) | adaptive C* = theory '
+             '(per d) | wall time |',
+             '|---|---|---|---|---|---|---|---|']
     for config, row in rows.items():
         if 'error' in row:
-            lines.append(f'| {config} | {row["error"]} | | | | | |')
+            lines.append(f'| {config} | {row["error"]} | | | | | | |')
             continue
         hits = [f'{d}: {m:g}' + ('' if m == p else f' (theory {p:g})')
                 for d, (m, p) in sorted(row['optimum'].items()) if m is not None]
         equal = sum(m == p for m, p in row['optimum'].values())
         clean = '-' if row['clean'] is None else f'{100 * row["clean"]:.1f} %'
-        lines.append(f'| {config} | {row["trials"]} | {clean} | {row["disturbed"]} | '
-                     f'{row["silent"]} | {equal} of {len(row["optimum"])} ({", ".join(hits)}) | '
+        lines.append(f'| {config} | {row["trials"]} | {clean} | {row["repeated"]} '
+                     f'({row["disturbed"]}) | {row["unjudged"]} | {row["silent"]} | '
+                     f'{equal} of {len(row["optimum"])} ({", ".join(hits)}) | '
                      f'{row["wall_s"]:.0f} s |')
     return '\n'.join(lines)
 
