@@ -9,10 +9,11 @@ demo.demo`: the mock loop, the experiment recording a bag, the analysis) twice:
 
 and prints, from ``results.json`` (the per-tick timing audit, ``haptic_settle.loop.
 timing_audit``): the share of trials clean at the first attempt (no attempt run again,
-not unjudged), the attempts run again and the disturbed ones among them and the final
-trials, the trials never judged (no clean attempt), the settled trials whose C* differs
-from the theory without a flag (must be 0), the adaptive optimum C* per delay against
-the theory's, and the wall time.  Usage::
+not unjudged), the attempts run again (and the disturbed ones among them and the final
+trials), the trials never judged (no clean attempt), the final trials the offline audit
+finds disturbed but the experiment's check judged (missed: must be 0), the settled trials
+whose C* differs from the theory without a flag (must be 0), the adaptive optimum C* per
+delay against the theory's, and the wall time.  Usage::
 
     python bench/realtime.py [--configs lockstep/single realtime/robot ...] [--out DIR]
 """
@@ -75,8 +76,9 @@ def figures(results: list) -> dict:
         predicted, measured = report.get('predicted') or {}, report.get('measured') or {}
         optimum[predicted.get('total_delay_ticks')] = (measured.get('Cstar'),
                                                        predicted.get('Cstar'))
+    missed = sum(bool(t.get('disturbed')) and t.get('verdict') not in UNJUDGED for t in trials)
     return {'trials': len(trials), 'disturbed': disturbed, 'repeated': len(repeated),
-            'unjudged': unjudged,
+            'unjudged': unjudged, 'missed': missed,
             'clean': 1 - first_faulty / len(trials) if trials else None,
             'silent': sum(silent(t) for t in trials), 'optimum': optimum}
 
@@ -84,19 +86,20 @@ def figures(results: list) -> dict:
 def table(rows: dict) -> str:
     """Markdown table of the figures per configuration."""
     lines = ['| clock / layout | trials | clean at first attempt | attempts run again '
-             '(disturbed) | unjudged | silent (C* != theory, no flag) | adaptive C* = theory '
-             '(per d) | wall time |',
-             '|---|---|---|---|---|---|---|---|']
+             '(disturbed) | unjudged | missed by the check | silent (C* != theory, no flag) | '
+             'adaptive C* = theory (per d) | wall time |',
+             '|---|---|---|---|---|---|---|---|---|']
     for config, row in rows.items():
         if 'error' in row:
-            lines.append(f'| {config} | {row["error"]} | | | | | | |')
+            lines.append(f'| {config} | {row["error"]} | | | | | | | |')
             continue
         hits = [f'{d}: {m:g}' + ('' if m == p else f' (theory {p:g})')
                 for d, (m, p) in sorted(row['optimum'].items()) if m is not None]
         equal = sum(m == p for m, p in row['optimum'].values())
         clean = '-' if row['clean'] is None else f'{100 * row["clean"]:.1f} %'
         lines.append(f'| {config} | {row["trials"]} | {clean} | {row["repeated"]} '
-                     f'({row["disturbed"]}) | {row["unjudged"]} | {row["silent"]} | '
+                     f'({row["disturbed"]}) | {row["unjudged"]} | {row["missed"]} | '
+                     f'{row["silent"]} | '
                      f'{equal} of {len(row["optimum"])} ({", ".join(hits)}) | '
                      f'{row["wall_s"]:.0f} s |')
     return '\n'.join(lines)
