@@ -26,13 +26,12 @@ from pathlib import Path
 import time
 
 from haptic_settle.cli.demo import ADAPTIVE, demo
+from haptic_settle.experiment.verdict import UNJUDGED
 
 CONFIGS = ('lockstep/processes', 'lockstep/robot', 'lockstep/single', 'realtime/processes',
            'realtime/robot', 'realtime/single', 'realtime/robot+fifo')
 FIFO_PRIORITY = 40
 """SCHED_FIFO priority of the loop processes in ``robot+fifo``."""
-UNJUDGED = ('disturbed', 'incomplete')
-"""Final verdicts of trials with no clean attempt (``Verdict.unjudged``)."""
 
 
 def run(config: str, schedule: str, args) -> dict:

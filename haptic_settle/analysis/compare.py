@@ -200,7 +200,7 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
     stiffness = np.array([m.stiffness for m in measurements])
     damping = np.array([m.damping for m in measurements])
     disturbed = np.array([m.disturbed for m in measurements])
-    left_out = disturbed | np.array([m.unjudged for m in measurements], dtype=bool)
+    left_out = np.array([m.left_out for m in measurements], dtype=bool)
     stable = np.array([m.stable for m in measurements]) & ~left_out
     cstar = np.array([m.cstar if ok else math.inf
                       for m, ok in zip(measurements, stable, strict=True)])

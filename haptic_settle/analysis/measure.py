@@ -25,16 +25,13 @@ from dataclasses import dataclass
 import math
 
 from haptic_settle.analysis.trials import TrialData
-from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.experiment.verdict import UNJUDGED, Verdict
 from haptic_settle.loop.timing_audit import audit_ticks, TrialTiming
 from haptic_settle.theory.settling import discrete_settling_cost
 import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ['MOMENTUM_WINDOW', 'TrialMeasurement', 'measure_trial']
-
-_UNJUDGED = frozenset(verdict for verdict in Verdict if verdict.unjudged)
-"""Verdicts of trials the experiment could not judge (no clean attempt)."""
 
 #: Ticks per window of the momentum balance (Sect. VI.B, conservation of momentum).
 MOMENTUM_WINDOW = 10
@@ -86,7 +83,12 @@ class TrialMeasurement:
     @property
     def unjudged(self) -> bool:
         """The experiment could not judge the trial: no clean attempt (``Verdict.unjudged``)."""
-        return self.verdict in _UNJUDGED
+        return self.verdict in UNJUDGED
+
+    @property
+    def left_out(self) -> bool:
+        """Left out of the boundary and the optimum: :attr:`disturbed` or :attr:`unjudged`."""
+        return self.disturbed or self.unjudged
 
     @property
     def delay_ticks(self) -> int | None:

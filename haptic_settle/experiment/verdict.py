@@ -57,7 +57,7 @@ class Verdict(enum.StrEnum):
         Nothing is known of its gains: a schedule goes on as if it had not been run (a
         stiffness column goes on past it; the adaptive search may try the pair again).
         """
-        return self in (Verdict.DISTURBED, Verdict.INCOMPLETE)
+        return self in UNJUDGED
 
     @property
     def is_evidence(self) -> bool:
@@ -81,3 +81,7 @@ class Verdict(enum.StrEnum):
         except ValueError:
             expected = tuple(member.value for member in cls)
             raise ValueError(f'unknown verdict {value!r} (expected one of {expected})') from None
+
+
+UNJUDGED = frozenset((Verdict.DISTURBED, Verdict.INCOMPLETE))
+"""The verdicts of trials never judged (:attr:`Verdict.unjudged`); plain strings match too."""

@@ -42,20 +42,20 @@ def _threads() -> list[int]:
 
 RECEIVERS = ('dds.shm.', 'dds.udp.', 'dds.tcp.')
 """Name prefixes of Fast DDS's receive threads (``dds.shm.<port>``; the watchdog
-``dds.shm.wd`` is left out by :func:`_named_threads`' digits rule)."""
+``dds.shm.wdog`` has no port number and is left out)."""
 
 
-def _named_threads() -> list[tuple[int, str]]:
-    """``(tid, name)`` of this process's threads whose name ends with a port number."""
-    threads = []
+def _receive_threads() -> list[int]:
+    """Thread ids of this process's DDS receive threads (a :data:`RECEIVERS` name + port)."""
+    tids = []
     for tid in _threads():
         try:
             name = Path(f'/proc/self/task/{tid}/comm').read_text().strip()
         except OSError:
             continue
-        if name.rsplit('.', 1)[-1].isdigit():
-            threads.append((tid, name))
-    return threads
+        if name.startswith(RECEIVERS) and name.rsplit('.', 1)[-1].isdigit():
+            tids.append(tid)
+    return tids
 
 
 def _each_thread(apply, tids=None) -> None:
@@ -118,7 +118,7 @@ def set_realtime_priority(priority: int) -> tuple[bool, str]:
         return False, f'realtime_priority {priority} refused: the highest is {highest}'
     policy = os.SCHED_FIFO | getattr(os, 'SCHED_RESET_ON_FORK', 0)
     param = os.sched_param(priority)
-    receivers = [tid for tid, name in _named_threads() if name.startswith(RECEIVERS)]
+    receivers = _receive_threads()
     try:
         _each_thread(lambda tid: os.sched_setscheduler(tid, policy, param), [0, *receivers])
     except OSError as error:

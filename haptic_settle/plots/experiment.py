@@ -247,8 +247,7 @@ def _draw_trials(comparison: DelayComparison, top, bottom) -> None:
     """Draw the trials' costs as a map (top) and the best per K (bottom)."""
     measurements = comparison.measurements
     stable = [m for m in measurements if m.stable and not m.disturbed]
-    unstable = [m for m in measurements  # an unjudged trial is no unstable one
-                if not m.stable and not m.disturbed and not m.unjudged]
+    unstable = [m for m in measurements if not m.stable and not m.left_out]
     _plot_disturbed(top, comparison)
     if unstable:
         top.plot([m.stiffness for m in unstable], [m.damping for m in unstable],
