@@ -13,9 +13,18 @@ not unjudged), the attempts run again (and the disturbed ones among them and the
 trials), the trials never judged (no clean attempt), the final trials the offline audit
 finds disturbed but the experiment's check judged (missed: must be 0), the settled trials
 whose C* differs from the theory without a flag (must be 0), the adaptive optimum C* per
-delay against the theory's, and the wall time.  Usage::
+delay against the theory's, and the wall time.
+
+Around each configuration's runs (before and after, ``--host-seconds`` each) it measures
+the host's wake-up latency on the loop's core at the loop's priority
+(:mod:`haptic_settle.loop.host_latency`) and prints the host's bound: the share of the
+run's trial windows (their ``audited_ticks``) that no wake-up later than one period
+touches (no loop can be on time across such a stall), and later than the period minus
+``LOOP_LATENCY_S`` (this loop's round trip).  Clean at the first attempt cannot exceed it.
+Usage::
 
     python bench/realtime.py [--configs lockstep/single realtime/robot ...] [--out DIR]
+                             [--host-seconds 30]
 """
 
 import argparse
@@ -25,19 +34,46 @@ import os
 from pathlib import Path
 import time
 
-from haptic_settle.cli.demo import ADAPTIVE, demo
+from haptic_settle.cli.bringup import loop_parameters
+from haptic_settle.cli.demo import ADAPTIVE, demo, robot_cores
+from haptic_settle.cli.host import DEFAULT_LOOP_LATENCY_MS, DEFAULT_WINDOW_TICKS
 from haptic_settle.experiment.verdict import UNJUDGED
+from haptic_settle.loop.host_latency import measure_wakeups, stall_free_share
 
 CONFIGS = ('lockstep/processes', 'lockstep/robot', 'lockstep/single', 'realtime/processes',
            'realtime/robot', 'realtime/single', 'realtime/robot+fifo')
 FIFO_PRIORITY = 40
 """SCHED_FIFO priority of the loop processes in ``robot+fifo``."""
+PERIOD_S = loop_parameters('mock')['joint_driver']['period']
+"""The mock's period T (config/mock.yaml), s."""
+LOOP_LATENCY_S = DEFAULT_LOOP_LATENCY_MS / 1e3
+"""Round trip of the loop (``bench/loop.py``), s: the second host bound's budget is T minus it."""
+
+
+def priority_of(config: str) -> int:
+    """Return the loop's SCHED_FIFO priority in ``config`` (0: SCHED_OTHER)."""
+    return FIFO_PRIORITY if config.endswith('+fifo') else 0
+
+
+def host_bounds(hosts: list, trials: list) -> dict:
+    """Return the host's bounds on clean trials: any loop, and a loop with this round trip.
+
+    The mean over the trials (with an ``audited_ticks`` window) and the host measurements
+    of the share of windows that long free of a stall over the budget
+    (:func:`~haptic_settle.loop.host_latency.stall_free_share`).
+    """
+    windows = [t['audited_ticks'] for t in trials if t.get('audited_ticks')]
+    bounds = {}
+    for key, budget in (('any_loop', PERIOD_S), ('this_loop', PERIOD_S - LOOP_LATENCY_S)):
+        shares = [stall_free_share(h.lateness_s, w, budget) for h in hosts for w in windows]
+        bounds[key] = sum(shares) / len(shares) if shares else None
+    return bounds
 
 
 def run(config: str, schedule: str, args) -> dict:
     """Run one schedule in one configuration; return the analysis results."""
     clock, layout = config.split('/')
-    priority = FIFO_PRIORITY if layout.endswith('+fifo') else 0
+    priority = priority_of(config)
     out = args.out / config.replace('/', '_') / schedule
     if schedule == 'grid':
         experiment = {'mode': 'grid', 'added_delays_ticks': [0, 3],
@@ -59,8 +95,8 @@ def silent(trial: dict) -> bool:
             and abs(trial['Cstar'] - trial['theory_Cstar']) > 1e-6)
 
 
-def figures(results: list) -> dict:
-    """Return the table's figures over the runs of one configuration."""
+def figures(results: list, hosts: list) -> dict:
+    """Return the table's figures over the runs of one configuration and its host."""
     trials = [t for r in results for t in r['trials']]
     repeated = [a for r in results for a in r['attempts_repeated']]
     unjudged = sum(t.get('verdict') in UNJUDGED for t in trials)
@@ -79,24 +115,40 @@ def figures(results: list) -> dict:
     return {'trials': len(trials), 'disturbed': disturbed, 'repeated': len(repeated),
             'unjudged': unjudged, 'missed': missed,
             'clean': 1 - first_faulty / len(trials) if trials else None,
-            'silent': sum(silent(t) for t in trials), 'optimum': optimum}
+            'silent': sum(silent(t) for t in trials), 'optimum': optimum,
+            'host_bound': host_bounds(hosts, trials)}
+
+
+def _percent(share: float | None) -> str:
+    return '-' if share is None else f'{100 * share:.1f} %'
+
+
+def measure_host(config: str, args) -> list:
+    """Measure the host's wake-ups on the loop's core at the loop's priority (or nothing)."""
+    if args.host_seconds <= 0:
+        return []
+    host = measure_wakeups(args.host_seconds, PERIOD_S, robot_cores()[0][0],
+                           priority_of(config))
+    print(f'  host: {host.summary(DEFAULT_WINDOW_TICKS, LOOP_LATENCY_S)[1]}', flush=True)
+    return [host]
 
 
 def table(rows: dict) -> str:
     """Markdown table of the figures per configuration."""
-    lines = ['| clock / layout | trials | clean at first attempt | attempts run again '
-             '(disturbed) | unjudged | missed by the check | silent (C* != theory, no flag) | '
-             'adaptive C* = theory (per d) | wall time |',
-             '|---|---|---|---|---|---|---|---|---|']
+    lines = ['| clock / layout | trials | clean at first attempt | host bound: any loop / '
+             'this loop | attempts run again (disturbed) | unjudged | missed by the check | '
+             'silent (C* != theory, no flag) | adaptive C* = theory (per d) | wall time |',
+             '|---|---|---|---|---|---|---|---|---|---|']
     for config, row in rows.items():
         if 'error' in row:
-            lines.append(f'| {config} | {row["error"]} | | | | | | | |')
+            lines.append(f'| {config} | {row["error"]} | | | | | | | | |')
             continue
         hits = [f'{d}: {m:g}' + ('' if m == p else f' (theory {p:g})')
                 for d, (m, p) in sorted(row['optimum'].items()) if m is not None]
         equal = sum(m == p for m, p in row['optimum'].values())
-        clean = '-' if row['clean'] is None else f'{100 * row["clean"]:.1f} %'
-        lines.append(f'| {config} | {row["trials"]} | {clean} | {row["repeated"]} '
+        clean, bounds = (_percent(row['clean']),
+                         ' / '.join(map(_percent, row['host_bound'].values())))
+        lines.append(f'| {config} | {row["trials"]} | {clean} | {bounds} | {row["repeated"]} '
                      f'({row["disturbed"]}) | {row["unjudged"]} | {row["missed"]} | '
                      f'{row["silent"]} | '
                      f'{equal} of {len(row["optimum"])} ({", ".join(hits)}) | '
@@ -116,6 +168,9 @@ def main():
                         help='adaptive: added delays, ticks (default 0..6: d = 2..8)')
     parser.add_argument('--domain-id', type=int,
                         default=int(os.environ.get('ROS_DOMAIN_ID', 45)))
+    parser.add_argument('--host-seconds', type=float, default=30.0,
+                        help="measure the host's wake-ups this long before and after each "
+                             'configuration (0: not)')
     parser.add_argument('--out', type=Path, default=Path('/tmp/haptic_bench_realtime'))
     args = parser.parse_args()
     rows = {}
@@ -125,7 +180,9 @@ def main():
               'elapsed)', flush=True)
         begun = time.monotonic()
         try:
-            rows[config] = figures([run(config, s, args) for s in args.schedules])
+            hosts = measure_host(config, args)
+            results = [run(config, s, args) for s in args.schedules]
+            rows[config] = figures(results, hosts + measure_host(config, args))
         except (OSError, RuntimeError, ValueError) as error:
             rows[config] = {'error': str(error).splitlines()[0]}
         rows[config]['wall_s'] = time.monotonic() - begun

@@ -6,4 +6,5 @@
 - :mod:`.analyze`: ``analyze BAG``.
 - :mod:`.bringup`: ``bringup``, the launch-free way to start the loop.
 - :mod:`.demo`: ``demo``, the main job on the built-in mock.
+- :mod:`.host`: ``host-check``, whether this host can run the 1 kHz loop on time.
 """

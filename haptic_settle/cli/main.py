@@ -16,6 +16,7 @@ COMMAND_MODULES = (
     'haptic_settle.cli.analyze',
     'haptic_settle.cli.bringup',
     'haptic_settle.cli.demo',
+    'haptic_settle.cli.host',
 )
 
 
