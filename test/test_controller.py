@@ -66,6 +66,31 @@ def test_lockstep_response_is_the_separate_nodes_bit_for_bit(ros_graph, tmp_path
     assert 'garbage collections while idle' in controller.output()  # logged at shutdown
 
 
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_the_wall_takes_its_states_from_the_delay_node_in_process(ros_graph, tmp_path):
+    """In the controller a state reaches the wall in the delay node's callback, not by topic.
+
+    The wall has no ``delayed_joint_states`` subscription, the topic is still published for
+    the recording, and every delayed state is answered by its command.
+    """
+    delayed = Recorder(ros_graph, 'delayed_joint_states')
+    commands = Recorder(ros_graph, 'joint_command')
+    driver, controller = start_robot(ros_graph, tmp_path,
+                                     delay_injection={'delay_ticks': 3},
+                                     virtual_wall={'stiffness': 1000.0, 'damping': 12.0})
+    wait_recording(ros_graph, delayed, commands)
+    readers = ros_graph.probe.get_subscriptions_info_by_topic('/delayed_joint_states')
+    assert 'virtual_wall' not in [r.node_name for r in readers], readers
+    excite(ros_graph)
+    ros_graph.spin_until(lambda: commands.first_nonzero_effort is not None, 20, 'the onset')
+    ros_graph.spin_until(lambda: delayed.last >= commands.first_nonzero_effort + 50, 20,
+                         'the response')
+    answered = range(commands.first_nonzero_effort, commands.first_nonzero_effort + 50)
+    assert all(k in delayed.by_tick and k in commands.by_tick for k in answered)
+    assert ros_graph.stop(controller) == 0 and ros_graph.stop(driver) == 0
+
+
 def _refusals(output):
     return [line for line in output.splitlines() if 'refused' in line]
 

@@ -248,12 +248,14 @@ def run_single(args=None) -> int:
 
     ``args``: a node command line (``[prog, '--executor', E, '--ros-args', ...]``).
     """
+    from haptic_settle.nodes.controller import connect_wall
     from haptic_settle.nodes.delay_injection import DelayInjection
     from haptic_settle.nodes.joint_driver import JointDriver
     from haptic_settle.nodes.runtime import run_nodes
     from haptic_settle.nodes.virtual_wall import VirtualWall
 
-    return run_nodes([JointDriver, DelayInjection, VirtualWall], args, prog='bringup')
+    return run_nodes([JointDriver, DelayInjection, VirtualWall], args, prog='bringup',
+                     connect=connect_wall)
 
 
 def parse_overrides(settings) -> dict:

@@ -3,7 +3,9 @@
 The shape a robot uses: the robot's driver is its own process (``joint_driver`` here,
 the fieldbus driver there), and the control law runs in one controller process (as
 ros2_control's ``controller_manager`` does), so a state goes from the delay line to the
-wall without crossing a process boundary.  ``haptic-settle bringup --layout robot``
+wall without crossing a process boundary: the wall takes each delayed state within the
+delay node's callback, before the delay node publishes it (:func:`connect_wall`), so the
+command answering a state is one callback away from it.  ``haptic-settle bringup --layout robot``
 starts ``joint_driver`` and ``controller``.
 
 The process runs three nodes: ``delay_injection``
@@ -44,9 +46,22 @@ class Controller(Node):
         return super().destroy_node()
 
 
+def connect_wall(nodes) -> None:
+    """Hand the delay node's states straight to the wall of the same process.
+
+    ``nodes``: the process's nodes; the wall takes the states within the delay node's
+    callback (:meth:`VirtualWall.take_states_from`), so a state goes from the driver to
+    its command in one callback of the executor.
+    """
+    delay, = (node for node in nodes if isinstance(node, DelayInjection))
+    wall, = (node for node in nodes if isinstance(node, VirtualWall))
+    wall.take_states_from(delay)
+
+
 def main(args=None):
     """Run the controller process (console script ``controller``)."""
-    return run_nodes([Controller, DelayInjection, VirtualWall], args, prog='controller')
+    return run_nodes([Controller, DelayInjection, VirtualWall], args, prog='controller',
+                     connect=connect_wall)
 
 
 if __name__ == '__main__':

@@ -57,6 +57,9 @@ class DelayInjection(Node):
                                  raw=True)
         self.create_subscription(String, 'driver_status', self._on_status, STATUS_QOS)
         self.stream = StateStream()
+        self.sink = None
+        """``sink(raw)`` takes each delayed state before it is published: the wall of the
+        same process (:meth:`haptic_settle.nodes.virtual_wall.VirtualWall.take_states_from`)."""
         self.get_logger().info(f'delay injection: {delay} ticks (max {maximum})')
 
     def _parameters_set(self, parameters):
@@ -74,7 +77,10 @@ class DelayInjection(Node):
             return  # a re-send of a state already taken (lockstep driver waiting)
         if kind == RESTART:
             self._restart(f'the stamps went back to {stamp / 1e9:.3f} s')
-        self._publisher.publish(self.line.push(raw))
+        delayed = self.line.push(raw)
+        if self.sink is not None:
+            self.sink(delayed)  # the wall's command first: it is what the driver waits for
+        self._publisher.publish(delayed)
 
     def _on_status(self, msg):
         try:

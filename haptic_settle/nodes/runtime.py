@@ -291,7 +291,7 @@ def run(body, args=None, *, prog, executor=None, errors=(ValueError, ParameterEx
         return INTERRUPTED
 
 
-def run_nodes(node_classes, args=None, *, prog):
+def run_nodes(node_classes, args=None, *, prog, connect=None):
     """Run nodes without an end in one process until SIGINT or SIGTERM (exit code 0).
 
     Parameters
@@ -302,6 +302,9 @@ def run_nodes(node_classes, args=None, *, prog):
         Command line (default ``sys.argv``).
     prog : str
         Program name of the error messages.
+    connect : callable, optional
+        ``connect(nodes)`` after every node is constructed, before spinning (nodes of one
+        process that hand each other data in place of a topic).
 
     Returns
     -------
@@ -313,6 +316,8 @@ def run_nodes(node_classes, args=None, *, prog):
             if runtime.stopped:
                 return 0
             runtime.add(node_class)
+        if connect is not None:
+            connect(runtime.nodes)
         return runtime.spin()
     return run(spin_all, args, prog=prog, nodes=node_classes)
 

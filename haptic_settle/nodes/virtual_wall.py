@@ -4,7 +4,9 @@ Subscribes ``delayed_joint_states`` (JointState) and ``excitation`` (std_msgs/Fl
 Nm); publishes ``joint_command`` (JointState, ``effort[0]`` = torque in Nm, stamp =
 stamp of the state it answers) with
 ``tau = -K (theta - setpoint) - B (theta_k - theta_{k-1}) / T + excitation``
-(:mod:`haptic_settle.loop.wall`), saturated to ``+-torque_limit``.
+(:mod:`haptic_settle.loop.wall`), saturated to ``+-torque_limit``.  In one process with
+the delay node (``controller``, ``bringup --layout single``) it takes the delayed states
+from it in place of the topic (:meth:`VirtualWall.take_states_from`).
 
 Parameters (the rule of every haptic_settle node): a parameter is *live* when changing
 it mid-run has a defined effect the node applies at once; every other one is read-only
@@ -71,6 +73,7 @@ from haptic_settle.nodes.common import (
 from haptic_settle.nodes.runtime import run_nodes
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -117,8 +120,8 @@ class VirtualWall(Node):
             if name in ('stiffness', 'damping', 'setpoint') else None))
         self.add_post_set_parameters_callback(self._parameters_set)
         self.stream = StateStream(gap_ns=STREAM_GAP_TICKS * period_ns(self.wall.period))
-        self.create_subscription(JointState, 'delayed_joint_states', self._on_state,
-                                 LATCHED_QOS)
+        self._states = self.create_subscription(JointState, 'delayed_joint_states',
+                                                self._on_state, LATCHED_QOS)
         self.create_subscription(Float64, 'excitation', self._on_excitation, EVENT_QOS)
         self.get_logger().info(f'virtual wall: K={self.wall.stiffness} Nm/rad, '
                                f'B={self.wall.damping} Nms/rad, setpoint {self.wall.setpoint}')
@@ -160,6 +163,18 @@ class VirtualWall(Node):
         self.wall.update(**gains)
         self.get_logger().info(f'K={self.wall.stiffness} Nm/rad, B={self.wall.damping} Nms/rad, '
                                f'setpoint {self.wall.setpoint} rad')
+
+    def take_states_from(self, delay) -> None:
+        """Take the delayed states from the delay node of this process, not from the topic.
+
+        ``delay`` is a :class:`~haptic_settle.nodes.delay_injection.DelayInjection` on the
+        same executor.  The ``delayed_joint_states`` subscription is dropped, and each
+        state reaches the wall within the delay node's callback, before the delay node
+        publishes it: one callback per state instead of two, with no pass through the
+        middleware and no second wake-up of the executor on the way to the command.
+        """
+        self.destroy_subscription(self._states)
+        delay.sink = lambda raw: self._on_state(deserialize_message(raw, JointState))
 
     def _on_excitation(self, msg):
         try:
