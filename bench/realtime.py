@@ -1,7 +1,8 @@
 """Benchmark: the experiment's schedules in lockstep and in realtime, per bring-up layout.
 
 For each configuration (clock x layout; ``robot+fifo`` is the robot layout with the loop
-processes under ``SCHED_FIFO``) it runs ``haptic-settle demo`` (:func:`haptic_settle.cli.
+processes under ``SCHED_FIFO``, ``robot+fifo+poll`` also with ``cpu_dma_latency`` 0: idle
+CPUs poll) it runs ``haptic-settle demo`` (:func:`haptic_settle.cli.
 demo.demo`: the mock loop, the experiment recording a bag, the analysis) twice:
 
 - grid: K in ``--grid-K`` x B in ``--grid-B`` at d = 2 and 5 (added 0 and 3 ticks);
@@ -41,18 +42,24 @@ from haptic_settle.experiment.verdict import UNJUDGED
 from haptic_settle.loop.host_latency import measure_wakeups, stall_free_share
 
 CONFIGS = ('lockstep/processes', 'lockstep/robot', 'lockstep/single', 'realtime/processes',
-           'realtime/robot', 'realtime/single', 'realtime/robot+fifo')
+           'realtime/robot', 'realtime/single', 'realtime/robot+fifo',
+           'realtime/robot+fifo+poll')
 FIFO_PRIORITY = 40
-"""SCHED_FIFO priority of the loop processes in ``robot+fifo``."""
+"""SCHED_FIFO priority of the loop processes in ``robot+fifo`` (and ``+poll``)."""
+POLL_LATENCY_US = 0
+"""``cpu_dma_latency`` of the loop processes in ``+poll``: idle CPUs poll."""
 PERIOD_S = loop_parameters('mock')['joint_driver']['period']
 """The mock's period T (config/mock.yaml), s."""
 LOOP_LATENCY_S = DEFAULT_LOOP_LATENCY_MS / 1e3
 """Round trip of the loop (``bench/loop.py``), s: the second host bound's budget is T minus it."""
 
 
-def priority_of(config: str) -> int:
-    """Return the loop's SCHED_FIFO priority in ``config`` (0: SCHED_OTHER)."""
-    return FIFO_PRIORITY if config.endswith('+fifo') else 0
+def settings_of(config: str) -> tuple[str, str, int, int]:
+    """Return clock, layout, SCHED_FIFO priority and ``cpu_dma_latency`` of ``config``."""
+    clock, layout = config.split('/')
+    layout, *flags = layout.split('+')
+    return (clock, layout, FIFO_PRIORITY if 'fifo' in flags else 0,
+            POLL_LATENCY_US if 'poll' in flags else -1)
 
 
 def host_bounds(hosts: list, trials: list) -> dict:
@@ -72,8 +79,7 @@ def host_bounds(hosts: list, trials: list) -> dict:
 
 def run(config: str, schedule: str, args) -> dict:
     """Run one schedule in one configuration; return the analysis results."""
-    clock, layout = config.split('/')
-    priority = priority_of(config)
+    clock, layout, priority, latency = settings_of(config)
     out = args.out / config.replace('/', '_') / schedule
     if schedule == 'grid':
         experiment = {'mode': 'grid', 'added_delays_ticks': [0, 3],
@@ -82,8 +88,8 @@ def run(config: str, schedule: str, args) -> dict:
         experiment = {**ADAPTIVE, 'added_delays_ticks': args.adaptive_added}
     log = io.StringIO()
     results = demo(out, {schedule: experiment}, domain_id=args.domain_id, stream=log,
-                   clock=clock, layout=layout.removesuffix('+fifo'),
-                   realtime_priority=priority)[schedule]
+                   clock=clock, layout=layout, realtime_priority=priority,
+                   cpu_dma_latency=latency)[schedule]
     (out / 'demo.log').write_text(log.getvalue())
     return results
 
@@ -127,8 +133,9 @@ def measure_host(config: str, args) -> list:
     """Measure the host's wake-ups on the loop's core at the loop's priority (or nothing)."""
     if args.host_seconds <= 0:
         return []
-    host = measure_wakeups(args.host_seconds, PERIOD_S, robot_cores()[0][0],
-                           priority_of(config))
+    _, _, priority, latency = settings_of(config)
+    host = measure_wakeups(args.host_seconds, PERIOD_S, robot_cores()[0][0], priority,
+                           latency)
     print(f'  host: {host.summary(DEFAULT_WINDOW_TICKS, LOOP_LATENCY_S)[1]}', flush=True)
     return [host]
 

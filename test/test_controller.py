@@ -6,7 +6,7 @@ import shutil
 import sys
 
 from haptic_settle.cli.bringup import loop_commands, loop_parameters, write_params_file
-from haptic_settle.loop.realtime import RECEIVERS
+from haptic_settle.loop.realtime import CPU_DMA_LATENCY, RECEIVERS
 from haptic_settle.theory.response import discrete_step_response
 import pytest
 from ros_harness import executable_path
@@ -124,17 +124,21 @@ def test_refused_hygiene_is_one_line_each_and_the_node_runs(ros_graph, tmp_path)
 @pytest.mark.timeout(60)
 @pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO granted only with privileges')
 def test_granted_priority_runs_the_loop_threads_fifo_and_pins_every_thread(ros_graph):
-    """SCHED_FIFO for the executor and the DDS receive threads only; every thread pinned.
+    """SCHED_FIFO for the executor and DDS receive threads only, all pinned, latency held.
 
     A DDS thread that is not on the loop's path (events, the asynchronous writer, ones
     started later) stays under SCHED_OTHER: at the loop's priority it could take the core.
     """
     core = max(os.sched_getaffinity(0))
     controller = ros_graph.start('controller', params={'realtime_priority': 10,
-                                                       'cpu_affinity': [core]},
+                                                       'cpu_affinity': [core],
+                                                       'cpu_dma_latency': 0},
                                  node='controller')
     ros_graph.wait_for_spinning('virtual_wall')
     pid = controller.popen.pid
+    # The wake-up latency limit is held as long as the device stays open.
+    assert CPU_DMA_LATENCY in [os.path.realpath(f'/proc/{pid}/fd/{fd}')
+                               for fd in os.listdir(f'/proc/{pid}/fd')]
     threads = {int(t): Path(f'/proc/{pid}/task/{t}/comm').read_text().strip()
                for t in os.listdir(f'/proc/{pid}/task')}
     fifo = {t for t in threads  # the policy carries the SCHED_RESET_ON_FORK flag
@@ -148,6 +152,7 @@ def test_granted_priority_runs_the_loop_threads_fifo_and_pins_every_thread(ros_g
     assert ros_graph.stop(controller) == 0
     assert not _refusals(controller.output())
     assert 'realtime_priority: SCHED_FIFO 10 (the executor thread and ' in controller.output()
+    assert 'cpu_dma_latency: 0 us on every CPU while this process runs' in controller.output()
 
 
 def test_robot_layout_is_driver_and_controller():

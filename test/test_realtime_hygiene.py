@@ -1,10 +1,17 @@
-"""Real-time hygiene without ROS: affinity, SCHED_FIFO refusals, the idle-only collector."""
+"""Real-time hygiene without ROS: affinity, SCHED_FIFO, wake-up latency, idle-only GC."""
 
 import gc
 import os
+import struct
 import threading
 
-from haptic_settle.loop.realtime import IdleCollector, set_cpu_affinity, set_realtime_priority
+from haptic_settle.loop.realtime import (
+    CPU_DMA_LATENCY,
+    IdleCollector,
+    set_cpu_affinity,
+    set_realtime_priority,
+    WakeupLatency,
+)
 import pytest
 
 
@@ -94,3 +101,46 @@ def test_priority_is_the_calling_threads_and_not_the_threads_it_starts():
     assert seen['caller'] == os.SCHED_FIFO
     assert seen['child'] == os.SCHED_OTHER
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def _open_fds(path):
+    return [fd for fd in os.listdir('/proc/self/fd')
+            if os.path.realpath(f'/proc/self/fd/{fd}') == os.path.realpath(path)]
+
+
+def test_wakeup_latency_is_held_while_the_device_stays_open(tmp_path):
+    device = tmp_path / 'cpu_dma_latency'
+    device.write_bytes(b'')
+    wakeup = WakeupLatency(str(device))
+    assert wakeup.hold(-1) == (True, 'cpu_dma_latency: off (idle states as the kernel chooses)')
+    assert not wakeup.held and device.read_bytes() == b''
+    ok, message = wakeup.hold(0)
+    assert ok and message.endswith('while this process runs (idle CPUs poll)')
+    assert device.read_bytes() == struct.pack('=i', 0) and len(_open_fds(device)) == 1
+    assert wakeup.hold(20)[0]  # a new limit replaces the old: one request held
+    assert device.read_bytes()[-4:] == struct.pack('=i', 20) and len(_open_fds(device)) == 1
+    wakeup.release()
+    assert not wakeup.held and _open_fds(device) == []
+
+
+def test_refused_wakeup_latency_is_one_line_and_keeps_what_was_held(tmp_path):
+    device = tmp_path / 'cpu_dma_latency'
+    device.write_bytes(b'')
+    wakeup = WakeupLatency(str(device))
+    assert wakeup.hold(0)[0]
+    wakeup.path = str(tmp_path / 'missing' / 'cpu_dma_latency')
+    ok, message = wakeup.hold(0)
+    assert not ok and 'refused by the OS' in message and '\n' not in message
+    assert wakeup.held and len(_open_fds(device)) == 1
+    wakeup.release()
+
+
+@pytest.mark.skipif(not os.access(CPU_DMA_LATENCY, os.W_OK), reason='needs root')
+def test_wakeup_latency_reaches_the_kernel():
+    wakeup = WakeupLatency()
+    assert wakeup.hold(0)[0]
+    try:
+        with open(CPU_DMA_LATENCY, 'rb') as device:  # reads the CPUs' limit in force
+            assert struct.unpack('=i', device.read(4))[0] == 0
+    finally:
+        wakeup.release()

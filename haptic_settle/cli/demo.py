@@ -196,7 +196,8 @@ def experiment_runs(full: bool = False, adaptive: bool = False, **overrides) -> 
 
 def demo(out: Path, runs: dict | None = None, domain_id: int | None = None,
          stream=sys.stderr, config: str = 'mock.yaml', clock: str = 'lockstep',
-         layout: str = 'single', pin: bool = True, realtime_priority: int = 0) -> dict:
+         layout: str = 'single', pin: bool = True, realtime_priority: int = 0,
+         cpu_dma_latency: int = -1) -> dict:
     """Run the loop, each experiment of ``runs`` and its analysis; return their results.
 
     Parameters
@@ -221,6 +222,9 @@ def demo(out: Path, runs: dict | None = None, domain_id: int | None = None,
         separate cores (:func:`robot_cores`).
     realtime_priority : int
         ``SCHED_FIFO`` priority of the loop processes (0: off).
+    cpu_dma_latency : int
+        The loop processes' limit on the CPUs' idle wake-up latency, us (0: idle CPUs
+        poll; -1: off; :class:`haptic_settle.loop.realtime.WakeupLatency`).
 
     Returns
     -------
@@ -235,7 +239,8 @@ def demo(out: Path, runs: dict | None = None, domain_id: int | None = None,
                    'ROS_LOG_DIR': str(out / 'ros_log')}
     if clock not in CLOCKS or layout not in LAYOUTS:
         raise ValueError(f'clock must be one of {CLOCKS} and layout one of {LAYOUTS}')
-    loop, experiment_cores = _loop_overrides(clock, layout, pin, realtime_priority)
+    loop, experiment_cores = _loop_overrides(clock, layout, pin, realtime_priority,
+                                             cpu_dma_latency)
     for name in runs:
         if (out / name).exists():
             print(f'demo: replacing the previous {out / name}', file=stream)
@@ -312,10 +317,10 @@ def exit_code(all_results: dict) -> int:
     return next((r['exit_code'] for r in all_results.values() if r['exit_code']), 0)
 
 
-def _loop_overrides(clock: str, layout: str, pin: bool, realtime_priority: int
-                    ) -> tuple[dict, list[int]]:
+def _loop_overrides(clock: str, layout: str, pin: bool, realtime_priority: int,
+                    cpu_dma_latency: int = -1) -> tuple[dict, list[int]]:
     """Return the loop's parameter overrides and the experiment's cores (see :func:`demo`)."""
-    hygiene = {'realtime_priority': realtime_priority}
+    hygiene = {'realtime_priority': realtime_priority, 'cpu_dma_latency': cpu_dma_latency}
     experiment_cores = []
     if layout == 'robot' and pin and realtime_priority > 0:
         hygiene['cpu_affinity'], experiment_cores = robot_cores()
@@ -401,7 +406,8 @@ def _run(args) -> int:
     runs = experiment_runs(args.full, args.adaptive, **overrides)
     return exit_code(demo(Path(args.out), runs, args.domain_id, config=args.config,
                           clock=args.clock, layout=args.layout, pin=not args.no_pin,
-                          realtime_priority=args.realtime_priority))
+                          realtime_priority=args.realtime_priority,
+                          cpu_dma_latency=args.cpu_dma_latency))
 
 
 def register(subparsers) -> None:
@@ -426,6 +432,9 @@ def register(subparsers) -> None:
                         help='bring-up layout of the loop (default single: one process)')
     parser.add_argument('--realtime-priority', type=int, default=0, metavar='P',
                         help='SCHED_FIFO priority 1..99 of the loop processes (default 0: off)')
+    parser.add_argument('--cpu-dma-latency', type=int, default=-1, metavar='US',
+                        help="the loop processes' limit on the CPUs' idle wake-up latency, us "
+                             '(0: idle CPUs poll, needs root; default -1: off)')
     parser.add_argument('--no-pin', action='store_true',
                         help='robot layout with a priority: keep the loop and the experiment '
                         'on every core')

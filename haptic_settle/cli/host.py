@@ -52,7 +52,8 @@ def _check(args) -> int:
     def progress(done_s: float, total_s: float) -> None:
         print(f'host-check: {done_s:.0f} of {total_s:.0f} s', flush=True)
 
-    host = measure_wakeups(duration, period, core, args.priority, progress)
+    host = measure_wakeups(duration, period, core, args.priority, args.cpu_dma_latency,
+                           progress)
     for line in host.summary(window, latency):
         print(f'host-check: {line}')
     bound = stall_free_share(host.lateness_s, window, period - latency)
@@ -78,6 +79,10 @@ def register(subparsers) -> None:
     parser.add_argument('--priority', type=int, default=40, metavar='P',
                         help="SCHED_FIFO priority, 0 = SCHED_OTHER (default 40, as the demo's "
                              'realtime runs)')
+    parser.add_argument('--cpu-dma-latency', type=int, default=0, metavar='US',
+                        help="hold this limit on the CPUs' idle wake-up latency while "
+                             'measuring, us (default 0: idle CPUs poll, as cyclictest and '
+                             "the demo's realtime runs; -1: none)")
     parser.add_argument('--window-ticks', default=str(DEFAULT_WINDOW_TICKS), metavar='N',
                         help=f'trial window, ticks (default {DEFAULT_WINDOW_TICKS})')
     parser.add_argument('--loop-latency-ms', default=str(DEFAULT_LOOP_LATENCY_MS), metavar='R',

@@ -26,7 +26,7 @@ import os
 import threading
 import time
 
-from haptic_settle.loop.realtime import RT_HINT
+from haptic_settle.loop.realtime import RT_HINT, WakeupLatency
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -139,8 +139,8 @@ def _settle_thread(core: int | None, priority: int) -> str:
 
 
 def measure_wakeups(duration_s: float, period_s: float = 1e-3, core: int | None = None,
-                    priority: int = 0, progress=None, progress_every_s: float = 5.0
-                    ) -> HostLatency:
+                    priority: int = 0, cpu_dma_latency_us: int = -1, progress=None,
+                    progress_every_s: float = 5.0) -> HostLatency:
     """Measure how late a thread wakes to each tick of a ``1/period_s`` schedule.
 
     The thread is a new one (the caller's affinity and scheduling stay as they are); it
@@ -157,6 +157,10 @@ def measure_wakeups(duration_s: float, period_s: float = 1e-3, core: int | None 
         Run on this core (the loop's pinned core); default: wherever the OS puts it.
     priority : int
         ``SCHED_FIFO`` priority (the loop's ``realtime_priority``); 0: ``SCHED_OTHER``.
+    cpu_dma_latency_us : int
+        Hold this wake-up latency limit of the CPUs' idle states while measuring (the
+        loop's ``cpu_dma_latency``, :class:`~haptic_settle.loop.realtime.WakeupLatency`);
+        below 0: none.
     progress : callable, optional
         ``progress(done_s, duration_s)``, called from the calling thread every
         ``progress_every_s`` while the measurement runs.
@@ -188,10 +192,15 @@ def measure_wakeups(duration_s: float, period_s: float = 1e-3, core: int | None 
             due += period_ns
             done[0] = tick + 1
 
+    wakeup = WakeupLatency()
+    held = wakeup.hold(cpu_dma_latency_us)[1]
     thread = threading.Thread(target=wake_up, name='host_latency', daemon=True)
     thread.start()
-    while thread.is_alive():
-        thread.join(progress_every_s)
-        if progress is not None and thread.is_alive():
-            progress(done[0] * period_s, count * period_s)
-    return HostLatency(lateness_ns / NS_PER_S, period_s, settings[0])
+    try:
+        while thread.is_alive():
+            thread.join(progress_every_s)
+            if progress is not None and thread.is_alive():
+                progress(done[0] * period_s, count * period_s)
+    finally:
+        wakeup.release()
+    return HostLatency(lateness_ns / NS_PER_S, period_s, f'{settings[0]}, {held}')

@@ -14,6 +14,10 @@ Pure Python (no rclpy): the nodes declare the parameters and call these
   core, Fast DDS's writer thread, busy with a reader that had stopped taking samples (a
   recorder computing in its executor), took the core for good: the loop stopped ticking
   (needs root, ``CAP_SYS_NICE`` or an ``rtprio`` limit, ``ulimit -r``).
+- :class:`WakeupLatency`: a limit on how long the CPUs' idle states may take to wake
+  (``/dev/cpu_dma_latency``, held while the process runs): at 0 an idle CPU polls instead
+  of halting, so a timer or a message wakes the loop at once rather than after the CPU
+  (on a virtual machine: the hypervisor) has brought it back (needs root).
 - :class:`IdleCollector`: the garbage collector frozen after start-up (``gc.freeze``: the
   start-up heap is never scanned again), automatic collection off, and a collection only
   while no excitation is in force, at most every ``interval_s`` (a trial's step response
@@ -27,6 +31,7 @@ refusal changes nothing and the process runs on as before.
 import gc
 import os
 from pathlib import Path
+import struct
 import time
 
 RT_HINT = 'needs root, CAP_SYS_NICE or an rtprio limit (ulimit -r, /etc/security/limits.conf)'
@@ -129,6 +134,68 @@ def set_realtime_priority(priority: int) -> tuple[bool, str]:
                        f'{RT_HINT}; running under SCHED_OTHER')
     return True, (f'realtime_priority: SCHED_FIFO {priority} (the executor thread and '
                   f'{len(receivers)} DDS receive threads)')
+
+
+CPU_DMA_LATENCY = '/dev/cpu_dma_latency'
+"""Linux's PM QoS device for the CPUs' wake-up latency (kernel docs: power/pm_qos_interface)."""
+
+
+class WakeupLatency:
+    """Hold a limit on the CPUs' wake-up latency for as long as this object holds it.
+
+    While ``/dev/cpu_dma_latency`` stays open with a latency ``L`` (us) written to it, the
+    kernel's cpuidle governor uses no idle state that takes longer than ``L`` to leave, on
+    every CPU; ``L = 0`` keeps an idle CPU polling.  A loop that sleeps between ticks
+    wakes from idle every tick: on this 2-core VM (cpuidle driver ``haltpoll``) a 1 kHz
+    wake-up was 68 to 80 us late at the median with halting allowed and 22 us with 0
+    (``haptic-settle host-check``, README "Real time").  ``cyclictest`` holds 0 by
+    default.  It costs power: idle CPUs stay busy.  The limit ends with :meth:`release`
+    (or the process).
+
+    Parameters
+    ----------
+    path : str
+        The PM QoS device (tests give another file).
+    """
+
+    def __init__(self, path: str = CPU_DMA_LATENCY):
+        self.path = path
+        self._fd = None
+
+    @property
+    def held(self) -> bool:
+        """Whether a limit is held."""
+        return self._fd is not None
+
+    def hold(self, latency_us: int) -> tuple[bool, str]:
+        """Hold ``latency_us`` (us; below 0: hold nothing); return ``(ok, message)``.
+
+        A refusal (no such device, no permission) changes nothing: a limit held before
+        stays held.
+        """
+        if latency_us < 0:
+            return True, 'cpu_dma_latency: off (idle states as the kernel chooses)'
+        try:
+            fd = os.open(self.path, os.O_WRONLY)
+        except OSError as error:
+            return False, (f'cpu_dma_latency {latency_us} us refused by the OS '
+                           f'({error.strerror}: {self.path} needs root); idle CPUs may halt')
+        try:
+            os.write(fd, struct.pack('=i', latency_us))  # the kernel reads a native s32
+        except OSError as error:
+            os.close(fd)
+            return False, (f'cpu_dma_latency {latency_us} us refused by the OS '
+                           f'({error.strerror}); idle CPUs may halt')
+        self.release()
+        self._fd = fd
+        return True, (f'cpu_dma_latency: {latency_us} us on every CPU while this process runs'
+                      + (' (idle CPUs poll)' if latency_us == 0 else ''))
+
+    def release(self) -> None:
+        """Give the limit up (closing the device ends the request)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 class IdleCollector:

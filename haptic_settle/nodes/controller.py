@@ -13,8 +13,9 @@ The process runs three nodes: ``delay_injection``
 (:mod:`haptic_settle.nodes.virtual_wall`), with their names, topics and parameters
 unchanged (the experiment talks to them as in any layout), and ``controller``, which owns
 the process's real-time hygiene (:mod:`haptic_settle.nodes.hygiene`): read-only
-parameters ``cpu_affinity``, ``realtime_priority`` and ``gc_idle_interval``; it subscribes
-``excitation`` to collect garbage only while no trial's step is running.
+parameters ``cpu_affinity``, ``realtime_priority``, ``cpu_dma_latency`` and
+``gc_idle_interval``; it subscribes ``excitation`` to collect garbage only while no
+trial's step is running.
 """
 
 from haptic_settle.nodes.common import declare_table, EVENT_QOS
@@ -41,8 +42,9 @@ class Controller(Node):
                                  EVENT_QOS)
 
     def destroy_node(self):
-        """Log what the idle collector did, then destroy the node."""
+        """Log what the idle collector did, give up the wake-up limit, destroy the node."""
         self.get_logger().info(self.hygiene.report())
+        self.hygiene.close()
         return super().destroy_node()
 
 

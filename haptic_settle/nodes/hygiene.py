@@ -9,6 +9,9 @@ The controller (:mod:`haptic_settle.nodes.controller`) and the mock driver
 - ``realtime_priority`` (integer, ``0..99``, default 0: off): ``SCHED_FIFO`` priority of the
   executor thread and the DDS receive threads (the middleware's other threads stay under
   ``SCHED_OTHER``: :func:`haptic_settle.loop.realtime.set_realtime_priority`);
+- ``cpu_dma_latency`` (integer, us, ``-1..1000000``, default -1: off): the longest the
+  CPUs' idle states may take to wake while the process runs; 0 keeps idle CPUs polling
+  (:class:`haptic_settle.loop.realtime.WakeupLatency`; needs root);
 - ``gc_idle_interval`` (s): the garbage collector is frozen after start-up, automatic
   collection is off, and it collects only while no excitation is in force, at most this
   often (:class:`haptic_settle.loop.realtime.IdleCollector`),
@@ -17,7 +20,12 @@ and subscribe ``excitation`` into :meth:`Hygiene.on_excitation`.  A setting the 
 is logged as one warning line and the node runs on without it.
 """
 
-from haptic_settle.loop.realtime import IdleCollector, set_cpu_affinity, set_realtime_priority
+from haptic_settle.loop.realtime import (
+    IdleCollector,
+    set_cpu_affinity,
+    set_realtime_priority,
+    WakeupLatency,
+)
 from haptic_settle.nodes.common import declare_list
 from rclpy.parameter import Parameter
 
@@ -27,6 +35,9 @@ ALL_CORES = [-1]
 HYGIENE_PARAMETERS = (  # name, default, description, low, high (nodes.common.declare_table)
     ('realtime_priority', 0,
      'SCHED_FIFO priority of the executor and DDS receive threads (0: off)', 0, 99),
+    ('cpu_dma_latency', -1,
+     "longest wake-up latency of the CPUs' idle states while the process runs, us "
+     '(0: idle CPUs poll; -1: off)', -1, 1000000),
     ('gc_idle_interval', 1.0,
      'garbage collection at most this often, only while no excitation is in force, s',
      0.01, 3600.0),
@@ -43,7 +54,7 @@ def declare_cpu_affinity(node) -> list[int]:
 
 
 class Hygiene:
-    """Apply affinity and priority now; collect garbage only while idle.
+    """Apply affinity, priority and wake-up latency now; collect garbage only while idle.
 
     Parameters
     ----------
@@ -52,19 +63,26 @@ class Hygiene:
     cores : list of int
         ``cpu_affinity``.
     values : dict
-        ``realtime_priority`` and ``gc_idle_interval`` (:data:`HYGIENE_PARAMETERS`).
+        ``realtime_priority``, ``cpu_dma_latency`` and ``gc_idle_interval``
+        (:data:`HYGIENE_PARAMETERS`).
     """
 
     def __init__(self, node, cores, values):
         logger = node.get_logger()
+        self.wakeup = WakeupLatency()
         for ok, message in (set_cpu_affinity(cores),
-                            set_realtime_priority(values['realtime_priority'])):
+                            set_realtime_priority(values['realtime_priority']),
+                            self.wakeup.hold(values['cpu_dma_latency'])):
             if ok:
                 logger.info(message)
             else:  # one line; the node runs on without the setting
                 logger.warning(message)
         self.collector = IdleCollector(values['gc_idle_interval'])
         node.create_timer(GC_POLL_S, self.collector.poll)
+
+    def close(self) -> None:
+        """Give up the wake-up latency limit (the node is being destroyed)."""
+        self.wakeup.release()
 
     def report(self) -> str:
         """Return one line: the collections run while idle and the longest of them."""

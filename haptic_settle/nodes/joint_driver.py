@@ -42,8 +42,9 @@ and ``brake_reset``.  Read-only: the physics (``plant_model``: ``rigid`` with
 :data:`haptic_settle.theory.plants.PLANT_PARAMETERS`; ``period``,
 ``intrinsic_delay_ticks``, ``initial_position``, the realism parameters),
 ``clock``, the joint layout and ``stats_interval``.  Real-time hygiene of the process
-(read-only ``cpu_affinity``, ``realtime_priority``, ``gc_idle_interval``; ``excitation``
-is subscribed for the idle-only collector): :mod:`haptic_settle.nodes.hygiene`.
+(read-only ``cpu_affinity``, ``realtime_priority``, ``cpu_dma_latency``,
+``gc_idle_interval``; ``excitation`` is subscribed for the idle-only collector):
+:mod:`haptic_settle.nodes.hygiene`.
 """
 
 from dataclasses import replace
@@ -125,6 +126,11 @@ class JointDriver(Node):
             f'T={joint.period} s, intrinsic delay {self.intrinsic} ticks')
         if lockstep:
             self._publish_lockstep()
+
+    def destroy_node(self):
+        """Give up the wake-up latency limit, then destroy the node."""
+        self.hygiene.close()
+        return super().destroy_node()
 
     def _declare_layout(self, p):
         """Take the joint layout and command interface; check them."""
