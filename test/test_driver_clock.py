@@ -136,8 +136,8 @@ def test_driver_options(options, words):
 def test_joint_layout_picks_the_active_joint():
     layout = JointLayout(['a', 'b', 'c'], 'b')
     assert layout.index == 1
-    assert layout.effort(['c', 'b'], [1.0, 2.0]) == 2.0
-    assert layout.effort([], [3.0]) == 3.0              # unnamed: the first
+    assert layout.command_index(['c', 'b']) == 1
+    assert layout.command_index([]) == 0                # unnamed: the first
     assert layout.array_effort([1.0, 2.0, 3.0]) == (2.0, None)
     torque, why = layout.array_effort([1.0])
     assert torque == 0.0 and 'command has 1 efforts' in why

@@ -176,13 +176,13 @@ class JointLayout:
         self._command_names = None
         self._command_index = 0
 
-    def effort(self, names, efforts) -> float:
-        """Return the active joint's effort of a named command (by name, else the first)."""
+    def command_index(self, names) -> int:
+        """Return where a named command has the active joint's effort (else the first)."""
         if names != self._command_names:
             self._command_names = list(names)
             self._command_index = (names.index(self.active_joint)
                                    if self.active_joint in names else 0)
-        return efforts[self._command_index]
+        return self._command_index
 
     def array_effort(self, data) -> tuple[float, str | None]:
         """Return the active joint's effort of one effort per joint, and why it is refused."""

@@ -59,6 +59,7 @@ from haptic_settle.loop.driver_clock import (
     summary,
 )
 from haptic_settle.loop.driver_parameters import build_joint, DRIVER_PARAMETERS, LIMITS, LIVE
+from haptic_settle.nodes.cdr import joint_state_fields, joint_state_names
 from haptic_settle.nodes.common import (
     declare_list,
     declare_table,
@@ -69,7 +70,6 @@ from haptic_settle.nodes.common import (
     period_ns,
     RESEND_S,
     set_stamp,
-    stamp_ns,
     STATE_QOS,
     STATS_QOS,
     STATUS_QOS,
@@ -152,7 +152,8 @@ class JointDriver(Node):
         watchdog_s = min(max(timeout / 4, 1e-3), RESEND_S)
         if not lockstep:
             self._command_sub = self.create_subscription(
-                JointState, 'joint_command', self._on_command_realtime, LATCHED_QOS)
+                JointState, 'joint_command', self._on_command_realtime, LATCHED_QOS,
+                raw=True)
             self.create_timer(self.joint.period, self._tick_realtime)
             self.create_timer(watchdog_s, self._arm)
             return
@@ -163,7 +164,8 @@ class JointDriver(Node):
                 Float64MultiArray, 'joint_command', self._on_array, LATCHED_QOS)
         else:
             self._command_sub = self.create_subscription(
-                JointState, 'joint_command', self._on_command_lockstep, LATCHED_QOS)
+                JointState, 'joint_command', self._on_command_lockstep, LATCHED_QOS,
+                raw=True)
         self.create_timer(watchdog_s, self._watchdog)
 
     def _arm(self):
@@ -240,11 +242,19 @@ class JointDriver(Node):
             self._check_braked()
             self._publish_lockstep()
 
-    def _on_command_lockstep(self, msg):
-        self._answered(self.layout.effort(msg.name, msg.effort), self._stamp_tick(msg))
+    def _on_command_lockstep(self, raw):
+        self._answered(*self._command(raw))
 
-    def _stamp_tick(self, msg):
-        return self.clock.stamp_tick(stamp_ns(msg.header.stamp))
+    def _command(self, raw) -> tuple[float, int]:
+        """Return the active joint's effort (Nm) and the stamp's tick of a serialized command.
+
+        Read in place (:mod:`haptic_settle.nodes.cdr`: a few us, against tens for a
+        deserialization in the loop); an effort array without the joint reads NaN, which
+        the joint refuses with a brake.
+        """
+        index = self.layout.command_index(joint_state_names(raw))
+        stamp, _, _, effort = joint_state_fields(raw, index)
+        return effort, self.clock.stamp_tick(stamp)
 
     def _on_array(self, msg):
         if self.clock.waiting_since is None:
@@ -262,9 +272,8 @@ class JointDriver(Node):
 
     # -- realtime -----------------------------------------------------------------------
 
-    def _on_command_realtime(self, msg):
-        effort = self.layout.effort(msg.name, msg.effort)
-        self.clock.receive(effort, self._stamp_tick(msg), time.time_ns())
+    def _on_command_realtime(self, raw):
+        self.clock.receive(*self._command(raw), time.time_ns())
 
     def _tick_realtime(self):
         torque = self.clock.realtime_torque(time.time_ns())

@@ -59,6 +59,7 @@ from haptic_settle.loop.wall import (
     WallLimits,
 )
 from haptic_settle.loop.wall import VirtualWall as WallLaw
+from haptic_settle.nodes.cdr import joint_state_fields, joint_state_names
 from haptic_settle.nodes.common import (
     COMMAND_QOS,
     declare,
@@ -67,13 +68,13 @@ from haptic_settle.nodes.common import (
     integers_as_doubles,
     LATCHED_QOS,
     period_ns,
+    set_stamp,
     stamp_ns,
     validating_callback,
 )
 from haptic_settle.nodes.runtime import run_nodes
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -174,7 +175,7 @@ class VirtualWall(Node):
         middleware and no second wake-up of the executor on the way to the command.
         """
         self.destroy_subscription(self._states)
-        delay.sink = lambda raw: self._on_state(deserialize_message(raw, JointState))
+        delay.sink = self._on_serialized
 
     def _on_excitation(self, msg):
         try:
@@ -186,27 +187,43 @@ class VirtualWall(Node):
             self.get_logger().warning(line)
 
     def _on_state(self, msg):
+        """Answer a delayed state from the topic."""
+        if self._picks(msg.name):
+            self._answer(stamp_ns(msg.header.stamp), msg.position[self._picker.index])
+
+    def _on_serialized(self, raw):
+        """Answer a serialized delayed state (the delay node's, read in place: nodes.cdr)."""
+        if self._picks(joint_state_names(raw)):
+            stamp, position, _, _ = joint_state_fields(raw, self._picker.index)
+            self._answer(stamp, position)
+
+    def _picks(self, names) -> bool:
+        """Whether the wall's joint is in ``names`` (else log why, once per name list)."""
         picker = self._picker
-        if not picker.pick(msg.name):
-            if self._refused_names is not picker.names:
-                self._refused_names = picker.names
-                self.get_logger().error(picker.why)
-            return
-        stamp = stamp_ns(msg.header.stamp)
+        if picker.pick(names):
+            return True
+        if self._refused_names is not picker.names:
+            self._refused_names = picker.names
+            self.get_logger().error(picker.why)
+        return False
+
+    def _answer(self, stamp, position):
+        """Publish the command answering the state stamped ``stamp`` (ns) at ``position``."""
+        picker = self._picker
         if self.stream.take(stamp) == RESTART:
             self.wall.restart()  # a new driver run: no damper term across it
         stall = self.stall.before_command(stamp)
         if stall:
             time.sleep(stall)
         command = self._command
-        torque = self.wall.torque(msg.position[picker.index])
+        torque = self.wall.torque(position)
         if self._array:
             command.data[picker.slot] = torque
         else:
             if self._named_for is not picker.names:  # the name list changed
                 self._named_for = picker.names
                 command.name = [picker.names[picker.index]]
-            command.header.stamp = msg.header.stamp
+            set_stamp(command.header.stamp, stamp)
             command.effort[0] = torque
         self._publisher.publish(command)
 
