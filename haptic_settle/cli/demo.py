@@ -35,6 +35,9 @@ the experiment (which records every state and command) on the others
 --recorders`` measures what it costs the loop).  Without a real-time priority nothing is
 pinned: on a shared machine a pinned loop under ``SCHED_OTHER`` waits for its one core
 (measured: more late ticks, and lockstep command timeouts under load; bench/realtime.py).
+``--cpu-dma-latency 0`` makes the loop processes keep idle CPUs polling instead of halting
+(:class:`haptic_settle.loop.realtime.WakeupLatency`): on a virtual machine it cut the late
+ticks about tenfold (bench/loop.py, README "Real time").
 """
 
 import math
