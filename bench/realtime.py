@@ -131,9 +131,9 @@ def _percent(share: float | None) -> str:
 
 def measure_host(config: str, args) -> list:
     """Measure the host's wake-ups on the loop's core at the loop's priority (or nothing)."""
-    if args.host_seconds <= 0:
+    clock, _, priority, latency = settings_of(config)
+    if args.host_seconds <= 0 or clock == 'lockstep':  # lockstep has no deadline to miss
         return []
-    _, _, priority, latency = settings_of(config)
     host = measure_wakeups(args.host_seconds, PERIOD_S, robot_cores()[0][0], priority,
                            latency)
     print(f'  host: {host.summary(DEFAULT_WINDOW_TICKS, LOOP_LATENCY_S)[1]}', flush=True)

@@ -80,6 +80,10 @@ def test_the_wall_takes_its_states_from_the_delay_node_in_process(ros_graph, tmp
                                      delay_injection={'delay_ticks': 3},
                                      virtual_wall={'stiffness': 1000.0, 'damping': 12.0})
     wait_recording(ros_graph, delayed, commands)
+    # The wall's endpoints are discovered (its excitation reader) before its absence counts.
+    ros_graph.spin_until(lambda: 'virtual_wall' in [
+        r.node_name for r in ros_graph.probe.get_subscriptions_info_by_topic('/excitation')],
+        20, "the wall's excitation subscription")
     readers = ros_graph.probe.get_subscriptions_info_by_topic('/delayed_joint_states')
     assert 'virtual_wall' not in [r.node_name for r in readers], readers
     excite(ros_graph)

@@ -51,12 +51,24 @@ def test_stalls_are_runs_of_late_wakeups():
     assert lines[3].startswith('a loop with a 0.5 ms round trip: ')
 
 
-def test_measurement_has_one_wakeup_per_tick_never_early():
-    host = measure_wakeups(0.3, PERIOD, core=sorted(os.sched_getaffinity(0))[-1], priority=0)
-    assert host.lateness_s.size == 300
-    assert host.lateness_s.min() >= 0.0
-    assert 'SCHED_OTHER' in host.settings and 'core' in host.settings
-    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the caller's scheduling untouched
+def test_measurement_runs_on_the_core_asked_and_never_wakes_early():
+    before = os.sched_getaffinity(0)
+    core = sorted(before)[-1]
+    host = measure_wakeups(0.3, PERIOD, core=core, priority=0)
+    # One per tick, each measured (none left at its initial 0) and none early.
+    assert host.lateness_s.size == 300 and host.lateness_s.min() > 0.0
+    assert host.settings.startswith(f'core {core}, SCHED_OTHER, cpu_dma_latency: off')
+    assert os.sched_getaffinity(0) == before  # the caller's thread stays where it was
+
+
+def test_an_error_in_the_measuring_thread_reaches_the_caller(monkeypatch):
+    import haptic_settle.loop.host_latency as host_latency
+
+    def broken(core, priority):
+        raise RuntimeError('the thread failed')
+    monkeypatch.setattr(host_latency, '_settle_thread', broken)
+    with pytest.raises(RuntimeError, match='the thread failed'):
+        measure_wakeups(0.01, PERIOD)
 
 
 def test_measurement_says_when_the_os_refuses():
@@ -82,7 +94,8 @@ def run(*args):
 
 @pytest.mark.slow
 def test_host_check_reports_and_requires():
-    result = run('--duration', '0.5', '--window-ticks', '100', '--priority', '0')
+    result = run('--duration', '0.5', '--window-ticks', '100', '--priority', '0',
+                 '--cpu-dma-latency', '-1')
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     assert lines[0] == f'host-check: measuring 0.5 s on core {max(os.sched_getaffinity(0))}...'
@@ -90,7 +103,7 @@ def test_host_check_reports_and_requires():
     assert 'of 100-tick trial windows free of them' in lines[-1]
     # A budget of 1 us: no sleeping thread wakes that punctually, every window is spoiled.
     result = run('--duration', '0.3', '--window-ticks', '10', '--priority', '0',
-                 '--loop-latency-ms', '0.999', '--require', '0.5')
+                 '--cpu-dma-latency', '-1', '--loop-latency-ms', '0.999', '--require', '0.5')
     assert result.returncode == 1
     assert 'below the required 50 % of clean trial windows' in result.stderr
 
@@ -101,6 +114,8 @@ def test_host_check_reports_and_requires():
     (('--duration', '1', '--window-ticks', '5000'), 'longer than the measurement'),
     (('--loop-latency-ms', '1'), 'leaves no budget'),
     (('--require', '2'), '--require must be a share 0..1, got 2'),
+    (('--window-ticks', '0.5'), '--window-ticks must be a whole number of ticks'),
+    (('--window-ticks', '0'), '--window-ticks must be at least 1, got 0'),
 ])
 def test_host_check_refuses_bad_options_in_one_line(args, error):
     result = run(*args)

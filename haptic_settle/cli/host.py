@@ -40,7 +40,13 @@ def _check(args) -> int:
     if latency >= period:
         raise ValueError(f'--loop-latency-ms {args.loop_latency_ms} leaves no budget in a '
                          f'period of {args.period_ms} ms')
-    window = int(_positive(args.window_ticks, '--window-ticks'))
+    try:
+        window = int(args.window_ticks)
+    except ValueError:
+        raise ValueError(f'--window-ticks must be a whole number of ticks, got '
+                         f'{args.window_ticks!r}') from None
+    if window < 1:
+        raise ValueError(f'--window-ticks must be at least 1, got {window}')
     if window > duration / period:
         raise ValueError(f'--window-ticks {window} is longer than the measurement '
                          f'({duration / period:.0f} ticks): measure longer')
@@ -77,12 +83,12 @@ def register(subparsers) -> None:
                         help="the loop's core (default: the last, where demo --layout robot "
                              'pins it)')
     parser.add_argument('--priority', type=int, default=40, metavar='P',
-                        help="SCHED_FIFO priority, 0 = SCHED_OTHER (default 40, as the demo's "
-                             'realtime runs)')
+                        help='SCHED_FIFO priority, 0 = SCHED_OTHER (default 40: the realtime '
+                             'settings the README gives for the demo)')
     parser.add_argument('--cpu-dma-latency', type=int, default=0, metavar='US',
                         help="hold this limit on the CPUs' idle wake-up latency while "
-                             'measuring, us (default 0: idle CPUs poll, as cyclictest and '
-                             "the demo's realtime runs; -1: none)")
+                             'measuring, us (default 0: idle CPUs poll, as cyclictest does and '
+                             'as the README gives for the demo; -1: none)')
     parser.add_argument('--window-ticks', default=str(DEFAULT_WINDOW_TICKS), metavar='N',
                         help=f'trial window, ticks (default {DEFAULT_WINDOW_TICKS})')
     parser.add_argument('--loop-latency-ms', default=str(DEFAULT_LOOP_LATENCY_MS), metavar='R',

@@ -131,7 +131,7 @@ def _settle_thread(core: int | None, priority: int) -> str:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
             said.append(f'SCHED_FIFO {priority}')
-        except (OSError, AttributeError) as error:
+        except (OSError, AttributeError, OverflowError) as error:
             said.append(f'SCHED_FIFO {priority} refused ({error}: {RT_HINT}), SCHED_OTHER')
     else:
         said.append('SCHED_OTHER')
@@ -176,31 +176,37 @@ def measure_wakeups(duration_s: float, period_s: float = 1e-3, core: int | None 
         raise ValueError(f'duration and period must be positive, got {duration_s}, {period_s}')
     count = max(1, round(duration_s / period_s))
     period_ns = round(period_s * NS_PER_S)
-    lateness_ns = np.empty(count, dtype=np.int64)
+    lateness_ns = np.zeros(count, dtype=np.int64)
     settings = []
     done = [0]
+    failed = []
 
     def wake_up():
-        settings.append(_settle_thread(core, priority))
-        clock = time.monotonic_ns
-        due = clock() + period_ns
-        for tick in range(count):
-            ahead = due - clock()
-            if ahead > 0:
-                time.sleep(ahead / NS_PER_S)
-            lateness_ns[tick] = clock() - due
-            due += period_ns
-            done[0] = tick + 1
+        try:
+            settings.append(_settle_thread(core, priority))
+            clock = time.monotonic_ns
+            due = clock() + period_ns
+            for tick in range(count):
+                ahead = due - clock()
+                if ahead > 0:
+                    time.sleep(ahead / NS_PER_S)
+                lateness_ns[tick] = clock() - due
+                due += period_ns
+                done[0] = tick + 1
+        except Exception as error:  # handed to the caller below
+            failed.append(error)
 
     wakeup = WakeupLatency()
-    held = wakeup.hold(cpu_dma_latency_us)[1]
-    thread = threading.Thread(target=wake_up, name='host_latency', daemon=True)
-    thread.start()
     try:
+        held = wakeup.hold(cpu_dma_latency_us)[1]
+        thread = threading.Thread(target=wake_up, name='host_latency', daemon=True)
+        thread.start()
         while thread.is_alive():
             thread.join(progress_every_s)
             if progress is not None and thread.is_alive():
                 progress(done[0] * period_s, count * period_s)
     finally:
         wakeup.release()
+    if failed:
+        raise failed[0]
     return HostLatency(lateness_ns / NS_PER_S, period_s, f'{settings[0]}, {held}')

@@ -146,9 +146,10 @@ class WakeupLatency:
     While ``/dev/cpu_dma_latency`` stays open with a latency ``L`` (us) written to it, the
     kernel's cpuidle governor uses no idle state that takes longer than ``L`` to leave, on
     every CPU; ``L = 0`` keeps an idle CPU polling.  A loop that sleeps between ticks
-    wakes from idle every tick: on this 2-core VM (cpuidle driver ``haltpoll``) a 1 kHz
-    wake-up was 68 to 80 us late at the median with halting allowed and 22 us with 0
-    (``haptic-settle host-check``, README "Real time").  ``cyclictest`` holds 0 by
+    wakes from idle every tick: on a 2-core VM (cpuidle driver ``haltpoll``) a C loop's
+    1 kHz wake-up was 68 to 80 us late at the median with halting allowed and 22 us with 0
+    (``haptic-settle host-check``'s Python probe: 68 to 88 and 21 to 33 us; README
+    "Real time").  ``cyclictest`` holds 0 by
     default.  It costs power: idle CPUs stay busy.  The limit ends with :meth:`release`
     (or the process).
 
@@ -168,12 +169,13 @@ class WakeupLatency:
         return self._fd is not None
 
     def hold(self, latency_us: int) -> tuple[bool, str]:
-        """Hold ``latency_us`` (us; below 0: hold nothing); return ``(ok, message)``.
+        """Hold ``latency_us`` (us; below 0: none, a limit held is given up); ``(ok, message)``.
 
         A refusal (no such device, no permission) changes nothing: a limit held before
         stays held.
         """
         if latency_us < 0:
+            self.release()
             return True, 'cpu_dma_latency: off (idle states as the kernel chooses)'
         try:
             fd = os.open(self.path, os.O_WRONLY)

@@ -53,7 +53,8 @@ def connect_wall(nodes) -> None:
 
     ``nodes``: the process's nodes; the wall takes the states within the delay node's
     callback (:meth:`VirtualWall.take_states_from`), so a state goes from the driver to
-    its command in one callback of the executor.
+    its command in one callback of the executor (unless a remapping points the wall at
+    another topic than the delay node's).
     """
     delay, = (node for node in nodes if isinstance(node, DelayInjection))
     wall, = (node for node in nodes if isinstance(node, VirtualWall))

@@ -62,6 +62,11 @@ class DelayInjection(Node):
         same process (:meth:`haptic_settle.nodes.virtual_wall.VirtualWall.take_states_from`)."""
         self.get_logger().info(f'delay injection: {delay} ticks (max {maximum})')
 
+    @property
+    def delayed_topic(self) -> str:
+        """The fully qualified topic the delayed states are published on."""
+        return self._publisher.topic_name
+
     def _parameters_set(self, parameters):
         for parameter in parameters:
             if parameter.name == 'delay_ticks':

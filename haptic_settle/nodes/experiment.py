@@ -86,6 +86,8 @@ EXCITATION_REFRESH_S = 0.25
 """The excitation in force, if not 0, is re-sent this often (s of wall time)."""
 CALL_RESEND_S = 2.0
 """An unanswered parameter change is asked again this often (s; haptic_settle.experiment.calls)."""
+CLOSE_CALLS_S = 2.0
+"""On the way out, the runner's parameter changes in flight get this long to be answered (s)."""
 
 
 class Experiment(Node):
@@ -112,6 +114,7 @@ class Experiment(Node):
         self.session = Session(runner, opened, log.info, log.warning)
         self._calls = CallQueue(CALL_RESEND_S, p['service_timeout'])
         self._futures = {}
+        self._closing = False
         """The parameter change in flight to each node -> the future of its last request."""
         self._state_seen = time.monotonic()
         self._excitation = 0.0
@@ -169,6 +172,8 @@ class Experiment(Node):
 
     def _housekeeping(self):
         """Start once the services answer; time out unanswered parameter calls."""
+        if self._closing:
+            return
         if self.session.started is not True:
             ready = all(c.service_is_ready() for c in self._parameter_clients.values())
             if (self.failure is None and ready and self.keeper.services_ready
@@ -198,6 +203,8 @@ class Experiment(Node):
 
     def _execute(self, actions):
         """Execute the runner's actions in order; end the run once it is done."""
+        if self._closing:
+            return  # the way out: nothing may change the loop after (or during) its restore
         for action in actions:
             if isinstance(action, SetParameters):
                 self._set_parameters(action)
@@ -223,7 +230,7 @@ class Experiment(Node):
         future.add_done_callback(lambda f, a=action: self._answered(a, f))
 
     def _answered(self, action, future):
-        if not self._calls.is_flying(action) or future.cancelled():
+        if self._closing or not self._calls.is_flying(action) or future.cancelled():
             return
         del self._futures[action]
         for call in self._calls.answered(action, time.monotonic()):
@@ -236,11 +243,22 @@ class Experiment(Node):
             self._excitation_pub.publish(Float64(data=float(self._excitation)))
 
     def close(self):
-        """Remove the excitation, restore the loop as found, close the bag (every way out)."""
+        """Remove the excitation, restore the loop as found, close the bag (every way out).
+
+        The runner acts no more from here on (its answers and actions are dropped), and the
+        parameter changes it has in flight are answered first (at most ``CLOSE_CALLS_S``):
+        they come from another client than the restore's, so one still travelling could
+        otherwise land after the restore.
+        """
+        self._closing = True
         for subscription in self._recording:
             self.destroy_subscription(subscription)
         self._excitation = 0.0
         self._excitation_pub.publish(Float64(data=0.0))
+        deadline = time.monotonic() + CLOSE_CALLS_S
+        while (any(not f.done() for f in self._futures.values())
+               and time.monotonic() < deadline):
+            self.executor.spin_once(timeout_sec=0.05)
         self.keeper.restore()
         self._excitation_pub.wait_for_all_acked(Duration(seconds=1.0))
         self.session.close()

@@ -48,6 +48,7 @@ off by default: ``stall_ms`` (ms, 0: none) before the ``stall_after``-th command
 excitation is off again (a log line in the loop would lengthen the stall).
 """
 
+import math
 import time
 
 from haptic_settle.loop.delay_line import RESTART, StateStream, STREAM_GAP_TICKS
@@ -165,7 +166,7 @@ class VirtualWall(Node):
         self.get_logger().info(f'K={self.wall.stiffness} Nm/rad, B={self.wall.damping} Nms/rad, '
                                f'setpoint {self.wall.setpoint} rad')
 
-    def take_states_from(self, delay) -> None:
+    def take_states_from(self, delay) -> bool:
         """Take the delayed states from the delay node of this process, not from the topic.
 
         ``delay`` is a :class:`~haptic_settle.nodes.delay_injection.DelayInjection` on the
@@ -173,9 +174,14 @@ class VirtualWall(Node):
         state reaches the wall within the delay node's callback, before the delay node
         publishes it: one callback per state instead of two, with no pass through the
         middleware and no second wake-up of the executor on the way to the command.
+        Only if the wall reads the topic the delay node publishes (a remapping may point
+        it elsewhere: then it stays on its subscription); return whether it does now.
         """
+        if self._states.topic_name != delay.delayed_topic:
+            return False
         self.destroy_subscription(self._states)
         delay.sink = self._on_serialized
+        return True
 
     def _on_excitation(self, msg):
         try:
@@ -189,7 +195,9 @@ class VirtualWall(Node):
     def _on_state(self, msg):
         """Answer a delayed state from the topic."""
         if self._picks(msg.name):
-            self._answer(stamp_ns(msg.header.stamp), msg.position[self._picker.index])
+            index = self._picker.index
+            self._answer(stamp_ns(msg.header.stamp),
+                         msg.position[index] if index < len(msg.position) else math.nan)
 
     def _on_serialized(self, raw):
         """Answer a serialized delayed state (the delay node's, read in place: nodes.cdr)."""
@@ -202,14 +210,26 @@ class VirtualWall(Node):
         picker = self._picker
         if picker.pick(names):
             return True
-        if self._refused_names is not picker.names:
-            self._refused_names = picker.names
-            self.get_logger().error(picker.why)
+        self._refuse(picker.why)
         return False
 
+    def _refuse(self, why):
+        """Log why no command is published, once per name list of the states."""
+        if self._refused_names is not self._picker.names:
+            self._refused_names = self._picker.names
+            self.get_logger().error(why)
+
     def _answer(self, stamp, position):
-        """Publish the command answering the state stamped ``stamp`` (ns) at ``position``."""
+        """Publish the command answering the state stamped ``stamp`` (ns) at ``position``.
+
+        A state without a finite position of the wall's joint is not answered (a driver
+        waiting for the command brakes on its timeout) and leaves the wall as it was.
+        """
         picker = self._picker
+        if not math.isfinite(position):
+            self._refuse(f'joint_states has no finite position for joint '
+                         f'{picker.names[picker.index]!r} ({position}): no command published')
+            return
         if self.stream.take(stamp) == RESTART:
             self.wall.restart()  # a new driver run: no damper term across it
         stall = self.stall.before_command(stamp)
