@@ -21,7 +21,8 @@ the host's wake-up latency on the loop's core at the loop's priority
 (:mod:`haptic_settle.loop.host_latency`) and prints the host's bound: the share of the
 run's trial windows (their ``audited_ticks``) that no wake-up later than one period
 touches (no loop can be on time across such a stall), and later than the period minus
-``LOOP_LATENCY_S`` (this loop's round trip).  Clean at the first attempt cannot exceed it.
+``LOOP_LATENCY_S`` (this loop's round trip).  Clean at the first attempt cannot exceed it
+while the host behaves as measured (it is measured around the run, not during it).
 Usage::
 
     python bench/realtime.py [--configs lockstep/single realtime/robot ...] [--out DIR]

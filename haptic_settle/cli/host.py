@@ -2,10 +2,10 @@
 
 Measures the wake-up latency of a thread on the loop's core at the loop's priority, as
 ``cyclictest`` does (:mod:`haptic_settle.loop.host_latency`), and prints the share of trial
-windows no stall touches: no loop can have more trials clean at the first attempt on this
-host.  Run it on the robot PC before the experiment, with the core and the priority the
-loop will have.  Exit 0; with ``--require SHARE``, exit 1 if the bound for a loop with the
-given round trip is below it.
+windows no stall touches: while the host behaves as measured, no loop can have more trials
+clean at the first attempt.  Run it on the robot PC before the experiment, with the core
+and the priority the loop will have.  Exit 0; with ``--require SHARE``, exit 1 if the bound
+for a loop with the given round trip is below it.
 """
 
 import sys

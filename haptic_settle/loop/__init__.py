@@ -12,7 +12,8 @@
 - :mod:`.timing_audit`: which command the joint applied at each tick of a trial
   (late, skipped, held commands), from the reported effort or the momentum balance.
 - :mod:`.host_latency`: the host's wake-up latency at the loop's rate, and the share of
-  trial windows no stall touches (the most trials any loop can have clean here).
+  trial windows no stall touches (the most trials any loop can have clean while the host
+  behaves as measured).
 - :mod:`.stall`: a stall injected on purpose (the wall answers one chosen state late), to
   check that the audit finds it.
 """

@@ -13,7 +13,9 @@ core and at the loop's ``SCHED_FIFO`` priority, sleeps to each tick of a ``1/T``
 and records how late it woke (:func:`measure_wakeups`).  :func:`stall_free_share` turns
 that into the share of trial windows (``window_ticks`` consecutive ticks from the
 excitation on, as the audit checks them) that no wake-up later than a budget touches:
-on this host, no loop with that budget can have more trials clean at the first attempt.
+while the host behaves as it did during the measurement, no loop with that budget can
+have more trials clean at the first attempt (the host's stalls come and go: it estimates
+the host's moment, and a run at a quieter moment can do better).
 
 Pure Python and numpy (no rclpy); ``haptic-settle host-check`` prints it
 (:mod:`haptic_settle.cli.host`), ``bench/realtime.py`` measures it around its runs.
@@ -112,8 +114,8 @@ class HostLatency:
             share = stall_free_share(self.lateness_s, window_ticks, budget)
             lines.append(f'{label}: {self.stalls(budget) / seconds:.2f} stalls per second over '
                          f'{1e3 * budget:g} ms; {100 * share:.1f} % of {window_ticks}-tick '
-                         'trial windows free of them (the most trials it can have clean at '
-                         'the first attempt here)')
+                         'trial windows free of them (the most trials it could have clean at '
+                         'the first attempt while this was measured)')
         return lines
 
 
