@@ -30,6 +30,7 @@ Usage::
 """
 
 import argparse
+from collections import Counter
 import io
 import json
 import os
@@ -70,11 +71,14 @@ def host_bounds(hosts: list, trials: list) -> dict:
     of the share of windows that long free of a stall over the budget
     (:func:`~haptic_settle.loop.host_latency.stall_free_share`).
     """
-    windows = [t['audited_ticks'] for t in trials if t.get('audited_ticks')]
+    windows = Counter(t['audited_ticks'] for t in trials if t.get('audited_ticks'))
+    count = len(hosts) * sum(windows.values())
     bounds = {}
     for key, budget in (('any_loop', PERIOD_S), ('this_loop', PERIOD_S - LOOP_LATENCY_S)):
-        shares = [stall_free_share(h.lateness_s, w, budget) for h in hosts for w in windows]
-        bounds[key] = sum(shares) / len(shares) if shares else None
+        # Each window length once per host, weighted by the trials that long.
+        total = sum(stall_free_share(h.lateness_s, w, budget) * n
+                    for h in hosts for w, n in windows.items())
+        bounds[key] = total / count if count else None
     return bounds
 
 
