@@ -4,6 +4,7 @@ import os
 from pathlib import Path
 import shutil
 import sys
+import time
 
 from haptic_settle.cli.bringup import loop_commands, loop_parameters, write_params_file
 from haptic_settle.loop.realtime import CPU_DMA_LATENCY, RECEIVERS
@@ -128,10 +129,11 @@ def test_refused_hygiene_is_one_line_each_and_the_node_runs(ros_graph, tmp_path)
 @pytest.mark.timeout(60)
 @pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO granted only with privileges')
 def test_granted_priority_runs_the_loop_threads_fifo_and_pins_every_thread(ros_graph):
-    """SCHED_FIFO for the executor and DDS receive threads only, all pinned, latency held.
+    """SCHED_FIFO for the executor, its timer and the DDS receive threads, all pinned.
 
     A DDS thread that is not on the loop's path (events, the asynchronous writer, ones
     started later) stays under SCHED_OTHER: at the loop's priority it could take the core.
+    The wake-up latency limit is held.
     """
     core = max(os.sched_getaffinity(0))
     controller = ros_graph.start('controller', params={'realtime_priority': 10,
@@ -139,6 +141,10 @@ def test_granted_priority_runs_the_loop_threads_fifo_and_pins_every_thread(ros_g
                                                        'cpu_dma_latency': 0},
                                  node='controller')
     ros_graph.wait_for_spinning('virtual_wall')
+    deadline = time.monotonic() + 10.0   # the executor's threads: once it spins
+    while 'threads the executor started' not in controller.output():
+        assert time.monotonic() < deadline, controller.output()
+        time.sleep(0.05)
     pid = controller.popen.pid
     # The wake-up latency limit is held as long as the device stays open.
     assert CPU_DMA_LATENCY in [os.path.realpath(f'/proc/{pid}/fd/{fd}')
@@ -150,12 +156,16 @@ def test_granted_priority_runs_the_loop_threads_fifo_and_pins_every_thread(ros_g
     receivers = {t for t, name in threads.items()
                  if name.startswith(RECEIVERS) and name.rsplit('.', 1)[-1].isdigit()}
     assert receivers and pid not in receivers
-    assert fifo == {pid} | receivers, threads
+    timers = fifo - {pid} - receivers       # the EventsExecutor's timer thread
+    assert len(timers) == 1 and not threads[min(timers)].startswith('dds.'), threads
+    assert fifo == {pid} | receivers | timers, threads
     assert len(threads) > len(fifo)  # the DDS events thread, at least
     assert all(os.sched_getaffinity(t) == {core} for t in threads)
     assert ros_graph.stop(controller) == 0
     assert not _refusals(controller.output())
     assert 'realtime_priority: SCHED_FIFO 10 (the executor thread and ' in controller.output()
+    assert ('realtime_priority: SCHED_FIFO 10 for the 1 threads the executor started'
+            in controller.output())
     assert 'cpu_dma_latency: 0 us on every CPU while this process runs' in controller.output()
 
 

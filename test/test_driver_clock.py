@@ -121,6 +121,31 @@ def test_realtime_counts_in_sequence_commands_and_brakes_on_stale_ones():
     assert not clock.armed
 
 
+def test_realtime_skips_a_timer_call_caught_up_with():
+    clock = DriverClock(joint(), PERIOD_NS, 2, 'realtime', t0_ns=0)
+    calls = [0, MS, 2 * MS + MS // 2, 2 * MS + MS // 2 + 150_000, 3 * MS + 10_000, 4 * MS]
+    due = [clock.realtime_due(now) for now in calls]
+    # A call 1.5 ms late is a tick; the queued one 0.15 ms after it is not; the next one,
+    # 0.51 ms later, is; and a call on time after that.
+    assert due == [True, True, True, False, True, True]
+    assert clock.stats.report()['catch_up_calls'] == 1
+    assert clock.tick == 0                              # realtime_due does not step
+
+
+def test_statistics_report_percentiles_and_histograms_from_occupied_bins():
+    clock = DriverClock(joint(), PERIOD_NS, 2, 'realtime', t0_ns=0)
+    stats = clock.stats
+    for ns in [15_000] * 50 + [35_000] * 49 + [2_000_000, 5 * 10**9]:  # the last: clipped
+        stats.latency(ns)
+    for ticks in [2] * 10 + [3, -1, 10**6]:
+        stats.delay(ticks)
+    report = stats.report()
+    assert report['commands'] == 101
+    # Upper bin edges (10 us bins): 50 of 101 at or below 20 us, 99 at or below 40 us.
+    assert report['latency_ms'] == {'p50': 0.04, 'p99': 2.01, 'max': 1000.01}
+    assert report['loop_delay_histogram'] == {0: 1, 2: 10, 3: 1, 4096: 1}
+
+
 @pytest.mark.parametrize('options, words', [
     (('lockstep', 0, 'joint_state'), None),
     (('realtime', 0, 'joint_state'), 'intrinsic_delay_ticks >= 1'),
@@ -157,3 +182,7 @@ def test_status_and_summary():
                     'latency_ms': {'p50': 0.1, 'p99': 0.2, 'max': 0.3}})
     assert line == ('tick stats: 5 ticks, 10.0 ticks/s, loop delay 2 ticks, 50.00 % within '
                     'one tick, 1 late, latency p50/p99/max 0.1/0.2/0.3 ms')
+    line = summary({'ticks': 5, 'rate_hz': 10.0, 'loop_delay_ticks': 2, 'catch_up_calls': 3,
+                    'within_one_tick': 0.5, 'late_ticks': 1, 'latency_ms': {}})
+    assert line.endswith('latency p50/p99/max None/None/None ms, 3 catch-up timer calls '
+                         'skipped')

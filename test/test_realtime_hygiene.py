@@ -2,6 +2,7 @@
 
 import gc
 import os
+from pathlib import Path
 import struct
 import threading
 
@@ -9,7 +10,9 @@ from haptic_settle.loop.realtime import (
     CPU_DMA_LATENCY,
     IdleCollector,
     set_cpu_affinity,
+    set_executor_threads_priority,
     set_realtime_priority,
+    thread_ids,
     WakeupLatency,
 )
 import pytest
@@ -101,6 +104,31 @@ def test_priority_is_the_calling_threads_and_not_the_threads_it_starts():
     assert seen['caller'] == os.SCHED_FIFO
     assert seen['child'] == os.SCHED_OTHER
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO granted only with privileges')
+def test_executor_threads_are_the_ones_started_since_and_not_the_middlewares():
+    started = thread_ids()
+    stop = threading.Event()
+    timer, middleware = (threading.Thread(target=stop.wait) for _ in range(2))
+    timer.start()
+    middleware.start()
+    Path(f'/proc/self/task/{middleware.native_id}/comm').write_text('dds.ev.9')
+    try:
+        assert set_executor_threads_priority(0, started) == (
+            True, 'realtime_priority: off (SCHED_OTHER)')
+        assert os.sched_getscheduler(timer.native_id) == os.SCHED_OTHER
+        ok, message = set_executor_threads_priority(1, started)
+        assert ok and 'SCHED_FIFO 1 for the 1 threads the executor started' in message
+        policy = os.sched_getscheduler(timer.native_id) & ~os.SCHED_RESET_ON_FORK
+        assert policy == os.SCHED_FIFO
+        assert os.sched_getscheduler(middleware.native_id) == os.SCHED_OTHER
+        assert os.sched_getscheduler(0) == os.SCHED_OTHER
+    finally:
+        os.sched_setscheduler(timer.native_id, os.SCHED_OTHER, os.sched_param(0))
+        stop.set()
+        timer.join()
+        middleware.join()
 
 
 def _open_fds(path):

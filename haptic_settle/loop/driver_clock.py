@@ -18,7 +18,11 @@ FIFO for the intrinsic part.
 - ``realtime``: a 1/period wall-clock timer applies the newest command each tick.  The
   transport takes one tick (the answer to state ``j`` can be applied at ``j + 1`` at the
   earliest), so the FIFO holds ``intrinsic_delay_ticks - 1`` commands and
-  ``intrinsic_delay_ticks >= 1`` is required.
+  ``intrinsic_delay_ticks >= 1`` is required.  A timer call less than half a period
+  after the previous tick is not a tick (:meth:`DriverClock.realtime_due`): the
+  EventsExecutor queues a timer's expiries while another callback runs, and two ticks
+  run back to back leave the loop no time to answer the first (a robot's cycle never
+  comes twice at once; rcl's own timers skip missed periods).
 
 A command timeout (lockstep: the answer to a state takes longer than
 ``command_timeout_ns``; realtime: no fresh command for that long) brakes the joint.  It is
@@ -103,6 +107,7 @@ class TickStatistics:
                                        dtype=np.int64)
         self.delay_counts = np.zeros(max_delay_ticks + 1, dtype=np.int64)
         self.ticks = 0
+        self.catch_up_calls = 0
         self.answered_ticks = 0
         self.in_sequence_ticks = 0
         self.last_delay = None
@@ -122,16 +127,23 @@ class TickStatistics:
     def report(self) -> dict:
         """Return the figures since the start (JSON-ready)."""
         elapsed = (time.monotonic_ns() - self.started_ns) / NS_PER_S
+        delays = np.flatnonzero(self.delay_counts)
         report = {'ticks': self.ticks, 'elapsed_s': round(elapsed, 3),
                   'rate_hz': round(self.ticks / elapsed, 1) if elapsed > 0 else None,
                   'loop_delay_ticks': self.last_delay,
-                  'loop_delay_histogram': {int(d): int(n) for d, n in
-                                           enumerate(self.delay_counts) if n}}
-        received = int(self.latency_counts.sum())
-        if received:
-            cumulative = np.cumsum(self.latency_counts) / received
+                  'catch_up_calls': self.catch_up_calls,
+                  'loop_delay_histogram': dict(zip(delays.tolist(),
+                                                   self.delay_counts[delays].tolist()))}
+        # Only the occupied bins: the report runs in the driver's executor, between ticks
+        # (a walk over all 100,001 latency bins took 1 ms there, README "Real time").
+        bins = np.flatnonzero(self.latency_counts)
+        if bins.size:
+            counts = self.latency_counts[bins]
+            received = int(counts.sum())
+            cumulative = np.cumsum(counts) / received
             report['latency_ms'] = {
-                name: round(float(np.searchsorted(cumulative, q) + 1) * LATENCY_BIN_NS / 1e6, 3)
+                name: round(float(bins[np.searchsorted(cumulative, q)] + 1)
+                            * LATENCY_BIN_NS / 1e6, 3)
                 for name, q in (('p50', 0.5), ('p99', 0.99), ('max', 1.0))}
             report['commands'] = received
         if self.answered_ticks:
@@ -211,6 +223,8 @@ def summary(report: dict) -> str:
         line += (f", {100 * report['within_one_tick']:.2f} % within one tick, "
                  f"{report['late_ticks']} late, latency p50/p99/max "
                  f"{latency.get('p50')}/{latency.get('p99')}/{latency.get('max')} ms")
+        if report.get('catch_up_calls'):
+            line += f", {report['catch_up_calls']} catch-up timer calls skipped"
     return line
 
 
@@ -265,6 +279,7 @@ class DriverClock:
         self.newest = None
         self.newest_arrival = None
         self.previous_stamp_tick = None
+        self.last_tick_ns = None
         self.published_ns = [0] * PUBLISHED_RING
 
     @property
@@ -381,6 +396,19 @@ class DriverClock:
         self.newest_arrival = now_ns
         if 0 <= self.tick - stamp_tick < PUBLISHED_RING:
             self.stats.latency(now_ns - self.published_ns[stamp_tick % PUBLISHED_RING])
+
+    def realtime_due(self, now_ns: int) -> bool:
+        """Realtime: whether the timer's call at ``now_ns`` is a tick (module docstring).
+
+        Not if it comes less than half a period after the previous tick (a queued expiry
+        caught up with): counted in the statistics' ``catch_up_calls``.
+        """
+        last = self.last_tick_ns
+        if last is not None and now_ns - last < self.period_ns // 2:
+            self.stats.catch_up_calls += 1
+            return False
+        self.last_tick_ns = now_ns
+        return True
 
     def realtime_torque(self, now_ns: int) -> float:
         """Realtime: return the torque over ``[tick, tick + 1)`` (the state's effort, Nm)."""

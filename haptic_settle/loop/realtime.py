@@ -14,6 +14,11 @@ Pure Python (no rclpy): the nodes declare the parameters and call these
   core, Fast DDS's writer thread, busy with a reader that had stopped taking samples (a
   recorder computing in its executor), took the core for good: the loop stopped ticking
   (needs root, ``CAP_SYS_NICE`` or an ``rtprio`` limit, ``ulimit -r``).
+- :func:`set_executor_threads_priority` puts the threads rclpy's executor started once it
+  spun (the EventsExecutor's timer thread) at the same priority: a timer's expiry wakes
+  that thread, which hands the callback to the executor thread under a lock, so under
+  ``SCHED_OTHER`` any other task on the core held the tick back (on this 2-core VM the
+  kernel's DAMON thread ``kdamond``, up to 4 ms: README "Real time").
 - :class:`WakeupLatency`: a limit on how long the CPUs' idle states may take to wake
   (``/dev/cpu_dma_latency``, held while the process runs): at 0 an idle CPU polls instead
   of halting, so a timer or a message wakes the loop at once rather than after the CPU
@@ -37,7 +42,7 @@ import time
 RT_HINT = 'needs root, CAP_SYS_NICE or an rtprio limit (ulimit -r, /etc/security/limits.conf)'
 
 
-def _threads() -> list[int]:
+def thread_ids() -> list[int]:
     """Thread ids of this process (Linux), else ``[0]`` (the calling thread)."""
     try:
         return sorted(int(task.name) for task in Path('/proc/self/task').iterdir())
@@ -50,10 +55,10 @@ RECEIVERS = ('dds.shm.', 'dds.udp.', 'dds.tcp.')
 ``dds.shm.wdog`` has no port number and is left out)."""
 
 
-def _receive_threads() -> list[int]:
+def _receivethread_ids() -> list[int]:
     """Thread ids of this process's DDS receive threads (a :data:`RECEIVERS` name + port)."""
     tids = []
-    for tid in _threads():
+    for tid in thread_ids():
         try:
             name = Path(f'/proc/self/task/{tid}/comm').read_text().strip()
         except OSError:
@@ -65,7 +70,7 @@ def _receive_threads() -> list[int]:
 
 def _each_thread(apply, tids=None) -> None:
     """Apply ``apply(tid)`` to every thread (or ``tids``); one that ended is skipped."""
-    for tid in _threads() if tids is None else tids:
+    for tid in thread_ids() if tids is None else tids:
         try:
             apply(tid)
         except ProcessLookupError:
@@ -123,7 +128,7 @@ def set_realtime_priority(priority: int) -> tuple[bool, str]:
         return False, f'realtime_priority {priority} refused: the highest is {highest}'
     policy = os.SCHED_FIFO | getattr(os, 'SCHED_RESET_ON_FORK', 0)
     param = os.sched_param(priority)
-    receivers = _receive_threads()
+    receivers = _receivethread_ids()
     try:
         _each_thread(lambda tid: os.sched_setscheduler(tid, policy, param), [0, *receivers])
     except OSError as error:
@@ -134,6 +139,51 @@ def set_realtime_priority(priority: int) -> tuple[bool, str]:
                        f'{RT_HINT}; running under SCHED_OTHER')
     return True, (f'realtime_priority: SCHED_FIFO {priority} (the executor thread and '
                   f'{len(receivers)} DDS receive threads)')
+
+
+def set_executor_threads_priority(priority: int, started_before) -> tuple[bool, str]:
+    """Run the executor's own threads under ``SCHED_FIFO`` at ``priority``.
+
+    They are the threads of this process not in ``started_before`` (the ids
+    :func:`thread_ids` gave at start-up, before the executor spun) and not the
+    middleware's (``dds.*``, left as :func:`set_realtime_priority` leaves them); call it
+    from a callback of the spinning executor.  Threads started later begin under
+    ``SCHED_OTHER`` (``SCHED_RESET_ON_FORK``).
+
+    Parameters
+    ----------
+    priority : int
+        1..99 (the executor thread's); 0: leave the scheduling alone.
+    started_before : collection of int
+        Thread ids of the process at start-up.
+
+    Returns
+    -------
+    tuple of (bool, str)
+        Whether the threads run as asked, and one line saying so or why the OS refused.
+    """
+    if priority <= 0:
+        return True, 'realtime_priority: off (SCHED_OTHER)'
+    known = set(started_before)
+    helpers = []
+    for tid in thread_ids():
+        if tid in known:
+            continue
+        try:
+            name = Path(f'/proc/self/task/{tid}/comm').read_text().strip()
+        except OSError:
+            continue
+        if not name.startswith('dds.'):
+            helpers.append(tid)
+    policy = os.SCHED_FIFO | getattr(os, 'SCHED_RESET_ON_FORK', 0)
+    try:
+        _each_thread(lambda tid: os.sched_setscheduler(tid, policy, os.sched_param(priority)),
+                     helpers)
+    except OSError as error:
+        return False, (f'realtime_priority {priority} refused by the OS for the executor\'s '
+                       f'threads ({error.strerror}): {RT_HINT}')
+    return True, (f'realtime_priority: SCHED_FIFO {priority} for the {len(helpers)} threads '
+                  f'the executor started (its timers)')
 
 
 CPU_DMA_LATENCY = '/dev/cpu_dma_latency'

@@ -8,7 +8,9 @@ The controller (:mod:`haptic_settle.nodes.controller`) and the mock driver
   loaded: :func:`haptic_settle.nodes.common.declare_list`);
 - ``realtime_priority`` (integer, ``0..99``, default 0: off): ``SCHED_FIFO`` priority of the
   executor thread and the DDS receive threads (the middleware's other threads stay under
-  ``SCHED_OTHER``: :func:`haptic_settle.loop.realtime.set_realtime_priority`);
+  ``SCHED_OTHER``: :func:`haptic_settle.loop.realtime.set_realtime_priority`), and, once
+  the executor spins, of the threads it started (its timer thread:
+  :func:`~haptic_settle.loop.realtime.set_executor_threads_priority`);
 - ``cpu_dma_latency`` (integer, us, ``-1..1000000``, default -1: off): the longest the
   CPUs' idle states may take to wake while the process runs; 0 keeps idle CPUs polling
   (:class:`haptic_settle.loop.realtime.WakeupLatency`; needs root);
@@ -23,7 +25,9 @@ is logged as one warning line and the node runs on without it.
 from haptic_settle.loop.realtime import (
     IdleCollector,
     set_cpu_affinity,
+    set_executor_threads_priority,
     set_realtime_priority,
+    thread_ids,
     WakeupLatency,
 )
 from haptic_settle.nodes.common import declare_list
@@ -68,17 +72,31 @@ class Hygiene:
     """
 
     def __init__(self, node, cores, values):
-        logger = node.get_logger()
+        self.logger = node.get_logger()
         self.wakeup = WakeupLatency()
-        for ok, message in (set_cpu_affinity(cores),
-                            set_realtime_priority(values['realtime_priority']),
-                            self.wakeup.hold(values['cpu_dma_latency'])):
-            if ok:
-                logger.info(message)
-            else:  # one line; the node runs on without the setting
-                logger.warning(message)
+        priority = set_realtime_priority(values['realtime_priority'])
+        for result in (set_cpu_affinity(cores), priority,
+                       self.wakeup.hold(values['cpu_dma_latency'])):
+            self._log(*result)
         self.collector = IdleCollector(values['gc_idle_interval'])
         node.create_timer(GC_POLL_S, self.collector.poll)
+        self._executor_threads = None
+        if priority[0] and values['realtime_priority'] > 0:
+            started = thread_ids()
+            self._executor_threads = node.create_timer(
+                GC_POLL_S, lambda: self._prioritize_executor_threads(
+                    values['realtime_priority'], started))
+
+    def _log(self, ok, message):
+        if ok:
+            self.logger.info(message)
+        else:  # one line; the node runs on without the setting
+            self.logger.warning(message)
+
+    def _prioritize_executor_threads(self, priority, started):
+        """Once, from the spinning executor: its own threads at the loop's priority."""
+        self._executor_threads.cancel()
+        self._log(*set_executor_threads_priority(priority, started))
 
     def close(self) -> None:
         """Give up the wake-up latency limit (the node is being destroyed)."""

@@ -276,7 +276,10 @@ class JointDriver(Node):
         self.clock.receive(*self._command(raw), time.time_ns())
 
     def _tick_realtime(self):
-        torque = self.clock.realtime_torque(time.time_ns())
+        now = time.time_ns()
+        if not self.clock.realtime_due(now):
+            return
+        torque = self.clock.realtime_torque(now)
         self._fill_state(torque)
         self._state_pub.publish(self._state)
         self.clock.published(torque, time.time_ns())
