@@ -133,7 +133,8 @@ class TickStatistics:
                   'loop_delay_ticks': self.last_delay,
                   'catch_up_calls': self.catch_up_calls,
                   'loop_delay_histogram': dict(zip(delays.tolist(),
-                                                   self.delay_counts[delays].tolist()))}
+                                                   self.delay_counts[delays].tolist(),
+                                                   strict=True))}
         # Only the occupied bins: the report runs in the driver's executor, between ticks
         # (a walk over all 100,001 latency bins took 1 ms there, README "Real time").
         bins = np.flatnonzero(self.latency_counts)

@@ -180,7 +180,7 @@ def set_executor_threads_priority(priority: int, started_before) -> tuple[bool, 
         _each_thread(lambda tid: os.sched_setscheduler(tid, policy, os.sched_param(priority)),
                      helpers)
     except OSError as error:
-        return False, (f'realtime_priority {priority} refused by the OS for the executor\'s '
+        return False, (f"realtime_priority {priority} refused by the OS for the executor's "
                        f'threads ({error.strerror}): {RT_HINT}')
     return True, (f'realtime_priority: SCHED_FIFO {priority} for the {len(helpers)} threads '
                   f'the executor started (its timers)')
