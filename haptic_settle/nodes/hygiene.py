@@ -38,7 +38,8 @@ ALL_CORES = [-1]
 
 HYGIENE_PARAMETERS = (  # name, default, description, low, high (nodes.common.declare_table)
     ('realtime_priority', 0,
-     'SCHED_FIFO priority of the executor and DDS receive threads (0: off)', 0, 99),
+     'SCHED_FIFO priority of the executor, its timer and DDS receive threads (0: off)', 0,
+     99),
     ('cpu_dma_latency', -1,
      "longest wake-up latency of the CPUs' idle states while the process runs, us "
      '(0: idle CPUs poll; -1: off)', -1, 1000000),
