@@ -157,15 +157,15 @@ def test_granted_priority_runs_the_loop_threads_fifo_and_pins_every_thread(ros_g
                  if name.startswith(RECEIVERS) and name.rsplit('.', 1)[-1].isdigit()}
     assert receivers and pid not in receivers
     timers = fifo - {pid} - receivers       # the EventsExecutor's timer thread
-    assert len(timers) == 1 and not threads[min(timers)].startswith('dds.'), threads
+    assert len(timers) == 1 and threads[min(timers)] == threads[pid], threads
     assert fifo == {pid} | receivers | timers, threads
     assert len(threads) > len(fifo)  # the DDS events thread, at least
     assert all(os.sched_getaffinity(t) == {core} for t in threads)
     assert ros_graph.stop(controller) == 0
     assert not _refusals(controller.output())
     assert 'realtime_priority: SCHED_FIFO 10 (the executor thread and ' in controller.output()
-    assert ('realtime_priority: SCHED_FIFO 10 for the 1 threads the executor started'
-            in controller.output())
+    assert (f'realtime_priority: SCHED_FIFO 10 for the threads the executor started '
+            f'({threads[pid]} {min(timers)}: its timers)' in controller.output())
     assert 'cpu_dma_latency: 0 us on every CPU while this process runs' in controller.output()
 
 

@@ -121,15 +121,25 @@ def test_realtime_counts_in_sequence_commands_and_brakes_on_stale_ones():
     assert not clock.armed
 
 
-def test_realtime_skips_a_timer_call_caught_up_with():
+def test_realtime_gives_the_loop_half_a_period_to_answer_each_state():
     clock = DriverClock(joint(), PERIOD_NS, 2, 'realtime', t0_ns=0)
-    calls = [0, MS, 2 * MS + MS // 2, 2 * MS + MS // 2 + 150_000, 3 * MS + 10_000, 4 * MS]
-    due = [clock.realtime_due(now) for now in calls]
-    # A call 1.5 ms late is a tick; the queued one 0.15 ms after it is not; the next one,
-    # 0.51 ms later, is; and a call on time after that.
-    assert due == [True, True, True, False, True, True]
-    assert clock.stats.report()['catch_up_calls'] == 1
-    assert clock.tick == 0                              # realtime_due does not step
+
+    def tick(now):                  # a timer call: the tick if due; whether it was
+        if not clock.realtime_due(now):
+            return False
+        clock.published(clock.realtime_torque(now), now)
+        return True
+
+    assert tick(0) and tick(MS)                       # states 0 and 1 out, neither answered
+    late = 2 * MS + MS // 2                           # 0.5 ms late: 1.5 ms after the last
+    assert tick(late)                                 # state 2
+    assert not tick(late + 150_000)                   # queued expiry, state 2 unanswered
+    assert not tick(late + MS // 2 - 1)               # still under half a period
+    assert tick(late + MS // 2)                       # half a period: the loop had its time
+    clock.receive(1.0, 3, late + MS // 2 + 50_000)    # state 3 answered at once
+    assert tick(late + MS // 2 + 100_000)             # so an early call is a tick
+    assert clock.tick == 5
+    assert clock.stats.report()['early_calls'] == 2
 
 
 def test_statistics_report_percentiles_and_histograms_from_occupied_bins():
@@ -182,7 +192,6 @@ def test_status_and_summary():
                     'latency_ms': {'p50': 0.1, 'p99': 0.2, 'max': 0.3}})
     assert line == ('tick stats: 5 ticks, 10.0 ticks/s, loop delay 2 ticks, 50.00 % within '
                     'one tick, 1 late, latency p50/p99/max 0.1/0.2/0.3 ms')
-    line = summary({'ticks': 5, 'rate_hz': 10.0, 'loop_delay_ticks': 2, 'catch_up_calls': 3,
+    line = summary({'ticks': 5, 'rate_hz': 10.0, 'loop_delay_ticks': 2, 'early_calls': 3,
                     'within_one_tick': 0.5, 'late_ticks': 1, 'latency_ms': {}})
-    assert line.endswith('latency p50/p99/max None/None/None ms, 3 catch-up timer calls '
-                         'skipped')
+    assert line.endswith('latency p50/p99/max None/None/None ms, 3 early timer calls skipped')

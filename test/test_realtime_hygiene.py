@@ -107,28 +107,33 @@ def test_priority_is_the_calling_threads_and_not_the_threads_it_starts():
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO granted only with privileges')
-def test_executor_threads_are_the_ones_started_since_and_not_the_middlewares():
+def test_executor_threads_are_the_unnamed_ones_started_since():
     started = thread_ids()
     stop = threading.Event()
-    timer, middleware = (threading.Thread(target=stop.wait) for _ in range(2))
-    timer.start()
-    middleware.start()
-    Path(f'/proc/self/task/{middleware.native_id}/comm').write_text('dds.ev.9')
+    timer, middleware = (threading.Thread(target=stop.wait, args=(30.0,), daemon=True)
+                         for _ in range(2))
     try:
+        timer.start()
+        middleware.start()
+        Path(f'/proc/self/task/{middleware.native_id}/comm').write_text('dds.ev.9')
         assert set_executor_threads_priority(0, started) == (
             True, 'realtime_priority: off (SCHED_OTHER)')
         assert os.sched_getscheduler(timer.native_id) == os.SCHED_OTHER
         ok, message = set_executor_threads_priority(1, started)
-        assert ok and 'SCHED_FIFO 1 for the 1 threads the executor started' in message
+        assert ok, message
+        assert message.startswith('realtime_priority: SCHED_FIFO 1 for the threads the '
+                                  f'executor started (python {timer.native_id}: ')
         policy = os.sched_getscheduler(timer.native_id) & ~os.SCHED_RESET_ON_FORK
         assert policy == os.SCHED_FIFO
         assert os.sched_getscheduler(middleware.native_id) == os.SCHED_OTHER
         assert os.sched_getscheduler(0) == os.SCHED_OTHER
     finally:
-        os.sched_setscheduler(timer.native_id, os.SCHED_OTHER, os.sched_param(0))
+        if timer.native_id is not None:
+            os.sched_setscheduler(timer.native_id, os.SCHED_OTHER, os.sched_param(0))
         stop.set()
-        timer.join()
-        middleware.join()
+    assert set_executor_threads_priority(1, thread_ids())[1] == (
+        'realtime_priority: the executor started no thread (its timers run in the executor '
+        'thread)')
 
 
 def _open_fds(path):

@@ -18,11 +18,12 @@ FIFO for the intrinsic part.
 - ``realtime``: a 1/period wall-clock timer applies the newest command each tick.  The
   transport takes one tick (the answer to state ``j`` can be applied at ``j + 1`` at the
   earliest), so the FIFO holds ``intrinsic_delay_ticks - 1`` commands and
-  ``intrinsic_delay_ticks >= 1`` is required.  A timer call less than half a period
-  after the previous tick is not a tick (:meth:`DriverClock.realtime_due`): the
-  EventsExecutor queues a timer's expiries while another callback runs, and two ticks
-  run back to back leave the loop no time to answer the first (a robot's cycle never
-  comes twice at once; rcl's own timers skip missed periods).
+  ``intrinsic_delay_ticks >= 1`` is required.  The loop gets at least half a period to
+  answer each state: a timer call sooner after the previous tick, with that tick's state
+  not answered yet, is not a tick (:meth:`DriverClock.realtime_due`).  The EventsExecutor
+  queues a timer's expiries while another callback runs and then runs them back to back,
+  which left the loop no time to answer the first (a robot's cycle never comes twice at
+  once).
 
 A command timeout (lockstep: the answer to a state takes longer than
 ``command_timeout_ns``; realtime: no fresh command for that long) brakes the joint.  It is
@@ -107,7 +108,7 @@ class TickStatistics:
                                        dtype=np.int64)
         self.delay_counts = np.zeros(max_delay_ticks + 1, dtype=np.int64)
         self.ticks = 0
-        self.catch_up_calls = 0
+        self.early_calls = 0
         self.answered_ticks = 0
         self.in_sequence_ticks = 0
         self.last_delay = None
@@ -131,12 +132,12 @@ class TickStatistics:
         report = {'ticks': self.ticks, 'elapsed_s': round(elapsed, 3),
                   'rate_hz': round(self.ticks / elapsed, 1) if elapsed > 0 else None,
                   'loop_delay_ticks': self.last_delay,
-                  'catch_up_calls': self.catch_up_calls,
+                  'early_calls': self.early_calls,
                   'loop_delay_histogram': dict(zip(delays.tolist(),
                                                    self.delay_counts[delays].tolist(),
                                                    strict=True))}
         # Only the occupied bins: the report runs in the driver's executor, between ticks
-        # (a walk over all 100,001 latency bins took 1 ms there, README "Real time").
+        # (a walk over all 100,001 latency bins took 1.3 ms there, README "Real time").
         bins = np.flatnonzero(self.latency_counts)
         if bins.size:
             counts = self.latency_counts[bins]
@@ -224,8 +225,8 @@ def summary(report: dict) -> str:
         line += (f", {100 * report['within_one_tick']:.2f} % within one tick, "
                  f"{report['late_ticks']} late, latency p50/p99/max "
                  f"{latency.get('p50')}/{latency.get('p99')}/{latency.get('max')} ms")
-        if report.get('catch_up_calls'):
-            line += f", {report['catch_up_calls']} catch-up timer calls skipped"
+        if report.get('early_calls'):
+            line += f", {report['early_calls']} early timer calls skipped"
     return line
 
 
@@ -401,12 +402,14 @@ class DriverClock:
     def realtime_due(self, now_ns: int) -> bool:
         """Realtime: whether the timer's call at ``now_ns`` is a tick (module docstring).
 
-        Not if it comes less than half a period after the previous tick (a queued expiry
-        caught up with): counted in the statistics' ``catch_up_calls``.
+        Not if it comes less than half a period after the previous tick while the answer
+        to that tick's state has not arrived (a queued expiry run back to back with the
+        previous one): counted in the statistics' ``early_calls``.
         """
         last = self.last_tick_ns
-        if last is not None and now_ns - last < self.period_ns // 2:
-            self.stats.catch_up_calls += 1
+        answered = self.newest is not None and self.newest[1] >= self.tick - 1
+        if last is not None and not answered and now_ns - last < self.period_ns // 2:
+            self.stats.early_calls += 1
             return False
         self.last_tick_ns = now_ns
         return True

@@ -55,17 +55,21 @@ RECEIVERS = ('dds.shm.', 'dds.udp.', 'dds.tcp.')
 ``dds.shm.wdog`` has no port number and is left out)."""
 
 
-def _receivethread_ids() -> list[int]:
-    """Thread ids of this process's DDS receive threads (a :data:`RECEIVERS` name + port)."""
-    tids = []
+def _thread_names() -> dict[int, str]:
+    """``{tid: name}`` of this process's threads; one that ended meanwhile is left out."""
+    names = {}
     for tid in thread_ids():
         try:
-            name = Path(f'/proc/self/task/{tid}/comm').read_text().strip()
+            names[tid] = Path(f'/proc/self/task/{tid}/comm').read_text().strip()
         except OSError:
             continue
-        if name.startswith(RECEIVERS) and name.rsplit('.', 1)[-1].isdigit():
-            tids.append(tid)
-    return tids
+    return names
+
+
+def _receive_threads() -> list[int]:
+    """Thread ids of this process's DDS receive threads (a :data:`RECEIVERS` name + port)."""
+    return [tid for tid, name in _thread_names().items()
+            if name.startswith(RECEIVERS) and name.rsplit('.', 1)[-1].isdigit()]
 
 
 def _each_thread(apply, tids=None) -> None:
@@ -126,29 +130,42 @@ def set_realtime_priority(priority: int) -> tuple[bool, str]:
     highest = os.sched_get_priority_max(os.SCHED_FIFO)
     if priority > highest:
         return False, f'realtime_priority {priority} refused: the highest is {highest}'
-    policy = os.SCHED_FIFO | getattr(os, 'SCHED_RESET_ON_FORK', 0)
-    param = os.sched_param(priority)
-    receivers = _receivethread_ids()
-    try:
-        _each_thread(lambda tid: os.sched_setscheduler(tid, policy, param), [0, *receivers])
-    except OSError as error:
-        other = os.sched_param(0)
-        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_OTHER, other),
-                     [0, *receivers])
-        return False, (f'realtime_priority {priority} refused by the OS ({error.strerror}): '
+    receivers = _receive_threads()
+    refusal = _fifo([0, *receivers], priority)
+    if refusal:
+        return False, (f'realtime_priority {priority} refused by the OS ({refusal}): '
                        f'{RT_HINT}; running under SCHED_OTHER')
     return True, (f'realtime_priority: SCHED_FIFO {priority} (the executor thread and '
                   f'{len(receivers)} DDS receive threads)')
 
 
+def _fifo(tids, priority: int) -> str | None:
+    """Put ``tids`` under ``SCHED_FIFO`` at ``priority`` (children: ``SCHED_OTHER``).
+
+    Return None, or the OS's reason for a refusal, after putting them all back under
+    ``SCHED_OTHER``.
+    """
+    policy = os.SCHED_FIFO | getattr(os, 'SCHED_RESET_ON_FORK', 0)
+    try:
+        _each_thread(lambda tid: os.sched_setscheduler(tid, policy, os.sched_param(priority)),
+                     tids)
+    except OSError as error:
+        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0)),
+                     tids)
+        return error.strerror
+    return None
+
+
 def set_executor_threads_priority(priority: int, started_before) -> tuple[bool, str]:
-    """Run the executor's own threads under ``SCHED_FIFO`` at ``priority``.
+    """Run the threads the executor started under ``SCHED_FIFO`` at ``priority``.
 
     They are the threads of this process not in ``started_before`` (the ids
-    :func:`thread_ids` gave at start-up, before the executor spun) and not the
-    middleware's (``dds.*``, left as :func:`set_realtime_priority` leaves them); call it
-    from a callback of the spinning executor.  Threads started later begin under
-    ``SCHED_OTHER`` (``SCHED_RESET_ON_FORK``).
+    :func:`thread_ids` gave at start-up, before the executor spun) that carry the main
+    thread's name, as a thread started by native code without naming itself does: rclpy's
+    EventsExecutor starts its timer thread when it first spins.  Named threads (the
+    middleware's ``dds.*``) are left as :func:`set_realtime_priority` leaves them; so is a
+    thread started after this call (``SCHED_RESET_ON_FORK``).  Call it from a callback of
+    the spinning executor.
 
     Parameters
     ----------
@@ -160,30 +177,25 @@ def set_executor_threads_priority(priority: int, started_before) -> tuple[bool, 
     Returns
     -------
     tuple of (bool, str)
-        Whether the threads run as asked, and one line saying so or why the OS refused.
+        Whether the threads run as asked, and one line saying so (with the threads'
+        names) or why the OS refused.
     """
     if priority <= 0:
         return True, 'realtime_priority: off (SCHED_OTHER)'
+    names = _thread_names()
+    main = names.get(os.getpid())
     known = set(started_before)
-    helpers = []
-    for tid in thread_ids():
-        if tid in known:
-            continue
-        try:
-            name = Path(f'/proc/self/task/{tid}/comm').read_text().strip()
-        except OSError:
-            continue
-        if not name.startswith('dds.'):
-            helpers.append(tid)
-    policy = os.SCHED_FIFO | getattr(os, 'SCHED_RESET_ON_FORK', 0)
-    try:
-        _each_thread(lambda tid: os.sched_setscheduler(tid, policy, os.sched_param(priority)),
-                     helpers)
-    except OSError as error:
+    started = sorted(tid for tid, name in names.items() if tid not in known and name == main)
+    if not started:
+        return True, ('realtime_priority: the executor started no thread (its timers run '
+                      'in the executor thread)')
+    refusal = _fifo(started, priority)
+    if refusal:
         return False, (f"realtime_priority {priority} refused by the OS for the executor's "
-                       f'threads ({error.strerror}): {RT_HINT}')
-    return True, (f'realtime_priority: SCHED_FIFO {priority} for the {len(helpers)} threads '
-                  f'the executor started (its timers)')
+                       f'threads ({refusal}): {RT_HINT}; they run under SCHED_OTHER')
+    listed = ', '.join(f'{names[tid]} {tid}' for tid in started)
+    return True, (f'realtime_priority: SCHED_FIFO {priority} for the threads the executor '
+                  f'started ({listed}: its timers)')
 
 
 CPU_DMA_LATENCY = '/dev/cpu_dma_latency'

@@ -75,18 +75,18 @@ class Hygiene:
     def __init__(self, node, cores, values):
         self.logger = node.get_logger()
         self.wakeup = WakeupLatency()
-        priority = set_realtime_priority(values['realtime_priority'])
-        for result in (set_cpu_affinity(cores), priority,
+        priority = values['realtime_priority']
+        granted, message = set_realtime_priority(priority)
+        for result in (set_cpu_affinity(cores), (granted, message),
                        self.wakeup.hold(values['cpu_dma_latency'])):
             self._log(*result)
         self.collector = IdleCollector(values['gc_idle_interval'])
         node.create_timer(GC_POLL_S, self.collector.poll)
-        self._executor_threads = None
-        if priority[0] and values['realtime_priority'] > 0:
+        self._once_spinning = None
+        if granted and priority > 0:
             started = thread_ids()
-            self._executor_threads = node.create_timer(
-                GC_POLL_S, lambda: self._prioritize_executor_threads(
-                    values['realtime_priority'], started))
+            self._once_spinning = node.create_timer(
+                GC_POLL_S, lambda: self._prioritize_executor_threads(priority, started))
 
     def _log(self, ok, message):
         if ok:
@@ -96,7 +96,7 @@ class Hygiene:
 
     def _prioritize_executor_threads(self, priority, started):
         """Once, from the spinning executor: its own threads at the loop's priority."""
-        self._executor_threads.cancel()
+        self._once_spinning.cancel()
         self._log(*set_executor_threads_priority(priority, started))
 
     def close(self) -> None:
