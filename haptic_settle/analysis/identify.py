@@ -77,10 +77,9 @@ RESOLUTION = 1e-9
 #: A prediction is clipped at this many steps (an unstable candidate must not overflow).
 _CLIP = 20.0
 #: Starts of the flexible fit: share of the low-frequency inertia on the motor side and
-#: joint resonance (Hz), on a grid; the best of them are refined.
+#: joint resonance (Hz), on a grid; at each resonance the share that fits best is refined.
 _SHARES = (0.25, 0.5, 0.75)
 _RESONANCES = (5.0, 10.0, 20.0, 40.0, 80.0)
-_REFINED_STARTS = 2
 #: Residual evaluations of one fit, per fitted parameter.
 _EVALUATIONS = 60
 _SPECS = {spec.name: spec for spec in PLANT_PARAMETERS}
@@ -246,20 +245,22 @@ def fit_model(kind: type, start: Mapping[str, float], fitted: tuple[str, ...], p
 
 
 def _flexible_starts(inertia: float, damping: float, known: Mapping[str, float]
-                     ) -> list[dict]:
-    """Return the starts of the flexible fit (module constants ``_SHARES``, ``_RESONANCES``)."""
+                     ) -> dict[float, list[dict]]:
+    """Return the starts of the flexible fit per joint resonance (Hz), one per share
+    (module constants ``_SHARES``, ``_RESONANCES``)."""
     gain = known['torque_gain']
-    starts = []
+    starts = {hertz: [] for hertz in _RESONANCES}
     for share in _SHARES:
         motor = share * inertia  # I_m / (1 + K_T)
         link = inertia - motor
         reduced = link * motor / inertia
         for hertz in _RESONANCES:
             stiffness = reduced * (2.0 * math.pi * hertz) ** 2
-            starts.append({**known, 'link_inertia': link, 'motor_inertia': motor * (1.0 + gain),
-                           'joint_stiffness': stiffness,
-                           'joint_damping': 0.1 * math.sqrt(stiffness * reduced),
-                           'motor_damping': max(damping, 0.0) * (1.0 + gain)})
+            starts[hertz].append({
+                **known, 'link_inertia': link, 'motor_inertia': motor * (1.0 + gain),
+                'joint_stiffness': stiffness,
+                'joint_damping': 0.1 * math.sqrt(stiffness * reduced),
+                'motor_damping': max(damping, 0.0) * (1.0 + gain)})
     return starts
 
 
@@ -326,21 +327,30 @@ def identify(recorder: ResponseRecorder, period: float, inertia: float | None,
 
 def _fit_flexible(rigid: RigidPlant, known: dict, period: float,
                   responses: list[RecordedResponse]) -> Fit | None:
-    """Fit the flexible model from the best few of a grid of starts; None if unsampleable."""
+    """Fit the flexible model from a grid of starts; None if unsampleable.
+
+    At each joint resonance of the grid the start that fits best is refined, and the
+    refined fit with the lowest BIC wins.  The resonance is what a local fit does not
+    cross: refining only the best few starts overall (they shared one resonance) ended in
+    a local minimum with the motor damping at 0 (rms 9e-3 of the step against 3e-15 for
+    the exact plant, on one CPU and not on another).
+    """
     try:
         substeps(FlexiblePlant(1.0, 1.0, 1.0, torque_rate=known['torque_rate']), period)
     except ValueError:
         return None
-    scored = []
-    for start in _flexible_starts(rigid.inertia, rigid.damping, known):
-        try:
-            residual = _residuals(FlexiblePlant(**start), period, responses)
-        except (ValueError, np.linalg.LinAlgError):
-            continue
-        scored.append((float(residual @ residual), start))
-    scored.sort(key=lambda item: item[0])
-    fits = [fit_model(FlexiblePlant, start, FLEXIBLE_FITTED, period, responses)
-            for _, start in scored[:_REFINED_STARTS]]
+    fits = []
+    for starts in _flexible_starts(rigid.inertia, rigid.damping, known).values():
+        scored = []
+        for start in starts:
+            try:
+                residual = _residuals(FlexiblePlant(**start), period, responses)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            scored.append((float(residual @ residual), start))
+        if scored:
+            best = min(scored, key=lambda item: item[0])[1]
+            fits.append(fit_model(FlexiblePlant, best, FLEXIBLE_FITTED, period, responses))
     return min(fits, key=lambda fit: fit.bic) if fits else None
 
 
