@@ -246,8 +246,10 @@ def fit_model(kind: type, start: Mapping[str, float], fitted: tuple[str, ...], p
 
 def _flexible_starts(inertia: float, damping: float, known: Mapping[str, float]
                      ) -> dict[float, list[dict]]:
-    """Return the starts of the flexible fit per joint resonance (Hz), one per share
-    (module constants ``_SHARES``, ``_RESONANCES``)."""
+    """Return the starts of the flexible fit: per joint resonance (Hz), one per share.
+
+    The grid is the module constants ``_SHARES`` and ``_RESONANCES``.
+    """
     gain = known['torque_gain']
     starts = {hertz: [] for hertz in _RESONANCES}
     for share in _SHARES:
