@@ -245,25 +245,26 @@ def fit_model(kind: type, start: Mapping[str, float], fitted: tuple[str, ...], p
 
 
 def _flexible_starts(inertia: float, damping: float, known: Mapping[str, float]
-                     ) -> dict[float, list[dict]]:
-    """Return the starts of the flexible fit: per joint resonance (Hz), one per share.
+                     ) -> list[list[dict]]:
+    """Return the starts of the flexible fit: per joint resonance, one per share.
 
-    The grid is the module constants ``_SHARES`` and ``_RESONANCES``.
+    The grid is the module constants ``_RESONANCES`` (Hz) and ``_SHARES``.
     """
     gain = known['torque_gain']
-    starts = {hertz: [] for hertz in _RESONANCES}
-    for share in _SHARES:
-        motor = share * inertia  # I_m / (1 + K_T)
-        link = inertia - motor
-        reduced = link * motor / inertia
-        for hertz in _RESONANCES:
+    groups = []
+    for hertz in _RESONANCES:
+        group = []
+        for share in _SHARES:
+            motor = share * inertia  # I_m / (1 + K_T)
+            link = inertia - motor
+            reduced = link * motor / inertia
             stiffness = reduced * (2.0 * math.pi * hertz) ** 2
-            starts[hertz].append({
-                **known, 'link_inertia': link, 'motor_inertia': motor * (1.0 + gain),
-                'joint_stiffness': stiffness,
-                'joint_damping': 0.1 * math.sqrt(stiffness * reduced),
-                'motor_damping': max(damping, 0.0) * (1.0 + gain)})
-    return starts
+            group.append({**known, 'link_inertia': link, 'motor_inertia': motor * (1.0 + gain),
+                          'joint_stiffness': stiffness,
+                          'joint_damping': 0.1 * math.sqrt(stiffness * reduced),
+                          'motor_damping': max(damping, 0.0) * (1.0 + gain)})
+        groups.append(group)
+    return groups
 
 
 @dataclass(frozen=True)
@@ -342,7 +343,7 @@ def _fit_flexible(rigid: RigidPlant, known: dict, period: float,
     except ValueError:
         return None
     fits = []
-    for starts in _flexible_starts(rigid.inertia, rigid.damping, known).values():
+    for starts in _flexible_starts(rigid.inertia, rigid.damping, known):
         scored = []
         for start in starts:
             try:

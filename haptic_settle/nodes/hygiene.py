@@ -76,8 +76,9 @@ class Hygiene:
         self.logger = node.get_logger()
         self.wakeup = WakeupLatency()
         priority = values['realtime_priority']
+        affinity = set_cpu_affinity(cores)
         granted, message = set_realtime_priority(priority)
-        for result in (set_cpu_affinity(cores), (granted, message),
+        for result in (affinity, (granted, message),
                        self.wakeup.hold(values['cpu_dma_latency'])):
             self._log(*result)
         self.collector = IdleCollector(values['gc_idle_interval'])
