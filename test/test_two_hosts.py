@@ -307,6 +307,9 @@ def test_lockstep_across_the_link_gives_the_one_host_trials_and_bag(two_hosts, t
     states = len(read_streams(bag).positions)
     received_after, sent_after = two_hosts.counters(ROBOT)
     assert sent_after - sent > 2 * states * 100, (sent_after - sent, states)
+    print(f'the robot sent {(sent_after - sent) / 1e6:.2f} MB over the link for {states} '
+          f'states and their commands ({(sent_after - sent) / states:.0f} bytes per tick); '
+          f'it received {(received_after - received) / 1e3:.0f} kB')
     # The online analysis on the workstation measured each trial as the experiment did.
     two_hosts.wait_until(lambda: run.analysis.stderr().count('(experiment: ') >= 3, 30,
                          'the analysis of every trial')
@@ -496,6 +499,7 @@ def test_a_short_link_outage_repeats_what_it_spoiled(two_hosts, tmp_path, one_ho
         assert len(attempts) == 3, attempts
         progress = [j['states'] for j in run.monitor.between('joint', cut.down + 0.1, cut.up)]
         assert progress and progress[-1] - progress[0] <= 200, progress
+        print(f'the loop ran {progress[-1] - progress[0]} states on during the cut')
     elif when == 'step':
         # The step's excitation went stale at the wall, the loop ran on without its
         # recorder: that attempt is run again, the one before it is kept as it was.
