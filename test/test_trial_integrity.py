@@ -102,6 +102,45 @@ def test_a_late_tick_makes_the_attempt_disturbed_then_the_repeat_is_judged():
     assert_same_outcomes(results, clean)
 
 
+def test_an_excitation_the_wall_dropped_mid_response_is_disturbed_then_run_again():
+    # The wall zeroes an excitation not re-sent within its excitation_timeout (a network
+    # link down between the experiment and the wall): the rest of the response is the
+    # free decay back to the setpoint, which would be judged 'unstable' (never settled)
+    # as if the gains were.  Every command and tick is there and on time.
+    clean, _ = clean_run()
+    drop = (clean[0].end_ns - clean[0].onset_ns) // 1_000_000 // 2      # mid-response
+    for hold in (0, 3000):                   # settled before the drop shows, or not
+        runner = make_runner(hold_ticks=50 + hold)
+        results = SimLoop(runner, excitation_drops={1: INTRINSIC + drop}).run()
+        first = results[0]
+        assert first.repeated and first.verdict == Verdict.DISTURBED and first.Cstar is None
+        assert first.missing_samples == first.missing_commands == 0
+        assert 'lack the step' in first.reason and 'excitation_timeout' in first.reason
+        assert first.timing == {}                         # not audited: already faulty
+        assert results[1].attempt == 1 and not results[1].repeated
+        assert finals(results)[0].Cstar == clean[0].Cstar
+        assert [r.verdict for r in finals(results)] == [Verdict.SETTLED] * 2
+    # A drop after the response has ended changes nothing.
+    late = (clean[0].end_ns - clean[0].onset_ns) // 1_000_000 + INTRINSIC + 1
+    assert_same_outcomes(SimLoop(make_runner(), excitation_drops={1: late}).run(), clean)
+
+
+def test_a_driver_not_applying_the_commands_yet_gives_no_false_onset():
+    # At start-up the realtime driver may apply no command yet (it has not matched the
+    # wall's publisher) while the experiment, 100 ticks behind on both topics, runs its
+    # first trial: the joint stays at 0, one step from the setpoint, and the wall's law
+    # alone gives tau0 there, which the onset search took for the step (seen across a
+    # network link).  That attempt is run again, not judged.
+    clean, _ = clean_run()
+    results = SimLoop(make_runner(park=(300.0, 15.0)), hold_commands=set(range(300)),
+                      state_lag=100, command_lag=100).run()
+    first = results[0]
+    assert first.repeated and first.verdict == Verdict.DISTURBED and first.Cstar is None
+    assert "the command taken for the step's onset is the wall's law alone" in first.reason
+    assert '1 tau0/K from the setpoint' in first.reason
+    assert_same_outcomes(results, clean)
+
+
 def test_a_wall_that_ignored_the_setpoint_is_seen_before_the_step_the_trial_is_run_again():
     # Soft parking gains (tau0/K_park > 2 tau0/K): a joint parked at 0 instead of at the
     # setpoint looks at rest at the setpoint, and its step from 0 would be ~0; the wall's
@@ -150,6 +189,33 @@ def test_a_runner_whose_states_lag_the_commands_checks_the_law_when_the_states_c
     assert [r.verdict for r in results] == [r.verdict for r in clean]
     assert not any(r.repeated for r in results)
     assert_same_outcomes(results, clean)
+
+
+@pytest.mark.parametrize('lag', [100, 150])
+def test_every_step_starts_from_rest_at_its_setpoint_with_the_states_behind_the_commands(lag):
+    # The states reach the runner ``lag`` ticks after the commands (a lockstep loop runs up
+    # to pace_lead_ticks = 100 ahead of its recorder; found across a network link): the
+    # commands of a parking's first states arrive before the parking begins and are never
+    # checked, and its first states are the old rest.  Before, that rest passed for one
+    # under the parking law: the step came while the joint was still moving to the
+    # setpoint (2 % of the step away), with C* = the theory's all the same.
+    loop = SimLoop(make_runner(park=(300.0, 15.0)), state_lag=lag)
+    seen = {}
+    take = loop.state
+
+    def recording(fields):
+        seen[fields[0]] = fields
+        take(fields)
+    loop.state = recording
+    results = loop.run()
+    assert len(results) == 2 and not any(r.repeated for r in results)
+    for result in results:
+        excitation_ns = result.onset_ns - (INTRINSIC + result.added_delay_ticks) * 1_000_000
+        _, position, velocity, _ = seen[excitation_ns]        # the state the step answers
+        step = result.tau0 / result.K
+        assert abs(position - result.setpoint) <= 1e-5 * step, (result, position)
+        assert abs(velocity) * PERIOD <= 1e-5 * step, (result, velocity)
+        assert result.Cstar == theory_cost(result)
 
 
 def drop_while_excited(loop, trials, every=50):

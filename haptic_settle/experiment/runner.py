@@ -11,7 +11,8 @@ the step, or no settling within the trial window), or the driver braked
 the excitation is removed and the joint parked again; once the wall's commands up to
 the trial's end have arrived the trial is checked (:meth:`Runner._check`): every joint
 state and wall command of the trial window present, the response's step not degenerate,
-every tick on time by the per-tick timing audit
+every wall command of the response carrying the step, every tick on time by the per-tick
+timing audit
 (:func:`haptic_settle.loop.timing_audit.audit_trial`, the analysis' own).  A trial that
 fails the check, whose onset never showed, or that a command timeout braked, is run
 again, up to ``disturbed_retries`` times; after that it is ``incomplete``,
@@ -243,6 +244,8 @@ class _Trial:
     """Stamp of the latest command of the parking that follows the wall's law (-1: none)."""
     law_broken_ns: int = -1
     """Stamp of the latest command of the parking that does not (-1: none)."""
+    law_since_ns: int = -1
+    """Stamp of the earliest command on the law after ``law_broken_ns`` (-1: none yet)."""
     law_blocked: bool = False
     """Whether the joint's latest rest was refused for commands off the wall's law."""
     pause: int = 0
@@ -583,8 +586,12 @@ class Runner:
                - damping * (position - previous) / self.settings.period)
         if abs(effort - law) > LAW_TOLERANCE_SHARE * self.settings.tau0:
             trial.law_broken_ns = max(trial.law_broken_ns, stamp_ns)
+            if trial.law_since_ns <= trial.law_broken_ns:
+                trial.law_since_ns = -1
         else:
             trial.law_ok_ns = max(trial.law_ok_ns, stamp_ns)
+            if stamp_ns > trial.law_broken_ns and not 0 <= trial.law_since_ns <= stamp_ns:
+                trial.law_since_ns = stamp_ns
 
     def on_state(self, stamp_ns: int, position: float, velocity: float,
                  effort: float = math.nan) -> list:
@@ -701,9 +708,14 @@ class Runner:
             return [Excite(0.0)]
         first_ns = stamp_ns - (needed - 1) * self._period_ns
         # The wall takes new parameters once, between two states it answers: a command on
-        # the law after the last one off it shows every later state under the law.
+        # the law after the last one off it shows every later state answered under the law.
+        # The rest counts once every torque its samples felt was one of those (the command
+        # stamped s is applied over [s + d, s + d + 1)): a command seen on the law, not
+        # merely none seen off it (the commands of a parking's first states may all have
+        # arrived before it began, unchecked, while its states lag the loop).
         trial.law_blocked = self._stamped_commands and not (
-            trial.law_ok_ns > trial.law_broken_ns and first_ns > trial.law_broken_ns)
+            trial.law_since_ns >= 0
+            and first_ns >= trial.law_since_ns + (delay + 1) * self._period_ns)
         if trial.law_blocked:
             return resend  # the rest's commands are not (yet) the parking law's: wait
         return self._advance(trial, Event.AT_REST)
@@ -788,6 +800,21 @@ class Runner:
                 f"{checked['missing_samples']} joint states and {checked['missing_commands']} "
                 f'wall commands of the {size} ticks of the trial window are missing'))
             return checked
+        unexcited = self._unexcited(trial, states, commands, excitation_ns, delay)
+        if unexcited and unexcited[0] == excitation_ns:
+            # |law| >= tau0 / 2 alone: the joint far from the setpoint, the onset not the step's.
+            position = next(s[1] for s in states if s[0] == excitation_ns)
+            away = abs(position - trial.setpoint) * trial.spec.K / self.settings.tau0
+            checked['problem'] = (Verdict.DISTURBED, (
+                "the command taken for the step's onset is the wall's law alone: the joint was "
+                f"{away:.2g} tau0/K from the setpoint (the wall's commands not applied?)"))
+            return checked
+        if unexcited:
+            checked['problem'] = (Verdict.DISTURBED, (
+                f'{len(unexcited)} wall commands of the response lack the step, from the one '
+                f'{(unexcited[0] - excitation_ns) // period} ticks after the excitation on: '
+                'the wall dropped the excitation (not re-sent within its excitation_timeout)'))
+            return checked
         if self.settings.intrinsic_delay_ticks is None:
             return checked
         state_columns = list(zip(*states, strict=True))
@@ -801,6 +828,35 @@ class Runner:
                 f'{timing.unmatched_ticks} unmatched ticks (applied delay '
                 f'{timing.applied_delay_ticks}, nominal {delay})'))
         return checked
+
+    def _unexcited(self, trial: _Trial, states: list, commands: list, excitation_ns: int,
+                   delay: int) -> list[int]:
+        """Return the stamps of the response's wall commands that do not carry the step.
+
+        The commands answering the states from the excitation command ``s_e`` to the end of
+        the response are the wall's law at the trial's gains and setpoint plus ``tau0``
+        (or saturated).  One within :data:`LAW_TOLERANCE_SHARE` of ``tau0`` of the law
+        alone shows the wall without the excitation: it dropped it, not re-sent within
+        its ``excitation_timeout`` (the experiment's messages lost on the way, or late).
+        Only stamped commands (the wall's own) are checked.
+        """
+        if not self._stamped_commands:
+            return []
+        period, settings = self._period_ns, self.settings
+        positions = {stamp: position for stamp, position, _, _ in states}
+        last_ns = trial.last_ns - delay * period
+        stiffness, damping = trial.spec.K, trial.spec.B
+        unexcited = []
+        for stamp_ns, effort in commands:
+            position = positions.get(stamp_ns)
+            previous = positions.get(stamp_ns - period)
+            if not excitation_ns <= stamp_ns <= last_ns or position is None or previous is None:
+                continue
+            law = (-stiffness * (position - trial.setpoint)
+                   - damping * (position - previous) / settings.period)
+            if abs(effort - law) <= LAW_TOLERANCE_SHARE * settings.tau0:
+                unexcited.append(stamp_ns)
+        return sorted(unexcited)
 
     def _conclude(self, trial: _Trial, checked: dict) -> list:
         """Record the attempt; run the trial again, give its outcome, or stop the run.
