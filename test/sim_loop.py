@@ -64,16 +64,19 @@ class SimLoop:
     excitation so many ticks after it took it, as its ``excitation_timeout`` does with an
     excitation the experiment's re-sends did not reach).
     ``plant`` (a :mod:`haptic_settle.theory.plants` plant): the joint instead of the rigid
-    ``inertia``, ``damping``.  ``foreign`` (tick -> ``(node, values)``): another
-    participant sets these parameters of the wall or the delay node then; the runner hears
-    of it ``foreign_lag`` ticks later (``Runner.on_foreign``, as from the parameter events).
+    ``inertia``, ``damping``; ``joint``: a joint of :mod:`haptic_settle.loop` to run instead
+    (e.g. a :class:`~haptic_settle.loop.mujoco_joint.MujocoJoint`; ``plant`` then declares
+    its theory plant).  The wall answers the measured position, as the driver publishes it.
+    ``foreign`` (tick -> ``(node, values)``): another participant sets these parameters of
+    the wall or the delay node then; the runner hears of it ``foreign_lag`` ticks later
+    (``Runner.on_foreign``, as from the parameter events).
     """
 
     def __init__(self, runner, damping=0.0, intrinsic=2, stiffness_limit=1e5,
                  position_limit=1.0, command_lag=0, inertia=INERTIA, session=None,
                  start_tick=0, drop_states=(), hold_commands=(), ignore_setpoints=0,
                  brakes=None, setpoint_lag=0, stamped_commands=True, plant=None,
-                 state_lag=0, foreign=None, foreign_lag=0, excitation_drops=None):
+                 state_lag=0, foreign=None, foreign_lag=0, excitation_drops=None, joint=None):
         self.runner = runner
         self.foreign, self.foreign_lag = dict(foreign or {}), foreign_lag
         self.noticed = deque()               # (tick, why) the runner hears of
@@ -94,7 +97,7 @@ class SimLoop:
         limits = SafetyLimits(position_limit=position_limit, velocity_limit=10.0,
                               torque_limit=200.0)
         self.plant = plant or RigidPlant(inertia, damping)
-        self.joint = make_joint(self.plant, PERIOD, limits=limits)
+        self.joint = joint or make_joint(self.plant, PERIOD, limits=limits)
         self.wall = VirtualWall(0.0, 0.0, period=PERIOD,
                                 limits=WallLimits(stiffness_limit=stiffness_limit,
                                                   damping_limit=100.0, torque_limit=100.0))
@@ -165,13 +168,13 @@ class SimLoop:
             if self.joint.braked and not self.reported:
                 self.reported = True
                 self.execute(self.runner.on_brake(self.joint.why))
+            measured = self.joint.measured_position()
             if self.tick not in self.drop_states:
-                self.lagging_states.append((stamp, self.joint.measured_position(),
-                                            self.joint.velocity, torque))
+                self.lagging_states.append((stamp, measured, self.joint.velocity, torque))
             while len(self.lagging_states) > self.state_lag:
                 self.state(self.lagging_states.popleft())
             self.meddle()
-            delayed_stamp, delayed_position = self.line.push((stamp, self.joint.position))
+            delayed_stamp, delayed_position = self.line.push((stamp, measured))
             drop = self.excitation_drops.get(self.steps)
             if drop is not None and self.tick == self.stepped_at + drop:
                 self.wall.update(excitation=0.0)

@@ -9,17 +9,24 @@ brake, and every refusal as one line.
 import copy
 import math
 
+from haptic_settle.experiment.parameters import defaults, make_runner
 from haptic_settle.loop.driver_parameters import build_joint, declared_plant
 from haptic_settle.loop.mock_joint import Realism, SafetyLimits
 from haptic_settle.loop.mujoco_joint import MujocoJoint
 from haptic_settle.nodes.joint_driver import PARAMETERS
-from haptic_settle.theory.general import delayed_loop, is_stable, sampled_response
+from haptic_settle.theory.general import (
+    delayed_loop,
+    discrete_optimum,
+    is_stable,
+    sampled_response,
+)
 from haptic_settle.theory.mujoco_model import braked_model, INTEGRATORS
 from haptic_settle.theory.plants import plant_from_parameters, RigidPlant
 from haptic_settle.theory.settling import discrete_settling_cost
 import mujoco
 import numpy as np
 import pytest
+from sim_loop import SimLoop
 from test_flexible_joint import run_lockstep
 from test_lwr_arm import mass_matrix, MODEL
 
@@ -166,12 +173,14 @@ def test_coulomb_friction_is_the_joints_frictionloss(arm):
     for _ in range(200):
         stuck.step(stuck.check_torque(1.5))
         free.step(free.check_torque(1.5))
-    assert abs(stuck.position) < 0.01 * free.position      # MuJoCo's soft dry friction
+    # MuJoCo's dry friction is a soft constraint; config/lwr_arm.xml's solver parameters
+    # make it hold like static friction
+    assert abs(stuck.position) < 1e-5 * free.position
     sliding = MujocoJoint(arm, PERIOD, realism=Realism(coulomb_friction=2.0))
     for _ in range(200):
         sliding.step(sliding.check_torque(5.0))
-    # above the friction it slides under the difference, 3 Nm (to the constraint's softness)
-    assert sliding.position == pytest.approx(0.5 * 3.0 / arm.inertia * 0.2 ** 2, rel=0.02)
+    # above the friction it slides under the difference, 3 Nm
+    assert sliding.position == pytest.approx(0.5 * 3.0 / arm.inertia * 0.2 ** 2, rel=1e-12)
 
 
 def test_quantization_and_saturation(arm):
@@ -332,3 +341,17 @@ def test_several_joints_of_one_body_and_frames_fold_as_mujoco_moves_them(tmp_pat
     mujoco.mj_forward(arm.model, locked)
     np.testing.assert_allclose(locked.xpos, data.xpos, rtol=0, atol=1e-14)
     np.testing.assert_allclose(locked.xmat, data.xmat, rtol=0, atol=1e-14)
+
+
+@pytest.mark.slow
+def test_the_adaptive_search_finds_the_theorys_optimum_at_every_delay(arm):
+    # haptic-settle demo --config config/lwr_arm_mujoco.yaml --adaptive, in process
+    runner = make_runner({**defaults(), 'mode': 'adaptive', 'added_delays_ticks': list(range(7)),
+                          'park_stiffness': 300.0, 'park_damping': 15.0})
+    loop = SimLoop(runner, joint=MujocoJoint(arm, PERIOD), plant=arm.plant)
+    loop.run()
+    assert not runner.stopped and len(loop.reports) == 7
+    for added, report in enumerate(loop.reports):
+        best = discrete_optimum(delayed_loop(arm.plant, 2 + added, PERIOD))
+        assert report['measured']['Cstar'] == best.discrete_cost, report
+        assert report['plant']['inertia'] == pytest.approx(arm.inertia, rel=1e-9)

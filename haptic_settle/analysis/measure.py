@@ -14,9 +14,18 @@ For one :class:`~haptic_settle.analysis.trials.TrialData` (Sect. VI.B, VI.D):
   the joint applied at each tick from the excitation on; a trial with any tick at
   another than the nominal delay is ``disturbed``;
 - the momentum balance of the response (``k = 0``, as in the paper): over each window
-  ``[a, b]`` of the hybrid system ``I (v_b - v_a) = T sum_{a <= j < b} u_j - b (theta_b -
-  theta_a)`` holds exactly (the integral of the held torque is ``T`` times the sum), a
-  linear equation in the inertia ``I`` and the physical damping ``b``.
+  ``[a, b]`` of the hybrid system ``I (v_b - v_a) = T sum_{a <= j < b} (u_j - F s_j) - b
+  (theta_b - theta_a)`` holds exactly (the integral of the held torque is ``T`` times the
+  sum), a linear equation in the inertia ``I``, the physical damping ``b`` and the
+  Coulomb friction torque ``F``, with ``s_j`` the sign of the velocity over tick ``j``.
+  It is known where the velocity has one sign at both ends of the tick (under a held
+  torque the velocity is monotonic within it, so it does not cross zero) and is further
+  from zero there than it changes over the tick: a tick that ends near a stop is not
+  known, for a joint stops there, or a soft friction model (MuJoCo's dry friction, its
+  integrator's intermediate stages) gives less than ``F`` near zero velocity; nor is a
+  joint that creeps (:data:`CREEP_SHARE`).  The
+  windows leave out the ticks that stop, stick or reverse (friction's torque there is
+  not ``F``).
 """
 
 from __future__ import annotations
@@ -35,6 +44,10 @@ __all__ = ['MOMENTUM_WINDOW', 'TrialMeasurement', 'measure_trial']
 
 #: Ticks per window of the momentum balance (Sect. VI.B, conservation of momentum).
 MOMENTUM_WINDOW = 10
+#: A joint slower than this share of its response's largest speed creeps rather than
+#: slides: a soft friction model holds it so (MuJoCo's dry friction: by 1e-6 of its free
+#: motion), with less than ``F``.
+CREEP_SHARE = 0.01
 #: Largest loop delay searched, in ticks (the pre-onset part of a trial is longer).
 MAX_DELAY_TICKS = 48
 #: A command jump of at least this share of ``tau0`` marks the excitation.
@@ -48,8 +61,8 @@ class TrialMeasurement:
     """What one trial says: its cost, and its share of the plant estimate.
 
     ``cstar`` is inf when the record ends outside the band and NaN without data;
-    delays are in ticks (``None`` when not measurable); ``gram`` (2 x 2) and ``rhs``
-    (2) are the normal equations of the momentum balance for ``[I, b]``.
+    delays are in ticks (``None`` when not measurable); ``gram`` (3 x 3) and ``rhs``
+    (3) are the normal equations of the momentum balance for ``[I, b, F]``.
     """
 
     trial: int
@@ -65,6 +78,7 @@ class TrialMeasurement:
     delay_onset: int | None
     inertia: float | None
     physical_damping: float | None
+    coulomb_friction: float | None
     gram: NDArray[np.float64]
     rhs: NDArray[np.float64]
     missing: int
@@ -75,8 +89,17 @@ class TrialMeasurement:
 
     @property
     def stable(self) -> bool:
-        """Settled according to the experiment and to the samples."""
-        return self.verdict == Verdict.SETTLED and math.isfinite(self.cstar)
+        """Settled (or stuck inside the band) according to the experiment and the samples.
+
+        A ``stuck`` trial that rests outside the band is stable too (:attr:`Verdict.stable`)
+        but has no ``C*``: :attr:`bounded` counts it in the stability boundary.
+        """
+        return self.bounded and math.isfinite(self.cstar)
+
+    @property
+    def bounded(self) -> bool:
+        """The response did not diverge: ``settled`` or ``stuck`` (:attr:`Verdict.stable`)."""
+        return self.verdict in (Verdict.SETTLED, Verdict.STUCK)
 
     @property
     def disturbed(self) -> bool:
@@ -226,34 +249,51 @@ def delay_from_onset(position: NDArray[np.float64], excitation: int) -> int | No
 
 def momentum_equations(data: TrialData, window: int = MOMENTUM_WINDOW
                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Rows ``[v_b - v_a, theta_b - theta_a]`` and right sides ``T sum u`` of the response.
+    """Rows ``[v_b - v_a, theta_b - theta_a, T sum s]`` and right sides ``T sum u``.
+
+    Windows of the response from the onset on, over the ticks whose friction torque is
+    known to be ``F s_j`` (module docstring).  Each run of such ticks is cut into windows
+    of at most ``window`` ticks; a tick with a sample missing is in none.
 
     Parameters
     ----------
     data : TrialData
         The trial's samples.
     window : int
-        Ticks per equation.
+        Ticks per equation, at most.
 
     Returns
     -------
-    rows : ndarray, shape (n, 2)
-        ``[v_b - v_a, theta_b - theta_a]`` (rad/s, rad), so that ``rows @ [I, b]`` is the
-        impulse.
+    rows : ndarray, shape (n, 3)
+        ``[v_b - v_a, theta_b - theta_a, T sum_{a <= j < b} s_j]`` (rad/s, rad, s), so that
+        ``rows @ [I, b, F]`` is the impulse.
     impulse : ndarray, shape (n,)
         ``T sum u`` over each window (Nms).
     """
     start = data.onset
-    bounds = np.arange(start, data.position.size, window)
-    if bounds.size < 2:
-        return np.zeros((0, 2)), np.zeros(0)
-    a, b = bounds[:-1], bounds[1:]
-    # Sum of the held torques over [a, b) per window; a missing sample spoils its window only.
-    impulse = data.period * np.add.reduceat(data.effort[start:b[-1]], a - start)
-    rows = np.column_stack((data.velocity[b] - data.velocity[a],
-                            data.position[b] - data.position[a]))
-    good = np.isfinite(impulse) & np.all(np.isfinite(rows), axis=1)
-    return rows[good], impulse[good]
+    velocity, position = data.velocity[start:], data.position[start:]
+    effort = data.effort[start:]
+    if velocity.size < 2:
+        return np.zeros((0, 3)), np.zeros(0)
+    # NaN compares False: a tick with a missing velocity is not known.
+    floor = CREEP_SHARE * np.nanmax(np.abs(velocity), initial=0.0)
+    change = np.maximum(np.abs(np.diff(velocity)), floor)
+    sign = np.sign(velocity[1:])
+    known = ((np.sign(velocity[:-1]) == sign) & (np.abs(velocity[:-1]) >= change)
+             & (np.abs(velocity[1:]) >= change))
+    known &= np.isfinite(effort[:-1]) & np.isfinite(position[:-1]) & np.isfinite(position[1:])
+    ticks = np.flatnonzero(known)
+    if not ticks.size:
+        return np.zeros((0, 3)), np.zeros(0)
+    first = np.diff(ticks, prepend=ticks[0] - 2) != 1        # the first tick of each run
+    offset = ticks - ticks[first][np.cumsum(first) - 1]
+    cuts = np.flatnonzero(first | (offset % window == 0))     # each window's first tick
+    a = ticks[cuts]
+    b = ticks[np.append(cuts[1:], ticks.size) - 1] + 1
+    impulse = data.period * np.add.reduceat(effort[ticks], cuts)
+    friction = data.period * np.add.reduceat(sign[ticks], cuts)
+    rows = np.column_stack((velocity[b] - velocity[a], position[b] - position[a], friction))
+    return rows, impulse
 
 
 def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasurement:
@@ -288,15 +328,15 @@ def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasu
         nominal = _nominal_delay(event)
         if nominal is not None and data.onset >= nominal:
             delay_onset = delay_from_onset(data.position, data.onset - nominal)
-    gram, rhs = np.zeros((2, 2)), np.zeros(2)
-    inertia = physical_damping = None
-    if verdict == Verdict.SETTLED and math.isfinite(cstar):
+    gram, rhs = np.zeros((3, 3)), np.zeros(3)
+    inertia = physical_damping = friction = None
+    if verdict in (Verdict.SETTLED, Verdict.STUCK):
         rows, impulse = momentum_equations(data)
-        if rows.shape[0] >= 2:
+        if rows.shape[0] >= 3:
             gram, rhs = rows.T @ rows, rows.T @ impulse
             solution, _, rank, _ = np.linalg.lstsq(rows, impulse, rcond=None)
-            if rank == 2:
-                inertia, physical_damping = float(solution[0]), float(solution[1])
+            if rank == 3:
+                inertia, physical_damping, friction = (float(x) for x in solution)
     recorded = event.get('Cstar')
     timing = trial_timing(data, excitation, delay_stamps)
     return TrialMeasurement(
@@ -307,8 +347,8 @@ def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasu
         cstar_recorded=float(recorded) if isinstance(recorded, (int, float)) else None,
         excitation_tick=None if excitation is None else data.first_tick + excitation,
         delay_stamps=delay_stamps, delay_onset=delay_onset, inertia=inertia,
-        physical_damping=physical_damping, gram=gram, rhs=rhs, missing=data.missing,
-        timing=timing, samples=int(data.response.size))
+        physical_damping=physical_damping, coulomb_friction=friction, gram=gram, rhs=rhs,
+        missing=data.missing, timing=timing, samples=int(data.response.size))
 
 
 def trial_timing(data: TrialData, excitation: int | None, delay_stamps: int | None

@@ -10,10 +10,14 @@ lets the theory choose instead:
    first added delay.
 2. **Estimate** the plant from them with the offline analysis' code
    (:func:`haptic_settle.analysis.estimate.estimate_plant`: intrinsic delay from the
-   stamps, inertia and physical damping from the momentum balance), and **identify** it:
-   the rigid and the flexible model fitted to the probes' step responses
+   stamps, inertia, physical damping and Coulomb friction from the momentum balance:
+   with friction in the balance the damping is the joint's, not friction read as
+   damping, which would move the predicted optimum), and **identify** it: the rigid and
+   the flexible model fitted to the probes' step responses
    (:func:`haptic_settle.analysis.identify.identify`; the torque loop's settings from
-   the plant the driver declares, :meth:`AdaptiveSchedule.declare`).
+   the plant the driver declares, :meth:`AdaptiveSchedule.declare`).  A settled or
+   stuck probe counts (friction stopped a stuck one after the motion the balance uses);
+   the fits take only settled ones (neither model has friction).
 3. **Predict**, for every added delay, the optimal gains of that plant: the centre of
    the least-``C*`` island (normalized by Table I; ``gamma = 0`` as in the paper) and
    the stability region (:mod:`haptic_settle.theory.stability`); when the flexible
@@ -388,7 +392,8 @@ class AdaptiveSchedule(Schedule):
     def _unusable(self, intrinsic: int | None) -> str:
         plant = self.plant
         if not self._awaited:
-            return 'no probing trial settled: no plant estimate (lower the parking gains)'
+            return ('no probing trial settled or stuck: no plant estimate (lower the parking '
+                    'gains)')
         if intrinsic is None:
             return 'the probes did not measure the loop delay'
         if not (plant.inertia and plant.inertia > 0.0 and math.isfinite(plant.inertia)):
@@ -586,14 +591,18 @@ class AdaptiveSchedule(Schedule):
         """Take a trial's outcome: score the hypotheses by it, move the best point.
 
         An unjudged trial (:attr:`Verdict.unjudged`) leaves the pair untested: a later
-        ring may try it again.
+        ring may try it again.  A stuck one (friction held the joint) moves the best point
+        by its ``C*`` (inside the band: the joint stayed there) but scores no hypothesis:
+        they predict the linear loop's ``C*``.
         """
         if outcome.verdict.unjudged:
             search.since += 1
             return
         cost = outcome.cost if outcome.stable and outcome.cost is not None else math.inf
         search.tested[_key(point)] = cost
-        if outcome.verdict.is_evidence and search.rows:
+        # A stuck trial's C* is friction's, not the linear loop's: no test of a hypothesis.
+        if outcome.verdict.is_evidence and outcome.verdict is not Verdict.STUCK \
+                and search.rows:
             search.observations.append((point, cost))
             # A hypothesis a whole clip behind the best is ruled out: charged the clip
             # instead of computed (its mismatch only grows; it stays behind).
@@ -633,6 +642,7 @@ class AdaptiveSchedule(Schedule):
                   'plant': None if plant is None else {
                       'intrinsic_delay_ticks': plant.delay_ticks, 'inertia': plant.inertia,
                       'damping': plant.damping, 'delta': plant.delta,
+                      'coulomb_friction': plant.coulomb_friction,
                       'probes': len(self._awaited)},
                   'identified': None if found is None else {
                       'chosen': found.chosen, 'plant': plant_parameters(found.plant),
@@ -697,7 +707,8 @@ def _exact_probe(schedule: AdaptiveSchedule, trial: int, delay_ticks: int, inert
         added_delay_ticks=schedule.delays[0], verdict=Verdict.SETTLED,
         threshold=schedule.threshold, cstar=math.nan, cstar_recorded=None,
         excitation_tick=None, delay_stamps=delay, delay_onset=delay, inertia=inertia,
-        physical_damping=damping, gram=np.eye(2), rhs=np.array([inertia, damping]), missing=0)
+        physical_damping=damping, coulomb_friction=0.0, gram=np.eye(3),
+        rhs=np.array([inertia, damping, 0.0]), missing=0)
 
 
 def _theory_outcome(schedule: AdaptiveSchedule, spec, inertia: float, delay_ticks: int,
