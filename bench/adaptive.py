@@ -32,7 +32,7 @@ from haptic_settle.bag.writer import read_trials
 from haptic_settle.cli.bringup import resolve_config
 from haptic_settle.cli.demo import MOCK_PARKING
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, dry_run
-from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.records.verdict import Verdict
 from haptic_settle.theory import general
 from haptic_settle.theory.optimum import discrete_optimum
 from haptic_settle.theory.plants import read_plant_file

@@ -21,7 +21,7 @@ import time
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.cli.bringup import Loop, loop_parameters
 from haptic_settle.cli.demo import MOCK_PARKING, run_experiment
-from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.records.verdict import Verdict
 
 GRID = {'mode': 'grid', 'grid_K_list': [2000.0, 3000.0, 4000.0, 5000.0, 6000.0],
         'grid_B_list': [20.0, 30.0], 'added_delays_ticks': [0]}

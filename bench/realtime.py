@@ -40,8 +40,8 @@ import time
 from haptic_settle.cli.bringup import loop_parameters
 from haptic_settle.cli.demo import ADAPTIVE, demo, robot_cores
 from haptic_settle.cli.host import DEFAULT_LOOP_LATENCY_MS, DEFAULT_WINDOW_TICKS
-from haptic_settle.experiment.verdict import UNJUDGED
 from haptic_settle.loop.host_latency import measure_wakeups, stall_free_share
+from haptic_settle.records.verdict import UNJUDGED
 
 CONFIGS = ('lockstep/processes', 'lockstep/robot', 'lockstep/single', 'realtime/processes',
            'realtime/robot', 'realtime/single', 'realtime/robot+fifo',

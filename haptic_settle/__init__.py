@@ -4,13 +4,18 @@ Sub-packages, from the bottom up (imports point down only; nothing but ``nodes``
 ``cli`` imports rclpy):
 
 - :mod:`haptic_settle.theory`: the paper's theory in numpy/scipy.
-- :mod:`haptic_settle.loop`: the loop parts (wall, delay line, mock joint physics).
-- :mod:`haptic_settle.experiment`: schedules and the trial runner.
-- :mod:`haptic_settle.bag`: MCAP recording and reading.
-- :mod:`haptic_settle.analysis`: bags to trials, plant, cost maps, report.
+- :mod:`haptic_settle.records`: the trial vocabulary the layers above share (verdicts,
+  a trial's timing and measurement, the plant estimate, a delay's comparison).
+- :mod:`haptic_settle.loop` and :mod:`haptic_settle.bag` (neither imports the other): the
+  loop parts (wall, delay line, mock joint physics); MCAP recording and reading.
 - :mod:`haptic_settle.plots`: every figure.
+- :mod:`haptic_settle.analysis`: bags to trials, plant, cost maps, report.
+- :mod:`haptic_settle.experiment`: schedules and the trial runner.
 - :mod:`haptic_settle.nodes`: thin rclpy nodes and their runtime.
 - :mod:`haptic_settle.cli`: the ``haptic-settle`` command line.
+
+A module imports only from its own sub-package and the ones listed before it
+(``test/test_layers.py`` checks).
 """
 
 __version__ = '0.1.0'

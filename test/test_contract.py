@@ -21,8 +21,8 @@ from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
 from haptic_settle.experiment.parameters import PARAMETERS
 from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule
-from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.nodes.hygiene import ALL_CORES
+from haptic_settle.records.verdict import Verdict
 import pytest
 from sim_loop import PERIOD, record, SimLoop
 

@@ -34,7 +34,7 @@ from haptic_settle.experiment.runner import (
 )
 from haptic_settle.experiment.schedules import GridSchedule, StaircaseSchedule
 from haptic_settle.experiment.session import Session, WAIT_NOTICE_S
-from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.records.verdict import Verdict
 import pytest
 from rosbags.highlevel import AnyReader
 from sim_loop import INERTIA, PERIOD, SimLoop

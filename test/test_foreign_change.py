@@ -10,8 +10,8 @@ at every attempt stops the run.
 
 from haptic_settle.experiment.actions import DELAY, WALL
 from haptic_settle.experiment.runner import FOREIGN_CHANGE
-from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.experiment.watch import ParameterWatch
+from haptic_settle.records.verdict import Verdict
 import pytest
 from sim_loop import SimLoop
 from test_trial_integrity import assert_same_outcomes, clean_run, finals, make_runner

@@ -18,11 +18,11 @@ from haptic_settle.experiment.resume import open_bag
 from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule, Outcome, StaircaseSchedule
 from haptic_settle.experiment.session import Session
-from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.loop.driver_parameters import build_joint
 from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.nodes.joint_driver import PARAMETERS
 from haptic_settle.nodes.params_file import parameters_for, read_sections
+from haptic_settle.records.verdict import Verdict
 from haptic_settle.theory.general import (
     delayed_loop,
     discrete_cost,

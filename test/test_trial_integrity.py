@@ -16,7 +16,7 @@ from haptic_settle.experiment.actions import TIMING_FIELDS
 from haptic_settle.experiment.parking import park_gains
 from haptic_settle.experiment.runner import RETRY_PAUSE_TICKS, Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule
-from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.records.verdict import Verdict
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.general import delayed_loop, discrete_cost
 from haptic_settle.theory.plants import RigidPlant

@@ -37,9 +37,9 @@ from dataclasses import asdict, dataclass, field
 import math
 
 from haptic_settle.analysis.compare import SettlingRule
-from haptic_settle.analysis.measure import TrialMeasurement
 from haptic_settle.analysis.trials import TrialData
-from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.records.measurement import TrialMeasurement
+from haptic_settle.records.verdict import Verdict
 from haptic_settle.theory.general import (
     closed_loop_matrix,
     delayed_loop,

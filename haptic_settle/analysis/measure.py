@@ -30,17 +30,18 @@ For one :class:`~haptic_settle.analysis.trials.TrialData` (Sect. VI.B, VI.D):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
 
 from haptic_settle.analysis.trials import TrialData
-from haptic_settle.experiment.verdict import UNJUDGED, Verdict
-from haptic_settle.loop.timing_audit import audit_ticks, TrialTiming
+from haptic_settle.loop.timing_audit import audit_ticks
+from haptic_settle.records.measurement import TrialMeasurement
+from haptic_settle.records.timing import TrialTiming
+from haptic_settle.records.verdict import Verdict
 from haptic_settle.theory.settling import discrete_settling_cost
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['MOMENTUM_WINDOW', 'TrialMeasurement', 'measure_trial']
+__all__ = ['MOMENTUM_WINDOW', 'measure_trial']
 
 #: Ticks per window of the momentum balance (Sect. VI.B, conservation of momentum).
 MOMENTUM_WINDOW = 10
@@ -54,72 +55,6 @@ MAX_DELAY_TICKS = 48
 _JUMP_SHARE = 0.5
 #: The acceleration has "changed" when it moved by this share of its first step.
 _ONSET_SHARE = 0.05
-
-
-@dataclass(frozen=True)
-class TrialMeasurement:
-    """What one trial says: its cost, and its share of the plant estimate.
-
-    ``cstar`` is inf when the record ends outside the band and NaN without data;
-    delays are in ticks (``None`` when not measurable); ``gram`` (3 x 3) and ``rhs``
-    (3) are the normal equations of the momentum balance for ``[I, b, F]``.
-    """
-
-    trial: int
-    stiffness: float
-    damping: float
-    added_delay_ticks: int
-    verdict: str
-    threshold: float
-    cstar: float
-    cstar_recorded: float | None
-    excitation_tick: int | None
-    delay_stamps: int | None
-    delay_onset: int | None
-    inertia: float | None
-    physical_damping: float | None
-    coulomb_friction: float | None
-    gram: NDArray[np.float64]
-    rhs: NDArray[np.float64]
-    missing: int
-    timing: TrialTiming | None = None
-    samples: int = 0
-    """Response samples the trial recorded from the onset on (the window a model's
-    predicted ``C*`` and hold must fit in to predict ``settled``)."""
-
-    @property
-    def stable(self) -> bool:
-        """Settled (or stuck inside the band) according to the experiment and the samples.
-
-        A ``stuck`` trial that rests outside the band is stable too (:attr:`Verdict.stable`)
-        but has no ``C*``: :attr:`bounded` counts it in the stability boundary.
-        """
-        return self.bounded and math.isfinite(self.cstar)
-
-    @property
-    def bounded(self) -> bool:
-        """The response did not diverge: ``settled`` or ``stuck`` (:attr:`Verdict.stable`)."""
-        return self.verdict in (Verdict.SETTLED, Verdict.STUCK)
-
-    @property
-    def disturbed(self) -> bool:
-        """Some tick from the excitation on applied another than the nominal delay."""
-        return self.timing is not None and self.timing.disturbed
-
-    @property
-    def unjudged(self) -> bool:
-        """The experiment could not judge the trial: no clean attempt (``Verdict.unjudged``)."""
-        return self.verdict in UNJUDGED
-
-    @property
-    def left_out(self) -> bool:
-        """Left out of the boundary and the optimum: :attr:`disturbed` or :attr:`unjudged`."""
-        return self.disturbed or self.unjudged
-
-    @property
-    def delay_ticks(self) -> int | None:
-        """Total loop delay of the trial: from the stamps, else from the onset."""
-        return self.delay_stamps if self.delay_stamps is not None else self.delay_onset
 
 
 def _number(value, default=math.nan) -> float:

@@ -28,8 +28,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
-from haptic_settle.analysis.estimate import PlantEstimate
 from haptic_settle.analysis.identify import Identification
+from haptic_settle.records.plant import PlantEstimate
 from haptic_settle.theory.plants import FlexiblePlant, Plant, RigidPlant
 
 __all__ = ['MODELS', 'PlantModel', 'SOURCES', 'configured_model', 'estimated_model',
@@ -81,7 +81,7 @@ def estimated_model(estimate: PlantEstimate) -> PlantModel | None:
     """Return the rigid model of the momentum-balance estimate; None without an inertia.
 
     The damping is the theory's: ``delta I / T`` (0 for a negative or negligible
-    estimate, :attr:`~haptic_settle.analysis.estimate.PlantEstimate.delta`).
+    estimate, :attr:`~haptic_settle.records.plant.PlantEstimate.delta`).
     """
     if not estimate.inertia or estimate.inertia <= 0.0:
         return None

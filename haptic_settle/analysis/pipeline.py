@@ -28,21 +28,19 @@ import time
 from haptic_settle.analysis.compare import (
     compare_delays,
     compare_model,
-    DelayComparison,
     estimated_comparison,
-    jsonable,
     model_costs,
     predicted_settled,
     SettlingRule,
 )
-from haptic_settle.analysis.estimate import estimate_plant, PlantEstimate
+from haptic_settle.analysis.estimate import estimate_plant
 from haptic_settle.analysis.identify import (
     Identification,
     identification_dict,
     identify,
     ResponseRecorder,
 )
-from haptic_settle.analysis.measure import measure_trial, TrialMeasurement
+from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.models import (
     configured_model,
     estimated_model,
@@ -54,6 +52,9 @@ from haptic_settle.analysis.observer import EnergyRecorder, observer_plant
 from haptic_settle.analysis.selection import select, Selection
 from haptic_settle.analysis.trials import TrialCutter, TrialData
 from haptic_settle.bag.reader import BagError, stream_bag, StreamReport
+from haptic_settle.records.comparison import DelayComparison, jsonable
+from haptic_settle.records.measurement import TrialMeasurement
+from haptic_settle.records.plant import PlantEstimate
 import numpy as np
 
 __all__ = ['DEFAULT_THRESHOLD', 'analyze_bag']

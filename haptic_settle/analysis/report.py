@@ -11,12 +11,12 @@ import json
 import math
 from pathlib import Path
 
-from haptic_settle.analysis.compare import DelayComparison
-from haptic_settle.analysis.estimate import PlantEstimate
 from haptic_settle.analysis.models import model_label, PlantModel
 from haptic_settle.analysis.observer import EnergyRecorder, observer_series
 from haptic_settle.plots.energy import EnergyPanel, figure_energy
 from haptic_settle.plots.experiment import ModelCurves, write_figures
+from haptic_settle.records.comparison import DelayComparison
+from haptic_settle.records.plant import PlantEstimate
 
 __all__ = ['render_report', 'write_outputs']
 
@@ -36,7 +36,7 @@ def _fmt(value, digits: int = 4) -> str:
 
 
 def _spread(spread: dict, unit: str) -> str:
-    """Format a :class:`~haptic_settle.analysis.estimate.Spread` dict with its unit."""
+    """Format a :class:`~haptic_settle.records.plant.Spread` dict with its unit."""
     if not spread or not spread.get('count'):
         return 'not measured'
     return (f'std {_fmt(spread["std"], 3)} {unit}, range {_fmt(spread["min"])} .. '

@@ -32,10 +32,10 @@ import json
 import math
 from pathlib import Path
 
-from haptic_settle.experiment.verdict import Verdict
 from haptic_settle.loop.flexible_joint import make_joint
 from haptic_settle.loop.mock_joint import Realism, SafetyLimits
 from haptic_settle.loop.wall import VirtualWall
+from haptic_settle.records.verdict import Verdict
 from haptic_settle.theory.plants import Plant, plant_parameters, RigidPlant
 from haptic_settle.theory.settling import discrete_settling_cost
 import numpy as np

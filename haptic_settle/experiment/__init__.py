@@ -1,6 +1,5 @@
 """The step-excitation experiment of the paper's Sect. VI, free of rclpy.
 
-- :mod:`.verdict`: :class:`~haptic_settle.experiment.verdict.Verdict`, how a trial ended.
 - :mod:`.schedules`: what to test next: the paper's protocol (a staircase in ``K``), a
   grid; resuming after the last trial of a bag.
 - :mod:`.adaptive`: the theory-guided schedule (probe, estimate, predict, search).

@@ -13,14 +13,14 @@ The runner never talks to ROS: it returns these, and the experiment node
 
 from dataclasses import asdict, dataclass, field
 
-from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.records.verdict import Verdict
 
 #: The loop nodes the runner sets parameters of (their default names).
 WALL = 'virtual_wall'
 DELAY = 'delay_injection'
 DRIVER = 'joint_driver'
 #: The timing fields of a ``/trials`` record
-#: (:meth:`haptic_settle.loop.timing_audit.TrialTiming.as_dict`); all null for a trial
+#: (:meth:`haptic_settle.records.timing.TrialTiming.as_dict`); all null for a trial
 #: not audited (no response recorded, or the intrinsic delay unknown).
 TIMING_FIELDS = ('disturbed', 'late_ticks', 'early_ticks', 'skipped_commands',
                  'unmatched_ticks', 'braked_ticks', 'unknown_ticks', 'applied_delay_ticks',

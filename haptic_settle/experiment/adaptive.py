@@ -53,16 +53,17 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 import math
 
-from haptic_settle.analysis.estimate import estimate_plant, PlantEstimate
+from haptic_settle.analysis.estimate import estimate_plant
 from haptic_settle.analysis.identify import (
     Identification,
     identify,
     RecordedResponse,
     ResponseRecorder,
 )
-from haptic_settle.analysis.measure import TrialMeasurement
 from haptic_settle.experiment.schedules import check_list, Schedule, WAIT
-from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.records.measurement import TrialMeasurement
+from haptic_settle.records.plant import PlantEstimate
+from haptic_settle.records.verdict import Verdict
 from haptic_settle.theory import general
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.normalization import denormalize

@@ -8,7 +8,7 @@ time left, verdict counts).
 from collections.abc import Mapping
 import math
 
-from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.records.verdict import Verdict
 
 
 def progress_line(done: int, total: int, elapsed_s: float, counts: Mapping[str, int]) -> str:

@@ -12,11 +12,12 @@ from pathlib import Path
 import time
 
 from haptic_settle.analysis.identify import recorded_response, RecordedResponse
-from haptic_settle.analysis.measure import measure_trial, TrialMeasurement
+from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
 from haptic_settle.bag.writer import BagWriter, read_trials
 from haptic_settle.experiment.runner import Runner
+from haptic_settle.records.measurement import TrialMeasurement
 
 
 @dataclass

@@ -60,8 +60,8 @@ from haptic_settle.experiment.actions import (
     WALL,
 )
 from haptic_settle.experiment.schedules import Schedule, TrialSpec
-from haptic_settle.experiment.verdict import UNJUDGED, Verdict
 from haptic_settle.loop.timing_audit import audit_trial, EXTRA_LAG_TICKS
+from haptic_settle.records.verdict import UNJUDGED, Verdict
 from haptic_settle.theory.settling import discrete_settling_cost
 
 #: Brakes while parking for one trial after which it ends as ``safety_stop``.

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import math
 
 from haptic_settle.analysis.identify import RecordedResponse
-from haptic_settle.analysis.measure import TrialMeasurement
-from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.records.measurement import TrialMeasurement
+from haptic_settle.records.verdict import Verdict
 
 #: Yielded by a schedule's generator instead of a trial: wait for measurements.
 WAIT = None
@@ -68,7 +68,7 @@ class Schedule:
     :data:`WAIT` instead: the runner then parks the joint and calls :meth:`resume` on a
     later sample, once :attr:`ready` (for schedules that learn from the measured
     responses, ``measures = True``: the runner hands every trial's
-    :class:`~haptic_settle.analysis.measure.TrialMeasurement` to :meth:`observe`), so
+    :class:`~haptic_settle.records.measurement.TrialMeasurement` to :meth:`observe`), so
     that long computations run with the joint at rest.
     """
 

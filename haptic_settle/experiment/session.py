@@ -27,7 +27,7 @@ from haptic_settle.experiment.actions import Excite, Finished, Report
 from haptic_settle.experiment.progress import adaptive_line, progress_line, trial_line
 from haptic_settle.experiment.resume import OpenedBag
 from haptic_settle.experiment.runner import Runner
-from haptic_settle.experiment.verdict import Verdict
+from haptic_settle.records.verdict import Verdict
 
 WAIT_NOTICE_S = 10.0
 """With no trial finished for this long (s), the progress says what the run waits for."""

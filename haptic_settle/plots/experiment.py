@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 import math
 from pathlib import Path
 
-from haptic_settle.analysis.compare import DelayComparison
-from haptic_settle.analysis.estimate import PlantEstimate
+from haptic_settle.records.comparison import DelayComparison
+from haptic_settle.records.plant import PlantEstimate
 from haptic_settle.theory import costmap, general, optimum, rule, stability
 from haptic_settle.theory.plants import Plant
 import matplotlib
