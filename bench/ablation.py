@@ -25,7 +25,7 @@ by 20 %), and the adaptive search at both delays (the optimal ``C*`` and the tri
 took).  Each bag is analyzed (:func:`haptic_settle.analysis.analyze_bag`): the region's
 width is the largest stable ``K`` of the protocol, its height the largest damping with a
 stable trial (settled or stuck: docs/CONTRACT.md, The trials topic), both relative to the
-rigid theory of the step's inertia (:func:`haptic_settle.theory.general.stability_region`);
+rigid theory of the step's inertia (:func:`haptic_settle.theory.general.loop_stability_region`);
 the paper measured a third to a half, with a lower height-to-width ratio.
 
 Printed: a Markdown table (docs/ablation.md), ``DIR/ablation.json`` (every number) and
@@ -46,7 +46,7 @@ import time
 from haptic_settle.analysis import analyze_bag
 from haptic_settle.cli.bringup import Loop, loop_parameters
 from haptic_settle.cli.demo import MOCK_PARKING, progress_writer, run_experiment
-from haptic_settle.theory.general import delayed_loop, discrete_optimum, stability_region
+from haptic_settle.theory.general import delayed_loop, loop_optimum, loop_stability_region
 from haptic_settle.theory.mujoco_model import braked_model
 from haptic_settle.theory.plants import plant_from_parameters, RigidPlant
 
@@ -88,7 +88,7 @@ STEPS = (
 def theory(inertia: float, added: int) -> dict:
     """Return the rigid theory's region and optimum at the added delay (SI units)."""
     loop = delayed_loop(RigidPlant(inertia), INTRINSIC + added, PERIOD)
-    region, best = stability_region(loop), discrete_optimum(loop)
+    region, best = loop_stability_region(loop), loop_optimum(loop)
     return {'K_max': region.K_max, 'B_max': region.B_max, 'Cstar_opt': best.discrete_cost,
             'K_opt': best.K, 'B_opt': best.B, 'boundary': region.boundary[::8].tolist()}
 

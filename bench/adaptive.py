@@ -116,7 +116,7 @@ def main(argv=None) -> int:
             protocol = run(directory, f'protocol_{d}', {
                 'mode': 'protocol', 'added_delays_ticks': [added], 'damping_list': dampings,
                 'K_coarse_step': 200.0}, 'lockstep', args.domain_id, args.config)
-            best = general.discrete_optimum(general.delayed_loop(plant, d, PERIOD))
+            best = general.loop_optimum(general.delayed_loop(plant, d, PERIOD))
             a_cost, a_stops = best_cost(directory / f'adaptive_{d}')
             p_cost, _ = best_cost(directory / f'protocol_{d}')
             found = f'{a_cost} ({a_stops} safety stops)' if a_stops else f'{a_cost}'

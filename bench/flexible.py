@@ -4,12 +4,12 @@ Run: ``.venv/bin/python bench/flexible.py``.  Measures, in one run, at d = 2 and
 
 - a 251 x 251 discrete ``C*`` map over the stable region's bounding box (paper
   footnote 1) with the rigid engine (:func:`haptic_settle.theory.costmap.cost_map`,
-  ``discrete=True``) and with :func:`haptic_settle.theory.general.cost_map` for the
+  ``discrete=True``) and with :func:`haptic_settle.theory.general.loop_cost_map` for the
   rigid plant (the same numbers, checked) and for a flexible joint with a torque loop;
 - the stability region (D-decomposition) of each;
 - the discrete optimum: :func:`haptic_settle.theory.optimum.discrete_optimum` (rigid
   engine, seeded by its continuous optimum) against
-  :func:`haptic_settle.theory.general.discrete_optimum` (rigid and flexible).
+  :func:`haptic_settle.theory.general.loop_optimum` (rigid and flexible).
 
 Ratios are against the rigid engine in the same run.  Times are wall and CPU time of
 this process: on a shared machine the wall time includes waiting for a core.
@@ -18,8 +18,8 @@ this process: on a shared machine the wall time includes waiting for a core.
 import time
 
 from haptic_settle.theory.costmap import cost_map as rigid_cost_map
-from haptic_settle.theory.general import cost_map, delayed_loop, discrete_optimum
-from haptic_settle.theory.general import stability_region as general_region
+from haptic_settle.theory.general import delayed_loop, loop_cost_map, loop_optimum
+from haptic_settle.theory.general import loop_stability_region as general_region
 from haptic_settle.theory.optimum import discrete_optimum as rigid_discrete_optimum
 from haptic_settle.theory.plants import FlexiblePlant, RigidPlant
 from haptic_settle.theory.stability import stability_region
@@ -61,10 +61,10 @@ def main() -> None:
         reference, wall, cpu = timed(rigid_cost_map, delay, discrete=True)
         row('C* map 251^2, rigid engine', wall, cpu, (wall, cpu))
         base = wall, cpu
-        (_, _, costs), wall, cpu = timed(cost_map, rigid_loop)
+        (_, _, costs), wall, cpu = timed(loop_cost_map, rigid_loop)
         same = np.array_equal(costs, reference.costs)
         row('C* map 251^2, general, rigid', wall, cpu, base, f'equal to the rigid map: {same}')
-        (_, _, costs), wall, cpu = timed(cost_map, flexible_loop)
+        (_, _, costs), wall, cpu = timed(loop_cost_map, flexible_loop)
         row('C* map 251^2, general, flexible', wall, cpu, base,
             f'{np.isfinite(costs).mean():.0%} stable')
         found, wall, cpu = timed(rigid_discrete_optimum, delay)
@@ -72,7 +72,7 @@ def main() -> None:
             f'C* {found.discrete_cost:g}')
         base = wall, cpu
         for name, loop in (('rigid', rigid_loop), ('flexible', flexible_loop)):
-            found, wall, cpu = timed(discrete_optimum, loop)
+            found, wall, cpu = timed(loop_optimum, loop)
             row(f'discrete optimum, general, {name}', wall, cpu, base,
                 f'C* {found.discrete_cost:g} at K {found.K:.1f}, B {found.B:.2f}')
 

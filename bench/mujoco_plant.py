@@ -24,11 +24,11 @@ import time
 from haptic_settle.loop.delay_line import DelayLine
 from haptic_settle.loop.mock_joint import MockJoint
 from haptic_settle.loop.mujoco_joint import MujocoJoint
-from haptic_settle.loop.wall import VirtualWall
+from haptic_settle.loop.wall import WallLaw
 from haptic_settle.theory.general import (
     delayed_loop,
-    discrete_optimum,
-    is_stable,
+    loop_is_stable,
+    loop_optimum,
     sampled_response,
 )
 from haptic_settle.theory.mujoco_model import braked_model, INTEGRATORS
@@ -44,11 +44,11 @@ THRESHOLD = 0.02
 def trials(plant):
     """Return the compared trials as ``(d, K, B, optimum)`` tuples (module docstring)."""
     found = [(d, best.K, best.B, True) for d in range(2, 9)
-             for best in [discrete_optimum(delayed_loop(plant, d, PERIOD), THRESHOLD)]]
+             for best in [loop_optimum(delayed_loop(plant, d, PERIOD), THRESHOLD)]]
     loop = delayed_loop(plant, 2, PERIOD)
     for damping in (0.0, 10.0, 20.0, 30.0, 40.0):
         for stiffness in range(1000, 100001, 1000):
-            if not is_stable(loop, stiffness, damping):
+            if not loop_is_stable(loop, stiffness, damping):
                 break
             found.append((2, float(stiffness), damping, False))
     return found
@@ -56,7 +56,7 @@ def trials(plant):
 
 def response(joint, stiffness, damping, delay):
     """Return the positions of a ``TAU0`` step from rest through the loop of the nodes."""
-    wall = VirtualWall(stiffness, damping, period=PERIOD)
+    wall = WallLaw(stiffness, damping, period=PERIOD)
     wall.update(excitation=TAU0)
     line = DelayLine(delay, delay)
     positions = np.empty(TICKS)

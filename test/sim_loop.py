@@ -21,7 +21,7 @@ from haptic_settle.experiment.actions import (
 from haptic_settle.loop.delay_line import DelayLine
 from haptic_settle.loop.flexible_joint import make_joint
 from haptic_settle.loop.mock_joint import SafetyLimits
-from haptic_settle.loop.wall import VirtualWall, WallLimits
+from haptic_settle.loop.wall import WallLaw, WallLimits
 from haptic_settle.theory.plants import plant_parameters, RigidPlant
 import numpy as np
 
@@ -98,9 +98,9 @@ class SimLoop:
                               torque_limit=200.0)
         self.plant = plant or RigidPlant(inertia, damping)
         self.joint = joint or make_joint(self.plant, PERIOD, limits=limits)
-        self.wall = VirtualWall(0.0, 0.0, period=PERIOD,
-                                limits=WallLimits(stiffness_limit=stiffness_limit,
-                                                  damping_limit=100.0, torque_limit=100.0))
+        self.wall = WallLaw(0.0, 0.0, period=PERIOD,
+                            limits=WallLimits(stiffness_limit=stiffness_limit,
+                                              damping_limit=100.0, torque_limit=100.0))
         self.line = DelayLine(0, 20)
         self.fifo = deque([0.0] * intrinsic)
         self.tick = start_tick

@@ -142,7 +142,7 @@ def test_on_a_flexible_joint_the_identified_plant_predicts_and_the_search_finds_
     assert all(r.verdict == 'settled' for r in results)      # never a safety stop
     for report in reports:
         loop = general.delayed_loop(FLEXIBLE, 2 + report['added_delay_ticks'], PERIOD)
-        best = general.discrete_optimum(loop).discrete_cost
+        best = general.loop_optimum(loop).discrete_cost
         assert report['predicted']['model'] == 'flexible'
         assert report['measured']['Cstar'] == report['predicted']['Cstar'] == best
         assert report['trials'] <= 60

@@ -16,7 +16,7 @@ from haptic_settle.bag.cdr import (
     joint_state_fields,
     joint_state_names,
     JointStateLayout,
-    stamp_ns,
+    raw_stamp_ns,
 )
 import numpy as np
 import pytest
@@ -97,7 +97,7 @@ def test_joint_state_reads_equal_rosbags(joints, arrays, frame_id, little):
     for index in range(joints + 1):
         stamp, values = expected_fields(msg, index)
         fields = joint_state_fields(raw, index)
-        assert fields[0] == stamp == stamp_ns(raw)
+        assert fields[0] == stamp == raw_stamp_ns(raw)
         assert [bits(v) for v in fields[1:]] == [bits(v) for v in values]
 
 

@@ -6,8 +6,8 @@ from example_plants import FLEXIBLE
 from haptic_settle.loop.delay_line import DelayLine
 from haptic_settle.loop.flexible_joint import FlexibleMockJoint, make_joint
 from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
-from haptic_settle.loop.wall import VirtualWall
-from haptic_settle.theory.general import delayed_loop, is_stable, sampled_response
+from haptic_settle.loop.wall import WallLaw
+from haptic_settle.theory.general import delayed_loop, loop_is_stable, sampled_response
 from haptic_settle.theory.plants import FlexiblePlant, RigidPlant
 import numpy as np
 import pytest
@@ -17,7 +17,7 @@ PERIOD = 1e-3
 
 def run_lockstep(joint, stiffness, damping, delay, tau0, ticks):
     """Run the loop of the nodes in one process: joint -> delay line -> wall -> joint."""
-    wall = VirtualWall(stiffness, damping, period=PERIOD)
+    wall = WallLaw(stiffness, damping, period=PERIOD)
     wall.update(excitation=tau0)
     line = DelayLine(delay, delay)
     measured = []
@@ -34,7 +34,7 @@ def test_lockstep_equals_the_theory(changes, delay):
     plant = FlexiblePlant(**{**FLEXIBLE, **changes})
     stiffness, damping, tau0 = 800.0, 8.0, 15.0
     loop = delayed_loop(plant, delay, PERIOD)
-    assert is_stable(loop, stiffness, damping)  # the wall's saturation stays out of it
+    assert loop_is_stable(loop, stiffness, damping)  # the wall's saturation stays out of it
     theory = sampled_response(loop, stiffness, damping, 1500, tau0)
     measured = run_lockstep(make_joint(plant, PERIOD), stiffness, damping, delay, tau0, 1500)
     assert np.abs(measured - theory).max() <= 1e-9 * np.abs(theory).max()

@@ -26,8 +26,8 @@ from haptic_settle.records.verdict import Verdict
 from haptic_settle.theory.general import (
     delayed_loop,
     discrete_cost,
-    discrete_optimum,
-    is_stable,
+    loop_is_stable,
+    loop_optimum,
 )
 from haptic_settle.theory.plants import RigidPlant
 import numpy as np
@@ -132,7 +132,7 @@ def test_a_stuck_trial_is_stable_evidence_the_column_goes_on_past_it(real):
     assert len(column) >= 8 and any(r.Cstar is None for r in column)
     last_stable = max(r.K for r in results if Verdict(r.verdict).stable)
     stiffness = np.arange(1000.0, 20000.0, 10.0)
-    stable = is_stable(delayed_loop(joint.plant, 2, PERIOD), stiffness, 40.0)
+    stable = loop_is_stable(delayed_loop(joint.plant, 2, PERIOD), stiffness, 40.0)
     boundary = stiffness[np.argmin(stable)]     # the linear theory's first unstable K
     assert abs(last_stable - boundary) < 0.1 * boundary    # the column reached the boundary
     unstable = [r for r in results if r.verdict == Verdict.UNSTABLE]
@@ -199,7 +199,7 @@ def test_the_adaptive_search_probes_estimates_and_searches_with_friction(real):
         plant = report['plant']
         assert plant['inertia'] == pytest.approx(joint.plant.inertia, rel=0.01)
         assert plant['coulomb_friction'] == pytest.approx(FRICTION, rel=0.15)
-        theory = discrete_optimum(delayed_loop(joint.plant, delay, PERIOD)).discrete_cost
+        theory = loop_optimum(delayed_loop(joint.plant, delay, PERIOD)).discrete_cost
         assert report['predicted']['Cstar'] == theory
         # friction holds the joint within 2.7 % of the step: about the linear optimum
         assert abs(report['measured']['Cstar'] - theory) <= 2, report
@@ -209,7 +209,7 @@ def test_unstable_gains_that_friction_bounds_before_the_step_are_unstable(real):
     driver, _ = real
     joint = build_joint(driver)
     loop = delayed_loop(joint.plant, 2, PERIOD)
-    assert not is_stable(loop, 8400.0, 90.0) and is_stable(loop, 5000.0, 90.0)
+    assert not loop_is_stable(loop, 8400.0, 90.0) and loop_is_stable(loop, 5000.0, 90.0)
     # parked up to 1.3 mrad off the setpoint, the trial's gains start an oscillation that
     # friction bounds (a limit cycle): it never comes to rest, nor diverges
     (stable, bounded) = run(GridSchedule([0], [5000.0, 8400.0], [90.0]), joint, joint.plant)

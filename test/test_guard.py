@@ -136,8 +136,8 @@ def test_a_flexible_plant_file_is_guarded_by_its_own_region():
     assert isinstance(guard.plant, FlexiblePlant) and guard.plant == found.plant
     assert guard.intrinsic_delay_ticks == found.intrinsic_delay_ticks == 2
     loop = general.delayed_loop(found.plant, 2, PERIOD)
-    region = general.stability_region(loop)
-    radius = np.abs(general.closed_loop_poles(
+    region = general.loop_stability_region(loop)
+    radius = np.abs(general.loop_poles(
         loop, [1.001 * region.K_max, 0.999 * region.K_max], region.B_at_K_max)).max(axis=-1)
     assert radius[0] > 1.0 > radius[1]
     assert guard.reason(1.001 * region.K_max, region.B_at_K_max, 0) is not None

@@ -47,7 +47,7 @@ class Commands:
                                         raw=True)
 
     def _take(self, raw):
-        self.ticks.append(round(cdr.stamp_ns(raw) / (PERIOD * 1e9)))
+        self.ticks.append(round(cdr.raw_stamp_ns(raw) / (PERIOD * 1e9)))
 
     def arrive(self, graph, count=50, timeout=30.0, what='commands'):
         """Wait until ``count`` more commands came."""

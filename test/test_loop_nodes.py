@@ -21,8 +21,7 @@ from haptic_settle.cli.bringup import (
 from haptic_settle.loop.delay_line import DelayLine
 from haptic_settle.loop.driver_clock import TickStatistics
 from haptic_settle.loop.mock_joint import MockJoint
-from haptic_settle.loop.wall import VirtualWall as WallLaw
-from haptic_settle.loop.wall import WallLimits
+from haptic_settle.loop.wall import WallLaw, WallLimits
 from haptic_settle.nodes import cdr
 from haptic_settle.nodes.common import NS_PER_S, stamp_ns, STATS_QOS, STATUS_QOS
 from haptic_settle.theory.response import discrete_step_response
@@ -93,7 +92,7 @@ class Recorder:
 
     def _take(self, raw):
         assert raw[1] == 1, 'expected little-endian CDR'
-        tick = round(cdr.stamp_ns(raw) / (PERIOD * NS_PER_S))
+        tick = round(cdr.raw_stamp_ns(raw) / (PERIOD * NS_PER_S))
         if self.first is None:
             self.first = tick
         self.by_tick[tick] = raw

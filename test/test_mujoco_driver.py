@@ -17,7 +17,7 @@ import time
 
 from haptic_settle.cli.bringup import loop_parameters, write_params_file
 from haptic_settle.nodes.common import STATS_QOS, STATUS_QOS
-from haptic_settle.theory.general import delayed_loop, is_stable, sampled_response
+from haptic_settle.theory.general import delayed_loop, loop_is_stable, sampled_response
 from haptic_settle.theory.mujoco_model import braked_model
 import mujoco
 import numpy as np
@@ -53,7 +53,7 @@ def test_lockstep_response_is_the_theory_and_mujoco_itself(
         ros_graph, tmp_path, arm, stiffness, damping, added):
     d = 2 + added                                   # the config's intrinsic 2 ticks + added
     loop = delayed_loop(arm.plant, d, 1e-3)
-    assert is_stable(loop, stiffness, damping)
+    assert loop_is_stable(loop, stiffness, damping)
     states = Recorder(ros_graph, 'joint_states', joints=7, index=ACTIVE)
     commands = Recorder(ros_graph, 'joint_command')
     start_loop(ros_graph, tmp_path, delay_injection={'delay_ticks': added},
@@ -95,7 +95,7 @@ def test_lockstep_response_is_the_theory_and_mujoco_itself(
 def test_brake_reset_and_restart(ros_graph, tmp_path, arm):
     status = ros_graph.subscribe('driver_status', String, STATUS_QOS)
     states = Recorder(ros_graph, 'joint_states', joints=7, index=ACTIVE)
-    assert not is_stable(delayed_loop(arm.plant, 2, 1e-3), 30000.0, 0.0)
+    assert not loop_is_stable(delayed_loop(arm.plant, 2, 1e-3), 30000.0, 0.0)
     params_file, processes = start_loop(
         ros_graph, tmp_path, virtual_wall={'stiffness': 30000.0, 'damping': 0.0,
                                            'torque_limit': 1.0e4})

@@ -16,8 +16,8 @@ from haptic_settle.loop.mujoco_joint import MujocoJoint
 from haptic_settle.nodes.joint_driver import PARAMETERS
 from haptic_settle.theory.general import (
     delayed_loop,
-    discrete_optimum,
-    is_stable,
+    loop_is_stable,
+    loop_optimum,
     sampled_response,
 )
 from haptic_settle.theory.mujoco_model import braked_model, INTEGRATORS
@@ -132,7 +132,7 @@ def test_a_constant_torque_accelerates_the_inertia_exactly(arm):
                                                        (2, 11000.0, 60.0)])
 def test_the_lockstep_loop_is_the_rigid_theory(arm, delay, stiffness, damping):
     loop = delayed_loop(arm.plant, delay, PERIOD)
-    assert is_stable(loop, stiffness, damping)
+    assert loop_is_stable(loop, stiffness, damping)
     theory = sampled_response(loop, stiffness, damping, 2000, TAU0)
     measured = run_lockstep(MujocoJoint(arm, PERIOD), stiffness, damping, delay, TAU0, 2000)
     step = TAU0 / stiffness
@@ -352,6 +352,6 @@ def test_the_adaptive_search_finds_the_theorys_optimum_at_every_delay(arm):
     loop.run()
     assert not runner.stopped and len(loop.reports) == 7
     for added, report in enumerate(loop.reports):
-        best = discrete_optimum(delayed_loop(arm.plant, 2 + added, PERIOD))
+        best = loop_optimum(delayed_loop(arm.plant, 2 + added, PERIOD))
         assert report['measured']['Cstar'] == best.discrete_cost, report
         assert report['plant']['inertia'] == pytest.approx(arm.inertia, rel=1e-9)

@@ -1,7 +1,7 @@
 """Physics check of the passive region on a damped mock joint (exact ZOH, in-process, no ROS).
 
 The loop of docs/CONTRACT.md in one process: :class:`MockJoint` (exact ZOH physics), the
-wall law :class:`VirtualWall` on the state delayed by a :class:`DelayLine`, the excitation
+wall law :class:`WallLaw` on the state delayed by a :class:`DelayLine`, the excitation
 added to the wall's torque and held with it.  The coupled observer (wall plus the joint's
 damper, :mod:`haptic_settle.analysis.energy`) must never go negative for gains inside the
 passive region of the joint's damping, whatever the excitation, and must for gains outside
@@ -11,7 +11,7 @@ it under a sinusoid at the frequency where the criterion is tight.
 from haptic_settle.analysis.energy import device_dissipation, trial_energy, wall_energy
 from haptic_settle.loop.delay_line import DelayLine
 from haptic_settle.loop.mock_joint import MockJoint
-from haptic_settle.loop.wall import VirtualWall, WallLimits
+from haptic_settle.loop.wall import WallLaw, WallLimits
 from haptic_settle.theory.passivity import b_min, passive_limit, passivity_bound
 import numpy as np
 import pytest
@@ -26,7 +26,7 @@ LIMITS = WallLimits(stiffness_limit=1e6, damping_limit=1e4, torque_limit=1e6)
 def run(stiffness, wall_damping, damping, delay, excitation):
     """Return the positions and applied torques of the loop under the excitation (Nm per tick)."""
     joint = MockJoint(INERTIA, damping=damping, period=PERIOD)
-    wall = VirtualWall(stiffness, wall_damping, period=PERIOD, limits=LIMITS)
+    wall = WallLaw(stiffness, wall_damping, period=PERIOD, limits=LIMITS)
     line = DelayLine(delay, delay)
     positions, torques = [], []
     for value in excitation:

@@ -7,10 +7,10 @@ import sys
 
 from example_plants import FLEXIBLE
 from haptic_settle.theory.general import (
-    closed_loop_poles,
     delayed_loop,
     discrete_cost,
-    stability_region,
+    loop_poles,
+    loop_stability_region,
 )
 from haptic_settle.theory.plants import FlexiblePlant, read_plant_file, RigidPlant
 import mujoco
@@ -46,13 +46,13 @@ def plant_file(tmp_path):
 
 def test_stability_of_a_plant_file(plant_file):
     payload = run_json('stability', '--plant', str(plant_file), '--delay-samples', '2')
-    region = stability_region(delayed_loop(FlexiblePlant(**FLEXIBLE), 2, 1e-3))
+    region = loop_stability_region(delayed_loop(FlexiblePlant(**FLEXIBLE), 2, 1e-3))
     assert payload['plant_model'] == 'flexible'
     assert payload['K_max'] == pytest.approx(region.K_max, rel=1e-12)
     assert payload['B_max'] == pytest.approx(region.B_max, rel=1e-12)
     boundary = np.array(payload['boundary'])
     loop = delayed_loop(FlexiblePlant(**FLEXIBLE), 2, 1e-3)
-    radius = np.abs(closed_loop_poles(loop, boundary[:, 0], boundary[:, 1])).max(axis=-1)
+    radius = np.abs(loop_poles(loop, boundary[:, 0], boundary[:, 1])).max(axis=-1)
     np.testing.assert_allclose(radius, 1.0, atol=1e-7)
 
 
@@ -81,7 +81,7 @@ def test_design_of_a_plant_file(plant_file):
     assert discrete_cost(loop, payload['K_opt'], payload['B_opt']) \
         == payload['discrete_settling_samples']
     rigid = delayed_loop(RigidPlant(0.19), 2, 1e-3)
-    assert payload['K_max'] < stability_region(rigid).K_max
+    assert payload['K_max'] < loop_stability_region(rigid).K_max
 
 
 def test_plant_from_mujoco_is_the_joints_rigid_plant_file(tmp_path):
@@ -113,7 +113,7 @@ def test_theory_of_a_mujoco_plant_file_is_that_of_its_rigid_plant():
                        '--delay-samples', '2')
     inertia = payload['plant']['inertia']
     assert payload['plant_model'] == 'mujoco' and inertia == pytest.approx(0.1916, abs=1e-4)
-    region = stability_region(delayed_loop(RigidPlant(inertia), 2, 1e-3))
+    region = loop_stability_region(delayed_loop(RigidPlant(inertia), 2, 1e-3))
     assert payload['K_max'] == pytest.approx(region.K_max, rel=1e-12)
 
 

@@ -11,7 +11,7 @@ from haptic_settle.cli.bringup import loop_parameters, write_params_file
 from haptic_settle.loop.delay_line import DelayLine, NEW, RESEND, RESTART, StateStream
 from haptic_settle.loop.driver_clock import DriverClock, physical
 from haptic_settle.loop.mock_joint import MockJoint
-from haptic_settle.loop.wall import VirtualWall
+from haptic_settle.loop.wall import WallLaw
 from haptic_settle.nodes.common import NS_PER_S, stamp_ns, STATUS_QOS
 import pytest
 from sensor_msgs.msg import JointState
@@ -61,7 +61,7 @@ def test_delay_line_restart_prefills_again():
 
 
 def test_wall_restart_drops_the_damper_term_once():
-    wall = VirtualWall(0.0, 10.0, 0.0, 1e-3)
+    wall = WallLaw(0.0, 10.0, 0.0, 1e-3)
     wall.torque(0.5)
     assert wall.torque(0.4) == pytest.approx(1000.0)   # -B (0.4 - 0.5) / T
     wall.restart()

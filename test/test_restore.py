@@ -10,7 +10,7 @@ from haptic_settle.experiment.restore import (
     save,
     sidecar_path,
 )
-from haptic_settle.loop.wall import VirtualWall
+from haptic_settle.loop.wall import WallLaw
 import pytest
 
 FOUND = {WALL: {'stiffness': 50.0, 'damping': 3.0, 'setpoint': 0.01}, DELAY: {'delay_ticks': 1}}
@@ -100,7 +100,7 @@ class Clock:
 
 def test_the_wall_zeroes_an_excitation_not_re_sent_within_the_timeout():
     clock = Clock()
-    wall = VirtualWall(0.0, 0.0, excitation_timeout=2.0, clock=clock)
+    wall = WallLaw(0.0, 0.0, excitation_timeout=2.0, clock=clock)
     wall.update(excitation=15.0)
     clock.now += 1.9
     assert wall.torque(0.0) == 15.0
@@ -118,10 +118,10 @@ def test_the_wall_zeroes_an_excitation_not_re_sent_within_the_timeout():
 
 def test_a_zero_timeout_keeps_the_excitation_and_a_bad_one_is_refused():
     clock = Clock()
-    wall = VirtualWall(0.0, 0.0, clock=clock)
+    wall = WallLaw(0.0, 0.0, clock=clock)
     wall.update(excitation=15.0)
     clock.now += 1e6
     assert wall.torque(0.0) == 15.0
     for bad in (-1.0, float('nan'), float('inf')):
         with pytest.raises(ValueError, match='excitation_timeout'):
-            VirtualWall(0.0, 0.0, excitation_timeout=bad)
+            WallLaw(0.0, 0.0, excitation_timeout=bad)

@@ -40,7 +40,7 @@ def joint_state(sec, nanosec, names=(), position=(), velocity=(), effort=(), fra
 def test_joint_state_fields_equal_the_deserialized_message(fields):
     raw = joint_state(12, 345_678_901, **fields)
     stamp, position, velocity, effort = cdr.joint_state_fields(raw)
-    assert stamp == cdr.stamp_ns(raw) == 12_345_678_901
+    assert stamp == cdr.raw_stamp_ns(raw) == 12_345_678_901
     expected = [fields.get(name, [math.nan])[0] if fields.get(name) else math.nan
                 for name in ('position', 'velocity', 'effort')]
     assert [position, velocity, effort] == pytest.approx(expected, nan_ok=True)
@@ -48,8 +48,8 @@ def test_joint_state_fields_equal_the_deserialized_message(fields):
 
 def test_stamp_of_a_big_endian_message():
     raw = b'\x00\x00\x00\x00' + struct.pack('>iI', 7, 9)
-    assert cdr.stamp_ns(raw) == 7_000_000_009
-    assert cdr.stamp_ns(b'\x00\x01\x00\x00' + struct.pack('<iI', 7, 9)) == 7_000_000_009
+    assert cdr.raw_stamp_ns(raw) == 7_000_000_009
+    assert cdr.raw_stamp_ns(b'\x00\x01\x00\x00' + struct.pack('<iI', 7, 9)) == 7_000_000_009
 
 
 def test_rcl_environment_is_restored():

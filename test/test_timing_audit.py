@@ -4,7 +4,7 @@ from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule
 from haptic_settle.loop.mock_joint import MockJoint, Realism
 from haptic_settle.loop.timing_audit import audit_ticks, audit_trial, BRAKED, EXTRA_LAG_TICKS
-from haptic_settle.loop.wall import VirtualWall
+from haptic_settle.loop.wall import WallLaw
 from haptic_settle.theory.optimum import discrete_optimum
 import numpy as np
 import pytest
@@ -23,7 +23,7 @@ def run_loop(lags: dict, realism=IDEAL, damping=0.0, stiffness=3000.0, wall_damp
     """Wall + mock joint; tick j applies command[j - lags.get(j, DELAY)]; return the arrays."""
     setpoint = -TAU0 / stiffness
     joint = MockJoint(0.19, damping, 0.0, PERIOD, setpoint, realism=realism)
-    wall = VirtualWall(stiffness, wall_damping, setpoint, PERIOD)
+    wall = WallLaw(stiffness, wall_damping, setpoint, PERIOD)
     position, velocity, effort, command = (np.zeros(TICKS) for _ in range(4))
     for j in range(TICKS):
         if j == EXCITE:

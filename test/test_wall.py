@@ -6,14 +6,14 @@ from haptic_settle.loop.wall import (
     check_command_layout,
     check_wall_parameter,
     JointPicker,
-    VirtualWall,
+    WallLaw,
     WallLimits,
 )
 import pytest
 
 
 def test_spring_damper_law():
-    wall = VirtualWall(stiffness=100.0, damping=2.0, setpoint=0.1, period=1e-3)
+    wall = WallLaw(stiffness=100.0, damping=2.0, setpoint=0.1, period=1e-3)
     assert wall.torque(0.3) == pytest.approx(-100.0 * 0.2)  # first sample: no damper term
     tau = wall.torque(0.31)
     assert tau == pytest.approx(-100.0 * 0.21 - 2.0 * 0.01 / 1e-3)
@@ -22,7 +22,7 @@ def test_spring_damper_law():
 
 
 def test_torque_is_saturated():
-    wall = VirtualWall(1000.0, 0.0, limits=WallLimits(torque_limit=50.0))
+    wall = WallLaw(1000.0, 0.0, limits=WallLimits(torque_limit=50.0))
     assert wall.torque(1.0) == -50.0
     assert wall.torque(-1.0) == 50.0
 
@@ -41,7 +41,7 @@ def test_torque_is_saturated():
 def test_refusals_have_reasons_and_keep_old_values(name, value, words):
     limits = WallLimits()
     assert words in check_wall_parameter(name, value, limits)
-    wall = VirtualWall(100.0, 2.0, 0.0, 1e-3, limits)
+    wall = WallLaw(100.0, 2.0, 0.0, 1e-3, limits)
     with pytest.raises(ValueError, match=words):
         wall.update(**{'stiffness': 50.0, name: value})
     assert (wall.stiffness, wall.damping, wall.setpoint, wall.period) == (100.0, 2.0, 0.0, 1e-3)
@@ -55,7 +55,7 @@ def test_accepts_limits_and_integers():
 
 def test_bad_limits_refused():
     with pytest.raises(ValueError, match='torque_limit'):
-        VirtualWall(1.0, 0.0, limits=WallLimits(torque_limit=-1.0))
+        WallLaw(1.0, 0.0, limits=WallLimits(torque_limit=-1.0))
 
 
 def test_joint_picker_finds_the_joint_by_name_and_its_command_slot():

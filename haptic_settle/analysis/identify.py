@@ -44,9 +44,9 @@ from haptic_settle.theory.general import (
     closed_loop_matrix,
     delayed_loop,
     discrete_cost,
-    discrete_optimum,
-    is_stable,
-    stability_region,
+    loop_is_stable,
+    loop_optimum,
+    loop_stability_region,
 )
 from haptic_settle.theory.plants import (
     FlexiblePlant,
@@ -381,7 +381,7 @@ def predictions(identification: Identification, recorder: ResponseRecorder, peri
     trials = []
     for r in recorder.responses:
         loop = loops[r.delay_ticks]
-        stable = bool(is_stable(loop, r.stiffness, r.damping))
+        stable = bool(loop_is_stable(loop, r.stiffness, r.damping))
         cost = discrete_cost(loop, r.stiffness, r.damping, r.threshold) if stable else math.inf
         settles = bool(rule.settles([cost], [r.length], [r.stable])[0])
         trials.append({'trial': r.trial, 'K': r.stiffness, 'B': r.damping,
@@ -393,8 +393,8 @@ def predictions(identification: Identification, recorder: ResponseRecorder, peri
     for d in delays:
         loop = loops[d]
         try:
-            region = stability_region(loop)
-            best = discrete_optimum(loop, threshold)
+            region = loop_stability_region(loop)
+            best = loop_optimum(loop, threshold)
         except ValueError as error:
             theory.append({'total_delay_ticks': d, 'error': str(error)})
             continue

@@ -63,7 +63,7 @@ def _number(value, default=math.nan) -> float:
         else default
 
 
-def settling_cost(data: TrialData, threshold: float) -> float:
+def trial_settling_cost(data: TrialData, threshold: float) -> float:
     """``C*`` of the sampled response; ``final = setpoint + tau0 / K`` (docs/CONTRACT.md, Stamps).
 
     NaN without samples at the onset, inf without a usable ``K`` (> 0) or ``tau0``.
@@ -250,7 +250,7 @@ def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasu
     if threshold is None:
         threshold = _number(event.get('threshold'), 0.02)
     verdict = str(event.get('verdict', 'unknown'))
-    cstar = settling_cost(data, threshold)
+    cstar = trial_settling_cost(data, threshold)
     excitation = excitation_index(data.command, _number(event.get('tau0'), 0.0), data.onset)
     delay_stamps = delay_onset = None
     if excitation is not None:

@@ -3,7 +3,7 @@
 For tests and benchmarks of the analysis: the joint is :class:`haptic_settle.loop.mock_joint.
 MockJoint` (exact ZOH physics, ``theory.plant.zoh``) or the plant ``MockPlant.model``
 (:func:`haptic_settle.loop.flexible_joint.make_joint`), the controller is
-:class:`haptic_settle.loop.wall.VirtualWall`; per docs/CONTRACT.md, Stamps, state ``j`` is
+:class:`haptic_settle.loop.wall.WallLaw`; per docs/CONTRACT.md, Stamps, state ``j`` is
 stamped ``j T``, the wall answers it with a command stamped ``j``, and the command
 stamped ``s`` is applied over ``[s + d, s + d + 1)`` with ``d = intrinsic + added``.
 
@@ -34,7 +34,7 @@ from pathlib import Path
 
 from haptic_settle.loop.flexible_joint import make_joint
 from haptic_settle.loop.mock_joint import Realism, SafetyLimits
-from haptic_settle.loop.wall import VirtualWall
+from haptic_settle.loop.wall import WallLaw
 from haptic_settle.records.verdict import Verdict
 from haptic_settle.theory.plants import Plant, plant_parameters, RigidPlant
 from haptic_settle.theory.settling import discrete_settling_cost
@@ -210,7 +210,7 @@ class _Loop:
         joint = make_joint(model, plant.period, setpoint,
                            SafetyLimits(position_limit=plant.position_limit),
                            Realism(position_noise=plant.position_noise, seed=self.trial))
-        wall = VirtualWall(stiffness, damping, setpoint, plant.period)
+        wall = WallLaw(stiffness, damping, setpoint, plant.period)
         fifo = deque([0.0] * delay)
         held = {n for trial, n in plant.held_ticks if trial == self.trial}
         previous = 0.0

@@ -10,7 +10,7 @@ bytes and the NUL; a sequence is a ``uint32`` count and the elements (a non-empt
 ``std_msgs/Float64MultiArray`` is ``layout.dim[]`` (``string label``, ``uint32 size``,
 ``uint32 stride``), ``uint32 layout.data_offset`` and ``data[]``.
 
-- One message (the nodes' reads, :mod:`haptic_settle.nodes.cdr`): :func:`stamp_ns`,
+- One message (the nodes' reads, :mod:`haptic_settle.nodes.cdr`): :func:`raw_stamp_ns`,
   :func:`joint_state_fields`, :func:`joint_state_names`, :func:`float64_array`.  Reading
   a stamp takes well under a microsecond; a full deserialization of a JointState takes
   ~40 us (rosbags) to ~65 us (rclpy), which matters at several thousand states per second.
@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ['HEADER_BYTES', 'JointStateLayout', 'float64_array', 'joint_state_fields',
-           'joint_state_names', 'stamp_ns']
+           'joint_state_names', 'raw_stamp_ns']
 
 HEADER_BYTES = 4
 """Size of the CDR encapsulation header in front of the payload."""
@@ -49,7 +49,7 @@ def _formats(raw: bytes) -> tuple:
     return _LITTLE if raw[1] & 1 else _BIG
 
 
-def stamp_ns(raw: bytes) -> int:
+def raw_stamp_ns(raw: bytes) -> int:
     """Return the header stamp of a serialized stamped message.
 
     Parameters

@@ -39,10 +39,16 @@ from typing import TYPE_CHECKING
 
 from haptic_settle.bag.chunks import chunk_messages, ChunkMessages
 from haptic_settle.bag.decode import Decoder, MessageSink, one_line, Samples
-from haptic_settle.bag.mcap import BagError, check_integrity, Integrity, jazzy_typestore, MAGIC
+from haptic_settle.bag.mcap import (
+    BagError,
+    check_integrity,
+    has_footer,
+    Integrity,
+    jazzy_typestore,
+    MAGIC,
+)
 from haptic_settle.bag.recovery import (
     DefinedTypesReader,
-    has_footer,
     lost_tail,
     McapView,
     scan_view,
@@ -146,7 +152,9 @@ def _source(storage: Path, report: StreamReport) -> Path:
         return storage
     integrity = _integrity(storage, report)
     bad_chunks = integrity.bad_chunks if integrity else ()
-    if not has_footer(storage):
+    with storage.open('rb') as bio:
+        footer = has_footer(bio)
+    if not footer:
         report.problems.append(f'{storage.name} is truncated (no MCAP footer): read its '
                                f'complete records; {lost_tail(storage)}')
         return scan_view(storage, bad_chunks)
@@ -239,7 +247,7 @@ def _checked(storage: Path, inode: int, size: int, mtime_ns: int
     with storage.open('rb') as bio:
         if bio.read(len(MAGIC)) != MAGIC:
             return None
-        return check_integrity(bio, size), has_footer(storage)
+        return check_integrity(bio, size), has_footer(bio)
 
 
 def topic_matches(topic: str, name: str) -> bool:

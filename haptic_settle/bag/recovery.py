@@ -18,8 +18,7 @@ import os
 from pathlib import Path
 import struct
 
-from haptic_settle.bag.mcap import BagError, check_integrity, MAGIC, records_end
-from haptic_settle.bag.mcap import has_footer as _ends_with_footer
+from haptic_settle.bag.mcap import BagError, check_integrity, has_footer, MAGIC, records_end
 from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.storage_mcap import McapReader
@@ -109,12 +108,6 @@ def _records_end(path: Path) -> int:
         return records_end(bio, len(MAGIC), size)
 
 
-def has_footer(path: Path) -> bool:
-    """Return whether the MCAP file ``path`` ends with its footer."""
-    with path.open('rb') as bio:
-        return _ends_with_footer(bio)
-
-
 def lost_tail(mcap: Path) -> str:
     """Say what a truncated MCAP file loses after its complete records (one clause)."""
     cut = _records_end(mcap)
@@ -175,7 +168,7 @@ def readable_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
 def _damaged(mcap: Path) -> bool:
     """Return whether an MCAP file with a footer fails one of its CRCs."""
     with mcap.open('rb') as bio:
-        if bio.read(len(MAGIC)) != MAGIC or not _ends_with_footer(bio):
+        if bio.read(len(MAGIC)) != MAGIC or not has_footer(bio):
             return False
         return check_integrity(bio, os.fstat(bio.fileno()).st_size).damaged
 

@@ -26,9 +26,9 @@ from pathlib import Path
 from haptic_settle.theory.general import (
     delayed_loop,
     discrete_cost,
-    discrete_optimum,
-    is_stable,
-    stability_region,
+    loop_is_stable,
+    loop_optimum,
+    loop_stability_region,
 )
 from haptic_settle.theory.plants import read_plant_file
 
@@ -58,7 +58,7 @@ def _loop(args: argparse.Namespace) -> tuple[dict, object]:
 
 def _plant_stability(args: argparse.Namespace) -> int:
     summary, loop = _loop(args)
-    region = stability_region(loop)
+    region = loop_stability_region(loop)
     payload = {**summary, 'K_max': region.K_max, 'B_at_K_max': region.B_at_K_max,
                'B_max': region.B_max, 'bounding_box': list(region.bounding_box),
                'boundary': region.boundary.tolist()}
@@ -79,7 +79,7 @@ def _cost(args: argparse.Namespace) -> int:
     stiffness = _number(args.K, '--K')
     damping = _number(args.B, '--B')
     threshold = _threshold(args.threshold)
-    stable = bool(is_stable(loop, stiffness, damping))
+    stable = bool(loop_is_stable(loop, stiffness, damping))
     cost = discrete_cost(loop, stiffness, damping, threshold) if stable else math.inf
     payload = {**summary, 'K': stiffness, 'B': damping, 'threshold': threshold,
                'stable': stable, 'Cstar': cost if math.isfinite(cost) else None,
@@ -100,8 +100,8 @@ def _plant_design(args: argparse.Namespace) -> int:
         raise ValueError(f'give either --plant or --{manual[0].replace("_", "-")}, not both')
     summary, loop = _loop(args)
     threshold = _threshold(args.threshold)
-    region = stability_region(loop)
-    best = discrete_optimum(loop, threshold)
+    region = loop_stability_region(loop)
+    best = loop_optimum(loop, threshold)
     payload = {**summary, 'threshold': threshold, 'K_opt': best.K, 'B_opt': best.B,
                'discrete_settling_samples': best.discrete_cost,
                'discrete_settling_time_s': best.discrete_cost * loop.period,

@@ -215,11 +215,11 @@ def predict_identified(plant: Plant, period: float, total_delay_ticks: int,
         Settling band (fraction of the step).
     """
     loop = general.delayed_loop(plant, float(total_delay_ticks), period)
-    best = general.discrete_optimum(loop, threshold)
+    best = general.loop_optimum(loop, threshold)
     inertia = plant.low_frequency_inertia
     return Prediction(total_delay_ticks, best.K * period ** 2 / inertia, best.B * period / inertia,
                       0.0, 0.0, best.K, best.B, best.discrete_cost, None, None,
-                      general.stability_region(loop).K_max,
+                      general.loop_stability_region(loop).K_max,
                       plant_parameters(plant)['plant_model'], 'identified', loop)
 
 
@@ -414,8 +414,8 @@ class AdaptiveSchedule(Schedule):
                                prediction.total_delay_ticks, gamma=prediction.gamma,
                                delta=prediction.delta)
         else:
-            stable = general.is_stable(prediction.loop, (prediction.K * k).ravel(),
-                                       (prediction.B * b).ravel()).reshape(k.shape)
+            stable = general.loop_is_stable(prediction.loop, (prediction.K * k).ravel(),
+                                            (prediction.B * b).ravel()).reshape(k.shape)
         allowed = prediction.K * (1.0 + points[:, 0]) <= self.stiffness_max
         return np.all(stable, axis=1) & np.all(prediction.beta * b >= 0.0, axis=1) & allowed
 

@@ -6,7 +6,7 @@ experiment's protocol explores unstable gains on purpose) refuses a change of it
 the resulting loop would leave the theory's region for the wall's plant, less a margin:
 
 - ``stable``: every closed-loop pole strictly inside the unit circle (Sect. III; the
-  exact sampled model of any plant, rigid or flexible, :func:`.theory.general.is_stable`,
+  exact sampled model of any plant, rigid or flexible, :func:`.theory.general.loop_is_stable`,
   which for the rigid plant is :func:`.theory.stability.is_stable`);
 - ``passive``: the Colgate-Schenkel criterion with the delay, ``b >= b_min(K, B, d)``
   (:func:`.theory.passivity.is_passive`, docs/passivity.md); it needs the rigid plant's
@@ -200,7 +200,7 @@ class Guard:
         if self.mode == 'passive':
             return is_passive(stiffness * self.period, damping, delay,
                               delta=self.plant.damping)
-        return general.is_stable(_loop(self.plant, self.period, delay), stiffness, damping)
+        return general.loop_is_stable(_loop(self.plant, self.period, delay), stiffness, damping)
 
     def reason(self, stiffness: float, damping: float, delay_ticks: int) -> str | None:
         """Return why ``(K, B)`` at ``delay_ticks`` is refused (one line), or None.

@@ -68,7 +68,7 @@ def check_wall_limits(limits: WallLimits):
     return None
 
 
-class VirtualWall:
+class WallLaw:
     """Spring-damper law with validated, run-time changeable gains.
 
     :param stiffness: K in Nm/rad.

@@ -39,7 +39,7 @@ import json
 from haptic_settle.loop.delay_line import DelayLine, RESEND, RESTART, StateStream
 from haptic_settle.loop.guard import guard_from_parameters, GuardedLoop, WALL_GUARD_NAMES
 from haptic_settle.nodes.callers import log_refused_changes
-from haptic_settle.nodes.cdr import stamp_ns
+from haptic_settle.nodes.cdr import raw_stamp_ns
 from haptic_settle.nodes.common import (
     declare,
     INPUT_QOS,
@@ -138,7 +138,7 @@ class DelayInjection(Node):
     def _on_state(self, raw):
         # Serialized pass-through (raw=True): the states are re-published byte for byte,
         # never deserialized; only the stamp is read.
-        stamp = stamp_ns(raw)
+        stamp = raw_stamp_ns(raw)
         kind = self.stream.take(stamp)
         if kind == RESEND:
             return  # a re-send of a state already taken (lockstep driver waiting)

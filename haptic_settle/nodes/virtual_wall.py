@@ -79,9 +79,9 @@ from haptic_settle.loop.wall import (
     check_command_layout,
     check_wall_parameter,
     JointPicker,
+    WallLaw,
     WallLimits,
 )
-from haptic_settle.loop.wall import VirtualWall as WallLaw
 from haptic_settle.nodes.callers import log_refused_changes
 from haptic_settle.nodes.cdr import joint_state_fields, joint_state_names
 from haptic_settle.nodes.common import (

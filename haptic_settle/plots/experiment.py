@@ -11,7 +11,7 @@ identification selected (:class:`ModelCurves`), with the estimated rigid one bes
 - Fig. 9 (one per delay): discrete cost maps ``C*`` with contour lines every 10
   samples and the optimum marked (blue plus), the selected model's (left: 251 x 251 grid
   over the bounding box of the stable region, footnote 1; ``theory.costmap.cost_map``
-  for the rigid model, ``theory.general.cost_map`` for another) and the experiment's
+  for the rigid model, ``theory.general.loop_cost_map`` for another) and the experiment's
   (right: each trial a dot, disturbed trials as red diamonds, left out; the selected
   model's boundary and optimum in red); below, the front view (smallest cost for each K).
 - Fig. 10: optimal costs over the total delay: experiment (blue plus), the selected
@@ -293,7 +293,7 @@ def _draw_model_map(selected: ModelCurves, theory: dict, delay: int, period: flo
                     threshold: float, top, bottom) -> tuple[float, float]:
     """Draw the selected model's cost map and front view; return its K, B extent."""
     loop = general.delayed_loop(selected.plant, float(delay), period)
-    k_axis, b_axis, costs = general.cost_map(loop, threshold)
+    k_axis, b_axis, costs = general.loop_cost_map(loop, threshold)
     stiffness, damping = np.meshgrid(k_axis, b_axis)
     _draw_contours(stiffness, damping, np.asarray(costs, dtype=float), top, bottom,
                    'tab:green')
@@ -431,7 +431,7 @@ def _selected_optimum(selected: ModelCurves, delay: int, period: float, threshol
         return selected.theory[delay].get('Cstar_opt')
     try:
         loop = general.delayed_loop(selected.plant, float(delay), period)
-        return general.discrete_optimum(loop, threshold).discrete_cost
+        return general.loop_optimum(loop, threshold).discrete_cost
     except ValueError:      # no stable region or no settling gains at this delay
         return None
 

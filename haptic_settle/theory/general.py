@@ -35,9 +35,9 @@ from .plants import Plant, sampled_plant, SampledPlant
 from .response import split_delay
 
 __all__ = [
-    'DelayedLoop', 'DiscreteOptimum', 'Region', 'closed_loop_matrix', 'closed_loop_poles',
-    'cost_map', 'delayed_loop', 'discrete_cost', 'discrete_costs', 'discrete_optimum',
-    'is_stable', 'sampled_response', 'stability_region',
+    'DelayedLoop', 'LoopOptimum', 'Region', 'closed_loop_matrix', 'loop_poles',
+    'loop_cost_map', 'delayed_loop', 'discrete_cost', 'discrete_costs', 'loop_optimum',
+    'loop_is_stable', 'sampled_response', 'loop_stability_region',
 ]
 
 Array = NDArray[np.float64]
@@ -255,13 +255,14 @@ def sampled_response(loop: DelayedLoop, stiffness: float, damping: float, steps:
     return samples
 
 
-def closed_loop_poles(loop: DelayedLoop, stiffness: ArrayLike, damping: ArrayLike
-                      ) -> NDArray[np.complex128]:
+def loop_poles(loop: DelayedLoop, stiffness: ArrayLike, damping: ArrayLike
+               ) -> NDArray[np.complex128]:
     """Closed-loop poles (z-plane), shape ``broadcast(K, B).shape + (dim,)``."""
     return np.linalg.eigvals(closed_loop_matrix(loop, stiffness, damping)[0])
 
 
-def is_stable(loop: DelayedLoop, stiffness: ArrayLike, damping: ArrayLike) -> NDArray[np.bool_]:
+def loop_is_stable(loop: DelayedLoop, stiffness: ArrayLike, damping: ArrayLike
+                   ) -> NDArray[np.bool_]:
     """Whether all closed-loop poles lie strictly inside the unit circle (Schur-Cohn on P).
 
     ``P(1) > 0`` (the pole at ``z = 1``) is applied exactly from the factored ``den``.
@@ -290,7 +291,7 @@ class Region(Record):
     bounding_box: tuple[float, float, float, float]
 
 
-def stability_region(loop: DelayedLoop, n_points: int = 512) -> Region:
+def loop_stability_region(loop: DelayedLoop, n_points: int = 512) -> Region:
     """Stable region of the loop by D-decomposition (:func:`.stability.stability_region`).
 
     The characteristic polynomial of the plant is handed to the D-decomposition of
@@ -464,7 +465,7 @@ def discrete_costs(loop: DelayedLoop, stiffness: ArrayLike, damping: ArrayLike,
     costs = np.full(stiffness.size, np.inf)
     final = loop.final_value(stiffness)
     band = p * np.abs(final)
-    todo = np.flatnonzero(is_stable(loop, stiffness, damping))
+    todo = np.flatnonzero(loop_is_stable(loop, stiffness, damping))
     a, b = closed_loop_matrix(loop, stiffness[todo], damping[todo])
     if np.isfinite(cap) and todo.size:
         deviation = _simulate(a, b, int(np.ceil(cap)) + 1) - final[todo]
@@ -487,13 +488,13 @@ def discrete_cost(loop: DelayedLoop, stiffness: float, damping: float,
     return float(discrete_costs(loop, stiffness, damping, threshold))
 
 
-def cost_map(loop: DelayedLoop, threshold: float = 0.02, resolution: int = _RESOLUTION,
-             box: tuple[float, float, float, float] | None = None
-             ) -> tuple[Array, Array, Array]:
+def loop_cost_map(loop: DelayedLoop, threshold: float = 0.02, resolution: int = _RESOLUTION,
+                  box: tuple[float, float, float, float] | None = None
+                  ) -> tuple[Array, Array, Array]:
     """``C*`` on a grid over the region's bounding box: ``(K, B, costs[j, i])`` (Fig. 9)."""
     if resolution < 2:
         raise ValueError(f'resolution must be >= 2, got {resolution!r}')
-    box = stability_region(loop).bounding_box if box is None else box
+    box = loop_stability_region(loop).bounding_box if box is None else box
     stiffness = np.linspace(box[0], box[1], resolution)
     damping = np.linspace(box[2], box[3], resolution)
     return stiffness, damping, discrete_costs(loop, stiffness[None, :], damping[:, None],
@@ -501,7 +502,7 @@ def cost_map(loop: DelayedLoop, threshold: float = 0.02, resolution: int = _RESO
 
 
 @dataclass(frozen=True)
-class DiscreteOptimum(Record):
+class LoopOptimum(Record):
     """Gains (SI units) with the least discrete cost ``C*`` (samples)."""
 
     K: float  # noqa: N815 (the paper's symbols)
@@ -529,7 +530,7 @@ def _refine(loop: DelayedLoop, points: tuple[Array, Array, Array], cell: tuple[f
     return points, (2.0 * span * cell[0] / (count - 1), 2.0 * span * cell[1] / (count - 1))
 
 
-def discrete_optimum(loop: DelayedLoop, threshold: float = 0.02) -> DiscreteOptimum:
+def loop_optimum(loop: DelayedLoop, threshold: float = 0.02) -> LoopOptimum:
     """Gains with the least ``C*``: the paper's grid, then finer grids around the best cells.
 
     As :func:`.optimum.discrete_optimum`: the 251 x 251 grid over the region's bounding
@@ -546,7 +547,7 @@ def discrete_optimum(loop: DelayedLoop, threshold: float = 0.02) -> DiscreteOpti
     ``C*`` at d = 0..8.
     """
     validate_threshold(threshold)
-    box = stability_region(loop).bounding_box
+    box = loop_stability_region(loop).bounding_box
     stiffness = np.linspace(box[0], box[1], _RESOLUTION)
     damping = np.linspace(box[2], box[3], _RESOLUTION)
     cap = np.inf
@@ -569,4 +570,4 @@ def discrete_optimum(loop: DelayedLoop, threshold: float = 0.02) -> DiscreteOpti
         seeds = order[costs[order] == costs[order[0]]][:_SEEDS]
         points, cell = _refine(loop, points, cell, seeds, _LOCAL, 1.0, threshold)
     i = int(np.argmin(points[2]))
-    return DiscreteOptimum(float(points[0][i]), float(points[1][i]), float(points[2][i]))
+    return LoopOptimum(float(points[0][i]), float(points[1][i]), float(points[2][i]))
