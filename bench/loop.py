@@ -40,6 +40,7 @@ import time
 from haptic_settle.cli.bringup import LAYOUTS, Loop, loop_parameters
 from haptic_settle.cli.demo import robot_cores
 from haptic_settle.nodes.common import executor_names, STATS_QOS
+from haptic_settle.records.choices import Clock
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -48,7 +49,6 @@ from std_msgs.msg import String
 
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 WARM_UP_S = 3.0
-CLOCKS = ('lockstep', 'realtime')
 RECORDERS = ('off', 'on', 'pinned', 'blocked')
 RECORDED = ('joint_states', 'joint_command')
 
@@ -146,7 +146,7 @@ def measure(args, config, clock, layout, executor, recorder='off'):
            'ROS_LOG_DIR': str(args.log_dir / 'ros')}
     os.environ.update(env)
     probe = StatsProbe(args.domain_id)
-    duration = args.duration if clock == 'realtime' else args.lockstep_duration
+    duration = args.duration if clock == Clock.REALTIME else args.lockstep_duration
     name = f'{config}_{clock}_{layout}_{executor}_{recorder}'
     loop = Loop(loop_parameters(config, overrides), layout, executor, env=env,
                 log_dir=args.log_dir / name)
@@ -156,7 +156,7 @@ def measure(args, config, clock, layout, executor, recorder='off'):
             recording = start_recorder(args, env, name, recorder_cores,
                                        args.block if recorder == 'blocked' else 0.0)
         loop.start()
-        answered = 'answered_ticks' if clock == 'realtime' else 'ticks'  # realtime: a command
+        answered = 'answered_ticks' if clock == Clock.REALTIME else 'ticks'  # realtime: a command
         first = probe.wait_report(60, lambda r: r.get(answered, 0) > 0)
         if first is None:
             return {'error': 'no tick report within 60 s'}
@@ -180,7 +180,7 @@ def measure(args, config, clock, layout, executor, recorder='off'):
     elapsed = last['elapsed_s'] - first['elapsed_s']
     figures = {'rate': (last['ticks'] - first['ticks']) / elapsed, 'cpu_percent': cpu,
                'braked': last['braked']}
-    if clock == 'realtime':
+    if clock == Clock.REALTIME:
         answered = last['answered_ticks'] - first['answered_ticks']
         late = last['late_ticks'] - first['late_ticks']
         figures.update(within=1 - late / answered if answered else None,
@@ -200,7 +200,7 @@ def main():
     parser.add_argument('--config', nargs='+', default=['mock'],
                         help='configs to run (default mock); the first is the baseline')
     parser.add_argument('--log-dir', type=Path, default=Path('/tmp/haptic_bench_loop'))
-    parser.add_argument('--clocks', nargs='+', choices=CLOCKS, default=CLOCKS,
+    parser.add_argument('--clocks', nargs='+', choices=Clock.values(), default=Clock.values(),
                         help='clocks to measure (default: both)')
     parser.add_argument('--layouts', nargs='+', choices=LAYOUTS, default=LAYOUTS,
                         help='layouts to measure (default: both)')
@@ -230,9 +230,9 @@ def main():
         print(f'run {number} of {len(runs)}: {" ".join(run)}'
               + (f' (about {left:.0f} s left)' if left else ''), flush=True)
         results[run] = measure(args, *run)
-    if 'lockstep' in args.clocks:
+    if Clock.LOCKSTEP in args.clocks:
         print_lockstep(args, results)
-    if 'realtime' in args.clocks:
+    if Clock.REALTIME in args.clocks:
         print_realtime(args, results)
 
 
@@ -245,14 +245,14 @@ def print_lockstep(args, results):
         for layout, recorder in ((lay, rec) for lay in args.layouts for rec in args.recorders):
             cells = []
             for executor in args.executors:
-                figures = results[(config, 'lockstep', layout, executor, recorder)]
+                figures = results[(config, Clock.LOCKSTEP, layout, executor, recorder)]
                 if 'rate' not in figures:
                     cells.append(f'{executor}: {figures["error"]}')
                     continue
                 # CPU time per tick (all loop processes): less sensitive to other load than
                 # the rate, which also counts the time the loop waits for a core.
                 cpu_us = sum(figures['cpu_percent'].values()) / 100 / figures['rate'] * 1e6
-                base = results[(baseline, 'lockstep', layout, executor, recorder)]
+                base = results[(baseline, Clock.LOCKSTEP, layout, executor, recorder)]
                 ratio = (f' ({figures["rate"] / base["rate"]:.2f} x)'
                          if config != baseline and 'rate' in base else '')
                 cells.append(f"{executor}: {figures['rate']:7.0f} ticks/s{ratio}, "
@@ -269,7 +269,7 @@ def print_realtime(args, results):
     for config, layout, executor, recorder in (
             (con, lay, ex, rec) for con in args.config for lay in args.layouts
             for ex in args.executors for rec in args.recorders):
-        figures = results[(config, 'realtime', layout, executor, recorder)]
+        figures = results[(config, Clock.REALTIME, layout, executor, recorder)]
         if 'error' in figures:
             print(f'  {config:14s}  {layout:9s}  {executor:8s}  {recorder:8s}  '
                   f'{figures["error"]}')

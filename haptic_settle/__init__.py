@@ -3,9 +3,10 @@
 Sub-packages, from the bottom up (imports point down only; nothing but ``nodes`` and
 ``cli`` imports rclpy):
 
+- :mod:`haptic_settle.records`: the vocabulary every layer above shares (verdicts, the
+  named choices, a trial's timing and measurement, the plant estimate, a delay's
+  comparison); it imports nothing of the package.
 - :mod:`haptic_settle.theory`: the paper's theory in numpy/scipy.
-- :mod:`haptic_settle.records`: the trial vocabulary the layers above share (verdicts,
-  a trial's timing and measurement, the plant estimate, a delay's comparison).
 - :mod:`haptic_settle.loop` and :mod:`haptic_settle.bag` (neither imports the other): the
   loop parts (wall, delay line, mock joint physics); MCAP recording and reading.
 - :mod:`haptic_settle.plots`: every figure.

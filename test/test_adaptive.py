@@ -123,7 +123,7 @@ def test_no_settled_probe_is_reported_and_ends_the_schedule():
 @pytest.mark.parametrize(('settings', 'match'), [
     ({'probes': 0}, 'adaptive_probes'), ({'safety_margin': 1.0}, 'safety_margin'),
     ({'patience': 0}, 'patience'), ({'max_trials_per_delay': 3}, 'max_trials_per_delay'),
-    ({'min_step': 0.1}, 'min_step')])
+    ({'search_min_step': 0.1}, 'search_min_step')])
 def test_bad_settings_are_refused(settings, match):
     with pytest.raises(ValueError, match=match):
         AdaptiveSchedule([0], PARK, PERIOD, 0.02, SearchSettings(**settings))

@@ -16,7 +16,6 @@ from haptic_settle.experiment.adaptive import AdaptiveSchedule
 from haptic_settle.experiment.parameters import (
     defaults,
     make_runner,
-    MODES,
     PARAMETERS,
     parking,
 )
@@ -34,6 +33,7 @@ from haptic_settle.experiment.runner import (
 )
 from haptic_settle.experiment.schedules import GridSchedule, StaircaseSchedule
 from haptic_settle.experiment.session import Session, WAIT_NOTICE_S
+from haptic_settle.records.choices import Mode
 from haptic_settle.records.verdict import Verdict
 import pytest
 from rosbags.highlevel import AnyReader
@@ -100,7 +100,7 @@ def test_parameters_make_each_mode_and_refuse_an_unknown_one():
     config = {**defaults(), 'mode': 'adaptive', 'park_stiffness': 300.0, 'park_damping': 15.0}
     schedule = make_runner(config).schedule
     assert isinstance(schedule, AdaptiveSchedule) and schedule.probe_gains == (300.0, 15.0)
-    with pytest.raises(ValueError, match=re.escape(f'mode must be one of {MODES}, got')):
+    with pytest.raises(ValueError, match=re.escape(f'mode must be one of {Mode.values()}, got')):
         make_runner({**defaults(), 'mode': 'staircase'})
     with pytest.raises(ValueError, match='K_max'):
         make_runner({**defaults(), 'K_max': 100.0})

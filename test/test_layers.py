@@ -11,7 +11,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / 'haptic_settle'
 #: Sub-packages from the top down; the ones of one row import neither each other.
 LAYERS = (('cli',), ('nodes',), ('experiment',), ('analysis',), ('plots',), ('loop', 'bag'),
-          ('records',), ('theory',))
+          ('theory',), ('records',))
 RANK = {name: rank for rank, row in enumerate(LAYERS) for name in row}
 MODULES = sorted(PACKAGE.rglob('*.py'))
 

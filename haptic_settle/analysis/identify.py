@@ -38,6 +38,7 @@ import math
 
 from haptic_settle.analysis.compare import SettlingRule
 from haptic_settle.analysis.trials import TrialData
+from haptic_settle.records.choices import PlantKind
 from haptic_settle.records.measurement import TrialMeasurement
 from haptic_settle.records.verdict import Verdict
 from haptic_settle.theory.general import (
@@ -243,7 +244,7 @@ def fit_model(kind: type, start: Mapping[str, float], fitted: tuple[str, ...], p
     solution = least_squares(residuals, np.zeros(len(fitted)), method='lm', xtol=1e-10,
                              ftol=1e-12, gtol=1e-12, max_nfev=_EVALUATIONS * len(fitted))
     plant = plant_of(solution.x)
-    model = 'rigid' if kind is RigidPlant else 'flexible'
+    model = (PlantKind.RIGID if kind is RigidPlant else PlantKind.FLEXIBLE).value
     return Fit(model, plant, fitted, float(np.sqrt(np.mean(solution.fun ** 2))),
                int(solution.fun.size), _bic(solution.fun, len(fitted)), bool(solution.success))
 
@@ -286,7 +287,7 @@ class Identification:
     @property
     def plant(self) -> Plant:
         """The identified plant, of the chosen model."""
-        return self.flexible.plant if self.chosen == 'flexible' else self.rigid.plant
+        return self.flexible.plant if self.chosen == PlantKind.FLEXIBLE else self.rigid.plant
 
 
 def identify(recorder: ResponseRecorder, period: float, inertia: float | None,
@@ -324,7 +325,8 @@ def identify(recorder: ResponseRecorder, period: float, inertia: float | None,
     known = {name: float(known[name]) if known and isinstance(known.get(name), (int, float))
              else float(_SPECS[name].default) for name in FLEXIBLE_KNOWN}
     flexible = _fit_flexible(rigid.plant, known, period, responses)
-    chosen = 'flexible' if flexible is not None and flexible.bic < rigid.bic else 'rigid'
+    chosen = (PlantKind.FLEXIBLE if flexible is not None and flexible.bic < rigid.bic
+              else PlantKind.RIGID).value
     criterion = (f'BIC = n ln(RSS/n) + p ln n: rigid {rigid.bic:.6g} (p = 2), flexible '
                  + (f'{flexible.bic:.6g} (p = {len(FLEXIBLE_FITTED)})' if flexible else
                     'not fitted') + f'; lower wins: {chosen}')

@@ -29,14 +29,14 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
 from haptic_settle.analysis.identify import Identification
+from haptic_settle.records.choices import PlantKind
 from haptic_settle.records.plant import PlantEstimate
 from haptic_settle.theory.plants import FlexiblePlant, Plant, RigidPlant
 
-__all__ = ['MODELS', 'PlantModel', 'SOURCES', 'configured_model', 'estimated_model',
+__all__ = ['PlantModel', 'SOURCES', 'configured_model', 'estimated_model',
            'identified_model', 'model_label', 'selected_model']
 
-#: The kinds of plant model, and the sources of their parameters (module docstring).
-MODELS = ('rigid', 'flexible', 'mujoco')
+#: The sources of a plant model's parameters (module docstring).
 SOURCES = ('configured', 'estimated', 'identified')
 
 
@@ -47,7 +47,8 @@ class PlantModel:
     Attributes
     ----------
     model : str
-        ``rigid``, ``flexible`` or ``mujoco`` (:data:`MODELS`).
+        ``rigid``, ``flexible`` or ``mujoco``
+        (:class:`~haptic_settle.records.choices.PlantKind`).
     source : str
         ``configured``, ``estimated`` or ``identified`` (:data:`SOURCES`).
     plant : RigidPlant or FlexiblePlant
@@ -86,13 +87,14 @@ def estimated_model(estimate: PlantEstimate) -> PlantModel | None:
     if not estimate.inertia or estimate.inertia <= 0.0:
         return None
     damping = estimate.delta * estimate.inertia / estimate.period
-    return PlantModel('rigid', 'estimated', RigidPlant(estimate.inertia, damping),
+    return PlantModel(PlantKind.RIGID.value, 'estimated', RigidPlant(estimate.inertia, damping),
                       'momentum balance of the settled trials (Sect. VI.B)')
 
 
 def identified_model(identification: Identification) -> PlantModel:
     """Return the model the identification selected (the lower BIC), with its fit."""
-    fit = identification.flexible if identification.chosen == 'flexible' else identification.rigid
+    fit = (identification.flexible if identification.chosen == PlantKind.FLEXIBLE
+           else identification.rigid)
     return PlantModel(identification.chosen, 'identified', fit.plant,
                       f'least squares on {identification.trials_used} step responses, the '
                       f'lower BIC of the rigid and the flexible fit (rms residual '
@@ -115,8 +117,8 @@ def configured_model(declared: Mapping[str, object]) -> PlantModel | None:
         None for no declaration, another model or values the plant refuses.
     """
     model = declared.get('plant_model')
-    kind = FlexiblePlant if model == 'flexible' else RigidPlant
-    if model not in MODELS:
+    kind = FlexiblePlant if model == PlantKind.FLEXIBLE else RigidPlant
+    if model not in PlantKind.values():
         return None
     names = kind.__dataclass_fields__
     try:
@@ -149,6 +151,6 @@ def model_label(entry: dict | None) -> str:
     """
     if not entry:
         return 'no model'
-    model = entry.get('model', 'rigid')
-    source = entry.get('source') or ('identified' if model == 'flexible' else 'estimated')
+    model = entry.get('model', PlantKind.RIGID.value)
+    source = entry.get('source') or ('identified' if model == PlantKind.FLEXIBLE else 'estimated')
     return f'{source} {model}'

@@ -52,6 +52,7 @@ from haptic_settle.analysis.observer import EnergyRecorder, observer_plant
 from haptic_settle.analysis.selection import select, Selection
 from haptic_settle.analysis.trials import TrialCutter, TrialData
 from haptic_settle.bag.reader import BagError, stream_bag, StreamReport
+from haptic_settle.records.choices import PlantKind
 from haptic_settle.records.comparison import DelayComparison, jsonable
 from haptic_settle.records.measurement import TrialMeasurement
 from haptic_settle.records.plant import PlantEstimate
@@ -271,7 +272,7 @@ def _observe_pending(path: Path, chosen: Selection, read: _Read, models: _Models
         return
     selected = models.selected
     plant, why = observer_plant(models.estimated)
-    if selected is not None and selected.model != 'rigid':
+    if selected is not None and selected.model != PlantKind.RIGID:
         plant, why = None, observer_plant(selected)[1]
     if plant is None:
         why = why or 'the driver declares no plant and the inertia could not be estimated'

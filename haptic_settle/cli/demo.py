@@ -48,10 +48,11 @@ import sys
 import time
 
 from haptic_settle.cli.bringup import LAYOUTS, Loop, loop_parameters
+from haptic_settle.records.choices import Clock, Mode
 
 FULL = {'added_delays_ticks': list(range(7)), 'damping_list': [float(b) for b in range(41)]}
 """``--full``: the paper's protocol (Sect. VI.A), dampings 0..40 at added delays 0..6."""
-ADAPTIVE = {'mode': 'adaptive', 'added_delays_ticks': list(range(7))}
+ADAPTIVE = {'mode': Mode.ADAPTIVE.value, 'added_delays_ticks': list(range(7))}
 """``--adaptive``: the theory-guided search at added delays 0..6 (d = 2..8 on the mock)."""
 CUSTOM = {'added_delays_ticks': [0, 2], 'damping_list': [15.0, 25.0, 35.0]}
 """What ``--dampings``, ``--delays`` and ``--K-step`` change (the others stay these)."""
@@ -69,7 +70,6 @@ MOCK_PARKING = {'park_stiffness': 300.0, 'park_damping': 15.0}
 DEFAULT_DOMAIN = 77
 LOG_PROGRESS_S = 5.0
 """Progress goes to a log (not a terminal) as one line this often, s."""
-CLOCKS = ('lockstep', 'realtime')
 
 
 def robot_cores(count: int | None = None) -> tuple[list, list]:
@@ -199,7 +199,7 @@ def experiment_runs(full: bool = False, adaptive: bool = False, **overrides) -> 
 
 
 def demo(out: Path, runs: dict | None = None, domain_id: int | None = None,
-         stream=sys.stderr, config: str = 'mock.yaml', clock: str = 'lockstep',
+         stream=sys.stderr, config: str = 'mock.yaml', clock: str = Clock.LOCKSTEP,
          layout: str = 'single', pin: bool = True, realtime_priority: int = 0,
          cpu_dma_latency: int = -1) -> dict:
     """Run the loop, each experiment of ``runs`` and its analysis; return their results.
@@ -241,8 +241,8 @@ def demo(out: Path, runs: dict | None = None, domain_id: int | None = None,
         domain_id = int(os.environ.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN))
     environment = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
                    'ROS_LOG_DIR': str(out / 'ros_log')}
-    if clock not in CLOCKS or layout not in LAYOUTS:
-        raise ValueError(f'clock must be one of {CLOCKS} and layout one of {LAYOUTS}')
+    if clock not in Clock.values() or layout not in LAYOUTS:
+        raise ValueError(f'clock must be one of {Clock.values()} and layout one of {LAYOUTS}')
     loop, experiment_cores = _loop_overrides(clock, layout, pin, realtime_priority,
                                              cpu_dma_latency)
     for name in runs:
@@ -276,9 +276,9 @@ def demo(out: Path, runs: dict | None = None, domain_id: int | None = None,
 def _what(parameters: dict) -> str:
     """Say in a few words what an experiment run does."""
     delays = parameters['added_delays_ticks']
-    if parameters.get('mode') == 'adaptive':
+    if parameters.get('mode') == Mode.ADAPTIVE:
         return f'adaptive search at added delays {delays}'
-    if parameters.get('mode') == 'grid':
+    if parameters.get('mode') == Mode.GRID:
         return (f"grid, K {_join(parameters['grid_K_list'])} Nm/rad x B "
                 f"{_join(parameters['grid_B_list'])} Nms/rad at added delays {delays}")
     dampings = parameters['damping_list']
@@ -451,7 +451,7 @@ def register(subparsers) -> None:
                         help='loop parameters file (default the built-in mock.yaml)')
     parser.add_argument('--domain-id', type=int, default=None,
                         help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else {DEFAULT_DOMAIN})')
-    parser.add_argument('--clock', choices=CLOCKS, default='lockstep',
+    parser.add_argument('--clock', choices=Clock.values(), default=Clock.LOCKSTEP.value,
                         help="the mock driver's clock (default lockstep: reproducible)")
     parser.add_argument('--layout', choices=LAYOUTS, default='single',
                         help='bring-up layout of the loop (default single: one process)')

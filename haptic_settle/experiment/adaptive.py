@@ -34,12 +34,12 @@ lets the theory choose instead:
      best hypothesis is tried next, the damping grid refined when they are used up.  The
      first trial is the prediction itself (``s = 1``, the estimated ``delta``); the
      scale and damping found carry over to the next delay.
-   - *pattern search* from the best point in relative gain steps (``initial_step``,
-     halved down to ``min_step``) over its 8 neighbours, the theory's most promising
+   - *pattern search* from the best point in relative gain steps (``search_step``,
+     halved down to ``search_min_step``) over its 8 neighbours, the theory's most promising
      first, moving on every strict improvement.
 
    A delay ends when the best measured ``C*`` has not improved for ``patience`` trials,
-   the step is below ``min_step``, or ``max_trials_per_delay`` trials were spent.  The
+   the step is below ``search_min_step``, or ``max_trials_per_delay`` trials were spent.  The
    computations run between trials with the joint parked (:data:`~haptic_settle.
    experiment.schedules.WAIT`).
 
@@ -61,6 +61,7 @@ from haptic_settle.analysis.identify import (
     ResponseRecorder,
 )
 from haptic_settle.experiment.schedules import check_list, Schedule, WAIT
+from haptic_settle.records.choices import Mode, PlantKind
 from haptic_settle.records.measurement import TrialMeasurement
 from haptic_settle.records.plant import PlantEstimate
 from haptic_settle.records.verdict import Verdict
@@ -110,9 +111,9 @@ class SearchSettings:
     """A delay ends after this many trials without a better measured ``C*``."""
     max_trials_per_delay: int = 60
     """Trials at most per delay (the probes included at the first)."""
-    initial_step: float = 0.01
+    search_step: float = 0.01
     """First relative step of the pattern search (the islands are ~0.5 % across)."""
-    min_step: float = 0.0025
+    search_min_step: float = 0.0025
     """The search ends when the halved step falls below this."""
 
     def check(self) -> None:
@@ -127,9 +128,9 @@ class SearchSettings:
         if self.max_trials_per_delay < self.probes + 1:
             raise ValueError(f'max_trials_per_delay ({self.max_trials_per_delay}) must exceed '
                              f'adaptive_probes ({self.probes})')
-        if not 0.0 < self.min_step <= self.initial_step < 1.0:
-            raise ValueError(f'need 0 < min_step ({self.min_step}) <= initial_step '
-                             f'({self.initial_step}) < 1')
+        if not 0.0 < self.search_min_step <= self.search_step < 1.0:
+            raise ValueError(f'need 0 < search_min_step ({self.search_min_step}) <= search_step '
+                             f'({self.search_step}) < 1')
 
 
 @dataclass(frozen=True)
@@ -153,7 +154,7 @@ class Prediction:
     """The least continuous settling cost (eq. (4)), periods (None: not the rigid model)."""
     K_max: float  # noqa: N815
     """The largest stable stiffness (Fig. 4), Nm/rad."""
-    model: str = 'rigid'
+    model: str = PlantKind.RIGID.value
     """The plant model predicted with: ``rigid`` (normalized, Table I) or ``flexible``."""
     source: str = 'estimated'
     """Where its parameters come from (docs/models.md): ``estimated`` (the probes'
@@ -272,7 +273,7 @@ class AdaptiveSchedule(Schedule):
         No trial above this stiffness, Nm/rad (the wall's limit).
     """
 
-    mode = 'adaptive'
+    mode = Mode.ADAPTIVE
     measures = True
 
     def __init__(self, added_delays_ticks: Sequence[int], probe_gains: tuple[float, float],
@@ -388,7 +389,7 @@ class AdaptiveSchedule(Schedule):
         self.identification = identify(self._responses, self.period, self.plant.inertia,
                                        self.plant.damping, self.declared)
         found = self.identification
-        return found.plant if found is not None and found.chosen == 'flexible' else None
+        return found.plant if found is not None and found.chosen == PlantKind.FLEXIBLE else None
 
     def _unusable(self, intrinsic: int | None) -> str:
         plant = self.plant
@@ -530,7 +531,7 @@ class AdaptiveSchedule(Schedule):
                 break
             point = yield from self._next_point(search)
             if point is None:
-                stopped = (f'step below {self.settings.min_step:g}' if search.tested else
+                stopped = (f'step below {self.settings.search_min_step:g}' if search.tested else
                            f'the predicted optimum is within the safety margin '
                            f'({self.settings.safety_margin:g}) of the predicted stability '
                            'boundary')
@@ -546,14 +547,14 @@ class AdaptiveSchedule(Schedule):
         if self._delta is None:
             self._delta = prediction.delta
         if prediction.loop is not None:       # the identified plant: its optimum, searched
-            return _Search(prediction, {}, 0.0, step=self.settings.initial_step,
+            return _Search(prediction, {}, 0.0, step=self.settings.search_step,
                            calibrating=False)
         top = max(_DELTA_SPAN, 2.0 * prediction.delta)
         rows = {float(delta): np.zeros(_SCALES.size) for delta in np.append(
             np.linspace(0.0, top, _DELTAS), [prediction.delta, self._delta])}
         self._centres[(prediction.total_delay_ticks, prediction.delta)] = (prediction.alpha,
                                                                            prediction.beta)
-        return _Search(prediction, rows, top / (_DELTAS - 1), step=self.settings.initial_step)
+        return _Search(prediction, rows, top / (_DELTAS - 1), step=self.settings.search_step)
 
     def _spent(self, search: _Search) -> str:
         """Return why the delay's search ends before its next trial ('' if it goes on)."""
@@ -578,7 +579,7 @@ class AdaptiveSchedule(Schedule):
             search.calibrating = point is not None
             if search.calibrating:
                 search.hypotheses[_key(point)] = hypothesis
-        while point is None and search.step >= self.settings.min_step:
+        while point is None and search.step >= self.settings.search_min_step:
             if not search.queue:
                 search.queue = self._ring(search.prediction, search.best, search.step,
                                           search.tested)

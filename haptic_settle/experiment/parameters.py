@@ -16,8 +16,8 @@ from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
 from haptic_settle.experiment.parking import park_gains
 from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule, Schedule, StaircaseSchedule
+from haptic_settle.records.choices import Mode
 
-MODES = ('protocol', 'grid', 'adaptive')
 _INF = math.inf
 
 
@@ -40,7 +40,7 @@ _P = ParameterSpec
 #: The experiment node's parameters (units in the descriptions; the paper's values
 #: where it gives them).
 PARAMETERS = (
-    _P('mode', 'protocol', 'protocol (Sect. VI.A staircase) | grid | adaptive'),
+    _P('mode', Mode.PROTOCOL.value, 'protocol (Sect. VI.A staircase) | grid | adaptive'),
     _P('added_delays_ticks', [0], 'added delays to run, ticks (paper: 0..6)'),
     _P('damping_list', [float(b) for b in range(41)],
        'protocol: dampings B, Nms/rad (paper: 0..40)'),
@@ -132,21 +132,21 @@ def make_schedule(config: Mapping, gains: Callable[[int], tuple[float, float]]) 
         An unknown mode, or parameters the schedule cannot use (the message names them).
     """
     mode, delays = config['mode'], config['added_delays_ticks']
-    if mode == 'protocol':
+    if mode == Mode.PROTOCOL:
         return StaircaseSchedule(delays, config['damping_list'], config['K_coarse_step'],
                                  config['refine_fraction'], config['K_max'])
-    if mode == 'grid':
+    if mode == Mode.GRID:
         return GridSchedule(delays, config['grid_K_list'], config['grid_B_list'])
-    if mode == 'adaptive':
+    if mode == Mode.ADAPTIVE:
         intrinsic = trial_settings(config).intrinsic_delay_ticks
         search = SearchSettings(
             probes=config['adaptive_probes'], safety_margin=config['safety_margin'],
             patience=config['patience'], max_trials_per_delay=config['max_trials_per_delay'],
-            initial_step=config['search_step'], min_step=config['search_min_step'])
+            search_step=config['search_step'], search_min_step=config['search_min_step'])
         return AdaptiveSchedule(delays, gains((intrinsic or 0) + min(delays or [0])),
                                 config['period'], config['threshold'], search, intrinsic,
                                 config['K_max'])
-    raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
+    raise ValueError(f'mode must be one of {Mode.values()}, got {mode!r}')
 
 
 def make_runner(config: Mapping, compute=None) -> Runner:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import math
 
 from haptic_settle.analysis.identify import RecordedResponse
+from haptic_settle.records.choices import Mode
 from haptic_settle.records.measurement import TrialMeasurement
 from haptic_settle.records.verdict import Verdict
 
@@ -265,7 +266,7 @@ class StaircaseSchedule(Schedule):
         Largest stiffness to test, Nm/rad.
     """
 
-    mode = 'protocol'
+    mode = Mode.PROTOCOL
 
     def __init__(self, added_delays_ticks: Sequence[int], dampings: Sequence[float],
                  coarse_step: float, refine_fraction: float = 0.2,
@@ -348,7 +349,7 @@ class GridSchedule(Schedule):
         ``B`` values, Nms/rad.
     """
 
-    mode = 'grid'
+    mode = Mode.GRID
 
     def __init__(self, added_delays_ticks: Sequence[int], stiffnesses: Sequence[float],
                  dampings: Sequence[float]):

@@ -49,9 +49,9 @@ import time
 
 from haptic_settle.loop.mock_joint import MockJoint
 from haptic_settle.loop.wall import COMMAND_INTERFACES
+from haptic_settle.records.choices import Clock
 import numpy as np
 
-CLOCKS = ('lockstep', 'realtime')
 NS_PER_S = 1_000_000_000
 LATENCY_BIN_NS = 10_000
 """Resolution of the latency histogram (10 us)."""
@@ -77,12 +77,12 @@ def check_driver_options(clock: str, intrinsic_delay_ticks: int,
     if command_interface not in COMMAND_INTERFACES:
         return (f'command_interface must be one of {COMMAND_INTERFACES}, '
                 f'got {command_interface!r}')
-    if command_interface == 'float64_multi_array' and clock != 'lockstep':
+    if command_interface == 'float64_multi_array' and clock != Clock.LOCKSTEP:
         return ("command_interface 'float64_multi_array' needs clock lockstep "
                 '(the realtime statistics need stamped commands)')
-    if clock not in CLOCKS:
-        return f'clock must be one of {CLOCKS}, got {clock!r}'
-    if clock == 'realtime' and intrinsic_delay_ticks < 1:
+    if clock not in Clock.values():
+        return f'clock must be one of {Clock.values()}, got {clock!r}'
+    if clock == Clock.REALTIME and intrinsic_delay_ticks < 1:
         return 'realtime needs intrinsic_delay_ticks >= 1 (the transport itself takes one tick)'
     return None
 
@@ -256,13 +256,13 @@ class DriverClock:
     """
 
     def __init__(self, joint: MockJoint, period_ns: int, intrinsic_delay_ticks: int,
-                 clock: str = 'lockstep', command_timeout_s: float = 0.5,
+                 clock: str = Clock.LOCKSTEP, command_timeout_s: float = 0.5,
                  counted: bool = False, t0_ns: int = 0, resend_ns: int = 50_000_000,
                  session: int = 0):
         self.joint = joint
         self.period_ns = period_ns
         self.clock = clock
-        self.lockstep = clock == 'lockstep'
+        self.lockstep = clock == Clock.LOCKSTEP
         self.command_timeout_s = command_timeout_s
         self.counted = counted
         self.t0_ns = t0_ns

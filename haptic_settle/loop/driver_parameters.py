@@ -13,6 +13,7 @@ import math
 
 from haptic_settle.loop.flexible_joint import make_joint
 from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
+from haptic_settle.records.choices import Clock, PlantKind
 from haptic_settle.theory.plants import (
     check_plant,
     plant_from_parameters,
@@ -27,7 +28,7 @@ DRIVER_PARAMETERS = (  # name, default, description, low, high; the plant's: PLA
     ('period', 0.001, 'sampling period T, s', 1e-6, 1.0),
     ('intrinsic_delay_ticks', 0, "the robot's own loop delay, ticks", 0, 1000),
     ('initial_position', 0.0, 'start (and reset) angle, rad', None, None),
-    ('clock', 'lockstep', 'lockstep | realtime', None, None),
+    ('clock', Clock.LOCKSTEP.value, 'lockstep | realtime', None, None),
     ('position_limit', 3.0, 'brake beyond |theta|, rad', 1e-9, INF),
     ('velocity_limit', 20.0, 'brake beyond |theta_dot|, rad/s', 1e-9, INF),
     ('torque_limit', 200.0, 'brake beyond |tau|, Nm', 1e-9, INF),
@@ -65,7 +66,7 @@ def build_joint(p: dict) -> MockJoint:
                       coulomb_friction=p['coulomb_friction'],
                       torque_saturation=p['torque_saturation'], seed=p['noise_seed'])
     limits = SafetyLimits(**{k: p[k] for k in LIMITS})
-    if p['plant_model'] == 'mujoco':
+    if p['plant_model'] == PlantKind.MUJOCO:
         from haptic_settle.loop.mujoco_joint import MujocoJoint  # imports MuJoCo: only here
         from haptic_settle.theory.mujoco_model import braked_model, mujoco_parameters
         values = mujoco_parameters(p)
@@ -88,8 +89,8 @@ def declared_plant(p: dict, joint: MockJoint) -> dict:
     rigid plant of that joint (``inertia`` = ``M_jj + armature``, ``damping``,
     ``stiffness``).
     """
-    if p['plant_model'] != 'mujoco':
+    if p['plant_model'] != PlantKind.MUJOCO:
         return plant_parameters(plant_from_parameters(p))
-    names = [spec.name for spec in PLANT_PARAMETERS if spec.model == 'mujoco']
-    return {'plant_model': 'mujoco', **{name: p[name] for name in names},
+    names = [spec.name for spec in PLANT_PARAMETERS if spec.model == PlantKind.MUJOCO]
+    return {'plant_model': PlantKind.MUJOCO.value, **{name: p[name] for name in names},
             'active_joint': joint.arm.active_joint, **asdict(joint.plant)}

@@ -89,6 +89,7 @@ from haptic_settle.nodes.common import (
 )
 from haptic_settle.nodes.hygiene import declare_cpu_affinity, Hygiene, HYGIENE_PARAMETERS
 from haptic_settle.nodes.runtime import run_nodes
+from haptic_settle.records import choices
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -111,7 +112,7 @@ class JointDriver(Node):
         self.joint = joint = build_joint(p)
         self.intrinsic, self.clock_mode = p['intrinsic_delay_ticks'], p['clock']
         self._declare_layout(p)
-        lockstep = self.clock_mode == 'lockstep'
+        lockstep = self.clock_mode == choices.Clock.LOCKSTEP
         self.session = time.time_ns()
         self.clock = DriverClock(joint, period_ns(joint.period), self.intrinsic, self.clock_mode,
                                  p['command_timeout'], self._counted,

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 
+from haptic_settle.records.choices import PlantKind
 from haptic_settle.records.measurement import TrialMeasurement
 import numpy as np
 
@@ -44,7 +45,7 @@ class DelayComparison:
     matching_trials: int
     disturbed_trials: int = 0
     boundary: list[dict] = field(default_factory=list)
-    theory_model: str = 'rigid'
+    theory_model: str = PlantKind.RIGID.value
     """The model of the ``theory_*`` fields and ``matching_trials`` (:mod:`.models`)."""
     theory_source: str = 'estimated'
     """Its source: the momentum balance (Sect. VI.B)."""

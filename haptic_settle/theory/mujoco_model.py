@@ -30,6 +30,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from haptic_settle.records.choices import PlantKind
 import mujoco
 import numpy as np
 
@@ -67,7 +68,7 @@ def mujoco_parameters(parameters: Mapping[str, object]) -> dict[str, object]:
     ValueError
         One line, on a value of the wrong type or out of range.
     """
-    names = [spec.name for spec in PLANT_PARAMETERS if spec.model == 'mujoco']
+    names = [spec.name for spec in PLANT_PARAMETERS if spec.model == PlantKind.MUJOCO]
     values = {name: parameters.get(name, _DEFAULTS[name]) for name in names}
     values['active_joint'] = parameters.get('active_joint', '')
     for name, value in values.items():

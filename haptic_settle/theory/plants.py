@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, fields
 import math
 from pathlib import Path
 
+from haptic_settle.records.choices import PlantKind
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm
@@ -38,7 +39,7 @@ import yaml
 from .plant import zoh
 
 __all__ = [
-    'PACKAGE_CONFIG', 'PLANT_MODELS', 'PLANT_PARAMETERS', 'FlexiblePlant', 'ParameterSpec',
+    'PACKAGE_CONFIG', 'PLANT_PARAMETERS', 'FlexiblePlant', 'ParameterSpec',
     'Plant', 'PlantFile', 'RigidPlant', 'SampledPlant', 'check_plant', 'config_dirs',
     'config_file', 'plant_from_parameters', 'plant_parameters', 'read_plant_file',
     'sampled_plant', 'substeps',
@@ -46,8 +47,6 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-#: Values of the ``plant_model`` parameter.
-PLANT_MODELS = ('rigid', 'flexible', 'mujoco')
 #: The package's config folder in the source tree.
 PACKAGE_CONFIG = Path(__file__).resolve().parents[2] / 'config'
 #: ``torque_rate * period`` may differ from an integer by this (relative) rounding.
@@ -70,7 +69,8 @@ class ParameterSpec:
 
 #: The plant parameters of the joint driver: name, default, range, unit, meaning.
 PLANT_PARAMETERS = (
-    ParameterSpec('plant_model', 'rigid', None, None, '', 'rigid | flexible | mujoco', 'any'),
+    ParameterSpec('plant_model', PlantKind.RIGID.value, None, None, '',
+                  'rigid | flexible | mujoco', 'any'),
     ParameterSpec('inertia', 0.19, 1e-9, 1e6, 'kg m^2', 'joint inertia I', 'rigid'),
     ParameterSpec('damping', 0.0, 0.0, 1e6, 'Nms/rad', 'physical damping b', 'rigid'),
     ParameterSpec('stiffness', 0.0, 0.0, 1e9, 'Nm/rad', 'physical stiffness k', 'rigid'),
@@ -235,15 +235,15 @@ def plant_from_parameters(parameters: Mapping[str, object]) -> Plant:
     its ``active_joint`` (:attr:`.mujoco_model.BrakedModel.plant`).  Raises ValueError
     (one line) on a bad value.
     """
-    model = parameters.get('plant_model', 'rigid')
-    if model not in PLANT_MODELS:
-        raise ValueError(f'plant_model must be one of {", ".join(PLANT_MODELS)}, got {model!r}')
-    if model == 'mujoco':
+    model = parameters.get('plant_model', PlantKind.RIGID)
+    if model not in PlantKind.values():
+        raise ValueError(f'plant_model must be one of {", ".join(PlantKind)}, got {model!r}')
+    if model == PlantKind.MUJOCO:
         from .mujoco_model import braked_model, mujoco_parameters  # imports MuJoCo: only here
         values = mujoco_parameters(parameters)
         return braked_model(values['model_file'], values['active_joint'],
                             values['keyframe']).plant
-    kind = RigidPlant if model == 'rigid' else FlexiblePlant
+    kind = RigidPlant if model == PlantKind.RIGID else FlexiblePlant
     values = {field.name: parameters.get(field.name, _SPECS[field.name].default)
               for field in fields(kind)}
     return kind(**values)
@@ -251,7 +251,8 @@ def plant_from_parameters(parameters: Mapping[str, object]) -> Plant:
 
 def plant_parameters(plant: Plant) -> dict[str, object]:
     """Return the joint-driver parameters of ``plant`` (:func:`plant_from_parameters` inverted)."""
-    return {'plant_model': 'rigid' if isinstance(plant, RigidPlant) else 'flexible',
+    return {'plant_model': (PlantKind.RIGID if isinstance(plant, RigidPlant)
+                            else PlantKind.FLEXIBLE).value,
             **asdict(plant)}
 
 
@@ -264,7 +265,7 @@ class PlantFile:
     """Sampling period ``T``, s (``period``, default 0.001)."""
     intrinsic_delay_ticks: int
     """The driver's own loop delay, periods (``intrinsic_delay_ticks``, default 0)."""
-    plant_model: str = 'rigid'
+    plant_model: str = PlantKind.RIGID.value
     """The file's ``plant_model`` (``mujoco``: :attr:`plant` is its joint's rigid plant)."""
 
 
@@ -320,7 +321,8 @@ def read_plant_file(path: str | Path) -> PlantFile:
             raise ValueError(f'intrinsic_delay_ticks must be an integer >= 0, got {ticks!r}')
     except ValueError as error:
         raise ValueError(f'plant file {path}: {error}') from None
-    return PlantFile(plant, float(period), ticks, parameters.get('plant_model', 'rigid'))
+    return PlantFile(plant, float(period), ticks,
+                     parameters.get('plant_model', PlantKind.RIGID.value))
 
 
 @dataclass(frozen=True)
