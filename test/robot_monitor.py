@@ -24,8 +24,9 @@ import sys
 import time
 
 from haptic_settle.nodes import cdr
-from haptic_settle.nodes.common import declare, STATUS_QOS
+from haptic_settle.nodes.common import declare_parameters, STATUS_QOS
 from haptic_settle.nodes.runtime import run_nodes
+from haptic_settle.records.parameters import ParameterSpec
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -39,13 +40,15 @@ def emit(kind, **fields):
     print(json.dumps({'kind': kind, 't': time.monotonic(), **fields}), flush=True)
 
 
+EVERY = ParameterSpec('every', 0.05, 'a joint line every, s', 0.001, 10.0)
+
+
 class RobotMonitor(Node):
     """Subscribe to the loop's topics on the robot; write what happens (module docstring)."""
 
     def __init__(self):
         super().__init__('robot_monitor')
-        every = declare(self, 'every', 0.05, 'a joint line every, s', 0.001, 10.0,
-                        read_only=True)
+        every = declare_parameters(self, (EVERY,))['every']
         self._state = None
         self._command = None
         self._states = 0

@@ -1,7 +1,7 @@
 """docs/CONTRACT.md against the code: parameters, topics, JSON fields and trial events.
 
 Plain pytest, no ROS: the nodes' parameters, topics and JSON dictionaries are read off
-their source with ``ast`` (every ``declare(...)``, ``declare_list(...)``,
+their source with ``ast`` (the tables of every ``declare_parameters(...)``,
 ``create_publisher(...)``, ``create_subscription(...)``, the dictionary literals they
 publish), the trial events from a run of the in-process loop (``sim_loop.SimLoop``), the
 analysis results from the analysis of a bag that loop recorded.
@@ -21,7 +21,6 @@ from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
 from haptic_settle.experiment.parameters import PARAMETERS
 from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule
-from haptic_settle.nodes.hygiene import ALL_CORES
 from haptic_settle.records.verdict import Verdict
 import pytest
 from sim_loop import PERIOD, record, SimLoop
@@ -33,8 +32,7 @@ NODE_FILES = ('joint_driver', 'virtual_wall', 'delay_injection', 'controller', '
               'analysis')
 #: Names an expression in a parameter declaration may use (defaults and ranges).
 _EVAL_NAMES = {'float': float, 'range': range, 'math': math, 'inf': math.inf}
-_ARRAY_TYPES = {'STRING_ARRAY': 'string[]', 'DOUBLE_ARRAY': 'double[]',
-                'INTEGER_ARRAY': 'integer[]'}
+_ARRAY_TYPES = {str: 'string[]', float: 'double[]', int: 'integer[]'}
 _SCALAR_TYPES = {float: 'double', int: 'integer', bool: 'bool', str: 'string'}
 
 
@@ -118,101 +116,43 @@ def _node_name(tree: ast.Module) -> str:
     raise AssertionError('no node_name default found')
 
 
-def _value(expr: ast.expr):
-    """Evaluate a declaration's constant expression; its source text if it needs a variable."""
-    try:
-        return eval(compile(ast.Expression(expr), '<declare>', 'eval'),  # noqa: S307
-                    {'__builtins__': {}}, dict(_EVAL_NAMES))
-    except (NameError, AttributeError):
-        return ast.unparse(expr)
-
-
 def _call_name(call: ast.Call) -> str:
     func = call.func
     return func.attr if isinstance(func, ast.Attribute) else getattr(func, 'id', '')
 
 
-def _live_names(tree: ast.Module) -> set[str]:
-    """Return the strings in the functions registered as post-set parameter callbacks."""
-    callbacks = {ast.unparse(call.args[0]).split('.')[-1] for call in ast.walk(tree)
-                 if isinstance(call, ast.Call)
-                 and _call_name(call) == 'add_post_set_parameters_callback'}
-    return {const.value for function in ast.walk(tree)
-            if isinstance(function, ast.FunctionDef) and function.name in callbacks
-            for const in ast.walk(function)
-            if isinstance(const, ast.Constant) and isinstance(const.value, str)}
-
-
-def _argument(call: ast.Call, index: int, keyword: str, default=None):
-    """Return the positional ``index`` or ``keyword`` argument of ``call``, evaluated."""
-    if len(call.args) > index:
-        return _value(call.args[index])
-    keywords = {k.arg: k.value for k in call.keywords}
-    return _value(keywords[keyword]) if keyword in keywords else default
-
-
-def _experiment_parameters() -> dict[str, dict]:
-    """Return the experiment node's table (experiment.parameters), all read-only."""
-    found = {}
-    for spec in PARAMETERS:
-        kind = (('integer[]' if isinstance(spec.default[0], int) else 'double[]')
-                if isinstance(spec.default, list) else _SCALAR_TYPES[type(spec.default)])
-        found[spec.name] = {'type': kind, 'default': spec.default,
-                            'range': (spec.low, spec.high), 'read_only': True,
-                            'status': 'read-only'}
-    return found
-
-
-def _table_parameters(module: str, table: str, live: str) -> dict[str, dict]:
-    """Return the parameters of a ``declare_table(node, table, live)`` call of a node."""
-    namespace = vars(importlib.import_module(f'haptic_settle.nodes.{module}'))
-    found = {}
-    for name, default, _, low, high in namespace[table]:
-        read_only = name not in namespace[live]
-        found[name] = {'type': _SCALAR_TYPES[type(default)], 'default': default,
-                       'range': (low, high), 'read_only': read_only,
-                       'status': 'read-only' if read_only else 'live'}
-    return found
+def _type(default) -> str:
+    """Return the CONTRACT.md type of a parameter of this default."""
+    if isinstance(default, list):
+        return _ARRAY_TYPES[type(default[0])]
+    return _SCALAR_TYPES[type(default)]
 
 
 def declared_parameters(module: str) -> dict[str, dict]:
-    """Every parameter a node module declares: type, default, range, status."""
-    if module == 'experiment':
-        return _experiment_parameters()
+    """Every parameter a node module declares: type, default, range, status.
+
+    The tables of its ``declare_parameters(node, table, live, defaults=...)`` calls: a
+    default the call gives (it depends on the node) is the source text of its expression.
+    """
+    namespace = vars(importlib.import_module(f'haptic_settle.nodes.{module}'))
     tree = _module(module)
-    live = _live_names(tree)
     found = {}
     for call in ast.walk(tree):
-        if not isinstance(call, ast.Call):
+        if not (isinstance(call, ast.Call) and _call_name(call) == 'declare_parameters'):
             continue
-        kind = _call_name(call)
-        if kind == 'declare':              # declare(node, name, default, description, low, high)
-            default = _argument(call, 2, 'default')
-            entry = {'type': _SCALAR_TYPES[type(default)], 'default': default,
-                     'range': (_argument(call, 4, 'low'), _argument(call, 5, 'high')),
-                     'read_only': bool(_argument(call, 6, 'read_only', False))}
-        elif kind == 'declare_list':       # declare_list(node, name, Type.X, default, ...)
-            entry = {'type': _ARRAY_TYPES[call.args[2].attr], 'default': _value(call.args[3]),
-                     'range': (None, None), 'read_only': True}
-        elif kind == 'declare_cpu_affinity':   # nodes.hygiene: the process's cores
-            found['cpu_affinity'] = {'type': 'integer[]', 'default': ALL_CORES,
-                                     'range': (None, None), 'read_only': True,
-                                     'status': 'read-only'}
-            continue
-        elif kind == 'array':              # the experiment's array(name, default, description)
-            default = _value(call.args[1])
-            entry = {'type': 'integer[]' if isinstance(default[0], int) else 'double[]',
-                     'default': default, 'range': (None, None), 'read_only': False}
-        elif kind == 'declare_table':      # declare_table(node, PARAMETERS, LIVE)
-            found.update(_table_parameters(module, *(ast.unparse(a) for a in call.args[1:3])))
-            continue
-        else:
-            continue
-        args = call.args if kind == 'array' else call.args[1:]
-        name = ast.literal_eval(args[0])
-        entry['status'] = ('read-only' if entry['read_only'] else
-                           'live' if name in live else 'writable, not applied')
-        found[name] = entry
+        keywords = {k.arg: k.value for k in call.keywords}
+        table = eval(ast.unparse(call.args[1]), namespace)  # noqa: S307
+        live = call.args[2] if len(call.args) > 2 else keywords.get('live')
+        live = eval(ast.unparse(live), namespace) if live else ()  # noqa: S307
+        given = keywords.get('defaults')
+        given = ({k.value: ast.unparse(v) for k, v in zip(given.keys, given.values, strict=True)}
+                 if given else {})
+        for spec in table:
+            read_only = spec.name not in live
+            found[spec.name] = {
+                'type': _type(spec.default), 'default': given.get(spec.name, spec.default),
+                'range': (spec.low, spec.high), 'read_only': read_only,
+                'status': 'read-only' if read_only else 'live'}
     return found
 
 
@@ -360,10 +300,17 @@ def test_every_declared_parameter_is_in_the_table_with_its_default_and_status(
         documented_low, documented_high = _documented_range(row['range'])
         for bound, doc in ((low, documented_low), (high, documented_high)):
             # A bound that is another parameter's value is documented by that name.
-            expected = bound.split('.')[-1] if isinstance(bound, str) else bound
-            if expected == 'maximum':                   # delay_injection's local name
-                expected = 'max_delay_ticks'
-            assert doc == expected, f'{where}: range {row["range"]} against {entry["range"]}'
+            assert bound == doc, f'{where}: range {row["range"]} against {entry["range"]}'
+
+
+def test_a_parameter_is_a_row_of_a_table():
+    # One way to declare (nodes.common.declare_parameters over ParameterSpec tables): a new
+    # parameter is a row of its node's table and of its table in CONTRACT.md, nothing else.
+    for path in sorted((ROOT / 'haptic_settle').rglob('*.py')):
+        calls = [ast.unparse(call.func) for call in ast.walk(ast.parse(path.read_text()))
+                 if isinstance(call, ast.Call) and _call_name(call) == 'declare_parameter']
+        expected = 2 if path == NODES / 'common.py' else 0   # a scalar, an array
+        assert len(calls) == expected, f'{path}: declares outside a table: {calls}'
 
 
 def test_the_parameter_rule_is_stated_with_the_live_parameters(contract):

@@ -42,7 +42,7 @@ LIMITS = SafetyLimits(position_limit=1.0, velocity_limit=10.0, torque_limit=200.
 def config_sections(name):
     """Return the joint driver's and the experiment's parameters of a packaged config."""
     found = read_sections(resolve_config(name))
-    driver = {**{n: default for n, default, *_ in PARAMETERS},
+    driver = {**{spec.name: spec.default for spec in PARAMETERS},
               **parameters_for(found, '/joint_driver')}
     return driver, {**defaults(), **parameters_for(found, '/experiment')}
 

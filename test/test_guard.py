@@ -187,7 +187,7 @@ def test_what_a_node_knows_decides_what_it_refuses():
 
 def test_the_guarded_config_guards_the_robots_model_and_the_experiments_do_not():
     """config/lwr_joint5_guarded.yaml: what its comment says; the other configs: guard off."""
-    defaults = {name: default for name, default, *_ in GUARD_PARAMETERS}
+    defaults = {spec.name: spec.default for spec in GUARD_PARAMETERS}
     wall = {**defaults, 'period': PERIOD,
             **loop_parameters('lwr_joint5_guarded')['virtual_wall']}
     guard = guard_from_parameters(wall)

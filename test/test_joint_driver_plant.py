@@ -17,11 +17,11 @@ import pytest
 from ros_harness import RosGraph
 from std_msgs.msg import String
 
-DEFAULTS = {name: default for name, default, *_ in PARAMETERS}
+DEFAULTS = {spec.name: spec.default for spec in PARAMETERS}
 
 
 def test_every_plant_parameter_is_declared_with_its_range():
-    declared = {name: (low, high) for name, _, _, low, high in PARAMETERS}
+    declared = {spec.name: (spec.low, spec.high) for spec in PARAMETERS}
     for spec in PLANT_PARAMETERS:
         assert declared[spec.name] == (spec.low, spec.high)
 

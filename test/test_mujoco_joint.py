@@ -244,7 +244,7 @@ def test_held_positions_name_the_models_joints(arm):
 
 # -- the driver's parameters ---------------------------------------------------------------
 
-DEFAULTS = {name: default for name, default, *_ in PARAMETERS}
+DEFAULTS = {spec.name: spec.default for spec in PARAMETERS}
 
 
 def test_build_joint_and_the_declared_plant(arm):

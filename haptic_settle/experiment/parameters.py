@@ -1,7 +1,8 @@
 """The experiment node's parameters, and what is made of them (free of rclpy).
 
-:data:`PARAMETERS` is the one list of the node's parameters (name, default,
-description, range), in the order of the bag's ``config`` record; the node declares
+:data:`PARAMETERS` is the one table of the node's parameters (name, default,
+description, range; the trial's own, :data:`~haptic_settle.experiment.runner.TRIAL_PARAMETERS`,
+among them), in the order of the bag's ``config`` record; the node declares
 them all read-only (see ``haptic_settle.nodes.experiment``).  :func:`make_runner` turns
 their values into the trial :class:`~haptic_settle.experiment.runner.Runner`: its
 :class:`~haptic_settle.experiment.runner.TrialSettings`, the parking gains and the
@@ -9,33 +10,16 @@ schedule of ``mode``.
 """
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 import math
 
 from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
 from haptic_settle.experiment.parking import park_gains
-from haptic_settle.experiment.runner import Runner, TrialSettings
+from haptic_settle.experiment.runner import Runner, TRIAL_PARAMETERS, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule, Schedule, StaircaseSchedule
 from haptic_settle.records.choices import Mode
+from haptic_settle.records.parameters import ParameterSpec
 
 _INF = math.inf
-
-
-@dataclass(frozen=True)
-class ParameterSpec:
-    """One parameter of the experiment node.
-
-    A list default makes an array parameter (integer or double, by its first item);
-    ``low``/``high`` (both or neither) make the descriptor's range.
-    """
-
-    name: str
-    default: object
-    description: str
-    low: float | None = None
-    high: float | None = None
-
-
 _P = ParameterSpec
 #: The experiment node's parameters (units in the descriptions; the paper's values
 #: where it gives them).
@@ -58,23 +42,7 @@ PARAMETERS = (
     _P('search_step', 0.01, 'adaptive: first relative step of the pattern search',
        1e-6, 0.5),
     _P('search_min_step', 0.0025, 'adaptive: smallest relative step', 1e-6, 0.5),
-    _P('tau0', 15.0, 'torque step, Nm (paper: 15)', 1e-9, _INF),
-    _P('threshold', 0.02, 'settling band (2 %)', 1e-6, 0.5),
-    _P('hold_ticks', 50, 'samples in the band before settled (at least)', 1, 10**7),
-    _P('hold_fraction', 0.25, 'settled only after staying in the band this fraction of its '
-       'settling time', 0.0, 10.0),
-    _P('trial_ticks', 3000, 'trial window: not settled after it = unstable', 2, 10**8),
-    _P('divergence', 1.5, 'unstable once |x - final| exceeds this times the step', 1.0, 1e6),
-    _P('rest_ticks', 5, 'samples at rest before the step', 1, 10**6),
-    _P('rest_tolerance', 1e-6, 'at rest: spread and |v| T below this fraction of the step '
-       'tau0/K', 1e-12, 1.0),
-    _P('rest_timeout_ticks', 20000, 'no rest within this: safety_stop', 1, 10**8),
-    _P('onset_timeout_ticks', 100000, 'excitation not seen within this: run again, then '
-       'safety_stop (at least the recording queue depth)', 1, 10**8),
-    _P('disturbed_retries', 3, 'repeats of a disturbed, incomplete or degenerate trial before '
-       'its verdict says so', 0, 1000),
-    _P('period', 0.001, 'sampling period T, s', 1e-6, 1.0),
-    _P('intrinsic_delay_ticks', 2, "the loop's own delay, ticks (-1: unknown)", -1, 10**6),
+    *TRIAL_PARAMETERS,
     _P('inertia', 0.19, 'model inertia for the parking gains, kg m^2', 1e-12, _INF),
     _P('plant_damping', 0.0, 'model physical damping b, Nms/rad', 0.0, _INF),
     _P('plant_stiffness', 0.0, 'model physical stiffness k, Nm/rad', 0.0, _INF),
@@ -98,16 +66,10 @@ PARAMETERS = (
 
 def trial_settings(config: Mapping) -> TrialSettings:
     """Return the :class:`TrialSettings` of the parameter values ``config``."""
-    intrinsic = config['intrinsic_delay_ticks']
-    return TrialSettings(
-        tau0=config['tau0'], threshold=config['threshold'], hold_ticks=config['hold_ticks'],
-        hold_fraction=config['hold_fraction'], trial_ticks=config['trial_ticks'],
-        divergence=config['divergence'], rest_ticks=config['rest_ticks'],
-        rest_tolerance=config['rest_tolerance'],
-        rest_timeout_ticks=config['rest_timeout_ticks'],
-        onset_timeout_ticks=config['onset_timeout_ticks'], period=config['period'],
-        disturbed_retries=config['disturbed_retries'],
-        intrinsic_delay_ticks=None if intrinsic < 0 else intrinsic)
+    values = {spec.name: config[spec.name] for spec in TRIAL_PARAMETERS}
+    intrinsic = values['intrinsic_delay_ticks']
+    values['intrinsic_delay_ticks'] = None if intrinsic < 0 else intrinsic
+    return TrialSettings(**values)
 
 
 def parking(config: Mapping) -> Callable[[int], tuple[float, float]]:

@@ -61,6 +61,7 @@ from haptic_settle.experiment.actions import (
 )
 from haptic_settle.experiment.schedules import Schedule, TrialSpec
 from haptic_settle.loop.timing_audit import audit_trial, EXTRA_LAG_TICKS
+from haptic_settle.records.parameters import ParameterSpec
 from haptic_settle.records.verdict import UNJUDGED, Verdict
 from haptic_settle.theory.settling import discrete_settling_cost
 
@@ -104,42 +105,68 @@ DEGENERATE_STEP_SHARE = 0.5
 #: parameters (:meth:`Runner.on_foreign`).
 FOREIGN_CHANGE = 'foreign change'
 
+_INF = math.inf
+_P = ParameterSpec
+#: The experiment node's parameters of :class:`TrialSettings` (one table with the others,
+#: :data:`haptic_settle.experiment.parameters.PARAMETERS`; ``intrinsic_delay_ticks`` -1:
+#: unknown, None here).
+TRIAL_PARAMETERS = (
+    _P('tau0', 15.0, 'torque step, Nm (paper: 15)', 1e-9, _INF),
+    _P('threshold', 0.02, 'settling band (2 %)', 1e-6, 0.5),
+    _P('hold_ticks', 50, 'samples in the band before settled (at least)', 1, 10**7),
+    _P('hold_fraction', 0.25, 'settled only after staying in the band this fraction of its '
+       'settling time', 0.0, 10.0),
+    _P('trial_ticks', 3000, 'trial window: not settled after it = unstable', 2, 10**8),
+    _P('divergence', 1.5, 'unstable once |x - final| exceeds this times the step', 1.0, 1e6),
+    _P('rest_ticks', 5, 'samples at rest before the step', 1, 10**6),
+    _P('rest_tolerance', 1e-6, 'at rest: spread and |v| T below this fraction of the step '
+       'tau0/K', 1e-12, 1.0),
+    _P('rest_timeout_ticks', 20000, 'no rest within this: safety_stop', 1, 10**8),
+    _P('onset_timeout_ticks', 100000, 'excitation not seen within this: run again, then '
+       'safety_stop (at least the recording queue depth)', 1, 10**8),
+    _P('disturbed_retries', 3, 'repeats of a disturbed, incomplete or degenerate trial before '
+       'its verdict says so', 0, 1000),
+    _P('period', 0.001, 'sampling period T, s', 1e-6, 1.0),
+    _P('intrinsic_delay_ticks', 2, "the loop's own delay, ticks (-1: unknown)", -1, 10**6),
+)
+_DEFAULT = {spec.name: spec.default for spec in TRIAL_PARAMETERS}
+
 
 @dataclass(frozen=True)
 class TrialSettings:
     """How every trial is run (the experiment node's parameters of the same names)."""
 
-    tau0: float = 15.0
+    tau0: float = _DEFAULT['tau0']
     """Torque step, Nm (paper: 15)."""
-    threshold: float = 0.02
+    threshold: float = _DEFAULT['threshold']
     """Settling band, fraction of the step ``|final - initial|`` (paper: 2 %)."""
-    hold_ticks: int = 50
+    hold_ticks: int = _DEFAULT['hold_ticks']
     """Samples the response must stay in the band to count as settled (at least)."""
-    hold_fraction: float = 0.25
+    hold_fraction: float = _DEFAULT['hold_fraction']
     """... and at least this fraction of its settling time so far: a slow, lightly damped
     response can leave the band again half an oscillation after it entered it."""
-    trial_ticks: int = 3000
+    trial_ticks: int = _DEFAULT['trial_ticks']
     """Trial window: a response not settled after this many samples is unstable."""
-    divergence: float = 1.5
+    divergence: float = _DEFAULT['divergence']
     """A deviation ``|x - final|`` above this times the step is unstable (> 1: a stable
     response of the paper's model never exceeds its initial deviation)."""
-    rest_ticks: int = 5
+    rest_ticks: int = _DEFAULT['rest_ticks']
     """Consecutive samples at rest before the step (at least the loop delay + 2)."""
-    rest_tolerance: float = 1e-6
+    rest_tolerance: float = _DEFAULT['rest_tolerance']
     """At rest: the position spread and ``|velocity| T`` over the rest samples are below
     this fraction of the step ``tau0/K``."""
-    rest_timeout_ticks: int = 20000
+    rest_timeout_ticks: int = _DEFAULT['rest_timeout_ticks']
     """No rest within this many samples: ``safety_stop``."""
-    onset_timeout_ticks: int = 100000
+    onset_timeout_ticks: int = _DEFAULT['onset_timeout_ticks']
     """The excitation not seen in the wall's commands within this many samples: the
     trial is run again, then ``safety_stop``.  Samples are counted as they are received:
     a recorder lagging behind a lockstep loop sees the onset that many samples late, so
     this is at least the depth of the recording queues (docs/CONTRACT.md, Topics)."""
-    period: float = 1e-3
+    period: float = _DEFAULT['period']
     """Sampling period T, s."""
     intrinsic_delay_ticks: int | None = None
     """The loop's own delay, ticks (None: unknown, the onset is then ``s_e + added``)."""
-    disturbed_retries: int = 3
+    disturbed_retries: int = _DEFAULT['disturbed_retries']
     """Repeats of a trial that was disturbed, incomplete, degenerate, braked by a command
     timeout or whose excitation never showed, before its verdict says so."""
 

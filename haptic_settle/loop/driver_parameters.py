@@ -14,6 +14,7 @@ import math
 from haptic_settle.loop.flexible_joint import make_joint
 from haptic_settle.loop.mock_joint import MockJoint, Realism, SafetyLimits
 from haptic_settle.records.choices import Clock, PlantKind
+from haptic_settle.records.parameters import ParameterSpec
 from haptic_settle.theory.plants import (
     check_plant,
     plant_from_parameters,
@@ -22,33 +23,40 @@ from haptic_settle.theory.plants import (
 )
 
 INF = math.inf
-DRIVER_PARAMETERS = (  # name, default, description, low, high; the plant's: PLANT_PARAMETERS
-    *((s.name, s.default, f'{s.description}, {s.unit}' if s.unit else s.description, s.low,
-       s.high) for s in PLANT_PARAMETERS),
-    ('period', 0.001, 'sampling period T, s', 1e-6, 1.0),
-    ('intrinsic_delay_ticks', 0, "the robot's own loop delay, ticks", 0, 1000),
-    ('initial_position', 0.0, 'start (and reset) angle, rad', None, None),
-    ('clock', Clock.LOCKSTEP.value, 'lockstep | realtime', None, None),
-    ('position_limit', 3.0, 'brake beyond |theta|, rad', 1e-9, INF),
-    ('velocity_limit', 20.0, 'brake beyond |theta_dot|, rad/s', 1e-9, INF),
-    ('torque_limit', 200.0, 'brake beyond |tau|, Nm', 1e-9, INF),
-    ('command_timeout', 0.5,
-     'brake if no command for this long (wall time, s; armed once a wall is matched)',
-     1e-3, 3600.0),
-    ('brake_reset', False, 'set true to release the brake (flips back)', None, None),
-    ('position_noise', 0.0, 'std dev of measured-position noise, rad', 0.0, 1.0),
-    ('encoder_resolution', 0.0, 'position quantization, rad (0: off)', 0.0, 1.0),
-    ('coulomb_friction', 0.0, 'Coulomb friction torque, Nm (0: off)', 0.0, 1e4),
-    ('torque_saturation', INF, 'the actuator clips the torque at +- this, Nm (inf: off)',
-     1e-9, INF),
-    ('noise_seed', 0, 'seed of the position noise', 0, 2**31 - 1),
-    ('stats_interval', 1.0, 'tick statistics report interval, s', 0.01, 3600.0),
-    ('pace_lead_ticks', 100, 'lockstep: state j waits until every pacer (the experiment) '
-     'has taken state j - this, ticks (0: never waits)', 0, 100000),
-    ('joint_name', 'joint', 'name in joint_states', None, None),
-    ('active_joint', '', "the simulated joint of joint_names ('': the first)", None, None),
-    ('command_interface', 'joint_state', 'joint_state | float64_multi_array', None, None),
+_P = ParameterSpec
+#: The driver's parameters: the plant's (:data:`~haptic_settle.theory.plants.PLANT_PARAMETERS`),
+#: then the joint's, the clock's and the interface's.
+DRIVER_PARAMETERS = (
+    *PLANT_PARAMETERS,
+    _P('period', 0.001, 'sampling period T, s', 1e-6, 1.0),
+    _P('intrinsic_delay_ticks', 0, "the robot's own loop delay, ticks", 0, 1000),
+    _P('initial_position', 0.0, 'start (and reset) angle, rad'),
+    _P('clock', Clock.LOCKSTEP.value, 'lockstep | realtime'),
+    _P('position_limit', 3.0, 'brake beyond |theta|, rad', 1e-9, INF),
+    _P('velocity_limit', 20.0, 'brake beyond |theta_dot|, rad/s', 1e-9, INF),
+    _P('torque_limit', 200.0, 'brake beyond |tau|, Nm', 1e-9, INF),
+    _P('command_timeout', 0.5,
+       'brake if no command for this long (wall time, s; armed once a wall is matched)',
+       1e-3, 3600.0),
+    _P('brake_reset', False, 'set true to release the brake (flips back)'),
+    _P('position_noise', 0.0, 'std dev of measured-position noise, rad', 0.0, 1.0),
+    _P('encoder_resolution', 0.0, 'position quantization, rad (0: off)', 0.0, 1.0),
+    _P('coulomb_friction', 0.0, 'Coulomb friction torque, Nm (0: off)', 0.0, 1e4),
+    _P('torque_saturation', INF, 'the actuator clips the torque at +- this, Nm (inf: off)',
+       1e-9, INF),
+    _P('noise_seed', 0, 'seed of the position noise', 0, 2**31 - 1),
+    _P('stats_interval', 1.0, 'tick statistics report interval, s', 0.01, 3600.0),
+    _P('pace_lead_ticks', 100, 'lockstep: state j waits until every pacer (the experiment) '
+       'has taken state j - this, ticks (0: never waits)', 0, 100000),
+    _P('joint_name', 'joint', 'name in joint_states'),
+    _P('active_joint', '', "the simulated joint of joint_names ('': the first)"),
+    _P('command_interface', 'joint_state', 'joint_state | float64_multi_array'),
 )
+LAYOUT_PARAMETERS = (
+    _P('joint_names', ['joint'], 'joints in joint_states (default: the joints of a MuJoCo model, '
+       'else [joint_name])'),
+)
+"""Declared once the joint is built (its default is the joint's names)."""
 LIMITS = ('position_limit', 'velocity_limit', 'torque_limit')
 LIVE = (*LIMITS, 'command_timeout', 'brake_reset')
 """The parameters applied at once when set (see the module docstring)."""

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 import math
 
+from haptic_settle.records.parameters import ParameterSpec
 from haptic_settle.theory import general
 from haptic_settle.theory.passivity import is_passive, passive_limit
 from haptic_settle.theory.plants import (
@@ -75,22 +76,24 @@ _ALPHA_SCAN_MAX = 100.0
 _SCAN_HEADROOM = 1.01
 
 _PLANT = {spec.name: spec for spec in PLANT_PARAMETERS}
-GUARD_PARAMETERS = (  # name, default, description, low, high: the wall's, all read-only
-    ('guard', 'off', 'off | stable | passive: refuse gains and delays outside the theory '
-     "region for the wall's plant", None, None),
-    ('guard_margin', 0.1, 'relative: every pair within +- this of both gains must lie in the '
-     'region', 0.0, 0.99),
-    ('plant_file', '', "the guard's plant, period and intrinsic delay from a joint-driver "
-     "parameters YAML (relative: in the config share; '': the parameters below)", None, None),
-    ('inertia', _PLANT['inertia'].default, "the guard's plant: inertia I, kg m^2",
-     _PLANT['inertia'].low, _PLANT['inertia'].high),
-    ('plant_damping', _PLANT['damping'].default, "the guard's plant: physical damping b, "
-     'Nms/rad', _PLANT['damping'].low, _PLANT['damping'].high),
-    ('plant_stiffness', _PLANT['stiffness'].default, "the guard's plant: physical stiffness "
-     'k, Nm/rad', _PLANT['stiffness'].low, _PLANT['stiffness'].high),
-    ('intrinsic_delay_ticks', 0, "the robot's own loop delay, ticks", 0, 1000),
-    ('delay_node', 'delay_injection', 'the delay node whose delay_ticks adds to the loop '
-     "delay ('': none)", None, None),
+_P = ParameterSpec
+#: The wall's guard parameters, all read-only.
+GUARD_PARAMETERS = (
+    _P('guard', 'off', 'off | stable | passive: refuse gains and delays outside the theory '
+       "region for the wall's plant"),
+    _P('guard_margin', 0.1, 'relative: every pair within +- this of both gains must lie in the '
+       'region', 0.0, 0.99),
+    _P('plant_file', '', "the guard's plant, period and intrinsic delay from a joint-driver "
+       "parameters YAML (relative: in the config share; '': the parameters below)"),
+    _P('inertia', _PLANT['inertia'].default, "the guard's plant: inertia I, kg m^2",
+       _PLANT['inertia'].low, _PLANT['inertia'].high),
+    _P('plant_damping', _PLANT['damping'].default, "the guard's plant: physical damping b, "
+       'Nms/rad', _PLANT['damping'].low, _PLANT['damping'].high),
+    _P('plant_stiffness', _PLANT['stiffness'].default, "the guard's plant: physical stiffness "
+       'k, Nm/rad', _PLANT['stiffness'].low, _PLANT['stiffness'].high),
+    _P('intrinsic_delay_ticks', 0, "the robot's own loop delay, ticks", 0, 1000),
+    _P('delay_node', 'delay_injection', 'the delay node whose delay_ticks adds to the loop '
+       "delay ('': none)"),
 )
 WALL_GUARD_NAMES = ('guard', 'guard_margin', 'plant_file', 'inertia', 'plant_damping',
                     'plant_stiffness', 'intrinsic_delay_ticks', 'period')

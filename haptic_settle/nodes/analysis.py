@@ -32,8 +32,9 @@ from haptic_settle.analysis import analyze_bag
 from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import BagError
-from haptic_settle.nodes.common import declare, stamp_ns, STATUS_QOS
+from haptic_settle.nodes.common import declare_parameters, stamp_ns, STATUS_QOS
 from haptic_settle.nodes.runtime import run
+from haptic_settle.records.parameters import ParameterSpec
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -53,6 +54,15 @@ EXECUTOR = 'single'
 #: started late, or lost them): reported with their count, never judged.
 INCOMPLETE = 'incomplete'
 
+_P = ParameterSpec
+#: The analysis node's parameters, all read-only.
+PARAMETERS = (
+    _P('bag', '', 'bag to analyze offline, then exit ("" = online)'),
+    _P('out_dir', '', 'output directory of the offline analysis'),
+    _P('threshold', 0.0, "settling band in (0, 1); 0 = the trials' own", 0.0, 0.999),
+    _P('joint', '', 'joint name ("" = the first)'),
+)
+
 
 class Analysis(Node):
     """The analysis node (see the module docstring)."""
@@ -60,16 +70,10 @@ class Analysis(Node):
     def __init__(self, node_name='analysis', **kwargs):
         """Declare the parameters; subscribe unless a bag is to be analyzed."""
         super().__init__(node_name, **kwargs)
-        self.bag = declare(self, 'bag', '', 'bag to analyze offline, then exit ("" = online)',
-                           read_only=True)
-        self.out_dir = declare(self, 'out_dir', '', 'output directory of the offline analysis',
-                               read_only=True)
-        threshold = declare(self, 'threshold', 0.0,
-                            "settling band in (0, 1); 0 = the trials' own", 0.0, 0.999,
-                            read_only=True)
-        self.threshold = threshold or None
-        joint = declare(self, 'joint', '', 'joint name ("" = the first)', read_only=True)
-        self.joint = joint or None
+        p = declare_parameters(self, PARAMETERS)
+        self.bag, self.out_dir = p['bag'], p['out_dir']
+        self.threshold = p['threshold'] or None
+        self.joint = p['joint'] or None
         self._index = None
         self._last_sample = time.monotonic()
         if self.bag:

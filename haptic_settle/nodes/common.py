@@ -133,30 +133,69 @@ def period_ns(period: float) -> int:
 
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
           bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING}
+_ARRAYS = {float: Parameter.Type.DOUBLE_ARRAY, int: Parameter.Type.INTEGER_ARRAY,
+           str: Parameter.Type.STRING_ARRAY}
 
 
-def declare(node, name, default, description, low=None, high=None, read_only=False):
-    """Declare a parameter with a descriptor (range, read-only); return its value.
+def declare_parameters(node, table, live=(), defaults=None) -> dict:
+    """Declare the parameters of ``table`` with descriptors; return their values by name.
+
+    The one way every node declares its parameters (docs/CONTRACT.md, Parameters).
 
     Parameters
     ----------
     node : rclpy.node.Node
         The node.
-    name, default, description
-        The parameter; its type is the default's.
-    low, high : float or int, optional
-        A FloatingPointRange (float default) or IntegerRange (int default).
-    read_only : bool
-        Refuse every change after the start (see the parameter rule in each node).
+    table : iterable of ParameterSpec
+        The parameters (:class:`~haptic_settle.records.parameters.ParameterSpec`), in
+        the order they are declared.  A range bound that is a string is the value of
+        that parameter, declared before.
+    live : collection of str
+        The names that stay writable (the node applies them at once); every other one
+        is declared read-only.
+    defaults : mapping, optional
+        Defaults that depend on the node (name -> value), in place of the table's.
+
+    Returns
+    -------
+    dict
+        ``{name: value}``.
 
     Raises
     ------
     ValueError
-        If the override is out of range: one sentence naming the parameter, the value, the
-        range and the description (with its unit).
+        If an override is out of range: one sentence naming the parameter, the value, the
+        range and the description (with its unit); or an array parameter without a
+        default.
     rclpy.exceptions.ParameterException
         If the override is of the wrong type (the message names it).
     """
+    values = {}
+    for spec in table:
+        default = (defaults or {}).get(spec.name, spec.default)
+        low, high = (values[b] if isinstance(b, str) else b for b in (spec.low, spec.high))
+        values[spec.name] = _declare(node, spec.name, default, spec.text, low, high,
+                                     read_only=spec.name not in live)
+    return values
+
+
+def _declare(node, name, default, description, low, high, read_only):
+    """Declare one parameter (see :func:`declare_parameters`); return its value.
+
+    An array parameter (a list default) needs a non-empty default: a parameter declared
+    with a type but no value is *not set*, and rclpy then answers a whole
+    ``get_parameters`` request (``ros2 param dump``, ``ros2 param get``) with nothing; an
+    empty list has no type (rclpy takes it as a byte array, and ``ros2 param dump``
+    writes ``[]``, which no parameters file can type back).
+    """
+    if isinstance(default, list):
+        if not default:
+            raise ValueError(f'{name}: an array parameter needs a non-empty default')
+        kind = _ARRAYS[type(default[0])]
+        descriptor = ParameterDescriptor(description=description, read_only=read_only,
+                                         type=kind.value)
+        return list(node.declare_parameter(name, Parameter(name, kind, list(default)).value,
+                                           descriptor).value)
     kind = type(default)
     descriptor = ParameterDescriptor(description=description, read_only=read_only,
                                      type=_TYPES[kind])
@@ -177,46 +216,6 @@ def declare(node, name, default, description, low=None, high=None, read_only=Fal
                            for v in (-math.inf if low is None else low,
                                      math.inf if high is None else high))
         raise ValueError(f'{name} must be from {span} ({description}), not {given}') from None
-
-
-def declare_table(node, table, live=()) -> dict:
-    """Declare the scalar parameters of ``table``; return their values by name.
-
-    Parameters
-    ----------
-    node : rclpy.node.Node
-        The node.
-    table : iterable of tuple
-        ``(name, default, description, low, high)`` per parameter (see :func:`declare`).
-    live : collection of str
-        The names that stay writable (the node applies them at once); every other one
-        is declared read-only.
-
-    Returns
-    -------
-    dict
-        ``{name: value}``.
-    """
-    return {name: declare(node, name, default, description, low, high,
-                          read_only=name not in live)
-            for name, default, description, low, high in table}
-
-
-def declare_list(node, name, kind, default, description) -> list:
-    """Declare a read-only array parameter of ``kind`` (e.g. ``Parameter.Type.STRING_ARRAY``).
-
-    ``default`` is a non-empty list: a parameter declared with a type but no value is
-    *not set*, and rclpy then answers a whole ``get_parameters`` request (``ros2 param
-    dump``, ``ros2 param get``) with nothing; an empty list has no type (rclpy takes it as
-    a byte array, and ``ros2 param dump`` writes ``[]``, which no parameters file can
-    type back).  Returns its value.
-    """
-    if not default:
-        raise ValueError(f'{name}: an array parameter needs a non-empty default')
-    descriptor = ParameterDescriptor(description=description, read_only=True,
-                                     type=kind.value)
-    return list(node.declare_parameter(name, Parameter(name, kind, list(default)).value,
-                                       descriptor).value)
 
 
 def integers_as_doubles(node):

@@ -21,16 +21,13 @@ parameters ``cpu_affinity``, ``realtime_priority``, ``cpu_dma_latency`` and
 trial's step is running.
 """
 
-from haptic_settle.nodes.common import declare_table, EVENT_QOS
+from haptic_settle.nodes.common import declare_parameters, EVENT_QOS
 from haptic_settle.nodes.delay_injection import DelayInjection
-from haptic_settle.nodes.hygiene import declare_cpu_affinity, Hygiene, HYGIENE_PARAMETERS
+from haptic_settle.nodes.hygiene import Hygiene, HYGIENE_PARAMETERS
 from haptic_settle.nodes.runtime import run_nodes
 from haptic_settle.nodes.virtual_wall import VirtualWall
 from rclpy.node import Node
 from std_msgs.msg import Float64
-
-LIVE = ()
-"""The controller's own parameters are all read-only (the process settings apply at start)."""
 
 
 class Controller(Node):
@@ -39,8 +36,8 @@ class Controller(Node):
     def __init__(self, node_name='controller', **kwargs):
         """Declare the parameters, apply affinity and priority, start the idle collector."""
         super().__init__(node_name, **kwargs)
-        cores = declare_cpu_affinity(self)
-        self.hygiene = Hygiene(self, cores, declare_table(self, HYGIENE_PARAMETERS, LIVE))
+        # All read-only: the process settings apply at start.
+        self.hygiene = Hygiene(self, declare_parameters(self, HYGIENE_PARAMETERS))
         self.create_subscription(Float64, 'excitation', self.hygiene.on_excitation,
                                  EVENT_QOS)
 

@@ -41,7 +41,7 @@ from haptic_settle.loop.guard import guard_from_parameters, GuardedLoop, WALL_GU
 from haptic_settle.nodes.callers import log_refused_changes
 from haptic_settle.nodes.cdr import raw_stamp_ns
 from haptic_settle.nodes.common import (
-    declare,
+    declare_parameters,
     INPUT_QOS,
     LATCHED_QOS,
     STATUS_QOS,
@@ -49,11 +49,21 @@ from haptic_settle.nodes.common import (
 )
 from haptic_settle.nodes.remote_parameters import fully_qualified, RemoteParameters
 from haptic_settle.nodes.runtime import run_nodes
+from haptic_settle.records.parameters import ParameterSpec
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.node import Node
 from rclpy.qos import qos_profile_parameter_events
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+
+_P = ParameterSpec
+PARAMETERS = (
+    _P('max_delay_ticks', 100, 'largest delay_ticks accepted', 0, 100000),
+    _P('delay_ticks', 0, 'added loop delay, ticks', 0, 'max_delay_ticks'),
+    _P('wall_node', 'virtual_wall', "the wall whose guard limits delay_ticks ('': none)"),
+)
+LIVE = ('delay_ticks',)
+"""The parameter applied at once when set; the others are read-only."""
 
 
 class DelayInjection(Node):
@@ -62,11 +72,8 @@ class DelayInjection(Node):
     def __init__(self, node_name='delay_injection', **kwargs):
         """Declare the parameters and connect the topics."""
         super().__init__(node_name, **kwargs)
-        maximum = declare(self, 'max_delay_ticks', 100, 'largest delay_ticks accepted', 0,
-                          100000, read_only=True)
-        delay = declare(self, 'delay_ticks', 0, 'added loop delay, ticks', 0, maximum)
-        wall = declare(self, 'wall_node', 'virtual_wall',
-                       "the wall whose guard limits delay_ticks ('': none)", read_only=True)
+        p = declare_parameters(self, PARAMETERS, LIVE)
+        maximum, delay, wall = p['max_delay_ticks'], p['delay_ticks'], p['wall_node']
         self.line = DelayLine(delay, maximum)
         self.guarded = GuardedLoop(delay_ticks=delay)
         """What the delay node knows of the guarded loop (shared with the wall in one process)."""

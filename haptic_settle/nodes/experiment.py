@@ -67,7 +67,7 @@ from haptic_settle.experiment.watch import ParameterWatch
 from haptic_settle.experiment.worker import in_worker_thread
 from haptic_settle.nodes import cdr
 from haptic_settle.nodes.common import (
-    declare,
+    declare_parameters,
     PACE_EVERY,
     PACE_QOS,
     set_stamp,
@@ -76,11 +76,11 @@ from haptic_settle.nodes.common import (
 from haptic_settle.nodes.loop_keeper import LoopKeeper, set_request
 from haptic_settle.nodes.remote_parameters import fully_qualified
 from haptic_settle.nodes.runtime import run
-from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent
+from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.srv import SetParameters as SetParametersService
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -116,7 +116,7 @@ class Experiment(Node):
     def __init__(self, node_name='experiment', **kwargs):
         """Declare the parameters, open the bag and wait for the loop's services."""
         super().__init__(node_name, **kwargs)
-        self.config = p = {spec.name: self._declare(spec) for spec in PARAMETERS}
+        self.config = p = declare_parameters(self, PARAMETERS)
         self.runner = runner = make_runner(p, compute=in_worker_thread)
         self._parameter_clients = {
             target: self.create_client(SetParametersService, f'{p[name]}/set_parameters')
@@ -171,17 +171,6 @@ class Experiment(Node):
                                  qos_profile_parameter_events)
         self.create_timer(0.05, self._housekeeping)
         self.create_timer(EXCITATION_REFRESH_S, self._refresh_excitation)
-
-    def _declare(self, spec):
-        """Declare one parameter, read-only (see the module docstring); return its value."""
-        if not isinstance(spec.default, list):
-            return declare(self, spec.name, spec.default, spec.description, spec.low,
-                           spec.high, read_only=True)
-        kind = (Parameter.Type.INTEGER_ARRAY if isinstance(spec.default[0], int)
-                else Parameter.Type.DOUBLE_ARRAY)
-        descriptor = ParameterDescriptor(description=spec.description, type=kind.value,
-                                         read_only=True)
-        return list(self.declare_parameter(spec.name, spec.default, descriptor).value)
 
     def _on_state(self, raw):
         self._state_seen = time.monotonic()

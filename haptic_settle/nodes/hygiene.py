@@ -5,7 +5,7 @@ The controller (:mod:`haptic_settle.nodes.controller`) and the mock driver
 
 - ``cpu_affinity`` (integer[], default ``[-1]``: off, all cores): the cores every thread of
   the process runs on (an array parameter needs a non-empty default to be dumped and
-  loaded: :func:`haptic_settle.nodes.common.declare_list`);
+  loaded: :func:`haptic_settle.nodes.common.declare_parameters`);
 - ``realtime_priority`` (integer, ``0..99``, default 0: off): ``SCHED_FIFO`` priority of the
   executor thread and the DDS receive threads (the middleware's other threads stay under
   ``SCHED_OTHER``: :func:`haptic_settle.loop.realtime.set_realtime_priority`), and, once
@@ -30,32 +30,27 @@ from haptic_settle.loop.realtime import (
     thread_ids,
     WakeupLatency,
 )
-from haptic_settle.nodes.common import declare_list
-from rclpy.parameter import Parameter
+from haptic_settle.records.parameters import ParameterSpec
 
 ALL_CORES = [-1]
 """``cpu_affinity`` that pins nothing (the default)."""
 
-HYGIENE_PARAMETERS = (  # name, default, description, low, high (nodes.common.declare_table)
-    ('realtime_priority', 0,
-     'SCHED_FIFO priority of the executor, its timer and DDS receive threads (0: off)', 0,
-     99),
-    ('cpu_dma_latency', -1,
-     "longest wake-up latency of the CPUs' idle states while the process runs, us "
-     '(0: idle CPUs poll; -1: off)', -1, 1000000),
-    ('gc_idle_interval', 1.0,
-     'garbage collection at most this often, only while no excitation is in force, s',
-     0.01, 3600.0),
+_P = ParameterSpec
+#: The process's real-time settings, all read-only (the module docstring).
+HYGIENE_PARAMETERS = (
+    _P('realtime_priority', 0,
+       'SCHED_FIFO priority of the executor, its timer and DDS receive threads (0: off)', 0,
+       99),
+    _P('cpu_dma_latency', -1,
+       "longest wake-up latency of the CPUs' idle states while the process runs, us "
+       '(0: idle CPUs poll; -1: off)', -1, 1000000),
+    _P('gc_idle_interval', 1.0,
+       'garbage collection at most this often, only while no excitation is in force, s',
+       0.01, 3600.0),
+    _P('cpu_affinity', ALL_CORES, 'cores every thread of the process runs on ([-1]: all)'),
 )
 GC_POLL_S = 0.05
 """How often the collector checks whether it may collect (s)."""
-
-
-def declare_cpu_affinity(node) -> list[int]:
-    """Declare the read-only ``cpu_affinity``; return its cores (``[]``: all, no pinning)."""
-    cores = declare_list(node, 'cpu_affinity', Parameter.Type.INTEGER_ARRAY, ALL_CORES,
-                         'cores every thread of the process runs on ([-1]: all)')
-    return [] if cores == ALL_CORES else cores
 
 
 class Hygiene:
@@ -65,14 +60,13 @@ class Hygiene:
     ----------
     node : rclpy.node.Node
         The node that logs and owns the collector's timer.
-    cores : list of int
-        ``cpu_affinity``.
     values : dict
-        ``realtime_priority``, ``cpu_dma_latency`` and ``gc_idle_interval``
-        (:data:`HYGIENE_PARAMETERS`).
+        ``realtime_priority``, ``cpu_dma_latency``, ``gc_idle_interval`` and
+        ``cpu_affinity`` (:data:`HYGIENE_PARAMETERS`; :data:`ALL_CORES` pins nothing).
     """
 
-    def __init__(self, node, cores, values):
+    def __init__(self, node, values):
+        cores = [] if values['cpu_affinity'] == ALL_CORES else values['cpu_affinity']
         self.logger = node.get_logger()
         self.wakeup = WakeupLatency()
         priority = values['realtime_priority']

@@ -64,14 +64,14 @@ from haptic_settle.loop.driver_parameters import (
     build_joint,
     declared_plant,
     DRIVER_PARAMETERS,
+    LAYOUT_PARAMETERS,
     LIMITS,
     LIVE,
 )
 from haptic_settle.loop.pace import Pace
 from haptic_settle.nodes.cdr import float64_array, joint_state_fields, joint_state_names
 from haptic_settle.nodes.common import (
-    declare_list,
-    declare_table,
+    declare_parameters,
     EVENT_QOS,
     integers_as_doubles,
     LATCHED_QOS,
@@ -87,7 +87,7 @@ from haptic_settle.nodes.common import (
     STATUS_QOS,
     validating_callback,
 )
-from haptic_settle.nodes.hygiene import declare_cpu_affinity, Hygiene, HYGIENE_PARAMETERS
+from haptic_settle.nodes.hygiene import Hygiene, HYGIENE_PARAMETERS
 from haptic_settle.nodes.runtime import run_nodes
 from haptic_settle.records import choices
 from rclpy.node import Node
@@ -98,7 +98,7 @@ from std_msgs.msg import Float64, Float64MultiArray, Header, String
 from std_srvs.srv import Trigger
 
 PARAMETERS = (*DRIVER_PARAMETERS, *HYGIENE_PARAMETERS)
-"""Every parameter but the arrays (``joint_names``, ``cpu_affinity``)."""
+"""Every parameter but ``joint_names`` (:data:`.loop.driver_parameters.LAYOUT_PARAMETERS`)."""
 
 
 class JointDriver(Node):
@@ -107,8 +107,7 @@ class JointDriver(Node):
     def __init__(self, node_name='joint_driver', **kwargs):
         """Declare the parameters, build the joint and its clock, and start publishing."""
         super().__init__(node_name, **kwargs)
-        p = declare_table(self, PARAMETERS, LIVE)
-        cores = declare_cpu_affinity(self)
+        p = declare_parameters(self, PARAMETERS, LIVE)
         self.joint = joint = build_joint(p)
         self.intrinsic, self.clock_mode = p['intrinsic_delay_ticks'], p['clock']
         self._declare_layout(p)
@@ -130,7 +129,7 @@ class JointDriver(Node):
         self.create_timer(p['stats_interval'], self._report_stats)
         self._lead_ticks = p['pace_lead_ticks']
         self._connect(lockstep, p['command_timeout'])
-        self.hygiene = Hygiene(self, cores, p)  # nodes.hygiene: affinity, priority, idle GC
+        self.hygiene = Hygiene(self, p)  # nodes.hygiene: affinity, priority, idle GC
         self.create_subscription(Float64, 'excitation', self.hygiene.on_excitation, EVENT_QOS)
         plant = declared_plant(p, joint)
         self._publish_status('start', plant=plant)
@@ -148,10 +147,8 @@ class JointDriver(Node):
     def _declare_layout(self, p):
         """Take the joint layout and command interface; check them."""
         joint_name = p['joint_name']
-        names = declare_list(self, 'joint_names', Parameter.Type.STRING_ARRAY,
-                             list(self.joint.joint_names) or [joint_name],
-                             'joints in joint_states (default: the joints of a MuJoCo model, '
-                             'else [joint_name])')
+        names = declare_parameters(self, LAYOUT_PARAMETERS, defaults={
+            'joint_names': list(self.joint.joint_names) or [joint_name]})['joint_names']
         self.layout = JointLayout(names, self.joint.active_joint or p['active_joint'])
         reason = check_driver_options(self.clock_mode, self.intrinsic, p['command_interface'])
         if reason:

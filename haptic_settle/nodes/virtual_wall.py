@@ -86,9 +86,7 @@ from haptic_settle.nodes.callers import log_refused_changes
 from haptic_settle.nodes.cdr import joint_state_fields, joint_state_names
 from haptic_settle.nodes.common import (
     COMMAND_QOS,
-    declare,
-    declare_list,
-    declare_table,
+    declare_parameters,
     EVENT_QOS,
     integers_as_doubles,
     LATCHED_QOS,
@@ -99,16 +97,37 @@ from haptic_settle.nodes.common import (
 )
 from haptic_settle.nodes.remote_parameters import fully_qualified, RemoteParameters
 from haptic_settle.nodes.runtime import run_nodes
+from haptic_settle.records.parameters import ParameterSpec
 from rcl_interfaces.msg import ParameterEvent, SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_parameter_events
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 GAINS = ('stiffness', 'damping')
-GUARD_LIVE = ()
-"""The guard's parameters are all read-only (:data:`.loop.guard.GUARD_PARAMETERS`)."""
+_P = ParameterSpec
+#: The wall's parameters; the guard's (:data:`.loop.guard.GUARD_PARAMETERS`) and the
+#: ros2_control interop ones follow, in this order.
+WALL_PARAMETERS = (
+    _P('stiffness_limit', 1.0e5, 'largest accepted stiffness, Nm/rad', 1e-9, 1e12),
+    _P('damping_limit', 1.0e3, 'largest accepted damping, Nms/rad', 1e-9, 1e9),
+    _P('torque_limit', 100.0, 'commanded torque saturated to +- this, Nm', 1e-9, 1e9),
+    _P('stiffness', 0.0, 'virtual stiffness K, Nm/rad', 0.0, 'stiffness_limit'),
+    _P('damping', 0.0, 'virtual damping B, Nms/rad', 0.0, 'damping_limit'),
+    _P('setpoint', 0.0, 'wall equilibrium, rad'),
+    _P('period', 0.001, 'sampling period T, s', 1e-6, 1.0),
+    _P('excitation_timeout', 2.0, 'an excitation not re-sent within this is zeroed, s of '
+       'wall time (0: kept)', 0.0, 3600.0),
+)
+INTERFACE_PARAMETERS = (
+    _P('joint_name', '', "joint picked from the states by name ('': the first)"),
+    _P('command_interface', 'joint_state', 'joint_state | float64_multi_array'),
+    _P('command_joints', ['joint'], "float64_multi_array: the controller's joints, in order"),
+    _P('hold_efforts', [0.0], 'float64_multi_array: efforts of the other joints, Nm (one per '
+       'command joint, or one for all)'),
+)
+LIVE = ('stiffness', 'damping', 'setpoint')
+"""The parameters applied at once when set; every other one is read-only."""
 
 
 class VirtualWall(Node):
@@ -117,32 +136,15 @@ class VirtualWall(Node):
     def __init__(self, node_name='virtual_wall', **kwargs):
         """Declare the parameters and connect the topics."""
         super().__init__(node_name, **kwargs)
-        limits = WallLimits(
-            stiffness_limit=declare(self, 'stiffness_limit', 1.0e5,
-                                    'largest accepted stiffness, Nm/rad', 1e-9, 1e12,
-                                    read_only=True),
-            damping_limit=declare(self, 'damping_limit', 1.0e3,
-                                  'largest accepted damping, Nms/rad', 1e-9, 1e9,
-                                  read_only=True),
-            torque_limit=declare(self, 'torque_limit', 100.0,
-                                 'commanded torque saturated to +- this, Nm', 1e-9, 1e9,
-                                 read_only=True))
-        self.wall = WallLaw(
-            stiffness=declare(self, 'stiffness', 0.0, 'virtual stiffness K, Nm/rad', 0.0,
-                              limits.stiffness_limit),
-            damping=declare(self, 'damping', 0.0, 'virtual damping B, Nms/rad', 0.0,
-                            limits.damping_limit),
-            setpoint=declare(self, 'setpoint', 0.0, 'wall equilibrium, rad'),
-            period=declare(self, 'period', 0.001, 'sampling period T, s', 1e-6, 1.0,
-                           read_only=True),
-            limits=limits, excitation_timeout=declare(
-                self, 'excitation_timeout', 2.0, 'an excitation not re-sent within this is '
-                'zeroed, s of wall time (0: kept)', 0.0, 3600.0, read_only=True))
+        p = declare_parameters(self, WALL_PARAMETERS, LIVE)
+        limits = WallLimits(p['stiffness_limit'], p['damping_limit'], p['torque_limit'])
+        self.wall = WallLaw(p['stiffness'], p['damping'], p['setpoint'], p['period'], limits,
+                            excitation_timeout=p['excitation_timeout'])
         self.stall = StallPlan.parse(os.environ.get(STALL_VARIABLE))  # tests, setup checks
         if self.stall.stall_ms:
             self.get_logger().warning(f'{STALL_VARIABLE}: a stall of {self.stall.stall_ms:g} '
                                       f'ms in every {self.stall.every}th step')
-        guard = declare_table(self, GUARD_PARAMETERS, GUARD_LIVE)
+        guard = declare_parameters(self, GUARD_PARAMETERS)
         self._declare_interface()   # last: its publisher ends what --help lists
         self._start_guard(guard)
         # Registered after every declaration: rclpy runs the callbacks on each one.
@@ -257,17 +259,11 @@ class VirtualWall(Node):
 
     def _declare_interface(self):
         """Declare the ros2_control interop parameters; make the command publisher."""
-        joint_name = declare(self, 'joint_name', '',
-                             "joint picked from the states by name ('': the first)",
-                             read_only=True)
-        interface = declare(self, 'command_interface', 'joint_state',
-                            'joint_state | float64_multi_array', read_only=True)
-        command_joints = declare_list(self, 'command_joints', Parameter.Type.STRING_ARRAY,
-                                      [joint_name or 'joint'],
-                                      "float64_multi_array: the controller's joints, in order")
-        hold_efforts = declare_list(self, 'hold_efforts', Parameter.Type.DOUBLE_ARRAY, [0.0],
-                                    'float64_multi_array: efforts of the other joints, Nm '
-                                    '(one per command joint, or one for all)')
+        joint_name = declare_parameters(self, INTERFACE_PARAMETERS[:1])['joint_name']
+        p = declare_parameters(self, INTERFACE_PARAMETERS[1:],
+                               defaults={'command_joints': [joint_name or 'joint']})
+        interface, command_joints = p['command_interface'], p['command_joints']
+        hold_efforts = p['hold_efforts']
         reason = check_command_layout(interface, joint_name, command_joints, hold_efforts)
         if reason:
             raise ValueError(reason)

@@ -31,6 +31,7 @@ import math
 from pathlib import Path
 
 from haptic_settle.records.choices import PlantKind
+from haptic_settle.records.parameters import ParameterSpec
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm
@@ -39,7 +40,7 @@ import yaml
 from .plant import zoh
 
 __all__ = [
-    'PACKAGE_CONFIG', 'PLANT_PARAMETERS', 'FlexiblePlant', 'ParameterSpec',
+    'PACKAGE_CONFIG', 'PLANT_PARAMETERS', 'FlexiblePlant',
     'Plant', 'PlantFile', 'RigidPlant', 'SampledPlant', 'check_plant', 'config_dirs',
     'config_file', 'plant_from_parameters', 'plant_parameters', 'read_plant_file',
     'sampled_plant', 'substeps',
@@ -53,48 +54,29 @@ PACKAGE_CONFIG = Path(__file__).resolve().parents[2] / 'config'
 _INTEGER_TOLERANCE = 1e-9
 
 
-@dataclass(frozen=True)
-class ParameterSpec:
-    """One plant parameter as a node declares it (descriptor and range)."""
-
-    name: str
-    default: float | int | bool | str
-    low: float | None
-    high: float | None
-    unit: str
-    description: str
-    model: str
-    """``rigid``, ``flexible``, ``mujoco`` or ``any`` (the ``plant_model`` selector itself)."""
-
-
-#: The plant parameters of the joint driver: name, default, range, unit, meaning.
+#: The plant parameters of the joint driver: name, default, meaning, range, unit, model.
+_P = ParameterSpec
 PLANT_PARAMETERS = (
-    ParameterSpec('plant_model', PlantKind.RIGID.value, None, None, '',
-                  'rigid | flexible | mujoco', 'any'),
-    ParameterSpec('inertia', 0.19, 1e-9, 1e6, 'kg m^2', 'joint inertia I', 'rigid'),
-    ParameterSpec('damping', 0.0, 0.0, 1e6, 'Nms/rad', 'physical damping b', 'rigid'),
-    ParameterSpec('stiffness', 0.0, 0.0, 1e9, 'Nm/rad', 'physical stiffness k', 'rigid'),
-    ParameterSpec('motor_inertia', 0.1, 1e-9, 1e6, 'kg m^2', 'motor inertia I_m (link side)',
-                  'flexible'),
-    ParameterSpec('link_inertia', 0.19, 1e-9, 1e6, 'kg m^2', 'link inertia I_l', 'flexible'),
-    ParameterSpec('joint_stiffness', 1e4, 1e-6, 1e9, 'Nm/rad', 'joint stiffness k_j',
-                  'flexible'),
-    ParameterSpec('joint_damping', 0.0, 0.0, 1e6, 'Nms/rad', 'joint damping d_j', 'flexible'),
-    ParameterSpec('motor_damping', 0.0, 0.0, 1e6, 'Nms/rad', 'motor damping b_m', 'flexible'),
-    ParameterSpec('link_damping', 0.0, 0.0, 1e6, 'Nms/rad', 'link damping b_l', 'flexible'),
-    ParameterSpec('torque_gain', 0.0, 0.0, 1e3, '1', 'torque loop gain K_T', 'flexible'),
-    ParameterSpec('torque_damping', 0.0, 0.0, 1.0, 's', 'torque loop damping D_T',
-                  'flexible'),
-    ParameterSpec('torque_rate', 3000.0, 1.0, 1e7, 'Hz', 'torque loop rate', 'flexible'),
-    ParameterSpec('model_file', 'lwr_arm.xml', None, None, '',
-                  'MJCF model (relative: in the config share)', 'mujoco'),
-    ParameterSpec('keyframe', 'braked', None, None, '',
-                  "keyframe of the braked configuration ('': the model's qpos0)", 'mujoco'),
-    ParameterSpec('integrator', 'RK4', None, None, '',
-                  'Euler | RK4 | implicit | implicitfast | discrete', 'mujoco'),
-    ParameterSpec('physics_steps', 1, 1, 10000, '', 'MuJoCo steps per period', 'mujoco'),
-    ParameterSpec('gravity_compensation', True, None, None, '',
-                  'cancel gravity on the active joint', 'mujoco'),
+    _P('plant_model', PlantKind.RIGID.value, 'rigid | flexible | mujoco', model='any'),
+    _P('inertia', 0.19, 'joint inertia I', 1e-9, 1e6, unit='kg m^2', model='rigid'),
+    _P('damping', 0.0, 'physical damping b', 0.0, 1e6, unit='Nms/rad', model='rigid'),
+    _P('stiffness', 0.0, 'physical stiffness k', 0.0, 1e9, unit='Nm/rad', model='rigid'),
+    _P('motor_inertia', 0.1, 'motor inertia I_m (link side)',
+       1e-9, 1e6, unit='kg m^2', model='flexible'),
+    _P('link_inertia', 0.19, 'link inertia I_l', 1e-9, 1e6, unit='kg m^2', model='flexible'),
+    _P('joint_stiffness', 1e4, 'joint stiffness k_j', 1e-6, 1e9, unit='Nm/rad', model='flexible'),
+    _P('joint_damping', 0.0, 'joint damping d_j', 0.0, 1e6, unit='Nms/rad', model='flexible'),
+    _P('motor_damping', 0.0, 'motor damping b_m', 0.0, 1e6, unit='Nms/rad', model='flexible'),
+    _P('link_damping', 0.0, 'link damping b_l', 0.0, 1e6, unit='Nms/rad', model='flexible'),
+    _P('torque_gain', 0.0, 'torque loop gain K_T', 0.0, 1e3, unit='1', model='flexible'),
+    _P('torque_damping', 0.0, 'torque loop damping D_T', 0.0, 1.0, unit='s', model='flexible'),
+    _P('torque_rate', 3000.0, 'torque loop rate', 1.0, 1e7, unit='Hz', model='flexible'),
+    _P('model_file', 'lwr_arm.xml', 'MJCF model (relative: in the config share)', model='mujoco'),
+    _P('keyframe', 'braked', "keyframe of the braked configuration ('': the model's qpos0)",
+       model='mujoco'),
+    _P('integrator', 'RK4', 'Euler | RK4 | implicit | implicitfast | discrete', model='mujoco'),
+    _P('physics_steps', 1, 'MuJoCo steps per period', 1, 10000, model='mujoco'),
+    _P('gravity_compensation', True, 'cancel gravity on the active joint', model='mujoco'),
 )
 _SPECS = {spec.name: spec for spec in PLANT_PARAMETERS}
 
