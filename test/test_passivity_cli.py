@@ -67,7 +67,7 @@ def test_passivity_refuses_bad_input_in_one_line(args, message):
 
 def test_design_json_says_whether_its_optimum_is_passive():
     payload = run_json('design', *LWR, '--delay-samples', '2', '--damping', '3.8')
-    expected = design(rate_hz=1000.0, mass=0.19, delay_samples=2, damping=3.8)
+    expected = design(rate_hz=1000.0, mass=0.19, delay_samples=2, physical_damping=3.8)
     assert payload['b_min'] == pytest.approx(b_min(
         period=1e-3, delay_samples=2, stiffness=expected.K_opt, damping=expected.B_opt),
         rel=1e-9)

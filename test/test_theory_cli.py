@@ -170,7 +170,7 @@ def test_design_from_bag_learns_the_measured_plant(bag, damping):
     assert plant['damping'] == pytest.approx(damping, abs=0.05 * 3.8)
     # The design is the library's for the measured plant and its measured delay.
     expected = design(rate_hz=1000.0, mass=plant['inertia'], delay_samples=2,
-                      damping=plant['damping'])
+                      physical_damping=plant['damping'])
     assert payload['K_opt'] == pytest.approx(expected.K_opt, rel=1e-9)
     assert payload['B_opt'] == pytest.approx(expected.B_opt, rel=1e-9)
     assert payload['settling_samples'] == pytest.approx(expected.settling_samples, rel=1e-9)

@@ -30,7 +30,8 @@ def test_delay_in_samples_equals_seconds():
 
 
 def test_physical_damping_is_normalized():
-    result = design(mass=0.19, rate_hz=1000.0, delay_samples=0, damping=3.8)  # delta = 0.02
+    # delta = 0.02
+    result = design(mass=0.19, rate_hz=1000.0, delay_samples=0, physical_damping=3.8)
     plain = design(mass=0.19, rate_hz=1000.0, delay_samples=0)
     assert result.settling_samples < plain.settling_samples
 
@@ -43,7 +44,7 @@ def test_physical_damping_is_normalized():
     {'mass': 1.0, 'rate_hz': float('nan'), 'delay_samples': 1},
     {'mass': 1.0, 'rate_hz': 1000.0, 'delay_samples': -1},
     {'mass': 1.0, 'rate_hz': 1000.0, 'delay_samples': 1, 'threshold': 2.0},
-    {'mass': 1.0, 'rate_hz': 1000.0, 'delay_samples': 1, 'damping': -1.0},
+    {'mass': 1.0, 'rate_hz': 1000.0, 'delay_samples': 1, 'physical_damping': -1.0},
 ])
 def test_bad_input(kwargs):
     with pytest.raises(ValueError):

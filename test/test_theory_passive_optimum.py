@@ -67,7 +67,7 @@ def test_with_more_damping_the_passive_optimum_is_dearer_than_the_stable_one():
 
 def test_the_passive_design_in_physical_units():
     """The LWR joint (0.19 kg m^2, 1 kHz, d = 2) with 3.8 Nms/rad of damping."""
-    result = passive_design(rate_hz=1000.0, mass=0.19, delay_samples=2, damping=3.8)
+    result = passive_design(rate_hz=1000.0, mass=0.19, delay_samples=2, physical_damping=3.8)
     alpha, beta, cost = continuous_optimum(2, delta=DELTA, passive=True)
     assert result.K_opt == pytest.approx(alpha * 0.19e6, rel=1e-12)
     assert result.B_opt == pytest.approx(beta * 190.0, rel=1e-12)

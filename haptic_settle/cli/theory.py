@@ -245,7 +245,7 @@ def _design_plant(args: argparse.Namespace) -> tuple[dict | None, dict]:
     """Return the bag's plant (None without ``--from-bag``) and the keywords of ``design``.
 
     The keywords are ``rate_hz``, ``mass``, the delay (``delay_s`` or ``delay_samples``),
-    ``stiffness`` and ``damping``, from the bag or from the command line.
+    ``physical_stiffness`` and ``physical_damping``, from the bag or from the command line.
     """
     manual = [name for name in ('mass', 'rate', 'delay_ms', 'delay_samples')
               if getattr(args, name) is not None]
@@ -255,8 +255,8 @@ def _design_plant(args: argparse.Namespace) -> tuple[dict | None, dict]:
                              f'not both (got --{manual[0].replace("_", "-")})')
         plant = _plant_from_bag(args.from_bag)
         return plant, {'rate_hz': 1.0 / plant['period'], 'mass': plant['inertia'],
-                       'delay_samples': float(plant['delay_ticks']), 'stiffness': 0.0,
-                       'damping': plant['damping']}
+                       'delay_samples': float(plant['delay_ticks']),
+                       'physical_stiffness': 0.0, 'physical_damping': plant['damping']}
     missing = [name for name in ('mass', 'rate') if getattr(args, name) is None]
     if missing or (args.delay_ms is None and args.delay_samples is None):
         raise ValueError('give --mass, --rate and --delay-ms or --delay-samples '
@@ -270,8 +270,8 @@ def _design_plant(args: argparse.Namespace) -> tuple[dict | None, dict]:
                                           minimum=0.0)}
     damping = _number(args.damping, '--damping', minimum=0.0)
     stiffness = _number(args.stiffness, '--stiffness', minimum=0.0)
-    return None, {'rate_hz': rate, 'mass': mass, **delay, 'stiffness': stiffness,
-                  'damping': damping}
+    return None, {'rate_hz': rate, 'mass': mass, **delay, 'physical_stiffness': stiffness,
+                  'physical_damping': damping}
 
 
 def _passivity(args: argparse.Namespace) -> int:
@@ -318,7 +318,8 @@ def _design(args: argparse.Namespace) -> int:
     """Run ``design``: optimal K, B (eq. (5)), passivity, delay budget and robust gains."""
     threshold = _threshold(args.threshold)
     plant, device = _design_plant(args)
-    mass, stiffness, damping = device['mass'], device['stiffness'], device['damping']
+    mass, stiffness, damping = (device['mass'], device['physical_stiffness'],
+                                device['physical_damping'])
     result = design(**device, threshold=threshold)
     payload = result.to_dict() | _passivity_of(result)
     period = 1.0 / result.rate_hz
@@ -338,13 +339,13 @@ def _design(args: argparse.Namespace) -> int:
     if plant is not None:
         payload['plant'] = plant
         payload['recommended'] = robust_gains(
-            period=period, mass=mass, delay_samples=result.delay_samples, stiffness=stiffness,
-            damping=damping, threshold=threshold).to_dict()
+            period=period, mass=mass, delay_samples=result.delay_samples,
+            physical_stiffness=stiffness, physical_damping=damping, threshold=threshold).to_dict()
     if args.passive:
         progress = Progress('design: passive optimum')
         payload['passive_optimum'] = passive_design(
             rate_hz=result.rate_hz, mass=mass, delay_samples=result.delay_samples,
-            damping=damping, stiffness=stiffness, threshold=threshold).to_dict()
+            physical_damping=damping, physical_stiffness=stiffness, threshold=threshold).to_dict()
         progress(1, 1, 'fastest passive gains and the stable optimum')
     return _emit(args, payload, lambda: _design_text(payload, plant, budgets))
 

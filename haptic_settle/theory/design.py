@@ -51,8 +51,8 @@ class Design(Record):
 
 
 def design(*, rate_hz: float, mass: float, delay_s: float | None = None,
-           delay_samples: float | None = None, stiffness: float = 0.0, damping: float = 0.0,
-           threshold: float = 0.02) -> Design:
+           delay_samples: float | None = None, physical_stiffness: float = 0.0,
+           physical_damping: float = 0.0, threshold: float = 0.02) -> Design:
     """Optimal ``K`` and ``B`` of the virtual wall and the settling time they achieve.
 
     Parameters
@@ -63,7 +63,7 @@ def design(*, rate_hz: float, mass: float, delay_s: float | None = None,
         Effective mass (kg) or inertia (kg m^2), eq. (1); > 0.
     delay_s, delay_samples : float
         Total loop delay ``t_d``, in seconds or in sampling periods (exactly one).
-    stiffness, damping : float
+    physical_stiffness, physical_damping : float
         Physical stiffness ``k`` (N/m or Nm/rad) and damping ``b`` (Ns/m or Nms/rad) of
         device and operator, eq. (1).
     threshold : float
@@ -89,15 +89,15 @@ def design(*, rate_hz: float, mass: float, delay_s: float | None = None,
     if delay_s is None:
         delay_s = float(delay_samples) * period
     threshold = validate_threshold(threshold)
-    p = normalize(period=period, mass=mass, delay_s=delay_s, physical_stiffness=stiffness,
-                  physical_damping=damping)
+    p = normalize(period=period, mass=mass, delay_s=delay_s,
+                  physical_stiffness=physical_stiffness, physical_damping=physical_damping)
     plant = {'gamma': p.gamma, 'delta': p.delta}
     alpha, beta, cost = continuous_optimum(p.delay, **plant, threshold=threshold)
     gains = denormalize(alpha, beta, period=period, mass=mass, delay=p.delay, **plant)
     region = stability_region(p.delay, **plant)
     return Design(
         mass=float(mass), rate_hz=rate_hz, delay_s=float(delay_s), delay_samples=p.delay,
-        damping=float(damping), stiffness=float(stiffness), threshold=threshold,
+        damping=float(physical_damping), stiffness=float(physical_stiffness), threshold=threshold,
         alpha_opt=alpha, beta_opt=beta, K_opt=gains.stiffness, B_opt=gains.damping,
         settling_samples=cost, settling_time_s=cost * period,
         discrete_settling_samples=settling_cost(alpha, beta, p.delay, **plant,
@@ -116,8 +116,9 @@ class RobustGains(Record):
     """Relative error of both gains (and of the mass) that keeps this ``C*``."""
 
 
-def robust_gains(*, period: float, mass: float, delay_samples: float, stiffness: float = 0.0,
-                 damping: float = 0.0, threshold: float = 0.02) -> RobustGains:
+def robust_gains(*, period: float, mass: float, delay_samples: float,
+                 physical_stiffness: float = 0.0, physical_damping: float = 0.0,
+                 threshold: float = 0.02) -> RobustGains:
     """Return :func:`.optimum.centered_optimum` in physical units (eq. (5)).
 
     Parameters
@@ -128,7 +129,7 @@ def robust_gains(*, period: float, mass: float, delay_samples: float, stiffness:
         Mass (kg) or inertia (kg m^2); > 0.
     delay_samples : float
         Loop delay factor ``d`` (sampling periods).
-    stiffness, damping : float
+    physical_stiffness, physical_damping : float
         Physical ``k`` (N/m or Nm/rad) and ``b`` (Ns/m or Nms/rad), eq. (1).
     threshold : float
         Settling band as a fraction of the step, in (0, 1) (0.02: the 2 % criterion).
@@ -138,8 +139,8 @@ def robust_gains(*, period: float, mass: float, delay_samples: float, stiffness:
     RobustGains
         ``K`` (N/m or Nm/rad), ``B`` (Ns/m or Nms/rad), their ``C*`` and ``margin``.
     """
-    p = normalize(period=period, mass=mass, physical_stiffness=stiffness,
-                  physical_damping=damping)
+    p = normalize(period=period, mass=mass, physical_stiffness=physical_stiffness,
+                  physical_damping=physical_damping)
     center = centered_optimum(delay_samples, gamma=p.gamma, delta=p.delta,
                               threshold=validate_threshold(threshold))
     gains = denormalize(center.alpha, center.beta, period=period, mass=mass)
@@ -225,8 +226,9 @@ class PassiveDesign(Record):
     """Least passive ``C*`` minus least stable ``C*``."""
 
 
-def passive_design(*, rate_hz: float, mass: float, delay_samples: float, damping: float,
-                   stiffness: float = 0.0, threshold: float = 0.02) -> PassiveDesign:
+def passive_design(*, rate_hz: float, mass: float, delay_samples: float,
+                   physical_damping: float, physical_stiffness: float = 0.0,
+                   threshold: float = 0.02) -> PassiveDesign:
     """Fastest-settling passive wall gains and the price of passivity (eq. (5)).
 
     The optimum search of :mod:`.optimum` constrained to the passive region of the
@@ -241,9 +243,9 @@ def passive_design(*, rate_hz: float, mass: float, delay_samples: float, damping
         Effective mass (kg) or inertia (kg m^2), eq. (1); > 0.
     delay_samples : float
         Loop delay factor ``d`` (sampling periods), a whole number.
-    damping : float
+    physical_damping : float
         Physical damping ``b`` (Ns/m or Nms/rad) of device and operator, eq. (1); > 0.
-    stiffness : float
+    physical_stiffness : float
         Physical stiffness ``k`` (N/m or Nm/rad), eq. (1).
     threshold : float
         Settling band as a fraction of the step, in (0, 1).
@@ -255,7 +257,7 @@ def passive_design(*, rate_hz: float, mass: float, delay_samples: float, damping
     Raises
     ------
     ValueError
-        For impossible parameters, a fractional delay or ``damping = 0`` (no gains but
+        For impossible parameters, a fractional delay or ``physical_damping = 0`` (no gains but
         zero are passive then).
 
     Examples
@@ -263,14 +265,14 @@ def passive_design(*, rate_hz: float, mass: float, delay_samples: float, damping
     The LWR joint of the paper (0.19 kg m^2, 1 kHz, d = 2) with 3.8 Nms/rad of damping
     (``delta = 0.02``, the edge of eq. (3)):
 
-    >>> best = passive_design(rate_hz=1000.0, mass=0.19, delay_samples=2, damping=3.8)
+    >>> best = passive_design(rate_hz=1000.0, mass=0.19, delay_samples=2, physical_damping=3.8)
     >>> round(best.settling_samples), round(best.price_ratio)
     (139, 10)
     """
     period = 1.0 / rate_hz
     threshold = validate_threshold(threshold)
     p = normalize(period=period, mass=mass, delay_s=delay_samples * period,
-                  physical_stiffness=stiffness, physical_damping=damping)
+                  physical_stiffness=physical_stiffness, physical_damping=physical_damping)
     if p.delta == 0.0:
         raise ValueError('no passive gains without physical damping: give the device '
                          'damping b > 0')
@@ -281,7 +283,7 @@ def passive_design(*, rate_hz: float, mass: float, delay_samples: float, damping
     stable = discrete_optimum(p.delay, **plant, seed=(stable_alpha, stable_beta))
     gains = denormalize(alpha, beta, period=period, mass=mass)
     at_discrete = denormalize(discrete.alpha, discrete.beta, period=period, mass=mass)
-    limit = passive_limit(period=period, delay_samples=p.delay, physical_damping=damping)
+    limit = passive_limit(period=period, delay_samples=p.delay, physical_damping=physical_damping)
     return PassiveDesign(
         K_opt=gains.stiffness, B_opt=gains.damping, settling_samples=cost,
         settling_time_s=cost * period, K_discrete=at_discrete.stiffness,
