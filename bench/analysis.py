@@ -3,7 +3,7 @@
 Bag: the full d = 2 protocol of Sect. VI.A on the LWR mock (I = 0.19 kg m^2, intrinsic
 delay 2 ticks, T = 1 ms; B = 0, 1, ..., 40 Nms/rad, K raised in steps of 200 Nm/rad
 until unstable, then refined in steps of 40), either given as BAG or written once by
-haptic_settle.analysis.synthetic into the cache directory.  A second bag with the
+test/synthetic_bags.py into the cache directory.  A second bag with the
 first quarter of the damping list tells whether memory grows with the bag's length.
 
 Each run is a fresh Python process (same interpreter, same imports), measured for wall
@@ -33,10 +33,13 @@ import time
 
 from haptic_settle.analysis import analyze_bag
 from haptic_settle.analysis.measure import measure_trial
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
 from rosbags.highlevel import AnyReader
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
+
+from synthetic_bags import MockPlant, Protocol, write_bag  # noqa: E402
 
 TOPICS = ('/joint_states', '/joint_command', '/trials')
 

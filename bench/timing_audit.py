@@ -1,7 +1,7 @@
 """Benchmark: the per-tick timing audit of one trial against the rest of its measurement.
 
 Bag: a grid on the LWR mock (I = 0.19 kg m^2, T = 1 ms, intrinsic delay 2 ticks,
-K 2000..6000 x B 20..40, added delays 0 and 3) written by haptic_settle.analysis.synthetic,
+K 2000..6000 x B 20..40, added delays 0 and 3) written by test/synthetic_bags.py,
 every third trial with a held command at n0 + 8.  Each trial is cut once
 (TrialCutter); then per trial, best of ``--repeat`` runs:
 
@@ -17,14 +17,18 @@ flagged / trials with a held command that changes the applied torque).  Usage:
 import argparse
 from dataclasses import replace
 from pathlib import Path
+import sys
 import tempfile
 import time
 
 from haptic_settle.analysis import measure
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
+
+from synthetic_bags import MockPlant, Protocol, write_bag  # noqa: E402
 
 
 def best_time(function, repeat: int) -> float:

@@ -1,6 +1,6 @@
 """Damaged bags for the reader's and the analysis' tests: split, truncated, bad definitions.
 
-Built from a bag the tests wrote (:func:`haptic_settle.analysis.synthetic.write_bag`)
+Built from a bag the tests wrote (:func:`synthetic_bags.write_bag`)
 with the package's writer (:class:`~haptic_settle.bag.writer.BagWriter`) or rosbags'.
 """
 

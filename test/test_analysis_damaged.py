@@ -15,12 +15,12 @@ from damaged_bags import (
     split_bag,
 )
 from haptic_settle.analysis.pipeline import analyze_bag, load_results
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.recovery import readable_messages
 from haptic_settle.bag.writer import BagWriter
 from haptic_settle.cli.main import main
 import pytest
+from synthetic_bags import MockPlant, Protocol, write_bag
 
 pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
 

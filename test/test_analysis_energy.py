@@ -10,7 +10,6 @@ from haptic_settle.analysis.energy import (
     trial_energy,
     wall_energy,
 )
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
 from haptic_settle.loop.mock_joint import MockJoint
@@ -19,6 +18,7 @@ from haptic_settle.theory.plant import free_response
 import numpy as np
 import pytest
 from scipy.integrate import simpson
+from synthetic_bags import MockPlant, Protocol, write_bag
 
 PERIOD = 1e-3
 

@@ -8,10 +8,10 @@ import math
 
 from haptic_settle.analysis.estimate import estimate_plant
 from haptic_settle.analysis.measure import measure_trial
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
 import pytest
+from synthetic_bags import MockPlant, Protocol, write_bag
 
 PROTOCOL = Protocol(mode='grid', stiffnesses=(1500.0, 3000.0, 4500.0), dampings=(8.0, 16.0),
                     added_delays_ticks=(0, 2), max_ticks=500, hold_ticks=60)

@@ -2,13 +2,13 @@
 
 import json
 
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import RosGraph
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from synthetic_bags import MockPlant, Protocol, write_bag
 
 PLANT = MockPlant(inertia=0.19, damping=0.0, intrinsic_delay_ticks=2)
 GRID = Protocol(mode='grid', stiffnesses=(3000.0, 3400.0, 12500.0), dampings=(37.0,),

@@ -10,7 +10,6 @@ observer computed by hand from the bag's samples.
 from haptic_settle.analysis import analyze_bag
 from haptic_settle.analysis.energy import observe_trial
 from haptic_settle.analysis.observer import FIELDS, rest_torque
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
 from haptic_settle.experiment.parameters import defaults
@@ -18,6 +17,7 @@ from haptic_settle.theory.passivity import b_min
 import numpy as np
 import pytest
 from sim_loop import INERTIA, PERIOD, record
+from synthetic_bags import MockPlant, Protocol, write_bag
 
 pytestmark = pytest.mark.slow  # seconds each: left out of make test-fast
 

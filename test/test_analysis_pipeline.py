@@ -14,10 +14,10 @@ import subprocess
 import sys
 
 from haptic_settle.analysis import analyze_bag, BagError
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.theory.stability import is_stable
 import numpy as np
 import pytest
+from synthetic_bags import MockPlant, Protocol, write_bag
 
 pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
 

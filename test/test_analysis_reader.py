@@ -1,6 +1,6 @@
 """Reading bags for the analysis: storages, layouts, damaged bags (haptic_settle.bag.reader).
 
-The bags are synthetic (haptic_settle.analysis.synthetic: the mock's exact ZOH physics
+The bags are synthetic (synthetic_bags: the mock's exact ZOH physics
 and the wall law, the stamps, topics and trial events of docs/CONTRACT.md).
 """
 
@@ -16,11 +16,11 @@ from damaged_bags import (
     EXTRA_TYPE,
     split_bag,
 )
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import BagError, stream_bag
 import numpy as np
 import pytest
+from synthetic_bags import MockPlant, Protocol, write_bag
 
 PLANT = MockPlant(inertia=0.19, damping=0.0, intrinsic_delay_ticks=2)
 # 30 trials, about 3.5 MB: a few MCAP chunks of 1 MiB, so a cut leaves complete chunks.

@@ -13,12 +13,12 @@ import subprocess
 import sys
 
 from haptic_settle.analysis import analyze_bag, BagError
-from haptic_settle.analysis.synthetic import Layout, MockPlant, Protocol, write_bag
 from haptic_settle.bag.reader import topic_matches
 from haptic_settle.nodes.cdr import joint_state_fields, joint_state_names, NamedJoint
 import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
+from synthetic_bags import Layout, MockPlant, Protocol, write_bag
 
 pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
 

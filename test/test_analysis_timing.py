@@ -8,11 +8,11 @@ from haptic_settle.analysis.compare import compare_delay
 from haptic_settle.analysis.estimate import estimate_plant
 from haptic_settle.analysis.measure import excitation_index, measure_trial, trial_timing
 from haptic_settle.analysis.pipeline import analyze_bag
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
 import numpy as np
 import pytest
+from synthetic_bags import MockPlant, Protocol, write_bag
 
 pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
 

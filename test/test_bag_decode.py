@@ -13,7 +13,6 @@ import math
 from pathlib import Path
 import struct
 
-from haptic_settle.analysis.synthetic import Layout, MockPlant, Protocol, write_bag
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.chunks import chunk_messages
 from haptic_settle.bag.reader import stream_bag
@@ -22,6 +21,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
+from synthetic_bags import Layout, MockPlant, Protocol, write_bag
 
 BAGS = Path(__file__).resolve().parent.parent / 'bags'
 PLANT = MockPlant(inertia=0.19, damping=0.0, intrinsic_delay_ticks=2)

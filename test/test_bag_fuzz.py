@@ -19,13 +19,13 @@ import signal
 import struct
 import time
 
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.bag.mcap import check_integrity
 from haptic_settle.bag.recovery import readable_messages
 from haptic_settle.bag.writer import BagWriter, JOINT_STATE, STRING, TYPESTORE
 from haptic_settle.cli.main import main
 import numpy as np
 import pytest
+from synthetic_bags import MockPlant, Protocol, write_bag
 
 pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast
 

@@ -5,10 +5,10 @@ import io
 from haptic_settle.analysis import pipeline
 from haptic_settle.analysis.compare import SettlingRule
 from haptic_settle.analysis.identify import FLEXIBLE_FITTED, identify, predictions
-from haptic_settle.analysis.synthetic import MockPlant, Protocol, write_bag
 from haptic_settle.cli import demo
 from haptic_settle.theory.plants import FlexiblePlant
 import pytest
+from synthetic_bags import MockPlant, Protocol, write_bag
 from test_contract import check_fields, documented_fields
 
 pytestmark = pytest.mark.slow  # seconds to minutes each: left out of make test-fast

@@ -23,7 +23,7 @@ Modules: :mod:`.trials`
 :mod:`.estimate` (plant), :mod:`.identify` (rigid and flexible fits), :mod:`.models`
 (which model a comparison uses), :mod:`.compare` (experiment against the models per
 delay), :mod:`.energy` and :mod:`.observer` (the energy observer of every trial),
-:mod:`.report`, :mod:`.pipeline`, :mod:`.synthetic` (bags as the mock loop writes them, for tests).
+:mod:`.report`, :mod:`.pipeline`.
 """
 
 from haptic_settle.bag import BagError

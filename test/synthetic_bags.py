@@ -1,8 +1,10 @@
-"""Write bags exactly as the lockstep mock loop and the experiment would, without ROS.
+"""Test support: bags written as the lockstep mock loop and the experiment would, without ROS.
 
-For tests and benchmarks of the analysis: the joint is :class:`haptic_settle.loop.mock_joint.
-MockJoint` (exact ZOH physics, ``theory.plant.zoh``) or the plant ``MockPlant.model``
-(:func:`haptic_settle.loop.flexible_joint.make_joint`), the controller is
+For the tests and benchmarks of the analysis (its own staircase and verdicts, with their
+own defaults, not the experiment's :mod:`haptic_settle.experiment.runner`): the joint is
+:class:`haptic_settle.loop.mock_joint.MockJoint` (exact ZOH physics, ``theory.plant.zoh``)
+or the plant ``MockPlant.model`` (:func:`haptic_settle.loop.flexible_joint.make_joint`),
+the controller is
 :class:`haptic_settle.loop.wall.WallLaw`; per docs/CONTRACT.md, Stamps, state ``j`` is
 stamped ``j T``, the wall answers it with a command stamped ``j``, and the command
 stamped ``s`` is applied over ``[s + d, s + d + 1)`` with ``d = intrinsic + added``.
