@@ -1,4 +1,4 @@
-"""The energy observer of two trials over time (matplotlib, Agg backend, PNG).
+"""The energy observer of two trials over time (matplotlib object API, Agg canvas, PNG).
 
 One panel per trial (docs/passivity.md, The energy observer in the analysis): the energy
 the wall absorbs, ``E(n)``, the device's dissipation ``D(n)`` and the coupled port
@@ -11,13 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use('Agg')
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+from matplotlib.figure import Figure
+import numpy as np
+from numpy.typing import NDArray
 
 __all__ = ['EnergyPanel', 'figure_energy']
 
@@ -52,7 +48,8 @@ def figure_energy(panels: list[EnergyPanel], path: Path, note: str = '') -> Path
     Path
         ``path``.
     """
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.4), squeeze=False)
+    fig = Figure(figsize=(5.5 * len(panels), 4.4))
+    axes = fig.subplots(1, len(panels), squeeze=False)
     for panel, ax in zip(panels, axes[0], strict=True):
         milliseconds = panel.time * 1e3
         ax.axhline(0.0, color='0.4', lw=0.8)
@@ -75,5 +72,4 @@ def figure_energy(panels: list[EnergyPanel], path: Path, note: str = '') -> Path
     fig.suptitle(f'{title}\n{note}' if note else title, fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -1,4 +1,4 @@
-"""Figures 8, 9 and 10 of the paper from an analyzed bag (matplotlib, Agg backend, PNG).
+"""Figures 8, 9 and 10 of the paper from an analyzed bag (matplotlib object API, PNG).
 
 The theory is drawn for the *selected* model of the analysis (docs/models.md): the
 estimated rigid model (the paper's, the plant of the momentum balance), or the model the
@@ -31,13 +31,10 @@ from haptic_settle.records.comparison import DelayComparison
 from haptic_settle.records.plant import PlantEstimate
 from haptic_settle.theory import costmap, general, optimum, rule, stability
 from haptic_settle.theory.plants import Plant
-import matplotlib
-
-matplotlib.use('Agg')
-
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.tri import Triangulation  # noqa: E402
-import numpy as np  # noqa: E402
+from matplotlib import colormaps
+from matplotlib.figure import Figure
+from matplotlib.tri import Triangulation
+import numpy as np
 
 __all__ = ['CONTOUR_STEP', 'ESTIMATED', 'ModelCurves', 'figure_8', 'figure_9', 'figure_10',
            'write_figures']
@@ -88,7 +85,7 @@ def _gains(plant: PlantEstimate, alpha, beta):
 
 def _colors(count: int):
     """Return ``count`` colours of the viridis map, one per delay."""
-    return plt.cm.viridis(np.linspace(0.0, 0.9, max(count, 1)))
+    return colormaps['viridis'](np.linspace(0.0, 0.9, max(count, 1)))
 
 
 def _estimated_text(plant: PlantEstimate) -> str:
@@ -113,7 +110,8 @@ def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Pat
     Path
         ``path``, for :func:`write_figures`.
     """
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.6), sharex=True, sharey=True)
+    fig = Figure(figsize=(11, 4.6))
+    left, right = fig.subplots(1, 2, sharex=True, sharey=True)
     boundaries = 0
     for color, comparison in zip(_colors(len(comparisons)), comparisons, strict=True):
         label = f'd = {comparison.total_delay_ticks}'
@@ -153,7 +151,6 @@ def figure_8(plant: PlantEstimate, comparisons: list[DelayComparison], path: Pat
     fig.suptitle('Fig. 8: stability boundaries for the total delays tested')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -224,8 +221,8 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
         ``path``.
     """
     delay = comparison.total_delay_ticks
-    fig, axes = plt.subplots(2, 2, figsize=(11, 6.8), sharex='col',
-                             gridspec_kw={'height_ratios': [3, 1.3]})
+    fig = Figure(figsize=(11, 6.8))
+    axes = fig.subplots(2, 2, sharex='col', gridspec_kw={'height_ratios': [3, 1.3]})
     (theory_map, experiment_map), (theory_front, experiment_front) = axes
     k_limit = b_limit = 0.0
     theory = selected.at(delay) if selected else None
@@ -273,7 +270,6 @@ def figure_9(plant: PlantEstimate, comparison: DelayComparison, threshold: float
                  f'{CONTOUR_STEP} samples')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -382,7 +378,8 @@ def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshol
     """
     top = max([8] + [c.total_delay_ticks for c in comparisons])
     delays = np.arange(0, top + 1)
-    fig, axes = plt.subplots(figsize=(7.5, 5))
+    fig = Figure(figsize=(7.5, 5))
+    axes = fig.subplots()
     undamped = [rule.optimal_cost(float(d), threshold=threshold) for d in delays]
     axes.plot(delays, undamped, '-', color='tab:green',
               label='rigid C_opt, δ = 0 (the paper' + ('' if plant.delta else
@@ -417,7 +414,6 @@ def figure_10(plant: PlantEstimate, comparisons: list[DelayComparison], threshol
     axes.set_title('Fig. 10: optimal costs over the delay, experiment and theory')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
