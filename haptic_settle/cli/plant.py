@@ -32,7 +32,7 @@ from haptic_settle.theory.general import (
 )
 from haptic_settle.theory.plants import read_plant_file
 
-from .theory import _emit, _number, _table, _threshold, THRESHOLD_HELP
+from .theory import _boundary_text, _emit, _number, _table, _threshold, THRESHOLD_HELP
 
 __all__ = ['register']
 
@@ -66,10 +66,8 @@ def _plant_stability(args: argparse.Namespace) -> int:
     def text() -> str:
         rows = [('delay d', loop.delay, 'periods'), ('K_max', region.K_max, 'Nm/rad'),
                 ('B at K_max', region.B_at_K_max, 'Nms/rad'), ('B_max', region.B_max, 'Nms/rad')]
-        step = max(1, (len(region.boundary) - 1) // 16)
-        points = _table(region.boundary[::step].tolist(), header=('K Nm/rad', 'B Nms/rad'))
-        return (f'{summary["plant_model"]} plant from {args.plant}\n{_table(rows)}\n\nboundary: '
-                f'{len(region.boundary)} points, 1 in {step} shown (--json gives all)\n{points}')
+        boundary = _boundary_text(region.boundary, ('K Nm/rad', 'B Nms/rad'))
+        return f'{summary["plant_model"]} plant from {args.plant}\n{_table(rows)}\n\n{boundary}'
 
     return _emit(args, payload, text)
 

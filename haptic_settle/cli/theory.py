@@ -24,7 +24,7 @@ from haptic_settle.theory.design import (
     passive_design,
     robust_gains,
 )
-from haptic_settle.theory.normalization import normalize, validate_threshold
+from haptic_settle.theory.normalization import check_number, normalize, validate_threshold
 from haptic_settle.theory.optimum import optimum
 from haptic_settle.theory.passivity import b_min, passive_limit, passivity_bound
 from haptic_settle.theory.rule import linear_rule, optimal_cost, REFERENCE_DELAY
@@ -68,13 +68,7 @@ def _number(text: str, option: str, *, minimum: float | None = None,
             value = float(Fraction(text))
         except (ValueError, ZeroDivisionError):
             raise ValueError(f'{option} must be a number, got {text!r}') from None
-    if not math.isfinite(value):
-        raise ValueError(f'{option} must be finite, got {text!r}')
-    if positive and value <= 0.0:
-        raise ValueError(f'{option} must be > 0, got {text!r}')
-    if minimum is not None and value < minimum:
-        raise ValueError(f'{option} must be >= {minimum:g}, got {text!r}')
-    return value
+    return check_number(option, value, minimum=minimum, positive=positive, given=text)
 
 
 def _threshold(text: str) -> float:
@@ -161,12 +155,16 @@ def _stability(args: argparse.Namespace) -> int:
             ('alpha_max', region.alpha_max), ('beta_at_alpha_max', region.beta_at_alpha_max),
             ('alpha range', (alpha_min, alpha_max)), ('beta range', (beta_min, beta_max)),
         ])
-        step = max(1, (len(region.boundary) - 1) // 16)
-        points = _table(region.boundary[::step].tolist(), header=('alpha', 'beta'))
-        return (f'{summary}\n\nboundary: {len(region.boundary)} points, 1 in {step} shown '
-                f'(--json gives all)\n{points}')
+        return f'{summary}\n\n{_boundary_text(region.boundary, ("alpha", "beta"))}'
 
     return _emit(args, payload, text)
+
+
+def _boundary_text(boundary, header: tuple[str, str]) -> str:
+    """Return a region's boundary as text: its size and about 17 of its points."""
+    step = max(1, (len(boundary) - 1) // 16)
+    points = _table(boundary[::step].tolist(), header=header)
+    return f'boundary: {len(boundary)} points, 1 in {step} shown (--json gives all)\n{points}'
 
 
 def _optimum(args: argparse.Namespace) -> int:

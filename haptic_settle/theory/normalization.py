@@ -23,8 +23,8 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     'B_OVER_M_MAX', 'DELTA_MAX', 'GAMMA_MAX', 'K_OVER_M_MAX', 'MIN_SAMPLING_RATE',
-    'NormalizedParameters', 'PhysicalParameters', 'Record', 'chi_to_position', 'denormalize',
-    'normalize', 'position_to_chi', 'validate_threshold',
+    'NormalizedParameters', 'PhysicalParameters', 'Record', 'check_number', 'chi_to_position',
+    'denormalize', 'normalize', 'position_to_chi', 'validate_threshold',
 ]
 
 #: Eq. (2): realistic upper bound of k/m for devices and human arms (s^-2).
@@ -101,24 +101,40 @@ class PhysicalParameters(Record):
     physical_damping: float
 
 
-def _check(name: str, value: float, *, positive: bool = False) -> float:
-    """Return ``value`` as float after checking it is finite and >= 0 (> 0 if positive).
+def check_number(name: str, value, *, positive: bool = False, minimum: float | None = 0.0,
+                 given=None) -> float:
+    """Return ``value`` as float after checking it is finite, > 0 if ``positive``, >= ``minimum``.
+
+    Parameters
+    ----------
+    name : str
+        What the message names (a parameter, or a command-line option).
+    value : float
+        The value.
+    positive : bool
+        Refuse 0 as well.
+    minimum : float or None
+        The smallest value accepted (None: no bound).
+    given : object, optional
+        What the message shows as the value given (default ``value``; the command line
+        shows the text typed).
 
     Raises
     ------
     ValueError
         Naming ``name``, for a value that is not a number, not finite or out of range.
     """
+    shown = value if given is None else given
     try:
         value = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number, got {value!r}') from None
+        raise ValueError(f'{name} must be a number, got {shown!r}') from None
     if not np.isfinite(value):
-        raise ValueError(f'{name} must be finite, got {value!r}')
+        raise ValueError(f'{name} must be finite, got {shown!r}')
     if positive and value <= 0.0:
-        raise ValueError(f'{name} must be > 0, got {value!r}')
-    if value < 0.0:
-        raise ValueError(f'{name} must be >= 0, got {value!r}')
+        raise ValueError(f'{name} must be > 0, got {shown!r}')
+    if minimum is not None and value < minimum:
+        raise ValueError(f'{name} must be >= {minimum:g}, got {shown!r}')
     return value
 
 
@@ -140,7 +156,7 @@ def validate_threshold(threshold: float) -> float:
     ValueError
         If it is not a number in (0, 1).
     """
-    value = _check('threshold', threshold, positive=True)
+    value = check_number('threshold', threshold, positive=True)
     if value >= 1.0:
         raise ValueError(f'threshold must be a fraction in (0, 1), got {threshold!r}')
     return value
@@ -175,14 +191,14 @@ def normalize(*, period: float, mass: float, delay_s: float = 0.0, stiffness: fl
     ValueError
         For a parameter that is not a finite number >= 0 (``mass``, ``period`` > 0).
     """
-    mass = _check('mass', mass, positive=True)
-    period = _check('period', period, positive=True)
+    mass = check_number('mass', mass, positive=True)
+    period = check_number('period', period, positive=True)
     return NormalizedParameters(
-        alpha=_check('stiffness', stiffness) * period ** 2 / mass,
-        beta=_check('damping', damping) * period / mass,
-        gamma=_check('physical_stiffness', physical_stiffness) * period ** 2 / mass,
-        delta=_check('physical_damping', physical_damping) * period / mass,
-        delay=_check('delay_s', delay_s) / period,
+        alpha=check_number('stiffness', stiffness) * period ** 2 / mass,
+        beta=check_number('damping', damping) * period / mass,
+        gamma=check_number('physical_stiffness', physical_stiffness) * period ** 2 / mass,
+        delta=check_number('physical_damping', physical_damping) * period / mass,
+        delay=check_number('delay_s', delay_s) / period,
     )
 
 
@@ -210,15 +226,15 @@ def denormalize(alpha: float, beta: float, *, period: float, mass: float,
     PhysicalParameters
         SI values, units as in :func:`normalize`.
     """
-    mass = _check('mass', mass, positive=True)
-    period = _check('period', period, positive=True)
+    mass = check_number('mass', mass, positive=True)
+    period = check_number('period', period, positive=True)
     return PhysicalParameters(
         period=period, mass=mass,
-        stiffness=_check('alpha', alpha) * mass / period ** 2,
-        damping=_check('beta', beta) * mass / period,
-        physical_stiffness=_check('gamma', gamma) * mass / period ** 2,
-        physical_damping=_check('delta', delta) * mass / period,
-        delay_s=_check('delay', delay) * period,
+        stiffness=check_number('alpha', alpha) * mass / period ** 2,
+        damping=check_number('beta', beta) * mass / period,
+        physical_stiffness=check_number('gamma', gamma) * mass / period ** 2,
+        physical_damping=check_number('delta', delta) * mass / period,
+        delay_s=check_number('delay', delay) * period,
     )
 
 
@@ -239,8 +255,9 @@ def position_to_chi(position: ArrayLike, *, period: float, mass: float) -> NDArr
     ndarray
         ``chi`` in the unit of the force (N or Nm).
     """
-    return np.asarray(position, dtype=float) * _check('mass', mass, positive=True) / _check(
-        'period', period, positive=True) ** 2
+    mass = check_number('mass', mass, positive=True)
+    period = check_number('period', period, positive=True)
+    return np.asarray(position, dtype=float) * mass / period ** 2
 
 
 def chi_to_position(chi: ArrayLike, *, period: float, mass: float) -> NDArray[np.float64]:
@@ -258,5 +275,6 @@ def chi_to_position(chi: ArrayLike, *, period: float, mass: float) -> NDArray[np
     ndarray
         Position ``x`` (m or rad).
     """
-    return np.asarray(chi, dtype=float) * _check('period', period, positive=True) ** 2 / _check(
-        'mass', mass, positive=True)
+    period = check_number('period', period, positive=True)
+    mass = check_number('mass', mass, positive=True)
+    return np.asarray(chi, dtype=float) * period ** 2 / mass
