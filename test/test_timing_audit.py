@@ -3,8 +3,9 @@
 from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule
 from haptic_settle.loop.mock_joint import MockJoint, Realism
-from haptic_settle.loop.timing_audit import audit_ticks, audit_trial, BRAKED, EXTRA_LAG_TICKS
+from haptic_settle.loop.timing_audit import audit_ticks, audit_trial, EXTRA_LAG_TICKS
 from haptic_settle.loop.wall import WallLaw
+from haptic_settle.records.timing import BRAKED
 from haptic_settle.theory.optimum import discrete_optimum
 import numpy as np
 import pytest
