@@ -88,6 +88,35 @@ def test_the_summary_names_the_models_and_says_what_the_identified_plant_predict
         '2: 14 / 14 (identified flexible, 17)' in text
 
 
+def test_a_run_stopped_before_its_first_trial_passes_its_exit_code_on(tmp_path, monkeypatch):
+    # The experiment stopped in its first trial (exit 3, its reason): the bag holds no trial,
+    # so the demo analyzes nothing and passes the experiment's exit code and reason on,
+    # instead of failing as a bad bag (exit 2).
+    why = 'trial 0: incomplete: 9 wall commands of the 95 ticks missing (no clean attempt in 4)'
+
+    def stopped_run(*args):
+        return {'exit_code': 3, 'stopped': why, 'unjudged': []}
+
+    def no_analysis(*args, **kwargs):
+        raise AssertionError('a bag without trials analyzed')
+
+    class Running:
+        def poll(self):
+            return None
+
+    monkeypatch.setattr(demo, 'run_experiment', stopped_run)
+    monkeypatch.setattr('haptic_settle.analysis.analyze_bag', no_analysis)
+    stream = io.StringIO()
+    results = demo._one_run('protocol', {}, tmp_path / 'protocol', 0, stream, {}, [],
+                            Running(), identify_plant=False)
+    assert demo.exit_code({'protocol': results}) == 3
+    demo._summary({'protocol': results}, tmp_path, 1.0, stream)
+    text = stream.getvalue()
+    assert 'demo: protocol: 0 trials () in 0 s; nothing to analyze' in text
+    assert f'did not run cleanly (exit code 3): {why}' in text
+    assert 'protocol: not analyzed (no trial recorded; exit code 3)' in text
+
+
 @pytest.mark.ros
 def test_demo_runs_the_experiment_and_the_analysis(tmp_path):
     lease = DomainLease()

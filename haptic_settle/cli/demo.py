@@ -305,10 +305,15 @@ def _one_run(name: str, parameters: dict, out: Path, domain_id: int, stream, env
     if ended:
         raise OSError(f'the loop ended early (exit codes {ended}); see '
                       f'{out.parent / "loop_log"}')
-    print(f'demo: {name}: {sum(counts.values())} trials ('
+    trials = sum(counts.values())
+    print(f'demo: {name}: {trials} trials ('
           + ', '.join(f'{n} {v}' for v, n in counts.items() if n)
-          + f') in {time.monotonic() - started:.0f} s; analyzing', file=stream)
-    results = analyze_bag(out / 'bag', out / 'analysis', identify_plant=identify_plant)
+          + f') in {time.monotonic() - started:.0f} s; '
+          + ('analyzing' if trials or not exit_code else 'nothing to analyze'), file=stream)
+    # A run stopped before its first trial ended leaves a bag without trials: its exit code
+    # and reason are the outcome, not an analysis error.
+    results = analyze_bag(out / 'bag', out / 'analysis', identify_plant=identify_plant) \
+        if trials or not exit_code else {}
     if exit_code:
         why = stopped or (f'trials {unjudged} had no clean attempt (left out)' if unjudged
                           else 'some trials ended in a safety stop')
@@ -369,7 +374,10 @@ def _summary(all_results: dict, out: Path, elapsed_s: float, stream) -> None:
         analysis = out / name / 'analysis'
         figures = ', '.join(Path(path).name for _, path in
                             sorted(results.get('figures', {}).items()))
-        lines.append(f'  {name}: {analysis / "report.md"}, results.json, {figures}')
+        lines.append(f'  {name}: {analysis / "report.md"}, results.json, {figures}'
+                     if 'delays' in results else
+                     f'  {name}: not analyzed (no trial recorded; exit code '
+                     f'{results["exit_code"]})')
     print('\n'.join(lines), file=stream)
 
 
