@@ -101,6 +101,7 @@ def test_a_run_stopped_before_its_first_trial_passes_its_exit_code_on(tmp_path, 
         raise AssertionError('a bag without trials analyzed')
 
     class Running:
+
         def poll(self):
             return None
 
