@@ -7,6 +7,7 @@ import re
 import subprocess
 import sys
 
+from haptic_settle.bag.writer import read_trials
 from haptic_settle.cli import demo
 import pytest
 from ros_harness import DomainLease
@@ -73,10 +74,18 @@ def test_tiny_realtime_robot_demo_runs_end_to_end(tmp_path):
     logs = {p.stem: p.read_text() for p in (out / 'loop_log').glob('*.log')}
     assert set(logs) == {'joint_driver', 'controller'}
     assert all('cpu_affinity: off' in text for text in logs.values())  # no priority: no pin
-    results = json.loads((out / 'protocol' / 'analysis' / 'results.json').read_text())
-    if done.returncode == 0:
-        assert results['trials'] and all('disturbed' in t for t in results['trials'])
+    if 'nothing to analyze' in done.stderr:
+        # Stopped in its first trial (no clean attempt): nothing to analyze, the reason said,
+        # every attempt in the bag.
+        assert done.returncode == 3
+        assert re.search(r'did not run cleanly \(exit code 3\): trial 0: ', done.stderr)
+        _, records = read_trials(out / 'protocol' / 'bag')
+        assert records and all(r['repeated'] for r in records), records
     else:
-        assert re.search(r'did not run cleanly \(exit code [35]\): trials? ', done.stderr)
-        assert results['attempts_repeated'], 'the attempts run again are in the bag'
+        results = json.loads((out / 'protocol' / 'analysis' / 'results.json').read_text())
+        if done.returncode == 0:
+            assert results['trials'] and all('disturbed' in t for t in results['trials'])
+        else:
+            assert re.search(r'did not run cleanly \(exit code [35]\): trials? ', done.stderr)
+            assert results['attempts_repeated'], 'the attempts run again are in the bag'
     assert 'Traceback' not in done.stderr

@@ -56,8 +56,12 @@ def test_lockstep_response_is_the_theory_and_mujoco_itself(
     assert is_stable(loop, stiffness, damping)
     states = Recorder(ros_graph, 'joint_states', joints=7, index=ACTIVE)
     commands = Recorder(ros_graph, 'joint_command')
+    # The step is published once: the wall holds it however long the 600 ticks take in
+    # wall time (a loaded machine ran this lockstep loop at 140 ticks/s, past the default
+    # 2 s excitation_timeout, which zeroed the step mid-response).
     start_loop(ros_graph, tmp_path, delay_injection={'delay_ticks': added},
-               virtual_wall={'stiffness': stiffness, 'damping': damping})
+               virtual_wall={'stiffness': stiffness, 'damping': damping,
+                             'excitation_timeout': 0.0})
     wait_recording(ros_graph, states, commands)
     excite(ros_graph)
     n = 600
