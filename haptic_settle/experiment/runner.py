@@ -105,6 +105,23 @@ DEGENERATE_STEP_SHARE = 0.5
 FOREIGN_CHANGE = 'foreign change'
 
 
+def _window(history: deque, first_ns: int, last_ns: int) -> list:
+    """Return the entries of ``history`` stamped ``first_ns..last_ns`` (ns), in arrival order.
+
+    Read from the newest entry back to the first one stamped before the window (each
+    topic arrives in order): a trial's check costs its window, not the whole history
+    (over 200,000 entries, tens of ms per trial).
+    """
+    window = []
+    for entry in reversed(history):
+        if entry[0] < first_ns:
+            break
+        if entry[0] <= last_ns:
+            window.append(entry)
+    window.reverse()
+    return window
+
+
 @dataclass(frozen=True)
 class TrialSettings:
     """How every trial is run (the experiment node's parameters of the same names)."""
@@ -861,8 +878,8 @@ class Runner:
         excitation_ns = trial.onset_ns - delay * period
         first_ns = excitation_ns - (delay + EXTRA_LAG_TICKS) * period
         size = (trial.last_ns - first_ns) // period + 1
-        states = [s for s in self._states if first_ns <= s[0] <= trial.last_ns]
-        commands = [c for c in self._commands if first_ns <= c[0] <= trial.last_ns]
+        states = _window(self._states, first_ns, trial.last_ns)
+        commands = _window(self._commands, first_ns, trial.last_ns)
         checked = {
             'missing_samples': size - len({round((s[0] - first_ns) / period) for s in states}),
             'missing_commands': size - len({round((c[0] - first_ns) / period)
