@@ -4,8 +4,7 @@ Every message type and joint count the package writes or reads: ``sensor_msgs/Jo
 with 1 and 7 joints (names of every string padding, frames, empty arrays, both byte
 orders) and ``std_msgs/Float64MultiArray`` with 1 and 7 entries, with and without
 ``layout.dim``; values drawn as random bit patterns (NaN payloads, infinities, -0.0,
-subnormals).  The writes of the loop's publishers (``JointStateWriter``) against a
-serialization of the message with the values written.
+subnormals).
 """
 
 import math
@@ -17,7 +16,6 @@ from haptic_settle.bag.cdr import (
     joint_state_fields,
     joint_state_names,
     JointStateLayout,
-    JointStateWriter,
     stamp_ns,
 )
 import numpy as np
@@ -165,49 +163,3 @@ def test_a_message_that_does_not_parse_has_no_layout():
     assert JointStateLayout.of(bad_name) is None
     with pytest.raises(Exception, match='deserialize'):
         STORE.deserialize_cdr(bad_name, JOINT_STATE)
-
-
-@pytest.mark.parametrize('little', [True, False], ids=['little', 'big'])
-@pytest.mark.parametrize('arrays', sorted(ARRAYS))
-@pytest.mark.parametrize('joints', [1, 7])
-def test_a_writer_gives_the_serialization_of_the_message_with_its_values(joints, arrays,
-                                                                         little):
-    names, kept = NAMES[joints], ARRAYS[arrays]
-    before = {key: random_values(joints) if key in kept else [] for key in ARRAYS['all']}
-    writer = JointStateWriter(joint_state(names, before, little=little))
-    for sec, nanosec in ((0, 0), (3, 999_999_999), (2**31 - 1, 1)):
-        index = RNG.randrange(joints)
-        values = {key: random_values(1)[0] for key in kept}
-        writer.write(sec * 1_000_000_000 + nanosec, index, **values)
-        after = {key: np.array(value) for key, value in before.items()}
-        for key, value in values.items():
-            after[key][index] = value
-        assert writer.data == joint_state(names, after, sec, nanosec, little=little)
-        before = after
-    if len(kept) < 3:
-        missing = next(key for key in ARRAYS['all'] if key not in kept)
-        with pytest.raises(IndexError):
-            writer.write(0, 0, **{missing: 1.0})
-
-
-def test_a_writer_refuses_what_is_not_a_joint_state():
-    with pytest.raises(ValueError, match='not a serialized'):
-        JointStateWriter(float64_multi_array([1.0]))
-
-
-def test_a_writer_takes_rclpys_serialization_with_its_padding():
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import JointState
-    command = JointState(name=['joint5'], effort=[0.0])
-    writer = JointStateWriter(serialize_message(command))
-    writer.write(7_000_000_001, 0, effort=-15.25)
-    command.header.stamp.sec, command.header.stamp.nanosec = 7, 1
-    command.effort[0] = -15.25
-    expected = serialize_message(command)
-    # Without the padding serialize_message leaves after the payload (a published message
-    # ends with it): the payload of the message with those values.
-    assert JointStateLayout.of(expected) is None           # padded beyond the payload
-    assert JointStateLayout.of(writer.data) is not None    # ends with it
-    assert len(writer.data) < len(expected)
-    assert joint_state_fields(writer.data) == joint_state_fields(expected)
-    assert joint_state_names(writer.data) == ['joint5']

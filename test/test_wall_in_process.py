@@ -5,8 +5,7 @@ handed to the delay node's callback as the bytes a raw subscription gives, and t
 commands are caught at its publisher.
 """
 
-from haptic_settle.nodes.cdr import joint_state_fields
-from haptic_settle.nodes.common import set_stamp
+from haptic_settle.nodes.common import set_stamp, stamp_ns
 from haptic_settle.nodes.controller import connect_wall
 from haptic_settle.nodes.delay_injection import DelayInjection
 from haptic_settle.nodes.virtual_wall import VirtualWall
@@ -26,14 +25,10 @@ PERIOD_NS = 1_000_000
 
 
 class Sent(list):
-    """Stands in for the wall's publisher: keeps (stamp ns, torque) of each command.
+    """Stands in for the wall's publisher: keeps (stamp ns, torque) of each command."""
 
-    The wall publishes its commands serialized (:class:`haptic_settle.nodes.cdr.JointStateWriter`).
-    """
-
-    def publish(self, raw):
-        stamp, _, _, effort = joint_state_fields(raw)
-        self.append((stamp, effort))
+    def publish(self, msg):
+        self.append((stamp_ns(msg.header.stamp), msg.effort[0]))
 
 
 @pytest.fixture

@@ -18,9 +18,6 @@ bytes and the NUL; a sequence is a ``uint32`` count and the elements (a non-empt
   JointStates of one joint list and one frame differ only in their stamp and values, so
   the messages of a bag chunk that match one layout byte for byte elsewhere are read as
   numpy columns, without a Python object per message.
-- One publisher of one joint list (the loop's nodes): :class:`JointStateWriter` writes the
-  stamp and the values into a serialized message in place; ``rclpy`` publishes the bytes
-  without converting a message object (~10 us a message, two messages a loop tick).
 """
 
 from __future__ import annotations
@@ -33,8 +30,8 @@ import struct
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['HEADER_BYTES', 'JointStateLayout', 'JointStateWriter', 'float64_array',
-           'joint_state_fields', 'joint_state_names', 'stamp_ns']
+__all__ = ['HEADER_BYTES', 'JointStateLayout', 'float64_array', 'joint_state_fields',
+           'joint_state_names', 'stamp_ns']
 
 HEADER_BYTES = 4
 """Size of the CDR encapsulation header in front of the payload."""
@@ -312,81 +309,3 @@ class JointStateLayout:
         columns = [view[name].astype(np.float64) if name in names
                    else np.full(len(rows), np.nan) for name in VALUES]
         return stamps, columns
-
-
-class JointStateWriter:
-    """A serialized JointState whose stamp and values are written in place.
-
-    Made from a serialized message of the joint list to publish; :meth:`write` changes
-    the stamp and the values of one joint, :attr:`data` is the message then, byte for
-    byte what a serialization of the message with those values gives (only the stamp's
-    and the values' bytes differ between such messages: :class:`JointStateLayout`).
-
-    Parameters
-    ----------
-    template : bytes
-        A serialized ``sensor_msgs/JointState`` (e.g. ``rclpy.serialization.serialize_message``).
-
-    Attributes
-    ----------
-    counts : tuple of int
-        Entries of ``position``, ``velocity``, ``effort``.
-    starts : tuple of int
-        Byte offset of the first entry of each.
-
-    Raises
-    ------
-    ValueError
-        ``template`` is not a serialized JointState.
-
-    Examples
-    --------
-    >>> from rosbags.typesys import get_typestore, Stores
-    >>> store = get_typestore(Stores.ROS2_JAZZY)
-    >>> def joint_state(sec, position, effort):
-    ...     return bytes(store.serialize_cdr(store.types['sensor_msgs/msg/JointState'](
-    ...         header=store.types['std_msgs/msg/Header'](
-    ...             stamp=store.types['builtin_interfaces/msg/Time'](sec=sec, nanosec=0),
-    ...             frame_id=''), name=['joint5'], position=np.array([position]),
-    ...         velocity=np.array([]), effort=np.array([effort])), 'sensor_msgs/msg/JointState'))
-    >>> writer = JointStateWriter(joint_state(0, 0.0, 0.0))
-    >>> writer.write(3 * 10**9, 0, position=0.5, effort=15.0)
-    >>> writer.data == joint_state(3, 0.5, 15.0)
-    True
-    """
-
-    def __init__(self, template: bytes):
-        try:
-            formats, _, _, arrays, end = _joint_state_walk(template)
-        except (struct.error, IndexError):
-            end = math.inf
-        if end > len(template):
-            raise ValueError('not a serialized sensor_msgs/JointState')
-        self.counts = tuple(count for count, _ in arrays)
-        self.starts = tuple(start for _, start in arrays)
-        # Up to the end of the payload: rclpy's serialize_message pads its buffer beyond
-        # it, which a published message does not have (readers find effort[] at the end).
-        self._buffer = bytearray(template[:end])
-        self._stamp, _, self._f64 = formats
-
-    def write(self, stamp: int, index: int, position: float | None = None,
-              velocity: float | None = None, effort: float | None = None) -> None:
-        """Write the stamp (ns) and joint ``index``'s values given (rad, rad/s, Nm).
-
-        A value not given stays; one given for an array without entry ``index``
-        raises IndexError.
-        """
-        buffer, f64 = self._buffer, self._f64
-        self._stamp.pack_into(buffer, HEADER_BYTES, *divmod(stamp, _NS_PER_S))
-        for value, count, start in zip((position, velocity, effort), self.counts, self.starts,
-                                       strict=True):
-            if value is None:
-                continue
-            if not 0 <= index < count:
-                raise IndexError(f'joint index {index} is not in an array of {count}')
-            f64.pack_into(buffer, start + 8 * index, value)
-
-    @property
-    def data(self) -> bytes:
-        """The serialized message as written so far."""
-        return bytes(self._buffer)

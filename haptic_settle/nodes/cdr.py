@@ -3,8 +3,7 @@
 The loop's raw subscriptions (``raw=True``) get the message as CDR bytes; the reads of
 one message are those of :mod:`haptic_settle.bag.cdr` (the layouts, shared with the
 analysis' reader): :func:`stamp_ns`, :func:`joint_state_fields`,
-:func:`joint_state_names`, :func:`float64_array`, and the writes of the loop's
-publishers, :class:`JointStateWriter`.  Here: :class:`NamedJoint`, which
+:func:`joint_state_names`, :func:`float64_array`.  Here: :class:`NamedJoint`, which
 picks the joint of a node's ``joint_name`` parameter out of the states.
 """
 
@@ -13,12 +12,11 @@ from haptic_settle.bag.cdr import (
     joint_state_fields,
     joint_state_names,
     joint_state_raw_names,
-    JointStateWriter,
     stamp_ns,
 )
 
-__all__ = ['JointStateWriter', 'NamedJoint', 'float64_array', 'joint_state_fields',
-           'joint_state_names', 'stamp_ns']
+__all__ = ['NamedJoint', 'float64_array', 'joint_state_fields', 'joint_state_names',
+           'stamp_ns']
 
 
 class NamedJoint:

@@ -68,12 +68,7 @@ from haptic_settle.loop.driver_parameters import (
     LIVE,
 )
 from haptic_settle.loop.pace import Pace
-from haptic_settle.nodes.cdr import (
-    float64_array,
-    joint_state_fields,
-    joint_state_names,
-    JointStateWriter,
-)
+from haptic_settle.nodes.cdr import float64_array, joint_state_fields, joint_state_names
 from haptic_settle.nodes.common import (
     declare_list,
     declare_table,
@@ -96,7 +91,6 @@ from haptic_settle.nodes.hygiene import declare_cpu_affinity, Hygiene, HYGIENE_P
 from haptic_settle.nodes.runtime import run_nodes
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, Header, String
@@ -163,13 +157,11 @@ class JointDriver(Node):
             raise ValueError(reason)
         self._counted = p['command_interface'] == 'float64_multi_array'
         count = len(self.layout.names)
-        state = JointState(
+        self._state = JointState(
             name=list(self.layout.names),
             position=[self.joint.held_position(name) for name in self.layout.names],
             velocity=[0.0] * count, effort=[0.0] * count)
-        state.position[self.layout.index] = self.joint.position
-        self._state_cdr = JointStateWriter(serialize_message(state))
-        """The state published, serialized (nodes.cdr: no message conversion per tick)."""
+        self._state.position[self.layout.index] = self.joint.position
 
     def _connect(self, lockstep, timeout):
         """Subscribe ``joint_command`` and start the clock's timers."""
@@ -206,8 +198,11 @@ class JointDriver(Node):
     # -- shared -------------------------------------------------------------------------
 
     def _fill_state(self, effort):
-        self._state_cdr.write(self.clock.stamp_ns(), self.layout.index,
-                              self.joint.measured_position(), self.joint.velocity, effort)
+        state, active = self._state, self.layout.index
+        set_stamp(state.header.stamp, self.clock.stamp_ns())
+        state.position[active] = self.joint.measured_position()
+        state.velocity[active] = self.joint.velocity
+        state.effort[active] = effort
 
     def _check_braked(self):
         if self.joint.braked and not self._reported_braked:
@@ -271,7 +266,7 @@ class JointDriver(Node):
         self._fill_state(effort)
         set_stamp(self._clock_msg.clock, self.clock.stamp_ns() - self.clock.t0_ns)
         self._clock_pub.publish(self._clock_msg)
-        self._state_pub.publish(self._state_cdr.data)
+        self._state_pub.publish(self._state)
 
     def _answered(self, torque, stamp_tick=None):
         if self.clock.answer(torque, stamp_tick):
@@ -336,8 +331,7 @@ class JointDriver(Node):
         if self._held:
             self._forget_pacers()
         if self.clock.watchdog(time.monotonic_ns()):
-            # Harmless: the delay node drops re-sends.
-            self._state_pub.publish(self._state_cdr.data)
+            self._state_pub.publish(self._state)  # harmless: the delay node drops re-sends
         self._check_braked()
 
     # -- realtime -----------------------------------------------------------------------
@@ -351,7 +345,7 @@ class JointDriver(Node):
             return
         torque = self.clock.realtime_torque(now)
         self._fill_state(torque)
-        self._state_pub.publish(self._state_cdr.data)
+        self._state_pub.publish(self._state)
         self.clock.published(torque, time.time_ns())
         self._check_braked()
 

@@ -83,7 +83,7 @@ from haptic_settle.loop.wall import (
 )
 from haptic_settle.loop.wall import VirtualWall as WallLaw
 from haptic_settle.nodes.callers import log_refused_changes
-from haptic_settle.nodes.cdr import joint_state_fields, joint_state_names, JointStateWriter
+from haptic_settle.nodes.cdr import joint_state_fields, joint_state_names
 from haptic_settle.nodes.common import (
     COMMAND_QOS,
     declare,
@@ -93,6 +93,7 @@ from haptic_settle.nodes.common import (
     integers_as_doubles,
     LATCHED_QOS,
     period_ns,
+    set_stamp,
     stamp_ns,
     validating_callback,
 )
@@ -102,7 +103,6 @@ from rcl_interfaces.msg import ParameterEvent, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_parameter_events
-from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -377,14 +377,13 @@ class VirtualWall(Node):
             self.wall.dropped = 0.0
         if self._array:
             command.data[picker.slot] = torque
-            self._publisher.publish(command)
-            return
-        if self._named_for is not picker.names:  # the name list changed
-            self._named_for = picker.names
-            command.name = [picker.names[picker.index]]
-            self._command_cdr = JointStateWriter(serialize_message(command))
-        self._command_cdr.write(stamp, 0, effort=torque)
-        self._publisher.publish(self._command_cdr.data)  # serialized: nodes.cdr
+        else:
+            if self._named_for is not picker.names:  # the name list changed
+                self._named_for = picker.names
+                command.name = [picker.names[picker.index]]
+            set_stamp(command.header.stamp, stamp)
+            command.effort[0] = torque
+        self._publisher.publish(command)
 
 
 def main(args=None):
