@@ -51,9 +51,12 @@ EXCITATION_TIMEOUT_S = 2.0
 LOOP_TIMEOUT_S = 10.0
 """The experiment's ``loop_timeout`` in these tests: a link down longer ends the run."""
 #: Three settling trials at d = 3 whose steps last over 1000 samples (``hold_ticks``), so
-#: a cut made when the step reaches the robot falls inside the response.
+#: a cut made when the step reaches the robot falls inside the response; and 1000 samples
+#: at rest before each step (``rest_ticks``; 1 to 3 s of the lockstep loop across the link
+#: here), so a cut made when the robot has a trial's record falls before the next step.
 GRID = {'mode': 'grid', 'grid_K_list': [1500.0, 2500.0, 3500.0], 'grid_B_list': [30.0],
-        'added_delays_ticks': [1], 'hold_ticks': 1000, 'loop_timeout': LOOP_TIMEOUT_S}
+        'added_delays_ticks': [1], 'hold_ticks': 1000, 'rest_ticks': 1000,
+        'loop_timeout': LOOP_TIMEOUT_S}
 #: 20 s after the workstation's participant went silent (the link down, the experiment
 #: killed) Fast DDS drops its readers, and with them the joint states kept unacknowledged
 #: for them: the driver's ``joint_states`` writer is blocked meanwhile, 0.5 to 0.84 s
@@ -165,10 +168,12 @@ class Monitor:
 class Run:
     """The processes of one two-host run (robot loop + watcher, workstation experiment).
 
-    ``env``: extra environment of each host's processes, ``{host: {name: value}}``.
+    ``env``: extra environment of each host's processes, ``{host: {name: value}}``;
+    ``monitor_every``: the watcher's joint line every, s.
     """
 
-    def __init__(self, hosts, tmp_path, loop, bag, analysis=True, env=None, **experiment):
+    def __init__(self, hosts, tmp_path, loop, bag, analysis=True, env=None, monitor_every=0.05,
+                 **experiment):
         self.hosts = hosts
         self.bag = bag
         self.env = {ROBOT: {}, WORKSTATION: {}, **(env or {})}
@@ -176,7 +181,14 @@ class Run:
         self.loop = {node: hosts.start_argv(ROBOT, node, argv, env=self.env[ROBOT])
                      for node, argv in loop_commands(params_file, 'robot')}
         self.monitor = Monitor(hosts.start(ROBOT, sys.executable, MONITOR, name='monitor',
+                                           params={'every': monitor_every},
                                            env=self.env[ROBOT]))
+        # The watcher sees the loop (its states and the wall's commands) before anything
+        # happens that the test watches for: its subscriptions may match seconds later than
+        # the experiment's on a loaded machine.
+        hosts.wait_until(lambda: any(j['command'] is not None
+                                     for j in self.monitor.lines('joint')), 60,
+                         'the watcher on the robot seeing the loop')
         self.analysis = None
         if analysis:   # subscribed before the first trial (it judges no trial it saw part of)
             self.analysis = hosts.start(WORKSTATION, 'analysis', params_file=MOCK,
