@@ -81,7 +81,9 @@ def one_run(out, cut_s, before_s, privileged):
                  if text.startswith('{')]
         stats = STATS.findall(driver.stderr())
     finally:
-        hosts.close()
+        problems = hosts.close()
+    if problems:
+        print('lease_stall: ' + '; '.join(problems), file=sys.stderr)
     gap, at = longest_gap([r for r in lines if r['kind'] == 'joint' and r['t'] >= down], down)
     within, latency = stats[-1] if stats else (None, None)
     return gap, at, latency and float(latency), within and float(within)
@@ -105,7 +107,8 @@ def main(argv=None):
         gap, at, latency, within = one_run(out / f'run{number}', args.cut, args.before,
                                            privileged)
         gaps.append(gap)
-        print(f"run {number}: the robot's states stood still {gap:.2f} s from {at:.1f} s "
+        began = '-' if at is None else f'{at:.1f}'
+        print(f"run {number}: the robot's states stood still {gap:.2f} s from {began} s "
               f'after the cut; driver latency max {latency} ms, {within} % within one tick',
               flush=True)
     print(f'median over {args.runs} runs: {statistics.median(gaps):.2f} s')
