@@ -469,6 +469,11 @@ def wait_for_cut(run, when):
                              'the first trial recorded')
 
 
+def at_rest(joint):
+    """Whether there are joint lines, and each has a velocity below 1e-6 rad/s."""
+    return bool(joint) and all(abs(j['velocity']) < 1e-6 for j in joint)
+
+
 def assert_robot_kept_the_joint_safe(run, cut, stepping):
     """Assert the robot kept the joint safe alone through the cut.
 
@@ -485,7 +490,7 @@ def assert_robot_kept_the_joint_safe(run, cut, stepping):
         assert zeroed == [], run.wall().tail()
     if cut.seconds > EXCITATION_TIMEOUT_S + 0.5:        # the loop ran on without a pacer
         joint = run.monitor.between('joint', cut.up - 0.5, cut.up)
-        assert joint and all(abs(j['velocity']) < 1e-6 for j in joint), joint
+        assert at_rest(joint), joint
         assert log_lines(run.loop['joint_driver'], 'pace: /experiment silent for 2 s')
 
 
@@ -568,9 +573,11 @@ def test_the_experiment_killed_mid_step_then_resumed_gives_the_uninterrupted_res
     assert log_lines(run.wall(), ZEROED)[0] - killed_wall <= EXCITATION_TIMEOUT_S + 0.5
     two_hosts.wait_until(lambda: log_lines(run.loop['joint_driver'], 'pace: /experiment'), 10,
                          'the loop going on without its recorder')
-    time.sleep(1.0)
-    joint = run.monitor.between('joint', time.monotonic() - 0.5, time.monotonic())
-    assert joint and all(abs(j['velocity']) < 1e-6 for j in joint), joint
+    # The joint comes to rest within ticks of the loop running on alone, which a loaded
+    # machine may run at 150 a second (measured): wait for it, bounded.
+    two_hosts.wait_until(lambda: at_rest(run.monitor.between('joint', time.monotonic() - 0.5,
+                                                             time.monotonic())),
+                         30, 'the joint at rest')
     assert not any(s['braked'] for s in run.monitor.between('status', killed, time.monotonic()))
     assert sidecar_path(bag).exists()
     resumed = run.start_experiment(resume=True)
