@@ -27,8 +27,17 @@ $(STAMP): requirements.lock setup.py setup.cfg package.xml
 demo: $(STAMP)
 	$(BIN)/haptic-settle demo --out $(DEMO_OUT)
 
+# make test: two passes, both always run (the exit status is the first failure's): the tests
+# not marked serial on TEST_WORKERS xdist workers (each test on its own ROS_DOMAIN_ID; the
+# node tests mostly wait on discovery and 1 kHz loops, so more workers than cores), then the
+# serial ones alone (test/conftest.py).  docs/benchmarks.md, Test suite, has the figures.
+TEST_WORKERS ?= 4
+
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	status=0; \
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup -m 'not serial' || status=$$?; \
+	$(BIN)/python -m pytest -m serial || status=$$?; \
+	exit $$status
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -m 'not ros and not slow'

@@ -1,5 +1,14 @@
-"""Shared pytest fixtures: ``ros_graph``, a :class:`ros_harness.RosGraph` per test."""
+"""Shared pytest fixtures (``ros_graph``, a :class:`ros_harness.RosGraph` per test) and hooks.
 
+``make test`` runs the suite in two passes: every test not marked ``serial`` on pytest-xdist
+workers (``-n``), each test on a ROS_DOMAIN_ID of its own (a file lock, ros_harness.DomainLease),
+then the ``serial`` tests alone, one at a time, without xdist.  A ``serial`` test times the
+loop, holds SCHED_FIFO, or makes its own CPU load: it must not share the machine with other
+tests.  Under xdist the workers take the ``slow`` tests first, then the other ``ros`` ones, so
+no worker is left with a long test at the end while the others idle.
+"""
+
+import os
 from pathlib import Path
 import sys
 
@@ -8,6 +17,29 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 
 from ros_harness import RosGraph  # noqa: E402
+
+XDIST_WORKER = 'PYTEST_XDIST_WORKER'
+"""Set by pytest-xdist in each of its worker processes."""
+
+
+def _start_order(item):
+    """0 for a ``slow`` test, 1 for another ``ros`` one, 2 for the rest."""
+    if item.get_closest_marker('slow') is not None:
+        return 0
+    return 1 if item.get_closest_marker('ros') is not None else 2
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under xdist, order the tests longest kind first (a stable sort: alike on every worker)."""
+    if os.environ.get(XDIST_WORKER):
+        items.sort(key=_start_order)
+
+
+def pytest_runtest_setup(item):
+    """Refuse to run a ``serial`` test beside others (on an xdist worker)."""
+    if os.environ.get(XDIST_WORKER) and item.get_closest_marker('serial') is not None:
+        pytest.fail('a serial test runs alone: run it without -n (make test runs the serial '
+                    'tests in a pass of their own, -m serial)', pytrace=False)
 
 
 @pytest.fixture

@@ -127,6 +127,7 @@ def test_refused_hygiene_is_one_line_each_and_the_node_runs(ros_graph, tmp_path)
 
 @pytest.mark.ros
 @pytest.mark.timeout(60)
+@pytest.mark.serial
 @pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO granted only with privileges')
 def test_granted_priority_runs_the_loop_threads_fifo_and_pins_every_thread(ros_graph):
     """SCHED_FIFO for the executor, its timer and the DDS receive threads, all pinned.

@@ -160,6 +160,7 @@ def test_demo_adaptive_finds_the_optimum_and_reports_it(tmp_path):
 
 @pytest.mark.ros
 @pytest.mark.slow
+@pytest.mark.serial
 @pytest.mark.timeout(900)
 def test_the_demo_under_four_busy_processes_gives_the_theorys_outcomes(tmp_path):
     # The command that stalled at its fifth trial under four busy processes (K = 1000,

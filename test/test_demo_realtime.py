@@ -52,6 +52,7 @@ def test_robot_cores_keep_the_loop_off_the_experiments_cores():
 
 
 @pytest.mark.ros
+@pytest.mark.serial
 @pytest.mark.timeout(300)
 def test_tiny_realtime_robot_demo_runs_end_to_end(tmp_path):
     lease = DomainLease()

@@ -67,6 +67,7 @@ def cpu_load():
 
 
 @pytest.mark.ros
+@pytest.mark.serial
 @pytest.mark.timeout(240)
 def test_lockstep_under_cpu_load_every_tick_of_every_trial_is_in_the_bag(ros_graph, tmp_path,
                                                                          cpu_load):

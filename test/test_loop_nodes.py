@@ -391,6 +391,7 @@ def test_killing_the_wall_brakes_on_command_timeout(ros_graph, tmp_path):
 
 
 @pytest.mark.ros
+@pytest.mark.serial
 @pytest.mark.timeout(60)
 def test_realtime_runs_and_reports_tick_statistics(ros_graph, tmp_path):
     stats = ros_graph.subscribe('tick_stats', String, STATS_QOS)

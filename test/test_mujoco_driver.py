@@ -133,6 +133,7 @@ def test_brake_reset_and_restart(ros_graph, tmp_path, arm):
 
 
 @pytest.mark.ros
+@pytest.mark.serial
 @pytest.mark.timeout(60)
 def test_realtime_clock_runs_the_mujoco_plant(ros_graph, tmp_path):
     stats = ros_graph.subscribe('tick_stats', String, STATS_QOS)

@@ -218,6 +218,7 @@ def test_a_driver_restarted_without_a_delay_node_brakes_with_a_reason(ros_graph,
 
 
 @pytest.mark.ros
+@pytest.mark.serial
 @pytest.mark.timeout(150)
 def test_restarting_a_realtime_driver_resumes_the_loop(ros_graph, tmp_path):
     parameters = loop_parameters('mock', {'joint_driver': {

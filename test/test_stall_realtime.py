@@ -82,6 +82,7 @@ def lockstep_outcomes():
 
 
 @pytest.mark.ros
+@pytest.mark.serial
 @pytest.mark.timeout(300)
 def test_an_injected_stall_is_flagged_repeated_and_changes_no_outcome(ros_graph, tmp_path):
     loop = loop_parameters('mock', {'joint_driver': {'clock': 'realtime', **PRIORITY},

@@ -43,6 +43,9 @@ import numpy as np
 import pytest
 from two_hosts import ROBOT, TwoHosts, WORKSTATION
 
+# Link cuts timed against DDS leases, and a realtime loop with SCHED_FIFO: alone on the machine.
+pytestmark = pytest.mark.serial
+
 MOCK = resolve_config('mock')
 MONITOR = str(Path(__file__).with_name('robot_monitor.py'))
 INERTIA, PERIOD, PERIOD_NS, INTRINSIC, TAU0 = 0.19, 1e-3, 1_000_000, 2, 15.0
