@@ -30,12 +30,14 @@ demo: $(STAMP)
 # make test: two passes, both always run (the exit status is the first failure's): the tests
 # not marked serial on TEST_WORKERS xdist workers (each test on its own ROS_DOMAIN_ID; the
 # node tests mostly wait on discovery and 1 kHz loops, so more workers than cores), then the
-# serial ones alone (test/conftest.py).  docs/benchmarks.md, Test suite, has the figures.
+# serial ones alone (test/conftest.py: a file with a module fixture stays on one worker, in
+# the order of the collection, slow tests first).  docs/benchmarks.md, Test suite: the figures.
 TEST_WORKERS ?= 4
 
 test: $(STAMP)
 	status=0; \
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup -m 'not serial' || status=$$?; \
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder \
+	  -m 'not serial' || status=$$?; \
 	$(BIN)/python -m pytest -m serial || status=$$?; \
 	exit $$status
 

@@ -4,12 +4,14 @@
 workers (``-n``), each test on a ROS_DOMAIN_ID of its own (a file lock, ros_harness.DomainLease),
 then the ``serial`` tests alone, one at a time, without xdist.  A ``serial`` test times the
 loop, holds SCHED_FIFO, or makes its own CPU load: it must not share the machine with other
-tests.  Under xdist the workers take the ``slow`` tests first, then the other ``ros`` ones, so
-no worker is left with a long test at the end while the others idle.
+tests.  Under xdist the tests of a file that defines a module-scoped fixture run on one worker
+(:class:`ModuleFixtureScheduling`), and the workers take the ``slow`` tests first, then the
+other ``ros`` ones, so no worker is left with a long test at the end while the others idle.
 """
 
 import os
 from pathlib import Path
+import re
 import sys
 
 import pytest
@@ -17,6 +19,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 
 from ros_harness import RosGraph  # noqa: E402
+from xdist.scheduler import LoadScopeScheduling  # noqa: E402
 
 XDIST_WORKER = 'PYTEST_XDIST_WORKER'
 """Set by pytest-xdist in each of its worker processes."""
@@ -27,6 +30,48 @@ def _start_order(item):
     if item.get_closest_marker('slow') is not None:
         return 0
     return 1 if item.get_closest_marker('ros') is not None else 2
+
+
+MODULE_FIXTURE = re.compile(r"@pytest\.fixture\(scope='module'")
+
+
+class ModuleFixtureScheduling(LoadScopeScheduling):
+    """xdist's ``loadgroup``, the groups being the files that define a module-scoped fixture.
+
+    Such a file's tests run on one worker, so its fixture (a bag, a run, a build made once
+    per module) is made once, not once per worker; every other test is a unit of its own.
+    (xdist 3.8 groups by ``xdist_group`` marks through ``item._nodeid``, which pytest 9's
+    ``nodeid`` no longer reads: the marks would not reach the scheduler.)
+    """
+
+    def __init__(self, config, log=None):
+        super().__init__(config, log)
+        self._root = config.rootpath
+        self._grouped = {}
+
+    def _split_scope(self, nodeid):
+        path = nodeid.split('::', 1)[0]
+        if path not in self._grouped:
+            source = self._root / path
+            self._grouped[path] = source.is_file() and bool(
+                MODULE_FIXTURE.search(source.read_text()))
+        return path if self._grouped[path] else nodeid
+
+
+class XdistScheduling:
+    """The plugin giving ``--dist loadgroup`` its :class:`ModuleFixtureScheduling`."""
+
+    @pytest.hookimpl(tryfirst=True)
+    def pytest_xdist_make_scheduler(self, config, log):
+        if config.getvalue('dist') == 'loadgroup':
+            return ModuleFixtureScheduling(config, log)
+        return None
+
+
+def pytest_configure(config):
+    """Register :class:`XdistScheduling` where xdist is (its hook is unknown otherwise)."""
+    if config.pluginmanager.hasplugin('xdist'):
+        config.pluginmanager.register(XdistScheduling(), 'haptic_settle_xdist_scheduling')
 
 
 def pytest_collection_modifyitems(config, items):
