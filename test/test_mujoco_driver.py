@@ -137,6 +137,7 @@ def test_brake_reset_and_restart(ros_graph, tmp_path, arm):
 
 
 @pytest.mark.ros
+@pytest.mark.serial
 @pytest.mark.timeout(60)
 def test_realtime_clock_runs_the_mujoco_plant(ros_graph, tmp_path):
     stats = ros_graph.subscribe('tick_stats', String, STATS_QOS)
@@ -178,6 +179,8 @@ def test_a_bad_model_is_refused_at_start_with_one_line(tmp_path, params, words):
 
 @pytest.mark.ros
 @pytest.mark.slow
+# The MuJoCo demo is CPU-bound: beside three other workers (load 18) it overran its 300 s.
+@pytest.mark.serial
 def test_demo_on_the_arm_measures_the_theorys_costs(tmp_path, arm):
     lease = DomainLease()
     try:
