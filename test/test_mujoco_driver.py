@@ -56,8 +56,12 @@ def test_lockstep_response_is_the_theory_and_mujoco_itself(
     assert loop_is_stable(loop, stiffness, damping)
     states = Recorder(ros_graph, 'joint_states', joints=7, index=ACTIVE)
     commands = Recorder(ros_graph, 'joint_command')
+    # The step is published once: the wall holds it however long the 600 ticks take in
+    # wall time (a loaded machine ran this lockstep loop at 140 ticks/s, past the default
+    # 2 s excitation_timeout, which zeroed the step mid-response).
     start_loop(ros_graph, tmp_path, delay_injection={'delay_ticks': added},
-               virtual_wall={'stiffness': stiffness, 'damping': damping})
+               virtual_wall={'stiffness': stiffness, 'damping': damping,
+                             'excitation_timeout': 0.0})
     wait_recording(ros_graph, states, commands)
     excite(ros_graph)
     n = 600
@@ -133,6 +137,7 @@ def test_brake_reset_and_restart(ros_graph, tmp_path, arm):
 
 
 @pytest.mark.ros
+@pytest.mark.serial
 @pytest.mark.timeout(60)
 def test_realtime_clock_runs_the_mujoco_plant(ros_graph, tmp_path):
     stats = ros_graph.subscribe('tick_stats', String, STATS_QOS)
@@ -174,6 +179,8 @@ def test_a_bad_model_is_refused_at_start_with_one_line(tmp_path, params, words):
 
 @pytest.mark.ros
 @pytest.mark.slow
+# The MuJoCo demo is CPU-bound: beside three other workers (load 18) it overran its 300 s.
+@pytest.mark.serial
 def test_demo_on_the_arm_measures_the_theorys_costs(tmp_path, arm):
     lease = DomainLease()
     try:

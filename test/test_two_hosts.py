@@ -43,6 +43,9 @@ import numpy as np
 import pytest
 from two_hosts import ROBOT, TwoHosts, WORKSTATION
 
+# Link cuts timed against DDS leases, and a realtime loop with SCHED_FIFO: alone on the machine.
+pytestmark = pytest.mark.serial
+
 MOCK = resolve_config('mock')
 MONITOR = str(Path(__file__).with_name('robot_monitor.py'))
 INERTIA, PERIOD, PERIOD_NS, INTRINSIC, TAU0 = 0.19, 1e-3, 1_000_000, 2, 15.0
@@ -51,9 +54,12 @@ EXCITATION_TIMEOUT_S = 2.0
 LOOP_TIMEOUT_S = 10.0
 """The experiment's ``loop_timeout`` in these tests: a link down longer ends the run."""
 #: Three settling trials at d = 3 whose steps last over 1000 samples (``hold_ticks``), so
-#: a cut made when the step reaches the robot falls inside the response.
+#: a cut made when the step reaches the robot falls inside the response; and 1000 samples
+#: at rest before each step (``rest_ticks``; 1 to 3 s of the lockstep loop across the link
+#: here), so a cut made when the robot has a trial's record falls before the next step.
 GRID = {'mode': 'grid', 'grid_K_list': [1500.0, 2500.0, 3500.0], 'grid_B_list': [30.0],
-        'added_delays_ticks': [1], 'hold_ticks': 1000, 'loop_timeout': LOOP_TIMEOUT_S}
+        'added_delays_ticks': [1], 'hold_ticks': 1000, 'rest_ticks': 1000,
+        'loop_timeout': LOOP_TIMEOUT_S}
 #: 20 s after the workstation's participant went silent (the link down, the experiment
 #: killed) Fast DDS drops its readers, and with them the joint states kept unacknowledged
 #: for them: the driver's ``joint_states`` writer is blocked meanwhile, 0.5 to 0.84 s
@@ -165,10 +171,12 @@ class Monitor:
 class Run:
     """The processes of one two-host run (robot loop + watcher, workstation experiment).
 
-    ``env``: extra environment of each host's processes, ``{host: {name: value}}``.
+    ``env``: extra environment of each host's processes, ``{host: {name: value}}``;
+    ``monitor_every``: the watcher's joint line every, s.
     """
 
-    def __init__(self, hosts, tmp_path, loop, bag, analysis=True, env=None, **experiment):
+    def __init__(self, hosts, tmp_path, loop, bag, analysis=True, env=None, monitor_every=0.05,
+                 **experiment):
         self.hosts = hosts
         self.bag = bag
         self.env = {ROBOT: {}, WORKSTATION: {}, **(env or {})}
@@ -176,7 +184,14 @@ class Run:
         self.loop = {node: hosts.start_argv(ROBOT, node, argv, env=self.env[ROBOT])
                      for node, argv in loop_commands(params_file, 'robot')}
         self.monitor = Monitor(hosts.start(ROBOT, sys.executable, MONITOR, name='monitor',
+                                           params={'every': monitor_every},
                                            env=self.env[ROBOT]))
+        # The watcher sees the loop (its states and the wall's commands) before anything
+        # happens that the test watches for: its subscriptions may match seconds later than
+        # the experiment's on a loaded machine.
+        hosts.wait_until(lambda: any(j['command'] is not None
+                                     for j in self.monitor.lines('joint')), 60,
+                         'the watcher on the robot seeing the loop')
         self.analysis = None
         if analysis:   # subscribed before the first trial (it judges no trial it saw part of)
             self.analysis = hosts.start(WORKSTATION, 'analysis', params_file=MOCK,
@@ -457,11 +472,22 @@ def wait_for_cut(run, when):
                              'the first trial recorded')
 
 
+def at_rest(joint):
+    """Whether there are joint lines, and each has a velocity below 1e-6 rad/s."""
+    return bool(joint) and all(abs(j['velocity']) < 1e-6 for j in joint)
+
+
+def coming_to_rest(joint):
+    """Whether the joint lines end at rest, or at a tenth of their highest speed or less."""
+    speeds = [abs(j['velocity']) for j in joint]
+    return bool(speeds) and (speeds[-1] < 1e-6 or speeds[-1] <= 0.1 * max(speeds))
+
+
 def assert_robot_kept_the_joint_safe(run, cut, stepping):
     """Assert the robot kept the joint safe alone through the cut.
 
     No brake; a step's excitation zeroed within the wall's timeout (kept through a cut
-    shorter than that); the joint at rest when the link comes back.
+    shorter than that); the joint coming to rest before the link comes back.
     """
     statuses = run.monitor.between('status', cut.down, cut.up)
     assert not any(s['braked'] for s in statuses), statuses
@@ -472,8 +498,11 @@ def assert_robot_kept_the_joint_safe(run, cut, stepping):
     else:
         assert zeroed == [], run.wall().tail()
     if cut.seconds > EXCITATION_TIMEOUT_S + 0.5:        # the loop ran on without a pacer
-        joint = run.monitor.between('joint', cut.up - 0.5, cut.up)
-        assert joint and all(abs(j['velocity']) < 1e-6 for j in joint), joint
+        # Coming to rest alone: the loop runs on at 150 (a loaded machine) to 1000 ticks a
+        # second here, and the joint needs some 200 ticks (the trial's gains) to 500 (the
+        # parking's) to be at rest: at the end of the cut it is, or it is slowing down.
+        joint = run.monitor.between('joint', cut.down + EXCITATION_TIMEOUT_S, cut.up)
+        assert coming_to_rest(joint), joint
         assert log_lines(run.loop['joint_driver'], 'pace: /experiment silent for 2 s')
 
 
@@ -556,9 +585,11 @@ def test_the_experiment_killed_mid_step_then_resumed_gives_the_uninterrupted_res
     assert log_lines(run.wall(), ZEROED)[0] - killed_wall <= EXCITATION_TIMEOUT_S + 0.5
     two_hosts.wait_until(lambda: log_lines(run.loop['joint_driver'], 'pace: /experiment'), 10,
                          'the loop going on without its recorder')
-    time.sleep(1.0)
-    joint = run.monitor.between('joint', time.monotonic() - 0.5, time.monotonic())
-    assert joint and all(abs(j['velocity']) < 1e-6 for j in joint), joint
+    # The joint comes to rest within ticks of the loop running on alone, which a loaded
+    # machine may run at 150 a second (measured): wait for it, bounded.
+    two_hosts.wait_until(lambda: at_rest(run.monitor.between('joint', time.monotonic() - 0.5,
+                                                             time.monotonic())),
+                         30, 'the joint at rest')
     assert not any(s['braked'] for s in run.monitor.between('status', killed, time.monotonic()))
     assert sidecar_path(bag).exists()
     resumed = run.start_experiment(resume=True)
