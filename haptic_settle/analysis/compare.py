@@ -292,23 +292,27 @@ class SettlingRule:
     """When a model predicts a trial to settle: the experiment's verdict, from its config.
 
     docs/CONTRACT.md, The trials topic: a trial is ``settled`` once it stayed in the band
-    for ``hold_ticks`` samples within its window of ``trial_ticks`` samples, else
-    ``unstable``.  A model predicts ``settled`` for a stable pair whose ``C* +
-    hold_ticks`` fits in the window.  Without ``trial_ticks`` (a bag of another
-    producer) the window of a trial that did not settle is the samples it recorded, and
-    that of a settled one is unbounded (its recording ended when it settled).
+    for ``hold_ticks`` samples and ``hold_fraction`` of its settling time within its
+    window of ``trial_ticks`` samples, else ``unstable``.  A model predicts ``settled``
+    for a stable pair whose ``C* + max(hold_ticks, hold_fraction C*)`` fits in the
+    window.  Without ``trial_ticks`` (a bag of another producer) the window of a trial
+    that did not settle is the samples it recorded, and that of a settled one is
+    unbounded (its recording ended when it settled).
     """
 
     hold_ticks: int = 0
     trial_ticks: int | None = None
+    hold_fraction: float = 0.0
 
     @classmethod
     def of(cls, config: dict) -> SettlingRule:
-        """Read ``hold_ticks`` and ``trial_ticks`` from a bag's config (docs/CONTRACT.md)."""
-        def ticks(name):
+        """Read ``hold_ticks``, ``trial_ticks``, ``hold_fraction`` from a bag's config."""
+        def number(name, kind):
             value = config.get(name)
-            return value if isinstance(value, int) and not isinstance(value, bool) else None
-        return cls(ticks('hold_ticks') or 0, ticks('trial_ticks'))
+            return value if isinstance(value, kind) and not isinstance(value, bool) else None
+        fraction = number('hold_fraction', (int, float))
+        return cls(number('hold_ticks', int) or 0, number('trial_ticks', int),
+                   float(fraction) if fraction is not None and math.isfinite(fraction) else 0.0)
 
     def settles(self, costs, samples, stable) -> np.ndarray:
         """Whether each predicted ``C*`` (inf: unstable) means a settled trial.
@@ -333,7 +337,8 @@ class SettlingRule:
             window = np.where(np.asarray(stable, dtype=bool), np.inf,
                               np.asarray(samples, dtype=float))
         with np.errstate(invalid='ignore'):
-            return np.isfinite(costs) & (costs + self.hold_ticks <= window)
+            hold = np.maximum(self.hold_ticks, self.hold_fraction * costs)
+            return np.isfinite(costs) & (costs + hold <= window)
 
 
 def predicted_settled(measurements: list[TrialMeasurement], costs, rule: SettlingRule

@@ -368,8 +368,8 @@ def predictions(identification: Identification, recorder: ResponseRecorder, peri
                 ) -> dict:
     """Return what the identified plant predicts: per trial verdict and ``C*``, the theory.
 
-    A trial is predicted to settle when the loop is stable and ``C* + hold_ticks`` fits
-    in the experiment's window (``rule``,
+    A trial is predicted to settle when the loop is stable and ``C* + max(hold_ticks,
+    hold_fraction C*)`` fits in the experiment's window (``rule``,
     :class:`~haptic_settle.analysis.compare.SettlingRule`; None: no hold, the window each
     trial recorded).  Returns a JSON-ready dict: ``trials`` (trial, settled measured,
     stable and settled predicted, ``C*`` measured/predicted), counts of matching verdicts
