@@ -5,50 +5,14 @@ Run on the robot or the mock::
     ros2 run haptic_settle experiment --ros-args --params-file config/lwr_joint5.yaml \\
         -p bag:=lwr_d2 -p damping_list:='[10.0, 20.0]'
 
-``mode``: ``protocol`` (the paper's staircase), ``grid`` (a K x B grid) or ``adaptive``
-(the theory-guided search, :mod:`haptic_settle.experiment.adaptive`).  The logic lives
-in :mod:`haptic_settle.experiment`; this node only moves messages: it records
-``joint_states``, ``joint_command`` (``delayed_joint_states`` if
-``record_delayed_states``), ``driver_status`` and its own ``excitation`` (std_msgs/Float64,
-Nm) to the bag unchanged (reliable, deep queues, log time = header stamp); sets the
-wall's, delay node's and driver's parameters through their SetParameters services,
-waiting for each answer (a refusal is the verdict ``refused``); and publishes each
-finished trial and schedule report on ``trials`` (std_msgs/String JSON;
-docs/CONTRACT.md, The trials topic), logging progress.  The bag starts with a
-``config`` record of every parameter and is checkpointed after each trial: a SIGINT,
-SIGTERM or SIGKILL leaves a readable bag of every finished trial, which
-``resume:=true`` continues.
-
-Leaving the loop as found (:mod:`haptic_settle.experiment.restore`, docs/CONTRACT.md):
-before the first trial the node reads the wall's ``stiffness``, ``damping``,
-``setpoint`` and the delay node's ``delay_ticks`` (GetParameters) into
-``<bag>.restore.json``; on every way out (done, SIGINT, SIGTERM, an error) it publishes
-the excitation 0 and sets those values back, then deletes the file.  A file left by a
-killed experiment is restored first at the next start.  While a step is applied the
-excitation in force is re-sent every ``EXCITATION_REFRESH_S`` (the wall zeroes one not
-re-sent within its ``excitation_timeout``).
-
-A change it did not make (:mod:`haptic_settle.experiment.watch`): the node follows
-``/parameter_events`` of the wall and the delay node; a change of ``stiffness``,
-``damping``, ``setpoint`` or ``delay_ticks`` that is not one of its requests, or a
-restart of either node, once the run has started, is logged (one warning line) and ends
-the attempt under way, which is recorded ``disturbed`` and run again
-(``Runner.on_foreign``).
-
-Parameters (:data:`haptic_settle.experiment.parameters.PARAMETERS`) follow the rule of
-every node of this package: a parameter is *live* when changing it mid-run has a
-defined effect that the node applies at once; every other one is declared read-only,
-so ``ros2 param set`` is refused with a reason and the value stays.  All of the
-experiment's parameters are read-only: each shapes the schedule, the trials or the bag
-that the run's ``config`` record describes, and a resume replays; set them at start.
-
-Exit codes (:mod:`haptic_settle.experiment.session`): 0 every trial of the schedule ran
-and was judged; 3 the run stopped early and says why (three trials in a row disturbed or
-incomplete at each of their ``disturbed_retries`` + 1 attempts, or no joint state for
-``loop_timeout`` s: the loop is lost); 5 done, but trials had no clean attempt (never
-judged, listed in the last log line); 4 done, but trials ended ``safety_stop`` (listed
-likewise); 130 stopped by SIGINT/SIGTERM before it was done; 2 a refused start-up
-parameter or a bad bag.
+The logic lives in :mod:`haptic_settle.experiment`; this node moves messages: it records
+the loop's topics to the bag, sets the loop's parameters through their services, applies
+the step on ``excitation``, paces a lockstep loop and publishes each trial on ``trials``
+(docs/CONTRACT.md, The trials topic, Bag layout, Leaving the loop as found). A change of
+the loop it did not make ends the attempt under way (:mod:`haptic_settle.experiment.watch`).
+Every parameter is read-only (docs/CONTRACT.md, Parameters). Exit codes: 0 done, 1 not
+started, 2 bad input, 3 stopped early (the reason on the last line), 4 done with safety
+stops, 5 done with trials never judged, 130 interrupted.
 """
 
 import json

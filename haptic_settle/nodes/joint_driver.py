@@ -1,52 +1,14 @@
 """Mock joint driver: the stand-in for the LWR fieldbus (one torque-controlled joint).
 
-Publishes ``joint_states`` (sensor_msgs/JointState) once per tick ``j``: stamp
-``t0 + j * period``, ``position=[theta_j]``, ``velocity=[theta_dot_j]``,
-``effort=[torque applied over [j, j+1)]``, and in lockstep ``clock`` (relative: ``/clock``
-in the root namespace, ``/left/clock`` under ``/left``, so namespaced mocks side by side do
-not share one; remap ``clock:=/clock`` for sim time of a namespaced loop); subscribes
-``joint_command`` (JointState, ``effort[0]`` = torque in Nm, stamp = stamp of the
-state it answers).  The physics is :class:`haptic_settle.loop.mock_joint.MockJoint`
-(exact ZOH of ``I theta'' + b theta' + k theta = tau``), its flexible variant, or one
-joint of a MuJoCo arm with the others braked (:mod:`haptic_settle.loop.mujoco_joint`;
-``joint_states`` then lists every joint of the model); which command is applied when,
-the ``lockstep``/``realtime`` clocks, the command timeout and the reset are
-:class:`haptic_settle.loop.driver_clock.DriverClock`.
-
-Safety: ``|theta| > position_limit``, ``|theta_dot| > velocity_limit``,
-``|tau| > torque_limit`` or a command timeout brake the joint: zero torque, held still.
-The driver logs why and publishes it on ``driver_status`` (std_msgs/String, JSON
-``{"event": "brake", "braked": true, "why": ..., "tick": j, ...}``; also ``"start"``
-and ``"reset"`` events, each with this run's ``session``: its wall-clock start in ns).
-
-Restarts: a restarted driver starts at tick 0 (lockstep: stamps from 0 again; realtime:
-from its new start time) and announces its new ``session`` in its start event; the delay
-node and the wall take that as a new run (:class:`haptic_settle.loop.delay_line.StateStream`).
-The command timeout is armed as soon as a ``joint_command`` publisher is matched (or by
-the first command): a driver started into a loop that does not answer brakes with the
-reason (after ``command_timeout`` plus ``FIRST_ANSWER_GRACE_S`` for the first answer),
-instead of waiting silently.  It stays braked until
-the service ``~/reset_brake`` (std_srvs/Trigger) or ``brake_reset := true`` (it flips back
-to false) resets it.
-
-``joint_names``/``active_joint`` and ``command_interface`` give the ros2_control-like
-layout (:class:`~haptic_settle.loop.driver_clock.JointLayout`; ``float64_multi_array``
-commands are unstamped and counted, lockstep only).  ``tick_stats`` (std_msgs/String
-JSON, also logged every ``stats_interval`` s) is
-:meth:`~haptic_settle.loop.driver_clock.TickStatistics.report`.
-
-Parameters (the rule of every haptic_settle node): a parameter is *live* when changing
-it mid-run has a defined effect the node applies at once; every other one is read-only
-(``ros2 param set`` is refused with a reason).  Live here: ``position_limit``,
-``velocity_limit``, ``torque_limit`` (the next tick's check), ``command_timeout``
-and ``brake_reset``.  Read-only: the physics (``plant_model``: ``rigid`` with
-``inertia``, ``damping``, ``stiffness``, ``flexible`` or ``mujoco`` with the parameters
-of :data:`haptic_settle.theory.plants.PLANT_PARAMETERS`; ``period``,
-``intrinsic_delay_ticks``, ``initial_position``, the realism parameters),
-``clock``, the joint layout and ``stats_interval``.  Real-time hygiene of the process
-(read-only ``cpu_affinity``, ``realtime_priority``, ``cpu_dma_latency``,
-``gc_idle_interval``; ``excitation`` is subscribed for the idle-only collector):
-:mod:`haptic_settle.nodes.hygiene`.
+Publishes ``joint_states`` once per tick (and ``clock`` in lockstep), applies the
+``joint_command`` torque over the next tick (docs/CONTRACT.md, Topics, Stamps, Clocks).
+The joint is rigid (:class:`haptic_settle.loop.mock_joint.MockJoint`, exact ZOH),
+flexible, or one joint of a MuJoCo arm (:mod:`haptic_settle.loop.mujoco_joint`); the
+clocks, command timeout and reset are :class:`haptic_settle.loop.driver_clock.DriverClock`.
+A position, velocity or torque limit or a command timeout brakes the joint until
+``~/reset_brake`` or ``brake_reset`` (docs/CONTRACT.md, driver_status); ``tick_stats``
+reports the loop's timing. A lockstep driver waits for its pacers
+(:mod:`haptic_settle.loop.pace`). Every parameter: docs/CONTRACT.md, Parameters.
 """
 
 from dataclasses import replace

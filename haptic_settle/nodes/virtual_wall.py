@@ -1,71 +1,15 @@
 """Virtual wall node: answers every (delayed) joint state with the spring-damper torque.
 
-Subscribes ``delayed_joint_states`` (JointState) and ``excitation`` (std_msgs/Float64,
-Nm); publishes ``joint_command`` (JointState, ``effort[0]`` = torque in Nm, stamp =
-stamp of the state it answers) with
-``tau = -K (theta - setpoint) - B (theta_k - theta_{k-1}) / T + excitation``
-(:mod:`haptic_settle.loop.wall`), saturated to ``+-torque_limit``.  In one process with
-the delay node (``controller``, ``bringup --layout single``) it takes the delayed states
-from it in place of the topic (:meth:`VirtualWall.take_states_from`).
-
-Parameters (the rule of every haptic_settle node): a parameter is *live* when changing
-it mid-run has a defined effect the node applies at once; every other one is read-only
-(``ros2 param set`` is refused with a reason).  Live here: ``stiffness`` K (Nm/rad,
-``0..stiffness_limit``), ``damping`` B (Nms/rad, ``0..damping_limit``), ``setpoint``
-(rad), from the next state answered on, also together (``set_parameters_atomically``).
-Read-only: ``period`` T (s), ``torque_limit`` (Nm), ``stiffness_limit``,
-``damping_limit`` and the interop parameters below.  A NaN, a negative gain, a wrong
-type or a gain above its limit is refused with a reason and the old values stay in
-force.  An integer given for a double parameter is taken as that double.  The
-excitation in force is the last one received (0 at start); one not re-sent within the
-read-only ``excitation_timeout`` (s of wall time, default 2; 0: kept) is zeroed, with one
-warning line.
-
-The theory guard (:mod:`haptic_settle.loop.guard`; read-only ``guard``: ``off`` (default),
-``stable`` or ``passive``, with ``guard_margin``): a change of ``stiffness`` or ``damping``
-whose gains, at the loop delay in force, leave the theory's region for the wall's plant
-(``plant_file``, or ``inertia``, ``plant_damping``, ``plant_stiffness``) less the margin is
-refused with the reason and ``K_max`` at that ``B``; set both gains with
-``set_parameters_atomically`` to move between two pairs whose mix is outside (the
-``set_parameters`` service sets one parameter after the other).  The loop delay is
-``intrinsic_delay_ticks`` plus the delay node's ``delay_ticks`` (``delay_node``), which the
-wall learns: in one process with the delay node (``controller``) directly, else through
-the delay node's ``get_parameters`` service and ``/parameter_events``
-(:mod:`haptic_settle.nodes.remote_parameters`).  The gains given at the start are checked
-at ``intrinsic_delay_ticks`` (in one process: plus the delay node's ``delay_ticks``):
-outside, the node does not start (one line).  While the delay is not known, or the gains
-are outside the region at the delay learned (two changes at once in two processes, or
-configs that disagree), the wall publishes no command (one line when that starts and
-ends): a driver waiting for it brakes on its ``command_timeout``.  Every refused change
-of a live parameter is logged with the caller's node name
-(:mod:`haptic_settle.nodes.callers`).
-
-A new driver run (:class:`haptic_settle.loop.delay_line.StateStream`: stamps that go back,
-or jump ahead by more than ``STREAM_GAP_TICKS`` ticks) is answered without a damper term
-for its first state, so a restart of the driver or the delay node gives no kick.
-
-ros2_control interop (defaults = the single-joint loop):
-
-- ``joint_name`` (default ``''``: the first/only joint): the joint picked by name out of
-  a multi-joint JointState (as ``joint_state_broadcaster`` publishes).  A name missing
-  from the states is refused with one error line (repeated only when the name list
-  changes) and no command is published: a driver waiting for it brakes on its
-  ``command_timeout``.
-- ``command_interface``: ``joint_state`` (default: JointState with ``name=[joint]``,
-  ``effort=[tau]``, stamped) or ``float64_multi_array``: ``std_msgs/Float64MultiArray``
-  for a ``forward_command_controller`` with the effort interface, ``data`` = one effort
-  per ``command_joints`` entry (the controller's joints in its order), the wall's joint
-  getting ``tau`` and every other joint its ``hold_efforts`` value (one per
-  ``command_joints`` entry, or one for all: default ``[0.0]``, 0 Nm).  ``command_joints``
-  defaults to ``[joint_name]`` (``['joint']``, the mock driver's joint, for ``''``).
-  Such a command has no header: a lockstep driver takes it as the answer to the state
-  it is waiting for (the wall sends one command per state it receives).  Remap
-  ``joint_command`` to the controller's topic (e.g. ``/effort_controller/commands``).
-
-An injected stall (tests, setup checks; :mod:`haptic_settle.loop.stall`), off unless the
-environment variable ``HAPTIC_SETTLE_STALL`` sets it (e.g. ``stall_ms=1.5,every=2,after=20``:
-1.5 ms before the 20th command of every second step), one warning line per stall once the
-excitation is off again (a log line in the loop would lengthen the stall).
+``tau = -K (theta - setpoint) - B (theta_k - theta_{k-1}) / T + excitation`` (eq. (1),
+:class:`haptic_settle.loop.wall.WallLaw`), saturated to ``+-torque_limit``, published on
+``joint_command`` stamped with the state it answers (docs/CONTRACT.md, Topics, Stamps).
+Live parameters: ``stiffness``, ``damping``, ``setpoint``; the theory guard
+(:mod:`haptic_settle.loop.guard`) refuses a change that leaves the region, and every
+refused change is logged with the caller's name (:mod:`haptic_settle.nodes.callers`).
+An excitation not re-sent within ``excitation_timeout`` is zeroed. In one process with
+the delay node (``controller``) it takes the delayed states in place of the topic.
+Every parameter, the ros2_control interop (``joint_name``, ``command_interface``) and the
+guard's rules: docs/CONTRACT.md, Parameters.
 """
 
 import math
