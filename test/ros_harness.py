@@ -302,12 +302,17 @@ class Processes:
             if value:
                 return value
             self.check_processes()
-            if time.monotonic() >= deadline:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
                 tails = '\n'.join(p.tail(10) for p in self.processes)
                 raise HarnessError(f'timed out after {timeout} s waiting for '
                                    f'{what or getattr(predicate, "__name__", predicate)}'
                                    f'\n{tails}')
-            time.sleep(poll)
+            self._pause(min(poll, remaining))
+
+    def _pause(self, seconds):
+        """Wait between two polls of :meth:`wait_until` (a ROS graph spins meanwhile)."""
+        time.sleep(seconds)
 
     def problems(self):
         """Stop every process group; return what went wrong with each (empty: nothing)."""
@@ -415,18 +420,10 @@ class RosGraph(Processes):
 
         Fails fast with :class:`HarnessError` if a started node dies, and on timeout.
         """
-        deadline = time.monotonic() + timeout
-        while True:
-            value = predicate()
-            if value:
-                return value
-            self.check_processes()
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                tails = '\n'.join(p.tail(10) for p in self.processes)
-                raise HarnessError(f'timed out after {timeout} s waiting for '
-                                   f'{what or getattr(predicate, "__name__", predicate)}\n{tails}')
-            self.executor.spin_once(timeout_sec=min(0.05, remaining))
+        return self.wait_until(predicate, timeout, what, poll=0.05)
+
+    def _pause(self, seconds):
+        self.executor.spin_once(timeout_sec=seconds)
 
     def spin_for(self, seconds):
         """Spin the probe for ``seconds`` (to check that something does NOT happen)."""
