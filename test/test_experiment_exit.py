@@ -103,11 +103,11 @@ def test_sigkill_during_a_step_then_the_next_start_restores_first(ros_graph, tmp
     # The step's velocity stays (no torque, no damping): the joint coasts to its position
     # limit (how far it got depends on how long the loop was held for the killed recorder,
     # loop.pace); then it is braked and still.
-    ros_graph.spin_for(2.0)
-    braked = any(json.loads(m.data)['event'] == 'brake' for m in status)
-    if braked:      # released now, the joint must not brake again from the old step
-        assert all(r.successful for r in ros_graph.set_parameters(
-            '/joint_driver', {'brake_reset': True}))
+    ros_graph.spin_until(lambda: any(json.loads(m.data)['event'] == 'brake' for m in status),
+                         timeout=30.0, what='the brake at the position limit')
+    # Released now, the joint must not brake again from the old step.
+    assert all(r.successful for r in ros_graph.set_parameters(
+        '/joint_driver', {'brake_reset': True}))
     count = len(status)
     ros_graph.spin_for(1.5)
     assert not any(json.loads(m.data)['event'] == 'brake' for m in status[count:])
