@@ -37,8 +37,8 @@ TEST_WORKERS ?= 4
 test: $(STAMP)
 	status=0; \
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder \
-	  -m 'not serial' || status=$$?; \
-	$(BIN)/python -m pytest -m serial || status=$$?; \
+	  -m 'not serial' --durations=30 || status=$$?; \
+	$(BIN)/python -m pytest -m serial --durations=10 || status=$$?; \
 	exit $$status
 
 test-fast: $(STAMP)

@@ -167,6 +167,11 @@ class Monitor:
     def between(self, kind, begin, end):
         return [r for r in self.lines(kind) if begin <= r['t'] <= end]
 
+    def stepping_at(self, t):
+        """Return whether the robot's excitation was the step's at monotonic time ``t``."""
+        values = [r['value'] for r in self.lines('excitation') if r['t'] <= t]
+        return bool(values) and values[-1] == TAU0
+
 
 class Run:
     """The processes of one two-host run (robot loop + watcher, workstation experiment).
@@ -483,12 +488,17 @@ def coming_to_rest(joint):
     return bool(speeds) and (speeds[-1] < 1e-6 or speeds[-1] <= 0.1 * max(speeds))
 
 
-def assert_robot_kept_the_joint_safe(run, cut, stepping):
-    """Assert the robot kept the joint safe alone through the cut.
+def assert_robot_kept_the_joint_safe(run, cut):
+    """Assert the robot kept the joint safe alone through the cut; return whether it stepped.
 
     No brake; a step's excitation zeroed within the wall's timeout (kept through a cut
-    shorter than that); the joint coming to rest before the link comes back.
+    shorter than that); the joint coming to rest before the link comes back. Whether a step
+    was on at the cut is what the robot saw: a cut meant for between two trials can come
+    after the next step began, on a loaded machine (the test sees the trial's record late).
     """
+    stepping = run.monitor.stepping_at(cut.down)
+    print(f'link down {cut.seconds:g} s with the robot {"in" if stepping else "between"} '
+          'steps')
     statuses = run.monitor.between('status', cut.down, cut.up)
     assert not any(s['braked'] for s in statuses), statuses
     zeroed = [at - cut.down_wall for at in log_lines(run.wall(), ZEROED)]
@@ -504,6 +514,7 @@ def assert_robot_kept_the_joint_safe(run, cut, stepping):
         joint = run.monitor.between('joint', cut.down + EXCITATION_TIMEOUT_S, cut.up)
         assert coming_to_rest(joint), joint
         assert log_lines(run.loop['joint_driver'], 'pace: /experiment silent for 2 s')
+    return stepping
 
 
 @pytest.mark.ros
@@ -518,7 +529,7 @@ def test_a_short_link_outage_repeats_what_it_spoiled(two_hosts, tmp_path, one_ho
     wait_for_cut(run, when)
     cut = Cut(two_hosts, seconds)
     assert experiment_code(two_hosts, run) == 0, run.experiment.tail()
-    assert_robot_kept_the_joint_safe(run, cut, when == 'step')
+    stepping = assert_robot_kept_the_joint_safe(run, cut)
     assert_uninterrupted(bag, one_host)
     attempts = read_trials(bag)[1]
     print(f'link down {seconds:g} s ({when}): attempts '
@@ -529,7 +540,7 @@ def test_a_short_link_outage_repeats_what_it_spoiled(two_hosts, tmp_path, one_ho
         progress = [j['states'] for j in run.monitor.between('joint', cut.down + 0.1, cut.up)]
         assert progress and progress[-1] - progress[0] <= 200, progress
         print(f'the loop ran {progress[-1] - progress[0]} states on during the cut')
-    elif when == 'step':
+    elif stepping:
         # The step's excitation went stale at the wall, the loop ran on without its
         # recorder: that attempt is run again, the one before it is kept as it was.
         repeated = [r for r in attempts if r['repeated']]
@@ -560,7 +571,7 @@ def test_a_long_link_outage_ends_the_run_and_a_resume_gives_the_uninterrupted_re
     assert sidecar_path(bag).exists()
     kept = finals(bag)
     assert len(kept) >= done and outcomes(kept) == outcomes(one_host[1])[:len(kept)]
-    assert_robot_kept_the_joint_safe(run, cut, when == 'step')
+    assert_robot_kept_the_joint_safe(run, cut)
     # The workstation starts the experiment again: it restores the loop first, goes on.
     resumed = run.start_experiment(resume=True)
     assert experiment_code(two_hosts, run) == 0, resumed.tail()
