@@ -120,6 +120,12 @@ def statuses(messages):
     return [json.loads(m.data) for m in messages]
 
 
+#: The excitation sent once is kept: a free-running lockstep loop on a loaded machine (load
+#: 20) took more than the default 2 s excitation_timeout for a 400-tick response, and the
+#: wall zeroed the step mid-response.
+UNTIMED = {'excitation_timeout': 0.0}
+
+
 def wait_recording(graph, *recorders, ticks=100):
     """Wait until every recorder has been receiving for ``ticks`` ticks (it is matched)."""
     graph.spin_until(lambda: all(r.first is not None and r.last - r.first >= ticks
@@ -149,7 +155,7 @@ def test_lockstep_response_equals_theory(ros_graph, tmp_path, stiffness, damping
     start_loop(ros_graph, tmp_path, layout,
                joint_driver={'intrinsic_delay_ticks': intrinsic},
                delay_injection={'delay_ticks': added},
-               virtual_wall={'stiffness': stiffness, 'damping': damping})
+               virtual_wall={'stiffness': stiffness, 'damping': damping, **UNTIMED})
     wait_recording(ros_graph, states, commands)
     excite(ros_graph)
     n = 400
@@ -207,7 +213,8 @@ def test_ros2_control_style_loop_reproduces_the_single_joint_response(ros_graph,
         'delay_injection': {'delay_ticks': added},
         'virtual_wall': {'stiffness': stiffness, 'damping': damping, 'joint_name': 'joint5',
                          'command_interface': 'float64_multi_array',
-                         'command_joints': ROBOT_JOINTS, 'hold_efforts': [1.5, 0.0, -2.0]}})
+                         'command_joints': ROBOT_JOINTS, 'hold_efforts': [1.5, 0.0, -2.0],
+                         **UNTIMED}})
     params_file = write_params_file(parameters, tmp_path / 'loop.yaml')
     remap = {'joint_command': COMMANDS_TOPIC}
     for name in ('joint_driver', 'delay_injection', 'virtual_wall'):

@@ -48,6 +48,7 @@ from haptic_settle.theory.general import (
     loop_is_stable,
     loop_optimum,
     loop_stability_region,
+    step_samples,
 )
 from haptic_settle.theory.plants import (
     FlexiblePlant,
@@ -166,12 +167,8 @@ def simulate(plant: Plant, period: float, responses: list[RecordedResponse]) -> 
         loop = delayed_loop(plant, float(delay), period)
         a, b = closed_loop_matrix(loop, np.array([responses[i].stiffness for i in rows]),
                                   np.array([responses[i].damping for i in rows]))
-        steps = max(responses[i].samples.size for i in rows)
-        state, samples = np.zeros(b.shape), np.empty((steps, len(rows)))
-        for k in range(steps):  # s_{k+1} = A s_k + b tau0 with tau0 = 1 (linear in tau0)
-            samples[k] = state[:, 0]
-            state = np.einsum('pij,pj->pi', a, state) + b
-        for column, i in enumerate(rows):
+        samples = step_samples(a, b, max(responses[i].samples.size for i in rows))
+        for column, i in enumerate(rows):  # linear in tau0: simulated with tau0 = 1
             r = responses[i]
             predicted[i] = samples[:r.samples.size, column] * r.tau0
     return predicted
@@ -217,20 +214,28 @@ def _bic(residuals: Array, count: int) -> float:
 
 
 def fit_model(kind: type, start: Mapping[str, float], fitted: tuple[str, ...], period: float,
-              responses: list[RecordedResponse]) -> Fit:
-    """Least-squares fit (Levenberg-Marquardt) of the parameters ``fitted`` of ``kind``.
+              responses: list[RecordedResponse], at_zero: tuple[str, ...] = ()) -> Fit:
+    """Least-squares fit of the parameters ``fitted`` of ``kind``.
 
     The unknowns are the logarithms of the parameters relative to their start (a
-    damping starting at 0 starts at ``1e-3 I / T``), so that every parameter stays
-    positive and the steps are relative; a value that leaves the ranges of
-    :data:`~haptic_settle.theory.plants.PLANT_PARAMETERS` gets the clipped residual.
+    damping starting at 0, or below ``1e-9 I / T``, starts at ``1e-3 I / T``: a logarithm
+    does not climb from ``1e-35``), so that every parameter stays
+    positive and the steps are relative (Levenberg-Marquardt); a value that leaves the
+    ranges of :data:`~haptic_settle.theory.plants.PLANT_PARAMETERS` gets the clipped
+    residual.  The parameters ``at_zero`` (dampings) are fitted linearly instead, bounded
+    at 0 (trust region reflective): in a logarithm a damping only tends to 0, and an
+    undamped joint's fit then keeps a residual of the model's (5e-9 of the step for the
+    rigid LWR mock, above :data:`RESOLUTION`: the flexible model's extra parameters
+    absorbed it and won the criterion on rigid data).
     """
     inertia = start.get('inertia', start.get('link_inertia', 0.19))
-    scale = np.array([start[name] if start[name] > 0.0 else 1e-3 * inertia / period
-                      for name in fitted])
+    least = 1e-3 * inertia / period
+    scale = np.array([start[name] if start[name] > 1e-6 * least else least for name in fitted])
+    linear = np.array([name in at_zero for name in fitted])
+    x0 = np.where(linear, np.array([start[name] for name in fitted]) / scale, 0.0)
 
     def plant_of(x: Array) -> Plant:
-        values = (scale * np.exp(np.clip(x, -50.0, 50.0))).tolist()
+        values = (scale * np.where(linear, x, np.exp(np.clip(x, -50.0, 50.0)))).tolist()
         return kind(**{**start, **dict(zip(fitted, values, strict=True))})
 
     size = sum(int(np.isfinite(r.samples).sum()) for r in responses)
@@ -241,7 +246,8 @@ def fit_model(kind: type, start: Mapping[str, float], fitted: tuple[str, ...], p
         except (ValueError, np.linalg.LinAlgError):
             return np.full(size, _CLIP)
 
-    solution = least_squares(residuals, np.zeros(len(fitted)), method='lm', xtol=1e-10,
+    solution = least_squares(residuals, x0, method='trf' if linear.any() else 'lm',
+                             bounds=(np.where(linear, 0.0, -np.inf), np.inf), xtol=1e-10,
                              ftol=1e-12, gtol=1e-12, max_nfev=_EVALUATIONS * len(fitted))
     plant = plant_of(solution.x)
     model = (PlantKind.RIGID if kind is RigidPlant else PlantKind.FLEXIBLE).value
@@ -321,7 +327,7 @@ def identify(recorder: ResponseRecorder, period: float, inertia: float | None,
     inertia = inertia if inertia and inertia > 0.0 else _SPECS['inertia'].default
     damping = damping if damping and damping > 0.0 else 0.0
     rigid = fit_model(RigidPlant, {'inertia': inertia, 'damping': damping, 'stiffness': 0.0},
-                      ('inertia', 'damping'), period, responses)
+                      ('inertia', 'damping'), period, responses, at_zero=('damping',))
     known = {name: float(known[name]) if known and isinstance(known.get(name), (int, float))
              else float(_SPECS[name].default) for name in FLEXIBLE_KNOWN}
     flexible = _fit_flexible(rigid.plant, known, period, responses)

@@ -25,6 +25,7 @@ before it are scanned backwards.
 """
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,7 +38,7 @@ from .response import split_delay
 __all__ = [
     'DelayedLoop', 'LoopOptimum', 'Region', 'closed_loop_matrix', 'loop_poles',
     'loop_cost_map', 'delayed_loop', 'discrete_cost', 'discrete_costs', 'loop_optimum',
-    'loop_is_stable', 'sampled_response', 'loop_stability_region',
+    'loop_is_stable', 'sampled_response', 'step_samples', 'loop_stability_region',
 ]
 
 Array = NDArray[np.float64]
@@ -348,13 +349,29 @@ def loop_stability_region(loop: DelayedLoop, n_points: int = 512) -> Region:
                   (float(k_min), float(k_max), float(b_min), float(b_max)))
 
 
-def _simulate(a: Array, b: Array, steps: int) -> Array:
-    """Return ``y_0 .. y_{steps-1}`` of ``s_{k+1} = A s_k + b`` from rest, ``(steps, point)``."""
-    state = np.zeros(b.shape)
-    samples = np.empty((steps, b.shape[0]))
-    for k in range(steps):
-        samples[k] = state[:, 0]
+def step_samples(a: Array, b: Array, steps: int) -> Array:
+    """Return ``y_0 .. y_{steps-1}`` of ``s_{k+1} = A s_k + b`` from rest, ``(steps, point)``.
+
+    ``a``: ``(point, dim, dim)``, ``b``: ``(point, dim)``; ``y_k = s_k[0]``.  In blocks of
+    ``w ~ sqrt(steps)`` samples, ``y_{n w + j} = e_0^T A^j s_{n w} + y_j``, so the loop runs
+    ``~4 sqrt(steps)`` array operations instead of ``steps`` (the rounding stays ~1e-15).
+    """
+    points, dim = b.shape
+    width = max(1, min(steps, math.isqrt(max(steps, 1))))
+    rows, free = np.empty((width, points, dim)), np.empty((width, points))
+    row, state = np.zeros((points, dim)), np.zeros((points, dim))
+    row[:, 0] = 1.0
+    for j in range(width):          # e_0^T A^j and the response from rest, j < width
+        rows[j], free[j] = row, state[:, 0]
+        row = np.einsum('pi,pij->pj', row, a)
         state = np.einsum('pij,pj->pi', a, state) + b
+    power = np.linalg.matrix_power(a, width)
+    samples, start = np.empty((steps, points)), np.zeros((points, dim))
+    for first in range(0, steps, width):
+        count = min(width, steps - first)
+        samples[first:first + count] = (np.einsum('jpi,pi->jp', rows[:count], start)
+                                        + free[:count])
+        start = np.einsum('pij,pj->pi', power, start) + state
     return samples
 
 
@@ -405,7 +422,7 @@ def _exact(a: Array, b: Array, final: Array, band: Array) -> Array:
     """Exact ``C*`` of a chunk of stable points (modal horizon, backward scan)."""
     dim = a.shape[-1]
     poles = np.linalg.eigvals(a).T  # (mode, point)
-    deviation = _simulate(a, b, dim + _CHECKS) - final
+    deviation = step_samples(a, b, dim + _CHECKS) - final
     coefficients, proven = settling._fit(poles, deviation[:, None, :], 0)
     coefficients = coefficients[:, 0]
     with np.errstate(divide='ignore'):
@@ -431,7 +448,7 @@ def _exact(a: Array, b: Array, final: Array, band: Array) -> Array:
         ok &= bound <= _DIRECT_LIMIT
         rows = unproven[ok]
         if rows.size:
-            samples = _simulate(a[rows], b[rows], int(bound[ok].max()) + 1) - final[rows]
+            samples = step_samples(a[rows], b[rows], int(bound[ok].max()) + 1) - final[rows]
             samples[np.arange(samples.shape[0])[:, None] >= bound[ok][None]] = 0.0
             costs[rows] = _last_exit(samples, band[rows]) + 1.0
     return costs
@@ -468,7 +485,7 @@ def discrete_costs(loop: DelayedLoop, stiffness: ArrayLike, damping: ArrayLike,
     todo = np.flatnonzero(loop_is_stable(loop, stiffness, damping))
     a, b = closed_loop_matrix(loop, stiffness[todo], damping[todo])
     if np.isfinite(cap) and todo.size:
-        deviation = _simulate(a, b, int(np.ceil(cap)) + 1) - final[todo]
+        deviation = step_samples(a, b, int(np.ceil(cap)) + 1) - final[todo]
         bound = _last_exit(deviation, band[todo]) + 1.0
         hopeless = bound >= cap
         costs[todo[hopeless]] = bound[hopeless]
