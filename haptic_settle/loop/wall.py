@@ -20,6 +20,33 @@ from dataclasses import dataclass
 import math
 import time
 
+from haptic_settle.records.parameters import ParameterSpec
+
+GAINS = ('stiffness', 'damping')
+_P = ParameterSpec
+#: The wall node's parameters; the guard's (:data:`.guard.GUARD_PARAMETERS`) and the
+#: ros2_control interop ones (:data:`INTERFACE_PARAMETERS`) follow, in this order.
+WALL_PARAMETERS = (
+    _P('stiffness_limit', 1.0e5, 'largest accepted stiffness, Nm/rad', 1e-9, 1e12),
+    _P('damping_limit', 1.0e3, 'largest accepted damping, Nms/rad', 1e-9, 1e9),
+    _P('torque_limit', 100.0, 'commanded torque saturated to +- this, Nm', 1e-9, 1e9),
+    _P('stiffness', 0.0, 'virtual stiffness K, Nm/rad', 0.0, 'stiffness_limit'),
+    _P('damping', 0.0, 'virtual damping B, Nms/rad', 0.0, 'damping_limit'),
+    _P('setpoint', 0.0, 'wall equilibrium, rad'),
+    _P('period', 0.001, 'sampling period T, s', 1e-6, 1.0),
+    _P('excitation_timeout', 2.0, 'an excitation not re-sent within this is zeroed, s of '
+       'wall time (0: kept)', 0.0, 3600.0),
+)
+INTERFACE_PARAMETERS = (
+    _P('joint_name', '', "joint picked from the states by name ('': the first)"),
+    _P('command_interface', 'joint_state', 'joint_state | float64_multi_array'),
+    _P('command_joints', ['joint'], "float64_multi_array: the controller's joints, in order"),
+    _P('hold_efforts', [0.0], 'float64_multi_array: efforts of the other joints, Nm (one per '
+       'command joint, or one for all)'),
+)
+LIVE = ('stiffness', 'damping', 'setpoint')
+"""The parameters applied at once when set; every other one is read-only."""
+
 
 @dataclass(frozen=True)
 class WallLimits:

@@ -14,18 +14,22 @@ guard's rules: docs/CONTRACT.md, Parameters.
 
 import math
 import os
-import time
 
-from haptic_settle.loop.delay_line import RESTART, StateStream, STREAM_GAP_TICKS
+from haptic_settle.loop.delay_line import StateStream, STREAM_GAP_TICKS
 from haptic_settle.loop.guard import guard_from_parameters, GUARD_PARAMETERS, GuardedLoop
 from haptic_settle.loop.stall import STALL_VARIABLE, StallPlan
 from haptic_settle.loop.wall import (
     check_command_layout,
     check_wall_parameter,
+    GAINS,
+    INTERFACE_PARAMETERS,
     JointPicker,
+    LIVE,
+    WALL_PARAMETERS,
     WallLaw,
     WallLimits,
 )
+from haptic_settle.loop.wall_responder import WallResponder
 from haptic_settle.nodes.callers import log_refused_changes
 from haptic_settle.nodes.cdr import joint_state_fields, joint_state_names
 from haptic_settle.nodes.common import (
@@ -41,37 +45,11 @@ from haptic_settle.nodes.common import (
 )
 from haptic_settle.nodes.remote_parameters import fully_qualified, RemoteParameters
 from haptic_settle.nodes.runtime import run_nodes
-from haptic_settle.records.parameters import ParameterSpec
 from rcl_interfaces.msg import ParameterEvent, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import qos_profile_parameter_events
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
-
-GAINS = ('stiffness', 'damping')
-_P = ParameterSpec
-#: The wall's parameters; the guard's (:data:`.loop.guard.GUARD_PARAMETERS`) and the
-#: ros2_control interop ones follow, in this order.
-WALL_PARAMETERS = (
-    _P('stiffness_limit', 1.0e5, 'largest accepted stiffness, Nm/rad', 1e-9, 1e12),
-    _P('damping_limit', 1.0e3, 'largest accepted damping, Nms/rad', 1e-9, 1e9),
-    _P('torque_limit', 100.0, 'commanded torque saturated to +- this, Nm', 1e-9, 1e9),
-    _P('stiffness', 0.0, 'virtual stiffness K, Nm/rad', 0.0, 'stiffness_limit'),
-    _P('damping', 0.0, 'virtual damping B, Nms/rad', 0.0, 'damping_limit'),
-    _P('setpoint', 0.0, 'wall equilibrium, rad'),
-    _P('period', 0.001, 'sampling period T, s', 1e-6, 1.0),
-    _P('excitation_timeout', 2.0, 'an excitation not re-sent within this is zeroed, s of '
-       'wall time (0: kept)', 0.0, 3600.0),
-)
-INTERFACE_PARAMETERS = (
-    _P('joint_name', '', "joint picked from the states by name ('': the first)"),
-    _P('command_interface', 'joint_state', 'joint_state | float64_multi_array'),
-    _P('command_joints', ['joint'], "float64_multi_array: the controller's joints, in order"),
-    _P('hold_efforts', [0.0], 'float64_multi_array: efforts of the other joints, Nm (one per '
-       'command joint, or one for all)'),
-)
-LIVE = ('stiffness', 'damping', 'setpoint')
-"""The parameters applied at once when set; every other one is read-only."""
 
 
 class VirtualWall(Node):
@@ -84,25 +62,31 @@ class VirtualWall(Node):
         limits = WallLimits(p['stiffness_limit'], p['damping_limit'], p['torque_limit'])
         self.wall = WallLaw(p['stiffness'], p['damping'], p['setpoint'], p['period'], limits,
                             excitation_timeout=p['excitation_timeout'])
-        self.stall = StallPlan.parse(os.environ.get(STALL_VARIABLE))  # tests, setup checks
-        if self.stall.stall_ms:
-            self.get_logger().warning(f'{STALL_VARIABLE}: a stall of {self.stall.stall_ms:g} '
-                                      f'ms in every {self.stall.every}th step')
+        stall = StallPlan.parse(os.environ.get(STALL_VARIABLE))  # tests, setup checks
+        if stall.stall_ms:
+            self.get_logger().warning(f'{STALL_VARIABLE}: a stall of {stall.stall_ms:g} '
+                                      f'ms in every {stall.every}th step')
         guard = declare_parameters(self, GUARD_PARAMETERS)
         self._declare_interface()   # last: its publisher ends what --help lists
         self._start_guard(guard)
+        log = self.get_logger()
+        self.responder = WallResponder(
+            self.wall, self._picker, self.loop,
+            StateStream(gap_ns=STREAM_GAP_TICKS * period_ns(self.wall.period)), stall,
+            self._publish, log.info, log.warning, log.error)
         # Registered after every declaration: rclpy runs the callbacks on each one.
         self.add_pre_set_parameters_callback(integers_as_doubles(self))
         self.add_on_set_parameters_callback(validating_callback(
             lambda name, value: check_wall_parameter(name, value, limits)
-            if name in ('stiffness', 'damping', 'setpoint') else None))
+            if name in LIVE else None))
         self.add_on_set_parameters_callback(self._guard_gains)
-        self.add_post_set_parameters_callback(self._parameters_set)
-        log_refused_changes(self, ('stiffness', 'damping', 'setpoint'))
-        self.stream = StateStream(gap_ns=STREAM_GAP_TICKS * period_ns(self.wall.period))
+        self.add_post_set_parameters_callback(
+            lambda parameters: self.responder.set_live({p.name: p.value for p in parameters}))
+        log_refused_changes(self, LIVE)
         self._states = self.create_subscription(JointState, 'delayed_joint_states',
                                                 self._on_state, LATCHED_QOS)
-        self.create_subscription(Float64, 'excitation', self._on_excitation, EVENT_QOS)
+        self.create_subscription(Float64, 'excitation', lambda msg: self.responder.excite(
+            msg.data), EVENT_QOS)
         self.get_logger().info(f'virtual wall: K={self.wall.stiffness} Nm/rad, '
                                f'B={self.wall.damping} Nms/rad, setpoint {self.wall.setpoint}')
         self._follow_delay()
@@ -115,11 +99,6 @@ class VirtualWall(Node):
                                 None if self._delay_node else 0,
                                 self._delay_node or 'no delay node')
         """What the wall knows of the guarded loop (shared with the delay node in one process)."""
-        self._blocked = None
-        """Why no command is published (the guard: the loop in force is outside it)."""
-        self._unanswered = None
-        """(stamp ns, position) of the last state not answered while blocked: a lockstep
-        driver waits for its answer (its re-sends of it do not pass the delay node)."""
         self._delay = None
         if guard is None:
             return
@@ -132,12 +111,14 @@ class VirtualWall(Node):
         """Learn the delay node's ``delay_ticks`` (guarded, unless one process wires it)."""
         if self.loop.guard is None or self.loop.delay_ticks is not None:
             return
-        self._delay = RemoteParameters(self, self._delay_node, ('delay_ticks',),
-                                       self._delay_known)
+        self._delay = RemoteParameters(
+            self, self._delay_node, ('delay_ticks',),
+            lambda values, _: self.responder.delay_known(values.get('delay_ticks'),
+                                                         self._delay_node))
         self._delay_events = self.create_subscription(
             ParameterEvent, '/parameter_events', self._delay.take_event,
             qos_profile_parameter_events)
-        self._recheck()
+        self.responder.recheck()
 
     def share_guard(self, delay) -> None:
         """Share the guarded loop with the delay node ``delay`` of this process.
@@ -162,43 +143,12 @@ class VirtualWall(Node):
         reason = self.loop.violation()
         if reason:
             raise ValueError(f'start refused: {reason}')
-        self._recheck()
-
-    def _delay_known(self, values, _changed):
-        delay = values.get('delay_ticks')
-        if delay is not None and delay != self.loop.delay_ticks:
-            self.get_logger().info(
-                f'guard {self.loop.guard.mode}: delay_ticks {delay} of {self._delay_node}: '
-                f'd = {self.loop.guard.intrinsic_delay_ticks + delay} ticks')
-        self.loop.delay_ticks = delay
-        self._recheck()
-
-    def _recheck(self):
-        """Answer the states or not, as the guard finds the loop in force; say when it changes."""
-        why = self.loop.violation()
-        if why == self._blocked:
-            return
-        log = self.get_logger()
-        if why is None:
-            log.info(f'guard {self.loop.guard.mode}: delay_ticks {self.loop.delay_ticks} of '
-                     f'{self.loop.delay_source} in force, K={self.wall.stiffness} Nm/rad, '
-                     f'B={self.wall.damping} Nms/rad inside: commands published')
-        elif self.loop.delay_ticks is None:
-            log.info(f'{why}: no command until it is')
-        else:
-            log.error(f'{why}: no command until the loop is inside again')
-        self._blocked = why
-        if why is None and self._unanswered is not None:
-            self._answer(*self._unanswered)
-            self._unanswered = None
+        self.responder.recheck()
 
     def _guard_gains(self, parameters):
         """Refuse a change of the gains that the guard refuses (all of the request at once)."""
-        gains = {p.name: p.value for p in parameters if p.name in GAINS}
-        if not gains:
-            return SetParametersResult(successful=True)
-        reason = self.loop.gains_refused(gains.get('stiffness', self.wall.stiffness),
-                                         gains.get('damping', self.wall.damping))
+        reason = self.responder.gains_refused({p.name: p.value for p in parameters
+                                               if p.name in GAINS})
         return SetParametersResult(successful=reason is None, reason=reason or '')
 
     def _declare_interface(self):
@@ -213,7 +163,7 @@ class VirtualWall(Node):
             raise ValueError(reason)
         self._array = interface == 'float64_multi_array'
         self._picker = JointPicker(joint_name, command_joints if self._array else None)
-        self._refused_names = self._named_for = None
+        self._named_for = None
         if self._array:
             if len(hold_efforts) == 1:
                 hold_efforts = hold_efforts * len(command_joints)
@@ -223,18 +173,6 @@ class VirtualWall(Node):
             self._command = JointState(effort=[0.0])
             command_type = JointState
         self._publisher = self.create_publisher(command_type, 'joint_command', COMMAND_QOS)
-
-    def _parameters_set(self, parameters):
-        gains = {p.name: p.value for p in parameters
-                 if p.name in ('stiffness', 'damping', 'setpoint')}
-        if not gains:
-            return
-        self.wall.update(**gains)
-        self.loop.stiffness, self.loop.damping = self.wall.stiffness, self.wall.damping
-        self.get_logger().info(f'K={self.wall.stiffness} Nm/rad, B={self.wall.damping} Nms/rad, '
-                               f'setpoint {self.wall.setpoint} rad')
-        if self._blocked:
-            self._recheck()               # gains inside again (a change was checked)
 
     def take_states_from(self, delay) -> bool:
         """Take the delayed states from the delay node of this process, not from the topic.
@@ -253,68 +191,22 @@ class VirtualWall(Node):
         delay.sink = self._on_serialized
         return True
 
-    def _on_excitation(self, msg):
-        try:
-            self.wall.update(excitation=msg.data)
-        except ValueError as error:
-            self.get_logger().warning(f'excitation ignored: {error}')
-            return
-        for line in self.stall.excitation(msg.data):   # the step's stalls, once it is over
-            self.get_logger().warning(line)
-
     def _on_state(self, msg):
         """Answer a delayed state from the topic."""
-        if self._picks(msg.name):
+        if self.responder.picks(msg.name):
             index = self._picker.index
-            self._answer(stamp_ns(msg.header.stamp),
-                         msg.position[index] if index < len(msg.position) else math.nan)
+            self.responder.answer(stamp_ns(msg.header.stamp), msg.position[index]
+                                  if index < len(msg.position) else math.nan)
 
     def _on_serialized(self, raw):
         """Answer a serialized delayed state (the delay node's, read in place: nodes.cdr)."""
-        if self._picks(joint_state_names(raw)):
+        if self.responder.picks(joint_state_names(raw)):
             stamp, position, _, _ = joint_state_fields(raw, self._picker.index)
-            self._answer(stamp, position)
+            self.responder.answer(stamp, position)
 
-    def _picks(self, names) -> bool:
-        """Whether the wall's joint is in ``names`` (else log why, once per name list)."""
-        picker = self._picker
-        if picker.pick(names):
-            return True
-        self._refuse(picker.why)
-        return False
-
-    def _refuse(self, why):
-        """Log why no command is published, once per name list of the states."""
-        if self._refused_names is not self._picker.names:
-            self._refused_names = self._picker.names
-            self.get_logger().error(why)
-
-    def _answer(self, stamp, position):
-        """Publish the command answering the state stamped ``stamp`` (ns) at ``position``.
-
-        A state without a finite position of the wall's joint is not answered (a driver
-        waiting for the command brakes on its timeout) and leaves the wall as it was.
-        """
-        if self._blocked:
-            self._unanswered = (stamp, position)  # answered once the guard allows
-            return  # the guard: the loop in force is outside it (logged when it began)
-        picker = self._picker
-        if not math.isfinite(position):
-            self._refuse(f'joint_states has no finite position for joint '
-                         f'{picker.names[picker.index]!r} ({position}): no command published')
-            return
-        if self.stream.take(stamp) == RESTART:
-            self.wall.restart()  # a new driver run: no damper term across it
-        stall = self.stall.before_command(stamp)
-        if stall:
-            time.sleep(stall)
-        command = self._command
-        torque = self.wall.torque(position)
-        if self.wall.dropped:
-            self.get_logger().warning(
-                f'excitation {self.wall.dropped:g} Nm not re-sent within excitation_timeout '
-                f'{self.wall.excitation_timeout:g} s: zeroed (from the state stamped {stamp} ns)')
-            self.wall.dropped = 0.0
+    def _publish(self, stamp, torque):
+        """Publish the command answering the state stamped ``stamp`` (ns) with ``torque``."""
+        command, picker = self._command, self._picker
         if self._array:
             command.data[picker.slot] = torque
         else:
