@@ -1,7 +1,9 @@
 """The experiment's parameter changes: one call per node in flight, sent again in order."""
 
+from types import SimpleNamespace
+
 from haptic_settle.experiment.actions import DELAY, SetParameters, WALL
-from haptic_settle.experiment.calls import CallQueue
+from haptic_settle.experiment.calls import CallQueue, Requests
 
 PARK = SetParameters(WALL, {'stiffness': 300.0, 'damping': 15.0, 'setpoint': 0.0})
 TRIAL = SetParameters(WALL, {'stiffness': 300.0, 'damping': 15.0, 'setpoint': -0.05})
@@ -47,3 +49,73 @@ def test_a_change_unanswered_until_the_timeout_is_given_up_and_the_next_goes():
     assert calls.is_flying(TRIAL) and not calls.is_flying(PARK)
     assert calls.due(7.0) == ([], [])         # TRIAL's own clock: sent at 5.1
     assert calls.due(7.2) == ([], [TRIAL])
+
+
+class Future:
+    """A service call's future, as Requests uses rclpy's: answered by the test."""
+
+    def __init__(self):
+        self.callbacks, self.answer, self.is_cancelled = [], None, False
+
+    def add_done_callback(self, callback):
+        self.callbacks.append(callback)
+
+    def cancel(self):
+        self.is_cancelled = True
+
+    def cancelled(self):
+        return self.is_cancelled
+
+    def result(self):
+        return self.answer
+
+    def reply(self, *refusals):
+        results = [SimpleNamespace(successful=not why, reason=why) for why in refusals or ('',)]
+        self.answer = SimpleNamespace(results=results)
+        for callback in self.callbacks:
+            callback(self)
+
+
+def requests(timeout_s=5.0):
+    now, futures, log = [0.0], [], []
+
+    def call(action):
+        futures.append((action, Future()))
+        return futures[-1][1]
+    sent = Requests(CallQueue(resend_s=2.0, timeout_s=timeout_s), call,
+                    lambda action: log.append(('sent', action)),
+                    lambda action, ok, why: log.append(('answered', action, ok, why)),
+                    lambda action: log.append(('refused', action)), clock=lambda: now[0])
+    return sent, now, futures, log
+
+
+def test_requests_send_one_change_per_node_and_take_the_first_answer():
+    sent, now, futures, log = requests()
+    sent.submit(PARK)
+    sent.submit(TRIAL)                       # waits for PARK's answer
+    assert [action for action, _ in futures] == [PARK] and sent.pending
+    now[0] = 2.5
+    sent.due()                               # unanswered: asked again
+    assert [action for action, _ in futures] == [PARK, PARK]
+    futures[0][1].reply()                    # the first answer counts ...
+    futures[1][1].reply()                    # ... the second to the same change not
+    assert log.count(('answered', PARK, True, '')) == 1
+    assert futures[-1][0] == TRIAL
+    futures[-1][1].reply('stiffness too high', 'damping too')
+    assert log[-2:] == [('refused', TRIAL),
+                        ('answered', TRIAL, False, 'stiffness too high; damping too')]
+    assert not sent.pending
+    assert [entry[1] for entry in log if entry[0] == 'sent'] == [PARK, PARK, TRIAL]
+
+
+def test_requests_give_up_a_change_unanswered_until_the_timeout_and_drop_answers_once_closed():
+    sent, now, futures, log = requests(timeout_s=5.0)
+    sent.submit(PARK)
+    now[0] = 5.1
+    sent.due()
+    assert futures[0][1].cancelled()
+    assert log[-1] == ('answered', PARK, False, 'no answer within 5.0 s')
+    sent.submit(DELAY_2)
+    sent.closed = True
+    futures[-1][1].reply()
+    assert log[-1][0] == 'sent' and sent.pending     # the way out: the answer is dropped

@@ -38,6 +38,9 @@ def test_the_watch_tells_the_experiments_changes_from_anothers():
     assert watch.event(DELAY, '/delay_injection', {'max_delay_ticks': 9}) == ''  # not watched
     restarted = watch.event(WALL, '/virtual_wall', {}, {'stiffness': 2000.0, 'period': 1e-3})
     assert restarted.startswith('/virtual_wall (restarted): stiffness declared anew as 2000.0')
+    # Only a watched name declared anew is a restart; the others are ignored.
+    assert watch.event(WALL, '/virtual_wall', {'setpoint': 0.5}, {'period': 1e-3}).startswith(
+        '/virtual_wall: setpoint set to 0.5')
 
 
 def onset_tick(result):

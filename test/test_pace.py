@@ -6,7 +6,7 @@ runs free once the pacer falls silent or leaves.
 """
 
 from haptic_settle.cli.bringup import loop_parameters, write_params_file
-from haptic_settle.loop.pace import Pace
+from haptic_settle.loop.pace import Pace, PaceReport
 from haptic_settle.nodes.common import PACE_QOS, PACE_SILENCE_S, set_stamp, stamp_ns
 import pytest
 from sensor_msgs.msg import JointState
@@ -43,6 +43,18 @@ def test_a_silent_pacer_is_forgotten():
 def test_a_pace_needs_a_lead_and_a_silence(lead, silence):
     with pytest.raises(ValueError, match='lead_ticks must be >= 1'):
         Pace(lead, silence)
+
+
+def test_a_pacer_reports_the_older_of_its_newest_state_and_command_once_each():
+    report = PaceReport(every=3)
+    assert report.due() is None                           # nothing taken yet
+    assert [report.state(ns) for ns in (10, 11, 12)] == [False, False, True]
+    assert report.due() == 12                             # no command yet: the states
+    assert report.due() is None                           # reported already
+    report.command(11)
+    assert not report.state(13) and report.due() == 11    # the commands lag
+    report.command(14)
+    assert report.due() == 13
 
 
 class States:

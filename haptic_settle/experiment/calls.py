@@ -9,17 +9,21 @@ changes to the wall outstanding.  So the changes to one node go one at a time: a
 one waits until the one before is answered or given up.  Each client's requests then
 reach its node in the order sent.
 
-Pure logic (no rclpy): :class:`CallQueue` says which request to send when; the node does
-the sending.
+Pure logic (no rclpy): :class:`CallQueue` says which request to send when;
+:class:`Requests` sends them through the node's service call and takes the answers.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
+import time
 
-__all__ = ['CallQueue']
+__all__ = ['CALL_RESEND_S', 'CallQueue', 'Requests']
+
+CALL_RESEND_S = 2.0
+"""An unanswered parameter change is asked again this often (s)."""
 
 
 @dataclass
@@ -95,3 +99,73 @@ class CallQueue:
         call = waiting.popleft()
         self._flying[node] = (call, _Call(now, now))
         return [call]
+
+
+class Requests:
+    """Send the runner's parameter changes (:class:`CallQueue`) and take their answers.
+
+    Parameters
+    ----------
+    queue : CallQueue
+        Which request to send when.
+    call : callable
+        ``call(action)`` sends the SetParameters request of ``action`` and returns its
+        future (``add_done_callback``, ``cancel``, ``cancelled``, ``result().results``
+        with ``successful`` and ``reason``, as rclpy's).
+    sent : callable
+        ``sent(action)`` before each request is sent (again).
+    answered : callable
+        ``answered(action, ok, reason)``: the first answer to a change, or its give-up
+        (``reason`` joins the refusals; ``no answer within ... s``).
+    refused : callable
+        ``refused(action)``: the node refused the change.
+    clock : callable
+        Monotonic time, s.
+    """
+
+    def __init__(self, queue: CallQueue, call: Callable, sent: Callable, answered: Callable,
+                 refused: Callable, clock: Callable[[], float] = time.monotonic):
+        self.queue = queue
+        self._call, self._sent, self._answered, self._refused = call, sent, answered, refused
+        self._clock = clock
+        self._futures = {}
+        """The change in flight to each node -> the future of its last request."""
+        self.closed = False
+        """True: answers are dropped (the way out restores the loop)."""
+
+    @property
+    def pending(self) -> bool:
+        """Whether a change is in flight."""
+        return self.queue.pending
+
+    def submit(self, action: Hashable) -> None:
+        """Take a new change; send it unless one to its node is in flight."""
+        for call in self.queue.submit(action, self._clock()):
+            self._send(call)
+
+    def due(self) -> None:
+        """Send again the requests unanswered for ``resend_s``; give up those past timeout."""
+        given_up, to_send = self.queue.due(self._clock())
+        for action in to_send:
+            self._send(action)            # an answer lost to discovery: ask again
+        for action in given_up:
+            self._futures.pop(action).cancel()
+            self._answered(action, False, f'no answer within {self.queue.timeout_s} s')
+
+    def _send(self, action: Hashable) -> None:
+        """Send (again) the request of the change in flight to a node; the first answer counts."""
+        self._sent(action)
+        future = self._call(action)
+        self._futures[action] = future
+        future.add_done_callback(lambda f, a=action: self._done(a, f))
+
+    def _done(self, action: Hashable, future) -> None:
+        if self.closed or not self.queue.is_flying(action) or future.cancelled():
+            return
+        del self._futures[action]
+        for call in self.queue.answered(action, self._clock()):
+            self._send(call)
+        refused = [r.reason for r in future.result().results if not r.successful]
+        if refused:
+            self._refused(action)
+        self._answered(action, not refused, '; '.join(refused))

@@ -73,10 +73,12 @@ class ParameterWatch:
         own changes, else one line naming the change.
         """
         foreign = []
+        restarted = ''
         for name, value in (declared or {}).items():
             if (node, name) in self._pending:
                 self._values[node, name] = value
                 foreign.append(f'{name} declared anew as {value!r}')
+                restarted = ' (restarted)'
         for name, value in changed.items():
             key = (node, name)
             if key not in self._pending:
@@ -90,6 +92,5 @@ class ParameterWatch:
             self._values[key] = value
         if not foreign:
             return ''
-        restarted = ' (restarted)' if declared else ''
         return (f'{target}{restarted}: {", ".join(foreign)}, not by the experiment (another '
                 'participant changed the loop)')

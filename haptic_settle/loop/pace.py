@@ -79,3 +79,50 @@ class Pace:
             return None
         name = min(self._taken, key=lambda n: self._taken[n][0])
         return name, self._taken[name][0]
+
+
+class PaceReport:
+    """What a pacer (the experiment) reports on ``pace``: how far its recording has got.
+
+    The newest state taken, or the newest wall command if that is older (the two topics
+    may lag each other); only states while no stamped command has come.
+
+    Parameters
+    ----------
+    every : int
+        A report is due after this many states taken (and whenever the node asks).
+
+    Examples
+    --------
+    >>> report = PaceReport(every=2)
+    >>> report.state(10), report.state(11), report.due()
+    (False, True, 11)
+    >>> report.command(10); report.due(), report.due()
+    (10, None)
+    """
+
+    def __init__(self, every: int):
+        self.every = every
+        self.state_ns = self.command_ns = -1
+        """Newest state and command stamps taken (ns; -1: none yet)."""
+        self._states = 0
+        self._reported = -1
+
+    def state(self, stamp_ns: int) -> bool:
+        """Take a state stamped ``stamp_ns``; return whether a report is due."""
+        self.state_ns = stamp_ns
+        self._states += 1
+        return self._states >= self.every
+
+    def command(self, stamp_ns: int) -> None:
+        """Take a wall command stamped ``stamp_ns``."""
+        self.command_ns = stamp_ns
+
+    def due(self) -> int | None:
+        """Return the stamp to report (ns), or None if there is nothing new to report."""
+        self._states = 0
+        paced = self.state_ns if self.command_ns < 0 else min(self.state_ns, self.command_ns)
+        if paced < 0 or paced == self._reported:
+            return None
+        self._reported = paced
+        return paced

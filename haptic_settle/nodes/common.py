@@ -92,6 +92,11 @@ STATS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """QoS of the driver's ``tick_stats`` reports."""
+RECORD_QOS = _reliable(100000)
+"""QoS of the experiment's recording subscriptions: reliable with a deep queue (nothing is
+dropped while a trial ends or a service answer is handled)."""
+EXCITATION_QOS = _reliable(10, DurabilityPolicy.TRANSIENT_LOCAL)
+"""The experiment's ``excitation`` publisher."""
 
 NS_PER_S = 1_000_000_000
 EXECUTORS = ('events', 'single')

@@ -16,24 +16,26 @@ stops, 5 done with trials never judged, 130 interrupted.
 """
 
 import json
-import math
 from pathlib import Path
 import sys
-import time
 
 from haptic_settle.experiment.actions import DELAY, DRIVER, Excite, SetParameters, WALL
-from haptic_settle.experiment.calls import CallQueue
+from haptic_settle.experiment.calls import CALL_RESEND_S, CallQueue, Requests
 from haptic_settle.experiment.parameters import make_runner, PARAMETERS
 from haptic_settle.experiment.restore import sidecar_path
 from haptic_settle.experiment.resume import open_bag
-from haptic_settle.experiment.session import Session, WAIT_NOTICE_S
+from haptic_settle.experiment.session import Session
+from haptic_settle.experiment.startup import Startup
 from haptic_settle.experiment.watch import ParameterWatch
 from haptic_settle.experiment.worker import in_worker_thread
+from haptic_settle.loop.pace import PaceReport
 from haptic_settle.nodes import cdr
 from haptic_settle.nodes.common import (
     declare_parameters,
+    EXCITATION_QOS,
     PACE_EVERY,
     PACE_QOS,
+    RECORD_QOS,
     set_stamp,
     STATUS_QOS,
 )
@@ -45,33 +47,17 @@ from rcl_interfaces.srv import SetParameters as SetParametersService
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    qos_profile_parameter_events,
-    QoSProfile,
-    ReliabilityPolicy,
-)
+from rclpy.qos import qos_profile_parameter_events
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Header, String
 
-RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-"""QoS of the recording subscriptions: reliable with a deep queue (nothing is dropped
-while a trial ends or a service answer is handled)."""
-EXCITATION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                            reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 NODES = {WALL: 'wall_node', DELAY: 'delay_node', DRIVER: 'driver_node'}
 TOPICS = ('joint_states', 'joint_command', 'trials')
 """The topics of the run (relative names) whose graph names the ``config`` record holds."""
 EXCITATION_REFRESH_S = 0.25
 """The excitation in force, if not 0, is re-sent this often (s of wall time)."""
-CALL_RESEND_S = 2.0
-"""An unanswered parameter change is asked again this often (s; haptic_settle.experiment.calls)."""
 
 
 class Experiment(Node):
@@ -101,12 +87,15 @@ class Experiment(Node):
                  f'resuming {path}: {opened.replayed} trials done, going on with trial '
                  f'{opened.replayed}')
         self.session = Session(runner, opened, log.info, log.warning)
-        self._calls = CallQueue(CALL_RESEND_S, p['service_timeout'])
-        self._futures = {}
+        self._requests = Requests(
+            CallQueue(CALL_RESEND_S, p['service_timeout']),
+            lambda action: self._parameter_clients[action.node].call_async(
+                set_request(action.values)),
+            self._sent, lambda action, ok, why: self._execute(
+                self.runner.on_parameters(action, ok, why)),
+            lambda action: self.watch.refused(action.node, action.values))
         self._closing = False
-        """The parameter change in flight to each node -> the future of its last request."""
-        self._state_seen = self._created = time.monotonic()
-        self._said_missing = -math.inf
+        self._startup = Startup(p['service_timeout'], p['loop_timeout'], log.info)
         self._excitation = 0.0
         self.failure = None
         """Why the run could not start (the loop could not be read or restored)."""
@@ -115,9 +104,7 @@ class Experiment(Node):
         self._trials_pub = self.create_publisher(String, 'trials', STATUS_QOS)
         self._pace_pub = self.create_publisher(Header, 'pace', PACE_QOS)
         self._pace = Header(frame_id=self.get_fully_qualified_name())
-        self._taken = [-1, -1, 0]
-        """Newest state and command stamps taken (ns), states since the last pace report."""
-        self._paced_ns = -1
+        self._paced = PaceReport(PACE_EVERY)
         if opened.config is not None:  # latched: a recorder of the topics gets it too
             self._trials_pub.publish(String(data=json.dumps(opened.config)))
         self._joint = cdr.NamedJoint(p['joint_name'])
@@ -137,7 +124,7 @@ class Experiment(Node):
         self.create_timer(EXCITATION_REFRESH_S, self._refresh_excitation)
 
     def _on_state(self, raw):
-        self._state_seen = time.monotonic()
+        self._startup.state()
         try:
             fields = self._joint.fields(raw)
         except ValueError as error:  # no joint to run on: end the run, say why
@@ -145,42 +132,28 @@ class Experiment(Node):
                 self.finished.set_exception(error)
             return
         self._execute(self.session.state(raw, fields))
-        taken = self._taken
-        taken[0] = fields[0]
-        taken[2] += 1
-        if taken[2] >= PACE_EVERY:
+        if self._paced.state(fields[0]):
             self._report_pace()
 
     def _on_command(self, raw):
         stamp_ns, _, _, effort = cdr.joint_state_fields(raw)
-        self._taken[1] = stamp_ns
+        self._paced.command(stamp_ns)
         self._execute(self.session.command(raw, stamp_ns, effort))
 
     def _report_pace(self):
-        """Tell a lockstep driver how far the recording has got (haptic_settle.loop.pace).
-
-        The newest state taken, or the newest wall command if that is older (the two topics
-        may lag each other); only states once no stamped command has come.
-        """
-        state_ns, command_ns, _ = self._taken
-        self._taken[2] = 0
-        paced = state_ns if command_ns < 0 else min(state_ns, command_ns)
-        if paced < 0 or paced == self._paced_ns:
-            return
-        self._paced_ns = paced
-        set_stamp(self._pace.stamp, paced)
-        self._pace_pub.publish(self._pace)
+        """Tell a lockstep driver how far the recording has got (haptic_settle.loop.pace)."""
+        paced = self._paced.due()
+        if paced is not None:
+            set_stamp(self._pace.stamp, paced)
+            self._pace_pub.publish(self._pace)
 
     def _on_parameter_event(self, event):
         """Take a parameter event: a change of the loop's trial parameters by someone else."""
         node = self._watched.get(event.node)
         if node is None or self._closing:
             return
-        names = self.watch.names[node]
-        declared = {p.name: parameter_value_to_python(p.value) for p in event.new_parameters
-                    if p.name in names}
-        changed = {p.name: parameter_value_to_python(p.value)
-                   for p in event.changed_parameters if p.name in names}
+        changed, declared = ({p.name: parameter_value_to_python(p.value) for p in parameters}
+                             for parameters in (event.changed_parameters, event.new_parameters))
         why = self.watch.event(node, event.node, changed, declared)
         if why and self.session.started:   # before: the loop starting up, read at the start
             self.get_logger().warning(why)
@@ -209,37 +182,25 @@ class Experiment(Node):
                 for node, values in self.keeper.guard.found.items():
                     self.watch.found(node, values)
                 self._execute(self.session.start())
-                self._state_seen = time.monotonic()
-            elif time.monotonic() - self._created > self.config['service_timeout']:
-                self._fail('the run did not start within service_timeout '
-                           f"{self.config['service_timeout']:g} s: no {missing}")
-            elif time.monotonic() - self._said_missing >= WAIT_NOTICE_S:
-                self._said_missing = time.monotonic()
-                self.get_logger().info(f'waiting for {missing} before the first trial')
+                self._startup.state()
+            else:
+                why = self._startup.missing(missing)
+                if why:
+                    self._fail(why)
             return
         self.session.tell_waiting()
-        silent = time.monotonic() - self._state_seen
-        if silent > self.config['loop_timeout'] and not self.finished.done():
+        silent = self._startup.lost()
+        if silent is not None and not self.finished.done():
             self.session.lose(round(silent, 1), self.config['bag'])
             self.finished.set_result(True)
             return
-        given_up, to_send = self._calls.due(time.monotonic())
-        for action in to_send:
-            self._send(action)            # an answer lost to discovery: ask again
-        for action in given_up:
-            self._futures.pop(action).cancel()
-            self._execute(self.runner.on_parameters(
-                action, False, f'no answer within {self.config["service_timeout"]} s'))
+        self._requests.due()
 
     def _missing_for_start(self) -> str:
         """Return what the run still needs to start ('' for nothing), in a few words."""
-        waiting = [name for target, name in NODES.items()
-                   if not self._parameter_clients[target].service_is_ready()]
-        if waiting or not self.keeper.services_ready:
-            nodes = ', '.join(self.config[name] for name in waiting or NODES.values())
-            return f'parameter services of the loop ({nodes})'
-        if not self.keeper.prepare():
-            return 'answer to reading (or restoring) the loop values'
+        missing = self.keeper.missing()
+        if missing:
+            return missing
         if not self._excitation_pub.get_subscription_count():
             return 'subscriber of excitation (the wall)'
         if not self.session.ready(self._command_publishers()):
@@ -258,7 +219,7 @@ class Experiment(Node):
             return  # the way out: nothing may change the loop after (or during) its restore
         for action in actions:
             if isinstance(action, SetParameters):
-                self._set_parameters(action)
+                self._requests.submit(action)
             elif isinstance(action, Excite):
                 self._excitation = action.torque
                 message = Float64(data=float(action.torque))
@@ -266,31 +227,9 @@ class Experiment(Node):
                 self.session.excitation(serialize_message(message))
             else:
                 self._trials_pub.publish(String(data=self.session.write(action)))
-        if self.session.finish(self._calls.pending, self.config['bag']) and \
+        if self.session.finish(self._requests.pending, self.config['bag']) and \
                 not self.finished.done():
             self.finished.set_result(True)
-
-    def _set_parameters(self, action):
-        for call in self._calls.submit(action, time.monotonic()):
-            self._send(call)
-
-    def _send(self, action):
-        """Send (again) the request of the change in flight to a node; the first answer counts."""
-        self._sent(action)
-        future = self._parameter_clients[action.node].call_async(set_request(action.values))
-        self._futures[action] = future
-        future.add_done_callback(lambda f, a=action: self._answered(a, f))
-
-    def _answered(self, action, future):
-        if self._closing or not self._calls.is_flying(action) or future.cancelled():
-            return
-        del self._futures[action]
-        for call in self._calls.answered(action, time.monotonic()):
-            self._send(call)
-        refused = [r.reason for r in future.result().results if not r.successful]
-        if refused:
-            self.watch.refused(action.node, action.values)
-        self._execute(self.runner.on_parameters(action, not refused, '; '.join(refused)))
 
     def _refresh_excitation(self):
         if self._excitation:
@@ -304,7 +243,7 @@ class Experiment(Node):
         requests reach its node in the order sent (one DDS writer, reliable), so a change
         still travelling (or re-sent) lands before the restore, never after it.
         """
-        self._closing = True
+        self._closing = self._requests.closed = True
         for subscription in self._recording:
             self.destroy_subscription(subscription)
         self.destroy_publisher(self._pace_pub)  # the loop waits for this recording no more

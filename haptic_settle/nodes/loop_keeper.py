@@ -59,6 +59,7 @@ class LoopKeeper:
         self._sent_hook = sent
         self._get = {target: node.create_client(GetParameters, f'{names[target]}/get_parameters')
                      for target in FOUND}
+        self._names = names
         self._since = self._sent = None
         self._resend = resend
 
@@ -66,6 +67,21 @@ class LoopKeeper:
     def services_ready(self) -> bool:
         """Whether the loop nodes' GetParameters services answer."""
         return all(client.service_is_ready() for client in self._get.values())
+
+    def missing(self) -> str:
+        """Return what the loop still misses for the first trial ('': nothing), in a few words.
+
+        The parameter services of every loop node, then the values read (or restored):
+        :meth:`prepare` runs once the services answer.
+        """
+        waiting = [target for target, client in self._set.items()
+                   if not client.service_is_ready()]
+        if waiting or not self.services_ready:
+            nodes = ', '.join(self._names[target] for target in waiting or self._names)
+            return f'parameter services of the loop ({nodes})'
+        if not self.prepare():
+            return 'answer to reading (or restoring) the loop values'
+        return ''
 
     def prepare(self) -> bool:
         """Call periodically until the trials may start; return whether they may."""
