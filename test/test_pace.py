@@ -45,6 +45,20 @@ def test_a_pace_needs_a_lead_and_a_silence(lead, silence):
         Pace(lead, silence)
 
 
+def test_the_pacers_that_left_or_fell_silent_are_forgotten_with_a_line_each():
+    pace = Pace(lead_ticks=LEAD, silence_ns=2 * 10**9)
+    pace.report('/a', 300, now_ns=0)
+    pace.report('/b', 500, now_ns=10**9)
+    assert pace.hold(401) and pace.held
+    lines = pace.leave({'/a', '/b'}, now_ns=25 * 10**8, tick=401)
+    assert lines == ['pace: /a silent for 2 s (the slowest pacer had taken tick 300, the loop '
+                     'is at 401): the loop waits for it no more']
+    assert pace.leave(set(), now_ns=25 * 10**8, tick=401) == [
+        'pace: /b left (the slowest pacer had taken tick 500, the loop is at 401): the loop '
+        'waits for it no more']
+    assert not pace.hold(401) and not pace.held and pace.pacers == []
+
+
 def test_a_pacer_reports_the_older_of_its_newest_state_and_command_once_each():
     report = PaceReport(every=3)
     assert report.due() is None                           # nothing taken yet

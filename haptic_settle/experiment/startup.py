@@ -49,7 +49,7 @@ class Startup:
         return None
 
     def state(self) -> None:
-        """Take a joint state (or the start: the loop's silence counts from here)."""
+        """Note a joint state taken, or the start: the silence of the loop counts from here."""
         self._state_seen = self._clock()
 
     def lost(self) -> float | None:

@@ -8,7 +8,7 @@ or a MuJoCo arm's (:mod:`haptic_settle.loop.mujoco_joint`), and :func:`declared_
 the plant the driver declares in its start status.
 """
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 import math
 
 from haptic_settle.loop.flexible_joint import make_joint
@@ -60,6 +60,20 @@ LAYOUT_PARAMETERS = (
 LIMITS = ('position_limit', 'velocity_limit', 'torque_limit')
 LIVE = (*LIMITS, 'command_timeout', 'brake_reset')
 """The parameters applied at once when set (see the module docstring)."""
+
+
+def apply_live(joint: MockJoint, clock, name: str, value) -> bool:
+    """Apply the live parameter ``name`` set to ``value`` (checked by the node's callbacks).
+
+    A limit goes to ``joint.limits``, ``command_timeout`` to the
+    :class:`~haptic_settle.loop.driver_clock.DriverClock` ``clock``; return whether it
+    asks for the brake to be released (``brake_reset`` set true).
+    """
+    if name in LIMITS:
+        joint.limits = replace(joint.limits, **{name: value})
+    elif name == 'command_timeout':
+        clock.command_timeout_s = value
+    return name == 'brake_reset' and bool(value)
 
 
 def build_joint(p: dict) -> MockJoint:

@@ -46,6 +46,8 @@ class Pace:
         self.silence_ns = silence_ns
         self._taken: dict[str, tuple[int, int]] = {}
         """Pacer name -> (newest tick taken, wall time of its report in ns)."""
+        self.held = False
+        """Whether the loop waits for a pacer (as :meth:`hold` found last)."""
 
     @property
     def pacers(self) -> list[str]:
@@ -69,9 +71,28 @@ class Pace:
             del self._taken[name]
         return gone
 
+    def leave(self, present, now_ns: int, tick: int) -> list[str]:
+        """Forget the pacers not in ``present`` (they left the graph) and the silent ones.
+
+        Returns a line for each pacer forgotten, with the loop's ``tick``.
+        """
+        slowest = self.slowest()
+        gone = [(name, 'left') for name in self.pacers if name not in present]
+        for name, _ in gone:
+            self.forget(name)
+        gone += [(name, f'silent for {self.silence_ns / 1e9:g} s')
+                 for name in self.silent(now_ns)]
+        return [f'pace: {name} {why} (the slowest pacer had taken tick {slowest[1]}, the '
+                f'loop is at {tick}): the loop waits for it no more' for name, why in gone]
+
     def holds(self, tick: int) -> bool:
         """Whether the state of ``tick`` must wait for a pacer."""
         return any(tick - taken > self.lead_ticks for taken, _ in self._taken.values())
+
+    def hold(self, tick: int) -> bool:
+        """Whether the state of ``tick`` must wait for a pacer (kept in :attr:`held`)."""
+        self.held = self.holds(tick)
+        return self.held
 
     def slowest(self) -> tuple[str, int] | None:
         """Return ``(name, tick)`` of the pacer furthest behind (None: no pacer)."""

@@ -11,8 +11,6 @@ reports the loop's timing. A lockstep driver waits for its pacers
 (:mod:`haptic_settle.loop.pace`). Every parameter: docs/CONTRACT.md, Parameters.
 """
 
-from dataclasses import replace
-import json
 import time
 
 from haptic_settle.loop.driver_clock import (
@@ -20,16 +18,16 @@ from haptic_settle.loop.driver_clock import (
     DriverClock,
     FIRST_ANSWER_GRACE_S,
     JointLayout,
-    summary,
 )
 from haptic_settle.loop.driver_parameters import (
+    apply_live,
     build_joint,
     declared_plant,
     DRIVER_PARAMETERS,
     LAYOUT_PARAMETERS,
-    LIMITS,
     LIVE,
 )
+from haptic_settle.loop.driver_status import DriverReports
 from haptic_settle.loop.pace import Pace
 from haptic_settle.nodes.cdr import float64_array, joint_state_fields, joint_state_names
 from haptic_settle.nodes.common import (
@@ -83,18 +81,22 @@ class JointDriver(Node):
         self.add_pre_set_parameters_callback(integers_as_doubles(self))
         self.add_on_set_parameters_callback(validating_callback(lambda name, value: None))
         self.add_post_set_parameters_callback(self._parameters_set)
-        self._reported_braked = False
         self._state_pub = self.create_publisher(JointState, 'joint_states', STATE_QOS)
-        self._status_pub = self.create_publisher(String, 'driver_status', STATUS_QOS)
-        self._stats_pub = self.create_publisher(String, 'tick_stats', STATS_QOS)
+        status_pub = self.create_publisher(String, 'driver_status', STATUS_QOS)
+        stats_pub = self.create_publisher(String, 'tick_stats', STATS_QOS)
+        log = self.get_logger()
+        self.reports = DriverReports(
+            self.clock, self.intrinsic, self.get_fully_qualified_name(),
+            lambda text: status_pub.publish(String(data=text)),
+            lambda text: stats_pub.publish(String(data=text)), log.info, log.error)
         self.create_service(Trigger, '~/reset_brake', self._reset_service)
-        self.create_timer(p['stats_interval'], self._report_stats)
+        self.create_timer(p['stats_interval'], self.reports.stats)
         self._lead_ticks = p['pace_lead_ticks']
         self._connect(lockstep, p['command_timeout'])
         self.hygiene = Hygiene(self, p)  # nodes.hygiene: affinity, priority, idle GC
         self.create_subscription(Float64, 'excitation', self.hygiene.on_excitation, EVENT_QOS)
         plant = declared_plant(p, joint)
-        self._publish_status('start', plant=plant)
+        self.reports.status('start', plant=plant)
         self.get_logger().info(
             f'{self.clock_mode} joint driver: {p["plant_model"]} plant {plant}, '
             f'T={joint.period} s, intrinsic delay {self.intrinsic} ticks')
@@ -135,10 +137,9 @@ class JointDriver(Node):
             return
         self._clock_msg = Clock()
         self._clock_pub = self.create_publisher(Clock, 'clock', LATCHED_QOS)
-        self._pace = self._held = None
+        self._pace = None
         if self._lead_ticks:
             self._pace = Pace(self._lead_ticks, round(PACE_SILENCE_S * NS_PER_S))
-            self._held = False
             self._pace_sub = self.create_subscription(Header, 'pace', self._on_pace, PACE_QOS)
         if self._counted:
             self._command_sub = self.create_subscription(
@@ -164,65 +165,22 @@ class JointDriver(Node):
         state.velocity[active] = self.joint.velocity
         state.effort[active] = effort
 
-    def _check_braked(self):
-        if self.joint.braked and not self._reported_braked:
-            self._reported_braked = True
-            self.get_logger().error(f'BRAKE at tick {self.clock.tick}: {self.joint.why}; '
-                                    f'{self._release_hint()}')
-            self._publish_status('brake')
-
-    def _release_hint(self) -> str:
-        """Say how to release the brake (with this node's name), once the cause is gone."""
-        name = self.get_fully_qualified_name()
-        return (f'the joint stays braked until reset: ros2 service call {name}/reset_brake '
-                f'std_srvs/srv/Trigger (or ros2 param set {name} brake_reset true)')
-
-    def _publish_status(self, event, **extra):
-        status = self.clock.status(event, **extra)
-        self._status_pub.publish(String(data=json.dumps(status)))
-
-    def reset_brake(self) -> str:
-        """Release the brake; return what happened (one line)."""
-        why = self.clock.reset(time.monotonic_ns())
-        if why is None:
-            return 'not braked'
-        self._reported_braked = False
-        message = (f'brake released (was: {why}); joint at rest at '
-                   f'{self.joint.initial_position} rad')
-        self.get_logger().info(message)
-        self._publish_status('reset', previous_why=why)
-        return message
-
     def _reset_service(self, request, response):
-        response.message = self.reset_brake()
+        response.message = self.reports.reset_brake(time.monotonic_ns())
         response.success = True
         return response
 
     def _parameters_set(self, parameters):
         for parameter in parameters:
-            name, value = parameter.name, parameter.value
-            if name in LIMITS:
-                self.joint.limits = replace(self.joint.limits, **{name: value})
-            elif name == 'command_timeout':
-                self.clock.command_timeout_s = value
-            elif name == 'brake_reset' and value:
-                self.reset_brake()
+            if apply_live(self.joint, self.clock, parameter.name, parameter.value):
+                self.reports.reset_brake(time.monotonic_ns())
                 self.set_parameters([Parameter('brake_reset', value=False)])
-
-    def _report_stats(self):
-        report = {'clock': self.clock_mode, 'braked': self.joint.braked,
-                  'intrinsic_delay_ticks': self.intrinsic, **self.clock.stats.report()}
-        self._stats_pub.publish(String(data=json.dumps(report)))
-        line = summary(report)
-        if self.joint.braked:   # a braked loop still ticks: say so where rates are read
-            line += f'; BRAKED since: {self.joint.why}; {self._release_hint()}'
-        self.get_logger().info(line)
 
     # -- lockstep -----------------------------------------------------------------------
 
     def _publish_lockstep(self):
         effort = self.clock.publish(time.monotonic_ns())
-        self._check_braked()
+        self.reports.check_braked()
         self._fill_state(effort)
         set_stamp(self._clock_msg.clock, self.clock.stamp_ns() - self.clock.t0_ns)
         self._clock_pub.publish(self._clock_msg)
@@ -230,38 +188,27 @@ class JointDriver(Node):
 
     def _answered(self, torque, stamp_tick=None):
         if self.clock.answer(torque, stamp_tick):
-            self._check_braked()
+            self.reports.check_braked()
             self._next_state()
 
     def _next_state(self):
         """Publish the next state, unless a pacer is too far behind (loop.pace)."""
-        if self._pace is not None and self._pace.holds(self.clock.tick):
-            self._held = True
-            return
-        self._held = False
-        self._publish_lockstep()
+        if self._pace is None or not self._pace.hold(self.clock.tick):
+            self._publish_lockstep()
 
     def _on_pace(self, msg):
         self._pace.report(msg.frame_id, self.clock.stamp_tick(stamp_ns(msg.stamp)),
                           time.monotonic_ns())
-        if self._held:
+        if self._pace.held:
             self._next_state()
 
     def _forget_pacers(self):
         """Wait no more for pacers that left the graph or fell silent; say so."""
         present = {f'{info.node_namespace.rstrip("/")}/{info.node_name}' for info in
                    self.get_publishers_info_by_topic(self._pace_sub.topic_name)}
-        slowest = self._pace.slowest()
-        gone = [(name, 'left') for name in self._pace.pacers if name not in present]
-        for name, _ in gone:
-            self._pace.forget(name)
-        gone += [(name, f'silent for {PACE_SILENCE_S:g} s')
-                 for name in self._pace.silent(time.monotonic_ns())]
-        for name, why in gone:
-            self.get_logger().info(f'pace: {name} {why} (the slowest pacer had taken tick '
-                                   f'{slowest[1]}, the loop is at {self.clock.tick}): the '
-                                   'loop waits for it no more')
-        if self._held:
+        for line in self._pace.leave(present, time.monotonic_ns(), self.clock.tick):
+            self.get_logger().info(line)
+        if self._pace.held:
             self._next_state()
 
     def _on_command_lockstep(self, raw):
@@ -288,11 +235,11 @@ class JointDriver(Node):
 
     def _watchdog(self):
         self._arm()
-        if self._held:
+        if self._pace is not None and self._pace.held:
             self._forget_pacers()
         if self.clock.watchdog(time.monotonic_ns()):
             self._state_pub.publish(self._state)  # harmless: the delay node drops re-sends
-        self._check_braked()
+        self.reports.check_braked()
 
     # -- realtime -----------------------------------------------------------------------
 
@@ -307,7 +254,7 @@ class JointDriver(Node):
         self._fill_state(torque)
         self._state_pub.publish(self._state)
         self.clock.published(torque, time.time_ns())
-        self._check_braked()
+        self.reports.check_braked()
 
 
 def main(args=None):
