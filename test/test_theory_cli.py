@@ -106,6 +106,11 @@ def test_design_converts_the_optimum_with_eq_5():
     assert payload['K_max'] == pytest.approx(stability_region(2).alpha_max * 0.19 / period ** 2)
     in_ms = run_json('design', '--mass', '0.19', '--rate', '1000', '--delay-ms', '2')
     assert in_ms['K_opt'] == pytest.approx(payload['K_opt'], rel=1e-9)
+    # The device's b and k are named physical_*: stiffness, damping are the wall's K, B.
+    damped = run_json('design', '--mass', '0.19', '--rate', '1000', '--delay-samples', '2',
+                      '--damping', '3.8', '--stiffness', '5')
+    assert (damped['physical_damping'], damped['physical_stiffness']) == (3.8, 5.0)
+    assert not {'damping', 'stiffness'} & damped.keys()
 
 
 def test_tables_without_json_are_aligned():

@@ -34,6 +34,7 @@ def test_physical_damping_is_normalized():
     result = design(mass=0.19, rate_hz=1000.0, delay_samples=0, physical_damping=3.8)
     plain = design(mass=0.19, rate_hz=1000.0, delay_samples=0)
     assert result.settling_samples < plain.settling_samples
+    assert (result.physical_damping, result.physical_stiffness) == (3.8, 0.0)
 
 
 @pytest.mark.parametrize('kwargs', [

@@ -207,9 +207,9 @@ def _rule(args: argparse.Namespace) -> int:
 #: settling time at the measured delay.
 BUDGET_FACTORS = (1.25, 1.5, 2.0)
 DESIGN_UNITS = {'mass': 'kg or kg m^2', 'rate_hz': 'Hz', 'delay_s': 's',
-                'delay_samples': 'periods', 'damping': 'Ns/m or Nms/rad',
-                'stiffness': 'N/m or Nm/rad', 'K_opt': 'N/m or Nm/rad', 'K_max': 'N/m or Nm/rad',
-                'B_opt': 'Ns/m or Nms/rad', 'settling_time_s': 's',
+                'delay_samples': 'periods', 'physical_damping': 'Ns/m or Nms/rad',
+                'physical_stiffness': 'N/m or Nm/rad', 'K_opt': 'N/m or Nm/rad',
+                'K_max': 'N/m or Nm/rad', 'B_opt': 'Ns/m or Nms/rad', 'settling_time_s': 's',
                 'settling_samples': 'periods (C)', 'discrete_settling_samples': 'periods (C*)',
                 'b_min': 'Ns/m or Nms/rad (device damping for passivity)'}
 PASSIVITY_UNITS = {'mass': 'kg or kg m^2', 'rate_hz': 'Hz', 'delay_samples': 'periods',
@@ -309,7 +309,7 @@ def _passivity_of(result) -> dict:
                        stiffness=result.K_opt, damping=result.B_opt)
     except ValueError:  # the criterion covers whole delays only
         return {'b_min': None, 'passive': None}
-    return {'b_min': needed, 'passive': bool(result.damping >= needed)}
+    return {'b_min': needed, 'passive': bool(result.physical_damping >= needed)}
 
 
 def _design(args: argparse.Namespace) -> int:
@@ -368,7 +368,7 @@ def _design_text(payload: dict, plant: dict | None, budgets: list[DelayBudget]) 
     if 'passive_optimum' in payload:
         best = payload['passive_optimum']
         parts.append(
-            f'\nfastest passive gains (device damping {payload["damping"]:.6g}): '
+            f'\nfastest passive gains (device damping {payload["physical_damping"]:.6g}): '
             f'K = {best["K_opt"]:.6g}, B = {best["B_opt"]:.6g}, C = '
             f'{best["settling_samples"]:.6g} ({1e3 * best["settling_time_s"]:.4g} ms); '
             f'least C* = {best["discrete_settling_samples"]:g} at K = '

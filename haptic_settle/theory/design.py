@@ -36,8 +36,10 @@ class Design(Record):
     rate_hz: float
     delay_s: float
     delay_samples: float
-    damping: float
-    stiffness: float
+    physical_damping: float
+    """The device's physical damping ``b``, Ns/m or Nms/rad (eq. (1))."""
+    physical_stiffness: float
+    """The device's physical stiffness ``k``, N/m or Nm/rad (eq. (1))."""
     threshold: float
     alpha_opt: float
     beta_opt: float
@@ -97,7 +99,8 @@ def design(*, rate_hz: float, mass: float, delay_s: float | None = None,
     region = stability_region(p.delay, **plant)
     return Design(
         mass=float(mass), rate_hz=rate_hz, delay_s=float(delay_s), delay_samples=p.delay,
-        damping=float(physical_damping), stiffness=float(physical_stiffness), threshold=threshold,
+        physical_damping=float(physical_damping),
+        physical_stiffness=float(physical_stiffness), threshold=threshold,
         alpha_opt=alpha, beta_opt=beta, K_opt=gains.stiffness, B_opt=gains.damping,
         settling_samples=cost, settling_time_s=cost * period,
         discrete_settling_samples=settling_cost(alpha, beta, p.delay, **plant,
