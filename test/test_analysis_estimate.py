@@ -64,7 +64,7 @@ def test_trial_cost_equals_the_experiments(known_plant):
     assert settled
     for m in measurements:
         if m.verdict == 'settled':
-            assert m.cstar == m.cstar_recorded and m.stable
+            assert m.Cstar == m.Cstar_recorded and m.stable
         else:
             assert not m.stable
 
@@ -75,7 +75,7 @@ def test_other_threshold_changes_the_cost(known_plant):
     for threshold in (0.02, 0.05):
         costs = []
         cutter = TrialCutter(on_trial=lambda d, t=threshold, c=costs: c.append(
-            measure_trial(d, t).cstar))
+            measure_trial(d, t).Cstar))
         stream_bag(path, cutter)
         cutter.finish()
         cutter_costs[threshold] = costs

@@ -78,7 +78,7 @@ def record(path, config, joint, plant):
     return path
 
 
-def test_a_response_that_sticks_is_stuck_with_its_cstar_inside_the_band_only(real):
+def test_a_response_that_sticks_is_stuck_with_its_settling_cost_inside_the_band_only(real):
     driver, _ = real
     joint = build_joint(driver)
     grid = GridSchedule([0], [1000.0, 2000.0, 3000.0, 4000.0, 6000.0], [20.0, 40.0])

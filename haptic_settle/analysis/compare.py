@@ -178,17 +178,17 @@ def compare_delay(measurements: list[TrialMeasurement], plant: PlantEstimate,
     stable = np.array([m.stable for m in measurements]) & ~left_out
     bounded = np.array([m.bounded for m in measurements]) & ~left_out
     stuck = np.array([m.verdict == Verdict.STUCK for m in measurements]) & ~left_out
-    cstar = np.array([m.cstar if ok else math.inf
+    costs = np.array([m.Cstar if ok else math.inf
                       for m, ok in zip(measurements, stable, strict=True)])
     stable_by_b, unstable_by_b = defaultdict(list), defaultdict(list)
     for m, ok, bad in zip(measurements, bounded, left_out, strict=True):
         if not bad:             # disturbed or unjudged: says nothing of the boundary
             (stable_by_b if ok else unstable_by_b)[m.damping].append(m.stiffness)
-    best = _best(cstar, stiffness, damping)
+    best = _best(costs, stiffness, damping)
     if plant.inertia and plant.inertia > 0:
         predicted = theory_costs(plant, total, threshold, stiffness, damping)
         grid = _best(predicted, stiffness, damping)
-        matching = int(np.count_nonzero(stable & (predicted == cstar)))
+        matching = int(np.count_nonzero(stable & (predicted == costs)))
         discrete = optimum.discrete_optimum(total, delta=plant.delta, threshold=threshold)
         theory_k = discrete.alpha * plant.inertia / plant.period ** 2
         theory_b = discrete.beta * plant.inertia / plant.period
@@ -380,7 +380,7 @@ def compare_model(model: str, source: str, selected: bool,
     judged = kept & np.array([m.verdict in (Verdict.SETTLED, Verdict.UNSTABLE)
                               for m in measurements], dtype=bool)
     stable = kept & np.array([m.stable for m in measurements], dtype=bool)
-    measured = np.array([m.cstar for m in measurements], dtype=float)
+    measured = np.array([m.Cstar for m in measurements], dtype=float)
     settles = predicted_settled(measurements, costs, rule)
     grid = _best(costs, stiffness, damping)
     return ModelComparison(

@@ -99,7 +99,7 @@ class RecordedResponse:
     samples: Array
     """``theta_{n0 + k} - setpoint`` for ``k = 0 ..`` (rad, NaN where missing)."""
     stable: bool
-    cstar: float
+    Cstar: float
     threshold: float
     length: int
     """Samples the trial recorded from the onset (a trial that had not settled by then
@@ -152,7 +152,7 @@ def recorded_response(data: TrialData, measurement: TrialMeasurement
     return RecordedResponse(
         measurement.trial, measurement.stiffness, measurement.damping,
         int(measurement.delay_ticks), float(tau0), samples, measurement.stable,
-        measurement.cstar, measurement.threshold, int(data.response.size))
+        measurement.Cstar, measurement.threshold, int(data.response.size))
 
 
 def simulate(plant: Plant, period: float, responses: list[RecordedResponse]) -> list[Array]:
@@ -389,7 +389,7 @@ def predictions(identification: Identification, recorder: ResponseRecorder, peri
         trials.append({'trial': r.trial, 'K': r.stiffness, 'B': r.damping,
                        'delay_ticks': r.delay_ticks, 'stable': r.stable,
                        'predicted_stable': stable, 'predicted_settled': settles,
-                       'Cstar': r.cstar, 'predicted_Cstar': cost})
+                       'Cstar': r.Cstar, 'predicted_Cstar': cost})
     settled = [t for t in trials if t['stable']]
     theory = []
     for d in delays:

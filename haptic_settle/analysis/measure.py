@@ -250,7 +250,7 @@ def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasu
     if threshold is None:
         threshold = _number(event.get('threshold'), 0.02)
     verdict = str(event.get('verdict', 'unknown'))
-    cstar = trial_settling_cost(data, threshold)
+    cost = trial_settling_cost(data, threshold)
     excitation = excitation_index(data.command, _number(event.get('tau0'), 0.0), data.onset)
     delay_stamps = delay_onset = None
     if excitation is not None:
@@ -278,8 +278,8 @@ def measure_trial(data: TrialData, threshold: float | None = None) -> TrialMeasu
         trial=int(_number(event.get('trial'), -1)), stiffness=_number(event.get('K')),
         damping=_number(event.get('B')),
         added_delay_ticks=int(_number(event.get('added_delay_ticks'), 0)), verdict=verdict,
-        threshold=threshold, cstar=cstar,
-        cstar_recorded=float(recorded) if isinstance(recorded, (int, float)) else None,
+        threshold=threshold, Cstar=cost,
+        Cstar_recorded=float(recorded) if isinstance(recorded, (int, float)) else None,
         excitation_tick=None if excitation is None else data.first_tick + excitation,
         delay_stamps=delay_stamps, delay_onset=delay_onset, inertia=inertia,
         physical_damping=physical_damping, coulomb_friction=friction, gram=gram, rhs=rhs,

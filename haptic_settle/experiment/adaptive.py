@@ -707,7 +707,7 @@ def _exact_probe(schedule: AdaptiveSchedule, trial: int, delay_ticks: int, inert
     return TrialMeasurement(
         trial=trial, stiffness=math.nan, damping=math.nan,
         added_delay_ticks=schedule.delays[0], verdict=Verdict.SETTLED,
-        threshold=schedule.threshold, cstar=math.nan, cstar_recorded=None,
+        threshold=schedule.threshold, Cstar=math.nan, Cstar_recorded=None,
         excitation_tick=None, delay_stamps=delay, delay_onset=delay, inertia=inertia,
         physical_damping=damping, coulomb_friction=0.0, gram=np.eye(3),
         rhs=np.array([inertia, damping, 0.0]), missing=0)

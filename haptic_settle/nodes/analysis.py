@@ -116,17 +116,17 @@ class Analysis(Node):
             'added_delay_ticks': m.added_delay_ticks, 'delay_ticks': m.delay_ticks,
             'verdict': m.verdict if judged else INCOMPLETE, 'verdict_recorded': m.verdict,
             'stable': m.stable if judged else None,
-            'Cstar': m.cstar if judged and math.isfinite(m.cstar) else None,
-            'Cstar_recorded': m.cstar_recorded, 'threshold': m.threshold,
+            'Cstar': m.Cstar if judged and math.isfinite(m.Cstar) else None,
+            'Cstar_recorded': m.Cstar_recorded, 'threshold': m.threshold,
             'missing': m.missing,
         }
         if not judged:
             cost = f'{INCOMPLETE}: {m.missing} response samples not received, not judged'
         else:
-            cost = 'not settled' if result['Cstar'] is None else f'C* = {m.cstar:g}'
+            cost = 'not settled' if result['Cstar'] is None else f'C* = {m.Cstar:g}'
         self.get_logger().info(
             f'trial {m.trial}: K = {m.stiffness:g} Nm/rad, B = {m.damping:g} Nms/rad, '
-            f'd = {m.delay_ticks} ticks, {cost} (experiment: {m.cstar_recorded}, '
+            f'd = {m.delay_ticks} ticks, {cost} (experiment: {m.Cstar_recorded}, '
             f'{m.verdict})')
         self.results.publish(String(data=json.dumps(result)))
 

@@ -340,7 +340,7 @@ def _draw_trials(comparison: DelayComparison, top, bottom) -> None:
         return
     k = np.array([m.stiffness for m in stable])
     b = np.array([m.damping for m in stable])
-    c = np.array([m.cstar for m in stable])
+    c = np.array([m.Cstar for m in stable])
     top.plot(k, b, '.', color='tab:green', markersize=4, label='settled trial')
     if len(stable) >= 3 and np.ptp(k) > 0 and np.ptp(b) > 0:
         lines = top.tricontour(_trial_mesh(k, b), c, levels=_levels(c), cmap='viridis',

@@ -22,7 +22,7 @@ __all__ = ['TrialMeasurement']
 class TrialMeasurement:
     """What one trial says: its cost, and its share of the plant estimate.
 
-    ``cstar`` is inf when the record ends outside the band and NaN without data;
+    ``Cstar`` is inf when the record ends outside the band and NaN without data;
     delays are in ticks (``None`` when not measurable); ``gram`` (3 x 3) and ``rhs``
     (3) are the normal equations of the momentum balance for ``[I, b, F]``.
     """
@@ -33,8 +33,8 @@ class TrialMeasurement:
     added_delay_ticks: int
     verdict: str
     threshold: float
-    cstar: float
-    cstar_recorded: float | None
+    Cstar: float
+    Cstar_recorded: float | None
     excitation_tick: int | None
     delay_stamps: int | None
     delay_onset: int | None
@@ -56,7 +56,7 @@ class TrialMeasurement:
         A ``stuck`` trial that rests outside the band is stable too (:attr:`Verdict.stable`)
         but has no ``C*``: :attr:`bounded` counts it in the stability boundary.
         """
-        return self.bounded and math.isfinite(self.cstar)
+        return self.bounded and math.isfinite(self.Cstar)
 
     @property
     def bounded(self) -> bool:
