@@ -12,12 +12,14 @@ from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.experiment.actions import DELAY, Excite, WALL
-from haptic_settle.experiment.adaptive import AdaptiveSchedule
+from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
 from haptic_settle.experiment.parameters import (
     defaults,
     make_runner,
     PARAMETERS,
     parking,
+    search_settings,
+    trial_settings,
 )
 from haptic_settle.experiment.parking import park_gains
 from haptic_settle.experiment.progress import adaptive_line, trial_line
@@ -104,6 +106,15 @@ def test_parameters_make_each_mode_and_refuse_an_unknown_one():
         make_runner({**defaults(), 'mode': 'staircase'})
     with pytest.raises(ValueError, match='K_max'):
         make_runner({**defaults(), 'K_max': 100.0})
+
+
+def test_the_settings_take_their_defaults_and_values_from_the_parameter_table():
+    assert search_settings(defaults()) == SearchSettings()
+    assert trial_settings(defaults()) == TrialSettings(intrinsic_delay_ticks=2)
+    config = {**defaults(), 'mode': 'adaptive', 'adaptive_probes': 2, 'patience': 5,
+              'search_step': 0.02}
+    search = make_runner(config).schedule.settings
+    assert (search.probes, search.patience, search.search_step) == (2, 5, 0.02)
 
 
 def test_parking_gains_fixed_or_from_the_model():

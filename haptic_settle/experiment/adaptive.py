@@ -63,6 +63,7 @@ from haptic_settle.analysis.identify import (
 from haptic_settle.experiment.schedules import check_list, Schedule, WAIT
 from haptic_settle.records.choices import Mode, PlantKind
 from haptic_settle.records.measurement import TrialMeasurement
+from haptic_settle.records.parameters import ParameterSpec
 from haptic_settle.records.plant import PlantEstimate
 from haptic_settle.records.verdict import Verdict
 from haptic_settle.theory import general
@@ -97,23 +98,41 @@ _MISMATCH_CLIP = 5.0
 #: Relative deviations within the safety margin checked for predicted stability.
 _STENCIL = np.array([(i, j) for i in (-1.0, 0.0, 1.0) for j in (-1.0, 0.0, 1.0)])
 
+_P = ParameterSpec
+#: The experiment node's parameters of :class:`SearchSettings` (one table with the others,
+#: :data:`haptic_settle.experiment.parameters.PARAMETERS`; ``adaptive_probes`` is
+#: ``probes`` here).
+SEARCH_PARAMETERS = (
+    _P('adaptive_probes', 3, 'adaptive: probing trials for the plant estimate', 1,
+       len(PROBE_SCALES)),
+    _P('safety_margin', 0.1, 'adaptive: test gains only if all within this relative '
+       'deviation are predicted stable', 0.0, 0.99),
+    _P('patience', 12, 'adaptive: end a delay after this many trials without a better C*',
+       1, 10**6),
+    _P('max_trials_per_delay', 60, 'adaptive: trials at most per delay', 2, 10**6),
+    _P('search_step', 0.01, 'adaptive: first relative step of the pattern search',
+       1e-6, 0.5),
+    _P('search_min_step', 0.0025, 'adaptive: smallest relative step', 1e-6, 0.5),
+)
+_DEFAULT = {spec.name: spec.default for spec in SEARCH_PARAMETERS}
+
 
 @dataclass(frozen=True)
 class SearchSettings:
     """How the adaptive schedule probes and searches (experiment parameters of these names)."""
 
-    probes: int = 3
+    probes: int = _DEFAULT['adaptive_probes']
     """Probing trials before the plant is estimated (1..6)."""
-    safety_margin: float = 0.1
+    safety_margin: float = _DEFAULT['safety_margin']
     """Every gain pair within this relative deviation of a candidate (both gains) must be
     predicted stable for the candidate to be tested."""
-    patience: int = 12
+    patience: int = _DEFAULT['patience']
     """A delay ends after this many trials without a better measured ``C*``."""
-    max_trials_per_delay: int = 60
+    max_trials_per_delay: int = _DEFAULT['max_trials_per_delay']
     """Trials at most per delay (the probes included at the first)."""
-    search_step: float = 0.01
+    search_step: float = _DEFAULT['search_step']
     """First relative step of the pattern search (the islands are ~0.5 % across)."""
-    search_min_step: float = 0.0025
+    search_min_step: float = _DEFAULT['search_min_step']
     """The search ends when the halved step falls below this."""
 
     def check(self) -> None:

@@ -2,6 +2,7 @@
 
 :data:`PARAMETERS` is the one table of the node's parameters (name, default,
 description, range; the trial's own, :data:`~haptic_settle.experiment.runner.TRIAL_PARAMETERS`,
+and the adaptive search's, :data:`~haptic_settle.experiment.adaptive.SEARCH_PARAMETERS`,
 among them), in the order of the bag's ``config`` record; the node declares
 them all read-only (see ``haptic_settle.nodes.experiment``).  :func:`make_runner` turns
 their values into the trial :class:`~haptic_settle.experiment.runner.Runner`: its
@@ -12,7 +13,11 @@ schedule of ``mode``.
 from collections.abc import Callable, Mapping
 import math
 
-from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
+from haptic_settle.experiment.adaptive import (
+    AdaptiveSchedule,
+    SEARCH_PARAMETERS,
+    SearchSettings,
+)
 from haptic_settle.experiment.parking import park_gains
 from haptic_settle.experiment.runner import Runner, TRIAL_PARAMETERS, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule, Schedule, StaircaseSchedule
@@ -33,15 +38,7 @@ PARAMETERS = (
     _P('K_max', 1.0e5, 'largest stiffness tested, Nm/rad', 1e-9, _INF),
     _P('grid_K_list', [1000.0], 'grid: stiffnesses, Nm/rad'),
     _P('grid_B_list', [10.0], 'grid: dampings, Nms/rad'),
-    _P('adaptive_probes', 3, 'adaptive: probing trials for the plant estimate', 1, 6),
-    _P('safety_margin', 0.1, 'adaptive: test gains only if all within this relative '
-       'deviation are predicted stable', 0.0, 0.99),
-    _P('patience', 12, 'adaptive: end a delay after this many trials without a better C*',
-       1, 10**6),
-    _P('max_trials_per_delay', 60, 'adaptive: trials at most per delay', 2, 10**6),
-    _P('search_step', 0.01, 'adaptive: first relative step of the pattern search',
-       1e-6, 0.5),
-    _P('search_min_step', 0.0025, 'adaptive: smallest relative step', 1e-6, 0.5),
+    *SEARCH_PARAMETERS,
     *TRIAL_PARAMETERS,
     _P('inertia', 0.19, 'model inertia for the parking gains, kg m^2', 1e-12, _INF),
     _P('plant_damping', 0.0, 'model physical damping b, Nms/rad', 0.0, _INF),
@@ -70,6 +67,13 @@ def trial_settings(config: Mapping) -> TrialSettings:
     intrinsic = values['intrinsic_delay_ticks']
     values['intrinsic_delay_ticks'] = None if intrinsic < 0 else intrinsic
     return TrialSettings(**values)
+
+
+def search_settings(config: Mapping) -> SearchSettings:
+    """Return the :class:`SearchSettings` of the parameter values ``config``."""
+    values = {spec.name: config[spec.name] for spec in SEARCH_PARAMETERS}
+    values['probes'] = values.pop('adaptive_probes')
+    return SearchSettings(**values)
 
 
 def parking(config: Mapping) -> Callable[[int], tuple[float, float]]:
@@ -101,13 +105,9 @@ def make_schedule(config: Mapping, gains: Callable[[int], tuple[float, float]]) 
         return GridSchedule(delays, config['grid_K_list'], config['grid_B_list'])
     if mode == Mode.ADAPTIVE:
         intrinsic = trial_settings(config).intrinsic_delay_ticks
-        search = SearchSettings(
-            probes=config['adaptive_probes'], safety_margin=config['safety_margin'],
-            patience=config['patience'], max_trials_per_delay=config['max_trials_per_delay'],
-            search_step=config['search_step'], search_min_step=config['search_min_step'])
         return AdaptiveSchedule(delays, gains((intrinsic or 0) + min(delays or [0])),
-                                config['period'], config['threshold'], search, intrinsic,
-                                config['K_max'])
+                                config['period'], config['threshold'], search_settings(config),
+                                intrinsic, config['K_max'])
     raise ValueError(f'mode must be one of {Mode.values()}, got {mode!r}')
 
 
