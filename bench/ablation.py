@@ -204,16 +204,16 @@ def markdown(table: list[dict]) -> str:
 
 def figure(steps: list[dict], table: list[dict], path: Path) -> Path:
     """Draw the measured boundaries against the rigid theory's, and the relative region."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    from matplotlib import colormaps
+    from matplotlib.figure import Figure
     import numpy as np
 
     names = [found['step'] for found in steps]
-    colors = plt.cm.tab10(np.arange(len(names)))
+    colors = colormaps['tab10'](np.arange(len(names)))
     markers = 'os^vDPX'
     styles = ['-', '--', '-', '--', ':', '-', '--']
-    fig, axes = plt.subplots(2, 2, figsize=(12, 9))
+    fig = Figure(figsize=(12, 9))
+    axes = fig.subplots(2, 2)
     for column, added in enumerate(ADDED):
         d = INTRINSIC + added
         top = axes[0, column]
@@ -253,7 +253,6 @@ def figure(steps: list[dict], table: list[dict], path: Path) -> Path:
     fig.suptitle("The paper's list (Sect. VI.C), one effect at a time: LWR joint 5")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
