@@ -368,7 +368,7 @@ def test_driver_status_fields_are_documented(contract):
 
 
 def test_tick_stats_fields_are_documented(contract):
-    keys = (dict_keys('joint_driver', '_report_stats', 'report')
+    keys = (dict_keys('loop/driver_status', 'stats', 'report')
             | dict_keys('loop/driver_clock', 'report', 'report'))
     assert set(_field_names(contract['tick_stats'])) == keys
 
