@@ -42,8 +42,8 @@ GRID = {'mode': 'grid', 'grid_K_list': [2000.0, 3000.0, 4000.0, 5000.0, 6000.0],
 
 @contextmanager
 def phases(states: Counter, seconds: Counter):
-    """Count the states the runner takes per phase, and the wall time until the next one."""
-    take = Runner.on_state
+    """Count the states the runner takes per phase, the wall time until the next one, brakes."""
+    take, brake = Runner.on_state, Runner.on_brake
     last = [None, None]
 
     def on_state(runner, *args, **kwargs):
@@ -56,11 +56,15 @@ def phases(states: Counter, seconds: Counter):
         last[:] = now, phase
         return take(runner, *args, **kwargs)
 
-    Runner.on_state = on_state
+    def on_brake(runner, *args, **kwargs):
+        states['brakes'] += 1     # not a phase: the driver's brake reports
+        return brake(runner, *args, **kwargs)
+
+    Runner.on_state, Runner.on_brake = on_state, on_brake
     try:
         yield
     finally:
-        Runner.on_state = take
+        Runner.on_state, Runner.on_brake = take, brake
 
 
 def cpu_seconds(who: int) -> float:
@@ -89,11 +93,12 @@ def run(directory: Path, name: str, experiment: dict, clock: str, domain_id: int
     _, trials = read_trials(bag)
     stamps = [t[key] for t in trials for key in ('start_ns', 'end_ns') if t[key] is not None]
     ticks = (max(stamps) - min(stamps)) / 1e6 if stamps else 0.0   # first onset to last end
+    brakes = states.pop('brakes', 0)
     return {'trials': len(trials), 'seconds': finished - loop_up,
             'startup_s': loop_up - started, 'ticks': ticks,
             'settled': sum(t['verdict'] == Verdict.SETTLED for t in trials),
             'states': states, 'phase_seconds': seconds, 'cpu_experiment': cpu_experiment,
-            'cpu_loop': cpu_loop,
+            'cpu_loop': cpu_loop, 'brakes': brakes,
             'records': [[t['K'], t['B'], str(t['verdict']), t['Cstar'], bool(t.get('repeated'))]
                         for t in trials]}
 
@@ -108,6 +113,7 @@ def print_phases(row: dict) -> None:
     rest = row['seconds'] - sum(row['phase_seconds'].values())
     print(f'  before the first state and after the last: {rest:.1f} s wall '
           f'({rest / row["seconds"]:5.1%}; the run\'s start and end)')
+    print(f'  driver brakes: {row["brakes"]}')
     print(f'  CPU per state taken: experiment {1e6 * row["cpu_experiment"] / total:.0f} us, '
           f'loop {1e6 * row["cpu_loop"] / total:.0f} us ({row["cpu_experiment"]:.0f} s and '
           f'{row["cpu_loop"]:.0f} s in all)')
