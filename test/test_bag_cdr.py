@@ -15,6 +15,7 @@ from haptic_settle.bag.cdr import (
     float64_array,
     joint_state_fields,
     joint_state_names,
+    joint_state_picked,
     JointStateLayout,
     raw_stamp_ns,
 )
@@ -99,6 +100,12 @@ def test_joint_state_reads_equal_rosbags(joints, arrays, frame_id, little):
         fields = joint_state_fields(raw, index)
         assert fields[0] == stamp == raw_stamp_ns(raw)
         assert [bits(v) for v in fields[1:]] == [bits(v) for v in values]
+        seen = []
+        picked = joint_state_picked(raw, lambda raw_names: seen.append(raw_names) or index)
+        assert seen == [[name.encode() for name in names]]
+        assert [bits(v) for v in picked[1:]] == [bits(v) for v in values]
+        assert picked[0] == stamp
+    assert joint_state_picked(raw, lambda raw_names: None) is None
 
 
 @pytest.mark.parametrize('little', [True, False], ids=['little', 'big'])

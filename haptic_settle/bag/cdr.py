@@ -11,7 +11,8 @@ bytes and the NUL; a sequence is a ``uint32`` count and the elements (a non-empt
 ``uint32 stride``), ``uint32 layout.data_offset`` and ``data[]``.
 
 - One message (the nodes' reads, :mod:`haptic_settle.nodes.cdr`): :func:`raw_stamp_ns`,
-  :func:`joint_state_fields`, :func:`joint_state_names`, :func:`float64_array`.  Reading
+  :func:`joint_state_fields`, :func:`joint_state_names`, :func:`joint_state_picked`,
+  :func:`float64_array`.  Reading
   a stamp takes well under a microsecond; a full deserialization of a JointState takes
   ~40 us (rosbags) to ~65 us (rclpy), which matters at several thousand states per second.
 - Many messages (the analysis, :mod:`haptic_settle.bag.reader`): :class:`JointStateLayout`.
@@ -22,6 +23,7 @@ bytes and the NUL; a sequence is a ``uint32`` count and the elements (a non-empt
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 import math
@@ -31,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ['HEADER_BYTES', 'JointStateLayout', 'float64_array', 'joint_state_fields',
-           'joint_state_names', 'raw_stamp_ns']
+           'joint_state_names', 'joint_state_picked', 'raw_stamp_ns']
 
 HEADER_BYTES = 4
 """Size of the CDR encapsulation header in front of the payload."""
@@ -132,9 +134,27 @@ def joint_state_fields(raw: bytes, index: int = 0) -> tuple[int, float, float, f
         ``effort[index]`` (Nm).
     """
     (_, _, f64), stamp, _, arrays, _ = _joint_state_walk(raw)
-    position, velocity, effort = (f64.unpack_from(raw, start + 8 * index)[0] if index < count
-                                  else math.nan for count, start in arrays)
-    return stamp, position, velocity, effort
+    return (stamp, *_values(raw, f64, arrays, index))
+
+
+def joint_state_picked(raw: bytes, pick: Callable[[list[bytes]], int | None]
+                       ) -> tuple[int, float, float, float] | None:
+    """Return the stamp and the values of the joint ``pick`` chooses by name, in one walk.
+
+    As :func:`joint_state_fields` with ``index = pick(names)``, where :func:`joint_state_names`
+    and :func:`joint_state_fields` would walk the message twice.  ``pick`` gets the
+    ``name`` entries as bytes (without the NUL, as :func:`joint_state_raw_names`) and
+    returns the joint's index, or None: no joint is read (None is returned).
+    """
+    (_, _, f64), stamp, names, arrays, _ = _joint_state_walk(raw)
+    index = pick(names)
+    return None if index is None else (stamp, *_values(raw, f64, arrays, index))
+
+
+def _values(raw: bytes, f64: struct.Struct, arrays: list, index: int) -> list[float]:
+    """Return entry ``index`` of each of the walked arrays (NaN where it has none)."""
+    return [f64.unpack_from(raw, start + 8 * index)[0] if index < count else math.nan
+            for count, start in arrays]
 
 
 def joint_state_names(raw: bytes) -> list[str]:

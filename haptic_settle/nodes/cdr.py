@@ -3,20 +3,21 @@
 The loop's raw subscriptions (``raw=True``) get the message as CDR bytes; the reads of
 one message are those of :mod:`haptic_settle.bag.cdr` (the layouts, shared with the
 analysis' reader): :func:`raw_stamp_ns`, :func:`joint_state_fields`,
-:func:`joint_state_names`, :func:`float64_array`.  Here: :class:`NamedJoint`, which
-picks the joint of a node's ``joint_name`` parameter out of the states.
+:func:`joint_state_names`, :func:`joint_state_picked` (a joint picked by name, and its
+values, in one walk over the message), :func:`float64_array`.  Here: :class:`NamedJoint`,
+which picks the joint of a node's ``joint_name`` parameter out of the states.
 """
 
 from haptic_settle.bag.cdr import (
     float64_array,
     joint_state_fields,
     joint_state_names,
-    joint_state_raw_names,
+    joint_state_picked,
     raw_stamp_ns,
 )
 
 __all__ = ['NamedJoint', 'float64_array', 'joint_state_fields', 'joint_state_names',
-           'raw_stamp_ns']
+           'joint_state_picked', 'raw_stamp_ns']
 
 
 class NamedJoint:
@@ -46,13 +47,16 @@ class NamedJoint:
         ValueError
             The joint cannot be picked from this state (one line: why, and the joints).
         """
-        names = joint_state_raw_names(raw)
+        return joint_state_picked(raw, self._index_of)
+
+    def _index_of(self, names: list[bytes]) -> int:
+        """Return the joint's index in the raw ``names`` (looked up again when they change)."""
         if names != self._names:
             self._names = names
             self._index, self._why = self._pick([n.decode('utf-8', 'replace') for n in names])
         if self._index is None:
             raise ValueError(self._why)
-        return joint_state_fields(raw, self._index)
+        return self._index
 
     def _pick(self, names: list[str]) -> tuple[int | None, str]:
         """Return the index of the joint in ``names`` (None: refused) and why refused."""

@@ -31,7 +31,7 @@ from haptic_settle.loop.driver_parameters import (
     LIVE,
 )
 from haptic_settle.loop.pace import Pace
-from haptic_settle.nodes.cdr import float64_array, joint_state_fields, joint_state_names
+from haptic_settle.nodes.cdr import float64_array, joint_state_picked
 from haptic_settle.nodes.common import (
     declare_parameters,
     EVENT_QOS,
@@ -274,9 +274,12 @@ class JointDriver(Node):
         deserialization in the loop); an effort array without the joint reads NaN, which
         the joint refuses with a brake.
         """
-        index = self.layout.command_index(joint_state_names(raw))
-        stamp, _, _, effort = joint_state_fields(raw, index)
+        stamp, _, _, effort = joint_state_picked(raw, self._command_index)
         return effort, self.clock.stamp_tick(stamp)
+
+    def _command_index(self, names) -> int:
+        """Return where a command's raw ``names`` have the active joint's effort."""
+        return self.layout.command_index([name.decode('utf-8', 'replace') for name in names])
 
     def _on_array(self, raw):
         if self.clock.waiting_since is None:

@@ -27,7 +27,7 @@ from haptic_settle.loop.wall import (
     WallLimits,
 )
 from haptic_settle.nodes.callers import log_refused_changes
-from haptic_settle.nodes.cdr import joint_state_fields, joint_state_names
+from haptic_settle.nodes.cdr import joint_state_picked
 from haptic_settle.nodes.common import (
     COMMAND_QOS,
     declare_parameters,
@@ -231,8 +231,11 @@ class VirtualWall(Node):
             return
         self.wall.update(**gains)
         self.loop.stiffness, self.loop.damping = self.wall.stiffness, self.wall.damping
-        self.get_logger().info(f'K={self.wall.stiffness} Nm/rad, B={self.wall.damping} Nms/rad, '
-                               f'setpoint {self.wall.setpoint} rad')
+        # Debug, not info: an experiment changes the gains three times a trial, and an rclpy
+        # log line costs about 1 ms in the loop's executor (the caller's frame is looked
+        # up); every change is on /parameter_events anyway.
+        self.get_logger().debug(f'K={self.wall.stiffness} Nm/rad, B={self.wall.damping} '
+                                f'Nms/rad, setpoint {self.wall.setpoint} rad')
         if self._blocked:
             self._recheck()               # gains inside again (a change was checked)
 
@@ -271,9 +274,14 @@ class VirtualWall(Node):
 
     def _on_serialized(self, raw):
         """Answer a serialized delayed state (the delay node's, read in place: nodes.cdr)."""
-        if self._picks(joint_state_names(raw)):
-            stamp, position, _, _ = joint_state_fields(raw, self._picker.index)
-            self._answer(stamp, position)
+        picked = joint_state_picked(raw, self._index_in)
+        if picked is not None:
+            self._answer(picked[0], picked[1])
+
+    def _index_in(self, names):
+        """Return the wall's joint's index in raw ``names`` (None: refused, logged)."""
+        return (self._picker.index if self._picks([name.decode('utf-8', 'replace')
+                                                   for name in names]) else None)
 
     def _picks(self, names) -> bool:
         """Whether the wall's joint is in ``names`` (else log why, once per name list)."""
