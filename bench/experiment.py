@@ -159,7 +159,8 @@ def main(argv=None) -> int:
                   f"{row['trials']} step responses ({row['settled']} settled) in "
                   f"{row['seconds']:.1f} s ({row['seconds'] / 60:.2f} min; goal < 3 min; "
                   f"the robot: 1025 in ~6 min), {60 * row['trials'] / row['seconds']:.1f} "
-                  f"trials/min, {row['ticks'] / row['seconds']:.0f} ticks/s; loop start-up "
+                  f"trials/min, {row['ticks']:.0f} ticks, "
+                  f"{row['ticks'] / row['seconds']:.0f} ticks/s; loop start-up "
                   f"{row['startup_s']:.1f} s")
             print_phases(row)
             print('  load average (1, 5, 15 min) at the end: '

@@ -74,6 +74,14 @@ def expected_fields(msg, index):
     return stamp, values
 
 
+def picker(index, seen):
+    """Return a ``pick`` of :func:`joint_state_picked`: it notes the names, picks ``index``."""
+    def pick(raw_names):
+        seen.append(raw_names)
+        return index
+    return pick
+
+
 ARRAYS = {
     'all': ('position', 'velocity', 'effort'),
     'no velocity': ('position', 'effort'),
@@ -101,7 +109,7 @@ def test_joint_state_reads_equal_rosbags(joints, arrays, frame_id, little):
         assert fields[0] == stamp == raw_stamp_ns(raw)
         assert [bits(v) for v in fields[1:]] == [bits(v) for v in values]
         seen = []
-        picked = joint_state_picked(raw, lambda raw_names: seen.append(raw_names) or index)
+        picked = joint_state_picked(raw, picker(index, seen))
         assert seen == [[name.encode() for name in names]]
         assert [bits(v) for v in picked[1:]] == [bits(v) for v in values]
         assert picked[0] == stamp
