@@ -160,16 +160,10 @@ class Experiment(Node):
         """Tell a lockstep driver how far the recording has got (haptic_settle.loop.pace).
 
         The newest state taken, or the newest wall command if that is older (the two topics
-        may lag each other); only states once no stamped command has come.  Nothing while a
-        parameter change of the run is unanswered: a lockstep loop then runs at most its
-        lead past the last report, so the wait for the answer costs wall time, not ticks.
-        One unanswered for ``PACE_SILENCE_S`` lets the loop go on (the driver forgets a
-        silent pacer, and waits for it again from its next report).
+        may lag each other); only states once no stamped command has come.
         """
         state_ns, command_ns, _ = self._taken
         self._taken[2] = 0
-        if self._calls.pending:
-            return
         paced = state_ns if command_ns < 0 else min(state_ns, command_ns)
         if paced < 0 or paced == self._paced_ns:
             return
