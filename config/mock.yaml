@@ -64,8 +64,9 @@
     inertia: 0.19               # model for the parking gains
     park_stiffness: 300.0       # Nm/rad: gentle, critically damped parking (B = 2 sqrt(K I));
     park_damping: 15.0          # the fastest-decay default trips the 10 rad/s limit far away;
-    # stiffer (1200, 30.2) rests faster at d = 2 but braked once at 10 rad/s and is unstable
-    # from d = 8 (docs/benchmarks.md, The paper's protocol on the mock): 300, 15 serves d <= 12
+    # stiffer (1200, 30.2) rests faster at d = 2 but braked once in the protocol (the model:
+    # over 10 rad/s moving to K = 40) and is unstable from d = 8; 300, 15 serves d <= 12
+    # (docs/benchmarks.md, The paper's protocol on the mock)
     plant_damping: 0.0
     plant_stiffness: 0.0
     bag: lwr_mock_bag
