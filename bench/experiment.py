@@ -12,7 +12,8 @@
    responses took about six minutes (goal here: under three).  ``--dampings N`` runs the
    first N dampings only.  Where the time goes: the joint states the runner took in each
    phase of a trial (:class:`~haptic_settle.experiment.runner.Phase`; ``+pending``: its
-   parameter changes not yet confirmed) and the wall time until the next state, and the
+   parameter changes not yet confirmed) and the wall time until the next state, the
+   driver's brakes (one before the step starts the trial over, without a record), and the
    CPU time of the experiment (this process) and of the loop (its child).  ``--park K,B``
    parks with other gains than the mock's (``MOCK_PARKING``); ``--records FILE`` writes
    the protocol's trial records ``[K, B, verdict, Cstar, repeated]`` as JSON (compare two
