@@ -31,7 +31,7 @@ from haptic_settle.loop.wall import (
 )
 from haptic_settle.loop.wall_responder import WallResponder
 from haptic_settle.nodes.callers import log_refused_changes
-from haptic_settle.nodes.cdr import joint_state_fields, joint_state_names
+from haptic_settle.nodes.cdr import joint_state_picked
 from haptic_settle.nodes.common import (
     COMMAND_QOS,
     declare_parameters,
@@ -200,9 +200,14 @@ class VirtualWall(Node):
 
     def _on_serialized(self, raw):
         """Answer a serialized delayed state (the delay node's, read in place: nodes.cdr)."""
-        if self.responder.picks(joint_state_names(raw)):
-            stamp, position, _, _ = joint_state_fields(raw, self._picker.index)
-            self.responder.answer(stamp, position)
+        picked = joint_state_picked(raw, self._index_in)
+        if picked is not None:
+            self.responder.answer(picked[0], picked[1])
+
+    def _index_in(self, names):
+        """Return the wall's joint's index in raw ``names`` (None: refused, logged)."""
+        return (self._picker.index if self.responder.picks([name.decode('utf-8', 'replace')
+                                                            for name in names]) else None)
 
     def _publish(self, stamp, torque):
         """Publish the command answering the state stamped ``stamp`` (ns) with ``torque``."""
