@@ -10,6 +10,8 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.haptic_settle-installed
 DEMO_OUT ?= demo_out
+# One BLAS thread for all that make runs, its node processes too (haptic_settle/__init__.py).
+export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: demo test test-fast venv lock clean
 

@@ -19,4 +19,13 @@ A module imports only from its own sub-package and the ones listed before it
 (``test/test_layers.py`` checks).
 """
 
+import os
+
+# One BLAS thread unless the user says otherwise (before numpy is imported): the package's
+# matrices are small (tens of states at most), and OpenBLAS's worker threads, which spin
+# while they wait, only cost.  On a loaded 2-core machine a 6 x 6 expm took 697 us with them
+# against 29 us without, the identification of a bag 25.7 s of CPU against 5.5 s
+# (docs/benchmarks.md, BLAS threads).
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
 __version__ = '0.1.0'

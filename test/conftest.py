@@ -14,7 +14,9 @@ from pathlib import Path
 import re
 import sys
 
-import pytest
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')  # before numpy: haptic_settle/__init__.py
+
+import pytest  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
 
