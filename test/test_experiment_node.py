@@ -114,7 +114,9 @@ def test_sigkill_leaves_a_readable_bag_and_resume_finishes_without_repeating(ros
                                                                              tmp_path):
     start_loop(ros_graph, tmp_path)
     bag = tmp_path / 'bag'
-    params = {'damping_list': [10.0, 20.0, 30.0, 37.0], 'K_coarse_step': 1000.0}
+    # 21 trials: killed after the 3rd (in the first column); the last (K = 10400,
+    # B = 37) is stable but too slow to settle within the trial window.
+    params = {'damping_list': [10.0, 37.0], 'K_coarse_step': 1000.0}
     first = start_experiment(ros_graph, bag, **params)
     wait_for_trials(bag, 3, first)
     os.killpg(first.pid, signal.SIGKILL)
