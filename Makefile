@@ -43,8 +43,13 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -m serial --durations=10 || status=$$?; \
 	exit $$status
 
+# make test-fast: what starts no ROS process, on FAST_WORKERS xdist workers (CPU-bound: one a
+# core).
+FAST_WORKERS ?= 2
+
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m 'not ros and not slow'
+	$(BIN)/python -m pytest -n $(FAST_WORKERS) --dist loadgroup --no-loadscope-reorder \
+	  -m 'not ros and not slow'
 
 # Rewrite requirements.lock from requirements.txt: what pip resolves for it, every
 # distribution pip installs (not the ones bundled inside the ros-* wheels), pinned; pip and
