@@ -14,12 +14,12 @@ import sys
 import time
 
 from haptic_settle.bag.writer import read_trials
-from haptic_settle.cli.bringup import loop_parameters, write_params_file
 from haptic_settle.experiment.restore import load, sidecar_path
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
+import test_loop_nodes as loop_nodes
 
 WALL = {'stiffness': 50.0, 'damping': 3.0, 'setpoint': 0.01}
 DELAY = {'delay_ticks': 1}
@@ -32,12 +32,10 @@ EXPERIMENT = {'damping_list': [25.0], 'K_coarse_step': 2000.0, 'added_delays_tic
               'trial_ticks': 20000}
 
 
-def start_loop(graph, tmp_path):
-    overrides = {'virtual_wall': {**WALL, 'excitation_timeout': EXCITATION_TIMEOUT},
-                 'delay_injection': DELAY}
-    params_file = write_params_file(loop_parameters('mock', overrides), tmp_path / 'loop.yaml')
-    for name in ('joint_driver', 'delay_injection', 'virtual_wall'):
-        graph.start(name, params_file=params_file)
+def start_loop(graph, tmp_path, layout='processes'):
+    """Start the loop (test_loop_nodes.start_loop); return the excitations it is sent."""
+    loop_nodes.start_loop(graph, tmp_path, layout, delay_injection=DELAY, virtual_wall={
+        **WALL, 'excitation_timeout': EXCITATION_TIMEOUT})
     return graph.subscribe('excitation', Float64)
 
 
@@ -126,7 +124,8 @@ def test_sigkill_during_a_step_then_the_next_start_restores_first(ros_graph, tmp
 @pytest.mark.ros
 @pytest.mark.timeout(300)
 def test_a_finished_run_restores_the_loop(ros_graph, tmp_path):
-    excitations = start_loop(ros_graph, tmp_path)
+    # A whole staircase (a trial of 9274 samples): on one process, a tenth of the CPU.
+    excitations = start_loop(ros_graph, tmp_path, 'single')
     bag = tmp_path / 'bag'
     experiment = start_experiment(ros_graph, bag, added_delays_ticks=[0])
     assert experiment.wait(240) == 0, experiment.tail()

@@ -1,9 +1,15 @@
-"""The experiment node against the real loop processes (lockstep mock, small sweeps).
+"""The experiment node against the real loop nodes (lockstep mock, small sweeps).
 
 Every trial must be in the bag with its verdict and the theory engine's C*; the
 boundary found must be the theory's to the resolution of the K steps; a SIGKILL must
 leave a readable bag that ``resume:=true`` completes without repeating a trial; a
 refused gain is a ``refused`` trial and the experiment goes on.
+
+The protocol run and the lost loop run on the loop's three processes (as ``ros2 run``
+starts them); the longer runs that check the experiment's logic run on the ``single``
+layout (the three nodes on one executor, the experiment its own process over DDS as
+before), which costs a lockstep tick about a tenth of the CPU of three processes
+(docs/benchmarks.md, Test suite).
 """
 
 import os
@@ -13,13 +19,13 @@ import time
 
 from haptic_settle.analysis import analyze_bag
 from haptic_settle.bag import writer
-from haptic_settle.cli.bringup import loop_parameters, write_params_file
 from haptic_settle.experiment.schedules import StaircaseSchedule
 from haptic_settle.theory.costmap import settling_costs
 from haptic_settle.theory.optimum import discrete_optimum
 from haptic_settle.theory.stability import is_stable
 import numpy as np
 import pytest
+from test_loop_nodes import start_loop
 
 INERTIA = 0.19
 PERIOD = 1e-3
@@ -30,13 +36,6 @@ def read_trials(bag):
     """Return the bag's config and trial outcomes (a repeated attempt is none)."""
     config, records = writer.read_trials(bag)
     return config, [record for record in records if not record['repeated']]
-
-
-def start_loop(graph, tmp_path, **overrides):
-    """Start the three loop processes of config/mock.yaml plus overrides."""
-    params_file = write_params_file(loop_parameters('mock', overrides), tmp_path / 'loop.yaml')
-    for name in ('joint_driver', 'delay_injection', 'virtual_wall'):
-        graph.start(name, params_file=params_file)
 
 
 def start_experiment(graph, bag, **params):
@@ -112,7 +111,7 @@ def wait_for_trials(bag, count, process, timeout=240.0):
 @pytest.mark.ros
 def test_sigkill_leaves_a_readable_bag_and_resume_finishes_without_repeating(ros_graph,
                                                                              tmp_path):
-    start_loop(ros_graph, tmp_path)
+    start_loop(ros_graph, tmp_path, 'single')
     bag = tmp_path / 'bag'
     # 21 trials: killed after the 3rd (in the first column); the last (K = 10400,
     # B = 37) is stable but too slow to settle within the trial window.
@@ -146,7 +145,7 @@ def test_sigkill_leaves_a_readable_bag_and_resume_finishes_without_repeating(ros
 
 @pytest.mark.ros
 def test_a_refused_gain_is_reported_and_the_experiment_goes_on(ros_graph, tmp_path):
-    start_loop(ros_graph, tmp_path, virtual_wall={'stiffness_limit': 5000.0})
+    start_loop(ros_graph, tmp_path, 'single', virtual_wall={'stiffness_limit': 5000.0})
     bag = tmp_path / 'bag'
     experiment = start_experiment(ros_graph, bag, damping_list=[20.0, 30.0],
                                   K_coarse_step=2000.0)
@@ -181,7 +180,7 @@ def assert_adaptive_found_the_optimum(bag):
 
 @pytest.mark.ros
 def test_adaptive_mode_finds_the_discrete_optimum_at_two_delays(ros_graph, tmp_path):
-    start_loop(ros_graph, tmp_path)
+    start_loop(ros_graph, tmp_path, 'single')
     bag = tmp_path / 'bag'
     experiment = start_experiment(ros_graph, bag, **ADAPTIVE)
     assert experiment.wait(240) == 0, experiment.tail()
@@ -196,7 +195,7 @@ def test_adaptive_mode_finds_the_discrete_optimum_at_two_delays(ros_graph, tmp_p
 
 @pytest.mark.ros
 def test_adaptive_resume_relearns_the_plant_from_the_bag(ros_graph, tmp_path):
-    start_loop(ros_graph, tmp_path)
+    start_loop(ros_graph, tmp_path, 'single')
     bag = tmp_path / 'bag'
     first = start_experiment(ros_graph, bag, **ADAPTIVE)
     wait_for_trials(bag, 6, first)                        # past the probes
