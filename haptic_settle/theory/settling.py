@@ -32,8 +32,6 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import elementwise
-from scipy.special import gammaln
 
 from .normalization import validate_threshold
 from .plant import free_response, velocity_zero
@@ -470,6 +468,7 @@ def _confluent_horizon(poles: NDArray[np.complex128], values: Array, weights: li
         log_amplitude = np.log(amplitude)
         log_rho = np.log(np.abs(poles).max(axis=0))
     j = np.arange(dim)[:, None]
+    from scipy.special import gammaln  # here: the 1 kHz nodes import this module, not it
 
     def log_bound(k):
         terms = (log_amplitude + gammaln(k + 1.0) - gammaln(j + 1.0) - gammaln(k - j + 1.0)
@@ -517,6 +516,8 @@ def _exit_time(gamma: float, delta: float, band: Array, record: _LastExit,
     else:
         def excess(s, e0, dv, dforce, level):
             return (_intersample(gamma, delta, e0, dv, dforce, s) - level) * np.sign(level)
+
+        from scipy.optimize import elementwise  # here: see _confluent_horizon
 
         result = elementwise.find_root(excess, (low, high), args=(e0, dv, dforce, level))
         # A failed bracket means the hold ends on the band edge (rounding): exit at its end.

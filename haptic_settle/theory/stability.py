@@ -39,7 +39,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import companion
-from scipy.optimize import brentq, minimize_scalar
 
 from .plant import free_response
 from .response import split_delay
@@ -430,6 +429,8 @@ def _line_pieces(polynomials: LoopPolynomials, root: float, line: Callable,
 def _crossings(distance: NDArray[np.float64], distance_at: Callable[[float], float],
                omega: NDArray[np.float64]) -> list[float]:
     """Frequencies where the curve crosses a line (roots of its signed distance)."""
+    from scipy.optimize import brentq  # here: the 1 kHz nodes import this module, not it
+
     roots = []
     changes = (((distance[:-1] > 0.0) & (distance[1:] <= 0.0))
                | ((distance[:-1] < 0.0) & (distance[1:] >= 0.0)))
@@ -489,6 +490,7 @@ def _refined_maximum(values_at: Callable[[float], float], omega: NDArray[np.floa
     if index in (0, len(omega) - 1):
         return float(omega[index]), float(values[index])
     low, high = sorted((omega[index - 1], omega[index + 1]))
+    from scipy.optimize import minimize_scalar  # here: see _crossings
     result = minimize_scalar(lambda w: -values_at(w), method='bounded', bounds=(low, high),
                              options={'xatol': 1e-13})
     return float(result.x), float(-result.fun)
