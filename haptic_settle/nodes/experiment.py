@@ -1,18 +1,12 @@
-r"""Step-excitation experiment node: the paper's Sect. VI.A protocol, recorded to an MCAP bag.
+"""Step-excitation experiment node: the paper's Sect. VI.A protocol, recorded to an MCAP bag.
 
-Run on the robot or the mock::
-
-    ros2 run haptic_settle experiment --ros-args --params-file config/lwr_joint5.yaml \\
-        -p bag:=lwr_d2 -p damping_list:='[10.0, 20.0]'
-
-The logic lives in :mod:`haptic_settle.experiment`; this node moves messages: it records
-the loop's topics to the bag, sets the loop's parameters through their services, applies
-the step on ``excitation``, paces a lockstep loop and publishes each trial on ``trials``
-(docs/CONTRACT.md, The trials topic, Bag layout, Leaving the loop as found). A change of
-the loop it did not make ends the attempt under way (:mod:`haptic_settle.experiment.watch`).
-Every parameter is read-only (docs/CONTRACT.md, Parameters). Exit codes: 0 done, 1 not
-started, 2 bad input, 3 stopped early (the reason on the last line), 4 done with safety
-stops, 5 done with trials never judged, 130 interrupted.
+``ros2 run haptic_settle experiment --ros-args --params-file config/lwr_joint5.yaml``.
+The logic lives in :mod:`haptic_settle.experiment`; this node moves messages (records the
+loop's topics, sets the loop's parameters, applies the steps, paces a lockstep loop,
+publishes each trial on ``trials``; docs/CONTRACT.md: the topics, the bag layout, the
+read-only parameters).  Exit codes: 0 done, 1 not started, 2 bad input, 3 stopped early
+(the reason on the last line), 4 done with safety stops, 5 done with trials never judged,
+130 interrupted.
 """
 
 import json
@@ -238,10 +232,9 @@ class Experiment(Node):
     def close(self):
         """Remove the excitation, restore the loop as found, close the bag (every way out).
 
-        The runner acts no more from here on (its answers and actions are dropped).  The
-        restore goes out on the clients of the runner's changes, after them: each client's
-        requests reach its node in the order sent (one DDS writer, reliable), so a change
-        still travelling (or re-sent) lands before the restore, never after it.
+        The runner acts no more.  The restore goes out on the clients of the runner's
+        changes, after them (one reliable DDS writer each): a change still travelling
+        lands before the restore, never after it.
         """
         self._closing = self._requests.closed = True
         for subscription in self._recording:
