@@ -151,6 +151,21 @@ def test_a_cut_bag_is_refused_clearly_and_recovered(tmp_path):
     assert not (path / '.resume').exists()
 
 
+def test_a_record_length_past_any_file_is_refused_clearly(tmp_path):
+    # What a reader of a bag being written can meet: no footer, then a record whose length
+    # field holds garbage (rosbags raises OverflowError reading it).
+    path = tmp_path / 'bag'
+    with BagWriter(path) as bag:
+        for trial in range(2):
+            write_trial(bag, trial)
+    mcap = path / 'bag.mcap'
+    data = bytearray(mcap.read_bytes()[:mcap.stat().st_size * 3 // 5])
+    data[9:17] = b'\xff' * 8                 # the header record's length, after the magic
+    mcap.write_bytes(bytes(data))
+    with pytest.raises(BagError, match=f'cannot read bag {path}: '):
+        read_trials(path)
+
+
 def test_a_checkpoint_cut_mid_write_is_recovered(tmp_path, monkeypatch):
     path = tmp_path / 'bag'
     bag = BagWriter(path)

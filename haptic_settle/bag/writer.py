@@ -315,7 +315,8 @@ def read_trials(path) -> tuple[dict | None, list[dict]]:
                     config = record
                 elif 'event' not in record:   # other events are reports, not trials
                     trials.append(record)
-    except (ReaderError, OSError, ValueError) as error:
+    except (ReaderError, OSError, ValueError, OverflowError) as error:
+        # OverflowError: a record length beyond any file (a bag cut mid-record, or damaged)
         raise BagError(f'cannot read bag {path}: {error}') from None
     trials.sort(key=lambda trial: trial['trial'])
     return config, trials
