@@ -1,12 +1,13 @@
 """Step-excitation experiment node: the paper's Sect. VI.A protocol, recorded to an MCAP bag.
 
 ``ros2 run haptic_settle experiment --ros-args --params-file config/lwr_joint5.yaml``.
-The logic lives in :mod:`haptic_settle.experiment`; this node moves messages (records the
-loop's topics, sets the loop's parameters, applies the steps, paces a lockstep loop,
-publishes each trial on ``trials``; docs/CONTRACT.md: the topics, the bag layout, the
-read-only parameters).  Exit codes: 0 done, 1 not started, 2 bad input, 3 stopped early
-(the reason on the last line), 4 done with safety stops, 5 done with trials never judged,
-130 interrupted.
+The logic lives in :mod:`haptic_settle.experiment`; this node moves messages: it records
+the loop's topics, sets the loop's parameters, applies the steps, paces a lockstep loop and
+publishes each trial on ``trials``; a change of the loop it did not make ends the attempt
+under way (:mod:`haptic_settle.experiment.watch`). docs/CONTRACT.md gives the topics, the
+bag layout and the (read-only) parameters. Exit codes: 0 done, 1 not started, 2 bad input,
+3 stopped early (the reason on the last line), 4 done with safety stops, 5 done with trials
+never judged, 130 interrupted.
 """
 
 import json
