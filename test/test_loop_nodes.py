@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -328,6 +329,28 @@ def test_loop_delay_from_stamps_follows_delay_ticks(ros_graph, tmp_path):
         count = len(stats)
         ros_graph.spin_until(lambda count=count: len(stats) > count + 1, 10, 'a tick report')
         assert json.loads(stats[-1].data)['loop_delay_ticks'] == d
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_lockstep_clock_is_each_states_sim_time_from_when_it_is_read(ros_graph, tmp_path):
+    # docs/CONTRACT.md, Topics: clock is the sim time j T of the state just published; a
+    # reader joining late gets the latched time of the state in hand, then every tick.
+    states = Recorder(ros_graph, 'joint_states')
+    start_loop(ros_graph, tmp_path, 'single')
+    ros_graph.spin_until(lambda: states.last >= 2000, 30, '2000 ticks')
+    joined = states.last
+    clocks = ros_graph.subscribe('clock', Clock, QoSProfile(
+        depth=100000, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    ros_graph.spin_until(lambda: len(clocks) >= 500, 30, '500 clock messages')
+    tick_ns = round(PERIOD * NS_PER_S)
+    ticks = [stamp_ns(message.clock) // tick_ns for message in clocks]
+    assert all(stamp_ns(message.clock) % tick_ns == 0 for message in clocks)
+    assert ticks[0] >= joined, (ticks[0], joined)             # now, not the first tick's
+    assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))   # every tick, once
+    ros_graph.spin_until(lambda: states.last >= ticks[-1], 10, 'the states of those ticks')
+    assert set(ticks) <= set(states.by_tick)                  # each a state's stamp
 
 
 @pytest.mark.ros
