@@ -133,14 +133,19 @@ def test_sigkill_leaves_a_readable_bag_with_every_finished_trial(tmp_path, kill_
     assert_trials_intact(path, range(len(records)))
 
 
-def test_a_cut_bag_is_refused_clearly_and_recovered(tmp_path):
-    path = tmp_path / 'bag'
+def cut_bag(path, trials, fraction=0.6):
+    """Write ``trials`` trials to the bag at ``path``, keep ``fraction`` of its MCAP file."""
     with BagWriter(path) as bag:
-        for trial in range(4):
+        for trial in range(trials):
             write_trial(bag, trial)
     mcap = path / 'bag.mcap'
-    size = mcap.stat().st_size
-    os.truncate(mcap, int(size * 0.6))
+    os.truncate(mcap, int(mcap.stat().st_size * fraction))
+    return mcap
+
+
+def test_a_cut_bag_is_refused_clearly_and_recovered(tmp_path):
+    path = tmp_path / 'bag'
+    cut_bag(path, 4)
     with pytest.raises(BagError, match='cannot read bag'):
         read_trials(path)
     count = recover(path)
@@ -155,13 +160,10 @@ def test_a_record_length_past_any_file_is_refused_clearly(tmp_path):
     # What a reader of a bag being written can meet: no footer, then a record whose length
     # field holds garbage (rosbags raises OverflowError reading it).
     path = tmp_path / 'bag'
-    with BagWriter(path) as bag:
-        for trial in range(2):
-            write_trial(bag, trial)
-    mcap = path / 'bag.mcap'
-    data = bytearray(mcap.read_bytes()[:mcap.stat().st_size * 3 // 5])
-    data[9:17] = b'\xff' * 8                 # the header record's length, after the magic
-    mcap.write_bytes(bytes(data))
+    mcap = cut_bag(path, 2)
+    with open(mcap, 'r+b') as out:
+        out.seek(9)                           # the header record's length, after the magic
+        out.write(b'\xff' * 8)
     with pytest.raises(BagError, match=f'cannot read bag {path}: '):
         read_trials(path)
 
