@@ -166,6 +166,8 @@ def test_a_record_length_past_any_file_is_refused_clearly(tmp_path):
         out.write(b'\xff' * 8)
     with pytest.raises(BagError, match=f'cannot read bag {path}: '):
         read_trials(path)
+    with pytest.raises(BagError, match='the MCAP header is cut short'):
+        recover(path)                        # what resume:=true does first
 
 
 def test_a_checkpoint_cut_mid_write_is_recovered(tmp_path, monkeypatch):

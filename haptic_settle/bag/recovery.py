@@ -24,6 +24,10 @@ from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.storage_mcap import McapReader
 from rosbags.typesys import get_types_from_idl, get_types_from_msg, get_typestore, Stores
 
+READER_ERRORS = (ReaderError, OSError, KeyError, ValueError, OverflowError)
+"""What rosbags' ``Reader`` raises on a bag it cannot read (``OverflowError``: a record
+length past any file, as a bag read while written or a damaged one can hold)."""
+
 # Footer record (op 0x02) with summary_start = summary_offset_start = crc = 0, then magic.
 EMPTY_FOOTER = b'\x02' + struct.pack('<QQQI', 20, 0, 0, 0) + MAGIC
 #: An opcode of the range reserved for user records (MCAP specification): readers skip it.
@@ -155,7 +159,7 @@ def readable_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
     try:
         reader = Reader(path)
         reader.open()
-    except (ReaderError, FileNotFoundError, KeyError, ValueError):
+    except READER_ERRORS:
         yield from salvage(mcap_path(path))
         return
     try:

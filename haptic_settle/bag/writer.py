@@ -32,8 +32,8 @@ import time
 import zlib
 
 from haptic_settle.bag.mcap import BagError, FOOTER_BYTES, jazzy_typestore
-from haptic_settle.bag.recovery import mcap_path, readable_messages
-from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError
+from haptic_settle.bag.recovery import mcap_path, readable_messages, READER_ERRORS
+from rosbags.rosbag2 import Reader, Writer, WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2.storage_mcap import McapWriter
 
@@ -315,8 +315,7 @@ def read_trials(path) -> tuple[dict | None, list[dict]]:
                     config = record
                 elif 'event' not in record:   # other events are reports, not trials
                     trials.append(record)
-    except (ReaderError, OSError, ValueError, OverflowError) as error:
-        # OverflowError: a record length beyond any file (a bag cut mid-record, or damaged)
+    except READER_ERRORS as error:
         raise BagError(f'cannot read bag {path}: {error}') from None
     trials.sort(key=lambda trial: trial['trial'])
     return config, trials
