@@ -26,7 +26,6 @@ import math
 from haptic_settle.theory.plant import zoh
 from haptic_settle.theory.plants import FlexiblePlant, Plant, RigidPlant, substeps
 import numpy as np
-from scipy.linalg import expm
 
 from .mock_joint import check_joint, MockJoint, Realism, SafetyLimits
 
@@ -38,6 +37,8 @@ _IDEAL = Realism()
 
 def _open_loop(plant: FlexiblePlant, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """ZOH of the motor/link dynamics, state ``[th_m, th_l, th_m', th_l']``, input ``u``."""
+    from scipy.linalg import expm  # here: see theory/stability.py, _crossings
+
     i_m, i_l = plant.motor_inertia, plant.link_inertia
     k, d = plant.joint_stiffness, plant.joint_damping
     b_m, b_l = plant.motor_damping, plant.link_damping

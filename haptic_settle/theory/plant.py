@@ -15,7 +15,6 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import expm
 
 __all__ = ['FreeResponse', 'continuous_matrices', 'free_response', 'velocity_zero', 'zoh',
            'zoh_normalized']
@@ -76,6 +75,8 @@ def zoh(*, dt: float, mass: float, stiffness: float, damping: float
         Input vector: ``x_next = Phi @ x + Gamma * u`` for a force ``u`` (N or Nm)
         held constant over ``dt``.
     """
+    from scipy.linalg import expm  # here: see theory/stability.py, _crossings
+
     if not np.isfinite(dt) or dt < 0.0:
         raise ValueError(f'dt must be finite and >= 0, got {dt!r}')
     a, b = continuous_matrices(mass=mass, stiffness=stiffness, damping=damping)

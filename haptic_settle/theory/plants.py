@@ -34,7 +34,6 @@ from haptic_settle.records.choices import PlantKind
 from haptic_settle.records.parameters import ParameterSpec
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import expm
 import yaml
 
 from .plant import zoh
@@ -384,6 +383,8 @@ def sampled_plant(plant: Plant, period: float) -> SampledPlant:
 
     Raises ValueError if ``torque_rate * period`` is not an integer.
     """
+    from scipy.linalg import expm  # here: see theory/stability.py, _crossings
+
     count = substeps(plant, period)
     if isinstance(plant, RigidPlant):
         phi, gamma = _rigid_zoh(plant, period)

@@ -38,7 +38,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import companion
 
 from .plant import free_response
 from .response import split_delay
@@ -231,6 +230,8 @@ def closed_loop_poles(alpha: ArrayLike, beta: ArrayLike, delay: float, *,
     ndarray, complex, shape ``broadcast(alpha, beta).shape + (n + 3 + [f > 0],)``
         The poles in the z-plane (z per sampling period ``T``).
     """
+    from scipy.linalg import companion  # here: see _crossings
+
     coefficients = loop_polynomials(delay, gamma=gamma, delta=delta).coefficients(alpha, beta)
     return np.linalg.eigvals(companion(coefficients))
 
