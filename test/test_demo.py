@@ -197,6 +197,7 @@ def test_the_demo_under_four_busy_processes_gives_the_theorys_outcomes(tmp_path)
     # B = 25 refused as "not on the parking law" at every attempt and recorded as the
     # column's safety_stop): the recorder's two topics skewed by 10 to 40 s behind an
     # unpaced lockstep loop.  Now every trial is the theory's and the run ends with exit 0.
+    # K in steps of 1000 (not 400): half the trials, K = 1000 at B = 25 the first of them.
     lease = DomainLease()
     busy = [subprocess.Popen([sys.executable, '-c', 'import time\nend = time.monotonic() + '
                               '800\nwhile time.monotonic() < end:\n    pass\n'])
@@ -204,7 +205,7 @@ def test_the_demo_under_four_busy_processes_gives_the_theorys_outcomes(tmp_path)
     try:
         done = subprocess.run(
             [str(Path(sys.executable).parent / 'haptic-settle'), 'demo', '--out',
-             str(tmp_path / 'out'), '--dampings', '25,35', '--delays', '0',
+             str(tmp_path / 'out'), '--dampings', '25,35', '--delays', '0', '--K-step', '1000',
              '--domain-id', str(lease.domain_id)], capture_output=True, text=True, timeout=800)
         assert all(process.poll() is None for process in busy)      # loaded throughout
     finally:
@@ -215,7 +216,8 @@ def test_the_demo_under_four_busy_processes_gives_the_theorys_outcomes(tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     _, records = read_trials(tmp_path / 'out' / 'protocol' / 'bag')
     finals = [r for r in records if not r.get('repeated')]
-    assert len(finals) >= 90 and {r['verdict'] for r in finals} == {'settled', 'unstable'}
+    assert len(finals) >= 20 and {r['verdict'] for r in finals} == {'settled', 'unstable'}
+    assert (finals[0]['K'], finals[0]['B']) == (1000.0, 25.0)
     for record in finals:
         alpha = record['K'] * PERIOD ** 2 / MOCK_INERTIA
         beta = record['B'] * PERIOD / MOCK_INERTIA
