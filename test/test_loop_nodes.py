@@ -486,12 +486,22 @@ def test_launch_files_compile(path):
     assert 'def generate_launch_description' in path.read_text()
 
 
+#: Start a command with SIGINT ignored, as a script's background job starts (``cmd &``).
+SIGINT_IGNORED = ('-c', 'import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); '
+                  'os.execvp(sys.argv[1], sys.argv[1:])')
+
+
 @pytest.mark.ros
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize('layout', ['processes', 'single'])
-def test_bringup_command_stops_every_node_on_ctrl_c(ros_graph, layout):
-    bringup = ros_graph.start('haptic-settle', 'bringup', '--config', 'mock', '--layout', layout,
-                              '--set', 'virtual_wall.stiffness=800.0', node='joint_driver')
+@pytest.mark.parametrize(('layout', 'background'), [('processes', False), ('single', False),
+                                                    ('processes', True)])
+def test_bringup_command_stops_every_node_on_ctrl_c(ros_graph, layout, background):
+    command = ('haptic-settle', 'bringup', '--config', 'mock', '--layout', layout, '--set',
+               'virtual_wall.stiffness=800.0')
+    if background:   # Ctrl-C (SIGINT) stops it all the same, as it stops a node
+        command = (sys.executable, *SIGINT_IGNORED, Path(sys.executable).with_name(command[0]),
+                   *command[1:])
+    bringup = ros_graph.start(*command, node='joint_driver')
     for name in ('joint_driver', 'delay_injection', 'virtual_wall'):
         ros_graph.wait_for_spinning(name)
     assert ros_graph.get_parameters('virtual_wall', ['stiffness']) == {'stiffness': 800.0}

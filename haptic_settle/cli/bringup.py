@@ -273,8 +273,10 @@ def _bringup(args) -> int:
             _, argv = loop_commands(params_file, 'single', args.executor, ros_args)[0]
             return run_single(['bringup', *argv[3:]])
         loop = Loop(parameters, args.layout, args.executor, log_dir=None, ros_args=ros_args)
-        # SIGTERM ends the bring-up like Ctrl-C does.
-        previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+        # SIGTERM ends the bring-up like Ctrl-C does; SIGINT does even where it was ignored
+        # when this started (a background job of a script), as for the nodes (rclpy's).
+        previous = {sig: signal.signal(sig, signal.default_int_handler)
+                    for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
             loop.start()
             print(f'bringup: {", ".join(loop.processes)} running; Ctrl-C to stop',
@@ -293,7 +295,8 @@ def _bringup(args) -> int:
                 print(f'bringup: unclean stop: {failed}', file=sys.stderr)
             return 1 if failed else 0
         finally:
-            signal.signal(signal.SIGTERM, previous)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
 def register(subparsers) -> None:
