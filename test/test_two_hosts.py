@@ -11,7 +11,8 @@ online analysis node.  docs/two_computers.md says what happens when the network 
   and clean by the per-tick audit, with the robot's clock days away from the
   workstation's (the analysis and the audit use the robot's stamps).
 - Faults (lockstep, the grid below, whose steps are long enough to cut): the link down for
-  0.5 s, 3 s and 30 s, during a step and between two trials; the experiment SIGKILLed.
+  0.5 s, 3 s and past the DDS lease, during a step and between two trials; the experiment
+  SIGKILLed.
   The robot keeps the joint safe alone (no brake; the wall zeroes the stale excitation
   within its ``excitation_timeout``; the joint comes to rest on the wall's parking or
   trial gains), the experiment repeats what the cut spoiled and loses nothing recorded; a
@@ -37,6 +38,7 @@ from haptic_settle.cli.bringup import (
 )
 from haptic_settle.cli.demo import robot_cores
 from haptic_settle.experiment.restore import sidecar_path
+from haptic_settle.nodes.loop_keeper import EXIT_TIMEOUT_S
 from haptic_settle.nodes.params_file import parameters_for, read_sections
 from haptic_settle.theory.costmap import settling_costs
 import numpy as np
@@ -53,6 +55,12 @@ EXCITATION_TIMEOUT_S = 2.0
 """The wall's ``excitation_timeout`` (its default)."""
 LOOP_TIMEOUT_S = 10.0
 """The experiment's ``loop_timeout`` in these tests: a link down longer ends the run."""
+LEASE_S = 8.0
+"""The participants' lease in the lockstep tests (Fast DDS's is 20 s): a host silent
+longer is dropped by the other (``TwoHosts(lease_s=)``); longer than the short cuts."""
+LONG_CUT_S = max(LEASE_S, LOOP_TIMEOUT_S + EXIT_TIMEOUT_S) + 2.0
+"""The long cut: past the lease, and the experiment given up (its restore unanswered
+within ``EXIT_TIMEOUT_S``) before the link is back."""
 #: Three settling trials at d = 3 whose steps last over 1000 samples (``hold_ticks``), so
 #: a cut made when the step reaches the robot falls inside the response; and 1000 samples
 #: at rest before each step (``rest_ticks``; 1 to 3 s of the lockstep loop across the link
@@ -60,7 +68,7 @@ LOOP_TIMEOUT_S = 10.0
 GRID = {'mode': 'grid', 'grid_K_list': [1500.0, 2500.0, 3500.0], 'grid_B_list': [30.0],
         'added_delays_ticks': [1], 'hold_ticks': 1000, 'rest_ticks': 1000,
         'loop_timeout': LOOP_TIMEOUT_S}
-#: 20 s after the workstation's participant went silent (the link down, the experiment
+#: A lease after the workstation's participant went silent (the link down, the experiment
 #: killed) Fast DDS drops its readers, and with them the joint states kept unacknowledged
 #: for them: the driver's ``joint_states`` writer is blocked meanwhile, 0.5 to 0.84 s
 #: measured here (docs/two_computers.md).  The mock's 0.5 s lockstep command timeout
@@ -236,7 +244,7 @@ def two_hosts(request, tmp_path):
     """Yield a :class:`TwoHosts`; fail the test if a process misbehaved (as ``ros_graph``)."""
     if request.node.get_closest_marker('ros') is None:
         pytest.fail('a test that uses two_hosts must be marked @pytest.mark.ros')
-    hosts = TwoHosts(tmp_path)
+    hosts = TwoHosts(tmp_path, lease_s=LEASE_S)
     yield hosts
     problems = hosts.close()
     if problems:
@@ -256,7 +264,7 @@ def one_host(tmp_path_factory):
     and the same isolation from other processes as the two-host runs.
     """
     tmp_path = tmp_path_factory.mktemp('one_host')
-    hosts = TwoHosts(tmp_path)
+    hosts = TwoHosts(tmp_path, lease_s=LEASE_S)
     try:
         params_file = write_params_file(lockstep_loop(), tmp_path / 'loop.yaml')
         for node, argv in loop_commands(params_file, 'robot'):
@@ -345,7 +353,7 @@ def test_static_peers_without_multicast_give_the_same_run(tmp_path, one_host):
     # No socket of either host may join a multicast group: without static peers the hosts
     # do not find each other; each other's static peer, discovery otherwise kept to each
     # host (LOCALHOST), they run the grid as on one host.
-    hosts = TwoHosts(tmp_path, multicast=False)
+    hosts = TwoHosts(tmp_path, multicast=False, lease_s=LEASE_S)
     try:
         alone = [hosts.start(ROBOT, sys.executable, MONITOR, name='monitor'),
                  hosts.start(WORKSTATION, 'analysis', params_file=MOCK)]
@@ -559,7 +567,7 @@ def test_a_long_link_outage_ends_the_run_and_a_resume_gives_the_uninterrupted_re
     run = Run(two_hosts, tmp_path, lockstep_loop(), bag, analysis=False)
     wait_for_cut(run, when)
     done = len(finals(bag))
-    cut = Cut(two_hosts, 30.0)
+    cut = Cut(two_hosts, LONG_CUT_S)
     # The experiment gave up after loop_timeout, said why, kept its bag and the values to
     # restore (the loop nodes could not be reached).
     assert experiment_code(two_hosts, run, timeout=10) == 3, run.experiment.tail()
@@ -572,6 +580,9 @@ def test_a_long_link_outage_ends_the_run_and_a_resume_gives_the_uninterrupted_re
     kept = finals(bag)
     assert len(kept) >= done and outcomes(kept) == outcomes(one_host[1])[:len(kept)]
     assert_robot_kept_the_joint_safe(run, cut)
+    # The robot dropped the silent workstation (its experiment with it) within the lease.
+    graphs = run.monitor.between('graph', cut.down + LEASE_S + 0.5, cut.up)
+    assert graphs and not any('experiment' in g['nodes'] for g in graphs), graphs
     # The workstation starts the experiment again: it restores the loop first, goes on.
     resumed = run.start_experiment(resume=True)
     assert experiment_code(two_hosts, run) == 0, resumed.tail()

@@ -81,6 +81,29 @@ def namespace_of(pid, kind='net'):
         return None
 
 
+def lease_profile(directory, lease_s):
+    """Write a Fast DDS profile: every participant's lease ``lease_s``, announced each 1/8.
+
+    The default participant profile (``is_default_profile``), which Fast DDS 2 loads from
+    ``FASTRTPS_DEFAULT_PROFILES_FILE`` and rmw_fastrtps completes with the ROS settings
+    (discovery range, static peers, transports).  Return its path.
+    """
+    def duration(name, seconds):
+        whole, fraction = divmod(seconds, 1.0)
+        return (f'<{name}><sec>{int(whole)}</sec><nanosec>{round(fraction * 1e9)}</nanosec>'
+                f'</{name}>')
+
+    path = Path(directory) / 'fastdds_lease.xml'
+    path.write_text(
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        '<dds xmlns="http://www.eprosima.com"><profiles>'
+        '<participant profile_name="two_hosts" is_default_profile="true"><rtps><builtin>'
+        f'<discovery_config>{duration("leaseDuration", lease_s)}'
+        f'{duration("leaseAnnouncement", lease_s / 8)}</discovery_config>'
+        '</builtin></rtps></participant></profiles></dds>\n')
+    return path
+
+
 class Host:
     """One host: the holder process of its namespaces, and its end of the link.
 
@@ -150,10 +173,13 @@ class TwoHosts(Processes):
         root only: without one (real-time scheduling allowed, see the module docstring).
     :param multicast: route multicast over the link (discovery by multicast); False: no
         route for it, discovery only by ``ROS_STATIC_PEERS`` (:meth:`static_peers`).
+    :param lease_s: the participants' lease duration (s; they announce themselves every
+        eighth of it), by a default Fast DDS profile (:func:`lease_profile`); None: Fast
+        DDS's (20 s, every 3 s).
     """
 
     def __init__(self, tmp_dir, sigint_timeout=10.0, sigterm_timeout=5.0, user_namespace=True,
-                 multicast=True):
+                 multicast=True, lease_s=None):
         missing = [tool for tool in TOOLS if shutil.which(tool) is None]
         if missing:
             raise HarnessError(f'two hosts need {", ".join(missing)} (util-linux, iproute2)')
@@ -175,6 +201,8 @@ class TwoHosts(Processes):
             PYTHONUNBUFFERED='1',
             RCUTILS_COLORIZED_OUTPUT='0',
         )
+        if lease_s is not None:
+            env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(lease_profile(tmp_dir, lease_s))
         super().__init__(tmp_dir, env, sigint_timeout, sigterm_timeout,
                          pass_fds=(self._lease.fd,))
         self.hosts = {}
