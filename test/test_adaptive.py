@@ -44,8 +44,6 @@ def run_adaptive(added, damping=0.0, plant=None, **settings):
     return runner.schedule, loop.run(), loop.reports
 
 
-# CPU-bound (two searches in-process): beside three other workers (load 18) it overran 600 s.
-@pytest.mark.serial
 @pytest.mark.parametrize('damping', [0.0, 3.8])
 def test_adaptive_finds_the_discrete_optimum_at_two_delays(damping):
     schedule, results, reports = run_adaptive([0, 3], damping)

@@ -179,8 +179,6 @@ def test_a_bad_model_is_refused_at_start_with_one_line(tmp_path, params, words):
 
 @pytest.mark.ros
 @pytest.mark.slow
-# The MuJoCo demo is CPU-bound: beside three other workers (load 18) it overran its 300 s.
-@pytest.mark.serial
 def test_demo_on_the_arm_measures_the_theorys_costs(tmp_path, arm):
     lease = DomainLease()
     try:

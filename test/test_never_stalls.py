@@ -1,7 +1,7 @@
 """The loop and the experiment never stall: the sequences that stalled, as a user meets them.
 
 Each test starts the loop's three processes with ``config/mock.yaml`` (lockstep) and lets
-it run long enough to have a history (tens of thousands of ticks), as a loop on a lab PC
+it run long enough to have a history (15000 ticks), as a loop on a lab PC
 has, before anything joins it.  Before the fixes (docs/benchmarks.md, Never stalls): the
 first experiment on such a loop waited minutes for its first command, the loop crawled
 and stopped after an experiment, a driver restarted after an experiment never ticked or
@@ -23,9 +23,9 @@ from std_msgs.msg import String
 from test_loop_nodes import statuses
 from test_restarts import LOOP, resumes, Ticks
 
-#: Ticks the loop runs before the experiment joins (the old command history stalled a
-#: reader that joined after 10000 of them; bench/qos.py).
-HISTORY_TICKS = 30000
+#: Ticks the loop runs before the experiment joins: half as many again as the 10000 after
+#: which the old command history stalled a reader that joined (bench/qos.py).
+HISTORY_TICKS = 15000
 #: The experiment finds the loop within this (s; measured 1 to 3 s, 110 to 200 s before).
 FIND_WITHIN_S = 30.0
 #: A restarted driver's loop answers again within this (s; measured under 1 s).
