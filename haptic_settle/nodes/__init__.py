@@ -10,6 +10,7 @@
 - :mod:`.cdr`: stamps and joint values read from serialized messages.
 - :mod:`.help`: ``--help`` of every node: the usage and the parameters it declares.
 - :mod:`.loop_keeper`: the experiment leaves the loop as it found it (parameter services).
+- :mod:`.pacing`: the ``pace`` topic (the experiment's reports, a lockstep driver's wait).
 - :mod:`.controller` (``controller``): the delay node and the wall in one process.
 - :mod:`.remote_parameters`: another node's parameters, read and followed by its events
   (the guarded wall and delay node in separate processes).

@@ -23,25 +23,22 @@ from haptic_settle.experiment.session import Session
 from haptic_settle.experiment.startup import Startup
 from haptic_settle.experiment.watch import ParameterWatch
 from haptic_settle.experiment.worker import in_worker_thread
-from haptic_settle.loop.pace import PaceReport
 from haptic_settle.nodes import cdr
 from haptic_settle.nodes.common import (
     declare_parameters,
     EXCITATION_QOS,
-    PACE_EVERY,
     PACE_QOS,
     RECORD_QOS,
-    set_stamp,
     STATUS_QOS,
 )
 from haptic_settle.nodes.loop_keeper import LoopKeeper, set_request
-from haptic_settle.nodes.remote_parameters import fully_qualified
+from haptic_settle.nodes.pacing import PaceSender
+from haptic_settle.nodes.remote_parameters import event_values, fully_qualified
 from haptic_settle.nodes.runtime import run
 from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.srv import SetParameters as SetParametersService
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
@@ -97,9 +94,8 @@ class Experiment(Node):
         self.finished = Future()
         self._excitation_pub = self.create_publisher(Float64, 'excitation', EXCITATION_QOS)
         self._trials_pub = self.create_publisher(String, 'trials', STATUS_QOS)
-        self._pace_pub = self.create_publisher(Header, 'pace', PACE_QOS)
-        self._pace = Header(frame_id=self.get_fully_qualified_name())
-        self._paced = PaceReport(PACE_EVERY)
+        self._pace = PaceSender(self.create_publisher(Header, 'pace', PACE_QOS),
+                                self.get_fully_qualified_name())
         if opened.config is not None:  # latched: a recorder of the topics gets it too
             self._trials_pub.publish(String(data=json.dumps(opened.config)))
         self._joint = cdr.NamedJoint(p['joint_name'])
@@ -127,29 +123,19 @@ class Experiment(Node):
                 self.finished.set_exception(error)
             return
         self._execute(self.session.state(raw, fields))
-        if self._paced.state(fields[0]):
-            self._report_pace()
+        self._pace.state(fields[0])
 
     def _on_command(self, raw):
         stamp_ns, _, _, effort = cdr.joint_state_fields(raw)
-        self._paced.command(stamp_ns)
+        self._pace.command(stamp_ns)
         self._execute(self.session.command(raw, stamp_ns, effort))
-
-    def _report_pace(self):
-        """Tell a lockstep driver how far the recording has got (haptic_settle.loop.pace)."""
-        paced = self._paced.due()
-        if paced is not None:
-            set_stamp(self._pace.stamp, paced)
-            self._pace_pub.publish(self._pace)
 
     def _on_parameter_event(self, event):
         """Take a parameter event: a change of the loop's trial parameters by someone else."""
         node = self._watched.get(event.node)
         if node is None or self._closing:
             return
-        changed, declared = ({p.name: parameter_value_to_python(p.value) for p in parameters}
-                             for parameters in (event.changed_parameters, event.new_parameters))
-        why = self.watch.event(node, event.node, changed, declared)
+        why = self.watch.event(node, event.node, *event_values(event))
         if why and self.session.started:   # before: the loop starting up, read at the start
             self.get_logger().warning(why)
             self._execute(self.runner.on_foreign(why))
@@ -168,7 +154,7 @@ class Experiment(Node):
         """Start once the services answer; time out unanswered parameter calls; pace."""
         if self._closing:
             return
-        self._report_pace()
+        self._pace.send()
         if self.session.started is not True:
             missing = self._missing_for_start()
             if self.failure is not None:
@@ -198,15 +184,12 @@ class Experiment(Node):
             return missing
         if not self._excitation_pub.get_subscription_count():
             return 'subscriber of excitation (the wall)'
-        if not self.session.ready(self._command_publishers()):
+        stamped = sum(info.topic_type == 'sensor_msgs/msg/JointState' for info in  # commands
+                      self.get_publishers_info_by_topic(self._topics['joint_command']))
+        if not self.session.ready(stamped):
             return ('wall command (joint_command) yet' if self.session.past_bag else
                     'joint state after the end of the bag (joint_states) yet')
         return ''
-
-    def _command_publishers(self) -> int:
-        """Count the publishers of stamped commands (``JointState``) on the command topic."""
-        return sum(info.topic_type == 'sensor_msgs/msg/JointState' for info in
-                   self.get_publishers_info_by_topic(self._topics['joint_command']))
 
     def _execute(self, actions):
         """Execute the runner's actions in order; end the run once it is done."""
@@ -240,7 +223,7 @@ class Experiment(Node):
         self._closing = self._requests.closed = True
         for subscription in self._recording:
             self.destroy_subscription(subscription)
-        self.destroy_publisher(self._pace_pub)  # the loop waits for this recording no more
+        self.destroy_publisher(self._pace.publisher)  # the loop waits for it no more
         self._excitation = 0.0
         self._excitation_pub.publish(Float64(data=0.0))
         self.keeper.restore()

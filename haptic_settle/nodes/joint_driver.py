@@ -28,7 +28,6 @@ from haptic_settle.loop.driver_parameters import (
     LIVE,
 )
 from haptic_settle.loop.driver_status import DriverReports
-from haptic_settle.loop.pace import Pace
 from haptic_settle.nodes.cdr import float64_array, joint_state_picked
 from haptic_settle.nodes.common import (
     declare_parameters,
@@ -37,17 +36,16 @@ from haptic_settle.nodes.common import (
     LATCHED_QOS,
     NS_PER_S,
     PACE_QOS,
-    PACE_SILENCE_S,
     period_ns,
     RESEND_S,
     set_stamp,
-    stamp_ns,
     STATE_QOS,
     STATS_QOS,
     STATUS_QOS,
     validating_callback,
 )
 from haptic_settle.nodes.hygiene import Hygiene, HYGIENE_PARAMETERS
+from haptic_settle.nodes.pacing import PaceListener
 from haptic_settle.nodes.runtime import run_nodes
 from haptic_settle.records import choices
 from rclpy.node import Node
@@ -137,10 +135,11 @@ class JointDriver(Node):
             return
         self._clock_msg = Clock()
         self._clock_pub = self.create_publisher(Clock, 'clock', LATCHED_QOS)
-        self._pace = None
+        self._pacers = None
         if self._lead_ticks:
-            self._pace = Pace(self._lead_ticks, round(PACE_SILENCE_S * NS_PER_S))
-            self._pace_sub = self.create_subscription(Header, 'pace', self._on_pace, PACE_QOS)
+            self._pacers = PaceListener(self, self._lead_ticks, self.clock.stamp_tick,
+                                        self._next_state)
+            self.create_subscription(Header, 'pace', self._pacers.on_pace, PACE_QOS)
         if self._counted:
             self._command_sub = self.create_subscription(
                 Float64MultiArray, 'joint_command', self._on_array, LATCHED_QOS, raw=True)
@@ -193,23 +192,8 @@ class JointDriver(Node):
 
     def _next_state(self):
         """Publish the next state, unless a pacer is too far behind (loop.pace)."""
-        if self._pace is None or not self._pace.hold(self.clock.tick):
+        if self._pacers is None or not self._pacers.hold(self.clock.tick):
             self._publish_lockstep()
-
-    def _on_pace(self, msg):
-        self._pace.report(msg.frame_id, self.clock.stamp_tick(stamp_ns(msg.stamp)),
-                          time.monotonic_ns())
-        if self._pace.held:
-            self._next_state()
-
-    def _forget_pacers(self):
-        """Wait no more for pacers that left the graph or fell silent; say so."""
-        present = {f'{info.node_namespace.rstrip("/")}/{info.node_name}' for info in
-                   self.get_publishers_info_by_topic(self._pace_sub.topic_name)}
-        for line in self._pace.leave(present, time.monotonic_ns(), self.clock.tick):
-            self.get_logger().info(line)
-        if self._pace.held:
-            self._next_state()
 
     def _on_command_lockstep(self, raw):
         self._answered(*self._command(raw))
@@ -238,8 +222,8 @@ class JointDriver(Node):
 
     def _watchdog(self):
         self._arm()
-        if self._pace is not None and self._pace.held:
-            self._forget_pacers()
+        if self._pacers is not None:
+            self._pacers.check(self.clock.tick)
         if self.clock.watchdog(time.monotonic_ns()):
             self._state_pub.publish(self._state)  # harmless: the delay node drops re-sends
         self.reports.check_braked()

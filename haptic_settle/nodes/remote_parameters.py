@@ -44,6 +44,14 @@ POLL_S = 0.25
 _NOT_SET = 0  # rcl_interfaces/msg/ParameterType PARAMETER_NOT_SET
 
 
+def event_values(event, names=None) -> tuple[dict, dict]:
+    """Return ``(changed, declared)`` of a ``ParameterEvent``: name -> value (of ``names``)."""
+    def values(parameters):
+        return {p.name: parameter_value_to_python(p.value) for p in parameters
+                if names is None or p.name in names}
+    return values(event.changed_parameters), values(event.new_parameters)
+
+
 def fully_qualified(node, name: str) -> str:
     """Return the node ``name`` resolved in ``node``'s namespace (``/ns/name``); absolute as is."""
     if name.startswith('/'):
@@ -102,10 +110,7 @@ class RemoteParameters:
         """Take a ``rcl_interfaces/msg/ParameterEvent`` (of any node: others are ignored)."""
         if event.node != self.target:
             return
-        declared = {p.name: parameter_value_to_python(p.value) for p in event.new_parameters
-                    if p.name in self.names}
-        changed = {p.name: parameter_value_to_python(p.value)
-                   for p in event.changed_parameters if p.name in self.names}
+        changed, declared = event_values(event, self.names)
         if not declared and not changed:
             return
         self._events += 1
