@@ -59,7 +59,6 @@ from haptic_settle.theory.plants import (
 )
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 __all__ = ['FLEXIBLE_FITTED', 'FLEXIBLE_KNOWN', 'Fit', 'Identification', 'RecordedResponse',
            'ResponseRecorder', 'fit_model', 'identify', 'predictions', 'recorded_response',
@@ -228,6 +227,8 @@ def fit_model(kind: type, start: Mapping[str, float], fitted: tuple[str, ...], p
     rigid LWR mock, above :data:`RESOLUTION`: the flexible model's extra parameters
     absorbed it and won the criterion on rigid data).
     """
+    from scipy.optimize import least_squares  # here: see theory/stability.py, _crossings
+
     inertia = start.get('inertia', start.get('link_inertia', 0.19))
     least = 1e-3 * inertia / period
     scale = np.array([start[name] if start[name] > 1e-6 * least else least for name in fitted])

@@ -39,8 +39,6 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import distance_transform_edt
-from scipy.optimize import least_squares
 
 from .costmap import RESOLUTION
 from .normalization import Record, validate_threshold
@@ -150,6 +148,8 @@ def _touching(alpha: float, beta: float, cost: float, delay: float, threshold: f
 
     Returns the refined ``(alpha, beta)``, or None if the configuration is not found.
     """
+    from scipy.optimize import least_squares  # here: see theory/stability.py, _crossings
+
     periods = 3 * int(np.ceil(cost)) + 8  # the post-entry extrema, Fig. 6
 
     def deviations(x):
@@ -377,6 +377,8 @@ def centered_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
     CenteredOptimum
         Gains, their ``C*`` (samples) and the relative ``radius`` that keeps it.
     """
+    from scipy.ndimage import distance_transform_edt  # here: see theory/stability.py, _crossings
+
     found = discrete_optimum(delay, gamma=gamma, delta=delta, threshold=threshold)
     best = found.discrete_cost
     alpha, beta = found.alpha, found.beta

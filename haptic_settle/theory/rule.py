@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .normalization import validate_threshold
 from .optimum import continuous_optimum
@@ -148,6 +147,8 @@ def max_delay(target_cost: float, *, gamma: float = 0.0, delta: float = 0.0,
     float
         The delay factor ``d`` (sampling periods) with ``C_opt(d) = target_cost``.
     """
+    from scipy.optimize import brentq  # here: see theory/stability.py, _crossings
+
     if not np.isfinite(target_cost) or target_cost <= 0.0:
         raise ValueError(f'target cost must be finite and > 0, got {target_cost!r}')
     threshold = validate_threshold(threshold)
