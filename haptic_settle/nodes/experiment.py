@@ -184,7 +184,8 @@ class Experiment(Node):
             return missing
         if not self._excitation_pub.get_subscription_count():
             return 'subscriber of excitation (the wall)'
-        stamped = sum(info.topic_type == 'sensor_msgs/msg/JointState' for info in  # commands
+        # the publishers of stamped commands (JointState) on the command topic
+        stamped = sum(info.topic_type == 'sensor_msgs/msg/JointState' for info in
                       self.get_publishers_info_by_topic(self._topics['joint_command']))
         if not self.session.ready(stamped):
             return ('wall command (joint_command) yet' if self.session.past_bag else
