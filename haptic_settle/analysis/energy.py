@@ -43,7 +43,6 @@ from haptic_settle.theory.normalization import Record
 from haptic_settle.theory.plant import continuous_matrices, zoh
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import expm
 
 __all__ = ['GENERATED_SHARE', 'TrialEnergy', 'device_dissipation', 'joint_velocities',
            'observe_trial', 'trial_energy', 'wall_energy']
@@ -161,6 +160,8 @@ def _plant(period: float, inertia: float, damping: float, stiffness: float
 
     Cached: every trial of a bag has the same plant (the arrays are not to be changed).
     """
+    from scipy.linalg import expm  # here: see theory/stability.py, _crossings
+
     if not (np.isfinite(period) and period > 0.0):
         raise ValueError(f'period must be finite and > 0, got {period!r}')
     phi, gamma = zoh(dt=period, mass=inertia, stiffness=stiffness, damping=damping)

@@ -18,7 +18,6 @@ import json
 from pathlib import Path
 import sys
 
-from haptic_settle.analysis.pipeline import analyze_bag
 from haptic_settle.bag.reader import TOPICS
 
 __all__ = ['register']
@@ -126,6 +125,9 @@ def run(args: argparse.Namespace) -> int:
     int
         The exit status: 0 on success.
     """
+    # here: every haptic-settle command imports this module (cli/main.py), few analyze
+    from haptic_settle.analysis.pipeline import analyze_bag
+
     def progress(line: str) -> None:
         print(f'haptic-settle analyze: {line}', file=sys.stderr, flush=True)
 
