@@ -53,6 +53,7 @@ class PaceListener:
     def __init__(self, node: Node, lead_ticks: int, stamp_tick, release):
         self._node, self._stamp_tick, self._release = node, stamp_tick, release
         self._pace = Pace(lead_ticks, round(PACE_SILENCE_S * NS_PER_S))
+        self._topic = node.resolve_topic_name('pace')  # as the node's subscription resolves it
 
     def hold(self, tick: int) -> bool:
         """Return whether state ``tick`` waits for a pacer (it is released when it may go)."""
@@ -63,8 +64,7 @@ class PaceListener:
         if not self._pace.held:
             return
         present = {f'{info.node_namespace.rstrip("/")}/{info.node_name}' for info in
-                   self._node.get_publishers_info_by_topic(
-                       self._node.resolve_topic_name('pace'))}
+                   self._node.get_publishers_info_by_topic(self._topic)}
         for line in self._pace.leave(present, time.monotonic_ns(), tick):
             self._node.get_logger().info(line)
         if self._pace.held:

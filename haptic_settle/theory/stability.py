@@ -487,11 +487,12 @@ def _winding(points: NDArray[np.float64]) -> float:
 def _refined_maximum(values_at: Callable[[float], float], omega: NDArray[np.float64],
                      values: NDArray[np.float64]) -> tuple[float, float]:
     """Refine the sampled maximum of ``values_at`` over ``omega``; return ``(omega*, max)``."""
+    from scipy.optimize import minimize_scalar  # here: see _crossings
+
     index = int(np.argmax(values))
     if index in (0, len(omega) - 1):
         return float(omega[index]), float(values[index])
     low, high = sorted((omega[index - 1], omega[index + 1]))
-    from scipy.optimize import minimize_scalar  # here: see _crossings
     result = minimize_scalar(lambda w: -values_at(w), method='bounded', bounds=(low, high),
                              options={'xatol': 1e-13})
     return float(result.x), float(-result.fun)
