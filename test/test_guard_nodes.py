@@ -18,6 +18,7 @@ import sys
 from haptic_settle.bag import writer
 from haptic_settle.cli.bringup import loop_parameters, write_params_file
 from haptic_settle.nodes import cdr, controller, virtual_wall
+from haptic_settle.nodes.callers import LOOKUP_S
 import pytest
 from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.srv import SetParametersAtomically
@@ -304,11 +305,17 @@ def test_a_foreign_participant_cannot_leave_the_stable_region(quiet_ros_graph, t
             assert re.search(r'; (K_max at B = [\d.]+ Nms/rad is [\d.]+ Nm/rad|no stiffness '
                              r'lies in the stable region at B = [\d.]+ Nms/rad) \(d = \d+\)$',
                              answer), answer
-    # Every refusal is logged with the foreign node's name.
-    logged = re.findall(r'refused a change of (\w+) from (\S+): guard stable',
-                        controller.output())
-    assert logged.count(('stiffness', MEDDLER)) == 4 and logged.count(('damping', MEDDLER)) == 4
-    assert logged.count(('delay_ticks', MEDDLER)) == 4
+
+    # Every refusal is logged with the foreign node's name (a line may wait for the graph to
+    # learn the name: nodes/callers.py).
+    def logged():
+        return re.findall(r'refused a change of (\w+) from (\S+): guard stable',
+                          controller.output())
+
+    named = [(name, MEDDLER) for name in ('stiffness', 'damping', 'delay_ticks')]
+    ros_graph.wait_until(lambda: len(logged()) >= 12, timeout=LOOKUP_S + 5, poll=0.2,
+                         what='12 refusals logged')
+    assert [logged().count(change) for change in named] == [4, 4, 4], logged()
 
     # The refusals were right: each change outside is unstable with every gain pair the
     # wall had, and the delay never changed.

@@ -20,12 +20,17 @@ The caller is looked up when the request's event arrives.  A client destroyed at
 after its answer (``ros2 param set``, a test's probe) may be gone from the graph by then;
 its participant usually is not, and the first 12 bytes of a GUID are its participant's:
 the nodes of that participant are found among the publishers of ``/parameter_events``
-and ``/rosout``, which every rclpy node has.  A caller found by neither is named by its
-GUID.  What this tells is the name the calling participant gave its node: nothing stops
-a participant from naming itself ``/experiment`` (docs/threat_model.md).
+and ``/rosout``, which every rclpy node has.  A participant that has just joined may not
+be named yet either (the graph learns an endpoint before its node, and under CPU load
+its first request can be answered first): its refusal's line waits, looked up again
+every ``LOOKUP_RETRY_S``, and lines keep the order of their requests.  A caller still
+found by neither after ``LOOKUP_S`` is named by its GUID.  What this tells is the name
+the calling participant gave its node: nothing stops a participant from naming itself
+``/experiment`` (docs/threat_model.md).
 """
 
 from collections import OrderedDict
+import time
 
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -42,6 +47,10 @@ _UNKNOWN = '_NODE_NAME_UNKNOWN_'
 """The node name rmw gives an endpoint whose node it has not learned yet."""
 _KEPT_REQUESTS = 100
 """Requests whose response has not been seen yet, kept at most (names and caller)."""
+LOOKUP_S = 5.0
+"""How long a refusal's line waits for the graph to name its caller (s)."""
+LOOKUP_RETRY_S = 0.1
+"""How often a waiting line looks its caller up again (s)."""
 _SERVICES = {'set_parameters': SetParameters,
              'set_parameters_atomically': SetParametersAtomically}
 
@@ -67,11 +76,10 @@ def client_node(node, service: str, gid: bytes) -> str | None:
     return None
 
 
-def caller_name(node, service: str, gid: bytes) -> str:
+def caller_name(node, service: str, gid: bytes) -> str | None:
     """Return the caller of ``service`` with client ``gid``: its node, or its participant's.
 
-    :func:`client_node`; else the nodes of its participant (module docstring); else
-    ``'an unknown client (gid ...)'``.
+    :func:`client_node`; else the nodes of its participant (module docstring); else None.
     """
     found = client_node(node, service, gid)
     if found:
@@ -84,15 +92,22 @@ def caller_name(node, service: str, gid: bytes) -> str:
         return names[0]
     if names:
         return f'one of {", ".join(names)} (one participant)'
-    return f'an unknown client (gid {gid.hex()})'
+    return None
 
 
 class _RefusalLog:
-    """The introspection events of one parameter service of ``node``, and their log lines."""
+    """The introspection events of one parameter service of ``node``, and their log lines.
 
-    def __init__(self, node, service: str, atomic: bool, live):
+    ``now``: the clock of ``LOOKUP_S`` (s).
+    """
+
+    def __init__(self, node, service: str, atomic: bool, live, now=time.monotonic):
         self.node, self.service, self.atomic, self.live = node, service, atomic, set(live)
+        self.now = now
         self.requests: OrderedDict = OrderedDict()
+        self.waiting: list = []    # [(deadline, client gid, caller or None, names, reasons)]
+        self._retry = node.create_timer(LOOKUP_RETRY_S, self.look_again)
+        self._retry.cancel()
 
     def take(self, event) -> None:
         """Take a service event: keep a request's names, log its response's refusals."""
@@ -122,9 +137,22 @@ class _RefusalLog:
         if not refused:
             return
         reasons = '; '.join(dict.fromkeys(refused.values()))
-        caller = caller or caller_name(self.node, self.service, key[0])
-        self.node.get_logger().warning(
-            f'refused a change of {", ".join(refused)} from {caller}: {reasons}')
+        self.waiting.append((self.now() + LOOKUP_S, key[0], caller, ', '.join(refused), reasons))
+        self.look_again()
+
+    def look_again(self) -> None:
+        """Log the waiting lines, in order, up to the first whose caller is still unknown."""
+        while self.waiting:
+            deadline, gid, caller, names, reasons = self.waiting[0]
+            caller = caller or caller_name(self.node, self.service, gid)
+            if caller is None and self.now() < deadline:
+                self._retry.reset()
+                return
+            self.waiting.pop(0)
+            caller = caller or f'an unknown client (gid {gid.hex()})'
+            self.node.get_logger().warning(
+                f'refused a change of {names} from {caller}: {reasons}')
+        self._retry.cancel()
 
 
 def log_refused_changes(node, live) -> None:
