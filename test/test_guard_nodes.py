@@ -319,11 +319,17 @@ def test_a_foreign_participant_cannot_leave_the_stable_region(quiet_ros_graph, t
 
     # The refusals were right: each change outside is unstable with every gain pair the
     # wall had, and the delay never changed.
+    def walls():
+        return history.states('/virtual_wall', ('stiffness', 'damping', 'setpoint'))
+
+    # The change inside, twice (the idle one's event may still be on its way).
+    ros_graph.spin_until(lambda: sum(k == 1600.0 for k, _, _ in set(walls())) >= 2,
+                         timeout=10, what='both changes inside in the parameter events')
     ros_graph.spin_for(0.5)
-    gains = set(history.states('/virtual_wall', ('stiffness', 'damping', 'setpoint')))
+    gains = set(walls())
     delays = {state[0] for state in history.states('/delay_injection', ('delay_ticks',))}
     assert delays == {0}
-    assert sum(k == 1600.0 for k, _, _ in gains) == 2   # the change inside, twice
+    assert sum(k == 1600.0 for k, _, _ in gains) == 2, walls()
     for k, b, _ in gains:
         assert pole_radius(k, b, INTRINSIC) < 1.0, (k, b)       # every pair the wall had
         assert pole_radius(50000.0, b, INTRINSIC) > 1.0
