@@ -108,8 +108,9 @@ def test_a_run_stopped_before_its_first_trial_passes_its_exit_code_on(tmp_path, 
     monkeypatch.setattr(demo, 'run_experiment', stopped_run)
     monkeypatch.setattr('haptic_settle.analysis.analyze_bag', no_analysis)
     stream = io.StringIO()
-    results = demo._one_run('protocol', {}, tmp_path / 'protocol', 0, stream, {}, [],
-                            Running(), identify_plant=False)
+    run = demo._one_run('protocol', {}, tmp_path / 'protocol', 0, stream, {}, [], Running())
+    results = demo._analysis('protocol', tmp_path / 'protocol', run, stream,
+                             identify_plant=False)
     assert demo.exit_code({'protocol': results}) == 3
     demo._summary({'protocol': results}, tmp_path, 1.0, stream)
     text = stream.getvalue()

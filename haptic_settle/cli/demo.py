@@ -13,9 +13,10 @@
 2. runs the experiment node in this process, one run after the other on the same loop,
    each recording to ``DIR/NAME/bag``, with a progress bar (a line every few seconds when
    the output is not a terminal);
-3. analyzes each bag (:func:`haptic_settle.analysis.analyze_bag`) into
-   ``DIR/NAME/analysis`` and prints a one-screen summary: each delay against the theory,
-   and where the figures and reports are.
+3. stops the loop (a lockstep loop no experiment paces runs as fast as it can), analyzes
+   each bag (:func:`haptic_settle.analysis.analyze_bag`) into ``DIR/NAME/analysis`` and
+   prints a one-screen summary: each delay against the theory, and where the figures and
+   reports are.
 
 Default, the main job (:data:`MAIN_JOB`, about two minutes): ``protocol``, the Sect. VI.A
 protocol (K steps of 400 Nm/rad refined by 20 %) for dampings 0..40 Nms/rad in steps of 5
@@ -46,6 +47,7 @@ from pathlib import Path
 import shutil
 import sys
 import time
+from typing import NamedTuple
 
 from haptic_settle.cli.bringup import LAYOUTS, Loop, loop_parameters
 from haptic_settle.records.choices import Clock, Mode
@@ -259,16 +261,21 @@ def demo(out: Path, runs: dict | None = None, domain_id: int | None = None,
     # The joint the wall renders on, for the experiment too (several joints in the states).
     joint = {'joint_name': nodes['virtual_wall']['joint_name']} \
         if nodes['virtual_wall'].get('joint_name') else {}
+    recorded = {}
     with Loop(nodes, layout=layout,
               env={**environment, 'ROS_DOMAIN_ID': str(domain_id)},
               log_dir=out / 'loop_log') as running:
         for number, (name, parameters) in enumerate(runs.items(), 1):
             print(f'demo: run {number} of {len(runs)}, {name}, recording to {out / name / "bag"}',
                   file=stream)
-            all_results[name] = _one_run(name, {**MOCK_PARKING, **joint, **parameters},
-                                         out / name, domain_id, stream, environment,
-                                         experiment_cores, running,
-                                         identify_plant=config != 'mock.yaml')
+            recorded[name] = _one_run(name, {**MOCK_PARKING, **joint, **parameters},
+                                      out / name, domain_id, stream, environment,
+                                      experiment_cores, running)
+    # The loop stopped first: unpaced, a lockstep loop runs as fast as it can
+    # (docs/CONTRACT.md, Clocks) and would take a core from the analysis.
+    for name, run in recorded.items():
+        all_results[name] = _analysis(name, out / name, run, stream,
+                                      identify_plant=config != 'mock.yaml')
     _summary(all_results, out, time.monotonic() - started, stream)
     return all_results
 
@@ -286,14 +293,20 @@ def _what(parameters: dict) -> str:
             f'({len(dampings)}) at added delays {delays}')
 
 
+class Recorded(NamedTuple):
+    """One experiment run of the demo, before its analysis."""
+
+    exit_code: int
+    """The experiment's exit code (0: it ran cleanly)."""
+    why: str
+    """Why it did not run cleanly (the experiment's reason)."""
+    trials: int
+    """Trials recorded (0: nothing to analyze unless the run was clean)."""
+
+
 def _one_run(name: str, parameters: dict, out: Path, domain_id: int, stream, environment,
-             cores, running: Loop, identify_plant: bool) -> dict:
-    """Run one experiment into ``out/bag`` and analyze it into ``out/analysis``.
-
-    ``identify_plant``: fit the plant models too (another ``config`` than the rigid mock's).
-    """
-    from haptic_settle.analysis import analyze_bag
-
+             cores, running: Loop) -> Recorded:
+    """Run one experiment into ``out/bag``; say how it went."""
     started = time.monotonic()
     counts = run_experiment(parameters, out / 'bag', domain_id, progress_writer(stream),
                             environment, cores)
@@ -308,18 +321,30 @@ def _one_run(name: str, parameters: dict, out: Path, domain_id: int, stream, env
     trials = sum(counts.values())
     print(f'demo: {name}: {trials} trials ('
           + ', '.join(f'{n} {v}' for v, n in counts.items() if n)
-          + f') in {time.monotonic() - started:.0f} s; '
-          + ('analyzing' if trials or not exit_code else 'nothing to analyze'), file=stream)
+          + f') in {time.monotonic() - started:.0f} s'
+          + ('' if trials or not exit_code else '; nothing to analyze'), file=stream)
+    why = stopped or (f'trials {unjudged} had no clean attempt (left out)' if unjudged
+                      else 'some trials ended in a safety stop')
+    return Recorded(exit_code, why, trials)
+
+
+def _analysis(name: str, out: Path, run: Recorded, stream, identify_plant: bool) -> dict:
+    """Analyze the bag of ``run`` in ``out/bag`` into ``out/analysis``; return its results.
+
+    ``identify_plant``: fit the plant models too (another ``config`` than the rigid mock's).
+    """
+    from haptic_settle.analysis import analyze_bag
+
     # A run stopped before its first trial ended leaves a bag without trials: its exit code
     # and reason are the outcome, not an analysis error.
-    results = analyze_bag(out / 'bag', out / 'analysis', identify_plant=identify_plant) \
-        if trials or not exit_code else {}
-    if exit_code:
-        why = stopped or (f'trials {unjudged} had no clean attempt (left out)' if unjudged
-                          else 'some trials ended in a safety stop')
-        print(f'demo: {name}: the experiment did not run cleanly (exit code {exit_code}): '
-              f'{why}', file=stream)
-    results['exit_code'] = exit_code
+    results = {}
+    if run.trials or not run.exit_code:
+        print(f'demo: {name}: analyzing', file=stream)
+        results = analyze_bag(out / 'bag', out / 'analysis', identify_plant=identify_plant)
+    if run.exit_code:
+        print(f'demo: {name}: the experiment did not run cleanly (exit code '
+              f'{run.exit_code}): {run.why}', file=stream)
+    results['exit_code'] = run.exit_code
     return results
 
 
