@@ -15,6 +15,7 @@ import time
 
 from haptic_settle.bag.writer import read_trials
 from haptic_settle.experiment.restore import load, sidecar_path
+from haptic_settle.nodes.common import PACE_SILENCE_S
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -28,14 +29,19 @@ EXCITATION_TIMEOUT = 2.0
 STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+KILLED_EXCITATION_TIMEOUT = PACE_SILENCE_S + EXCITATION_TIMEOUT
+"""The wall's ``excitation_timeout`` when the experiment is killed in a step: the driver
+holds the lockstep loop for the killed recorder for ``PACE_SILENCE_S``, then the joint gets
+the stale step's torque for 2 s of loop (with both 2 s, the excitation was zeroed before the
+loop went on, about 1 run in 4 under load, and the joint never reached its limit)."""
 EXPERIMENT = {'damping_list': [25.0], 'K_coarse_step': 2000.0, 'added_delays_ticks': [0, 2],
               'trial_ticks': 20000}
 
 
-def start_loop(graph, tmp_path, layout='processes'):
+def start_loop(graph, tmp_path, layout='processes', excitation_timeout=EXCITATION_TIMEOUT):
     """Start the loop (test_loop_nodes.start_loop); return the excitations it is sent."""
     loop_nodes.start_loop(graph, tmp_path, layout, delay_injection=DELAY, virtual_wall={
-        **WALL, 'excitation_timeout': EXCITATION_TIMEOUT})
+        **WALL, 'excitation_timeout': excitation_timeout})
     return graph.subscribe('excitation', Float64)
 
 
@@ -79,7 +85,7 @@ def test_a_signal_during_a_step_restores_the_loop(ros_graph, tmp_path, stop):
 @pytest.mark.ros
 @pytest.mark.timeout(400)
 def test_sigkill_during_a_step_then_the_next_start_restores_first(ros_graph, tmp_path):
-    excitations = start_loop(ros_graph, tmp_path)
+    excitations = start_loop(ros_graph, tmp_path, excitation_timeout=KILLED_EXCITATION_TIMEOUT)
     commands = ros_graph.subscribe('joint_command', JointState, 100)
     status = ros_graph.subscribe('driver_status', String, STATUS)
     bag = tmp_path / 'bag'
@@ -93,11 +99,12 @@ def test_sigkill_during_a_step_then_the_next_start_restores_first(ros_graph, tmp
     assert all(r.successful for r in ros_graph.set_parameters(
         '/virtual_wall', {'stiffness': 0.0, 'damping': 0.0}))
     ros_graph.spin_until(lambda: commands and commands[-1].effort[0] == 0.0,
-                         timeout=EXCITATION_TIMEOUT + 3.0, what='the stale excitation zeroed')
-    assert time.monotonic() - killed_at < EXCITATION_TIMEOUT + 3.0
+                         timeout=KILLED_EXCITATION_TIMEOUT + 3.0,
+                         what='the stale excitation zeroed')
+    assert time.monotonic() - killed_at < KILLED_EXCITATION_TIMEOUT + 3.0
     wall = next(p for p in ros_graph.processes if p.label.endswith('virtual_wall'))
     assert (f'excitation {TAU0:g} Nm not re-sent within excitation_timeout '
-            f'{EXCITATION_TIMEOUT:g} s: zeroed') in wall.stderr(), wall.tail()
+            f'{KILLED_EXCITATION_TIMEOUT:g} s: zeroed') in wall.stderr(), wall.tail()
     # The step's velocity stays (no torque, no damping): the joint coasts to its position
     # limit (how far it got depends on how long the loop was held for the killed recorder,
     # loop.pace); then it is braked and still.
