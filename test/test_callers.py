@@ -81,7 +81,7 @@ def test_a_known_caller_is_logged_at_once():
         log.take(event)
     assert graph.lines == ['refused a change of stiffness from /intruder/meddler: '
                            'guard stable: stiffness']
-    assert not graph.timer.on
+    assert graph.timer is None          # no timer made (a thread in a realtime process)
 
 
 def test_a_caller_the_graph_learns_later_is_named_and_the_order_kept():

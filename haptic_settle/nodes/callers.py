@@ -106,8 +106,9 @@ class _RefusalLog:
         self.now = now
         self.requests: OrderedDict = OrderedDict()
         self.waiting: list = []    # [(deadline, client gid, caller or None, names, reasons)]
-        self._retry = node.create_timer(LOOKUP_RETRY_S, self.look_again)
-        self._retry.cancel()
+        # Made when first needed: with the EventsExecutor a node's first timer starts a
+        # thread (a realtime process runs its threads under SCHED_FIFO, nodes/hygiene.py).
+        self._retry = None
 
     def take(self, event) -> None:
         """Take a service event: keep a request's names, log its response's refusals."""
@@ -146,13 +147,16 @@ class _RefusalLog:
             deadline, gid, caller, names, reasons = self.waiting[0]
             caller = caller or caller_name(self.node, self.service, gid)
             if caller is None and self.now() < deadline:
+                if self._retry is None:
+                    self._retry = self.node.create_timer(LOOKUP_RETRY_S, self.look_again)
                 self._retry.reset()
                 return
             self.waiting.pop(0)
             caller = caller or f'an unknown client (gid {gid.hex()})'
             self.node.get_logger().warning(
                 f'refused a change of {names} from {caller}: {reasons}')
-        self._retry.cancel()
+        if self._retry is not None:
+            self._retry.cancel()
 
 
 def log_refused_changes(node, live) -> None:
