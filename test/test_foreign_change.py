@@ -43,6 +43,19 @@ def test_the_watch_tells_the_experiments_changes_from_anothers():
         '/virtual_wall: setpoint set to 0.5')
 
 
+def test_events_that_come_late_by_many_changes_are_still_the_experiments():
+    watch = ParameterWatch()
+    watch.found(WALL, {'stiffness': 50.0})
+    sent = []
+    for trial in range(40):              # a parking and a trial stiffness each
+        for stiffness in (300.0, 1000.0 * (trial + 1)):
+            watch.sent(WALL, {'stiffness': stiffness})
+            sent.append(stiffness)
+    # None of their events has come yet; then all of them, in order (a lost sample repaired).
+    assert [watch.event(WALL, '/virtual_wall', {'stiffness': k}) for k in sent] == [''] * 80
+    assert watch.event(WALL, '/virtual_wall', {'stiffness': 1000.0}) != ''   # once sent
+
+
 def onset_tick(result):
     return result.onset_ns // 1_000_000
 

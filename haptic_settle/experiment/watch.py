@@ -24,8 +24,13 @@ from haptic_settle.experiment.restore import FOUND
 
 __all__ = ['ParameterWatch']
 
-_PENDING = 8
-"""Values sent per parameter that no event has shown yet, kept at most."""
+_PENDING = 1000
+"""Values sent per parameter that no event has shown yet, kept at most: seconds of trials.
+
+Events can come seconds late, in a burst: a reliable reader gets a lost sample at the
+writer's next heartbeat (3 s by default in Fast DDS) and the samples after it only then,
+in order.  With 8 kept, an experiment on a loaded machine took the late events of its own
+first four trials for foreign changes and stopped."""
 
 
 class ParameterWatch:
