@@ -56,6 +56,21 @@ def test_events_that_come_late_by_many_changes_are_still_the_experiments():
     assert watch.event(WALL, '/virtual_wall', {'stiffness': 1000.0}) != ''   # once sent
 
 
+def test_a_nodes_start_whose_events_come_after_the_read_is_not_a_restart():
+    watch = ParameterWatch()
+    watch.found(WALL, {'stiffness': 2000.0, 'damping': 20.0, 'setpoint': 0.0})
+    watch.sent(WALL, {'stiffness': 300.0, 'damping': 15.0})
+    # The wall's declarations at its start, after the read's answer: the values read.
+    assert watch.event(WALL, '/virtual_wall', {}, {'stiffness': 2000.0, 'damping': 20.0}) == ''
+    assert watch.event(WALL, '/virtual_wall', {}, {'setpoint': 0.0}) == ''
+    # Another value declared before any change: not the node the experiment read.
+    assert watch.event(DELAY, '/delay_injection', {}, {'delay_ticks': 4}) != ''
+    assert watch.event(WALL, '/virtual_wall', {'stiffness': 300.0, 'damping': 15.0}) == ''
+    # After a change of it, a declaration is a restart, whatever its values.
+    restarted = watch.event(WALL, '/virtual_wall', {}, {'stiffness': 2000.0})
+    assert restarted.startswith('/virtual_wall (restarted): stiffness declared anew as 2000.0')
+
+
 def onset_tick(result):
     return result.onset_ns // 1_000_000
 

@@ -12,7 +12,11 @@ the others:
   already had (a request sent again, or a change to the same value: nothing changed);
 - any other changed value, and a node declaring its parameters anew (a restarted node
   runs its configuration's values, not the trial's), is foreign: the runner flags the
-  attempt under way and runs it again (``Runner.on_foreign``).
+  attempt under way and runs it again (``Runner.on_foreign``);
+- except a node's start: the events of its declarations and the answer to the
+  experiment's read of its values travel apart, and may come after it (seen in a demo on
+  a loaded machine).  A declaration of the value read, before any event of a change of
+  that node, is its start.
 
 A refused request leaves no event; its values are forgotten.  Pure logic, no rclpy.
 """
@@ -49,6 +53,8 @@ class ParameterWatch:
                          for node, watched in self.names.items() for name in watched}
         self._values: dict = {}
         """(node, name) -> the value in force, as last seen (a read or an event)."""
+        self._changed: set = set()
+        """The nodes an event of a change of a watched value came from."""
 
     def found(self, node: str, values: Mapping) -> None:
         """Take the values read from ``node`` (the values in force)."""
@@ -80,14 +86,19 @@ class ParameterWatch:
         foreign = []
         restarted = ''
         for name, value in (declared or {}).items():
-            if (node, name) in self._pending:
-                self._values[node, name] = value
+            key = (node, name)
+            if key not in self._pending:
+                continue
+            starting = node not in self._changed and self._values.get(key) == value
+            self._values[key] = value
+            if not starting:
                 foreign.append(f'{name} declared anew as {value!r}')
                 restarted = ' (restarted)'
         for name, value in changed.items():
             key = (node, name)
             if key not in self._pending:
                 continue
+            self._changed.add(node)
             pending = self._pending[key]
             if value in pending:
                 while pending and pending.popleft() != value:
