@@ -33,7 +33,7 @@ KILLED_EXCITATION_TIMEOUT = PACE_SILENCE_S + EXCITATION_TIMEOUT
 """The wall's ``excitation_timeout`` when the experiment is killed in a step: the driver
 holds the lockstep loop for the killed recorder for ``PACE_SILENCE_S``, then the joint gets
 the stale step's torque for 2 s of loop (with both 2 s, the excitation was zeroed before the
-loop went on, about 1 run in 4 under load, and the joint never reached its limit)."""
+loop went on, 2 runs in 6 under load, and the joint never reached its limit)."""
 EXPERIMENT = {'damping_list': [25.0], 'K_coarse_step': 2000.0, 'added_delays_ticks': [0, 2],
               'trial_ticks': 20000}
 

@@ -29,7 +29,7 @@ the calling participant gave its node: nothing stops a participant from naming i
 ``/experiment`` (docs/threat_model.md).
 """
 
-from collections import OrderedDict
+from collections import deque, OrderedDict
 import time
 
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
@@ -105,7 +105,7 @@ class _RefusalLog:
         self.node, self.service, self.atomic, self.live = node, service, atomic, set(live)
         self.now = now
         self.requests: OrderedDict = OrderedDict()
-        self.waiting: list = []    # [(deadline, client gid, caller or None, names, reasons)]
+        self.waiting: deque = deque()  # (deadline, client gid, caller or None, names, reasons)
         # Made when first needed: with the EventsExecutor a node's first timer starts a
         # thread (a realtime process runs its threads under SCHED_FIFO, nodes/hygiene.py).
         self._retry = None
@@ -151,7 +151,7 @@ class _RefusalLog:
                     self._retry = self.node.create_timer(LOOKUP_RETRY_S, self.look_again)
                 self._retry.reset()
                 return
-            self.waiting.pop(0)
+            self.waiting.popleft()
             caller = caller or f'an unknown client (gid {gid.hex()})'
             self.node.get_logger().warning(
                 f'refused a change of {names} from {caller}: {reasons}')
