@@ -9,24 +9,33 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.haptic_settle-installed
+UV = $(BIN)/uv pip install --quiet --python $(BIN)/python
 DEMO_OUT ?= demo_out
 # One BLAS thread for all that make runs, its node processes too (haptic_settle/__init__.py).
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: demo test test-fast venv lock clean
+.PHONY: demo test test-fast venv compiled lock clean
 
 venv: $(STAMP)
 
+# pip installs uv (its pin in requirements.lock), uv the rest: it fetches in parallel (the
+# set-up from a cold cache 42 -> 19 s here), and it writes the .pyc files of what it installs
+# (--compile-bytecode), as pip does.
 $(STAMP): requirements.lock setup.py setup.cfg package.xml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check --upgrade pip
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.lock 2>&1 \
-	  | { grep -v 'is ignored' || true; }
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps -e .
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check \
+	  "$$(grep '^uv==' requirements.lock)" 2>&1 | { grep -v 'is ignored' || true; }
+	$(UV) --compile-bytecode -r requirements.lock
+	$(UV) --no-deps -e .
 	$(BIN)/python -c "import rclpy, rosbags, numpy, scipy, matplotlib"
 	touch $(STAMP)
 
-demo: $(STAMP)
+# An editable install is not byte-compiled, and with PYTHONDONTWRITEBYTECODE set (as on CI)
+# every process would compile the package again: about 0.1 s of CPU per node process.
+compiled: $(STAMP)
+	$(BIN)/python -m compileall -q haptic_settle
+
+demo: compiled
 	$(BIN)/haptic-settle demo --out $(DEMO_OUT)
 
 # make test: two passes, both always run (the exit status is the first failure's): the tests
@@ -36,7 +45,7 @@ demo: $(STAMP)
 # the order of the collection, slow tests first).  docs/benchmarks.md, Test suite: the figures.
 TEST_WORKERS ?= 4
 
-test: $(STAMP)
+test: compiled
 	status=0; \
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder \
 	  -m 'not serial' --durations=30 || status=$$?; \
@@ -47,7 +56,7 @@ test: $(STAMP)
 # core).
 FAST_WORKERS ?= 2
 
-test-fast: $(STAMP)
+test-fast: compiled
 	$(BIN)/python -m pytest -n $(FAST_WORKERS) --dist loadgroup --no-loadscope-reorder \
 	  -m 'not ros and not slow'
 

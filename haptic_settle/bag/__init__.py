@@ -11,6 +11,12 @@
 - :mod:`.recovery`: reading what a crash or a damaged file left (both use it).
 """
 
-from haptic_settle.bag.mcap import BagError
-
 __all__ = ['BagError']
+
+
+def __getattr__(name: str):
+    """Import :class:`BagError` on first use (the nodes' in-place reads need no rosbags)."""
+    if name == 'BagError':
+        from haptic_settle.bag.mcap import BagError
+        return BagError
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
