@@ -16,6 +16,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 
@@ -79,7 +80,14 @@ def main(argv=None):
     if args.wrap:
         child_argv = [a for a in (argv if argv is not None else sys.argv[1:]) if a != '--wrap']
         return run_wrapper(child_argv)
-    rclpy.init(args=ros_args)
+    # SIGINT raises KeyboardInterrupt, as in a terminal, also where a background shell
+    # started the tests with SIGINT ignored, and SIGTERM ends the node, also as the child
+    # of the wrapper (which ignores it).  rclpy's own handlers are off: on SIGINT they shut
+    # the context down beside the spin, whose next wait set then fails (an RCLError
+    # traceback, 1 run in 10 started that way).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
     for name in args.ignore:
         signal.signal(getattr(signal, name), signal.SIG_IGN)
     try:

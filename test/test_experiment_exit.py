@@ -36,6 +36,13 @@ the stale step's torque for 2 s of loop (with both 2 s, the excitation was zeroe
 loop went on, 2 runs in 6 under load, and the joint never reached its limit)."""
 EXPERIMENT = {'damping_list': [25.0], 'K_coarse_step': 2000.0, 'added_delays_ticks': [0, 2],
               'trial_ticks': 20000}
+#: One slow trial, the SIGKILL's: K = 2000 Nm/rad, B = 6 Nms/rad (lightly damped at d = 2)
+#: settle in 1843 samples (C*), and the band is held a quarter of that, so its step lasts
+#: about 2300 samples, where the staircase's first trial (B = 25) settles in 44: the kill
+#: came after such a step had ended once under load (no stale excitation to zero).  The
+#: resume runs it again, not a whole staircase.
+SLOW_TRIAL = {'mode': 'grid', 'grid_K_list': [2000.0], 'grid_B_list': [6.0],
+              'added_delays_ticks': [0]}
 
 
 def start_loop(graph, tmp_path, layout='processes', excitation_timeout=EXCITATION_TIMEOUT):
@@ -89,7 +96,7 @@ def test_sigkill_during_a_step_then_the_next_start_restores_first(ros_graph, tmp
     commands = ros_graph.subscribe('joint_command', JointState, 100)
     status = ros_graph.subscribe('driver_status', String, STATUS)
     bag = tmp_path / 'bag'
-    experiment = start_experiment(ros_graph, bag)
+    experiment = start_experiment(ros_graph, bag, **SLOW_TRIAL)
     wait_for_step(ros_graph, excitations)
     os.killpg(experiment.pid, signal.SIGKILL)
     killed_at = time.monotonic()
@@ -119,7 +126,7 @@ def test_sigkill_during_a_step_then_the_next_start_restores_first(ros_graph, tmp
     assert all(c.effort[0] == 0.0 for c in commands[-100:])
     # What the killed run found is kept; the next start puts it back before anything else.
     assert load(sidecar_path(bag)) == {'virtual_wall': WALL, 'delay_injection': DELAY}
-    again = start_experiment(ros_graph, bag, resume=True)
+    again = start_experiment(ros_graph, bag, resume=True, **SLOW_TRIAL)
     assert again.wait(240) == 0, again.tail()
     output = again.output()
     assert 'did not restore the loop: restoring' in output
