@@ -30,7 +30,7 @@ $(STAMP): requirements.lock setup.py setup.cfg package.xml
 	$(BIN)/python -c "import rclpy, rosbags, numpy, scipy, matplotlib"
 	touch $(STAMP)
 
-# An editable install is not byte-compiled, and with PYTHONDONTWRITEBYTECODE set (as on CI)
+# An editable install is not byte-compiled, and with PYTHONDONTWRITEBYTECODE set (as here)
 # every process would compile the package again: about 0.1 s of CPU per node process.
 compiled: $(STAMP)
 	$(BIN)/python -m compileall -q haptic_settle
