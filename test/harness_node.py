@@ -14,7 +14,6 @@ import sys
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
@@ -94,7 +93,7 @@ def main(argv=None):
         node = Talker(args.crash_after, args.exit_after)
         print(f'harness_node pid {os.getpid()} up', flush=True)
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except KeyboardInterrupt:
         if args.traceback_on_shutdown:
             raise
     finally:

@@ -6,6 +6,7 @@ delay node, the driver and the controller use none of them (their CDR reads are
 :mod:`haptic_settle.bag.cdr`, numpy only).
 """
 
+import json
 import subprocess
 import sys
 
@@ -16,17 +17,18 @@ HEAVY = ('rosbags', 'scipy', 'matplotlib')
 
 def loaded_packages(modules, packages):
     """Return which of ``packages`` a fresh interpreter has loaded after importing ``modules``."""
-    code = ('import sys\n' + ''.join(f'import {name}\n' for name in modules)
-            + f'print(sorted({{m.split(".")[0] for m in sys.modules}} & {set(packages)!r}))')
+    code = ('import json, sys\n' + ''.join(f'import {name}\n' for name in modules)
+            + f'print(json.dumps(sorted({{m.split(".")[0] for m in sys.modules}} & '
+            f'{set(packages)!r})))')
     done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           timeout=60, check=True)
-    return done.stdout.strip()
+    return json.loads(done.stdout)
 
 
 def test_the_loop_nodes_import_neither_rosbags_nor_scipy_nor_matplotlib():
-    assert loaded_packages(LOOP_MODULES, HEAVY) == '[]'
+    assert loaded_packages(LOOP_MODULES, HEAVY) == []
 
 
 def test_the_check_sees_a_heavy_import():
     # The experiment node records the bag: it imports rosbags.
-    assert loaded_packages(['haptic_settle.nodes.experiment'], HEAVY) != '[]'
+    assert loaded_packages(['haptic_settle.nodes.experiment'], HEAVY) != []
