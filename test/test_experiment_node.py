@@ -14,6 +14,7 @@ before), which costs a lockstep tick about a tenth of the CPU of three processes
 
 import os
 import signal
+import statistics
 import sys
 import time
 
@@ -191,6 +192,14 @@ def test_adaptive_mode_finds_the_discrete_optimum_at_two_delays(ros_graph, tmp_p
     assert sum(r['trials'] for r in reports) == len(trials)
     log = experiment.stderr()
     assert 'adaptive, added delay 3: predicted C* = 30.0' in log and 'measured C* = 30' in log
+    # The lockstep loop waits while the schedule computes (the probes' identification and
+    # prediction: 1 to 4 s, 5000 to 33000 ticks of a loop running on): the samples from one
+    # trial's end to the next one's step after the probes are about as few as between two
+    # trials (600 to 900 here).
+    gaps = [(after['onset_ns'] - before['end_ns']) // 1_000_000
+            for before, after in zip(trials, trials[1:])]
+    probes = 3
+    assert gaps[probes - 1] < 3 * statistics.median(gaps[probes:]), gaps
 
 
 @pytest.mark.ros

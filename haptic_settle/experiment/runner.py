@@ -399,6 +399,11 @@ class Runner:
                         if schedule.measures else None)
 
     @property
+    def computing(self) -> bool:
+        """Whether the schedule computes (``compute``) and the joint waits parked for it."""
+        return self._computing is not None and not self._computing.done()
+
+    @property
     def waiting_for(self) -> str:
         """What the run waits for now, in a few words (for the progress lines)."""
         trial, settings = self.trial, self.settings

@@ -106,7 +106,10 @@ class PaceReport:
     """What a pacer (the experiment) reports on ``pace``: how far its recording has got.
 
     The newest state taken, or the newest wall command if that is older (the two topics
-    may lag each other); only states while no stamped command has come.
+    may lag each other); only states while no stamped command has come.  While
+    :attr:`held` (the pacer computes), the last report is due again at every call,
+    whatever is taken meanwhile: a lockstep loop waits within its lead of it, and the
+    pacer, repeating itself, is not silent.
 
     Parameters
     ----------
@@ -120,6 +123,12 @@ class PaceReport:
     (False, True, 11)
     >>> report.command(10); report.due(), report.due()
     (10, None)
+    >>> report.held = True
+    >>> report.state(12), report.command(12), report.due(), report.due()
+    (False, None, 10, 10)
+    >>> report.held = False
+    >>> report.due()
+    12
     """
 
     def __init__(self, every: int):
@@ -128,6 +137,8 @@ class PaceReport:
         """Newest state and command stamps taken (ns; -1: none yet)."""
         self._states = 0
         self._reported = -1
+        self.held = False
+        """Whether the loop is to wait for the pacer (its reports stay where they were)."""
 
     def state(self, stamp_ns: int) -> bool:
         """Take a state stamped ``stamp_ns``; return whether a report is due."""
@@ -142,6 +153,8 @@ class PaceReport:
     def due(self) -> int | None:
         """Return the stamp to report (ns), or None if there is nothing new to report."""
         self._states = 0
+        if self.held:
+            return None if self._reported < 0 else self._reported
         paced = self.state_ns if self.command_ns < 0 else min(self.state_ns, self.command_ns)
         if paced < 0 or paced == self._reported:
             return None

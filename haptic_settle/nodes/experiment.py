@@ -123,6 +123,9 @@ class Experiment(Node):
                 self.finished.set_exception(error)
             return
         self._execute(self.session.state(raw, fields))
+        # Lockstep time waits while the schedule computes (docs/CONTRACT.md, Clocks): from
+        # the state that started it the pace reports stay where they were.
+        self._pace.hold(self.runner.computing)
         self._pace.state(fields[0])
 
     def _on_command(self, raw):
@@ -154,6 +157,10 @@ class Experiment(Node):
         """Start once the services answer; time out unanswered parameter calls; pace."""
         if self._closing:
             return
+        computing = self.runner.computing
+        if computing:                 # the loop is held: its silence meanwhile is ours
+            self._startup.state()
+        self._pace.hold(computing)    # done: the loop goes on
         self._pace.send()
         if self.session.started is not True:
             missing = self._missing_for_start()

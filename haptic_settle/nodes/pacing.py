@@ -35,6 +35,10 @@ class PaceSender:
         """Take a recorded wall command."""
         self._report.command(stamp_ns)
 
+    def hold(self, held: bool) -> None:
+        """Hold a lockstep loop where the recording is (True: see ``PaceReport``), or not."""
+        self._report.held = held
+
     def send(self) -> None:
         """Report how far the recording has got, if that is news."""
         paced = self._report.due()
