@@ -12,6 +12,7 @@ before), which costs a lockstep tick about a tenth of the CPU of three processes
 (docs/benchmarks.md, Test suite).
 """
 
+from itertools import pairwise
 import os
 import signal
 import statistics
@@ -197,7 +198,7 @@ def test_adaptive_mode_finds_the_discrete_optimum_at_two_delays(ros_graph, tmp_p
     # trial's end to the next one's step after the probes are about as few as between two
     # trials (600 to 900 here).
     gaps = [(after['onset_ns'] - before['end_ns']) // 1_000_000
-            for before, after in zip(trials, trials[1:])]
+            for before, after in pairwise(trials)]
     probes = 3
     assert gaps[probes - 1] < 3 * statistics.median(gaps[probes:]), gaps
 
