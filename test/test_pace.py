@@ -104,8 +104,10 @@ def test_the_driver_waits_for_a_pacer_and_runs_free_once_it_is_silent(ros_graph,
         ros_graph.spin_for(0.5)
         assert states.tick == taken + LEAD
     ros_graph.probe.destroy_timer(timer)
-    # Silent: forgotten after PACE_SILENCE_S, with one log line; the loop runs free.
-    ros_graph.spin_until(lambda: states.tick > 5000 + LEAD, 3 * PACE_SILENCE_S + 10,
+    # Silent: forgotten after PACE_SILENCE_S, with one log line; the loop runs free (past
+    # twice the lead: it ran at 85 ticks/s under the full suite's load once, 2000 or more
+    # alone).
+    ros_graph.spin_until(lambda: states.tick > 1000 + 3 * LEAD, 3 * PACE_SILENCE_S + 10,
                          'the loop free of its silent pacer')
     driver = ros_graph.processes[0]
     assert f'pace: {report.frame_id} silent for 2 s (the slowest pacer had taken tick 1000, ' \
