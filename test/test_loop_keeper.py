@@ -20,7 +20,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.task import Future
 
-pytestmark = pytest.mark.timed  # the fake executor sleeps; the restores are timed
+pytestmark = pytest.mark.foreground  # the fake executor sleeps; the restores are timed
 
 FOUND = {WALL: {'stiffness': 50.0, 'damping': 3.0, 'setpoint': 0.01},
          DELAY: {'delay_ticks': 1}}
