@@ -58,7 +58,7 @@ test: compiled
 	chrt --idle 0 $(BIN)/python -m pytest -n $(FAST_WORKERS) --dist loadgroup \
 	  --no-loadscope-reorder -m 'not ros and not foreground and not serial' --durations=10 \
 	  > $(BACKGROUND_LOG) 2>&1 & background=$$!; \
-	trap 'kill $$background 2> /dev/null' EXIT; \
+	trap 'kill $$background 2> /dev/null || true' EXIT; \
 	$(BIN)/python -m pytest -m serial --durations=10 || status=$$?; \
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder \
 	  -m '(ros or foreground) and not serial' --durations=30 || status=$$?; \

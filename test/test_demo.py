@@ -199,16 +199,27 @@ def test_the_demo_under_four_busy_processes_gives_the_theorys_outcomes(tmp_path)
     # column's safety_stop): the recorder's two topics skewed by 10 to 40 s behind an
     # unpaced lockstep loop.  Now every trial is the theory's and the run ends with exit 0.
     # K in steps of 1000 (not 400): half the trials, K = 1000 at B = 25 the first of them.
+    # The load lasts until the experiment is done: the analysis after it is not the point.
     lease = DomainLease()
     busy = [subprocess.Popen([sys.executable, '-c', 'import time\nend = time.monotonic() + '
                               '800\nwhile time.monotonic() < end:\n    pass\n'])
             for _ in range(4)]
+    loaded = None
     try:
-        done = subprocess.run(
-            [str(Path(sys.executable).parent / 'haptic-settle'), 'demo', '--out',
-             str(tmp_path / 'out'), '--dampings', '25,35', '--delays', '0', '--K-step', '1000',
-             '--domain-id', str(lease.domain_id)], capture_output=True, text=True, timeout=800)
-        assert all(process.poll() is None for process in busy)      # loaded throughout
+        with subprocess.Popen(
+                [str(Path(sys.executable).parent / 'haptic-settle'), 'demo', '--out',
+                 str(tmp_path / 'out'), '--dampings', '25,35', '--delays', '0', '--K-step',
+                 '1000', '--domain-id', str(lease.domain_id)],
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) as demo:
+            lines = []
+            for line in demo.stderr:           # bounded by the test's timeout
+                lines.append(line)
+                if loaded is None and 'demo: protocol: analyzing' in line:
+                    loaded = all(process.poll() is None for process in busy)
+                    for process in busy:
+                        process.kill()
+        done = subprocess.CompletedProcess(demo.args, demo.returncode, None, ''.join(lines))
+        assert loaded, done.stderr[-3000:]      # loaded throughout the experiment
     finally:
         for process in busy:
             process.kill()
