@@ -204,23 +204,26 @@ def test_the_demo_under_four_busy_processes_gives_the_theorys_outcomes(tmp_path)
     busy = [subprocess.Popen([sys.executable, '-c', 'import time\nend = time.monotonic() + '
                               '800\nwhile time.monotonic() < end:\n    pass\n'])
             for _ in range(4)]
-    loaded = None
+    loaded = demo = None
     try:
-        with subprocess.Popen(
-                [str(Path(sys.executable).parent / 'haptic-settle'), 'demo', '--out',
-                 str(tmp_path / 'out'), '--dampings', '25,35', '--delays', '0', '--K-step',
-                 '1000', '--domain-id', str(lease.domain_id)],
-                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) as demo:
-            lines = []
-            for line in demo.stderr:           # bounded by the test's timeout
-                lines.append(line)
-                if loaded is None and 'demo: protocol: analyzing' in line:
-                    loaded = all(process.poll() is None for process in busy)
-                    for process in busy:
-                        process.kill()
-        done = subprocess.CompletedProcess(demo.args, demo.returncode, None, ''.join(lines))
+        demo = subprocess.Popen(
+            [str(Path(sys.executable).parent / 'haptic-settle'), 'demo', '--out',
+             str(tmp_path / 'out'), '--dampings', '25,35', '--delays', '0', '--K-step', '1000',
+             '--domain-id', str(lease.domain_id)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        lines = []
+        for line in demo.stderr:               # bounded by the test's timeout
+            lines.append(line)
+            if loaded is None and 'demo: protocol: analyzing' in line:
+                loaded = all(process.poll() is None for process in busy)
+                for process in busy:
+                    process.kill()
+        done = subprocess.CompletedProcess(demo.args, demo.wait(60), None, ''.join(lines))
         assert loaded, done.stderr[-3000:]      # loaded throughout the experiment
     finally:
+        if demo is not None and demo.poll() is None:
+            demo.kill()
+            demo.wait()
         for process in busy:
             process.kill()
             process.wait()
