@@ -119,7 +119,7 @@ def test_an_experiment_killed_and_resumed_on_a_loop_with_a_history(ros_graph, lo
     # a resumed experiment joining meanwhile got none for up to 30 s ("not started: the
     # loop nodes did not answer within 30.0 s" once in CI).  Three kills and resumes.
     run_loop(ros_graph, loop_file)
-    grid = {'grid_K_list': [1000.0, 2000.0, 3000.0, 4000.0], 'grid_B_list': [25.0]}
+    grid = {'grid_K_list': [1000.0, 2000.0, 3000.0, 4000.0], 'grid_B_list': [25.0, 35.0]}
     for cycle in range(3):
         bag = tmp_path / f'bag{cycle}'
         experiment, _ = start_experiment(ros_graph, loop_file, bag, **grid)
@@ -134,7 +134,7 @@ def test_an_experiment_killed_and_resumed_on_a_loop_with_a_history(ros_graph, lo
         assert resumed.wait(120) == 0, resumed.tail()
         _, records = read_trials(bag)
         finals = [r for r in records if not r.get('repeated')]
-        assert [r['trial'] for r in finals] == list(range(4)), finals
+        assert [r['trial'] for r in finals] == list(range(8)), finals
         assert all(r['verdict'] in ('settled', 'unstable') for r in finals), finals
         print(f'cycle {cycle}: the resumed experiment found the loop {waited:.1f} s after the '
               'kill')
