@@ -94,8 +94,9 @@ class Experiment(Node):
         self.finished = Future()
         self._excitation_pub = self.create_publisher(Float64, 'excitation', EXCITATION_QOS)
         self._trials_pub = self.create_publisher(String, 'trials', STATUS_QOS)
+        # Lockstep time waits while the schedule computes (docs/CONTRACT.md, Clocks).
         self._pace = PaceSender(self.create_publisher(Header, 'pace', PACE_QOS),
-                                self.get_fully_qualified_name())
+                                self.get_fully_qualified_name(), lambda: runner.computing)
         if opened.config is not None:  # latched: a recorder of the topics gets it too
             self._trials_pub.publish(String(data=json.dumps(opened.config)))
         self._joint = cdr.NamedJoint(p['joint_name'])
@@ -123,9 +124,6 @@ class Experiment(Node):
                 self.finished.set_exception(error)
             return
         self._execute(self.session.state(raw, fields))
-        # Lockstep time waits while the schedule computes (docs/CONTRACT.md, Clocks): from
-        # the state that started it the pace reports stay where they were.
-        self._pace.hold(self.runner.computing)
         self._pace.state(fields[0])
 
     def _on_command(self, raw):
@@ -157,11 +155,9 @@ class Experiment(Node):
         """Start once the services answer; time out unanswered parameter calls; pace."""
         if self._closing:
             return
-        computing = self.runner.computing
-        if computing:                 # the loop is held: its silence meanwhile is ours
+        if self.runner.computing:     # the loop is held: its silence meanwhile is ours
             self._startup.state()
-        self._pace.hold(computing)    # done: the loop goes on
-        self._pace.send()
+        self._pace.send()             # held, or (its computation done) going on
         if self.session.started is not True:
             missing = self._missing_for_start()
             if self.failure is not None:

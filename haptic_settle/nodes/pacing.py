@@ -6,6 +6,7 @@ lockstep driver's ``pace`` subscription (``pace_lead_ticks`` > 0).  The nodes cr
 publisher and the subscription (``PACE_QOS``, nodes.common), so their topics stay theirs.
 """
 
+from collections.abc import Callable
 import time
 
 from haptic_settle.loop.pace import Pace, PaceReport
@@ -18,13 +19,16 @@ from std_msgs.msg import Header
 class PaceSender:
     """A pacer's reports (:class:`~haptic_settle.loop.pace.PaceReport`) on ``publisher``.
 
-    ``name``: the pacer's node, fully qualified (the reports' ``frame_id``).
+    ``name``: the pacer's node, fully qualified (the reports' ``frame_id``); ``held()``:
+    whether the loop is to wait where the reports are (``PaceReport.held``), asked at
+    every report.
     """
 
-    def __init__(self, publisher: Publisher, name: str):
+    def __init__(self, publisher: Publisher, name: str, held: Callable[[], bool]):
         self.publisher = publisher
         self._message = Header(frame_id=name)
         self._report = PaceReport(PACE_EVERY)
+        self._held = held
 
     def state(self, stamp_ns: int) -> None:
         """Take a recorded state; report after ``PACE_EVERY`` (nodes.common) of them."""
@@ -35,12 +39,9 @@ class PaceSender:
         """Take a recorded wall command."""
         self._report.command(stamp_ns)
 
-    def hold(self, held: bool) -> None:
-        """Hold a lockstep loop where the recording is (True: see ``PaceReport``), or not."""
-        self._report.held = held
-
     def send(self) -> None:
-        """Report how far the recording has got, if that is news."""
+        """Report how far the recording has got, if that is news (or held there)."""
+        self._report.held = self._held()
         paced = self._report.due()
         if paced is not None:
             set_stamp(self._message.stamp, paced)
