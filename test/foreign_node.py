@@ -9,7 +9,7 @@ __ns:=/intruder``), it sets, in order, each ``--set NODE NAME=VALUE`` (a YAML va
 
 ``--when-excited``: first wait until an excitation other than 0 is published on
 ``/excitation`` (a trial's step is under way).  Exits 0 once every request is answered, 1 if
-one was not within 10 s.
+one was not within 10 s or no excitation came within 120 s.
 """
 
 import argparse
@@ -25,6 +25,7 @@ import yaml
 
 ANSWER_TIMEOUT_S = 10.0
 RESEND_S = 2.0
+EXCITATION_TIMEOUT_S = 120.0
 
 
 def spin_until(node, done, timeout):
@@ -76,7 +77,9 @@ def main(argv=None):
             excited = []
             node.create_subscription(Float64, '/excitation',
                                      lambda m: m.data and excited.append(m.data), 10)
-            spin_until(node, lambda: excited, 120.0)
+            if not spin_until(node, lambda: excited, EXCITATION_TIMEOUT_S):
+                print(f'no excitation within {EXCITATION_TIMEOUT_S} s', flush=True)
+                return 1
         clients, code = {}, 0
         for target, assignment in args.set:
             name, _, text = assignment.partition('=')

@@ -3,10 +3,12 @@
 Default: a talker publishing ``std_msgs/String`` on ``chatter`` at 20 Hz, with a
 ``greeting`` parameter (the published text; an empty greeting is refused), that exits
 cleanly on SIGINT.  Options make it crash, exit early, ignore signals, print a
-traceback on shutdown, or run as a ``ros2 run``-style wrapper around a child copy.
+traceback on shutdown, print its stacks on SIGUSR1 (as a haptic_settle node does), or run
+as a ``ros2 run``-style wrapper around a child copy.
 """
 
 import argparse
+import faulthandler
 import os
 import signal
 import subprocess
@@ -75,6 +77,8 @@ def main(argv=None):
     parser.add_argument('--traceback-on-shutdown', action='store_true')
     parser.add_argument('--exit-code', type=int, default=0, help='exit code after SIGINT')
     parser.add_argument('--wrap', action='store_true', help='run a child copy, ros2 run style')
+    parser.add_argument('--stacks', action='store_true',
+                        help="print the threads' stacks on SIGUSR1, as a haptic_settle node")
     args, ros_args = parser.parse_known_args(argv)
     if args.wrap:
         child_argv = [a for a in (argv if argv is not None else sys.argv[1:]) if a != '--wrap']
@@ -89,6 +93,8 @@ def main(argv=None):
     rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
     for name in args.ignore:
         signal.signal(getattr(signal, name), signal.SIG_IGN)
+    if args.stacks:
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         node = Talker(args.crash_after, args.exit_after)
         print(f'harness_node pid {os.getpid()} up', flush=True)

@@ -17,7 +17,8 @@ A :class:`RosGraph` owns
 The process handling is :class:`Processes` (also under ``two_hosts.TwoHosts``, the same
 processes on two hosts made of network namespaces).  :meth:`RosGraph.close` always ends
 every process group (SIGINT, then SIGTERM, then SIGKILL: ``ros2 run``-style wrappers do not
-pass SIGTERM on) and returns the problems found: a node that died before it was told to
+pass SIGTERM on; a node still running after SIGINT is first asked for its threads' stacks,
+:func:`print_stacks`) and returns the problems found: a node that died before it was told to
 stop, did not stop cleanly on SIGINT (exit code 0, or 130 for interrupted work, see
 :data:`CLEAN_EXIT_CODES`), or printed a Python traceback.  The ``ros_graph`` fixture
 (conftest.py) fails the test on any of them.
@@ -33,6 +34,7 @@ import subprocess
 import sys
 import time
 
+from haptic_settle.nodes.runtime import STACKS_SIGNAL
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 import rclpy
 from rclpy.context import Context
@@ -125,6 +127,30 @@ def live_group_members(pgid):
         if fields[0] != 'Z' and int(fields[2]) == pgid:
             members.append(int(entry.name))
     return members
+
+
+def catches(pid, sig) -> bool:
+    """Return whether the process ``pid`` has a handler for ``sig`` (``SigCgt``, proc(5))."""
+    try:
+        status = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return False
+    caught = next(line for line in status.splitlines() if line.startswith('SigCgt:'))
+    return bool(int(caught.split()[1], 16) >> (sig - 1) & 1)
+
+
+def print_stacks(processes, wait=1.0):
+    """Have every process of ``processes`` that can print its threads' stacks print them.
+
+    A haptic_settle node prints them on stderr on ``STACKS_SIGNAL`` (SIGUSR1,
+    ``haptic_settle.nodes.runtime``); another process, to which the signal would be fatal,
+    is left alone.
+    """
+    asked = [p for p in processes if catches(p.pid, STACKS_SIGNAL)]
+    for process in asked:
+        os.kill(process.pid, STACKS_SIGNAL)
+    if asked:
+        time.sleep(wait)
 
 
 class NodeProcess:
@@ -283,6 +309,8 @@ class Processes:
             deadline = time.monotonic() + timeout
             while any(p.running() for p in running) and time.monotonic() < deadline:
                 time.sleep(0.05)
+            if sig == signal.SIGINT:
+                print_stacks([p for p in running if p.running()])
 
     def check_processes(self):
         """Raise :class:`HarnessError` if a started process died unexpectedly."""
@@ -321,7 +349,8 @@ class Processes:
         for process in self.processes:
             found = process.problems()
             if found:
-                problems.append('; '.join(found) + '\n' + process.tail())
+                stuck = process.stop_signal not in (None, signal.SIGINT)  # its stacks: long
+                problems.append('; '.join(found) + '\n' + process.tail(120 if stuck else 30))
         return problems
 
 
@@ -473,7 +502,8 @@ class RosGraph(Processes):
     def call(self, srv_type, service, request, timeout=10.0, idempotent=True):
         """Call ``service`` once it is available; return the response.
 
-        An ``idempotent`` request (the parameter services) is sent again every
+        An ``idempotent`` request (the parameter services; a brake reset, whose repeat
+        answers 'not braked') is sent again every
         ``CALL_RESEND_S`` until one is answered: Fast DDS drops the response to a client
         whose response reader the server has not matched yet ("failed to send response
         (timeout)"), which a loaded machine makes likely for a client just created.

@@ -21,6 +21,7 @@ from haptic_settle.experiment.adaptive import AdaptiveSchedule, SearchSettings
 from haptic_settle.experiment.parameters import PARAMETERS
 from haptic_settle.experiment.runner import Runner, TrialSettings
 from haptic_settle.experiment.schedules import GridSchedule
+from haptic_settle.nodes import runtime
 from haptic_settle.records.verdict import Verdict
 import pytest
 from sim_loop import PERIOD, record, SimLoop
@@ -501,3 +502,14 @@ def test_every_citation_names_a_section_of_the_contract(contract):
                 assert match.group(1).strip() in contract, (
                     f'{path}: cites section {match.group(1)!r}, not in CONTRACT.md')
     assert citations
+
+
+def test_signals_and_exit_codes_are_the_runtimes(contract):
+    section = contract['Signals and exit codes']
+    rows = {_code(row['signal'].split(',')[0]): row['what the process does']
+            for row in _tables(section)[0]}
+    assert set(rows) == {s.name for s in (*runtime.STOP_SIGNALS[:1], runtime.STACKS_SIGNAL)}
+    assert f'every {runtime.STOP_CHECK_S:g} s' in rows['SIGINT']
+    assert f'{runtime.INTERRUPTED} (an experiment' in rows['SIGINT']
+    assert f'within {runtime.TEARDOWN_TIMEOUT_S:g} s' in section
+    assert f'Exit code {runtime.USAGE_ERROR} is' in section

@@ -283,12 +283,17 @@ def test_a_foreign_participant_cannot_leave_the_stable_region(quiet_ros_graph, t
                ('/delay_injection', 'delay_ticks=15')]
     inside = ('/virtual_wall', 'stiffness=1600.0')
     bag = tmp_path / 'bag'
+    # During the experiment: the change inside the region as soon as a step is on, then
+    # the ones outside, three times each.  The participant listens before the experiment
+    # starts (its four trials may take 2 s).
+    during = meddle(ros_graph, [inside, *outside * 3], when_excited=True)
+    ros_graph.spin_until(lambda: any(
+        info.node_name == 'meddler'
+        for info in ros_graph.probe.get_subscriptions_info_by_topic('/excitation')),
+        timeout=30, what='the foreign participant listening to /excitation')
     experiment = start_experiment(ros_graph, bag, mode='grid', grid_K_list=[1000.0, 2000.0],
                                   grid_B_list=[20.0, 30.0], park_stiffness=300.0,
                                   park_damping=15.0)
-    # During the experiment: the change inside the region as soon as a step is on, then
-    # the ones outside, three times each.
-    during = meddle(ros_graph, [inside, *outside * 3], when_excited=True)
     assert during.wait(240) == 0, during.tail()
     assert experiment.wait(300) == 0, experiment.tail()
     # The loop idle (the experiment gone, the loop as it found it): again.

@@ -119,15 +119,20 @@ def test_traceback_on_shutdown_fails_the_check(bare_graph):
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize(('ignored', 'ended_by'), [
-    (['SIGINT'], 'SIGTERM'),
-    (['SIGINT', 'SIGTERM'], 'SIGKILL'),
+@pytest.mark.parametrize(('ignored', 'ended_by', 'stacks'), [
+    (['SIGINT'], 'SIGTERM', False),
+    (['SIGINT', 'SIGTERM'], 'SIGKILL', False),
+    (['SIGINT', 'SIGTERM'], 'SIGKILL', True),
 ])
-def test_teardown_ends_a_node_that_ignores_signals(bare_graph, ignored, ended_by):
-    process = start_tiny(bare_graph, *[a for s in ignored for a in ('--ignore', s)])
+def test_teardown_ends_a_node_that_ignores_signals(bare_graph, ignored, ended_by, stacks):
+    """A node that can print its stacks is asked to before SIGTERM; the problem shows them."""
+    process = start_tiny(bare_graph, *[a for s in ignored for a in ('--ignore', s)],
+                         *(['--stacks'] if stacks else []))
+    bare_graph.spin_until(lambda: 'up' in process.stdout(), what='the node up')
     bare_graph.sigint_timeout = bare_graph.sigterm_timeout = 1.0
     (problem,) = bare_graph.close()
     assert f'did not stop on SIGINT; ended by {ended_by}' in problem
+    assert ('(most recent call first)' in problem and 'in main' in problem) == stacks, problem
     assert not process.running()
 
 

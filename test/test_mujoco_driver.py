@@ -119,8 +119,7 @@ def test_brake_reset_and_restart(ros_graph, tmp_path, arm):
     assert ros_graph.set_parameters('virtual_wall', {'stiffness': 2000.0, 'damping': 20.0})[
         0].successful
     excite(ros_graph, 0.0)
-    assert ros_graph.call(Trigger, 'joint_driver/reset_brake', Trigger.Request(),
-                          idempotent=False).success
+    assert ros_graph.call(Trigger, 'joint_driver/reset_brake', Trigger.Request()).success
     ros_graph.spin_until(lambda: statuses(status)[-1]['event'] == 'reset', 10, 'the reset')
     wait_ticks(ros_graph, states, 400)
     assert not statuses(status)[-1]['braked']

@@ -190,8 +190,7 @@ def test_restarting_a_node_resumes_the_loop(ros_graph, loop_file, restarted):
     if restarted == 'joint_driver':
         assert not brakes
     if brakes:
-        assert ros_graph.call(Trigger, 'joint_driver/reset_brake', Trigger.Request(),
-                              idempotent=False).success
+        assert ros_graph.call(Trigger, 'joint_driver/reset_brake', Trigger.Request()).success
         ros_graph.spin_until(lambda: statuses(status)[-1]['event'] == 'reset', 10, 'the reset')
         resumes(ros_graph, ticks, 'the loop after the reset', advance=300)
         assert not statuses(status)[-1]['braked'], statuses(status)[-1]

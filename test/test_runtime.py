@@ -4,6 +4,10 @@ import math
 import os
 import signal
 import struct
+import subprocess
+import sys
+import textwrap
+import time
 
 from haptic_settle.nodes import cdr
 from haptic_settle.nodes.runtime import (
@@ -11,6 +15,8 @@ from haptic_settle.nodes.runtime import (
     rcl_environment,
     run,
     Runtime,
+    STACKS_SIGNAL,
+    TEARDOWN_TIMEOUT_S,
 )
 import pytest
 import rclpy
@@ -135,3 +141,67 @@ def test_an_out_of_range_start_up_parameter_is_one_sentence(capfd, monkeypatch, 
     assert capfd.readouterr().err.splitlines()[-1] == (
         'joint_driver: error: inertia must be from 1e-09 to 1e+06 (joint inertia I, kg m^2), '
         'not -1.0')
+
+
+# A process running one node in a Runtime until SIGINT; its node's destroy_node waits HANG s
+# (a middleware that does not finish destroying it).
+RUNTIME_SCRIPT = textwrap.dedent("""
+    import sys, time
+    import rclpy
+    from rclpy.node import Node
+    from haptic_settle.nodes.runtime import Runtime
+    HANG = float(sys.argv[1])
+
+    class Stuck(Node):
+        def destroy_node(self):
+            time.sleep(HANG)
+            super().destroy_node()
+
+    with Runtime(['test']) as runtime:
+        runtime.add(lambda: Stuck('stuck', start_parameter_services=False))
+        print('spinning', flush=True)
+        runtime.spin()
+    print('done', flush=True)
+""")
+
+
+def start_runtime(domain_id, hang):
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id), **LOCALHOST}
+    process = subprocess.Popen([sys.executable, '-c', RUNTIME_SCRIPT, str(hang)], env=env,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert process.stdout.readline() == 'spinning\n'
+    return process
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_a_teardown_that_does_not_finish_ends_with_the_stacks(domain_id):
+    process = start_runtime(domain_id, hang=3600.0)
+    try:
+        process.send_signal(signal.SIGINT)
+        start = time.monotonic()
+        out, err = process.communicate(timeout=TEARDOWN_TIMEOUT_S + 20)
+        took = time.monotonic() - start
+    finally:
+        process.kill()
+    assert process.returncode == 1 and out == ''
+    assert TEARDOWN_TIMEOUT_S - 0.5 < took < TEARDOWN_TIMEOUT_S + 15
+    assert f'Timeout (0:00:{TEARDOWN_TIMEOUT_S:02.0f})!' in err
+    assert 'in destroy_node' in err and 'in __exit__' in err    # where it stopped
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_the_stacks_signal_prints_them_and_the_node_goes_on(domain_id):
+    process = start_runtime(domain_id, hang=0.5)    # a slow teardown within the limit
+    try:
+        time.sleep(1.0)                             # in the spin by then
+        process.send_signal(STACKS_SIGNAL)
+        time.sleep(1.0)
+        assert process.poll() is None
+        process.send_signal(signal.SIGINT)
+        out, err = process.communicate(timeout=30)
+    finally:
+        process.kill()
+    assert process.returncode == 0 and out == 'done\n'
+    assert '(most recent call first)' in err and 'in spin' in err and 'Timeout' not in err

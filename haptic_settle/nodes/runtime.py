@@ -17,7 +17,12 @@ they raise inside a callback, which in rclpy 7.1.6 ends in ``RuntimeError: Unabl
 convert call argument '0' to Python object``).  A timer checks the flag every
 ``STOP_CHECK_S`` and completes the future the executor spins on, so no callback is
 cut in half; then the ``on_exit`` hooks run, the executor and the nodes are destroyed
-and the context is shut down, without a traceback.
+and the context is shut down, without a traceback.  That destruction is the middleware's
+(Fast DDS removing the endpoints while the peers that stop with this process leave), and
+it can deadlock there; should it not be done within ``TEARDOWN_TIMEOUT_S`` the process
+prints every thread's Python stack (``Timeout (0:00:05)!``, :mod:`faulthandler`) and exits
+with code 1.  What the ``on_exit`` hooks keep (a bag, the loop values restored) is done by
+then.  SIGUSR1 prints the same stacks at any time and the process goes on.
 
 Spin strategy: ``spin_until_future_complete`` runs callback after callback inside the
 executor (one call per ``STOP_CHECK_S`` instead of one ``spin_once`` per callback:
@@ -39,6 +44,7 @@ sections: the node runs on its defaults.
 
 import argparse
 from contextlib import contextmanager
+import faulthandler
 import os
 import signal
 import sys
@@ -62,6 +68,10 @@ INTERRUPTED = 130
 USAGE_ERROR = 2
 """Exit code of a refused start-up parameter or option."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+STACKS_SIGNAL = signal.SIGUSR1
+"""Prints every thread's Python stack on stderr; the process goes on."""
+TEARDOWN_TIMEOUT_S = 5.0
+"""The most the middleware gets to destroy the nodes and the context at exit (s)."""
 
 
 @contextmanager
@@ -135,6 +145,7 @@ class Runtime:
             self._previous_handlers = {
                 number: signal.signal(number, lambda sig, frame: self.stop_signals.append(sig))
                 for number in STOP_SIGNALS}
+            faulthandler.register(STACKS_SIGNAL, all_threads=True)
         try:
             with rcl_environment(self.environment):
                 rclpy.init(args=self.args, domain_id=self.domain_id,
@@ -149,13 +160,19 @@ class Runtime:
         """Run the exit hooks, destroy executor and nodes, shut rclpy down."""
         for hook, node in reversed(self._on_exit):
             hook(node)
-        if self.executor is not None:
-            self.executor.shutdown()
-        for node in self.nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
+        try:
+            if self.executor is not None:
+                self.executor.shutdown()
+            for node in self.nodes:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
         for number, handler in self._previous_handlers.items():
             signal.signal(number, handler)
+        if self._previous_handlers:
+            faulthandler.unregister(STACKS_SIGNAL)
         return False
 
     def _check_parameters(self, node):
