@@ -21,7 +21,9 @@ pass SIGTERM on; a node still running after SIGINT is first asked for its thread
 :func:`print_stacks`) and returns the problems found: a node that died before it was told to
 stop, did not stop cleanly on SIGINT (exit code 0, or 130 for interrupted work, see
 :data:`CLEAN_EXIT_CODES`), or printed a Python traceback.  The ``ros_graph`` fixture
-(conftest.py) fails the test on any of them.
+(conftest.py) fails the test on any of them.  A node that exits by its teardown's timeout
+after SIGINT (exit code 1 with its stacks: Fast DDS deadlocked destroying it, docs/CONTRACT.md,
+Signals and exit codes) is a :class:`TeardownTimeout` warning, not a problem.
 """
 
 import ctypes
@@ -33,8 +35,9 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
-from haptic_settle.nodes.runtime import STACKS_SIGNAL
+from haptic_settle.nodes.runtime import STACKS_SIGNAL, TEARDOWN_TIMEOUT_LINE
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 import rclpy
 from rclpy.context import Context
@@ -57,6 +60,15 @@ CALL_RESEND_S = 2.0
 
 class HarnessError(AssertionError):
     """A node process or the graph did not behave as the test expects."""
+
+
+class TeardownTimeout(UserWarning):
+    """A node stopped on SIGINT whose middleware did not finish destroying its nodes.
+
+    The node ran its exit hooks and then exited by its teardown's timeout
+    (``haptic_settle.nodes.runtime``, docs/CONTRACT.md, Signals and exit codes), with its
+    threads' stacks: what the node does, not a problem of the test.
+    """
 
 
 class DomainLease:
@@ -214,11 +226,18 @@ class NodeProcess:
         """Return True if the process ended by itself although it was not expected to."""
         return not self.expect_exit and self.stop_signal is None and self.popen.poll() is not None
 
+    def teardown_timed_out(self):
+        """Return True if the process, stopped on SIGINT, exited by its teardown's timeout."""
+        return (self.stop_signal == signal.SIGINT and self.popen.poll() == 1
+                and TEARDOWN_TIMEOUT_LINE in self.stderr().splitlines())
+
     def problems(self):
         """Describe what went wrong with this process (empty if nothing did)."""
         found = []
         code = self.popen.poll()
         clean = CLEAN_EXIT_CODES if self.stop_signal == signal.SIGINT else (0,)
+        if self.teardown_timed_out():
+            clean = (*clean, 1)
         if self.died():
             found.append(f'{self.label} died unexpectedly (exit code {code})')
         elif self.stop_signal not in (None, signal.SIGINT):
@@ -347,6 +366,10 @@ class Processes:
         self._stop_all(self.processes)
         problems = []
         for process in self.processes:
+            if process.teardown_timed_out():
+                warnings.warn(TeardownTimeout(
+                    f'{process.label}: its teardown timed out (exit code 1)\n'
+                    f'{process.tail(120)}'), stacklevel=2)
             found = process.problems()
             if found:
                 stuck = process.stop_signal not in (None, signal.SIGINT)  # its stacks: long

@@ -16,13 +16,14 @@ from haptic_settle.nodes.runtime import (
     run,
     Runtime,
     STACKS_SIGNAL,
+    TEARDOWN_TIMEOUT_LINE,
     TEARDOWN_TIMEOUT_S,
 )
 import pytest
 import rclpy
 from rclpy.serialization import serialize_message
 from rclpy.task import Future
-from ros_harness import DomainLease
+from ros_harness import DomainLease, RosGraph, TeardownTimeout
 from sensor_msgs.msg import JointState
 
 LOCALHOST = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
@@ -186,7 +187,8 @@ def test_a_teardown_that_does_not_finish_ends_with_the_stacks(domain_id):
         process.kill()
     assert process.returncode == 1 and out == ''
     assert TEARDOWN_TIMEOUT_S - 0.5 < took < TEARDOWN_TIMEOUT_S + 15
-    assert f'Timeout (0:00:{TEARDOWN_TIMEOUT_S:02.0f})!' in err
+    assert TEARDOWN_TIMEOUT_LINE in err.splitlines() and TEARDOWN_TIMEOUT_LINE == (
+        f'Timeout (0:00:{TEARDOWN_TIMEOUT_S:02d})!')
     assert 'in destroy_node' in err and 'in __exit__' in err    # where it stopped
 
 
@@ -205,3 +207,15 @@ def test_the_stacks_signal_prints_them_and_the_node_goes_on(domain_id):
         process.kill()
     assert process.returncode == 0 and out == 'done\n'
     assert '(most recent call first)' in err and 'in spin' in err and 'Timeout' not in err
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_the_harness_takes_a_teardown_timeout_for_what_the_node_does(tmp_path):
+    """No problem of the test, but a warning with the node's stacks."""
+    graph = RosGraph(tmp_path)
+    process = graph.start(sys.executable, '-c', RUNTIME_SCRIPT, '3600', node=None)
+    graph.spin_until(lambda: 'spinning' in process.stdout(), what='the node spinning')
+    with pytest.warns(TeardownTimeout, match='teardown timed out') as warned:
+        assert graph.close() == []
+    assert process.returncode == 1 and 'in destroy_node' in str(warned[0].message)

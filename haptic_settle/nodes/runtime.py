@@ -70,8 +70,10 @@ USAGE_ERROR = 2
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 STACKS_SIGNAL = signal.SIGUSR1
 """Prints every thread's Python stack on stderr; the process goes on."""
-TEARDOWN_TIMEOUT_S = 5.0
+TEARDOWN_TIMEOUT_S = 5
 """The most the middleware gets to destroy the nodes and the context at exit (s)."""
+TEARDOWN_TIMEOUT_LINE = 'Timeout (0:{:02d}:{:02d})!'.format(*divmod(TEARDOWN_TIMEOUT_S, 60))
+"""The first line on stderr of a process ended by its teardown's timeout (faulthandler's)."""
 
 
 @contextmanager
