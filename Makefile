@@ -38,24 +38,37 @@ compiled: $(STAMP)
 demo: compiled
 	$(BIN)/haptic-settle demo --out $(DEMO_OUT)
 
-# make test: two passes, both always run (the exit status is the first failure's): the tests
-# not marked serial on TEST_WORKERS xdist workers (each test on its own ROS_DOMAIN_ID; the
-# node tests mostly wait on discovery and 1 kHz loops, so more workers than cores), then the
-# serial ones alone (test/conftest.py: a file with a module fixture stays on one worker, in
-# the order of the collection, slow tests first).  docs/benchmarks.md, Test suite: the figures.
+# make test: three passes, all always run (the exit status is a failing pass's):
+# 1. in the background under SCHED_IDLE (chrt --idle 0: it gets only the CPU no other process
+#    wants), the tests that start no ROS process and need no timely CPU, on FAST_WORKERS xdist
+#    workers; its output goes to $(VENV)/test-background.log and is shown at the end;
+# 2. meanwhile the serial tests alone (they time the loop or make their own load: the
+#    background pass yields them the CPU at once);
+# 3. the ros and foreground tests not marked serial on TEST_WORKERS xdist workers (each node test
+#    on its own ROS_DOMAIN_ID; the node tests mostly wait on discovery and 1 kHz loops, so
+#    more workers than cores).
+# test/conftest.py: a file with a module fixture stays on one worker, slow tests first.
+# docs/benchmarks.md, Test suite: the figures.
 TEST_WORKERS ?= 4
+FAST_WORKERS ?= 2
+BACKGROUND_LOG := $(VENV)/test-background.log
 
 test: compiled
 	status=0; \
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder \
-	  -m 'not serial' --durations=30 || status=$$?; \
+	chrt --idle 0 $(BIN)/python -m pytest -n $(FAST_WORKERS) --dist loadgroup \
+	  --no-loadscope-reorder -m 'not ros and not foreground and not serial' --durations=10 \
+	  > $(BACKGROUND_LOG) 2>&1 & background=$$!; \
+	trap 'kill $$background 2> /dev/null || true' EXIT; \
 	$(BIN)/python -m pytest -m serial --durations=10 || status=$$?; \
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder \
+	  -m '(ros or foreground) and not serial' --durations=30 || status=$$?; \
+	wait $$background || status=$$?; \
+	echo '== the background pass (tests without ROS processes), $(BACKGROUND_LOG):'; \
+	cat $(BACKGROUND_LOG); \
 	exit $$status
 
 # make test-fast: what starts no ROS process, on FAST_WORKERS xdist workers (CPU-bound: one a
 # core).
-FAST_WORKERS ?= 2
-
 test-fast: compiled
 	$(BIN)/python -m pytest -n $(FAST_WORKERS) --dist loadgroup --no-loadscope-reorder \
 	  -m 'not ros and not slow'

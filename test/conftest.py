@@ -1,12 +1,18 @@
 """Shared pytest fixtures (``ros_graph``, a :class:`ros_harness.RosGraph` per test) and hooks.
 
-``make test`` runs the suite in two passes: every test not marked ``serial`` on pytest-xdist
-workers (``-n``), each test on a ROS_DOMAIN_ID of its own (a file lock, ros_harness.DomainLease),
-then the ``serial`` tests alone, one at a time, without xdist.  A ``serial`` test times the
-loop, holds SCHED_FIFO, or makes its own CPU load: it must not share the machine with other
-tests.  Under xdist the tests of a file that defines a module-scoped fixture run on one worker
-(:class:`ModuleFixtureScheduling`), and the workers take the ``slow`` tests first, then the
-other ``ros`` ones, so no worker is left with a long test at the end while the others idle.
+``make test`` runs the suite in three passes (the Makefile): in the background under
+``SCHED_IDLE``, the tests that start no ROS process and need no timely CPU; meanwhile the
+``serial`` tests alone, one at a time, without xdist; then the ``ros`` and ``foreground`` tests on
+pytest-xdist workers (``-n``), each node test on a ROS_DOMAIN_ID of its own (a file lock,
+ros_harness.DomainLease).  A ``serial`` test times the loop, holds SCHED_FIFO, or makes its
+own CPU load: it must not share the machine with other tests (a ``SCHED_IDLE`` process gets
+only the CPU no other wants).  A ``foreground`` test bounds or measures wall-clock time, or
+sets the scheduler: it must not wait behind the others for the CPU, nor start under
+``SCHED_IDLE``.  No example of a property-based test has a deadline:
+timings belong in bench/, not in tests.  Under xdist the tests of a file that defines a
+module-scoped fixture run on one worker (:class:`ModuleFixtureScheduling`), and the workers
+take the ``slow`` tests first, then the other ``ros`` ones, so no worker is left with a long
+test at the end while the others idle.
 """
 
 import os
@@ -24,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from ros_harness import RosGraph  # noqa: E402
 from xdist.scheduler import LoadScopeScheduling  # noqa: E402
 
-settings.register_profile('haptic_settle', deadline=None)  # timings belong in bench/
+settings.register_profile('haptic_settle', deadline=None)
 settings.load_profile('haptic_settle')
 
 XDIST_WORKER = 'PYTEST_XDIST_WORKER'

@@ -114,6 +114,7 @@ while True:
 """
 
 
+@pytest.mark.foreground       # the writer must have written trials by the kill
 @pytest.mark.parametrize('kill_after', [0.7, 1.3])
 def test_sigkill_leaves_a_readable_bag_with_every_finished_trial(tmp_path, kill_after):
     path = tmp_path / 'bag'

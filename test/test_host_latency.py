@@ -9,6 +9,8 @@ from haptic_settle.loop.host_latency import HostLatency, measure_wakeups, stall_
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.foreground  # it measures this host's wake-ups
+
 SCRIPT = Path(sys.executable).with_name('haptic-settle')
 PERIOD = 1e-3
 

@@ -14,10 +14,13 @@ from haptic_settle.experiment.actions import DELAY, DRIVER, WALL
 from haptic_settle.experiment.restore import load, save, sidecar_path
 from haptic_settle.nodes import loop_keeper
 from haptic_settle.nodes.loop_keeper import LoopKeeper
+import pytest
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.task import Future
+
+pytestmark = pytest.mark.foreground  # the fake executor sleeps; the restores are timed
 
 FOUND = {WALL: {'stiffness': 50.0, 'damping': 3.0, 'setpoint': 0.01},
          DELAY: {'delay_ticks': 1}}

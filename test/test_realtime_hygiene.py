@@ -17,6 +17,8 @@ from haptic_settle.loop.realtime import (
 )
 import pytest
 
+pytestmark = pytest.mark.foreground  # it sets the scheduler, from SCHED_OTHER, and wakes on time
+
 
 @pytest.fixture
 def gc_state():
