@@ -23,6 +23,7 @@ memory of the full bag within 10 % of the quarter bag's.  Usage:
 
 import argparse
 import json
+import os
 from pathlib import Path
 import resource
 from statistics import median
@@ -35,12 +36,14 @@ from haptic_settle.analysis import analyze_bag
 from haptic_settle.analysis.measure import measure_trial
 from haptic_settle.analysis.trials import TrialCutter
 from haptic_settle.bag.reader import stream_bag
+from haptic_settle.theory import stored
 from rosbags.highlevel import AnyReader
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
 
 from synthetic_bags import MockPlant, Protocol, write_bag  # noqa: E402
 
+os.environ[stored.ENVIRONMENT] = stored.OFF  # time the computation, not a stored result
 TOPICS = ('/joint_states', '/joint_command', '/trials')
 
 

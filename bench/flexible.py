@@ -15,8 +15,10 @@ Ratios are against the rigid engine in the same run.  Times are wall and CPU tim
 this process: on a shared machine the wall time includes waiting for a core.
 """
 
+import os
 import time
 
+from haptic_settle.theory import stored
 from haptic_settle.theory.costmap import cost_map as rigid_cost_map
 from haptic_settle.theory.general import delayed_loop, loop_cost_map, loop_optimum
 from haptic_settle.theory.general import loop_stability_region as general_region
@@ -25,6 +27,7 @@ from haptic_settle.theory.plants import FlexiblePlant, RigidPlant
 from haptic_settle.theory.stability import stability_region
 import numpy as np
 
+os.environ[stored.ENVIRONMENT] = stored.OFF  # time the computation, not a stored result
 PERIOD = 1e-3
 INERTIA = 0.19
 FLEXIBLE = FlexiblePlant(motor_inertia=0.1, link_inertia=0.09, joint_stiffness=1e4,

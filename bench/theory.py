@@ -17,15 +17,18 @@ Times are given as wall and CPU time of this process: on a shared machine the wa
 time includes waiting for a core.
 """
 
+import os
 import time
 
 import control
+from haptic_settle.theory import stored
 from haptic_settle.theory.costmap import RESOLUTION, settling_costs
 from haptic_settle.theory.optimum import continuous_optimum
 from haptic_settle.theory.rule import linear_rule
 from haptic_settle.theory.stability import stability_region
 import numpy as np
 
+os.environ[stored.ENVIRONMENT] = stored.OFF  # time the computation, not a stored result
 THRESHOLDS = (0.01, 0.02, 0.05)
 #: Samples simulated by the baseline (the costs on the map stay far below).
 BASELINE_HORIZON = 400

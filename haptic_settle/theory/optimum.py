@@ -30,8 +30,8 @@ continuous optimum: the samples of a response settled at ``C`` are in the band f
 (about 0.5 % of the gains across) that the 251 grid alone misses them at d = 1, 3, 5, 8.
 :func:`centered_optimum` then moves to the centre of the optimal plateau, the gains
 that keep ``C*_opt`` under the largest relative error of both gains.
-Both optima are cached per process: the comparison with an experiment and its figures
-ask for the same ones.
+Both optima are cached per process (the comparison with an experiment and its figures
+ask for the same ones) and stored on disk for the next ones (:mod:`.stored`).
 """
 
 from dataclasses import dataclass
@@ -46,6 +46,7 @@ from .passivity import is_passive, passive_boundary, passive_region
 from .response import extrema, split_delay, steady_state
 from .settling import settling_costs_flat
 from .stability import stability_region
+from .stored import stored
 
 __all__ = ['CenteredOptimum', 'DiscreteOptimum', 'Optimum', 'centered_optimum',
            'continuous_optimum', 'discrete_optimum', 'optimum']
@@ -224,6 +225,7 @@ def _boundary_optimum(delay: float, threshold: float, gamma: float, delta: float
 
 
 @lru_cache(maxsize=256)
+@stored()
 def continuous_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
                        threshold: float = 0.02, passive: bool = False
                        ) -> tuple[float, float, float]:
@@ -273,6 +275,8 @@ def continuous_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
 
 
 @lru_cache(maxsize=256)
+@stored(encode=lambda found: [found.alpha, found.beta, found.discrete_cost],
+        decode=lambda value: DiscreteOptimum(*value))
 def discrete_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
                      threshold: float = 0.02, seed: tuple[float, float] | None = None,
                      passive: bool = False) -> DiscreteOptimum:
