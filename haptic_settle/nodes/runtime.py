@@ -17,12 +17,12 @@ they raise inside a callback, which in rclpy 7.1.6 ends in ``RuntimeError: Unabl
 convert call argument '0' to Python object``).  A timer checks the flag every
 ``STOP_CHECK_S`` and completes the future the executor spins on, so no callback is
 cut in half; then the ``on_exit`` hooks run, the executor and the nodes are destroyed
-and the context is shut down, without a traceback.  That destruction is the middleware's
-(Fast DDS removing the endpoints while the peers that stop with this process leave), and
-it can deadlock there; should it not be done within ``TEARDOWN_TIMEOUT_S`` the process
-prints every thread's Python stack (``Timeout (0:00:05)!``, :mod:`faulthandler`) and exits
-with code 1.  What the ``on_exit`` hooks keep (a bag, the loop values restored) is done by
-then.  SIGUSR1 prints the same stacks at any time and the process goes on.
+and the context is shut down, without a traceback.  That destruction is the middleware's,
+which can hang there (docs/benchmarks.md, Test suite: a node that does not stop); should it
+not be done within ``TEARDOWN_TIMEOUT_S`` the process prints every thread's Python stack
+(``Timeout (0:00:05)!``, :mod:`faulthandler`) and exits with code 1.  What the ``on_exit``
+hooks keep (a bag, the loop values restored) is done by then.  SIGUSR1 prints the same
+stacks at any time and the process goes on.
 
 Spin strategy: ``spin_until_future_complete`` runs callback after callback inside the
 executor (one call per ``STOP_CHECK_S`` instead of one ``spin_once`` per callback:
