@@ -52,6 +52,11 @@ demo: compiled
 TEST_WORKERS ?= 4
 FAST_WORKERS ?= 2
 BACKGROUND_LOG := $(VENV)/test-background.log
+# The files the serial and the ROS pass collect: those holding their markers' text (each
+# process collecting all of them takes 5 s more; test/conftest.py refuses a test marked
+# otherwise).
+SERIAL_FILES = $(shell grep -l 'mark\.serial' test/test_*.py)
+ROS_FILES = $(shell grep -l -e 'mark\.ros' -e 'mark\.foreground' test/test_*.py)
 
 test: compiled
 	status=0; \
@@ -59,9 +64,9 @@ test: compiled
 	  --no-loadscope-reorder -m 'not ros and not foreground and not serial' --durations=10 \
 	  > $(BACKGROUND_LOG) 2>&1 & background=$$!; \
 	trap 'kill $$background 2> /dev/null || true' EXIT; \
-	$(BIN)/python -m pytest -m serial --durations=10 || status=$$?; \
+	$(BIN)/python -m pytest -m serial --durations=10 $(SERIAL_FILES) || status=$$?; \
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder \
-	  -m '(ros or foreground) and not serial' --durations=30 || status=$$?; \
+	  -m '(ros or foreground) and not serial' --durations=30 $(ROS_FILES) || status=$$?; \
 	wait $$background || status=$$?; \
 	echo '== the background pass (tests without ROS processes), $(BACKGROUND_LOG):'; \
 	cat $(BACKGROUND_LOG); \

@@ -86,8 +86,36 @@ def pytest_configure(config):
         config.pluginmanager.register(XdistScheduling(), 'haptic_settle_xdist_scheduling')
 
 
+PASS_MARKERS = ('ros', 'foreground', 'serial')
+"""The markers by whose text in a file (``mark.<name>``) make test picks the files of a pass."""
+
+
+def _unfound_markers(items):
+    """Return a line per test marked for a pass whose file lacks the marker's text."""
+    texts, found = {}, []
+    for item in items:
+        path = item.path
+        for name in PASS_MARKERS:
+            if item.get_closest_marker(name) is None:
+                continue
+            if path not in texts:
+                texts[path] = path.read_text()
+            if f'mark.{name}' not in texts[path]:
+                found.append(f'{item.nodeid}: marked {name}, but its file has no "mark.{name}"')
+    return found
+
+
 def pytest_collection_modifyitems(config, items):
-    """Under xdist, order the tests longest kind first (a stable sort: alike on every worker)."""
+    """Check the pass markers; under xdist order the tests longest kind first.
+
+    ``make test`` collects in its ROS and serial passes only the files that hold
+    ``mark.ros``, ``mark.foreground`` or ``mark.serial`` (collecting the 90 files costs each
+    process 5 s): a test marked otherwise (a marker from a variable of another module) would
+    not run, so the collection refuses it.  The sort is stable: alike on every worker.
+    """
+    unfound = _unfound_markers(items)
+    if unfound:
+        raise pytest.UsageError('\n'.join(unfound))
     if os.environ.get(XDIST_WORKER):
         items.sort(key=_start_order)
 

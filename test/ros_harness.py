@@ -54,6 +54,8 @@ TRACEBACK = 'Traceback (most recent call last)'
 # Ctrl-C; the experiment node uses it for an experiment cut short with its bag intact).
 CLEAN_EXIT_CODES = (0, 128 + signal.SIGINT)
 PR_SET_PDEATHSIG = 1  # <sys/prctl.h>
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+"""The node name of an endpoint whose participant's node names are not known yet (rmw)."""
 CALL_RESEND_S = 2.0
 """An unanswered idempotent service request is sent again after this (s)."""
 
@@ -163,6 +165,12 @@ def print_stacks(processes, wait=1.0):
         os.kill(process.pid, STACKS_SIGNAL)
     if asked:
         time.sleep(wait)
+
+
+def _known(endpoints, count):
+    """Return ``endpoints`` if there are ``count`` or more and every one's node is known."""
+    known = len(endpoints) >= count and all(e.node_name != UNKNOWN_NODE for e in endpoints)
+    return endpoints if known else None
 
 
 class NodeProcess:
@@ -499,16 +507,20 @@ class RosGraph(Processes):
         self.call(ListParameters, f'{node}/list_parameters', ListParameters.Request(), timeout)
 
     def wait_for_publishers(self, topic, count=1, timeout=30.0):
-        """Wait until ``topic`` has ``count`` publishers; return their TopicEndpointInfo list."""
+        """Wait until ``topic`` has ``count`` publishers of known nodes; return their infos.
+
+        An endpoint can be discovered before its node's name (``_NODE_NAME_UNKNOWN_``, the
+        participant's ``ros_discovery_info`` not read yet): it is waited for too.
+        """
         return self.spin_until(
-            lambda: (found := self.probe.get_publishers_info_by_topic(topic))
-            and len(found) >= count and found, timeout, f'{count} publisher(s) on {topic}')
+            lambda: _known(self.probe.get_publishers_info_by_topic(topic), count), timeout,
+            f'{count} publisher(s) on {topic}')
 
     def wait_for_subscribers(self, topic, count=1, timeout=30.0):
-        """Wait until ``topic`` has ``count`` subscribers; return their TopicEndpointInfo list."""
+        """Wait until ``topic`` has ``count`` subscribers of known nodes; return their infos."""
         return self.spin_until(
-            lambda: (found := self.probe.get_subscriptions_info_by_topic(topic))
-            and len(found) >= count and found, timeout, f'{count} subscriber(s) on {topic}')
+            lambda: _known(self.probe.get_subscriptions_info_by_topic(topic), count), timeout,
+            f'{count} subscriber(s) on {topic}')
 
     # -- talking ----------------------------------------------------------------------------
 
