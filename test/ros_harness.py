@@ -22,8 +22,9 @@ pass SIGTERM on; a node still running after SIGINT is first asked for its thread
 stop, did not stop cleanly on SIGINT (exit code 0, or 130 for interrupted work, see
 :data:`CLEAN_EXIT_CODES`), or printed a Python traceback.  The ``ros_graph`` fixture
 (conftest.py) fails the test on any of them.  A node that exits by its teardown's timeout
-after SIGINT (exit code 1 with its stacks: Fast DDS deadlocked destroying it, docs/CONTRACT.md,
-Signals and exit codes) is a :class:`TeardownTimeout` warning, not a problem.
+after SIGINT (exit code 1 with its stacks: the middleware did not finish destroying it,
+docs/CONTRACT.md, Signals and exit codes) is a :class:`TeardownTimeout` warning, not a
+problem.
 """
 
 import ctypes

@@ -148,7 +148,6 @@ def test_an_out_of_range_start_up_parameter_is_one_sentence(capfd, monkeypatch, 
 # (a middleware that does not finish destroying it).
 RUNTIME_SCRIPT = textwrap.dedent("""
     import sys, time
-    import rclpy
     from rclpy.node import Node
     from haptic_settle.nodes.runtime import Runtime
     HANG = float(sys.argv[1])
