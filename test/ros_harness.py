@@ -187,6 +187,7 @@ class NodeProcess:
         self.expect_exit = expect_exit
         self.stop_signal = None
         self.strays_signal = None
+        self.teardown_warned = False
 
     @property
     def pid(self):
@@ -314,9 +315,26 @@ class Processes:
         return process
 
     def stop(self, process, sigint_timeout=None):
-        """End the process group of ``process`` (SIGINT, SIGTERM, SIGKILL); return exit code."""
+        """End the process group of ``process`` (SIGINT, SIGTERM, SIGKILL); return exit code.
+
+        A node that exited by its teardown's timeout (:class:`TeardownTimeout`, warned) is
+        taken as stopped: 0.
+        """
         self._stop_all([process], sigint_timeout)
+        if self._warn_teardown(process):
+            return 0
         return process.returncode
+
+    @staticmethod
+    def _warn_teardown(process):
+        """Warn once if ``process`` exited by its teardown's timeout; return whether it did."""
+        if not process.teardown_timed_out():
+            return False
+        if not process.teardown_warned:
+            process.teardown_warned = True
+            warnings.warn(TeardownTimeout(f'{process.label}: its teardown timed out (exit code '
+                                          f'1)\n{process.tail(120)}'), stacklevel=3)
+        return True
 
     def _stop_all(self, processes, sigint_timeout=None):
         steps = ((signal.SIGINT, sigint_timeout or self.sigint_timeout),
@@ -375,10 +393,7 @@ class Processes:
         self._stop_all(self.processes)
         problems = []
         for process in self.processes:
-            if process.teardown_timed_out():
-                warnings.warn(TeardownTimeout(
-                    f'{process.label}: its teardown timed out (exit code 1)\n'
-                    f'{process.tail(120)}'), stacklevel=2)
+            self._warn_teardown(process)
             found = process.problems()
             if found:
                 stuck = process.stop_signal not in (None, signal.SIGINT)  # its stacks: long

@@ -211,10 +211,11 @@ def test_the_stacks_signal_prints_them_and_the_node_goes_on(domain_id):
 @pytest.mark.ros
 @pytest.mark.timeout(60)
 def test_the_harness_takes_a_teardown_timeout_for_what_the_node_does(tmp_path):
-    """No problem of the test, but a warning with the node's stacks."""
+    """No problem of the test, and stopped (0), but a warning with the node's stacks, once."""
     graph = RosGraph(tmp_path)
     process = graph.start(sys.executable, '-c', RUNTIME_SCRIPT, '3600', node=None)
     graph.spin_until(lambda: 'spinning' in process.stdout(), what='the node spinning')
     with pytest.warns(TeardownTimeout, match='teardown timed out') as warned:
-        assert graph.close() == []
-    assert process.returncode == 1 and 'in destroy_node' in str(warned[0].message)
+        assert graph.stop(process) == 0 and graph.close() == []
+    assert len(warned) == 1 and process.returncode == 1
+    assert 'in destroy_node' in str(warned[0].message)
