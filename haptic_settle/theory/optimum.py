@@ -275,8 +275,7 @@ def continuous_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
 
 
 @lru_cache(maxsize=256)
-@stored(encode=lambda found: [found.alpha, found.beta, found.discrete_cost],
-        decode=lambda value: DiscreteOptimum(*value))
+@stored(encode=DiscreteOptimum.to_dict, decode=lambda fields: DiscreteOptimum(**fields))
 def discrete_optimum(delay: float, *, gamma: float = 0.0, delta: float = 0.0,
                      threshold: float = 0.02, seed: tuple[float, float] | None = None,
                      passive: bool = False) -> DiscreteOptimum:
